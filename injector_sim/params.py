@@ -1,0 +1,248 @@
+"""Parameter schema of the injector model: SI units in the names, a cited source per value.
+
+One schema serves the CLI, the node and the tests. ``config/valtek_type30.yaml`` carries the same
+values in the ROS 2 params-file layout, so the node reads it with ``--params-file`` and the core
+reads it with :func:`load_params_file`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+DRIVER_KINDS = ('collapse', 'freewheel', 'flyback', 'peak_hold')
+"""Drive circuits, see :mod:`injector_sim.drivers`."""
+
+MAX_WORKING_PRESSURE_DIFFERENCE_PA = 4.5e5
+"""Table 1: maximum working pressure, taken as rail pressure above manifold pressure."""
+
+
+class ParameterError(ValueError):
+    """A parameter value is missing, unknown, of the wrong type or outside what is allowed."""
+
+
+def _param(default: Any, source: str, *, minimum: float | None = 0.0, exclusive: bool = True,
+           maximum: float | None = None, unit: str = '', description: str = '') -> Any:
+    return field(default=default, metadata={
+        'source': source, 'minimum': minimum, 'exclusive_minimum': exclusive, 'maximum': maximum,
+        'unit': unit, 'description': description})
+
+
+@dataclass(frozen=True)
+class InjectorParams:
+    """Valtek Rail Type 30, as modelled by Szpica & Kusznier (2020); defaults are the paper's case.
+
+    Each field's metadata names its source, its unit and its allowed range.
+    """
+
+    plunger_mass_kg: float = _param(
+        5e-3, 'Table 2', unit='kg', description='mass of the piston and needle')
+    stroke_m: float = _param(
+        0.4e-3, 'Table 1', unit='m', description='plunger displacement from seat to stop')
+    coil_resistance_ohm: float = _param(
+        3.0, 'Table 1, Table 2', unit='ohm', description='coil resistance')
+    inductance_at_seat_h: float = _param(
+        10.392e-3, 'identified, see docs/model.md', unit='H',
+        description='coil inductance with the plunger seated, L(0)')
+    inductance_gradient_h_per_m: float = _param(
+        0.990, 'Eq. 9', minimum=None, unit='H/m', description='dL/dx at the seat (Eq. 9 constant)')
+    inductance_gradient_slope_h_per_m2: float = _param(
+        10355.6, 'Eq. 9', minimum=None, unit='H/m^2', description='linear coefficient of dL/dx')
+    inductance_gradient_curvature_h_per_m3: float = _param(
+        -21e6, 'Eq. 9', minimum=None, unit='H/m^3', description='quadratic coefficient of dL/dx')
+    spring_stiffness_n_per_m: float = _param(
+        832.83, 'Fig. 4', unit='N/m', description='pressure spring stiffness')
+    spring_preload_m: float = _param(
+        0.75e-3, 'Table 2', minimum=0.0, exclusive=False, unit='m',
+        description='initial tension of the spring x0, as a compression length')
+    static_friction_coefficient: float = _param(
+        0.61, 'Table 2', minimum=0.0, exclusive=False, description='mu_s')
+    kinetic_friction_coefficient: float = _param(
+        0.47, 'Table 2', minimum=0.0, exclusive=False, description='mu_k')
+    viscous_friction_n_s_per_m: float = _param(
+        0.009, 'Table 2', minimum=0.0, exclusive=False, unit='N s/m', description='mu_v')
+    drag_coefficient: float = _param(
+        1.0, 'Table 2', minimum=0.0, exclusive=False, description='c_d of the plunger')
+    frontal_area_m2: float = _param(
+        32.56e-6, 'Table 2 (A = A1)', minimum=0.0, exclusive=False, unit='m^2',
+        description='characteristic frontal area of the plunger for aerodynamic drag')
+    air_density_kg_per_m3: float = _param(
+        1.2, 'Table 2', minimum=0.0, exclusive=False, unit='kg/m^3', description='rho')
+    gravity_m_per_s2: float = _param(
+        9.81, 'Table 2 (F_N = m g)', unit='m/s^2',
+        description='gravitational acceleration giving the normal force F_N = m g')
+    seat_area_m2: float = _param(
+        10.618e-6, 'identified, see docs/model.md', minimum=0.0, exclusive=False, unit='m^2',
+        description='effective area on which the rail-to-manifold pressure difference presses '
+                    'the seated plunger (Eq. 5, corrected)')
+    inlet_pressure_pa: float = _param(
+        2e5, 'Table 2 (p1 = 1e5 Pa + p2)', unit='Pa', description='absolute gas pressure p1')
+    manifold_pressure_pa: float = _param(
+        1e5, 'Table 2 (p2)', unit='Pa', description='absolute inlet manifold pressure p2')
+    supply_voltage_v: float = _param(
+        12.0, 'Sec. 4, Table 2 (U = 12 V)', unit='V', maximum=60.0,
+        description='supply voltage applied while the driver switch is on')
+    driver: str = field(default='collapse', metadata={
+        'source': 'Sec. 4 and Fig. 6 (phase D)', 'choices': DRIVER_KINDS, 'unit': '',
+        'description': 'drive circuit: ' + ', '.join(DRIVER_KINDS)})
+    flyback_clamp_voltage_v: float = _param(
+        40.0, 'assumed: typical low-side injector driver clamp', unit='V', maximum=1000.0,
+        description='clamp voltage across the coil after switch-off (driver=flyback)')
+    pwm_hold_duty: float = _param(
+        0.5, 'Szpica (2016), cited in Sec. 1', maximum=1.0,
+        description='duty of the PWM hold phase (driver=peak_hold)')
+    pwm_frequency_hz: float = _param(
+        1000.0, 'assumed', unit='Hz', maximum=1e5,
+        description='PWM frequency of the hold phase (driver=peak_hold)')
+    peak_duration_s: float = _param(
+        3.5e-3, 'assumed: about the full opening time', unit='s',
+        description='full-voltage phase before PWM hold starts (driver=peak_hold)')
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            _check_field(f, getattr(self, f.name))
+        _check_consistency(self)
+
+    # Derived quantities used on every step: computed once per parameter set.
+    @cached_property
+    def normal_force_n(self) -> float:
+        """F_N = m g (Table 2)."""
+        return self.plunger_mass_kg * self.gravity_m_per_s2
+
+    @cached_property
+    def static_friction_n(self) -> float:
+        return self.static_friction_coefficient * self.normal_force_n
+
+    @cached_property
+    def kinetic_friction_n(self) -> float:
+        return self.kinetic_friction_coefficient * self.normal_force_n
+
+    @cached_property
+    def seat_pressure_force_n(self) -> float:
+        """Eq. 5 as identified: seat area times the rail-to-manifold pressure difference."""
+        return self.seat_area_m2 * (self.inlet_pressure_pa - self.manifold_pressure_pa)
+
+    def replace(self, **changes: Any) -> InjectorParams:
+        """A validated copy with ``changes`` applied."""
+        unknown = sorted(set(changes) - set(PARAMETER_NAMES))
+        if unknown:
+            raise ParameterError(f'unknown parameter {unknown[0]!r}; known: '
+                                 + ', '.join(PARAMETER_NAMES))
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+
+PARAMETER_NAMES: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(InjectorParams))
+PARAMETER_FIELDS: dict[str, dataclasses.Field] = {
+    f.name: f for f in dataclasses.fields(InjectorParams)}
+
+
+def _allowed(meta: Mapping[str, Any]) -> str:
+    if 'choices' in meta:
+        return 'one of ' + ', '.join(meta['choices'])
+    low, high = meta['minimum'], meta['maximum']
+    parts = ['a finite number']
+    if low is not None:
+        parts.append(('> ' if meta['exclusive_minimum'] else '>= ') + f'{low:g}')
+    if high is not None:
+        parts.append(f'<= {high:g}')
+    return ' '.join(parts[:1]) + ((' ' + ' and '.join(parts[1:])) if parts[1:] else '')
+
+
+def _check_field(f: dataclasses.Field, value: Any) -> None:
+    meta = f.metadata
+    if 'choices' in meta:
+        if not isinstance(value, str) or value not in meta['choices']:
+            raise ParameterError(f'{f.name}={value!r} is not allowed: expected {_allowed(meta)}')
+        return
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ParameterError(f'{f.name}={value!r} has type {type(value).__name__}: expected '
+                             f'{_allowed(meta)} [{meta["unit"] or "1"}]')
+    low, high = meta['minimum'], meta['maximum']
+    bad = not math.isfinite(value)
+    bad = bad or (low is not None and (value <= low if meta['exclusive_minimum'] else value < low))
+    bad = bad or (high is not None and value > high)
+    if bad:
+        raise ParameterError(f'{f.name}={value!r} is not allowed: expected {_allowed(meta)} '
+                             f'[{meta["unit"] or "1"}]')
+
+
+def _check_consistency(p: InjectorParams) -> None:
+    if p.kinetic_friction_coefficient > p.static_friction_coefficient:
+        raise ParameterError(
+            f'kinetic_friction_coefficient={p.kinetic_friction_coefficient!r} is not allowed: '
+            f'it must not exceed static_friction_coefficient={p.static_friction_coefficient!r}')
+    difference = p.inlet_pressure_pa - p.manifold_pressure_pa
+    if not 0.0 <= difference <= MAX_WORKING_PRESSURE_DIFFERENCE_PA:
+        raise ParameterError(
+            f'inlet_pressure_pa={p.inlet_pressure_pa!r} is not allowed with manifold_pressure_pa='
+            f'{p.manifold_pressure_pa!r}: the difference must be within 0 and '
+            f'{MAX_WORKING_PRESSURE_DIFFERENCE_PA:g} Pa (Table 1 max. working pressure)')
+    for k in range(11):
+        x_m = p.stroke_m * k / 10
+        inductance_h = (p.inductance_at_seat_h + p.inductance_gradient_h_per_m * x_m
+                        + p.inductance_gradient_slope_h_per_m2 * x_m * x_m / 2
+                        + p.inductance_gradient_curvature_h_per_m3 * x_m ** 3 / 3)
+        if inductance_h <= 0.0:
+            raise ParameterError(
+                f'inductance_at_seat_h={p.inductance_at_seat_h!r} is not allowed with these '
+                f'Eq. 9 coefficients: L(x) = {inductance_h:.3g} H <= 0 at x = {x_m:.3g} m')
+
+
+def params_from_mapping(values: Mapping[str, Any], *, base: InjectorParams | None = None,
+                        ignore: frozenset[str] = frozenset(), where: str = '') -> InjectorParams:
+    """Build parameters from a flat mapping; every schema key must be present unless ``base``
+    supplies it. Keys in ``ignore`` (node settings) are skipped; any other key is an error."""
+    context = f' in {where}' if where else ''
+    unknown = sorted(set(values) - set(PARAMETER_NAMES) - ignore)
+    if unknown:
+        raise ParameterError(f'unknown parameter {unknown[0]!r}{context}; known: '
+                             + ', '.join(PARAMETER_NAMES))
+    chosen = {k: v for k, v in values.items() if k in PARAMETER_FIELDS}
+    if base is None:
+        missing = [name for name in PARAMETER_NAMES if name not in chosen]
+        if missing:
+            raise ParameterError(f'missing parameter {missing[0]!r}{context}')
+        base = InjectorParams()
+    for name, value in chosen.items():
+        if isinstance(value, int) and not isinstance(value, bool) and 'choices' not in \
+                PARAMETER_FIELDS[name].metadata:
+            chosen[name] = float(value)
+    try:
+        return dataclasses.replace(base, **chosen)
+    except ParameterError as error:
+        raise ParameterError(f'{error}{context}') from None
+
+
+def read_ros_params_file(path: str | Path) -> dict[str, Any]:
+    """The ``ros__parameters`` mapping of a ROS 2 params file (first node entry)."""
+    import yaml
+
+    path = Path(path)
+    try:
+        document = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise ParameterError(f'params file {path} does not exist') from None
+    except yaml.YAMLError as error:
+        raise ParameterError(f'params file {path} is not valid YAML: {error}') from None
+    if not isinstance(document, dict) or not document:
+        raise ParameterError(f'params file {path}: expected a mapping of node name to '
+                             "{'ros__parameters': {...}}")
+    node_name, entry = next(iter(document.items()))
+    if not isinstance(entry, dict) or not isinstance(entry.get('ros__parameters'), dict):
+        raise ParameterError(f'params file {path}: entry {node_name!r} has no '
+                             "'ros__parameters' mapping")
+    return dict(entry['ros__parameters'])
+
+
+def load_params_file(path: str | Path, *, ignore: frozenset[str] = frozenset()
+                     ) -> InjectorParams:
+    """Load and validate the model parameters of a ROS 2 params file (all keys required)."""
+    return params_from_mapping(read_ros_params_file(path), ignore=ignore, where=str(path))

@@ -1,0 +1,624 @@
+"""Hybrid automaton of the injector and its real-time stepper.
+
+Modes: SEATED (x = 0, held by the seat pressure force, spring and static friction), MOVING
+(Eq. 8 integrated), OPEN (x = stroke, held by F_e against spring and static friction).
+
+While SEATED or OPEN the lift is fixed, so Eq. 7 is linear with constant L and the current is a
+closed-form exponential; breakaway, release and the diode's zero-current instant are solved for
+in closed form. Only MOVING is integrated numerically (Dormand-Prince 5(4), adaptive), with its
+guards (landing on the seat or the stop, velocity reversal, current reaching zero behind a
+blocking diode) located by root-finding on each step's cubic Hermite interpolant.
+
+MOVING trajectories are integrated in time relative to their entry and without regard to the
+drive schedule; a drive edge inside a step re-integrates just that step up to the edge. So a
+trajectory depends only on its entry state and switch level, and is memoised: the steady-state
+segments of a pulse train (breakaway from the seat, release from the stop) are computed once and
+replayed. The same code path runs with and without a cache hit, so results are bit-identical.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+from injector_sim import physics
+from injector_sim.drivers import DriveCircuit, DriveSchedule, PwmHold, SwitchLevel
+from injector_sim.params import InjectorParams
+
+
+class Mode(IntEnum):
+    SEATED = 0
+    MOVING = 1
+    OPEN = 2
+
+
+LEGAL_TRANSITIONS = frozenset({
+    (Mode.SEATED, Mode.MOVING), (Mode.MOVING, Mode.SEATED), (Mode.MOVING, Mode.OPEN),
+    (Mode.OPEN, Mode.MOVING), (Mode.MOVING, Mode.MOVING)})
+"""MOVING -> MOVING is a velocity reversal or the diode blocking: a restart of integration."""
+
+
+@dataclass(frozen=True, slots=True)
+class Sample:
+    """Model state at one instant; forces in N, positive opening unless named otherwise."""
+
+    t_s: float
+    mode: int
+    voltage_v: float
+    current_a: float
+    lift_m: float
+    velocity_m_per_s: float
+    electromagnetic_force_n: float
+    spring_force_n: float
+    pressure_force_n: float
+    friction_force_n: float
+    viscous_force_n: float
+    drag_force_n: float
+
+    @property
+    def net_force_n(self) -> float:
+        """F_e minus every resisting force (Eq. 8 numerator; excludes the stops' reaction)."""
+        return (self.electromagnetic_force_n - self.spring_force_n - self.pressure_force_n
+                - self.friction_force_n - self.viscous_force_n - self.drag_force_n)
+
+
+@dataclass
+class PulseReport:
+    """Timing of one pulse. Opening times are from the pulse start, ``full_close_s`` from the
+    pulse end; ``None`` where the event did not happen."""
+
+    start_s: float
+    width_s: float | None = None
+    opening_delay_s: float | None = None
+    opening_time_s: float | None = None
+    full_open_s: float | None = None
+    full_close_s: float | None = None
+    max_lift_m: float = 0.0
+    peak_current_a: float = 0.0
+    warnings: list[str] = field(default_factory=list)
+
+
+@dataclass(frozen=True, slots=True)
+class Transition:
+    t_s: float
+    from_mode: Mode
+    to_mode: Mode
+    reason: str
+
+
+# Dormand-Prince 5(4) tableau.
+_A21 = 1 / 5
+_A31, _A32 = 3 / 40, 9 / 40
+_A41, _A42, _A43 = 44 / 45, -56 / 15, 32 / 9
+_A51, _A52, _A53, _A54 = 19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729
+_A61, _A62, _A63, _A64, _A65 = 9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656
+_B1, _B3, _B4, _B5, _B6 = 35 / 384, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84
+_E1, _E3, _E4, _E5, _E6, _E7 = (71 / 57600, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525,
+                                -1 / 40)
+
+EXIT_SEAT, EXIT_STOP, EXIT_REVERSE, EXIT_CURRENT_ZERO = 'seat', 'stop', 'reverse', 'current_zero'
+
+
+class _Trajectory:
+    """Edge-free MOVING knots from one entry state: (tau, I, x, v, dI, a, h_next) tuples."""
+
+    __slots__ = ('level', 'knots', 'exit')
+
+    def __init__(self, level: int, entry: tuple[float, float, float], h0: float,
+                 derivative: tuple[float, float]) -> None:
+        self.level = level
+        self.knots = [(0.0, *entry, *derivative, h0)]
+        self.exit: tuple[float, str, float, float, float] | None = None
+
+
+def _hermite(y0: float, f0: float, y1: float, f1: float, h: float, s: float) -> float:
+    s2 = s * s
+    s3 = s2 * s
+    return ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * f0
+            + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * h * f1)
+
+
+def _hermite_root(y0: float, f0: float, y1: float, f1: float, h: float, target: float) -> float:
+    """Fraction s in (0, 1] where the interpolant crosses ``target`` (Illinois regula falsi)."""
+    lo, hi = 0.0, 1.0
+    g_lo, g_hi = y0 - target, y1 - target
+    if g_hi == 0.0:
+        return 1.0
+    side = 0
+    for _ in range(100):
+        s = hi - g_hi * (hi - lo) / (g_hi - g_lo)
+        if not lo < s < hi:
+            s = 0.5 * (lo + hi)
+        g = _hermite(y0, f0, y1, f1, h, s) - target
+        if g == 0.0 or (hi - lo) * h < 1e-14:
+            return s
+        if (g > 0.0) == (g_hi > 0.0):
+            hi, g_hi = s, g
+            if side == 1:
+                g_lo *= 0.5
+            side = 1
+        else:
+            lo, g_lo = s, g
+            if side == -1:
+                g_hi *= 0.5
+            side = -1
+    return hi
+
+
+class InjectorModel:
+    """Parameters, drive circuit, equations of motion and the trajectory cache, shared by any
+    number of steppers with the same parameters."""
+
+    def __init__(self, params: InjectorParams, *, tolerance: float = 1e-9,
+                 max_step_s: float = 1e-4, cache_size: int = 64) -> None:
+        self.params = params
+        self.drive = DriveCircuit.from_params(params)
+        self.pwm = PwmHold.from_params(params)
+        self.tolerance = tolerance
+        self.max_step_s = max_step_s
+        self.breakaway_current_a = physics.breakaway_current_a(params)
+        self.release_current_a = physics.release_current_a(params)
+        self.seat_inductance_h = physics.inductance_h(0.0, params)
+        self.stop_inductance_h = physics.inductance_h(params.stroke_m, params)
+        self._atol = (tolerance * 1.0, tolerance * 1e-3, tolerance * 1.0)
+        self._cache: OrderedDict[tuple, _Trajectory] = OrderedDict()
+        self._cache_size = cache_size
+        self.cache_hits = 0
+        self.cache_misses = 0
+        self.rhs_evaluations = 0
+
+    # Equations of motion off the seat.
+    def derivative(self, level: int, current_a: float, x_m: float, v_m_per_s: float
+                   ) -> tuple[float, float]:
+        """(dI/dt, dv/dt) of Eq. 7 and Eq. 8 while MOVING."""
+        self.rhs_evaluations += 1
+        p = self.params
+        voltage_v = self.drive.coil_voltage_v(level, current_a)
+        return (physics.current_derivative_a_per_s(voltage_v, current_a, x_m, v_m_per_s, p),
+                physics.moving_acceleration_m_per_s2(current_a, x_m, v_m_per_s, p))
+
+    def trajectory(self, level: int, entry: tuple[float, float, float]) -> _Trajectory:
+        key = (level, *entry)
+        cached = self._cache.get(key)
+        if cached is not None:
+            self._cache.move_to_end(key)
+            self.cache_hits += 1
+            return cached
+        self.cache_misses += 1
+        trajectory = _Trajectory(level, entry, min(1e-6, self.max_step_s),
+                                 self.derivative(level, *entry))
+        if self._cache_size:
+            self._cache[key] = trajectory
+            if len(self._cache) > self._cache_size:
+                self._cache.popitem(last=False)
+        return trajectory
+
+    def extend(self, traj: _Trajectory, tau_needed: float) -> None:
+        """Integrate ``traj`` until its last knot reaches ``tau_needed`` or an exit is found."""
+        knots = traj.knots
+        while traj.exit is None and knots[-1][0] < tau_needed:
+            if len(knots) > 200000:
+                raise RuntimeError('MOVING phase did not end: step size collapsed')
+            tau, i0, x0, v0, di0, a0, h = knots[-1]
+            while True:
+                step = self.try_step(traj.level, i0, x0, v0, di0, a0, h)
+                if step is not None:
+                    break
+                h *= 0.25
+            new_knot, event = step
+            knots.append((tau + new_knot[0], *new_knot[1:]))
+            if event is not None:
+                s, kind, state = event
+                traj.exit = (tau + s * (knots[-1][0] - tau), kind, *state)
+
+    def try_step(self, level: int, i0: float, x0: float, v0: float, di0: float, a0: float,
+                 h: float) -> tuple[tuple, tuple | None] | None:
+        """One Dormand-Prince step of size h; None if rejected (retry with a smaller h)."""
+        f = self.derivative
+        k1i, k1x, k1v = di0, v0, a0
+        i2 = i0 + h * _A21 * k1i
+        x2 = x0 + h * _A21 * k1x
+        v2 = v0 + h * _A21 * k1v
+        k2i, k2v = f(level, i2, x2, v2)
+        k2x = v2
+        i3 = i0 + h * (_A31 * k1i + _A32 * k2i)
+        x3 = x0 + h * (_A31 * k1x + _A32 * k2x)
+        v3 = v0 + h * (_A31 * k1v + _A32 * k2v)
+        k3i, k3v = f(level, i3, x3, v3)
+        k3x = v3
+        i4 = i0 + h * (_A41 * k1i + _A42 * k2i + _A43 * k3i)
+        x4 = x0 + h * (_A41 * k1x + _A42 * k2x + _A43 * k3x)
+        v4 = v0 + h * (_A41 * k1v + _A42 * k2v + _A43 * k3v)
+        k4i, k4v = f(level, i4, x4, v4)
+        k4x = v4
+        i5 = i0 + h * (_A51 * k1i + _A52 * k2i + _A53 * k3i + _A54 * k4i)
+        x5 = x0 + h * (_A51 * k1x + _A52 * k2x + _A53 * k3x + _A54 * k4x)
+        v5 = v0 + h * (_A51 * k1v + _A52 * k2v + _A53 * k3v + _A54 * k4v)
+        k5i, k5v = f(level, i5, x5, v5)
+        k5x = v5
+        i6 = i0 + h * (_A61 * k1i + _A62 * k2i + _A63 * k3i + _A64 * k4i + _A65 * k5i)
+        x6 = x0 + h * (_A61 * k1x + _A62 * k2x + _A63 * k3x + _A64 * k4x + _A65 * k5x)
+        v6 = v0 + h * (_A61 * k1v + _A62 * k2v + _A63 * k3v + _A64 * k4v + _A65 * k5v)
+        k6i, k6v = f(level, i6, x6, v6)
+        k6x = v6
+        i1 = i0 + h * (_B1 * k1i + _B3 * k3i + _B4 * k4i + _B5 * k5i + _B6 * k6i)
+        x1 = x0 + h * (_B1 * k1x + _B3 * k3x + _B4 * k4x + _B5 * k5x + _B6 * k6x)
+        v1 = v0 + h * (_B1 * k1v + _B3 * k3v + _B4 * k4v + _B5 * k5v + _B6 * k6v)
+        k7i, k7v = f(level, i1, x1, v1)
+        k7x = v1
+        tol = self.tolerance
+        ai, ax, av = self._atol
+        ei = h * (_E1 * k1i + _E3 * k3i + _E4 * k4i + _E5 * k5i + _E6 * k6i + _E7 * k7i)
+        ex = h * (_E1 * k1x + _E3 * k3x + _E4 * k4x + _E5 * k5x + _E6 * k6x + _E7 * k7x)
+        ev = h * (_E1 * k1v + _E3 * k3v + _E4 * k4v + _E5 * k5v + _E6 * k6v + _E7 * k7v)
+        error = math.sqrt(((ei / (ai + tol * max(abs(i0), abs(i1)))) ** 2
+                           + (ex / (ax + tol * max(abs(x0), abs(x1)))) ** 2
+                           + (ev / (av + tol * max(abs(v0), abs(v1)))) ** 2) / 3)
+        if error > 1.0 or not math.isfinite(error):
+            return None
+        factor = 5.0 if error == 0.0 else min(5.0, max(0.2, 0.9 * error ** -0.2))
+        h_next = min(h * factor, self.max_step_s)
+        event = self._locate_event(level, h, i0, x0, v0, di0, a0, i1, x1, v1, k7i, k7v)
+        return (h, i1, x1, v1, k7i, k7v, h_next), event
+
+    def _locate_event(self, level: int, h: float, i0: float, x0: float, v0: float, di0: float,
+                      a0: float, i1: float, x1: float, v1: float, di1: float, a1: float
+                      ) -> tuple[float, str, tuple[float, float, float]] | None:
+        """Earliest guard crossing in the step, as (fraction, kind, state at the crossing)."""
+        stroke = self.params.stroke_m
+        found: list[tuple[float, str]] = []
+        if x0 > 0.0 >= x1:
+            found.append((_hermite_root(x0, v0, x1, v1, h, 0.0), EXIT_SEAT))
+        if x0 < stroke <= x1:
+            found.append((_hermite_root(x0, v0, x1, v1, h, stroke), EXIT_STOP))
+        if v0 * v1 < 0.0:
+            found.append((_hermite_root(v0, a0, v1, a1, h, 0.0), EXIT_REVERSE))
+        if i0 > 0.0 >= i1 and self.drive.blocks_at_zero(level):
+            found.append((_hermite_root(i0, di0, i1, di1, h, 0.0), EXIT_CURRENT_ZERO))
+        if not found:
+            return None
+        s, kind = min(found)
+        current = _hermite(i0, di0, i1, di1, h, s)
+        lift = _hermite(x0, v0, x1, v1, h, s)
+        velocity = _hermite(v0, a0, v1, a1, h, s)
+        if kind == EXIT_SEAT:
+            lift, velocity = 0.0, 0.0
+        elif kind == EXIT_STOP:
+            lift, velocity = stroke, 0.0
+        elif kind == EXIT_REVERSE:
+            velocity = 0.0
+        else:
+            current = 0.0
+        return s, kind, (current, min(max(lift, 0.0), stroke), velocity)
+
+
+def _exp_crossing_s(i0: float, i_inf: float, level: float, tau_s: float) -> float:
+    """Time for I(t) = i_inf + (i0 - i_inf) exp(-t/tau) to reach ``level``; inf if never."""
+    if i0 == level:
+        return 0.0
+    if (i0 - level) * (i_inf - level) >= 0.0:
+        return math.inf
+    return tau_s * math.log((i0 - i_inf) / (level - i_inf))
+
+
+class InjectorStepper:
+    """Real-time stepper: advance the hybrid model to any later instant and sample it there.
+
+    Pulses and gate levels are scheduled with :meth:`command_pulse` and :meth:`set_switch`;
+    :meth:`advance_to` and :meth:`sample` evaluate the state at the instants asked for, exactly
+    (the trajectory does not depend on which instants are sampled).
+    """
+
+    def __init__(self, params: InjectorParams | InjectorModel | None = None, *,
+                 t0_s: float = 0.0, record_transitions: bool = False) -> None:
+        if isinstance(params, InjectorModel):
+            self.model = params
+        else:
+            self.model = InjectorModel(params if params is not None else InjectorParams())
+        self.params = self.model.params
+        self.schedule = DriveSchedule(self.model.pwm)
+        self.record_transitions = record_transitions
+        self.transitions: list[Transition] = []
+        self._reports: list[PulseReport] = []
+        self._open_report: PulseReport | None = None
+        self._report_in_pulse = False
+        self._report_lifted = False
+        self.t_s = t0_s
+        self._mode: Mode | None = None
+        self._level = SwitchLevel.OFF
+        self._next_edge_s = math.inf
+        self._enter(Mode.SEATED, t0_s, 0.0, 0.0, 0.0, 'start')
+
+    # Inputs.
+    def command_pulse(self, start_s: float, width_s: float) -> bool:
+        """Schedule one injection; returns True if it merged with an active or scheduled one."""
+        if not (math.isfinite(start_s) and math.isfinite(width_s)) or width_s <= 0.0:
+            raise ValueError(f'pulse start {start_s!r} s, width {width_s!r} s: expected finite '
+                             'values and a width > 0')
+        if start_s < self.t_s:
+            raise ValueError(f'pulse start {start_s!r} s is before the model time {self.t_s!r} s')
+        merged = self.schedule.add_interval(start_s, start_s + width_s)
+        if merged and self._open_report is not None and self._report_in_pulse:
+            self._open_report.warnings.append('command merged with the active pulse')
+        self._next_edge_s = self.schedule.next_edge_after(self.t_s) \
+            if self.schedule.level_at(self.t_s) == self._level else self.t_s
+        return merged
+
+    def set_switch(self, t_s: float, on: bool) -> None:
+        """Gate input (the ECU pin level) from ``t_s`` on."""
+        if not math.isfinite(t_s) or t_s < self.t_s:
+            raise ValueError(f'switch time {t_s!r} s is before the model time {self.t_s!r} s')
+        self.schedule.gate(t_s, on)
+        self._next_edge_s = self.schedule.next_edge_after(self.t_s) \
+            if self.schedule.level_at(self.t_s) == self._level else self.t_s
+
+    # Evaluation.
+    def advance_to(self, t_s: float) -> Sample:
+        """Advance the model to ``t_s`` (>= the current time) and return the state there."""
+        if t_s < self.t_s:
+            raise ValueError(f'cannot go back in time: {t_s!r} s < {self.t_s!r} s')
+        while True:
+            t_exit = self._segment_exit_s(t_s)
+            t_edge = self._next_edge_s
+            if t_exit <= t_s and t_exit <= t_edge:
+                self._take_exit()
+            elif t_edge <= t_s:
+                self._take_edge(t_edge)
+            else:
+                break
+        self.t_s = t_s
+        return self._sample_at(t_s)
+
+    def sample(self, times_s: Iterable[float]) -> list[Sample]:
+        """States at ascending instants ``times_s`` (each >= the current time)."""
+        return [self.advance_to(t) for t in times_s]
+
+    def pop_reports(self) -> list[PulseReport]:
+        """Pulse reports completed since the last call."""
+        reports, self._reports = self._reports, []
+        return reports
+
+    def finish(self) -> list[PulseReport]:
+        """Close the report in progress as it stands (end of a run) and return all pending."""
+        if self._open_report is not None:
+            self._finalize_report()
+        return self.pop_reports()
+
+    @property
+    def mode(self) -> Mode:
+        return self._mode
+
+    @property
+    def level(self) -> SwitchLevel:
+        return self._level
+
+    # Segments: a closed-form hold (SEATED, OPEN) or a MOVING trajectory.
+    def _enter(self, mode: Mode, t_s: float, current_a: float, x_m: float, v_m_per_s: float,
+               reason: str) -> None:
+        model = self.model
+        stroke = self.params.stroke_m
+        previous = self._mode
+        if mode == Mode.MOVING:
+            if x_m >= stroke and v_m_per_s > 0.0:
+                mode, x_m, v_m_per_s, reason = Mode.OPEN, stroke, 0.0, EXIT_STOP
+            elif x_m <= 0.0 and v_m_per_s < 0.0:
+                mode, x_m, v_m_per_s, reason = Mode.SEATED, 0.0, 0.0, EXIT_SEAT
+        if mode == Mode.SEATED and current_a > model.breakaway_current_a:
+            self._note_transition(t_s, previous, mode, reason)
+            previous, mode, reason = mode, Mode.MOVING, 'breakaway'
+        elif mode == Mode.OPEN and current_a < model.release_current_a:
+            self._note_transition(t_s, previous, mode, reason)
+            previous, mode, reason = mode, Mode.MOVING, 'release'
+        self._note_transition(t_s, previous, mode, reason)
+        self._mode = mode
+        self._t0 = t_s
+        self._entry = (current_a, x_m, v_m_per_s)
+        if mode == Mode.MOVING:
+            self._traj = model.trajectory(self._level, self._entry)
+            return
+        self._traj = None
+        inductance = model.seat_inductance_h if mode == Mode.SEATED else model.stop_inductance_h
+        resistance = self.params.coil_resistance_ohm
+        self._tau_s = tau_s = inductance / resistance
+        self._i_inf = i_inf = model.drive.coil_voltage_v(self._level, current_a) / resistance
+        if mode == Mode.SEATED:
+            threshold, kind = model.breakaway_current_a, 'breakaway'
+        else:
+            threshold, kind = model.release_current_a, 'release'
+        t_cross = _exp_crossing_s(current_a, i_inf, threshold, tau_s) \
+            if 0.0 < threshold < math.inf else math.inf
+        if model.drive.blocks_at_zero(self._level) and current_a > 0.0:
+            t_zero = _exp_crossing_s(current_a, i_inf, 0.0, tau_s)
+            if t_zero < t_cross:
+                t_cross, threshold, kind = t_zero, 0.0, EXIT_CURRENT_ZERO
+        self._hold_exit = (t_s + t_cross, kind, threshold)
+
+    def _note_transition(self, t_s: float, previous: Mode | None, mode: Mode,
+                         reason: str) -> None:
+        if previous is None or (previous == mode and reason == 'edge'):
+            return
+        if previous == mode and mode != Mode.MOVING:
+            return
+        if self.record_transitions:
+            self.transitions.append(Transition(t_s, Mode(previous), Mode(mode), reason))
+        report = self._open_report
+        if report is None:
+            return
+        if previous == Mode.SEATED and mode == Mode.MOVING:
+            self._report_lifted = True
+            if self._report_in_pulse and report.opening_delay_s is None and \
+                    report.full_open_s is None:
+                report.opening_delay_s = t_s - report.start_s
+        elif mode == Mode.OPEN and report.full_open_s is None and self._report_in_pulse:
+            report.full_open_s = t_s - report.start_s
+            if report.opening_delay_s is not None:
+                report.opening_time_s = report.full_open_s - report.opening_delay_s
+        elif mode == Mode.SEATED and previous == Mode.MOVING and not self._report_in_pulse:
+            report.full_close_s = t_s - (report.start_s + report.width_s)
+            self._finalize_report()
+
+    def _segment_exit_s(self, t_limit_s: float) -> float:
+        """When the current segment ends by itself, looking no further than ``t_limit_s``."""
+        if self._mode != Mode.MOVING:
+            return self._hold_exit[0]
+        traj = self._traj
+        self.model.extend(traj, min(self._next_edge_s, t_limit_s) - self._t0)
+        return self._t0 + traj.exit[0] if traj.exit is not None else math.inf
+
+    def _take_exit(self) -> None:
+        if self._mode == Mode.MOVING:
+            tau, kind, current, lift, velocity = self._traj.exit
+            self._track_knots(self._traj, tau)
+            mode = {EXIT_SEAT: Mode.SEATED, EXIT_STOP: Mode.OPEN}.get(kind, Mode.MOVING)
+            self._enter(mode, self._t0 + tau, current, lift, velocity, kind)
+            return
+        t_exit, kind, threshold = self._hold_exit
+        self._track(self._hold_current_a(t_exit), self._entry[1])
+        mode = self._mode if kind == EXIT_CURRENT_ZERO else Mode.MOVING
+        self._enter(mode, t_exit, threshold, self._entry[1], 0.0, kind)
+
+    def _take_edge(self, t_edge: float) -> None:
+        current, lift, velocity = self._state_at(t_edge, edge=True)
+        if self._mode == Mode.MOVING:
+            self._track_knots(self._traj, t_edge - self._t0)
+        self._track(current, lift)
+        old_level = self._level
+        new_level = self.schedule.level_at(t_edge)
+        self._level = new_level
+        self._next_edge_s = self.schedule.next_edge_after(t_edge)
+        if old_level == SwitchLevel.OFF and new_level != SwitchLevel.OFF:
+            self._start_report(t_edge)
+        elif new_level == SwitchLevel.OFF and old_level != SwitchLevel.OFF:
+            self._end_report(t_edge)
+            self.schedule.forget_before(t_edge)
+        current = self.model.drive.current_after_edge_a(new_level, current)
+        self._enter(self._mode, t_edge, current, lift, velocity, 'edge')
+
+    def _hold_current_a(self, t_s: float) -> float:
+        i_inf = self._i_inf
+        return i_inf + (self._entry[0] - i_inf) * math.exp(-(t_s - self._t0) / self._tau_s)
+
+    def _state_at(self, t_s: float, edge: bool = False) -> tuple[float, float, float]:
+        if self._mode != Mode.MOVING:
+            return self._hold_current_a(t_s), self._entry[1], 0.0
+        tau = t_s - self._t0
+        traj = self._traj
+        self.model.extend(traj, tau)
+        knots = traj.knots
+        k = self._knot_index(knots, tau)
+        t0, i0, x0, v0, di0, a0, _ = knots[k]
+        if edge and k + 1 < len(knots) and tau < knots[k + 1][0]:
+            # Re-integrate the step that the edge cuts, exactly up to the edge.
+            h = tau - t0
+            if h <= 0.0:
+                return i0, x0, v0
+            while True:
+                step = self.model.try_step(traj.level, i0, x0, v0, di0, a0, h)
+                if step is not None:
+                    break
+                h *= 0.5
+                t0, i0, x0, v0, di0, a0 = self._advance_within(t0, i0, x0, v0, di0, a0, h,
+                                                               traj.level)
+                h = tau - t0
+            (_, i1, x1, v1, *_), _ = step
+            return i1, min(max(x1, 0.0), self.params.stroke_m), v1
+        if k + 1 >= len(knots):
+            return i0, x0, v0
+        t1, i1, x1, v1, di1, a1, _ = knots[k + 1]
+        h = t1 - t0
+        s = (tau - t0) / h
+        stroke = self.params.stroke_m
+        return (_hermite(i0, di0, i1, di1, h, s),
+                min(max(_hermite(x0, v0, x1, v1, h, s), 0.0), stroke),
+                _hermite(v0, a0, v1, a1, h, s))
+
+    def _advance_within(self, t0, i0, x0, v0, di0, a0, h, level):
+        while True:
+            step = self.model.try_step(level, i0, x0, v0, di0, a0, h)
+            if step is not None:
+                (_, i1, x1, v1, di1, a1, _), _ = step
+                return t0 + h, i1, x1, v1, di1, a1
+            h *= 0.5
+
+    @staticmethod
+    def _knot_index(knots: list[tuple], tau: float) -> int:
+        lo, hi = 0, len(knots) - 1
+        if knots[hi][0] <= tau:
+            return hi
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if knots[mid][0] <= tau:
+                lo = mid
+            else:
+                hi = mid
+        return lo
+
+    def _sample_at(self, t_s: float) -> Sample:
+        current, lift, velocity = self._state_at(t_s)
+        p = self.params
+        mode = self._mode
+        e_force = physics.electromagnetic_force_n(current, lift, p)
+        s_force = physics.spring_force_n(lift, p)
+        if mode == Mode.MOVING:
+            pressure = 0.0
+            driving = e_force - s_force
+            friction = physics.coulomb_friction_n(velocity, driving, p)
+        else:
+            pressure = physics.seat_pressure_force_n(p) if mode == Mode.SEATED else 0.0
+            driving = e_force - s_force - pressure
+            friction = max(-p.static_friction_n, min(p.static_friction_n, driving))
+        self._track(current, lift)
+        return Sample(t_s, int(mode), self.model.drive.coil_voltage_v(self._level, current),
+                      current, lift, velocity, e_force, s_force, pressure, friction,
+                      physics.viscous_friction_n(velocity, p),
+                      physics.aerodynamic_drag_n(velocity, p))
+
+    # Pulse reports.
+    def _start_report(self, t_s: float) -> None:
+        if self._open_report is not None:
+            self._open_report.warnings.append('next pulse started before the plunger seated')
+            self._finalize_report()
+        self._open_report = PulseReport(start_s=t_s)
+        self._report_in_pulse = True
+        self._report_lifted = self._mode != Mode.SEATED
+        if self._report_lifted:
+            self._open_report.warnings.append('pulse started with the plunger off the seat')
+
+    def _end_report(self, t_s: float) -> None:
+        report = self._open_report
+        if report is None:
+            return
+        report.width_s = t_s - report.start_s
+        self._report_in_pulse = False
+        if self._mode == Mode.SEATED:
+            if self._report_lifted:
+                report.warnings.append('plunger seated again before the pulse ended')
+            self._finalize_report()
+
+    def _finalize_report(self) -> None:
+        report = self._open_report
+        if not self._report_lifted:
+            report.warnings.append('pulse too short to open')
+        elif report.full_open_s is None:
+            report.warnings.append('pulse too short to reach the stop')
+        self._reports.append(report)
+        self._open_report = None
+
+    def _track(self, current_a: float, lift_m: float) -> None:
+        report = self._open_report
+        if report is not None:
+            if current_a > report.peak_current_a:
+                report.peak_current_a = current_a
+            if lift_m > report.max_lift_m:
+                report.max_lift_m = lift_m
+
+    def _track_knots(self, traj: _Trajectory, tau_end: float) -> None:
+        if self._open_report is None:
+            return
+        for knot in traj.knots:
+            if knot[0] > tau_end:
+                break
+            self._track(knot[1], knot[2])
