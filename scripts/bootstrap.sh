@@ -1,0 +1,91 @@
+#!/usr/bin/env bash
+# Idempotent setup of the development workspace, safe to re-run (fast when nothing changed):
+#   1. .venv (python3.11) with requirements.txt installed; skipped when .venv/.requirements.sha256
+#      matches requirements.txt,
+#   2. colcon build of injector_sim into .build/install (merged layout), run with the venv's
+#      python so lib/injector_sim/* get a .venv/bin/python shebang; skipped when the sources
+#      hash (scripts/source_hash.py) matches .build/install/.injector_sim_source_hash.
+# Set INJECTOR_SIM_FORCE_BUILD=1 to rebuild anyway. Output of the build: .build/colcon_build.log.
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "${ROOT}"
+VENV="${ROOT}/.venv"
+BUILD="${ROOT}/.build"
+INSTALL="${BUILD}/install"
+
+# The network rule holds for everything started from here (scripts/ros_env.sh).
+# shellcheck source=scripts/ros_env.sh
+source "${ROOT}/scripts/ros_env.sh"
+
+say() { printf '[bootstrap] %s\n' "$*"; }
+
+mkdir -p "${BUILD}"
+touch "${BUILD}/COLCON_IGNORE"  # a `colcon build` in the repo must not crawl into .build
+# One bootstrap at a time per work tree (other engineers share it).
+exec {lock_fd}>"${BUILD}/bootstrap.lock"
+flock "${lock_fd}" 2>/dev/null || true
+
+# --- 1. virtual environment ---------------------------------------------------------------------
+find_python() {
+  local cand
+  for cand in "${INJECTOR_SIM_PYTHON:-}" python3.11 python3; do
+    [ -n "${cand}" ] || continue
+    if command -v "${cand}" >/dev/null 2>&1 &&
+      "${cand}" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' 2>/dev/null; then
+      echo "${cand}"
+      return 0
+    fi
+  done
+  return 1
+}
+
+req_hash="$(sha256sum requirements.txt | cut -d' ' -f1)"
+stamp="${VENV}/.requirements.sha256"
+if [ ! -x "${VENV}/bin/python" ] || ! "${VENV}/bin/python" -c 'import sys' 2>/dev/null; then
+  py="$(find_python)" || { say 'error: Python 3.11 not found (python3.11 or python3)'; exit 1; }
+  say "creating ${VENV} with $(command -v "${py}")"
+  rm -rf "${VENV}"
+  "${py}" -m venv "${VENV}"
+fi
+touch "${VENV}/COLCON_IGNORE"  # the venv holds share/*/package.xml files: not ours to build
+if [ "$(cat "${stamp}" 2>/dev/null || true)" != "${req_hash}" ]; then
+  say 'installing requirements.txt into .venv (first run: about half a minute)'
+  if ! "${VENV}/bin/python" -m pip install --disable-pip-version-check --no-input \
+    -r requirements.txt >"${BUILD}/pip_install.log" 2>&1; then
+    tail -n 40 "${BUILD}/pip_install.log"
+    say 'error: pip install failed (see .build/pip_install.log)'
+    exit 1
+  fi
+  echo "${req_hash}" >"${stamp}"
+else
+  say '.venv up to date'
+fi
+
+# --- 2. colcon build ----------------------------------------------------------------------------
+src_hash="$("${VENV}/bin/python" scripts/source_hash.py)"
+build_stamp="${INSTALL}/.injector_sim_source_hash"
+if [ -n "${INJECTOR_SIM_FORCE_BUILD:-}" ] || [ ! -x "${INSTALL}/lib/injector_sim/node" ] ||
+  [ "$(cat "${build_stamp}" 2>/dev/null || true)" != "${src_hash}" ]; then
+  say 'colcon build -> .build/install'
+  # PYTHONPATH from a sourced ros_env.sh would let setup.py see the old install: drop it here.
+  if ! env -u PYTHONPATH -u AMENT_PREFIX_PATH "${VENV}/bin/python" -m colcon \
+    --log-base "${BUILD}/log" build \
+    --paths "${ROOT}" --build-base "${BUILD}/colcon" --install-base "${INSTALL}" \
+    --merge-install --event-handlers console_direct+ >"${BUILD}/colcon_build.log" 2>&1; then
+    cat "${BUILD}/colcon_build.log"
+    say 'error: colcon build failed (log above, also in .build/colcon_build.log)'
+    exit 1
+  fi
+  echo "${src_hash}" >"${build_stamp}"
+else
+  say '.build/install up to date'
+fi
+
+# colcon writes the interpreter that ran it into the shebang: it must be the venv's.
+shebang="$(head -n1 "${INSTALL}/lib/injector_sim/node")"
+if [ "${shebang}" != "#!${VENV}/bin/python" ]; then
+  say "error: unexpected shebang in lib/injector_sim/node: ${shebang}"
+  exit 1
+fi
+say "ready: ${INSTALL}/lib/injector_sim/{node,record,ecu_demo}"

@@ -1,0 +1,331 @@
+"""Test harness of injector_sim: network rule, installed workspace, ROS subprocesses.
+
+Network rule (enforced here, whatever the caller's shell says), before anything imports rclpy:
+ROS 2 discovery stays on this machine and this pytest run gets a ROS_DOMAIN_ID of its own from
+the range 60..99, claimed with a lock file so concurrent runs never share a domain.
+
+Fixtures:
+  repo_root       the source tree
+  colcon_build    colcon_build(src_dir, ws_dir) -> install prefix (merged layout, venv python)
+  copy_package_source  copy_package_source(dest) -> dest: what colcon needs of the package
+  installed_ws    install prefix of the package under test: .build/install when it matches the
+                  sources (scripts/bootstrap.sh keeps it so), else a fresh build in a tmp dir
+  make_ros_env    make_ros_env(install_prefix) -> env dict for subprocesses
+  ros_env         make_ros_env(installed_ws)
+  ros_process     start(executable, *args, install=None, env=None) -> RosProcess, which has
+                  .stop(expected_rc=0) (SIGINT, wait, assert the exit code); leftovers are killed
+                  at teardown
+  rclpy_node      an rclpy node in its own context (in the test process), shut down at teardown
+  wait_for        wait_for(predicate, timeout_s, spin=node) -> bool
+"""
+
+from __future__ import annotations
+
+import fcntl
+import importlib.util
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+PACKAGE = 'injector_sim'
+DOMAIN_RANGE = range(60, 100)
+
+# --- network rule ---------------------------------------------------------------------------
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+for _var in ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS'):
+    os.environ.pop(_var, None)
+
+_domain_lock = None  # keeps the claimed domain's lock file open for the whole run
+
+
+def _claim_domain_id() -> int:
+    global _domain_lock
+    lock_dir = Path(os.environ.get('TMPDIR', tempfile.gettempdir())) / 'injector_sim_ros_domains'
+    try:
+        lock_dir.mkdir(parents=True, exist_ok=True)
+        os.chmod(lock_dir, 0o1777)
+    except OSError:
+        pass
+    n = len(DOMAIN_RANGE)
+    start = os.getpid() % n
+    for i in range(n):
+        domain = DOMAIN_RANGE[(start + i) % n]
+        try:
+            handle = open(lock_dir / f'{domain}.lock', 'a')  # held open on purpose
+        except OSError:
+            continue
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        _domain_lock = handle
+        return domain
+    return DOMAIN_RANGE[start]  # all taken: fall back to a pid-derived one
+
+
+ROS_DOMAIN_ID = _claim_domain_id()
+os.environ['ROS_DOMAIN_ID'] = str(ROS_DOMAIN_ID)
+
+# In-process imports test the source tree (what you edit); subprocesses use the installed
+# workspace (installed_ws). Put the source tree first whatever PYTHONPATH says.
+if sys.path[:1] != [str(REPO_ROOT)]:
+    sys.path.insert(0, str(REPO_ROOT))
+
+
+def _load_script(name: str):
+    spec = importlib.util.spec_from_file_location(name, REPO_ROOT / 'scripts' / f'{name}.py')
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+_source_hash = _load_script('source_hash')
+
+
+def pytest_report_header(config) -> str:
+    return (
+        f'ROS_DOMAIN_ID={ROS_DOMAIN_ID} '
+        f'ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}'
+    )
+
+
+# --- workspace ------------------------------------------------------------------------------
+def _venv_python() -> Path:
+    """The interpreter that builds and runs the package (the repo's .venv, else this one)."""
+    venv = REPO_ROOT / '.venv' / 'bin' / 'python'
+    return venv if venv.exists() else Path(sys.executable)
+
+
+def _site_packages(prefix: Path) -> Path:
+    found = sorted(prefix.glob('lib/python3*/site-packages'))
+    if found:
+        return found[-1]
+    return prefix / 'lib' / f'python{sys.version_info[0]}.{sys.version_info[1]}' / 'site-packages'
+
+
+def make_ros_env(install: Path | None = None, base: dict[str, str] | None = None) -> dict:
+    """Environment for a subprocess: network rule, our domain, the install on top of the venv."""
+    env = dict(os.environ if base is None else base)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['ROS_DOMAIN_ID'] = str(ROS_DOMAIN_ID)
+    for var in ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS'):
+        env.pop(var, None)
+    env['PYTHONUNBUFFERED'] = '1'
+    venv_prefix = _venv_python().parent.parent
+
+    def prepend(var: str, *values: Path) -> None:
+        parts = [str(v) for v in values]
+        parts += [p for p in env.get(var, '').split(os.pathsep) if p and p not in parts]
+        env[var] = os.pathsep.join(parts)
+
+    if install is not None:
+        install = Path(install)
+        prepend('AMENT_PREFIX_PATH', install, venv_prefix)
+        prepend('PYTHONPATH', _site_packages(install))
+    else:
+        prepend('AMENT_PREFIX_PATH', venv_prefix)
+    prepend('PATH', venv_prefix / 'bin')
+    return env
+
+
+def colcon_build(src: Path, ws: Path, timeout_s: float = 300.0) -> Path:
+    """colcon-build the package(s) in ``src`` into ``ws``; returns the install prefix."""
+    src, ws = Path(src), Path(ws)
+    env = make_ros_env()
+    for var in ('PYTHONPATH', 'COLCON_PREFIX_PATH'):
+        env.pop(var, None)
+    env['AMENT_PREFIX_PATH'] = str(_venv_python().parent.parent)
+    cmd = [
+        str(_venv_python()), '-m', 'colcon', '--log-base', str(ws / 'log'), 'build',
+        '--paths', str(src), '--build-base', str(ws / 'build'),
+        '--install-base', str(ws / 'install'), '--merge-install',
+        '--event-handlers', 'console_direct+',
+    ]  # fmt: skip
+    proc = subprocess.run(
+        cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=timeout_s, check=False
+    )
+    assert proc.returncode == 0, f'colcon build failed:\n{proc.stdout}\n{proc.stderr}'
+    return ws / 'install'
+
+
+def copy_package_source(dest: Path) -> Path:
+    """Copy what colcon needs of the package into ``dest`` (no venv, builds, tests)."""
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    for name in ('package.xml', 'setup.py', 'setup.cfg', 'pyproject.toml', 'README.md'):
+        if (REPO_ROOT / name).exists():
+            shutil.copy2(REPO_ROOT / name, dest / name)
+    ignore = shutil.ignore_patterns('__pycache__', '*.pyc')
+    for name in ('resource', 'config', PACKAGE):
+        if (REPO_ROOT / name).is_dir():
+            shutil.copytree(REPO_ROOT / name, dest / name, ignore=ignore)
+    return dest
+
+
+def install_is_fresh(install: Path) -> bool:
+    stamp = install / _source_hash.STAMP_NAME
+    if not (install / 'lib' / PACKAGE / 'node').exists() or not stamp.exists():
+        return False
+    return stamp.read_text().strip() == _source_hash.source_hash(REPO_ROOT)
+
+
+@pytest.fixture(scope='session')
+def repo_root() -> Path:
+    return REPO_ROOT
+
+
+@pytest.fixture(name='colcon_build', scope='session')
+def _colcon_build_fixture() -> Callable[[Path, Path], Path]:
+    return colcon_build
+
+
+@pytest.fixture(name='copy_package_source', scope='session')
+def _copy_package_source_fixture() -> Callable[[Path], Path]:
+    return copy_package_source
+
+
+@pytest.fixture(name='make_ros_env', scope='session')
+def _make_ros_env_fixture() -> Callable[..., dict]:
+    return make_ros_env
+
+
+@pytest.fixture(scope='session')
+def installed_ws(tmp_path_factory) -> Path:
+    """Install prefix of the package under test (merged colcon layout)."""
+    default = REPO_ROOT / '.build' / 'install'
+    if install_is_fresh(default):
+        return default
+    ws = tmp_path_factory.mktemp('installed_ws')
+    return colcon_build(copy_package_source(ws / 'src' / PACKAGE), ws)
+
+
+@pytest.fixture
+def ros_env(installed_ws) -> dict:
+    return make_ros_env(installed_ws)
+
+
+class RosProcess:
+    """An installed executable running as its own process, output captured to a file."""
+
+    def __init__(self, argv: list[str], env: dict, log_path: Path):
+        self.argv = argv
+        self.log_path = log_path
+        self._log = open(log_path, 'wb')  # closed in stop()/kill()
+        self.proc = subprocess.Popen(
+            argv, env=env, stdin=subprocess.DEVNULL, stdout=self._log,
+            stderr=subprocess.STDOUT, start_new_session=True,
+        )  # fmt: skip
+        self.returncode: int | None = None
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def output(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text(errors='replace')
+
+    def stop(self, expected_rc: int | None = 0, timeout_s: float = 15.0) -> int:
+        """SIGINT (like Ctrl-C), wait; SIGKILL after timeout_s. Asserts the exit code."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+                raise AssertionError(
+                    f'{self.argv[0]} ignored SIGINT for {timeout_s} s:\n{self.output()}'
+                ) from None
+        self.returncode = self.proc.returncode
+        self._log.close()
+        if expected_rc is not None:
+            assert self.returncode == expected_rc, (
+                f'{self.argv[0]} exited with {self.returncode}, expected {expected_rc}:\n'
+                f'{self.output()}'
+            )
+        return self.returncode
+
+    def kill(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        if not self._log.closed:
+            self._log.close()
+
+
+@pytest.fixture
+def ros_process(installed_ws, tmp_path) -> Iterator[Callable[..., RosProcess]]:
+    """Factory: start(executable, *args, install=None, env=None) -> RosProcess."""
+    started: list[RosProcess] = []
+
+    def start(executable: str, *args: str, install: Path | None = None, env=None) -> RosProcess:
+        prefix = Path(install) if install is not None else installed_ws
+        exe = prefix / 'lib' / PACKAGE / executable
+        assert exe.exists(), f'{exe} is not installed'
+        log = tmp_path / f'{executable}.{len(started)}.log'
+        process = RosProcess([str(exe), *args], env or make_ros_env(prefix), log)
+        started.append(process)
+        return process
+
+    yield start
+    for process in started:
+        process.kill()
+
+
+@pytest.fixture
+def rclpy_node(request) -> Iterator:
+    """An rclpy node in a context of its own, in the test process."""
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node(
+        f'test_{os.getpid()}_{abs(hash(request.node.nodeid)) % 100000}', context=context
+    )
+    try:
+        yield node
+    finally:
+        executor = getattr(node, '_test_executor', None)
+        if executor is not None:
+            executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
+def wait_for(predicate: Callable[[], bool], timeout_s: float, spin=None, step_s=0.05) -> bool:
+    """Spin ``spin`` (an rclpy node) or sleep until predicate() is true or timeout_s passes."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        if spin is not None:
+            from rclpy.executors import SingleThreadedExecutor
+
+            executor = getattr(spin, '_test_executor', None)
+            if executor is None:
+                executor = SingleThreadedExecutor(context=spin.context)
+                executor.add_node(spin)
+                spin._test_executor = executor
+            executor.spin_once(timeout_sec=step_s)
+        else:
+            time.sleep(step_s)
+    return predicate()
+
+
+@pytest.fixture(name='wait_for', scope='session')
+def _wait_for_fixture() -> Callable[..., bool]:
+    return wait_for
