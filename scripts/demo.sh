@@ -74,6 +74,7 @@ say 'where to look:'
 say "  out/demo.png         plot of the offline 5 ms pulse"
 say "  out/demo.json        its per-pulse report"
 say "  out/demo_topics.log  what the node published (above)"
-say "  out/demo_node.log, out/demo_driver.log  node and ECU demo output"
+say "  out/demo_node.log     the node's own output"
+[ -n "${driver_pid}" ] && say "  out/demo_driver.log   the pulse source's output"
 [ "${status}" -eq 0 ] && say 'done' || say 'finished with errors (see above)'
 exit "${status}"

@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
 
     rclpy.init()
     node = rclpy.create_node('injector_sim_echo_topics')
-    wanted = set(args.topics) | set(args.require)
+    wanted = set(args.topics)  # empty: everything under --prefix
     counts: dict[str, int] = {}
     last: dict[str, str] = {}
     last_print: dict[str, float] = {}
@@ -83,9 +83,12 @@ def main(argv: list[str] | None = None) -> int:
             for topic, types in node.get_topic_names_and_types():
                 if topic in subs:
                     continue
-                if wanted and topic not in wanted:
-                    continue
-                if not wanted and not topic.startswith(args.prefix.rstrip('/') + '/'):
+                under_prefix = topic.startswith(args.prefix.rstrip('/') + '/')
+                if (
+                    topic not in wanted
+                    and topic not in args.require
+                    and (wanted or not under_prefix)
+                ):
                     continue
                 try:
                     cls = _msg_class(types[0])
@@ -104,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         rclpy.try_shutdown()
 
     print(f'--- {args.duration:g} s on ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}:')
-    for topic in sorted(set(subs) | wanted):
+    for topic in sorted(set(subs) | wanted | set(args.require)):
         print(f'{topic}: {counts.get(topic, 0)} messages, last: {last.get(topic, "-")}')
     missing = [t for t in args.require if not counts.get(t)]
     if missing:

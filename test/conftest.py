@@ -268,12 +268,15 @@ class RosProcess:
 
 
 @pytest.fixture
-def ros_process(installed_ws, tmp_path) -> Iterator[Callable[..., RosProcess]]:
-    """Factory: start(executable, *args, install=None, env=None) -> RosProcess."""
+def ros_process(request, tmp_path) -> Iterator[Callable[..., RosProcess]]:
+    """Factory: start(executable, *args, install=None, env=None) -> RosProcess.
+
+    ``install`` defaults to installed_ws (only then is that fixture set up).
+    """
     started: list[RosProcess] = []
 
     def start(executable: str, *args: str, install: Path | None = None, env=None) -> RosProcess:
-        prefix = Path(install) if install is not None else installed_ws
+        prefix = Path(install) if install is not None else request.getfixturevalue('installed_ws')
         exe = prefix / 'lib' / PACKAGE / executable
         assert exe.exists(), f'{exe} is not installed'
         log = tmp_path / f'{executable}.{len(started)}.log'
