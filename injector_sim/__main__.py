@@ -1,0 +1,40 @@
+"""``python -m injector_sim VERB ...``: small verbs over the library (ros2bag style)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from injector_sim.params import ParameterError
+
+VERBS = {
+    'simulate': ('injector_sim.verbs.simulate', 'run the model offline for a pulse or a train'),
+}
+"""Verb name -> (module, help). A module provides add_arguments(parser) and run(args) -> int."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='python -m injector_sim',
+                                     description='Virtual low-pressure gas injector.')
+    sub = parser.add_subparsers(dest='verb', metavar='VERB', required=True)
+    for name, (module_name, help_text) in VERBS.items():
+        verb_parser = sub.add_parser(name, help=help_text, description=help_text)
+        module = importlib.import_module(module_name)
+        module.add_arguments(verb_parser)
+        verb_parser.set_defaults(run=module.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.run(args)
+    except (ParameterError, ValueError, FileNotFoundError) as error:
+        print(f'error: {error}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,89 @@
+"""Offline runs: pulse trains through the real-time stepper, sampled on a fixed grid."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from injector_sim.params import InjectorParams
+from injector_sim.stepper import InjectorStepper, PulseReport, Sample
+
+TRACE_COLUMNS = ('t_s', 'mode', 'voltage_v', 'current_a', 'lift_m', 'velocity_m_per_s',
+                 'electromagnetic_force_n', 'spring_force_n', 'pressure_force_n',
+                 'friction_force_n', 'viscous_force_n', 'drag_force_n', 'net_force_n')
+"""Columns of a trace, in CSV order; forces in N (resisting forces positive when resisting)."""
+
+REPORT_KEYS = ('opening_delay_s', 'opening_time_s', 'full_open_s', 'full_close_s', 'max_lift_m',
+               'peak_current_a')
+
+
+@dataclass
+class SimulationResult:
+    params: InjectorParams
+    pulses: list[tuple[float, float]]
+    trace: dict[str, np.ndarray]
+    reports: list[PulseReport]
+
+    def summary(self) -> dict:
+        """The JSON summary: the first pulse's times at top level, every pulse in ``pulses``."""
+        per_pulse = [report_dict(r) for r in self.reports]
+        first = per_pulse[0] if per_pulse else dict.fromkeys(REPORT_KEYS)
+        return {**{k: first.get(k) for k in REPORT_KEYS}, 'warnings': first.get('warnings', []),
+                'supply_voltage_v': self.params.supply_voltage_v, 'driver': self.params.driver,
+                'inlet_pressure_pa': self.params.inlet_pressure_pa,
+                'manifold_pressure_pa': self.params.manifold_pressure_pa,
+                'pulses': per_pulse}
+
+
+def report_dict(report: PulseReport) -> dict:
+    return asdict(report)
+
+
+def pulse_train(pulse_width_s: float, pulses: int = 1, period_s: float | None = None,
+                start_s: float = 1e-3) -> list[tuple[float, float]]:
+    """``pulses`` pulses of ``pulse_width_s`` every ``period_s`` from ``start_s``."""
+    if not math.isfinite(pulse_width_s) or pulse_width_s <= 0.0:
+        raise ValueError(f'--pulse-width {pulse_width_s!r}: expected a finite width > 0 s')
+    if pulses < 1:
+        raise ValueError(f'--pulses {pulses!r}: expected at least 1')
+    if pulses > 1:
+        if period_s is None:
+            raise ValueError('--period is required with --pulses > 1')
+        if not math.isfinite(period_s) or period_s <= 0.0:
+            raise ValueError(f'--period {period_s!r}: expected a finite period > 0 s')
+        if period_s < pulse_width_s:
+            raise ValueError(f'--period {period_s!r} s is shorter than --pulse-width '
+                             f'{pulse_width_s!r} s: pulses would merge')
+    return [(start_s + k * (period_s or 0.0), pulse_width_s) for k in range(pulses)]
+
+
+def simulate(params: InjectorParams, pulses: Sequence[tuple[float, float]], *,
+             t_end_s: float | None = None, sample_period_s: float = 1e-5,
+             progress: Callable[[float], None] | None = None) -> SimulationResult:
+    """Run ``pulses`` from rest and sample every ``sample_period_s`` until ``t_end_s`` (default:
+    15 ms after the last pulse ends, long enough to close)."""
+    if t_end_s is None:
+        t_end_s = max(start + width for start, width in pulses) + 15e-3
+    stepper = InjectorStepper(params)
+    for start, width in pulses:
+        stepper.command_pulse(start, width)
+    count = int(math.floor(t_end_s / sample_period_s + 1e-9)) + 1
+    rows: list[Sample] = []
+    chunk = max(1, count // 100)
+    for k in range(count):
+        rows.append(stepper.advance_to(k * sample_period_s))
+        if progress is not None and k % chunk == 0:
+            progress(k / count)
+    reports = stepper.finish()
+    trace = {name: np.array([getattr(s, name) for s in rows], dtype=float)
+             for name in TRACE_COLUMNS}
+    return SimulationResult(params, list(pulses), trace, reports)
+
+
+def write_trace_csv(result: SimulationResult, path: str) -> None:
+    data = np.column_stack([result.trace[c] for c in TRACE_COLUMNS])
+    np.savetxt(path, data, delimiter=',', header=','.join(TRACE_COLUMNS), comments='',
+               fmt='%.10g')

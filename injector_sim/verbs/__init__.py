@@ -1,0 +1,1 @@
+"""CLI verbs of ``python -m injector_sim``: each module has ``add_arguments`` and ``run``."""

@@ -1,0 +1,79 @@
+"""``simulate``: the paper's pulse (or a train) through the stepper; JSON, CSV trace, plot."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from injector_sim.params import DRIVER_KINDS, InjectorParams, load_params_file
+from injector_sim.resources import default_params_path
+from injector_sim.simulate import pulse_train, simulate, write_trace_csv
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--pulse-width', type=float, default=0.005, metavar='S',
+                        help='pulse width [s] (default: 0.005, Table 2)')
+    parser.add_argument('--params', metavar='FILE',
+                        help='ROS params file (default: the packaged Valtek Type 30 config)')
+    parser.add_argument('--supply-voltage', type=float, metavar='V', help='supply voltage [V]')
+    parser.add_argument('--inlet-pressure', type=float, metavar='PA',
+                        help='absolute rail pressure p1 [Pa]')
+    parser.add_argument('--manifold-pressure', type=float, metavar='PA',
+                        help='absolute manifold pressure p2 [Pa]')
+    parser.add_argument('--driver', choices=DRIVER_KINDS, help='drive circuit')
+    parser.add_argument('--pulses', type=int, default=1, metavar='N', help='pulses in the train')
+    parser.add_argument('--period', type=float, metavar='S', help='pulse period [s] of a train')
+    parser.add_argument('--sample-period', type=float, default=1e-5, metavar='S',
+                        help='trace sample period [s] (default: 1e-5)')
+    parser.add_argument('--json', action='store_true', help='print a JSON summary on stdout')
+    parser.add_argument('--trace', metavar='FILE.csv', help='write the sampled trace as CSV')
+    parser.add_argument('--plot', metavar='FILE.png', help='plot Fig. 5 and Fig. 6 panels')
+
+
+def params_from_args(args: argparse.Namespace) -> InjectorParams:
+    params = load_params_file(args.params or default_params_path())
+    changes = {name: value for name, value in (
+        ('supply_voltage_v', args.supply_voltage), ('inlet_pressure_pa', args.inlet_pressure),
+        ('manifold_pressure_pa', args.manifold_pressure), ('driver', args.driver))
+        if value is not None}
+    return params.replace(**changes) if changes else params
+
+
+def run(args: argparse.Namespace) -> int:
+    params = params_from_args(args)
+    pulses = pulse_train(args.pulse_width, args.pulses, args.period)
+    if not args.sample_period > 0.0:
+        raise ValueError(f'--sample-period {args.sample_period!r}: expected > 0 s')
+    result = simulate(params, pulses, sample_period_s=args.sample_period)
+    summary = result.summary()
+    if args.trace:
+        write_trace_csv(result, args.trace)
+        print(f'trace: {args.trace}', file=sys.stderr)
+    if args.plot:
+        from injector_sim.plot import plot_traces
+
+        title = (f'{len(pulses)} x {args.pulse_width * 1e3:g} ms at '
+                 f'{params.supply_voltage_v:g} V, driver {params.driver}')
+        plot_traces({'injector': result.trace}, args.plot, title=title)
+        print(f'plot: {args.plot}', file=sys.stderr)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        for k, pulse in enumerate(summary['pulses']):
+            print(_describe(k, pulse))
+    return 0
+
+
+def _ms(value: float | None) -> str:
+    return 'n/a' if value is None else f'{value * 1e3:.3f} ms'
+
+
+def _describe(k: int, pulse: dict) -> str:
+    text = (f'pulse {k}: opening delay {_ms(pulse["opening_delay_s"])}, opening '
+            f'{_ms(pulse["opening_time_s"])}, full open {_ms(pulse["full_open_s"])}, full close '
+            f'{_ms(pulse["full_close_s"])} after the pulse, max lift '
+            f'{pulse["max_lift_m"] * 1e3:.3f} mm, peak current {pulse["peak_current_a"]:.3f} A')
+    if pulse['warnings']:
+        text += ' [' + '; '.join(pulse['warnings']) + ']'
+    return text
