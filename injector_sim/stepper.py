@@ -152,7 +152,7 @@ class InjectorModel:
     """Parameters, drive circuit, equations of motion and the trajectory cache, shared by any
     number of steppers with the same parameters."""
 
-    def __init__(self, params: InjectorParams, *, tolerance: float = 1e-9,
+    def __init__(self, params: InjectorParams, *, tolerance: float = 1e-8,
                  max_step_s: float = 1e-4, cache_size: int = 64) -> None:
         self.params = params
         self.drive = DriveCircuit.from_params(params)
