@@ -10,6 +10,10 @@ from injector_sim.params import ParameterError
 
 VERBS = {
     'simulate': ('injector_sim.verbs.simulate', 'run the model offline for a pulse or a train'),
+    'characterize': ('injector_sim.verbs.characterize',
+                     'sweep width x voltage x pressure: mass, dead time, ECU tables'),
+    'record': ('injector_sim.verbs.record', 'record the injector topics to a rosbag2 bag (MCAP)'),
+    'plot': ('injector_sim.verbs.plot', 'plot the injectors in a bag (Fig. 5/6 panels)'),
 }
 """Verb name -> (module, help). A module provides add_arguments(parser) and run(args) -> int."""
 

@@ -5,7 +5,7 @@ Consumes traces (column name -> array); knows nothing of the model or of bags.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -13,12 +13,17 @@ import numpy as np
 FORCE_CURVES = (('electromagnetic_force_n', 'F_e'), ('spring_force_n', 'F_s'),
                 ('pressure_force_n', 'F_p'), ('friction_force_n', 'F_f (static/kinetic)'),
                 ('viscous_force_n', 'F_v'), ('drag_force_n', 'F_df'))
+"""(trace column, label) of the Fig. 6 panel of an offline run."""
+
+BAG_FORCE_CURVES = (('electromagnetic_force_n', 'F_e'), ('net_force_n', 'F_net (on the plunger)'))
+"""What a bag holds: the electromagnetic force (``force``) and the net force (joint_state
+effort)."""
 
 
 def plot_traces(traces: Mapping[str, Mapping[str, np.ndarray]], out_path: str | Path,
-                title: str = '') -> Path:
-    """One row per injector: Fig. 5 panel (U, I, x) and Fig. 6 panel (forces, x). Columns
-    missing from a trace are left out of its panels."""
+                title: str = '', force_curves: Sequence[tuple[str, str]] = FORCE_CURVES) -> Path:
+    """One row per injector: Fig. 5 panel (U, I, x) and Fig. 6 panel (``force_curves``, x).
+    Columns missing from a trace are left out of its panels."""
     import matplotlib
 
     matplotlib.use('Agg')
@@ -30,7 +35,7 @@ def plot_traces(traces: Mapping[str, Mapping[str, np.ndarray]], out_path: str | 
     for row, (name, trace) in zip(axes, traces.items(), strict=True):
         t_ms = np.asarray(trace['t_s']) * 1e3
         _fig5(row[0], t_ms, trace, name)
-        _fig6(row[1], t_ms, trace, name)
+        _fig6(row[1], t_ms, trace, name, force_curves)
     if title:
         fig.suptitle(title)
     fig.tight_layout()
@@ -64,8 +69,8 @@ def _fig5(ax, t_ms, trace, name):
     ax.legend(lines, [ln.get_label() for ln in lines], loc='upper right', fontsize=8)
 
 
-def _fig6(ax, t_ms, trace, name):
-    for key, label in FORCE_CURVES:
+def _fig6(ax, t_ms, trace, name, force_curves=FORCE_CURVES):
+    for key, label in force_curves:
         if key in trace:
             ax.plot(t_ms, trace[key], label=label)
     ax.set_xlabel('t [ms]')

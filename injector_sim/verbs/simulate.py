@@ -29,6 +29,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--json', action='store_true', help='print a JSON summary on stdout')
     parser.add_argument('--trace', metavar='FILE.csv', help='write the sampled trace as CSV')
     parser.add_argument('--plot', metavar='FILE.png', help='plot Fig. 5 and Fig. 6 panels')
+    parser.add_argument('--bag', metavar='DIR',
+                        help="write the node's topics as a rosbag2 bag (MCAP), simulated time")
+    parser.add_argument('--bag-rate', type=float, default=1000.0, metavar='HZ',
+                        help='sample rate of the --bag topics [Hz] (default: 1000, the node)')
 
 
 def params_from_args(args: argparse.Namespace) -> InjectorParams:
@@ -57,6 +61,11 @@ def run(args: argparse.Namespace) -> int:
                  f'{params.supply_voltage_v:g} V, driver {params.driver}')
         plot_traces({'injector': result.trace}, args.plot, title=title)
         print(f'plot: {args.plot}', file=sys.stderr)
+    if args.bag:
+        from injector_sim.bag import write_simulation_bag
+
+        counts = write_simulation_bag(result, args.bag, rate_hz=args.bag_rate)
+        print(f'bag: {args.bag} ({sum(counts.values())} messages)', file=sys.stderr)
     if args.json:
         print(json.dumps(summary, indent=2))
     else:

@@ -1,0 +1,314 @@
+"""``record``: write what the injector node(s) publish to a rosbag2 bag (MCAP), losslessly.
+
+    ros2 run injector_sim record [-o DIR] [--duration S]
+    python -m injector_sim record [-o DIR] [--duration S]
+
+Polls the ROS graph for injector topics (``<namespace>/{voltage,current,lift,force}``,
+std_msgs/Float64, and ``<namespace>/joint_state``, sensor_msgs/JointState) of every injector and
+for ``/diagnostics``, and subscribes to each with its publishers' reliability and durability and
+a deep history. Messages are taken as raw CDR (no deserialization) straight from a wait set, a
+whole burst per wake-up, and handed to a writer thread (``injector_sim.bag``) that stores them
+as they are, with the DDS reception time as log time. SIGINT or SIGTERM (or ``--duration``)
+finishes the bag: summary and metadata.yaml written. At the end a table compares, per topic, the
+messages recorded with those the publisher sent meanwhile (from the DDS publication sequence
+numbers: first to last received).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from injector_sim.bag import INFINITE_NS, BagError, ThreadedBagWriter, is_recorded, make_qos
+
+DEFAULT_DEPTH = 1000
+"""History depth of the recorder's subscriptions (1 s of samples at 1 kHz)."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('-o', '--output', metavar='DIR',
+                        help='bag directory to create (default: rosbag2_YYYY_MM_DD-HH_MM_SS)')
+    parser.add_argument('--duration', type=float, metavar='S',
+                        help='stop after S seconds (default: run until SIGINT or SIGTERM)')
+    parser.add_argument('--poll-period', type=float, default=0.5, metavar='S',
+                        help='how often to look for new topics [s] (default: 0.5)')
+    parser.add_argument('--depth', type=int, default=DEFAULT_DEPTH, metavar='N',
+                        help=f'history depth of the subscriptions (default: {DEFAULT_DEPTH})')
+    parser.add_argument('--quiet', action='store_true',
+                        help='print only the summary at the end')
+
+
+def default_output() -> str:
+    return time.strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
+
+
+@dataclass
+class _Topic:
+    name: str
+    msgtype: str
+    cls: type
+    subscription: object
+    key: int
+    publishers: int
+    count: int = 0
+    first_seq: int | None = None
+    last_seq: int = 0
+    seq_gaps: int = 0
+    seq_unordered: bool = False
+
+    def sent(self) -> int | None:
+        """Messages the publisher sent from the first to the last one received, if known."""
+        if self.first_seq is None:
+            return 0
+        if self.seq_unordered or self.publishers != 1:
+            return None
+        return self.last_seq - self.first_seq + 1
+
+
+def _message_class(msgtype: str) -> type:
+    package, kind, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), name)
+
+
+def _duration_ns(duration) -> int:
+    return min(int(duration.nanoseconds), INFINITE_NS)
+
+
+def offered_qos(info):
+    """A rosbags Qos from an rclpy TopicEndpointInfo's (offered) profile."""
+    q = info.qos_profile
+    return make_qos(history=int(q.history), depth=int(q.depth),
+                    reliability=int(q.reliability), durability=int(q.durability),
+                    deadline_ns=_duration_ns(q.deadline), lifespan_ns=_duration_ns(q.lifespan),
+                    liveliness=int(q.liveliness),
+                    liveliness_lease_duration_ns=_duration_ns(q.liveliness_lease_duration),
+                    avoid_ros_namespace_conventions=bool(q.avoid_ros_namespace_conventions))
+
+
+def subscription_qos(infos, depth: int):
+    """Compatible with every publisher: reliable/transient-local only if all of them are."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+    latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+class Recorder:
+    """Subscriptions of one node to the recorded topics, drained into a ThreadedBagWriter."""
+
+    def __init__(self, node, writer: ThreadedBagWriter, *, depth: int = DEFAULT_DEPTH,
+                 log=print):
+        from rclpy.impl.implementation_singleton import rclpy_implementation
+
+        self._rclpy = rclpy_implementation
+        self.node = node
+        self.writer = writer
+        self.depth = depth
+        self.log = log
+        self.topics: list[_Topic] = []
+        self._skipped: set[str] = set()
+        self._wait_set = None
+
+    def discover(self) -> int:
+        """Subscribe to recorded topics that appeared (with a publisher); returns how many."""
+        known = {t.name for t in self.topics} | self._skipped
+        added = 0
+        for name, types in self.node.get_topic_names_and_types():
+            if name in known:
+                continue
+            msgtype = next((t for t in types if is_recorded(name, t)), None)
+            if msgtype is None:
+                continue
+            infos = [i for i in self.node.get_publishers_info_by_topic(name)
+                     if i.topic_type == msgtype]
+            if not infos:
+                continue  # only subscribers so far: the publisher's QoS is unknown
+            try:
+                cls = _message_class(msgtype)
+            except (ImportError, AttributeError, ValueError) as error:
+                self.log(f'record: {name}: cannot import {msgtype} ({error}), not recorded')
+                self._skipped.add(name)
+                continue
+            type_hash = str(infos[0].topic_type_hash)
+            if not type_hash.startswith('RIHS01_'):
+                type_hash = None  # let the typestore provide it
+            key = self.writer.add_topic(name, msgtype, type_hash=type_hash,
+                                        qos=[offered_qos(i) for i in infos])
+            qos = subscription_qos(infos, self.depth)
+            subscription = self.node.create_subscription(cls, name, _unused, qos, raw=True)
+            self.topics.append(_Topic(name, msgtype, cls, subscription, key, len(infos)))
+            self._wait_set = None
+            added += 1
+            self.log(f'record: subscribed to {name} [{msgtype}], {qos.reliability.name.lower()} '
+                     f'{qos.durability.name.lower()}, {len(infos)} publisher(s)')
+        for topic in self.topics:  # a second publisher makes the sequence numbers ambiguous
+            if topic.publishers == 1 and self.node.count_publishers(topic.name) > 1:
+                topic.publishers = self.node.count_publishers(topic.name)
+        return added
+
+    def spin_once(self, timeout_s: float) -> int:
+        """Wait up to timeout_s for messages, take everything available; returns how many."""
+        if not self.topics:
+            time.sleep(timeout_s)
+            return 0
+        if self._wait_set is None:
+            self._wait_set = self._rclpy.WaitSet(len(self.topics), 0, 0, 0, 0, 0,
+                                                 self.node.context.handle)
+        wait_set = self._wait_set
+        wait_set.clear_entities()
+        for topic in self.topics:
+            wait_set.add_subscription(topic.subscription.handle)
+        wait_set.wait(int(timeout_s * 1e9))
+        ready = wait_set.get_ready_entities('subscription')
+        return self.take(ready) if ready else 0
+
+    def take(self, ready=None) -> int:
+        """Take every pending message of the (ready) subscriptions and queue them for writing."""
+        batch: list[tuple[int, int, bytes]] = []
+        append = batch.append
+        for topic in self.topics:
+            handle = topic.subscription.handle
+            if ready is not None and handle.pointer not in ready:
+                continue
+            take = handle.take_message
+            cls, key = topic.cls, topic.key
+            last, gaps, unordered, n = topic.last_seq, 0, False, 0
+            while True:
+                taken = take(cls, True)
+                if taken is None:
+                    break
+                data, info = taken
+                seq = info['publication_sequence_number']
+                if seq is not None:
+                    if topic.first_seq is None:
+                        topic.first_seq, last = seq, seq - 1
+                    if seq > last + 1:
+                        gaps += seq - last - 1
+                    elif seq <= last:
+                        unordered = True
+                    last = seq
+                append((key, info['received_timestamp'] or time.time_ns(), data))
+                n += 1
+            topic.count += n
+            topic.last_seq = last
+            topic.seq_gaps += gaps
+            topic.seq_unordered |= unordered
+        self.writer.submit(batch)
+        return len(batch)
+
+    def close(self) -> None:
+        for topic in self.topics:
+            self.node.destroy_subscription(topic.subscription)
+        self._wait_set = None
+
+    def summary(self, elapsed_s: float) -> str:
+        rows = [('topic', 'type', 'recorded', 'sent', 'missing')]
+        total = 0
+        for topic in sorted(self.topics, key=lambda t: t.name):
+            sent = topic.sent()
+            total += topic.count
+            rows.append((topic.name, topic.msgtype, str(topic.count),
+                         '?' if sent is None else str(sent),
+                         '?' if sent is None else str(sent - topic.count)))
+        widths = [max(len(r[i]) for r in rows) for i in range(5)]
+        lines = [f'record: {total} messages on {len(self.topics)} topics in {elapsed_s:.1f} s '
+                 f'({total / max(elapsed_s, 1e-9):.0f} msg/s) to {self.writer.path}, '
+                 f'max writer backlog {self.writer.max_backlog} messages']
+        lines += ['  '.join(c.ljust(w) if i < 2 else c.rjust(w)
+                            for i, (c, w) in enumerate(zip(r, widths, strict=True)))
+                  for r in rows]
+        return '\n'.join(lines)
+
+
+def _unused(_msg) -> None:  # the subscriptions are drained by Recorder.take, not an executor
+    pass
+
+
+def record(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
+    """Record until SIGINT/SIGTERM or ``args.duration``; returns the exit code."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    if args.duration is not None and not args.duration > 0.0:
+        raise ValueError(f'--duration {args.duration!r}: expected > 0 s')
+    if not args.poll_period > 0.0:
+        raise ValueError(f'--poll-period {args.poll_period!r}: expected > 0 s')
+    if args.depth < 1:
+        raise ValueError(f'--depth {args.depth!r}: expected >= 1')
+    output = Path(args.output or default_output())
+    if output.exists():
+        raise BagError(f'{output} exists already; choose another --output')
+
+    stop: list[int] = []
+
+    def request_stop(signum, _frame) -> None:
+        stop.append(signum)
+
+    previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    context = rclpy.Context()
+    rclpy.init(args=ros_args, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node('injector_sim_recorder', context=context,
+                             start_parameter_services=False)
+    log = (lambda _text: None) if args.quiet else (lambda text: print(text, flush=True))
+    writer = ThreadedBagWriter(output)
+    recorder = Recorder(node, writer, depth=args.depth, log=log)
+    started = time.monotonic()
+    deadline = None if args.duration is None else started + args.duration
+    log(f'record: recording to {output} (SIGINT or SIGTERM to stop)')
+    try:
+        next_poll = 0.0
+        while not stop and writer.error is None:
+            now = time.monotonic()
+            if deadline is not None and now >= deadline:
+                break
+            if now >= next_poll:
+                recorder.discover()
+                next_poll = now + args.poll_period
+            recorder.spin_once(0.05)
+        recorder.take()  # what is still queued in the subscriptions
+        if stop:
+            log(f'record: {signal.Signals(stop[0]).name}: finishing the bag')
+    finally:
+        elapsed = time.monotonic() - started
+        try:
+            recorder.close()
+            writer.close()
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown(context=context)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+    print(recorder.summary(elapsed), flush=True)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='record', description=__doc__.strip().splitlines()[0])
+    add_arguments(parser)
+    return parser
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``record`` (``ros2 run injector_sim record``); ROS args are accepted."""
+    from rclpy.utilities import remove_ros_args
+
+    argv = sys.argv if args is None else ['record', *args]
+    parsed = build_parser().parse_args(remove_ros_args(args=argv)[1:])
+    try:
+        return record(parsed, ros_args=argv)
+    except (BagError, ValueError) as error:
+        print(f'record: error: {error}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())
