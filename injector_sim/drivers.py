@@ -25,6 +25,10 @@ from enum import IntEnum
 
 from injector_sim.params import InjectorParams
 
+EDGE_RESOLUTION_S = 1e-12
+"""PWM edges are computed by arithmetic on the pulse start; instants this close to an edge count
+as past it, so that the level at an edge's own (rounded) time is the level after the edge."""
+
 
 class SwitchLevel(IntEnum):
     """Driver output: OFF (no pulse), ON (supply applied), FREEWHEEL (PWM off inside a pulse)."""
@@ -151,7 +155,7 @@ class DriveSchedule:
         pwm = self._pwm
         if pwm is None:
             return SwitchLevel.ON
-        into_s = t_s - self._starts[i] - pwm.peak_duration_s
+        into_s = t_s - self._starts[i] - pwm.peak_duration_s + EDGE_RESOLUTION_S
         if into_s < 0.0:
             return SwitchLevel.ON
         phase_s = into_s - math.floor(into_s / pwm.period_s) * pwm.period_s
@@ -168,12 +172,13 @@ class DriveSchedule:
         if pwm is None:
             return end_s
         hold_start_s = self._starts[i] + pwm.peak_duration_s
-        if t_s < hold_start_s:
+        after_s = t_s + EDGE_RESOLUTION_S
+        if after_s < hold_start_s:
             return min(hold_start_s, end_s)
-        cycles = math.floor((t_s - hold_start_s) / pwm.period_s)
+        cycles = math.floor((after_s - hold_start_s) / pwm.period_s)
         for candidate_s in (hold_start_s + cycles * pwm.period_s + pwm.on_time_s,
                             hold_start_s + (cycles + 1) * pwm.period_s,
                             hold_start_s + (cycles + 1) * pwm.period_s + pwm.on_time_s):
-            if candidate_s > t_s:
+            if candidate_s > after_s:
                 return min(candidate_s, end_s)
         return end_s

@@ -13,11 +13,12 @@ from injector_sim.stepper import InjectorStepper, PulseReport, Sample
 
 TRACE_COLUMNS = ('t_s', 'mode', 'voltage_v', 'current_a', 'lift_m', 'velocity_m_per_s',
                  'electromagnetic_force_n', 'spring_force_n', 'pressure_force_n',
-                 'friction_force_n', 'viscous_force_n', 'drag_force_n', 'net_force_n')
+                 'friction_force_n', 'viscous_force_n', 'drag_force_n', 'net_force_n',
+                 'mass_flow_kg_per_s')
 """Columns of a trace, in CSV order; forces in N (resisting forces positive when resisting)."""
 
 REPORT_KEYS = ('opening_delay_s', 'opening_time_s', 'full_open_s', 'full_close_s', 'max_lift_m',
-               'peak_current_a')
+               'peak_current_a', 'injected_mass_kg')
 
 
 @dataclass

@@ -24,7 +24,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import IntEnum
 
-from injector_sim import physics
+from injector_sim import flow, physics
 from injector_sim.drivers import DriveCircuit, DriveSchedule, PwmHold, SwitchLevel
 from injector_sim.params import InjectorParams
 
@@ -57,6 +57,7 @@ class Sample:
     friction_force_n: float
     viscous_force_n: float
     drag_force_n: float
+    mass_flow_kg_per_s: float
 
     @property
     def net_force_n(self) -> float:
@@ -78,6 +79,7 @@ class PulseReport:
     full_close_s: float | None = None
     max_lift_m: float = 0.0
     peak_current_a: float = 0.0
+    injected_mass_kg: float = 0.0
     warnings: list[str] = field(default_factory=list)
 
 
@@ -103,14 +105,16 @@ EXIT_SEAT, EXIT_STOP, EXIT_REVERSE, EXIT_CURRENT_ZERO = 'seat', 'stop', 'reverse
 
 
 class _Trajectory:
-    """Edge-free MOVING knots from one entry state: (tau, I, x, v, dI, a, h_next) tuples."""
+    """Edge-free MOVING knots from one entry state: (tau, I, x, v, dI, a, h_next) tuples, and
+    the injected mass from the entry to each knot."""
 
-    __slots__ = ('level', 'knots', 'exit')
+    __slots__ = ('level', 'knots', 'mass_kg', 'exit')
 
     def __init__(self, level: int, entry: tuple[float, float, float], h0: float,
                  derivative: tuple[float, float]) -> None:
         self.level = level
         self.knots = [(0.0, *entry, *derivative, h0)]
+        self.mass_kg = [0.0]
         self.exit: tuple[float, str, float, float, float] | None = None
 
 
@@ -119,6 +123,32 @@ def _hermite(y0: float, f0: float, y1: float, f1: float, h: float, s: float) -> 
     s3 = s2 * s
     return ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * f0
             + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * h * f1)
+
+
+_GAUSS_NODES = (0.5 - 0.5 * math.sqrt(3 / 5), 0.5, 0.5 + 0.5 * math.sqrt(3 / 5))
+_GAUSS_WEIGHTS = (5 / 18, 8 / 18, 5 / 18)
+
+
+def _hermite_integral(y0: float, f0: float, y1: float, f1: float, h: float, s: float) -> float:
+    """Exact integral of the cubic Hermite interpolant over the first fraction ``s`` of a step."""
+    s2 = s * s
+    s3 = s2 * s
+    s4 = s3 * s
+    return h * ((s4 / 2 - s3 + s) * y0 + (s4 / 4 - 2 * s3 / 3 + s2 / 2) * h * f0
+                + (s3 - s4 / 2) * y1 + (s4 / 4 - s3 / 3) * h * f1)
+
+
+def _step_mass_kg(curve: flow.FlowCurve, x0: float, v0: float, x1: float, v1: float, h: float,
+                  s: float) -> float:
+    """Mass through the seat over the first fraction ``s`` of a step: exact while the curtain
+    limits the flow (linear in lift), 3-point Gauss-Legendre where the nozzle caps it."""
+    if s <= 0.0:
+        return 0.0
+    per_lift, cap = curve.per_lift_kg_per_s_m, curve.max_kg_per_s
+    if per_lift * max(x0, x1) <= cap:
+        return per_lift * _hermite_integral(x0, v0, x1, v1, h, s)
+    return h * s * sum(w * curve.at(_hermite(x0, v0, x1, v1, h, s * u))
+                       for u, w in zip(_GAUSS_NODES, _GAUSS_WEIGHTS, strict=True))
 
 
 def _hermite_root(y0: float, f0: float, y1: float, f1: float, h: float, target: float) -> float:
@@ -161,6 +191,8 @@ class InjectorModel:
         self.max_step_s = max_step_s
         self.breakaway_current_a = physics.breakaway_current_a(params)
         self.release_current_a = physics.release_current_a(params)
+        self.flow = flow.flow_curve(params)
+        self.open_mass_flow_kg_per_s = self.flow.at(params.stroke_m)
         self.seat_inductance_h = physics.inductance_h(0.0, params)
         self.stop_inductance_h = physics.inductance_h(params.stroke_m, params)
         self._atol = (tolerance * 1.0, tolerance * 1e-3, tolerance * 1.0)
@@ -210,9 +242,22 @@ class InjectorModel:
                 h *= 0.25
             new_knot, event = step
             knots.append((tau + new_knot[0], *new_knot[1:]))
+            traj.mass_kg.append(traj.mass_kg[-1] + _step_mass_kg(
+                self.flow, x0, v0, new_knot[2], new_knot[3], new_knot[0], 1.0))
             if event is not None:
                 s, kind, state = event
                 traj.exit = (tau + s * (knots[-1][0] - tau), kind, *state)
+
+    def mass_to_kg(self, traj: _Trajectory, tau: float) -> float:
+        """Injected mass along ``traj`` from its entry to ``tau`` (knots must reach ``tau``)."""
+        knots = traj.knots
+        k = InjectorStepper._knot_index(knots, tau)
+        if k + 1 >= len(knots):
+            return traj.mass_kg[k]
+        t0, _, x0, v0, _, _, _ = knots[k]
+        t1, _, x1, v1, _, _, _ = knots[k + 1]
+        h = t1 - t0
+        return traj.mass_kg[k] + _step_mass_kg(self.flow, x0, v0, x1, v1, h, (tau - t0) / h)
 
     def try_step(self, level: int, i0: float, x0: float, v0: float, di0: float, a0: float,
                  h: float) -> tuple[tuple, tuple | None] | None:
@@ -327,6 +372,8 @@ class InjectorStepper:
         self._report_in_pulse = False
         self._report_lifted = False
         self.t_s = t0_s
+        self._mass_before_segment_kg = 0.0
+        self._report_mass_start_kg = 0.0
         self._mode: Mode | None = None
         self._level = SwitchLevel.OFF
         self._next_edge_s = math.inf
@@ -384,7 +431,7 @@ class InjectorStepper:
     def finish(self) -> list[PulseReport]:
         """Close the report in progress as it stands (end of a run) and return all pending."""
         if self._open_report is not None:
-            self._finalize_report()
+            self._finalize_report(self.injected_mass_kg(self.t_s))
         return self.pop_reports()
 
     @property
@@ -415,6 +462,8 @@ class InjectorStepper:
         self._note_transition(t_s, previous, mode, reason)
         self._mode = mode
         self._t0 = t_s
+        self._segment_mass_flow_kg_per_s = self.model.open_mass_flow_kg_per_s \
+            if mode == Mode.OPEN else 0.0
         self._entry = (current_a, x_m, v_m_per_s)
         if mode == Mode.MOVING:
             self._traj = model.trajectory(self._level, self._entry)
@@ -472,11 +521,13 @@ class InjectorStepper:
         if self._mode == Mode.MOVING:
             tau, kind, current, lift, velocity = self._traj.exit
             self._track_knots(self._traj, tau)
+            self._mass_before_segment_kg = self.injected_mass_kg(self._t0 + tau)
             mode = {EXIT_SEAT: Mode.SEATED, EXIT_STOP: Mode.OPEN}.get(kind, Mode.MOVING)
             self._enter(mode, self._t0 + tau, current, lift, velocity, kind)
             return
         t_exit, kind, threshold = self._hold_exit
         self._track(self._hold_current_a(t_exit), self._entry[1])
+        self._mass_before_segment_kg = self.injected_mass_kg(t_exit)
         mode = self._mode if kind == EXIT_CURRENT_ZERO else Mode.MOVING
         self._enter(mode, t_exit, threshold, self._entry[1], 0.0, kind)
 
@@ -485,6 +536,7 @@ class InjectorStepper:
         if self._mode == Mode.MOVING:
             self._track_knots(self._traj, t_edge - self._t0)
         self._track(current, lift)
+        self._mass_before_segment_kg = self.injected_mass_kg(t_edge)
         old_level = self._level
         new_level = self.schedule.level_at(t_edge)
         self._level = new_level
@@ -496,6 +548,16 @@ class InjectorStepper:
             self.schedule.forget_before(t_edge)
         current = self.model.drive.current_after_edge_a(new_level, current)
         self._enter(self._mode, t_edge, current, lift, velocity, 'edge')
+
+    def injected_mass_kg(self, t_s: float) -> float:
+        """Gas mass injected from the start of the run to ``t_s`` (within the current segment).
+
+        At a segment boundary, before the next segment is entered, this is the boundary total.
+        """
+        if self._mode == Mode.MOVING:
+            return self._mass_before_segment_kg + self.model.mass_to_kg(self._traj,
+                                                                        t_s - self._t0)
+        return self._mass_before_segment_kg + self._segment_mass_flow_kg_per_s * (t_s - self._t0)
 
     def _hold_current_a(self, t_s: float) -> float:
         i_inf = self._i_inf
@@ -574,7 +636,7 @@ class InjectorStepper:
         return Sample(t_s, int(mode), self.model.drive.coil_voltage_v(self._level, current),
                       current, lift, velocity, e_force, s_force, pressure, friction,
                       physics.viscous_friction_n(velocity, p),
-                      physics.aerodynamic_drag_n(velocity, p))
+                      physics.aerodynamic_drag_n(velocity, p), self.model.flow.at(lift))
 
     # Pulse reports.
     def _start_report(self, t_s: float) -> None:
@@ -582,6 +644,7 @@ class InjectorStepper:
             self._open_report.warnings.append('next pulse started before the plunger seated')
             self._finalize_report()
         self._open_report = PulseReport(start_s=t_s)
+        self._report_mass_start_kg = self._mass_before_segment_kg
         self._report_in_pulse = True
         self._report_lifted = self._mode != Mode.SEATED
         if self._report_lifted:
@@ -598,8 +661,11 @@ class InjectorStepper:
                 report.warnings.append('plunger seated again before the pulse ended')
             self._finalize_report()
 
-    def _finalize_report(self) -> None:
+    def _finalize_report(self, mass_now_kg: float | None = None) -> None:
         report = self._open_report
+        if mass_now_kg is None:
+            mass_now_kg = self._mass_before_segment_kg
+        report.injected_mass_kg = mass_now_kg - self._report_mass_start_kg
         if not self._report_lifted:
             report.warnings.append('pulse too short to open')
         elif report.full_open_s is None:

@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from injector_sim.params import DRIVER_KINDS, InjectorParams, load_params_file
+from injector_sim.params import DRIVER_KINDS, GAS_KINDS, InjectorParams, load_params_file
 from injector_sim.resources import default_params_path
 from injector_sim.simulate import pulse_train, simulate, write_trace_csv
 
@@ -22,6 +22,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--manifold-pressure', type=float, metavar='PA',
                         help='absolute manifold pressure p2 [Pa]')
     parser.add_argument('--driver', choices=DRIVER_KINDS, help='drive circuit')
+    parser.add_argument('--pwm-duty', type=float, metavar='D',
+                        help='hold-phase PWM duty, 0-1 (driver peak_hold)')
+    parser.add_argument('--pwm-frequency', type=float, metavar='HZ',
+                        help='hold-phase PWM frequency [Hz] (driver peak_hold)')
+    parser.add_argument('--gas', choices=GAS_KINDS, help='injected gas (flow model)')
     parser.add_argument('--pulses', type=int, default=1, metavar='N', help='pulses in the train')
     parser.add_argument('--period', type=float, metavar='S', help='pulse period [s] of a train')
     parser.add_argument('--sample-period', type=float, default=1e-5, metavar='S',
@@ -39,7 +44,10 @@ def params_from_args(args: argparse.Namespace) -> InjectorParams:
     params = load_params_file(args.params or default_params_path())
     changes = {name: value for name, value in (
         ('supply_voltage_v', args.supply_voltage), ('inlet_pressure_pa', args.inlet_pressure),
-        ('manifold_pressure_pa', args.manifold_pressure), ('driver', args.driver))
+        ('manifold_pressure_pa', args.manifold_pressure), ('driver', args.driver),
+        ('pwm_hold_duty', getattr(args, 'pwm_duty', None)),
+        ('pwm_frequency_hz', getattr(args, 'pwm_frequency', None)),
+        ('gas', getattr(args, 'gas', None)))
         if value is not None}
     return params.replace(**changes) if changes else params
 
@@ -82,7 +90,8 @@ def _describe(k: int, pulse: dict) -> str:
     text = (f'pulse {k}: opening delay {_ms(pulse["opening_delay_s"])}, opening '
             f'{_ms(pulse["opening_time_s"])}, full open {_ms(pulse["full_open_s"])}, full close '
             f'{_ms(pulse["full_close_s"])} after the pulse, max lift '
-            f'{pulse["max_lift_m"] * 1e3:.3f} mm, peak current {pulse["peak_current_a"]:.3f} A')
+            f'{pulse["max_lift_m"] * 1e3:.3f} mm, peak current {pulse["peak_current_a"]:.3f} A, '
+            f'injected {pulse["injected_mass_kg"] * 1e6:.3f} mg')
     if pulse['warnings']:
         text += ' [' + '; '.join(pulse['warnings']) + ']'
     return text

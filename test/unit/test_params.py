@@ -12,6 +12,7 @@ from injector_sim.params import (
     ParameterError,
     load_params_file,
     params_from_mapping,
+    render_params_file,
 )
 from injector_sim.resources import default_params_path
 
@@ -121,8 +122,13 @@ def test_replace_validates_and_refuses_unknown_names():
 
 def test_names_carry_units():
     dimensionless = {'static_friction_coefficient', 'kinetic_friction_coefficient',
-                     'drag_coefficient', 'driver', 'pwm_hold_duty'}
+                     'drag_coefficient', 'driver', 'pwm_hold_duty', 'discharge_coefficient',
+                     'gas', 'lpg_propane_fraction'}
     suffixes = ('_kg', '_m', '_ohm', '_h', '_h_per_m', '_h_per_m2', '_h_per_m3', '_n_per_m',
-                '_n_s_per_m', '_m2', '_kg_per_m3', '_m_per_s2', '_pa', '_v', '_hz', '_s')
+                '_n_s_per_m', '_m2', '_kg_per_m3', '_m_per_s2', '_pa', '_v', '_hz', '_s', '_k')
     for name in PARAMETER_NAMES:
         assert name in dimensionless or name.endswith(suffixes), name
+
+
+def test_packaged_yaml_is_generated_from_the_schema():
+    assert default_params_path().read_text() == render_params_file(InjectorParams())

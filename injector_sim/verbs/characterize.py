@@ -1,0 +1,68 @@
+"""``characterize``: sweep pulse width x supply voltage x rail pressure; CSV tables and a plot."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from injector_sim.characterize import (
+    DEFAULT_INLET_PRESSURES_PA,
+    DEFAULT_VOLTAGES_V,
+    DEFAULT_WIDTHS_S,
+    fit_lines,
+    sweep,
+    write_outputs,
+)
+from injector_sim.verbs.simulate import params_from_args
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(',') if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'{text!r}: expected comma-separated numbers') from None
+    if not values:
+        raise argparse.ArgumentTypeError('expected at least one value')
+    return values
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--params', metavar='FILE', help='ROS params file (default: packaged)')
+    parser.add_argument('--driver', help='drive circuit (default: from the params file)')
+    parser.add_argument('--widths', type=_floats, default=list(DEFAULT_WIDTHS_S),
+                        metavar='S,S,...', help='pulse widths [s]')
+    parser.add_argument('--voltages', type=_floats, default=list(DEFAULT_VOLTAGES_V),
+                        metavar='V,V,...', help='supply voltages [V]')
+    parser.add_argument('--inlet-pressures', type=_floats,
+                        default=list(DEFAULT_INLET_PRESSURES_PA), metavar='PA,PA,...',
+                        help='absolute rail pressures [Pa]')
+    parser.add_argument('--out', default='out/characterize', metavar='DIR',
+                        help='output directory (default: out/characterize)')
+    parser.add_argument('--quiet', action='store_true', help='no progress on stderr')
+
+
+def run(args: argparse.Namespace) -> int:
+    args.supply_voltage = args.inlet_pressure = args.manifold_pressure = None
+    base = params_from_args(args)
+    for width in args.widths:
+        if not width > 0.0:
+            raise ValueError(f'--widths: {width!r} is not a pulse width > 0 s')
+    for pressure in args.inlet_pressures:
+        base.replace(inlet_pressure_pa=pressure)
+    for voltage in args.voltages:
+        base.replace(supply_voltage_v=voltage)
+
+    def progress(done: int, total: int) -> None:
+        if not args.quiet and (done % 25 == 0 or done == total):
+            print(f'\rcharacterize: {done}/{total} pulses', end='', file=sys.stderr, flush=True)
+
+    rows = sweep(base, args.widths, args.voltages, args.inlet_pressures, progress)
+    if not args.quiet:
+        print(file=sys.stderr)
+    fits = fit_lines(rows)
+    nominal = base.inlet_pressure_pa if base.inlet_pressure_pa in args.inlet_pressures \
+        else args.inlet_pressures[0]
+    for path in write_outputs(rows, fits, Path(args.out), nominal):
+        print(path)
+    return 0
