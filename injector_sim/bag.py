@@ -9,8 +9,10 @@ CDR bytes it receives as they are), by ``simulate --bag`` (offline, simulated ti
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import math
+import operator
 import queue
 import threading
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -152,7 +154,11 @@ class BagWriter:
 
 class ThreadedBagWriter:
     """A :class:`BagWriter` fed through a queue by one writer thread, so whoever receives the
-    messages never waits for the disk. Submit batches of ``(key, t_ns, data)``."""
+    messages never waits for the disk. Submit batches of ``(key, t_ns, data)``.
+
+    Messages are written in log-time order: a batch comes with a horizon, a time before which
+    every message has been submitted (for the recorder: the instant it began taking them);
+    later ones are held back and merged with the next batch."""
 
     def __init__(self, path: str | Path):
         self.bag = BagWriter(path)
@@ -162,7 +168,7 @@ class ThreadedBagWriter:
         self._submitted = 0
         self._written = 0
         self.max_backlog = 0
-        """Most messages ever waiting in the queue."""
+        """Most messages ever submitted and not yet written."""
         self.error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name='bag-writer', daemon=True)
         self._thread.start()
@@ -172,33 +178,48 @@ class ThreadedBagWriter:
         with self._lock:  # the writer thread takes it per batch
             return self.bag.add_topic(topic, msgtype, type_hash=type_hash, qos=qos)
 
-    def submit(self, batch: list[tuple[int, int, bytes]]) -> None:
-        if batch:
+    def submit(self, batch: list[tuple[int, int, bytes]], horizon_ns: int | None = None
+               ) -> None:
+        """Queue ``batch``; ``horizon_ns``: no message submitted later has an earlier log time
+        (None: write the batch as it comes, unsorted)."""
+        if batch or horizon_ns is not None:
             self._submitted += len(batch)
             backlog = self._submitted - self._written
             if backlog > self.max_backlog:
                 self.max_backlog = backlog
-            self._queue.put(batch)
+            self._queue.put((batch, horizon_ns))
 
     @property
     def backlog(self) -> int:
         return self._submitted - self._written
 
     def _run(self) -> None:
+        held: list[tuple[int, int, bytes]] = []
+        by_time = operator.itemgetter(1)
         while True:
-            batch = self._queue.get()
-            if batch is None:
-                return
-            if self.error is not None:
-                continue  # keep draining so close() never blocks
-            try:
-                with self._lock:
-                    write = self.bag.write
-                    for key, t_ns, data in batch:
-                        write(key, t_ns, data)
-            except BaseException as error:  # reported by close()
-                self.error = error
+            item = self._queue.get()
+            if item is None:
+                batch, horizon = held, None
+                held = []
+                batch.sort(key=by_time)
+            else:
+                batch, horizon = item
+                if horizon is not None:
+                    batch = held + batch
+                    batch.sort(key=by_time)
+                    cut = bisect.bisect_left(batch, horizon, key=by_time)
+                    batch, held = batch[:cut], batch[cut:]
+            if self.error is None:
+                try:
+                    with self._lock:
+                        write = self.bag.write
+                        for key, t_ns, data in batch:
+                            write(key, t_ns, data)
+                except BaseException as error:  # reported by close()
+                    self.error = error
             self._written += len(batch)
+            if item is None:
+                return
 
     def close(self) -> None:
         """Write what is queued, then close the bag (summary, metadata.yaml)."""
@@ -502,34 +523,29 @@ def _trace_of(per: dict[str, list]) -> dict[str, np.ndarray]:
     return trace
 
 
-def _clusters(log_ns: np.ndarray, gap_ns: float) -> list[tuple[int, int]]:
-    """[start, stop) index ranges of messages that arrived together (gaps <= gap_ns)."""
-    cuts = np.flatnonzero(np.diff(log_ns) > gap_ns) + 1
-    edges = [0, *cuts.tolist(), len(log_ns)]
-    return list(zip(edges[:-1], edges[1:], strict=True))
-
-
-def _match_samples(x_log: np.ndarray, ref_log: np.ndarray) -> np.ndarray:
+def _match_samples(x_log: np.ndarray, ref_log: np.ndarray, max_offset: int = 1000,
+                   window: int = 20000) -> np.ndarray:
     """Index into the reference series (joint_state, stamped) of each stamp-less sample.
 
-    The node publishes its samples in batches, topic after topic, so a batch arrives on every
-    topic at about the same time. Batches are matched by arrival time, samples within a batch
-    by position (a batch cut short at the start of a recording is aligned to its end)."""
-    if len(x_log) == len(ref_log):
-        return np.arange(len(x_log))
-    if len(ref_log) < 2 or len(x_log) == 0:
-        return np.full(len(x_log), -1)
-    gap_ns = max(5.0 * float(np.median(np.diff(ref_log))), 2e5)
-    ref = _clusters(ref_log, gap_ns)
-    ref_starts = np.array([ref_log[a] for a, _ in ref])
-    index = np.full(len(x_log), -1)
-    for n, (a, b) in enumerate(_clusters(x_log, gap_ns)):
-        c = int(np.argmin(np.abs(ref_starts - x_log[a])))
-        ra, rb = ref[c]
-        size = b - a
-        first = rb - size if (n == 0 and size < rb - ra) else ra
-        index[a:b] = np.arange(first, first + size)
-    return index
+    A recording loses nothing, so the samples of a topic are a contiguous run of the node's
+    sample instants: sample i is reference sample i + offset, the offset depending only on when
+    each subscription started. The node publishes a batch of samples topic after topic, so a
+    sample arrives close to its reference twin and a batch later than the one before: the
+    offset is the one with the least mean arrival-time difference (over the first ``window``
+    samples)."""
+    n, m = len(x_log), len(ref_log)
+    if n == 0 or m == 0:
+        return np.full(n, -1)
+    best, best_cost = 0, math.inf
+    for offset in range(-min(n - 1, max_offset), min(m - 1, max_offset) + 1):
+        i0 = max(0, -offset)
+        i1 = min(n, m - offset, i0 + window)
+        if i1 - i0 < min(n, m, window) // 2:
+            continue  # too little overlap to judge
+        cost = float(np.mean(np.abs(x_log[i0:i1] - ref_log[i0 + offset:i1 + offset])))
+        if cost < best_cost:
+            best, best_cost = offset, cost
+    return np.arange(n) + best
 
 
 def sample_period_check(stamps_ns: np.ndarray, rate_hz: float = DEFAULT_RATE_HZ) -> int:

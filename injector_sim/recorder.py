@@ -168,18 +168,20 @@ class Recorder:
         for topic in self.topics:
             wait_set.add_subscription(topic.subscription.handle)
         wait_set.wait(int(timeout_s * 1e9))
-        ready = wait_set.get_ready_entities('subscription')
-        return self.take(ready) if ready else 0
+        if not wait_set.get_ready_entities('subscription'):
+            return 0
+        return self.take()
 
-    def take(self, ready=None) -> int:
-        """Take every pending message of the (ready) subscriptions and queue them for writing."""
+    def take(self) -> int:
+        """Take every pending message of every subscription and queue them for writing.
+
+        Everything received before this call is taken now (all subscriptions are drained), so
+        the writer can put the batch in log-time order up to the instant the call began."""
+        horizon_ns = time.time_ns()
         batch: list[tuple[int, int, bytes]] = []
         append = batch.append
         for topic in self.topics:
-            handle = topic.subscription.handle
-            if ready is not None and handle.pointer not in ready:
-                continue
-            take = handle.take_message
+            take = topic.subscription.handle.take_message
             cls, key = topic.cls, topic.key
             last, gaps, unordered, n = topic.last_seq, 0, False, 0
             while True:
@@ -196,13 +198,13 @@ class Recorder:
                     elif seq <= last:
                         unordered = True
                     last = seq
-                append((key, info['received_timestamp'] or time.time_ns(), data))
+                append((key, info['received_timestamp'] or horizon_ns, data))
                 n += 1
             topic.count += n
             topic.last_seq = last
             topic.seq_gaps += gaps
             topic.seq_unordered |= unordered
-        self.writer.submit(batch)
+        self.writer.submit(batch, horizon_ns)
         return len(batch)
 
     def close(self) -> None:

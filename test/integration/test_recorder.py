@@ -1,0 +1,221 @@
+"""The recorder as a process of its own, recording the installed node over DDS (localhost).
+
+A recorder stopped with SIGINT (or SIGTERM) mid-run leaves a complete bag: readable by rosbags
+and by the mcap library's ROS 2 decoder, metadata.yaml version 9 with hashes and offered QoS,
+every message the node sent while subscribed, in order, with the right values.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from injector_sim import bag
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+INJECTORS = ('inj1', 'inj2')
+BASES = ('voltage', 'current', 'lift', 'force', 'joint_state')
+TOPICS = [f'/injector/{n}/{b}' for n in INJECTORS for b in BASES] + ['/diagnostics']
+
+
+def _node(ros_process):
+    node = ros_process('node', '--ros-args', '-p',
+                       f'injector_names:=[{",".join(INJECTORS)}]')
+    return node
+
+
+def _log(process) -> str:
+    """A process's output, also after stop() (which closes the log file)."""
+    return process.log_path.read_text(errors='replace')
+
+
+def _wait_subscribed(recorder, wait_for, count=None, timeout_s=30.0):
+    count = len(TOPICS) if count is None else count
+    ok = wait_for(lambda: _log(recorder).count('subscribed to') >= count
+                  or not recorder.alive(), timeout_s)
+    assert ok and recorder.alive(), _log(recorder)
+    time.sleep(0.5)  # the last subscriptions match
+
+
+def _fire_pulses(rclpy_node, wait_for, seconds: float, period_s: float = 0.05) -> int:
+    from std_msgs.msg import Float64
+
+    pubs = [rclpy_node.create_publisher(Float64, f'/injector/{n}/command', 10)
+            for n in INJECTORS]
+    wait_for(lambda: all(p.get_subscription_count() for p in pubs), 10.0, spin=rclpy_node)
+    fired = 0
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        for pub in pubs:
+            pub.publish(Float64(data=0.005))
+        fired += 1
+        wait_for(lambda: False, period_s, spin=rclpy_node)
+    return fired
+
+
+def _summary(output: str) -> dict[str, tuple[int, str]]:
+    rows = {}
+    for line in output.splitlines():
+        parts = line.split()
+        if len(parts) == 5 and parts[0].startswith('/') and parts[2].isdigit():
+            rows[parts[0]] = (int(parts[2]), parts[3])
+    return rows
+
+
+def _check_complete_bag(path, output: str) -> dict[str, int]:
+    """Both readers agree with metadata.yaml and the recorder's table; nothing lost."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    meta = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['version'] == 9
+    assert meta['storage_identifier'] == 'mcap'
+    store = bag.typestore()
+    counts = {}
+    for entry in meta['topics_with_message_count']:
+        topic = entry['topic_metadata']
+        counts[topic['name']] = entry['message_count']
+        # the publisher's hash (from the graph) is the one the Jazzy typestore computes
+        assert topic['type_description_hash'] == store.hash_rihs01(topic['type'])
+        [qos] = topic['offered_qos_profiles']  # one publisher each
+        assert qos['reliability'] == 'reliable' and qos['durability'] == 'volatile'
+        assert qos['history'] == 'unknown'  # not announced over DDS; rosbag2 stores the same
+    assert set(counts) == set(TOPICS)
+    for topic in TOPICS[:-1]:
+        assert counts[topic] > 1000, counts  # > 1 s at 1 kHz
+
+    table = _summary(output)
+    assert set(table) == set(TOPICS), output
+    for topic, (recorded, sent) in table.items():
+        assert recorded == counts[topic]
+        assert sent == str(recorded), f'{topic}: sent {sent}, recorded {recorded}'
+
+    info = bag.bag_info(path)
+    assert {t: i.count for t, i in info.topics.items()} == counts
+    rosbags_counts: dict[str, int] = {}
+    last = -1
+    stamps: dict[str, list[int]] = {}
+    for topic, _, t_ns, msg in bag.read_messages(path):
+        assert t_ns >= last
+        last = t_ns
+        rosbags_counts[topic] = rosbags_counts.get(topic, 0) + 1
+        if topic.endswith('/joint_state'):
+            stamps.setdefault(topic, []).append(msg.header.stamp.sec * 10**9
+                                                + msg.header.stamp.nanosec)
+    assert rosbags_counts == counts
+
+    with open(path / f'{path.name}.mcap', 'rb') as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == 'ros2'
+        mcap_counts: dict[str, int] = {}
+        last = -1
+        for schema, channel, message, decoded in reader.iter_decoded_messages(
+                log_time_order=False):
+            assert schema.encoding == 'ros2msg' and channel.message_encoding == 'cdr'
+            assert message.log_time >= last  # written in arrival order
+            last = message.log_time
+            mcap_counts[channel.topic] = mcap_counts.get(channel.topic, 0) + 1
+            if channel.topic == '/diagnostics':
+                assert decoded.status[0].hardware_id.startswith('/injector/')
+    assert mcap_counts == counts
+
+    for topic, values in stamps.items():  # on the 1 ms grid (plus input samples), no gap
+        grid = np.array([s for s in values if (s - values[0]) % 1_000_000 == 0])
+        assert bag.sample_period_check(grid) == 0, topic
+    return counts
+
+
+def test_sigint_mid_run_leaves_complete_bag(ros_process, rclpy_node, wait_for, tmp_path):
+    node = _node(ros_process)
+    path = tmp_path / 'rec'
+    recorder = ros_process('record', '-o', str(path))
+    _wait_subscribed(recorder, wait_for)
+    fired = _fire_pulses(rclpy_node, wait_for, 2.5)
+    assert recorder.alive() and node.alive()
+    recorder.stop(expected_rc=0)  # SIGINT while the node keeps publishing
+    output = _log(recorder)
+    assert 'SIGINT: finishing the bag' in output
+    counts = _check_complete_bag(path, output)
+    node.stop()
+
+    traces = bag.read_traces(path)
+    assert sorted(traces) == [f'injector/{n}' for n in INJECTORS]
+    for trace in traces.values():
+        assert np.nanmax(trace['lift_m']) > 0.0  # the pulses were recorded
+        assert np.nanmax(trace['voltage_v']) > 0.0
+        assert np.all(np.diff(trace['t_s']) > 0)
+    diag = [m for _, _, _, m in bag.read_messages(path, ['/diagnostics'])]
+    pulses = [s for m in diag for s in m.status if s.name.endswith(': pulse')]
+    assert len(pulses) >= fired  # every fired pulse reported, for each injector
+    assert counts['/diagnostics'] == len(diag)
+
+
+def test_lift_matches_joint_state(ros_process, rclpy_node, wait_for, tmp_path):
+    """The Float64 topics carry no stamp: sample by sample, lift == joint_state position."""
+    node = _node(ros_process)
+    path = tmp_path / 'rec'
+    recorder = ros_process('record', '-o', str(path), '--quiet')
+    time.sleep(4.0)
+    _fire_pulses(rclpy_node, wait_for, 1.5)
+    recorder.stop()
+    node.stop()
+    for name in INJECTORS:
+        lift = [(t, m.data) for _, _, t, m in bag.read_messages(path, [f'/injector/{name}/lift'])]
+        joint = [(t, m.position[0]) for _, _, t, m in
+                 bag.read_messages(path, [f'/injector/{name}/joint_state'])]
+        lift_a, joint_a = np.array(lift), np.array(joint)
+        index = bag._match_samples(lift_a[:, 0], joint_a[:, 0])
+        ok = (index >= 0) & (index < len(joint_a))
+        assert ok.sum() >= len(lift_a) - 20
+        np.testing.assert_array_equal(lift_a[ok, 1], joint_a[index[ok], 1])
+        assert lift_a[:, 1].max() > 0.0
+
+
+def test_sigterm_finishes_the_bag(ros_process, wait_for, tmp_path):
+    node = _node(ros_process)
+    path = tmp_path / 'rec'
+    recorder = ros_process('record', '-o', str(path))
+    _wait_subscribed(recorder, wait_for)
+    time.sleep(1.5)
+    recorder.proc.send_signal(signal.SIGTERM)
+    assert recorder.proc.wait(timeout=30) == 0, _log(recorder)
+    assert 'SIGTERM: finishing the bag' in _log(recorder)
+    _check_complete_bag(path, _log(recorder))
+    node.stop()
+
+
+def test_cli_verb_with_duration(ros_process, ros_env, tmp_path):
+    node = _node(ros_process)
+    path = tmp_path / 'verb'
+    proc = subprocess.run([sys.executable, '-m', 'injector_sim', 'record', '-o', str(path),
+                           '--duration', '6'], env=ros_env, capture_output=True, text=True,
+                          timeout=60, check=False)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    counts = bag.bag_info(path).topics
+    assert counts['/injector/inj1/joint_state'].count > 1000, proc.stdout
+    assert re.search(r'record: \d+ messages on 11 topics', proc.stdout), proc.stdout
+    node.stop()
+
+
+def test_existing_output_is_an_error(ros_process, tmp_path):
+    (tmp_path / 'taken').mkdir()
+    recorder = ros_process('record', '-o', str(tmp_path / 'taken'))
+    assert recorder.proc.wait(timeout=30) == 2
+    lines = _log(recorder).strip().splitlines()
+    assert lines[-1].startswith('record: error:') and 'exists' in lines[-1]
+    assert 'Traceback' not in _log(recorder)
+    recorder.stop(expected_rc=2)
+
+
+def test_environment_is_localhost():
+    assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert 'ROS_LOCALHOST_ONLY' not in os.environ

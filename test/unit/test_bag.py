@@ -1,0 +1,244 @@
+"""injector_sim.bag: offline bags (simulate --bag), read back by two independent readers
+(rosbags and the mcap library's ROS 2 decoder), metadata, plot round trip, bad bags."""
+
+from __future__ import annotations
+
+import math
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+
+from injector_sim import bag
+from injector_sim.__main__ import main as cli
+from injector_sim.params import InjectorParams
+from injector_sim.simulate import pulse_train, simulate
+
+INJECTOR_TOPICS = [f'/injector/{t}'
+                   for t in ('voltage', 'current', 'lift', 'force', 'joint_state')]
+TYPES = {**{t: bag.FLOAT64 for t in INJECTOR_TOPICS[:4]},
+         '/injector/joint_state': bag.JOINT_STATE, '/diagnostics': bag.DIAGNOSTIC_ARRAY}
+
+
+@pytest.fixture(scope='module')
+def run():
+    """Three 5 ms pulses every 20 ms, sampled every 10 us (1 kHz grid points included)."""
+    return simulate(InjectorParams(), pulse_train(0.005, 3, 0.02))
+
+
+@pytest.fixture(scope='module')
+def offline_bag(run, tmp_path_factory):
+    path = tmp_path_factory.mktemp('bags') / 'offline'
+    counts = bag.write_simulation_bag(run, path)
+    return path, counts
+
+
+def expected_samples(run, rate_hz=1000.0) -> int:
+    return int(math.floor(run.trace['t_s'][-1] * rate_hz + 1e-9)) + 1
+
+
+def at_grid(run, column: str, rate_hz=1000.0) -> np.ndarray:
+    t = np.arange(expected_samples(run, rate_hz)) / rate_hz
+    return np.interp(t, run.trace['t_s'], run.trace[column])
+
+
+def test_counts_and_types(run, offline_bag):
+    path, counts = offline_bag
+    n = expected_samples(run)
+    assert n == 62  # 61 ms at 1 kHz
+    assert counts == {**dict.fromkeys(INJECTOR_TOPICS, n), '/diagnostics': 3}
+    info = bag.bag_info(path)
+    assert info.storage == 'mcap' and info.version == 9
+    assert {t: i.msgtype for t, i in info.topics.items()} == TYPES
+    assert {t: i.count for t, i in info.topics.items()} == counts
+    assert info.start_ns == 0 and info.message_count == sum(counts.values())
+
+
+def test_metadata_yaml(offline_bag):
+    path, _ = offline_bag
+    meta = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['version'] == 9
+    assert meta['storage_identifier'] == 'mcap'
+    assert meta['relative_file_paths'] == ['offline.mcap']
+    store = bag.typestore()
+    for entry in meta['topics_with_message_count']:
+        topic = entry['topic_metadata']
+        assert topic['serialization_format'] == 'cdr'
+        assert topic['type_description_hash'] == store.hash_rihs01(topic['type'])
+        assert topic['type_description_hash'].startswith('RIHS01_')
+        [qos] = topic['offered_qos_profiles']
+        assert qos['reliability'] == 'reliable' and qos['durability'] == 'volatile'
+        assert qos['deadline'] == {'sec': 9223372036, 'nsec': 854775807}
+    # the well-known Jazzy hashes (rosbag2 / `ros2 topic info -v` print the same)
+    assert store.hash_rihs01(bag.FLOAT64) == (
+        'RIHS01_705ba9c3d1a09df43737eb67095534de36fd426c0587779bda2bc51fe790182a')
+
+
+def test_rosbags_reader_values_and_order(run, offline_bag):
+    path, _ = offline_bag
+    messages = list(bag.read_messages(path))
+    times = [t for _, _, t, _ in messages]
+    assert times == sorted(times)
+    by_topic: dict[str, list] = {}
+    for topic, _, t_ns, msg in messages:
+        by_topic.setdefault(topic, []).append((t_ns, msg))
+    n = expected_samples(run)
+    grid_ns = [round(k * 1e6) for k in range(n)]
+    for base, column in bag.FLOAT_COLUMNS.items():
+        rows = by_topic[f'/injector/{base}']
+        assert [t for t, _ in rows] == grid_ns
+        np.testing.assert_array_equal([m.data for _, m in rows], at_grid(run, column))
+    rows = by_topic['/injector/joint_state']
+    assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in rows] == grid_ns
+    assert all(list(m.name) == ['plunger'] for _, m in rows)
+    np.testing.assert_array_equal([m.position[0] for _, m in rows], at_grid(run, 'lift_m'))
+    np.testing.assert_array_equal([m.velocity[0] for _, m in rows],
+                                  at_grid(run, 'velocity_m_per_s'))
+    np.testing.assert_array_equal([m.effort[0] for _, m in rows], at_grid(run, 'net_force_n'))
+    assert max(m.position[0] for _, m in rows) > 0.0  # the pulses opened it
+    reports = [m.status[0] for _, m in by_topic['/diagnostics']]
+    assert [s.name for s in reports] == ['/injector: pulse'] * 3
+    values = {kv.key: kv.value for kv in reports[0].values}
+    assert float(values['opening_delay_s']) == pytest.approx(run.reports[0].opening_delay_s)
+
+
+def test_mcap_reader_agrees(run, offline_bag):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    path, counts = offline_bag
+    with open(path / 'offline.mcap', 'rb') as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == 'ros2'
+        summary = reader.get_summary()
+        assert {s.name: s.encoding for s in summary.schemas.values()} == {
+            t: 'ros2msg' for t in set(TYPES.values())}
+        channels = {c.topic: c for c in summary.channels.values()}
+        assert set(channels) == set(TYPES)
+        assert all(c.message_encoding == 'cdr' for c in channels.values())
+        assert all('offered_qos_profiles' in c.metadata for c in channels.values())
+        seen: dict[str, list] = {}
+        last = -1
+        for schema, channel, message, decoded in reader.iter_decoded_messages(
+                log_time_order=True):
+            assert schema.name == TYPES[channel.topic]
+            assert message.log_time >= last
+            last = message.log_time
+            seen.setdefault(channel.topic, []).append(decoded)
+    assert {t: len(v) for t, v in seen.items()} == counts
+    np.testing.assert_array_equal([m.data for m in seen['/injector/current']],
+                                  at_grid(run, 'current_a'))
+    np.testing.assert_array_equal([m.effort[0] for m in seen['/injector/joint_state']],
+                                  at_grid(run, 'net_force_n'))
+
+
+def test_read_traces(run, offline_bag):
+    path, _ = offline_bag
+    traces = bag.read_traces(path)
+    assert list(traces) == ['injector']
+    trace = traces['injector']
+    n = expected_samples(run)
+    np.testing.assert_allclose(trace['t_s'], np.arange(n) / 1000.0, atol=1e-12)
+    for column in ('voltage_v', 'current_a', 'lift_m', 'electromagnetic_force_n', 'net_force_n'):
+        np.testing.assert_array_equal(trace[column], at_grid(run, column))
+
+
+def test_rate_option(run, tmp_path):
+    counts = bag.write_simulation_bag(run, tmp_path / 'b', rate_hz=200.0)
+    assert counts['/injector/current'] == expected_samples(run, 200.0)
+    with pytest.raises(ValueError, match='bag-rate'):
+        bag.write_simulation_bag(run, tmp_path / 'c', rate_hz=0.0)
+
+
+def test_existing_bag_is_not_overwritten(offline_bag):
+    path, _ = offline_bag
+    with pytest.raises(bag.BagError, match='exists'):
+        bag.BagWriter(path)
+
+
+def test_threaded_writer(tmp_path):
+    writer = bag.ThreadedBagWriter(tmp_path / 'tw')
+    key = writer.add_topic('/x/current', bag.FLOAT64)
+    data = bag.typestore().serialize_cdr(bag.float64_message(1.5), bag.FLOAT64)
+    for k in range(10):
+        writer.submit([(key, k * 1000 + j, data) for j in range(100)])
+    writer.close()
+    assert writer.counts == {'/x/current': 1000}
+    assert bag.bag_info(tmp_path / 'tw').topics['/x/current'].count == 1000
+    assert {m.data for _, _, _, m in bag.read_messages(tmp_path / 'tw')} == {1.5}
+
+
+def test_match_samples_recovers_offset():
+    """Batches of 10 samples every 10 ms; the stamp-less topic starts 13 samples late."""
+    rng = np.random.default_rng(1)
+    k = np.arange(3000)
+    ref = (k // 10 + 1) * 10e6 + (k % 10) * 20e3 + rng.uniform(0, 5e3, k.size)
+    x = ref[13:] - 150e3 + rng.uniform(0, 5e3, k.size - 13)  # published 150 us earlier
+    np.testing.assert_array_equal(bag._match_samples(x, ref), np.arange(13, 3000))
+    np.testing.assert_array_equal(bag._match_samples(ref[5:-7], ref), np.arange(5, 2993))
+
+
+def test_topic_classification():
+    assert bag.injector_of('/injector/inj1/current', bag.FLOAT64) == ('/injector/inj1', 'current')
+    assert bag.injector_of('/injector/joint_state', bag.JOINT_STATE) == ('/injector',
+                                                                          'joint_state')
+    assert bag.injector_of('/injector/current', bag.JOINT_STATE) is None
+    assert bag.injector_of('/injector/command', bag.FLOAT64) is None
+    assert bag.is_recorded('/diagnostics', bag.DIAGNOSTIC_ARRAY)
+    assert not bag.is_recorded('/rosout', 'rcl_interfaces/msg/Log')
+
+
+def test_simulate_bag_plot_round_trip(tmp_path, capsys):
+    bag_dir, png = tmp_path / 'sim', tmp_path / 'plot.png'
+    assert cli(['simulate', '--pulses', '2', '--period', '0.02', '--bag', str(bag_dir)]) == 0
+    info = bag.bag_info(bag_dir)
+    assert info.topics['/injector/joint_state'].count == 42  # 41 ms at 1 kHz
+    assert info.topics['/diagnostics'].count == 2
+    assert cli(['plot', str(bag_dir), '--out', str(png)]) == 0
+    assert png.stat().st_size > 10_000
+    assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    assert cli(['plot', str(bag_dir), '--out', str(tmp_path / 'w.png'), '--start', '0.02',
+                '--duration', '0.01']) == 0
+
+
+def _plot_error(args, capsys) -> str:
+    capsys.readouterr()
+    assert cli(['plot', *args]) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1, captured.err
+    assert 'Traceback' not in captured.err
+    return lines[0]
+
+
+def test_plot_missing_bag(tmp_path, capsys):
+    line = _plot_error([str(tmp_path / 'nope'), '--out', str(tmp_path / 'x.png')], capsys)
+    assert line.startswith('error:') and 'does not exist' in line
+
+
+def test_plot_not_a_bag(tmp_path, capsys):
+    (tmp_path / 'empty').mkdir()
+    line = _plot_error([str(tmp_path / 'empty'), '--out', str(tmp_path / 'x.png')], capsys)
+    assert 'not a rosbag2 bag' in line
+
+
+def test_plot_corrupt_bags(offline_bag, tmp_path, capsys):
+    path, _ = offline_bag
+    truncated = tmp_path / 'offline'
+    shutil.copytree(path, truncated)
+    data = (truncated / 'offline.mcap').read_bytes()
+    (truncated / 'offline.mcap').write_bytes(data[: len(data) // 2])
+    assert 'error:' in _plot_error([str(truncated), '--out', str(tmp_path / 'x.png')], capsys)
+    garbled = tmp_path / 'garbled'
+    shutil.copytree(path, garbled)
+    (garbled / 'metadata.yaml').write_text('not: [valid')
+    assert 'error:' in _plot_error([str(garbled), '--out', str(tmp_path / 'x.png')], capsys)
+    flipped = tmp_path / 'flipped'
+    shutil.copytree(path, flipped)
+    raw = bytearray(data)
+    for i in range(200, len(raw) - 200, 97):
+        raw[i] ^= 0xFF
+    (flipped / 'offline.mcap').write_bytes(bytes(raw))
+    assert 'error:' in _plot_error([str(flipped), '--out', str(tmp_path / 'x.png')], capsys)
+    assert not (tmp_path / 'x.png').exists()
