@@ -23,6 +23,7 @@ from collections import OrderedDict
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import IntEnum
+from typing import NamedTuple
 
 from injector_sim import flow, physics
 from injector_sim.drivers import DriveCircuit, DriveSchedule, PwmHold, SwitchLevel
@@ -35,15 +36,18 @@ class Mode(IntEnum):
     OPEN = 2
 
 
+_MODES = tuple(Mode)
+
 LEGAL_TRANSITIONS = frozenset({
     (Mode.SEATED, Mode.MOVING), (Mode.MOVING, Mode.SEATED), (Mode.MOVING, Mode.OPEN),
     (Mode.OPEN, Mode.MOVING), (Mode.MOVING, Mode.MOVING)})
 """MOVING -> MOVING is a velocity reversal or the diode blocking: a restart of integration."""
 
 
-@dataclass(frozen=True, slots=True)
-class Sample:
-    """Model state at one instant; forces in N, positive opening unless named otherwise."""
+class Sample(NamedTuple):
+    """Model state at one instant; forces in N, positive opening unless named otherwise.
+
+    A named tuple: built on every published sample, so it must be cheap to make."""
 
     t_s: float
     mode: int
@@ -108,7 +112,7 @@ class _Trajectory:
     """Edge-free MOVING knots from one entry state: (tau, I, x, v, dI, a, h_next) tuples, and
     the injected mass from the entry to each knot."""
 
-    __slots__ = ('level', 'knots', 'mass_kg', 'exit')
+    __slots__ = ('level', 'knots', 'mass_kg', 'exit', 'peaks')
 
     def __init__(self, level: int, entry: tuple[float, float, float], h0: float,
                  derivative: tuple[float, float]) -> None:
@@ -116,6 +120,7 @@ class _Trajectory:
         self.knots = [(0.0, *entry, *derivative, h0)]
         self.mass_kg = [0.0]
         self.exit: tuple[float, str, float, float, float] | None = None
+        self.peaks: tuple[float, float] | None = None
 
 
 def _hermite(y0: float, f0: float, y1: float, f1: float, h: float, s: float) -> float:
@@ -469,6 +474,14 @@ class InjectorStepper:
             self._traj = model.trajectory(self._level, self._entry)
             return
         self._traj = None
+        p = self.params
+        lift = 0.0 if mode == Mode.SEATED else p.stroke_m
+        self._hold_constants = (
+            lift, physics.inductance_gradient_h_per_m(lift, p), physics.spring_force_n(lift, p),
+            physics.seat_pressure_force_n(p) if mode == Mode.SEATED else 0.0,
+            p.static_friction_n,
+            None if model.drive.clamps_off and self._level == SwitchLevel.OFF
+            else model.drive.coil_voltage_v(self._level, current_a))
         inductance = model.seat_inductance_h if mode == Mode.SEATED else model.stop_inductance_h
         resistance = self.params.coil_resistance_ohm
         self._tau_s = tau_s = inductance / resistance
@@ -492,7 +505,7 @@ class InjectorStepper:
         if previous == mode and mode != Mode.MOVING:
             return
         if self.record_transitions:
-            self.transitions.append(Transition(t_s, Mode(previous), Mode(mode), reason))
+            self.transitions.append(Transition(t_s, _MODES[previous], _MODES[mode], reason))
         report = self._open_report
         if report is None:
             return
@@ -619,6 +632,8 @@ class InjectorStepper:
         return lo
 
     def _sample_at(self, t_s: float) -> Sample:
+        if self._mode != Mode.MOVING:
+            return self._hold_sample_at(t_s)
         current, lift, velocity = self._state_at(t_s)
         p = self.params
         mode = self._mode
@@ -637,6 +652,22 @@ class InjectorStepper:
                       current, lift, velocity, e_force, s_force, pressure, friction,
                       physics.viscous_friction_n(velocity, p),
                       physics.aerodynamic_drag_n(velocity, p), self.model.flow.at(lift))
+
+    def _hold_sample_at(self, t_s: float) -> Sample:
+        """SEATED or OPEN: lift, spring, seat force and flow are the segment's constants."""
+        current = self._i_inf + (self._entry[0] - self._i_inf) * math.exp(
+            -(t_s - self._t0) / self._tau_s)
+        lift, gradient, spring, pressure, holding, voltage_on = self._hold_constants
+        e_force = 0.5 * current * current * gradient
+        driving = e_force - spring - pressure
+        friction = holding if driving > holding else (-holding if driving < -holding else driving)
+        report = self._open_report
+        if report is not None and current > report.peak_current_a:
+            report.peak_current_a = current
+        voltage = voltage_on if voltage_on is not None else \
+            self.model.drive.coil_voltage_v(self._level, current)
+        return Sample(t_s, self._mode, voltage, current, lift, 0.0, e_force, spring, pressure,
+                      friction, 0.0, 0.0, self._segment_mass_flow_kg_per_s)
 
     # Pulse reports.
     def _start_report(self, t_s: float) -> None:
@@ -683,6 +714,12 @@ class InjectorStepper:
 
     def _track_knots(self, traj: _Trajectory, tau_end: float) -> None:
         if self._open_report is None:
+            return
+        if traj.exit is not None and tau_end == traj.exit[0]:
+            if traj.peaks is None:
+                knots = [k for k in traj.knots if k[0] <= tau_end]
+                traj.peaks = (max(k[1] for k in knots), max(k[2] for k in knots))
+            self._track(*traj.peaks)
             return
         for knot in traj.knots:
             if knot[0] > tau_end:
