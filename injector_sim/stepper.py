@@ -363,7 +363,8 @@ class InjectorStepper:
     """
 
     def __init__(self, params: InjectorParams | InjectorModel | None = None, *,
-                 t0_s: float = 0.0, record_transitions: bool = False) -> None:
+                 t0_s: float = 0.0, record_transitions: bool = False,
+                 start_open: bool = False) -> None:
         if isinstance(params, InjectorModel):
             self.model = params
         else:
@@ -382,7 +383,10 @@ class InjectorStepper:
         self._mode: Mode | None = None
         self._level = SwitchLevel.OFF
         self._next_edge_s = math.inf
-        self._enter(Mode.SEATED, t0_s, 0.0, 0.0, 0.0, 'start')
+        if start_open:
+            self._enter(Mode.OPEN, t0_s, 0.0, self.params.stroke_m, 0.0, 'start')
+        else:
+            self._enter(Mode.SEATED, t0_s, 0.0, 0.0, 0.0, 'start')
 
     # Inputs.
     def command_pulse(self, start_s: float, width_s: float) -> bool:
