@@ -1,0 +1,648 @@
+"""ROS 2 node serving the injector model in real time (see docs/node.md).
+
+The node is thin: it turns topics and parameters into calls on the ROS-free core
+(:class:`injector_sim.stepper.InjectorStepper`) and the core's samples and pulse reports into
+messages. Timing, in short:
+
+- Sample instants lie on a fixed grid of the node's clock (wall time, or /clock under
+  ``use_sim_time``): whole multiples of the sample period in integer nanoseconds, so nothing
+  accumulates and a long run does not drift.
+- One timer at ``batch_rate_hz`` (100 Hz by default) samples every grid instant that has come due
+  since the previous tick and publishes them in a batch: a 1 kHz timer would cost most of a core.
+- An input (``~/command``, a ``~/gate`` edge) first publishes the grid samples before its receipt
+  instant, takes effect at that instant, and (``publish_command_sample``) publishes the state at
+  that instant at once, so the first sample of a pulse leaves from the input callback.
+- When the process falls behind by more than ``max_backlog_s``, the oldest due instants are
+  skipped (the model still advances exactly through them) and counted in /diagnostics.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import signal
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool, Float64
+
+from injector_sim.drivers import SwitchLevel
+from injector_sim.params import (
+    PARAMETER_FIELDS,
+    PARAMETER_NAMES,
+    InjectorParams,
+    ParameterError,
+    params_from_mapping,
+)
+from injector_sim.stepper import InjectorModel, InjectorStepper, Mode, PulseReport, Sample
+
+NODE_NAME = 'injector'
+JOINT_NAME = 'plunger'
+OUTPUT_TOPICS = ('current', 'lift', 'force', 'voltage', 'joint_state')
+SETTLED_CURRENT_A = 1e-6
+"""A pending parameter change is applied once the coil current is below this (and seated)."""
+
+_NAME_RE = re.compile(r'^[A-Za-z][A-Za-z0-9_]*$')
+_NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class Setting:
+    default: object
+    description: str
+    read_only: bool = False
+    minimum: float | None = None
+    maximum: float | None = None
+
+
+NODE_SETTINGS: dict[str, Setting] = {
+    'publish_rate_hz': Setting(
+        1000.0, 'sample rate of the outputs [Hz]; the period is rounded to whole nanoseconds',
+        read_only=True, minimum=1.0, maximum=100000.0),
+    'batch_rate_hz': Setting(
+        200.0, 'rate at which the sampler thread publishes the due samples in a batch [Hz]',
+        read_only=True, minimum=1.0, maximum=10000.0),
+    'max_pulse_width_s': Setting(
+        0.1, 'longest accepted ~/command pulse width [s]; longer commands are rejected',
+        minimum=0.0, maximum=3600.0),
+    'max_backlog_s': Setting(
+        0.25, 'when more than this much of due samples is pending, the oldest are skipped '
+        '(the model still advances exactly) and counted as an overrun [s]',
+        minimum=0.0, maximum=60.0),
+    'publish_command_sample': Setting(
+        True, 'publish the state at the instant an input (command, gate edge) takes effect '
+        'right away, an extra sample off the grid, for low command-to-sample latency'),
+    'qos_depth': Setting(
+        100, 'history depth of the reliable output topics [samples]', read_only=True,
+        minimum=1, maximum=100000),
+    'diagnostics_period_s': Setting(
+        1.0, 'period of the status summary on /diagnostics [s] (node clock)', read_only=True,
+        minimum=0.01, maximum=3600.0),
+    'injector_names': Setting(
+        [''], 'names of the injectors this node serves; [] or [""] means one, with topics '
+        'directly under the node (~/command); with names each injector has ~/<name>/command, '
+        '~/<name>/current, ...', read_only=True),
+}
+
+
+def output_qos(depth: int = 100) -> QoSProfile:
+    """Samples: reliable (a recorder must lose nothing), volatile, keep last ``depth``."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+"""Commands and gate: reliable, a lost message is a lost injection."""
+
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+
+
+def model_descriptor(name: str) -> ParameterDescriptor:
+    """Descriptor of one :class:`InjectorParams` field, from its dataclass metadata."""
+    meta = PARAMETER_FIELDS[name].metadata
+    unit = f' [{meta["unit"]}]' if meta.get('unit') else ''
+    descriptor = ParameterDescriptor(
+        name=name, description=f'{meta["description"]}{unit}; source: {meta["source"]}',
+        dynamic_typing=True)
+    if 'choices' in meta:
+        descriptor.type = ParameterType.PARAMETER_STRING
+        descriptor.additional_constraints = 'one of ' + ', '.join(meta['choices'])
+        return descriptor
+    descriptor.type = ParameterType.PARAMETER_DOUBLE
+    low, high = meta.get('minimum'), meta.get('maximum')
+    if low is not None or high is not None:
+        descriptor.floating_point_range = [FloatingPointRange(
+            from_value=-math.inf if low is None else float(low),
+            to_value=math.inf if high is None else float(high), step=0.0)]
+    constraints = []
+    if low is not None:
+        constraints.append(('> ' if meta['exclusive_minimum'] else '>= ') + f'{low:g}')
+    if high is not None:
+        constraints.append(f'<= {high:g}')
+    descriptor.additional_constraints = ' and '.join(['finite', *constraints])
+    return descriptor
+
+
+def setting_descriptor(name: str) -> ParameterDescriptor:
+    setting = NODE_SETTINGS[name]
+    descriptor = ParameterDescriptor(name=name, description=setting.description,
+                                     read_only=setting.read_only)
+    if isinstance(setting.default, bool):
+        descriptor.type = ParameterType.PARAMETER_BOOL
+    elif isinstance(setting.default, int):
+        descriptor.type = ParameterType.PARAMETER_INTEGER
+    elif isinstance(setting.default, float):
+        descriptor.type = ParameterType.PARAMETER_DOUBLE
+        descriptor.floating_point_range = [FloatingPointRange(
+            from_value=setting.minimum, to_value=setting.maximum, step=0.0)]
+    else:
+        descriptor.type = ParameterType.PARAMETER_STRING_ARRAY
+    return descriptor
+
+
+def _check_setting(name: str, value) -> None:
+    setting = NODE_SETTINGS[name]
+    if isinstance(setting.default, bool):
+        if not isinstance(value, bool):
+            raise ParameterError(f'{name}={value!r}: expected true or false')
+        return
+    if isinstance(setting.default, list):
+        names = [n for n in value if n != '']
+        for n in names:
+            if not _NAME_RE.match(n):
+                raise ParameterError(f'{name}: {n!r} is not a valid name (letters, digits, _, '
+                                     'starting with a letter)')
+        if len(set(names)) != len(names):
+            raise ParameterError(f'{name}={list(value)!r}: names must be unique')
+        return
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ParameterError(f'{name}={value!r}: expected a finite number')
+    if value <= setting.minimum or value > setting.maximum:
+        raise ParameterError(f'{name}={value!r} is not allowed: expected > {setting.minimum:g} '
+                             f'and <= {setting.maximum:g}')
+
+
+def _fmt(value) -> str:
+    if value is None:
+        return 'n/a'
+    if isinstance(value, float):
+        return f'{value:.9g}'
+    return str(value)
+
+
+def _stamp(msg_stamp, t_ns: int) -> None:
+    msg_stamp.sec = t_ns // _NS
+    msg_stamp.nanosec = t_ns % _NS
+
+
+class _Injector:
+    """One served injector: its stepper, publishers, subscriptions and counters."""
+
+    def __init__(self, node: InjectorNode, name: str, model: InjectorModel) -> None:
+        self.node = node
+        self.name = name
+        prefix = f'~/{name}/' if name else '~/'
+        label = node.get_fully_qualified_name() + (f'/{name}' if name else '')
+        self.label = label
+        self.stepper = InjectorStepper(model, t0_s=0.0)
+        self.pending_params: InjectorParams | None = None
+        self.last_k = -1  # index of the last published grid instant
+        self.counters = dict.fromkeys(
+            ('commands', 'merged_commands', 'rejected_commands', 'gate_edges', 'samples',
+             'input_samples', 'overruns', 'skipped_samples', 'pulses', 'warned_pulses',
+             'parameter_changes', 'clock_resets'), 0)
+        self._counters_at_summary = dict(self.counters)
+        self.gate = False
+        qos = output_qos(node.qos_depth)
+        # No QoS event handlers: each one is a waitable the executor polls on every wake-up.
+        pub_events = PublisherEventCallbacks(use_default_callbacks=False)
+        sub_events = SubscriptionEventCallbacks(use_default_callbacks=False)
+
+        def publisher(msg_type, topic):
+            return node.create_publisher(msg_type, prefix + topic, qos,
+                                         event_callbacks=pub_events)
+
+        self.pub_current = publisher(Float64, 'current')
+        self.pub_lift = publisher(Float64, 'lift')
+        self.pub_force = publisher(Float64, 'force')
+        self.pub_voltage = publisher(Float64, 'voltage')
+        self.pub_joint = publisher(JointState, 'joint_state')
+        self.sub_command = node.create_subscription(
+            Float64, prefix + 'command', self.on_command, INPUT_QOS, event_callbacks=sub_events)
+        self.sub_gate = node.create_subscription(
+            Bool, prefix + 'gate', self.on_gate, INPUT_QOS, event_callbacks=sub_events)
+        self._msg_current = Float64()
+        self._msg_lift = Float64()
+        self._msg_force = Float64()
+        self._msg_voltage = Float64()
+        self._msg_joint = JointState()
+        self._msg_joint.name = [JOINT_NAME]
+
+    # Inputs (executor thread; the sampler thread runs concurrently, hence the lock).
+    def on_command(self, msg: Float64) -> None:
+        with self.node.lock:
+            self._on_command(msg)
+
+    def on_gate(self, msg: Bool) -> None:
+        with self.node.lock:
+            self._on_gate(msg)
+
+    def _on_command(self, msg: Float64) -> None:
+        node = self.node
+        width_s = msg.data
+        if not math.isfinite(width_s) or width_s <= 0.0 or width_s > node.max_pulse_width_s:
+            self.counters['rejected_commands'] += 1
+            node.get_logger().warning(
+                f'{self.label}: rejected command {width_s!r} s: expected a finite pulse width '
+                f'> 0 and <= max_pulse_width_s={node.max_pulse_width_s:g} s '
+                f'({self.counters["rejected_commands"]} rejected so far)',
+                throttle_duration_sec=1.0)
+            return
+        t_ns = node.input_instant_ns(self)
+        if t_ns is None:
+            return
+        self.counters['commands'] += 1
+        merged = self.stepper.command_pulse(node.model_time_s(t_ns), width_s)
+        if merged:
+            self.counters['merged_commands'] += 1
+            node.get_logger().warning(
+                f'{self.label}: command of {width_s:g} s arrived during an active pulse and '
+                f'was merged: the switch stays on until both are done '
+                f'({self.counters["merged_commands"]} merged so far)',
+                throttle_duration_sec=1.0)
+        node.after_input(self, t_ns)
+
+    def _on_gate(self, msg: Bool) -> None:
+        on = bool(msg.data)
+        if on == self.gate:
+            return
+        node = self.node
+        t_ns = node.input_instant_ns(self)
+        if t_ns is None:
+            return
+        self.gate = on
+        self.counters['gate_edges'] += 1
+        self.stepper.set_switch(node.model_time_s(t_ns), on)
+        node.after_input(self, t_ns)
+
+    # Outputs.
+    def publish(self, samples: Sequence[Sample], stamps_ns: Sequence[int]) -> None:
+        """Publish samples topic by topic (the Float64 topics carry no stamp)."""
+        msg, pub = self._msg_voltage, self.pub_voltage
+        for s in samples:
+            msg.data = s.voltage_v
+            pub.publish(msg)
+        msg, pub = self._msg_current, self.pub_current
+        for s in samples:
+            msg.data = s.current_a
+            pub.publish(msg)
+        msg, pub = self._msg_lift, self.pub_lift
+        for s in samples:
+            msg.data = s.lift_m
+            pub.publish(msg)
+        msg, pub = self._msg_force, self.pub_force
+        for s in samples:
+            msg.data = s.electromagnetic_force_n
+            pub.publish(msg)
+        msg, pub = self._msg_joint, self.pub_joint
+        stamp = msg.header.stamp
+        for s, t_ns in zip(samples, stamps_ns, strict=True):
+            stamp.sec = t_ns // _NS
+            stamp.nanosec = t_ns % _NS
+            msg.position = [s.lift_m]
+            msg.velocity = [s.velocity_m_per_s]
+            msg.effort = [s.net_force_n]
+            pub.publish(msg)
+        self.counters['samples'] += len(samples)
+
+    def reset(self, model: InjectorModel) -> None:
+        """Start over seated at model time 0 (new clock origin)."""
+        self.stepper = InjectorStepper(model, t0_s=0.0)
+        self.last_k = -1
+        if self.gate:
+            self.stepper.set_switch(0.0, True)
+
+    def try_apply_params(self) -> None:
+        """Swap in pending parameters when seated, undriven, nothing scheduled, no current."""
+        pending = self.pending_params
+        if pending is None:
+            return
+        stepper = self.stepper
+        if stepper.mode != Mode.SEATED or stepper.level != SwitchLevel.OFF:
+            return
+        if stepper.schedule.next_edge_after(stepper.t_s) != math.inf:
+            return
+        if abs(stepper.advance_to(stepper.t_s).current_a) > SETTLED_CURRENT_A:
+            return
+        self.node.publish_reports(self, stepper.pop_reports())
+        self.stepper = InjectorStepper(self.node.model_for(pending), t0_s=stepper.t_s)
+        self.pending_params = None
+        self.counters['parameter_changes'] += 1
+
+
+class InjectorNode(Node):
+    """Serves one or more injectors (same parameters) on the grid of the node's clock."""
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs) -> None:
+        super().__init__(node_name, **kwargs)
+        for name in PARAMETER_NAMES:
+            self.declare_parameter(name, getattr(InjectorParams(), name), model_descriptor(name))
+        for name, setting in NODE_SETTINGS.items():
+            self.declare_parameter(name, setting.default, setting_descriptor(name))
+        values = {name: self.get_parameter(name).value for name in PARAMETER_NAMES}
+        self.params = params_from_mapping(values, where=f'parameters of {node_name}')
+        settings = {name: self.get_parameter(name).value for name in NODE_SETTINGS}
+        for name, value in settings.items():
+            _check_setting(name, value)
+        self.max_pulse_width_s = float(settings['max_pulse_width_s'])
+        self.max_backlog_s = float(settings['max_backlog_s'])
+        self.publish_command_sample = bool(settings['publish_command_sample'])
+        self.qos_depth = int(settings['qos_depth'])
+        self.period_ns = max(1, round(_NS / float(settings['publish_rate_hz'])))
+        names = [n for n in settings['injector_names'] if n != '']
+        self._models: dict[InjectorParams, InjectorModel] = {}
+        model = self.model_for(self.params)
+        self.injectors = [_Injector(self, n, model) for n in (names or [''])]
+        self.origin_ns: int | None = None
+        self.pub_diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                                     DIAGNOSTICS_QOS)
+        self.lock = threading.Lock()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.summary_timer = self.create_timer(float(settings['diagnostics_period_s']),
+                                               self.publish_summary)
+        self.get_logger().info(
+            f'serving {len(self.injectors)} injector(s) '
+            f'{[i.label for i in self.injectors]} at {1e9 / self.period_ns:g} Hz, '
+            f'driver {self.params.driver}, {self.params.supply_voltage_v:g} V')
+        self._batch_period_s = 1.0 / float(settings['batch_rate_hz'])
+        self._stop = threading.Event()
+        self._sampler = threading.Thread(target=self._run_sampler, name='injector_sampler',
+                                         daemon=True)
+        self._sampler.start()
+
+    def destroy_node(self) -> None:
+        self.stop_sampler()
+        super().destroy_node()
+
+    def stop_sampler(self) -> None:
+        self._stop.set()
+        if self._sampler.is_alive() and self._sampler is not threading.current_thread():
+            self._sampler.join(timeout=5.0)
+
+    def _run_sampler(self) -> None:
+        """Sampler thread: every batch period (steady clock), publish the due samples. A
+        thread, not an rclpy timer: an executor wake-up costs far more than the batch itself."""
+        period_s = self._batch_period_s
+        next_s = time.monotonic()
+        while not self._stop.is_set():
+            next_s += period_s
+            delay_s = next_s - time.monotonic()
+            if delay_s < -period_s:
+                next_s = time.monotonic()  # far behind: do not try to make up wake-ups
+            elif delay_s > 0.0 and self._stop.wait(delay_s):
+                break
+            try:
+                with self.lock:
+                    self.serve()
+            except Exception as error:  # keep serving; a context shut down ends the loop
+                if not self.context.ok():
+                    break
+                self.get_logger().error(f'sampler: {type(error).__name__}: {error}',
+                                        throttle_duration_sec=1.0)
+
+    # Parameters.
+    def model_for(self, params: InjectorParams) -> InjectorModel:
+        model = self._models.get(params)
+        if model is None:
+            if len(self._models) > 8:
+                self._models.clear()
+            model = self._models[params] = InjectorModel(params)
+        return model
+
+    def _on_set_parameters(self, parameters) -> SetParametersResult:
+        with self.lock:
+            return self._set_parameters(parameters)
+
+    def _set_parameters(self, parameters) -> SetParametersResult:
+        changes = {p.name: p.value for p in parameters if p.name in PARAMETER_FIELDS}
+        settings = {p.name: p.value for p in parameters if p.name in NODE_SETTINGS}
+        try:
+            for name, value in settings.items():
+                _check_setting(name, value)
+            new = params_from_mapping(changes, base=self.params) if changes else self.params
+        except ParameterError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        if 'max_pulse_width_s' in settings:
+            self.max_pulse_width_s = float(settings['max_pulse_width_s'])
+        if 'max_backlog_s' in settings:
+            self.max_backlog_s = float(settings['max_backlog_s'])
+        if 'publish_command_sample' in settings:
+            self.publish_command_sample = bool(settings['publish_command_sample'])
+        if new != self.params:
+            self.params = new
+            for injector in self.injectors:
+                injector.pending_params = new
+                injector.try_apply_params()
+        return SetParametersResult(successful=True)
+
+    # Time.
+    def model_time_s(self, t_ns: int) -> float:
+        return (t_ns - self.origin_ns) / _NS
+
+    def _now_ns(self) -> int | None:
+        """The clock reading, establishing the origin on the first reading > 0 (sim time waits
+        for /clock); None before that. A clock that jumps back restarts the grid."""
+        now_ns = self.get_clock().now().nanoseconds
+        if now_ns <= 0:
+            return None
+        origin = self.origin_ns
+        if origin is None or now_ns < origin + max(
+                round(i.stepper.t_s * _NS) for i in self.injectors):
+            if origin is not None:
+                self.get_logger().warning(
+                    f'clock jumped back to {now_ns / _NS:.9f} s: restarting the model seated')
+            self.origin_ns = now_ns - now_ns % self.period_ns
+            for injector in self.injectors:
+                if origin is not None:
+                    self.publish_reports(injector, injector.stepper.finish())
+                    injector.counters['clock_resets'] += 1
+                injector.reset(self.model_for(self.params))
+        return now_ns
+
+    # Serving.
+    def serve(self) -> None:
+        """Publish every grid instant that is due, for every injector (hold ``lock``)."""
+        now_ns = self._now_ns()
+        if now_ns is None:
+            return
+        k_due = (now_ns - self.origin_ns) // self.period_ns
+        for injector in self.injectors:
+            self._catch_up(injector, k_due)
+            injector.try_apply_params()
+
+    def _catch_up(self, injector: _Injector, k_last: int) -> None:
+        """Sample and publish grid instants up to index ``k_last``, bounded by the backlog."""
+        k0 = injector.last_k + 1
+        if k_last < k0:
+            return
+        stepper = injector.stepper
+        period_ns = self.period_ns
+        max_samples = max(1, int(self.max_backlog_s * _NS // period_ns))
+        if k_last - k0 + 1 > max_samples:
+            skip_to = k_last - max_samples
+            injector.counters['overruns'] += 1
+            injector.counters['skipped_samples'] += skip_to - k0 + 1
+            self.get_logger().warning(
+                f'{injector.label}: fell behind by {(k_last - k0 + 1) * period_ns / 1e6:.1f} ms: '
+                f'skipping {skip_to - k0 + 1} samples ({injector.counters["overruns"]} '
+                'overruns so far)', throttle_duration_sec=1.0)
+            stepper.advance_to(skip_to * period_ns / _NS)
+            k0 = skip_to + 1
+        ks = range(k0, k_last + 1)
+        samples = stepper.sample([k * period_ns / _NS for k in ks])
+        origin_ns = self.origin_ns
+        injector.publish(samples, [origin_ns + k * period_ns for k in ks])
+        injector.last_k = k_last
+        self.publish_reports(injector, stepper.pop_reports())
+
+    def input_instant_ns(self, injector: _Injector) -> int | None:
+        """Receipt instant of an input, after publishing the grid samples up to and including
+        it (so a grid sample at that very instant shows the state before the input, whether or
+        not the sampler got there first); None if the clock has not started (sim time without
+        /clock yet)."""
+        now_ns = self._now_ns()
+        if now_ns is None:
+            self.get_logger().warning(f'{injector.label}: input ignored: the clock has not '
+                                      'started (use_sim_time without /clock?)',
+                                      throttle_duration_sec=1.0)
+            return None
+        self._catch_up(injector, (now_ns - self.origin_ns) // self.period_ns)
+        injector.try_apply_params()
+        t_model_ns = round(injector.stepper.t_s * _NS)
+        return max(now_ns, self.origin_ns + t_model_ns)
+
+    def after_input(self, injector: _Injector, t_ns: int) -> None:
+        """Publish the state just after the input, at its instant, at once (an extra sample;
+        on a grid instant it follows that instant's grid sample with the same stamp)."""
+        if not self.publish_command_sample:
+            return
+        sample = injector.stepper.advance_to(self.model_time_s(t_ns))
+        injector.publish([sample], [t_ns])
+        injector.counters['input_samples'] += 1
+
+    # Diagnostics.
+    def publish_reports(self, injector: _Injector, reports: list[PulseReport]) -> None:
+        if not reports:
+            return
+        array = DiagnosticArray()
+        _stamp(array.header.stamp, self.get_clock().now().nanoseconds)
+        for report in reports:
+            injector.counters['pulses'] += 1
+            if report.warnings:
+                injector.counters['warned_pulses'] += 1
+            array.status.append(self._report_status(injector, report))
+        self.pub_diagnostics.publish(array)
+
+    def _report_status(self, injector: _Injector, report: PulseReport) -> DiagnosticStatus:
+        start_ns = self.origin_ns + round(report.start_s * _NS)
+        values = {
+            'start_stamp': f'{start_ns // _NS}.{start_ns % _NS:09d}',
+            'start_s': report.start_s,
+            'width_s': report.width_s,
+            'opening_delay_s': report.opening_delay_s,
+            'opening_time_s': report.opening_time_s,
+            'full_open_s': report.full_open_s,
+            'full_close_s': report.full_close_s,
+            'max_lift_m': report.max_lift_m,
+            'peak_current_a': report.peak_current_a,
+            'warnings': '; '.join(report.warnings),
+        }
+        values.update(self._counter_values(injector))
+        if report.warnings:
+            level, message = DiagnosticStatus.WARN, '; '.join(report.warnings)
+        else:
+            level, message = DiagnosticStatus.OK, 'pulse opened and closed'
+        return DiagnosticStatus(
+            level=level, name=f'{injector.label}: pulse', message=message,
+            hardware_id=injector.label,
+            values=[KeyValue(key=k, value=_fmt(v)) for k, v in values.items()])
+
+    @staticmethod
+    def _counter_values(injector: _Injector) -> dict[str, object]:
+        c = injector.counters
+        return {k: c[k] for k in ('commands', 'merged_commands', 'rejected_commands',
+                                  'overruns', 'skipped_samples')}
+
+    def publish_summary(self) -> None:
+        """Periodic status per injector: counters; WARN if a problem counter rose since."""
+        with self.lock:
+            self._publish_summary()
+
+    def _publish_summary(self) -> None:
+        if self.origin_ns is None:
+            return
+        array = DiagnosticArray()
+        _stamp(array.header.stamp, self.get_clock().now().nanoseconds)
+        for injector in self.injectors:
+            c = injector.counters
+            before = injector._counters_at_summary
+            rose = [k for k in ('rejected_commands', 'merged_commands', 'overruns',
+                                'clock_resets') if c[k] > before[k]]
+            injector._counters_at_summary = dict(c)
+            values = {'mode': Mode(injector.stepper.mode).name.lower(),
+                      'model_time_s': injector.stepper.t_s, 'gate': injector.gate,
+                      'pending_parameters': injector.pending_params is not None, **c}
+            array.status.append(DiagnosticStatus(
+                level=DiagnosticStatus.WARN if rose else DiagnosticStatus.OK,
+                name=f'{injector.label}: status',
+                message=('since the last status: ' + ', '.join(f'{k} +{c[k] - before[k]}'
+                                                              for k in rose)) if rose else 'ok',
+                hardware_id=injector.label,
+                values=[KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]))
+        self.pub_diagnostics.publish(array)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the node until SIGINT or SIGTERM; exit code 0, or 1 for invalid parameters."""
+    stop = []
+    guard = None
+
+    def request_stop(signum, frame) -> None:
+        stop.append(signum)
+        if guard is not None:
+            guard.trigger()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, request_stop)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    executor = None
+    try:
+        try:
+            node = InjectorNode()
+        except (ParameterError, InvalidParameterValueException,
+                InvalidParameterTypeException) as error:
+            print(f'injector_sim node: invalid parameters: {error}', file=sys.stderr)
+            return 1
+        guard = node.create_guard_condition(lambda: None)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop:
+            executor.spin_once(timeout_sec=0.5)
+        node.get_logger().info(f'{signal.Signals(stop[0]).name}: shutting down')
+    except ExternalShutdownException:
+        pass
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

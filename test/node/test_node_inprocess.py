@@ -1,0 +1,359 @@
+"""The node in this process under sim time: a /clock publisher driven by the test, the node and a
+test subscriber share one executor spun here (see test/conftest.py for the network rule)."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Bool, Float64  # noqa: E402
+
+from injector_sim.node import InjectorNode, output_qos  # noqa: E402
+from injector_sim.params import InjectorParams  # noqa: E402
+from injector_sim.stepper import InjectorStepper  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+T0_NS = 1_000_000_000  # first /clock reading: 1 s
+MS = 1_000_000
+
+
+class Harness:
+    """Sim-time node plus a driver node (clock, inputs, output capture)."""
+
+    def __init__(self, overrides=(), cli_args=None, names=('',)):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        params = [Parameter('use_sim_time', value=True), *overrides]
+        self.node = InjectorNode(context=self.context, parameter_overrides=params,
+                                 cli_args=cli_args)
+        self.driver = rclpy.create_node('test_driver', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.executor.add_node(self.driver)
+        self.clock_pub = self.driver.create_publisher(Clock, '/clock', 10)
+        self.now_ns = 0
+        self.joints: dict[str, list] = {}
+        self.floats: dict[str, list] = {}
+        self.diagnostics: list = []
+        self.cmd: dict[str, object] = {}
+        self.gate: dict[str, object] = {}
+        qos = output_qos(1000)
+        for name in names:
+            prefix = f'/injector/{name}/' if name else '/injector/'
+            self.joints[name] = []
+            self.driver.create_subscription(
+                JointState, prefix + 'joint_state',
+                lambda m, n=name: self.joints[n].append(
+                    (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.position[0],
+                     m.velocity[0], m.effort[0])), qos)
+            for topic in ('current', 'lift', 'force', 'voltage'):
+                key = f'{name}/{topic}'
+                self.floats[key] = []
+                self.driver.create_subscription(
+                    Float64, prefix + topic, lambda m, k=key: self.floats[k].append(m.data), qos)
+            self.cmd[name] = self.driver.create_publisher(Float64, prefix + 'command', 10)
+            self.gate[name] = self.driver.create_publisher(Bool, prefix + 'gate', 10)
+        self.driver.create_subscription(DiagnosticArray, '/diagnostics',
+                                        self.diagnostics.append, 10)
+        assert self.wait(lambda: all(p.get_subscription_count() for p in self.cmd.values())
+                         and self.clock_pub.get_subscription_count() > 0)
+
+    def wait(self, predicate, timeout_s=20.0) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return predicate()
+
+    def set_clock(self, t_ns: int) -> None:
+        """Publish /clock, wait until the node sees it and has published the due samples."""
+        self.now_ns = t_ns
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(t_ns, 10**9)
+        self.clock_pub.publish(msg)
+        assert self.wait(lambda: self.node.get_clock().now().nanoseconds == t_ns)
+        with self.node.lock:
+            self.node.serve()
+        assert self.wait(self.drained)
+
+    def drained(self) -> bool:
+        """Every sample the node published so far has arrived on every output topic."""
+        for injector in self.node.injectors:
+            n = injector.counters['samples']
+            if len(self.joints[injector.name]) < n or any(
+                    len(self.floats[f'{injector.name}/{t}']) < n
+                    for t in ('current', 'lift', 'force', 'voltage')):
+                return False
+        return True
+
+    def run_to(self, t_ns: int, step_ns: int = MS) -> None:
+        while self.now_ns + step_ns <= t_ns:
+            self.set_clock(self.now_ns + step_ns)
+        if self.now_ns < t_ns:
+            self.set_clock(t_ns)
+
+    def _send(self, pub, msg, counter, name=''):
+        injector = next(i for i in self.node.injectors if i.name == name)
+        before = sum(injector.counters[k] for k in counter)
+        pub.publish(msg)
+        assert self.wait(lambda: sum(injector.counters[k] for k in counter) > before)
+        assert self.wait(self.drained)
+
+    def command(self, width_s: float, name: str = '') -> None:
+        self._send(self.cmd[name], Float64(data=width_s), ('commands', 'rejected_commands'),
+                   name)
+
+    def set_gate(self, on: bool, name: str = '') -> None:
+        self._send(self.gate[name], Bool(data=on), ('gate_edges',), name)
+
+    def reports(self):
+        return [s for a in self.diagnostics for s in a.status if s.name.endswith(': pulse')]
+
+    def close(self):
+        if not self.context.ok():
+            return
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.driver.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def harness():
+    made = []
+
+    def make(**kwargs) -> Harness:
+        h = Harness(**kwargs)
+        made.append(h)
+        return h
+
+    yield make
+    for h in made:
+        h.close()
+
+
+def values(status) -> dict[str, str]:
+    return {kv.key: kv.value for kv in status.values}
+
+
+def pulse_scenario(h: Harness, width_s=0.005, offset_ns=MS // 2 + 123) -> int:
+    """Clock from 1 s, command at 1.010 s + offset, run to 1.040 s; returns the command ns."""
+    h.set_clock(T0_NS)
+    h.run_to(T0_NS + 10 * MS)
+    h.set_clock(T0_NS + 10 * MS + offset_ns)
+    h.command(width_s)
+    t_cmd = h.now_ns
+    h.run_to(T0_NS + 40 * MS, step_ns=MS // 2)
+    return t_cmd
+
+
+def test_command_matches_the_stepper(harness):
+    h = harness()
+    t_cmd = pulse_scenario(h)
+    joints = h.joints['']
+    stamps = [j[0] for j in joints]
+    assert stamps == sorted(stamps)
+    grid = [s for s in stamps if s % MS == 0]
+    assert grid == list(range(T0_NS, T0_NS + 41 * MS, MS)), 'every grid instant exactly once'
+    assert [s for s in stamps if s % MS] == [t_cmd], 'one extra sample at the command instant'
+    # The same run on the stepper directly.
+    stepper = InjectorStepper(InjectorParams(), t0_s=0.0)
+    expected = []
+    for stamp in stamps:
+        if stamp == t_cmd:
+            stepper.command_pulse((t_cmd - T0_NS) / 1e9, 0.005)
+        expected.append(stepper.advance_to((stamp - T0_NS) / 1e9))
+    assert [j[1] for j in joints] == [s.lift_m for s in expected]
+    assert [j[2] for j in joints] == [s.velocity_m_per_s for s in expected]
+    assert [j[3] for j in joints] == [s.net_force_n for s in expected]
+    assert h.floats['/current'] == [s.current_a for s in expected]
+    assert h.floats['/voltage'] == [s.voltage_v for s in expected]
+    assert h.floats['/force'] == [s.electromagnetic_force_n for s in expected]
+    assert h.floats['/lift'] == [s.lift_m for s in expected]
+    # Physics as in the paper: current rises at once, lift after the opening delay (2.170 ms),
+    # closed 2.137 ms after the pulse end.
+    by_stamp = dict(zip(stamps, range(len(stamps)), strict=True))
+    i_cmd = by_stamp[t_cmd]
+    assert h.floats['/voltage'][i_cmd] == 12.0 and h.floats['/voltage'][i_cmd - 1] == 0.0
+    assert h.floats['/current'][i_cmd + 1] > 0.5
+    first_lift = next(s for s, j in zip(stamps, joints, strict=True) if j[1] > 0.0)
+    assert 2.170e-3 <= (first_lift - t_cmd) / 1e9 < 2.170e-3 + 1e-3
+    end_ns = t_cmd + 5 * MS
+    after = [(s, j[1]) for s, j in zip(stamps, joints, strict=True) if s >= end_ns]
+    closed = next(s for s, lift in after if lift == 0.0)
+    assert 2.137e-3 <= (closed - end_ns) / 1e9 < 2.137e-3 + 1e-3
+    # Diagnostics report.
+    assert h.wait(lambda: h.reports())
+    (report,) = h.reports()
+    v = values(report)
+    assert report.level == b'\x00' and report.name == '/injector: pulse'
+    assert float(v['opening_delay_s']) == pytest.approx(2.170e-3, abs=2e-6)
+    assert float(v['full_open_s']) == pytest.approx(3.470e-3, abs=2e-6)
+    assert float(v['full_close_s']) == pytest.approx(2.137e-3, abs=2e-6)
+    assert float(v['width_s']) == pytest.approx(0.005, abs=1e-12)
+    assert float(v['peak_current_a']) > 2.0
+    assert v['start_stamp'] == f'{t_cmd // 10**9}.{t_cmd % 10**9:09d}'
+    assert v['warnings'] == '' and v['commands'] == '1'
+
+
+def test_command_on_a_grid_instant(harness):
+    """The grid sample shows the state before the command, the input sample the state after,
+    with the same stamp: deterministic whether or not the sampler got to the instant first."""
+    h = harness()
+    t_cmd = pulse_scenario(h, offset_ns=0)
+    stamps = [j[0] for j in h.joints['']]
+    assert all(s % MS == 0 for s in stamps) and stamps == sorted(stamps)
+    assert len(stamps) == len(set(stamps)) + 1
+    i = stamps.index(t_cmd)
+    assert stamps[i + 1] == t_cmd
+    assert h.floats['/voltage'][i:i + 2] == [0.0, 12.0]
+
+
+def test_sim_time_runs_are_identical(harness):
+    runs = []
+    for _ in range(2):
+        h = harness()
+        pulse_scenario(h)
+        runs.append((list(h.joints['']), dict(h.floats)))
+        h.close()
+    assert runs[0] == runs[1]
+
+
+def test_gate_drives_like_a_command(harness):
+    h = harness()
+    h.set_clock(T0_NS)
+    h.run_to(T0_NS + 5 * MS)
+    h.set_gate(True)
+    h.run_to(T0_NS + 10 * MS)
+    h.set_gate(False)
+    h.run_to(T0_NS + 30 * MS)
+    assert h.wait(lambda: h.reports())
+    v = values(h.reports()[0])
+    assert float(v['width_s']) == pytest.approx(0.005, abs=1e-12)
+    assert float(v['opening_delay_s']) == pytest.approx(2.170e-3, abs=2e-6)
+    assert float(v['full_close_s']) == pytest.approx(2.137e-3, abs=2e-6)
+    assert h.node.injectors[0].counters['gate_edges'] == 2
+
+
+def test_short_pulse_warns_and_merged_command_is_counted(harness):
+    h = harness()
+    h.set_clock(T0_NS)
+    h.command(0.0005)
+    h.run_to(T0_NS + 10 * MS)
+    h.command(0.005)
+    h.run_to(T0_NS + 12 * MS)
+    h.command(0.005)  # during the active pulse: merged, on until 17 ms
+    h.run_to(T0_NS + 40 * MS)
+    assert h.wait(lambda: len(h.reports()) == 2)
+    short, merged = h.reports()
+    assert short.level == b'\x01' and 'pulse too short to open' in short.message
+    v = values(merged)
+    assert merged.level == b'\x01' and 'merged' in v['warnings']
+    assert float(v['width_s']) == pytest.approx(0.007, abs=1e-9)
+    assert v['merged_commands'] == '1'
+
+
+def test_bad_commands_are_rejected(harness):
+    h = harness()
+    h.set_clock(T0_NS)
+    for width in (math.nan, math.inf, -1.0, 0.0, 0.2):
+        h.command(width)
+    counters = h.node.injectors[0].counters
+    assert counters['rejected_commands'] == 5 and counters['commands'] == 0
+    h.run_to(T0_NS + 5 * MS)
+    assert all(v == 0.0 for v in h.floats['/voltage'])
+
+
+def test_params_file_and_defaults(harness, tmp_path):
+    h = harness(cli_args=['--ros-args', '--params-file', str(REPO / 'config/valtek_type30.yaml')])
+    assert h.node.params == InjectorParams()
+    h.close()
+    text = (REPO / 'config/valtek_type30.yaml').read_text()
+    custom = tmp_path / 'custom.yaml'
+    custom.write_text(text.replace('supply_voltage_v: 12.0', 'supply_voltage_v: 24.0')
+                      .replace("driver: 'collapse'", "driver: 'flyback'"))
+    h = harness(cli_args=['--ros-args', '--params-file', str(custom)])
+    assert h.node.params.supply_voltage_v == 24.0 and h.node.params.driver == 'flyback'
+    descriptor = h.node.describe_parameter('supply_voltage_v')
+    assert '[V]' in descriptor.description and 'Table 2' in descriptor.description
+    assert descriptor.floating_point_range[0].to_value == 60.0
+
+
+def test_set_parameters_validated_and_applied_when_seated(harness):
+    h = harness()
+    h.set_clock(T0_NS)
+    node = h.node
+    bad = node.set_parameters([Parameter('stroke_m', value=0.0)])[0]
+    assert not bad.successful and 'stroke_m=0.0 is not allowed' in bad.reason
+    bad = node.set_parameters([Parameter('kinetic_friction_coefficient', value=0.9)])[0]
+    assert not bad.successful and 'must not exceed static_friction' in bad.reason
+    bad = node.set_parameters([Parameter('driver', value='bogus')])[0]
+    assert not bad.successful and "driver='bogus'" in bad.reason
+    assert not node.set_parameters([Parameter('supply_voltage_v', value=100.0)])[0].successful
+    assert not node.set_parameters([Parameter('publish_rate_hz', value=10.0)])[0].successful
+    assert node.params == InjectorParams()
+    # Accepted during a pulse: applied once the plunger is seated again.
+    h.command(0.005)
+    h.run_to(T0_NS + 2 * MS)
+    assert node.set_parameters([Parameter('supply_voltage_v', value=24.0)])[0].successful
+    assert node.injectors[0].stepper.params.supply_voltage_v == 12.0
+    assert h.floats['/voltage'][-1] == 12.0
+    h.run_to(T0_NS + 30 * MS)
+    assert node.injectors[0].stepper.params.supply_voltage_v == 24.0
+    h.command(0.005)
+    h.run_to(T0_NS + 32 * MS)
+    assert h.floats['/voltage'][-1] == 24.0
+    grid = [j[0] for j in h.joints[''] if j[0] % MS == 0]
+    grid = sorted(set(grid))
+    assert grid == list(range(T0_NS, T0_NS + 33 * MS, MS)), 'time continuity'
+
+
+def test_backlog_is_bounded_and_counted(harness):
+    h = harness(overrides=[Parameter('max_backlog_s', value=0.05)])
+    h.set_clock(T0_NS)
+    h.command(0.005)
+    h.set_clock(T0_NS + 1000 * MS)  # one second at once
+    counters = h.node.injectors[0].counters
+    assert counters['overruns'] == 1 and counters['skipped_samples'] == 1000 - 50
+    stamps = [j[0] for j in h.joints['']]
+    assert stamps[-50:] == list(range(T0_NS + 951 * MS, T0_NS + 1001 * MS, MS))
+    # The model advanced exactly through the skipped instants: the pulse was reported.
+    assert h.wait(lambda: h.reports())
+    assert float(values(h.reports()[0])['full_close_s']) == pytest.approx(2.137e-3, abs=2e-6)
+
+
+def test_several_injectors_in_one_node(harness):
+    h = harness(overrides=[Parameter('injector_names', value=['inj1', 'inj2'])],
+                names=('inj1', 'inj2'))
+    h.set_clock(T0_NS)
+    h.command(0.005, name='inj1')
+    h.run_to(T0_NS + 10 * MS)
+    assert max(j[1] for j in h.joints['inj1']) == pytest.approx(4e-4)
+    assert max(j[1] for j in h.joints['inj2']) == 0.0
+    assert len(h.joints['inj2']) == 11
+    assert h.wait(lambda: h.reports() is not None)
+    h.run_to(T0_NS + 20 * MS)
+    assert h.wait(lambda: h.reports())
+    assert [r.name for r in h.reports()] == ['/injector/inj1: pulse']
+
+
+def test_invalid_injector_names_rejected():
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        with pytest.raises(ValueError, match='unique'):
+            InjectorNode(context=context, parameter_overrides=[
+                Parameter('injector_names', value=['a', 'a'])])
+    finally:
+        rclpy.shutdown(context=context)
