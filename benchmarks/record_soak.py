@@ -184,6 +184,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--rate', type=float, default=1000.0, help='node publish rate [Hz] (1000)')
     ap.add_argument('--pulse-period', type=float, default=0.02,
                     help='a 5 ms pulse on every injector every S s; 0: none (0.02)')
+    ap.add_argument('--qos-depth', type=int,
+                    help="the node's qos_depth (history of its sample publishers; default: the "
+                         "node's, 100 = 100 ms at 1 kHz)")
     ap.add_argument('--out', type=Path, help='output dir (default out/record_soak/<time>)')
     args = ap.parse_args(argv)
     out = args.out or ROOT / 'out' / 'record_soak' / time.strftime('%Y%m%d-%H%M%S')
@@ -203,7 +206,9 @@ def main(argv: list[str] | None = None) -> int:
 
     node = start([sys.executable, '-m', 'injector_sim.node', '--ros-args',
                   '-p', f'injector_names:=[{",".join(names)}]',
-                  '-p', f'publish_rate_hz:={float(args.rate)}'], node_log, env)
+                  '-p', f'publish_rate_hz:={float(args.rate)}',
+                  *(['-p', f'qos_depth:={args.qos_depth}'] if args.qos_depth else [])],
+                 node_log, env)
     recorder = None
     rclpy.init()
     ecu = rclpy.create_node('record_soak_ecu')

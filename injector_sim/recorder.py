@@ -28,6 +28,8 @@ from injector_sim.bag import INFINITE_NS, BagError, ThreadedBagWriter, is_record
 
 DEFAULT_DEPTH = 1000
 """History depth of the recorder's subscriptions (1 s of samples at 1 kHz)."""
+ORDER_MARGIN_NS = 50_000_000
+"""Messages received in the last 50 ms before a take are held back to be sorted with the next."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -176,8 +178,11 @@ class Recorder:
         """Take every pending message of every subscription and queue them for writing.
 
         Everything received before this call is taken now (all subscriptions are drained), so
-        the writer can put the batch in log-time order up to the instant the call began."""
-        horizon_ns = time.time_ns()
+        the writer can put the batch in log-time order up to the instant the call began (less
+        ORDER_MARGIN_NS, for a message stamped on reception but not yet in the reader's history).
+        """
+        now_ns = time.time_ns()
+        horizon_ns = now_ns - ORDER_MARGIN_NS
         batch: list[tuple[int, int, bytes]] = []
         append = batch.append
         for topic in self.topics:
@@ -198,7 +203,7 @@ class Recorder:
                     elif seq <= last:
                         unordered = True
                     last = seq
-                append((key, info['received_timestamp'] or horizon_ns, data))
+                append((key, info['received_timestamp'] or now_ns, data))
                 n += 1
             topic.count += n
             topic.last_seq = last
