@@ -19,6 +19,7 @@ messages. Timing, in short:
 from __future__ import annotations
 
 import math
+import os
 import re
 import signal
 import sys
@@ -605,15 +606,29 @@ class InjectorNode(Node):
         self.pub_diagnostics.publish(array)
 
 
+def _make_executor():
+    """rclpy's C++ EventsExecutor where available (lower wake-up cost and latency), else the
+    SingleThreadedExecutor; INJECTOR_SIM_EXECUTOR=single|events chooses."""
+    choice = os.environ.get('INJECTOR_SIM_EXECUTOR', 'events')
+    if choice == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            pass
+        else:
+            return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
 def main(args: list[str] | None = None) -> int:
     """Run the node until SIGINT or SIGTERM; exit code 0, or 1 for invalid parameters."""
     stop = []
-    guard = None
+    wake = None
 
     def request_stop(signum, frame) -> None:
         stop.append(signum)
-        if guard is not None:
-            guard.trigger()
+        if wake is not None:
+            wake()
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, request_stop)
@@ -627,8 +642,11 @@ def main(args: list[str] | None = None) -> int:
                 InvalidParameterTypeException) as error:
             print(f'injector_sim node: invalid parameters: {error}', file=sys.stderr)
             return 1
-        guard = node.create_guard_condition(lambda: None)
-        executor = SingleThreadedExecutor()
+        executor = _make_executor()
+        if isinstance(executor, SingleThreadedExecutor):
+            wake = node.create_guard_condition(lambda: None).trigger
+        else:
+            wake = executor.wake
         executor.add_node(node)
         while not stop:
             executor.spin_once(timeout_sec=0.5)

@@ -8,9 +8,11 @@ Not a test (pytest does not collect it). Run from the repo root:
 It starts ``python -m injector_sim.node`` as a process (N injectors via ``injector_names``),
 sends a 5 ms command to every injector every ``--period`` seconds, measures the node's CPU time
 from /proc/<pid>/stat over ``--duration`` seconds, and, for the first injector, the time from
-publishing a command to receiving the first sample of the pulse: on ``~/voltage`` (first
-value > 0) and on ``~/joint_state`` (first stamp off the 1 ms grid: the input-instant sample).
-With ``--listen-all`` it also subscribes every output topic of every injector.
+publishing a command to the first sample of the pulse: on ``~/voltage`` (first value > 0) as
+published by the node (the sample's DDS source timestamp) and as received here (two DDS hops
+plus this process's executor), and on ``~/joint_state`` as received (first stamp off the 1 ms
+grid: the input-instant sample). With ``--listen-all`` it also subscribes every output topic
+of every injector.
 """
 
 from __future__ import annotations
@@ -43,10 +45,6 @@ def main() -> int:
                         help='extra ROS argument for the node, e.g. -p batch_rate_hz:=200.0')
     opts = parser.parse_args()
 
-    import rclpy
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64
 
     names = [f'inj{i + 1}' for i in range(opts.injectors)] if opts.injectors > 1 else []
     ros_args = ['--ros-args']
@@ -56,7 +54,20 @@ def main() -> int:
         ros_args += arg.split(' ', 1)
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED='1')
     node_proc = subprocess.Popen([sys.executable, '-m', 'injector_sim.node', *ros_args],
-                                 env=env, stdout=subprocess.DEVNULL)
+                                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        return measure(opts, names, node_proc)
+    finally:
+        if node_proc.poll() is None:
+            node_proc.kill()
+
+
+def measure(opts, names, node_proc) -> int:
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
     rclpy.init()
     probe = rclpy.create_node(f'bench_probe_{os.getpid()}')
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -86,12 +97,16 @@ def main() -> int:
                 probe.create_subscription(Float64, prefix + topic, lambda m: None, qos)
             probe.create_subscription(JointState, prefix + 'joint_state', lambda m: None, qos)
     pubs = [probe.create_publisher(Float64, p + 'command', qos) for p in prefixes]
+    from rclpy.executors import SingleThreadedExecutor  # EventsExecutor: no message info
+
+    executor = SingleThreadedExecutor()
+    executor.add_node(probe)
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline and not all(p.get_subscription_count() for p in pubs):
-        rclpy.spin_once(probe, timeout_sec=0.05)
+        executor.spin_once(timeout_sec=0.05)
     end = time.monotonic() + 2.0
     while time.monotonic() < end:  # let discovery settle
-        rclpy.spin_once(probe, timeout_sec=0.05)
+        executor.spin_once(timeout_sec=0.05)
 
     hz = os.sysconf('SC_CLK_TCK')
     t_start, ticks_start = time.monotonic(), cpu_ticks(node_proc.pid)
@@ -106,7 +121,7 @@ def main() -> int:
             state['sent_ns'] = time.time_ns()
             state['sent'] = time.perf_counter()
             pubs[0].publish(Float64(data=opts.width))
-        rclpy.spin_once(probe, timeout_sec=0.0005)
+        executor.spin_once(timeout_sec=max(0.0, min(0.005, next_cmd - time.monotonic())))
     elapsed = time.monotonic() - t_start
     cpu = (cpu_ticks(node_proc.pid) - ticks_start) / hz / elapsed
     node_proc.send_signal(2)
@@ -124,6 +139,7 @@ def main() -> int:
             print(f'latency command published -> first {label} over {len(ms)}: '
                   f'median {statistics.median(ms):.3f} ms, p99 {p99:.3f} ms, '
                   f'max {ms[-1]:.3f} ms')
+    executor.shutdown()
     probe.destroy_node()
     rclpy.shutdown()
     return 0
