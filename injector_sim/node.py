@@ -46,6 +46,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64
 
 from injector_sim.drivers import SwitchLevel
+from injector_sim.faults import FAULTS, apply_fault
 from injector_sim.params import (
     PARAMETER_FIELDS,
     PARAMETER_NAMES,
@@ -57,7 +58,7 @@ from injector_sim.stepper import InjectorModel, InjectorStepper, Mode, PulseRepo
 
 NODE_NAME = 'injector'
 JOINT_NAME = 'plunger'
-OUTPUT_TOPICS = ('current', 'lift', 'force', 'voltage', 'joint_state')
+OUTPUT_TOPICS = ('current', 'lift', 'force', 'voltage', 'mass_flow', 'joint_state')
 SETTLED_CURRENT_A = 1e-6
 """A pending parameter change is applied once the coil current is below this (and seated)."""
 
@@ -101,7 +102,33 @@ NODE_SETTINGS: dict[str, Setting] = {
         [''], 'names of the injectors this node serves; [] or [""] means one, with topics '
         'directly under the node (~/command); with names each injector has ~/<name>/command, '
         '~/<name>/current, ...', read_only=True),
+    'faults': Setting(
+        [''], 'injected faults, applied at once: entries FAULT (every injector) or NAME=FAULT '
+        '(one of injector_names); faults: ' + ', '.join(FAULTS)),
 }
+
+
+def parse_faults(entries: Sequence[str], names: Sequence[str] | None) -> dict[str, str]:
+    """Fault per injector name ('' for the unnamed one) from ``faults`` entries; with
+    ``names`` None only the fault names are checked."""
+    check_names = names is not None
+    names = list(names or []) or ['']
+    faults = dict.fromkeys(names, 'none')
+    for entry in entries:
+        if entry == '':
+            continue
+        name, _, fault = entry.rpartition('=')
+        if fault not in FAULTS:
+            raise ParameterError(f'faults: {entry!r} names unknown fault {fault!r}; expected '
+                                 'one of ' + ', '.join(FAULTS))
+        if '=' in entry and name not in faults:
+            if not check_names:
+                continue
+            raise ParameterError(f'faults: {entry!r} names no injector of this node '
+                                 f'(injector_names: {[n for n in names if n]})')
+        for target in ([name] if '=' in entry else names):
+            faults[target] = fault
+    return faults
 
 
 def output_qos(depth: int = 100) -> QoSProfile:
@@ -170,6 +197,9 @@ def _check_setting(name: str, value) -> None:
         if not isinstance(value, bool):
             raise ParameterError(f'{name}={value!r}: expected true or false')
         return
+    if name == 'faults':
+        parse_faults(value, None)  # fault names; injector names are checked by the node
+        return
     if isinstance(setting.default, list):
         names = [n for n in value if n != '']
         for n in names:
@@ -209,12 +239,13 @@ class _Injector:
         label = node.get_fully_qualified_name() + (f'/{name}' if name else '')
         self.label = label
         self.stepper = InjectorStepper(model, t0_s=0.0)
+        self.fault = 'none'
         self.pending_params: InjectorParams | None = None
         self.last_k = -1  # index of the last published grid instant
         self.counters = dict.fromkeys(
             ('commands', 'merged_commands', 'rejected_commands', 'gate_edges', 'samples',
              'input_samples', 'overruns', 'skipped_samples', 'pulses', 'warned_pulses',
-             'parameter_changes', 'clock_resets'), 0)
+             'parameter_changes', 'clock_resets', 'fault_changes'), 0)
         self._counters_at_summary = dict(self.counters)
         self.gate = False
         qos = output_qos(node.qos_depth)
@@ -230,6 +261,7 @@ class _Injector:
         self.pub_lift = publisher(Float64, 'lift')
         self.pub_force = publisher(Float64, 'force')
         self.pub_voltage = publisher(Float64, 'voltage')
+        self.pub_mass_flow = publisher(Float64, 'mass_flow')
         self.pub_joint = publisher(JointState, 'joint_state')
         self.sub_command = node.create_subscription(
             Float64, prefix + 'command', self.on_command, INPUT_QOS, event_callbacks=sub_events)
@@ -239,6 +271,7 @@ class _Injector:
         self._msg_lift = Float64()
         self._msg_force = Float64()
         self._msg_voltage = Float64()
+        self._msg_mass_flow = Float64()
         self._msg_joint = JointState()
         self._msg_joint.name = [JOINT_NAME]
 
@@ -308,6 +341,10 @@ class _Injector:
         for s in samples:
             msg.data = s.electromagnetic_force_n
             pub.publish(msg)
+        msg, pub = self._msg_mass_flow, self.pub_mass_flow
+        for s in samples:
+            msg.data = s.mass_flow_kg_per_s
+            pub.publish(msg)
         msg, pub = self._msg_joint, self.pub_joint
         stamp = msg.header.stamp
         for s, t_ns in zip(samples, stamps_ns, strict=True):
@@ -319,12 +356,33 @@ class _Injector:
             pub.publish(msg)
         self.counters['samples'] += len(samples)
 
-    def reset(self, model: InjectorModel) -> None:
-        """Start over seated at model time 0 (new clock origin)."""
-        self.stepper = InjectorStepper(model, t0_s=0.0)
-        self.last_k = -1
+    def model_for(self, params: InjectorParams) -> InjectorModel:
+        """The model of this injector for ``params``: with its fault, if any."""
+        return self.node.model_for(apply_fault(params, self.fault))
+
+    def new_stepper(self, params: InjectorParams, t0_s: float) -> None:
+        """Continue from ``t0_s`` with a fresh stepper (seated, or at the stop when stuck
+        open), keeping the gate level."""
+        self.stepper = InjectorStepper(self.model_for(params), t0_s=t0_s,
+                                       start_open=FAULTS[self.fault].starts_open)
         if self.gate:
-            self.stepper.set_switch(0.0, True)
+            self.stepper.set_switch(t0_s, True)
+
+    def reset(self) -> None:
+        """Start over at model time 0 (new clock origin)."""
+        self.new_stepper(self.node.params, 0.0)
+        self.last_k = -1
+
+    def set_fault(self, fault: str) -> None:
+        """Inject (or clear) a fault now: the physics changes from the current instant."""
+        if fault == self.fault:
+            return
+        self.node.publish_reports(self, self.stepper.finish())
+        self.fault = fault
+        self.new_stepper(self.pending_params or self.node.params, self.stepper.t_s)
+        self.pending_params = None
+        self.counters['fault_changes'] += 1
+        self.node.get_logger().warning(f'{self.label}: fault {fault}: {FAULTS[fault].description}')
 
     def try_apply_params(self) -> None:
         """Swap in pending parameters when seated, undriven, nothing scheduled, no current."""
@@ -339,7 +397,7 @@ class _Injector:
         if abs(stepper.advance_to(stepper.t_s).current_a) > SETTLED_CURRENT_A:
             return
         self.node.publish_reports(self, stepper.pop_reports())
-        self.stepper = InjectorStepper(self.node.model_for(pending), t0_s=stepper.t_s)
+        self.new_stepper(pending, stepper.t_s)
         self.pending_params = None
         self.counters['parameter_changes'] += 1
 
@@ -367,6 +425,9 @@ class InjectorNode(Node):
         self._models: dict[InjectorParams, InjectorModel] = {}
         model = self.model_for(self.params)
         self.injectors = [_Injector(self, n, model) for n in (names or [''])]
+        faults = parse_faults(settings['faults'], names)
+        for injector in self.injectors:
+            injector.set_fault(faults[injector.name])
         self.origin_ns: int | None = None
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                      DIAGNOSTICS_QOS)
@@ -434,6 +495,8 @@ class InjectorNode(Node):
             for name, value in settings.items():
                 _check_setting(name, value)
             new = params_from_mapping(changes, base=self.params) if changes else self.params
+            faults = parse_faults(settings['faults'], [i.name for i in self.injectors]) \
+                if 'faults' in settings else None
         except ParameterError as error:
             return SetParametersResult(successful=False, reason=str(error))
         if 'max_pulse_width_s' in settings:
@@ -442,6 +505,9 @@ class InjectorNode(Node):
             self.max_backlog_s = float(settings['max_backlog_s'])
         if 'publish_command_sample' in settings:
             self.publish_command_sample = bool(settings['publish_command_sample'])
+        if faults is not None:
+            for injector in self.injectors:
+                injector.set_fault(faults[injector.name])
         if new != self.params:
             self.params = new
             for injector in self.injectors:
@@ -470,7 +536,7 @@ class InjectorNode(Node):
                 if origin is not None:
                     self.publish_reports(injector, injector.stepper.finish())
                     injector.counters['clock_resets'] += 1
-                injector.reset(self.model_for(self.params))
+                injector.reset()
         return now_ns
 
     # Serving.
@@ -559,6 +625,7 @@ class InjectorNode(Node):
             'full_close_s': report.full_close_s,
             'max_lift_m': report.max_lift_m,
             'peak_current_a': report.peak_current_a,
+            'injected_mass_kg': report.injected_mass_kg,
             'warnings': '; '.join(report.warnings),
         }
         values.update(self._counter_values(injector))
@@ -593,7 +660,7 @@ class InjectorNode(Node):
             rose = [k for k in ('rejected_commands', 'merged_commands', 'overruns',
                                 'clock_resets') if c[k] > before[k]]
             injector._counters_at_summary = dict(c)
-            values = {'mode': Mode(injector.stepper.mode).name.lower(),
+            values = {'mode': Mode(injector.stepper.mode).name.lower(), 'fault': injector.fault,
                       'model_time_s': injector.stepper.t_s, 'gate': injector.gate,
                       'pending_parameters': injector.pending_params is not None, **c}
             array.status.append(DiagnosticStatus(

@@ -357,3 +357,30 @@ def test_invalid_injector_names_rejected():
                 Parameter('injector_names', value=['a', 'a'])])
     finally:
         rclpy.shutdown(context=context)
+
+
+def test_faults_change_the_physics_at_once_and_are_validated(harness):
+    h = harness(names=('a', 'b'), overrides=[
+        Parameter('injector_names', value=['a', 'b']),
+        Parameter('faults', value=['b=stuck_closed'])])
+    h.set_clock(T0_NS)
+    h.run_to(T0_NS + 5 * MS)
+    h.command(0.005, 'a')
+    h.command(0.005, 'b')
+    h.run_to(T0_NS + 25 * MS)
+    lifts = {n: max(j[1] for j in h.joints[n]) for n in ('a', 'b')}
+    assert lifts['a'] == pytest.approx(0.4e-3) and lifts['b'] == 0.0
+    assert h.wait(lambda: len(h.reports()) >= 2)
+    by_name = {r.name: values(r) for r in h.reports()}
+    assert float(by_name['/injector/a: pulse']['injected_mass_kg']) > 1e-6
+    assert float(by_name['/injector/b: pulse']['injected_mass_kg']) == 0.0
+    # Runtime: clear b, make a stuck open; the change is immediate.
+    result = h.node.set_parameters([Parameter('faults', value=['a=stuck_open'])])[0]
+    assert result.successful
+    h.run_to(T0_NS + 30 * MS)
+    assert h.joints['a'][-1][1] == pytest.approx(0.4e-3)
+    assert h.node.injectors[1].fault == 'none'
+    for bad in (['a=melted'], ['c=stuck_open']):
+        result = h.node.set_parameters([Parameter('faults', value=bad)])[0]
+        assert not result.successful and 'faults' in result.reason
+    assert h.node.injectors[0].fault == 'stuck_open'
