@@ -200,6 +200,16 @@ class InjectorModel:
         self.open_mass_flow_kg_per_s = self.flow.at(params.stroke_m)
         self.seat_inductance_h = physics.inductance_h(0.0, params)
         self.stop_inductance_h = physics.inductance_h(params.stroke_m, params)
+        self.hold_time_constant_s = {
+            Mode.SEATED: self.seat_inductance_h / params.coil_resistance_ohm,
+            Mode.OPEN: self.stop_inductance_h / params.coil_resistance_ohm}
+        self.hold_forces = {
+            mode: (lift, physics.inductance_gradient_h_per_m(lift, params),
+                   physics.spring_force_n(lift, params),
+                   physics.seat_pressure_force_n(params) if mode == Mode.SEATED else 0.0,
+                   params.static_friction_n)
+            for mode, lift in ((Mode.SEATED, 0.0), (Mode.OPEN, params.stroke_m))}
+        """Per hold mode: lift, dL/dx, spring force, seat force, static friction limit."""
         self._atol = (tolerance * 1.0, tolerance * 1e-3, tolerance * 1.0)
         self._cache: OrderedDict[tuple, _Trajectory] = OrderedDict()
         self._cache_size = cache_size
@@ -478,17 +488,12 @@ class InjectorStepper:
             self._traj = model.trajectory(self._level, self._entry)
             return
         self._traj = None
-        p = self.params
-        lift = 0.0 if mode == Mode.SEATED else p.stroke_m
         self._hold_constants = (
-            lift, physics.inductance_gradient_h_per_m(lift, p), physics.spring_force_n(lift, p),
-            physics.seat_pressure_force_n(p) if mode == Mode.SEATED else 0.0,
-            p.static_friction_n,
+            *model.hold_forces[mode],
             None if model.drive.clamps_off and self._level == SwitchLevel.OFF
             else model.drive.coil_voltage_v(self._level, current_a))
-        inductance = model.seat_inductance_h if mode == Mode.SEATED else model.stop_inductance_h
         resistance = self.params.coil_resistance_ohm
-        self._tau_s = tau_s = inductance / resistance
+        self._tau_s = tau_s = model.hold_time_constant_s[mode]
         self._i_inf = i_inf = model.drive.coil_voltage_v(self._level, current_a) / resistance
         if mode == Mode.SEATED:
             threshold, kind = model.breakaway_current_a, 'breakaway'
