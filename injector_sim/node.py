@@ -18,6 +18,7 @@ messages. Timing, in short:
 
 from __future__ import annotations
 
+import difflib
 import math
 import os
 import re
@@ -89,6 +90,11 @@ NODE_SETTINGS: dict[str, Setting] = {
         0.25, 'when more than this much of due samples is pending, the oldest are skipped '
         '(the model still advances exactly) and counted as an overrun [s]',
         minimum=0.0, maximum=60.0),
+    'max_catch_up_s': Setting(
+        1.0, 'longest stretch of skipped model time that is integrated exactly; over a longer '
+        'forward jump of the clock the model is fast-forwarded: restarted this long before the '
+        'end of the jump with the same inputs, so the work stays bounded [s]',
+        minimum=0.0, maximum=3600.0),
     'publish_command_sample': Setting(
         True, 'publish the state at the instant an input (command, gate edge) takes effect '
         'right away, an extra sample off the grid, for low command-to-sample latency'),
@@ -138,10 +144,12 @@ def output_qos(depth: int = 100) -> QoSProfile:
                       durability=DurabilityPolicy.VOLATILE)
 
 
-INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
-"""Commands and gate: reliable, a lost message is a lost injection."""
+"""Commands and gate: reliable, a lost message is a lost injection. Depth 100: a burst (the
+executor busy for a few ms, a command storm) is queued, not dropped; deeper would only let a
+flood beyond what the node can take delay every command (an input takes effect on receipt)."""
 
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                              reliability=ReliabilityPolicy.RELIABLE,
@@ -242,10 +250,12 @@ class _Injector:
         self.fault = 'none'
         self.pending_params: InjectorParams | None = None
         self.last_k = -1  # index of the last published grid instant
+        self.input_sample_k = -2  # last_k when the last input sample was published
         self.counters = dict.fromkeys(
             ('commands', 'merged_commands', 'rejected_commands', 'gate_edges', 'samples',
-             'input_samples', 'overruns', 'skipped_samples', 'pulses', 'warned_pulses',
-             'parameter_changes', 'clock_resets', 'fault_changes'), 0)
+             'input_samples', 'coalesced_input_samples', 'overruns', 'skipped_samples',
+             'fast_forwards', 'pulses', 'warned_pulses', 'parameter_changes', 'clock_resets',
+             'fault_changes'), 0)
         self._counters_at_summary = dict(self.counters)
         self.gate = False
         qos = output_qos(node.qos_depth)
@@ -299,7 +309,9 @@ class _Injector:
         if t_ns is None:
             return
         self.counters['commands'] += 1
-        merged = self.stepper.command_pulse(node.model_time_s(t_ns), width_s)
+        t_s = node.model_time_s(t_ns)
+        level_before = self.stepper.schedule.level_at(t_s)
+        merged = self.stepper.command_pulse(t_s, width_s)
         if merged:
             self.counters['merged_commands'] += 1
             node.get_logger().warning(
@@ -307,7 +319,7 @@ class _Injector:
                 f'was merged: the switch stays on until both are done '
                 f'({self.counters["merged_commands"]} merged so far)',
                 throttle_duration_sec=1.0)
-        node.after_input(self, t_ns)
+        node.after_input(self, t_ns, level_before)
 
     def _on_gate(self, msg: Bool) -> None:
         on = bool(msg.data)
@@ -319,8 +331,10 @@ class _Injector:
             return
         self.gate = on
         self.counters['gate_edges'] += 1
-        self.stepper.set_switch(node.model_time_s(t_ns), on)
-        node.after_input(self, t_ns)
+        t_s = node.model_time_s(t_ns)
+        level_before = self.stepper.schedule.level_at(t_s)
+        self.stepper.set_switch(t_s, on)
+        node.after_input(self, t_ns, level_before)
 
     # Outputs.
     def publish(self, samples: Sequence[Sample], stamps_ns: Sequence[int]) -> None:
@@ -372,6 +386,42 @@ class _Injector:
         """Start over at model time 0 (new clock origin)."""
         self.new_stepper(self.node.params, 0.0)
         self.last_k = -1
+        self.input_sample_k = -2
+
+    def fast_forward(self, t_s: float) -> None:
+        """Continue from about ``t_s`` with a fresh stepper that has the same inputs (the
+        on-intervals still running at ``t_s``, the gate), instead of integrating up to it.
+
+        For long forward jumps of the clock: the model forgets its state within a few time
+        constants (milliseconds), so after the restart and the exact integration of the last
+        ``max_catch_up_s`` it is back on the same trajectory. The restart instant is moved back
+        by less than one PWM period so that the hold PWM keeps its phase."""
+        old = self.stepper
+        node = self.node
+        node.publish_reports(self, old.pop_reports())
+        cut = old.finish()
+        for report in cut:
+            report.warnings.append('report cut by a forward clock jump (fast-forwarded)')
+        node.publish_reports(self, cut)
+        running = [(a, b) for a, b in old.schedule.intervals if b > t_s]
+        pwm = old.model.pwm
+        t0_s = t_s
+        for a, _ in running:
+            if a < t_s and pwm is not None:
+                t0_s = max(old.t_s, a + math.floor((t_s - a) / pwm.period_s) * pwm.period_s)
+        stepper = InjectorStepper(self.model_for(self.pending_params or node.params), t0_s=t0_s,
+                                  start_open=FAULTS[self.fault].starts_open)
+        for a, b in running:
+            start = max(a, t0_s)
+            if b == math.inf:
+                stepper.set_switch(start, True)
+            elif b > start:
+                stepper.command_pulse(start, b - start)
+        self.stepper = stepper
+        if self.pending_params is not None:
+            self.pending_params = None
+            self.counters['parameter_changes'] += 1
+        self.counters['fast_forwards'] += 1
 
     def set_fault(self, fault: str) -> None:
         """Inject (or clear) a fault now: the physics changes from the current instant."""
@@ -411,6 +461,7 @@ class InjectorNode(Node):
             self.declare_parameter(name, getattr(InjectorParams(), name), model_descriptor(name))
         for name, setting in NODE_SETTINGS.items():
             self.declare_parameter(name, setting.default, setting_descriptor(name))
+        self._reject_undeclared_overrides()
         values = {name: self.get_parameter(name).value for name in PARAMETER_NAMES}
         self.params = params_from_mapping(values, where=f'parameters of {node_name}')
         settings = {name: self.get_parameter(name).value for name in NODE_SETTINGS}
@@ -418,6 +469,7 @@ class InjectorNode(Node):
             _check_setting(name, value)
         self.max_pulse_width_s = float(settings['max_pulse_width_s'])
         self.max_backlog_s = float(settings['max_backlog_s'])
+        self.max_catch_up_s = float(settings['max_catch_up_s'])
         self.publish_command_sample = bool(settings['publish_command_sample'])
         self.qos_depth = int(settings['qos_depth'])
         self.period_ns = max(1, round(_NS / float(settings['publish_rate_hz'])))
@@ -444,6 +496,23 @@ class InjectorNode(Node):
         self._sampler = threading.Thread(target=self._run_sampler, name='injector_sampler',
                                          daemon=True)
         self._sampler.start()
+
+    def _reject_undeclared_overrides(self) -> None:
+        """rclpy silently ignores params-file and ``-p`` values of undeclared parameters; a
+        typo would leave the default in place unnoticed. Reject them, naming the key."""
+        overrides = getattr(self, '_parameter_overrides', None) or {}
+        unknown = sorted(name for name in overrides if not self.has_parameter(name))
+        if not unknown:
+            return
+        known = [*PARAMETER_NAMES, *NODE_SETTINGS]
+        named = []
+        for name in unknown:
+            close = difflib.get_close_matches(name, known, n=1)
+            named.append(f"'{name}'" + (f" (did you mean '{close[0]}'?)" if close else ''))
+        raise ParameterError(
+            f"unknown parameter{'s' if len(named) > 1 else ''} {', '.join(named)}: not a "
+            f'parameter of {self.get_fully_qualified_name()} (params file or -p); see '
+            "'ros2 param list' for the known ones")
 
     def destroy_node(self) -> None:
         self.stop_sampler()
@@ -503,6 +572,8 @@ class InjectorNode(Node):
             self.max_pulse_width_s = float(settings['max_pulse_width_s'])
         if 'max_backlog_s' in settings:
             self.max_backlog_s = float(settings['max_backlog_s'])
+        if 'max_catch_up_s' in settings:
+            self.max_catch_up_s = float(settings['max_catch_up_s'])
         if 'publish_command_sample' in settings:
             self.publish_command_sample = bool(settings['publish_command_sample'])
         if faults is not None:
@@ -534,7 +605,11 @@ class InjectorNode(Node):
             self.origin_ns = now_ns - now_ns % self.period_ns
             for injector in self.injectors:
                 if origin is not None:
-                    self.publish_reports(injector, injector.stepper.finish())
+                    self.publish_reports(injector, injector.stepper.pop_reports())
+                    cut = injector.stepper.finish()
+                    for report in cut:
+                        report.warnings.append('report cut by the clock jumping back')
+                    self.publish_reports(injector, cut)
                     injector.counters['clock_resets'] += 1
                 injector.reset()
         return now_ns
@@ -550,8 +625,9 @@ class InjectorNode(Node):
             self._catch_up(injector, k_due)
             injector.try_apply_params()
 
-    def _catch_up(self, injector: _Injector, k_last: int) -> None:
-        """Sample and publish grid instants up to index ``k_last``, bounded by the backlog."""
+    def _catch_up(self, injector: _Injector, k_last: int, reports: bool = True) -> None:
+        """Sample and publish grid instants up to index ``k_last``, bounded by the backlog;
+        with ``reports`` also the finished pulse reports (else they wait for the sampler)."""
         k0 = injector.last_k + 1
         if k_last < k0:
             return
@@ -566,14 +642,23 @@ class InjectorNode(Node):
                 f'{injector.label}: fell behind by {(k_last - k0 + 1) * period_ns / 1e6:.1f} ms: '
                 f'skipping {skip_to - k0 + 1} samples ({injector.counters["overruns"]} '
                 'overruns so far)', throttle_duration_sec=1.0)
-            stepper.advance_to(skip_to * period_ns / _NS)
+            t_skip_s = skip_to * period_ns / _NS
+            if t_skip_s - stepper.t_s > self.max_catch_up_s:
+                self.get_logger().warning(
+                    f'{injector.label}: clock jumped {t_skip_s - stepper.t_s:.3f} s ahead: '
+                    f'fast-forwarding the model (exact over the last {self.max_catch_up_s:g} s)',
+                    throttle_duration_sec=1.0)
+                injector.fast_forward(t_skip_s - self.max_catch_up_s)
+                stepper = injector.stepper
+            stepper.advance_to(t_skip_s)
             k0 = skip_to + 1
         ks = range(k0, k_last + 1)
         samples = stepper.sample([k * period_ns / _NS for k in ks])
         origin_ns = self.origin_ns
         injector.publish(samples, [origin_ns + k * period_ns for k in ks])
         injector.last_k = k_last
-        self.publish_reports(injector, stepper.pop_reports())
+        if reports:
+            self.publish_reports(injector, stepper.pop_reports())
 
     def input_instant_ns(self, injector: _Injector) -> int | None:
         """Receipt instant of an input, after publishing the grid samples up to and including
@@ -586,17 +671,29 @@ class InjectorNode(Node):
                                       'started (use_sim_time without /clock?)',
                                       throttle_duration_sec=1.0)
             return None
-        self._catch_up(injector, (now_ns - self.origin_ns) // self.period_ns)
+        self._catch_up(injector, (now_ns - self.origin_ns) // self.period_ns, reports=False)
         injector.try_apply_params()
         t_model_ns = round(injector.stepper.t_s * _NS)
         return max(now_ns, self.origin_ns + t_model_ns)
 
-    def after_input(self, injector: _Injector, t_ns: int) -> None:
+    def after_input(self, injector: _Injector, t_ns: int, level_before: int) -> None:
         """Publish the state just after the input, at its instant, at once (an extra sample;
-        on a grid instant it follows that instant's grid sample with the same stamp)."""
+        on a grid instant it follows that instant's grid sample with the same stamp).
+
+        Only when the input changed the switch level there (a merged command changes nothing
+        at that instant), and at most one per grid period, so a command storm cannot multiply
+        the output rate; the others are counted as ``coalesced_input_samples``."""
         if not self.publish_command_sample:
             return
-        sample = injector.stepper.advance_to(self.model_time_s(t_ns))
+        t_s = self.model_time_s(t_ns)
+        stepper = injector.stepper
+        if stepper.schedule.level_at(t_s) == level_before:
+            return
+        if injector.input_sample_k == injector.last_k:
+            injector.counters['coalesced_input_samples'] += 1
+            return
+        injector.input_sample_k = injector.last_k
+        sample = stepper.advance_to(t_s)
         injector.publish([sample], [t_ns])
         injector.counters['input_samples'] += 1
 
@@ -642,7 +739,8 @@ class InjectorNode(Node):
     def _counter_values(injector: _Injector) -> dict[str, object]:
         c = injector.counters
         return {k: c[k] for k in ('commands', 'merged_commands', 'rejected_commands',
-                                  'overruns', 'skipped_samples')}
+                                  'overruns', 'skipped_samples', 'fast_forwards',
+                                  'clock_resets')}
 
     def publish_summary(self) -> None:
         """Periodic status per injector: counters; WARN if a problem counter rose since."""
@@ -658,7 +756,7 @@ class InjectorNode(Node):
             c = injector.counters
             before = injector._counters_at_summary
             rose = [k for k in ('rejected_commands', 'merged_commands', 'overruns',
-                                'clock_resets') if c[k] > before[k]]
+                                'clock_resets', 'fast_forwards') if c[k] > before[k]]
             injector._counters_at_summary = dict(c)
             values = {'mode': Mode(injector.stepper.mode).name.lower(), 'fault': injector.fault,
                       'model_time_s': injector.stepper.t_s, 'gate': injector.gate,
@@ -699,7 +797,11 @@ def main(args: list[str] | None = None) -> int:
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, request_stop)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except RuntimeError as error:  # _rclpy.RCLError: e.g. an unreadable params file
+        print(f'injector_sim node: invalid ROS arguments: {error}', file=sys.stderr)
+        return 1
     node = None
     executor = None
     try:

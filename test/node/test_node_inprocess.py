@@ -384,3 +384,278 @@ def test_faults_change_the_physics_at_once_and_are_validated(harness):
         result = h.node.set_parameters([Parameter('faults', value=bad)])[0]
         assert not result.successful and 'faults' in result.reason
     assert h.node.injectors[0].fault == 'stuck_open'
+
+
+# --- reliability (issue #9) -----------------------------------------------------------------
+def _finite_outputs(h: Harness, name: str = '') -> bool:
+    floats = [v for k, vs in h.floats.items() if k.startswith(f'{name}/') for v in vs]
+    joints = [x for j in h.joints[name] for x in j[1:]]
+    return all(math.isfinite(v) for v in floats + joints)
+
+
+def _grid_ok(stamps: list[int], start_ns: int, end_ns: int) -> bool:
+    """Every grid instant in [start, end] present, in order (an input sample on a grid
+    instant repeats its stamp)."""
+    grid = [s for s in stamps if s % MS == 0 and start_ns <= s <= end_ns]
+    return stamps == sorted(stamps) and sorted(set(grid)) == list(range(start_ns, end_ns + 1, MS))
+
+
+def test_clock_jumping_back_restarts_seated(harness):
+    """A bag replayed in a loop: /clock goes back mid-pulse. The model restarts seated at the
+    new reading (clock_resets, WARN status), the open pulse is reported, outputs stay finite
+    and continue on the grid of the new origin."""
+    h = harness()
+    h.set_clock(T0_NS)
+    h.run_to(T0_NS + 5 * MS)
+    h.command(0.010)
+    h.run_to(T0_NS + 9 * MS)  # plunger moving or open
+    node = h.node
+    assert node.injectors[0].stepper.mode != 0
+    back_ns = T0_NS - 500 * MS
+    h.set_clock(back_ns)
+    injector = node.injectors[0]
+    assert injector.counters['clock_resets'] == 1
+    assert node.origin_ns == back_ns and injector.stepper.t_s == 0.0
+    assert injector.stepper.mode == 0 and injector.stepper.level == 0
+    h.run_to(back_ns + 20 * MS)
+    stamps = [j[0] for j in h.joints['']]
+    after = stamps[stamps.index(back_ns):]
+    assert after == list(range(back_ns, back_ns + 21 * MS, MS))
+    assert all(j[1] == 0.0 for j in h.joints[''][-21:]), 'seated after the reset'
+    assert h.floats['/current'][-1] == 0.0
+    assert _finite_outputs(h)
+    assert h.wait(lambda: h.reports())
+    (report,) = h.reports()
+    assert 'clock jumping back' in values(report)['warnings'] and report.level == b'\x01'
+    node.publish_summary()
+
+    def reset_status():
+        return [s for a in h.diagnostics for s in a.status
+                if s.name.endswith(': status') and 'clock_resets +1' in s.message]
+
+    assert h.wait(reset_status) and reset_status()[0].level == b'\x01'
+
+
+def test_forward_jump_is_fast_forwarded_and_matches_exact(harness):
+    """/clock +30 s with the gate held on and peak_hold (one step per PWM edge): the node
+    skips the samples (overrun), fast-forwards (restart 1 s before the end of the jump with the
+    same inputs, PWM phase kept), and lands on the exact trajectory."""
+    h = harness(overrides=[Parameter('driver', value='peak_hold')])
+    h.set_clock(T0_NS)
+    h.run_to(T0_NS + 3 * MS)
+    t_gate_ns = T0_NS + 3 * MS + 123_457
+    h.set_clock(t_gate_ns)
+    h.set_gate(True)
+    h.run_to(T0_NS + 20 * MS)
+    jump_ns = T0_NS + 20 * MS + 30_000 * MS
+    h.set_clock(jump_ns)
+    h.run_to(jump_ns + 5 * MS)
+    counters = h.node.injectors[0].counters
+    assert counters['overruns'] == 1 and counters['fast_forwards'] == 1
+    assert counters['skipped_samples'] == 30_000 - 250  # max_backlog_s 0.25 s is published
+    stamps = [j[0] for j in h.joints['']]
+    assert stamps == sorted(stamps) and _finite_outputs(h)
+    tail = [(s, j, c) for s, j, c in zip(stamps, h.joints[''], h.floats['/current'],
+                                         strict=True) if s > jump_ns - 250 * MS]
+    assert [s for s, _, _ in tail] == list(range(jump_ns - 249 * MS, jump_ns + 6 * MS, MS))
+    # The exact trajectory, integrated through the whole jump.
+    stepper = InjectorStepper(InjectorParams(driver='peak_hold'), t0_s=0.0)
+    stepper.set_switch((t_gate_ns - T0_NS) / 1e9, True)
+    for s, joint, current in tail:
+        exact = stepper.advance_to((s - T0_NS) / 1e9)
+        assert joint[1] == pytest.approx(exact.lift_m, abs=1e-12)
+        assert current == pytest.approx(exact.current_a, abs=1e-9)
+    assert min(j[1] for _, j, _ in tail) == pytest.approx(0.4e-3), 'held open by the PWM'
+
+
+def test_huge_forward_jump_costs_bounded_work(harness):
+    """/clock +1 h with the gate on and peak_hold: integrating through would be 7.2 million PWM
+    edges (about 30 s here); fast-forwarding bounds it by max_catch_up_s (1 s of model time)."""
+    h = harness(overrides=[Parameter('driver', value='peak_hold')])
+    h.set_clock(T0_NS)
+    h.set_gate(True)
+    h.run_to(T0_NS + 10 * MS)
+    start = time.monotonic()
+    h.set_clock(T0_NS + 3600 * 10**9)
+    elapsed_s = time.monotonic() - start
+    assert elapsed_s < 3.0, f'catch-up of a 1 h jump took {elapsed_s:.2f} s'
+    injector = h.node.injectors[0]
+    assert injector.counters['fast_forwards'] == 1
+    assert injector.stepper.t_s == pytest.approx(3600.0)
+    assert injector.stepper.mode == 2 and _finite_outputs(h)
+    assert h.wait(lambda: h.reports())
+    cut = h.reports()[-1]
+    assert 'forward clock jump' in values(cut)['warnings']
+
+
+def _bad_parameter_calls():
+    nan, inf = math.nan, math.inf
+    return [
+        [Parameter('supply_voltage_v', value=nan)],
+        [Parameter('supply_voltage_v', value=inf)],
+        [Parameter('supply_voltage_v', value=-12.0)],
+        [Parameter('stroke_m', value=0.0)],
+        [Parameter('stroke_m', value='abc')],
+        [Parameter('stroke_m', value=True)],
+        [Parameter('driver', value='bogus')],
+        [Parameter('driver', value=3.0)],
+        [Parameter('kinetic_friction_coefficient', value=0.9)],
+        [Parameter('inlet_pressure_pa', value=9e5)],
+        [Parameter('max_pulse_width_s', value=nan)],
+        [Parameter('max_pulse_width_s', value='long')],
+        [Parameter('max_backlog_s', value=-1.0)],
+        [Parameter('publish_command_sample', value=3)],
+        [Parameter('publish_rate_hz', value=10.0)],
+        [Parameter('qos_depth', value=5)],
+        [Parameter('faults', value=['melted'])],
+        [Parameter('faults', value=['nobody=open_coil'])],
+    ]
+
+
+def _node_state(node: InjectorNode) -> tuple:
+    injector = node.injectors[0]
+    stepper = injector.stepper
+    return (node.params, node.max_pulse_width_s, node.max_backlog_s, node.max_catch_up_s,
+            node.publish_command_sample, injector.pending_params, injector.fault, id(stepper),
+            stepper.params, stepper.t_s, stepper.mode, stepper.level,
+            stepper.schedule.intervals, dict(injector.counters),
+            [(p.name, p.value) for p in node.get_parameters(
+                [*(n for n in InjectorParams().to_dict()), 'max_pulse_width_s',
+                 'max_backlog_s', 'publish_command_sample', 'faults'])])
+
+
+def test_invalid_set_parameters_are_rejected_and_change_nothing(harness):
+    """Every invalid runtime change (NaN, inf, out of range, wrong type, unknown choice,
+    inconsistent, read-only), alone or atomically with a valid one, is rejected with a reason
+    and leaves parameters, model and outputs exactly as they were (compared with a run
+    without the calls)."""
+    runs = []
+    for with_bad_calls in (False, True):
+        h = harness()
+        h.set_clock(T0_NS)
+        h.run_to(T0_NS + 2 * MS)
+        h.command(0.005)
+        h.run_to(T0_NS + 4 * MS)  # mid-pulse
+        if with_bad_calls:
+            node = h.node
+            before = _node_state(node)
+            for call in _bad_parameter_calls():
+                result = node.set_parameters(call)[0]
+                assert not result.successful and result.reason, call
+                assert _node_state(node) == before, call
+            result = node.set_parameters_atomically(
+                [Parameter('supply_voltage_v', value=24.0), Parameter('stroke_m', value=-1.0)])
+            assert not result.successful and 'stroke_m' in result.reason
+            assert _node_state(node) == before
+        h.run_to(T0_NS + 20 * MS)
+        runs.append((list(h.joints['']), {k: list(v) for k, v in h.floats.items()}))
+        h.close()
+    assert runs[0] == runs[1]
+
+
+def test_unknown_parameter_override_is_rejected():
+    """rclpy would ignore an undeclared override silently; the node names it."""
+    from injector_sim.params import ParameterError
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        with pytest.raises(ParameterError, match=r"'strok_m' \(did you mean 'stroke_m'\?\)"):
+            InjectorNode(context=context, parameter_overrides=[
+                Parameter('strok_m', value=0.5e-3)])
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def _flood(h: Harness, widths, name: str = '') -> None:
+    """Publish all commands at once (no waiting between them), then wait until all counted."""
+    injector = next(i for i in h.node.injectors if i.name == name)
+    before = injector.counters['commands'] + injector.counters['rejected_commands']
+    for width in widths:
+        h.cmd[name].publish(Float64(data=width))
+        h.executor.spin_once(timeout_sec=0)
+    assert h.wait(lambda: injector.counters['commands'] + injector.counters['rejected_commands']
+                  >= before + len(widths))
+    assert h.wait(h.drained)
+
+
+GARBAGE = (math.nan, math.inf, -math.inf, -1e-3, 0.0, -0.0, 0.2, 1e300, 5e-324 * -1)
+
+
+def test_command_storm_merges_rejects_and_keeps_the_grid(harness):
+    """Garbage and overlapping commands faster than the injector responds, over 50 ms of sim
+    time: rejected ones counted, valid ones merged into one on-interval, one input sample only
+    (merged commands change nothing at their instant), every grid instant exactly once, no
+    NaN, the schedule stays one interval."""
+    h = harness()
+    h.set_clock(T0_NS)
+    injector = h.node.injectors[0]
+    sent = rejected = 0
+    for step in range(50):
+        h.set_clock(T0_NS + step * MS + 500_000)
+        widths = [GARBAGE[(step + k) % len(GARBAGE)] if k % 3 == 0 else 0.002 + 1e-5 * k
+                  for k in range(30)]
+        rejected += sum(1 for w in widths if not (0 < w <= 0.1))
+        sent += len(widths)
+        _flood(h, widths)
+        assert len(injector.stepper.schedule.intervals) <= 1
+    h.run_to(T0_NS + 80 * MS)
+    c = injector.counters
+    assert c['rejected_commands'] == rejected
+    assert c['commands'] == sent - rejected
+    assert c['merged_commands'] == c['commands'] - 1
+    assert c['input_samples'] == 1
+    stamps = [j[0] for j in h.joints['']]
+    assert _grid_ok(stamps, T0_NS, T0_NS + 80 * MS)
+    assert len(stamps) == 81 + 1 and stamps == sorted(stamps)
+    assert _finite_outputs(h)
+    assert h.wait(lambda: h.reports())
+    (report,) = h.reports()
+    assert 'merged' in values(report)['warnings']
+    assert len(injector.stepper.schedule.intervals) <= 1, 'only the last one is kept'
+
+
+def test_short_pulse_storm_is_coalesced(harness):
+    """Separate pulses (20 us every 100 us of sim time, each a level change): at most one input
+    sample per grid period; every pulse is still an injection with a report."""
+    h = harness()
+    h.set_clock(T0_NS)
+    injector = h.node.injectors[0]
+    t = T0_NS
+    for _ in range(100):
+        t += 100_000
+        h.set_clock(t)
+        _flood(h, [20e-6])
+    h.run_to(T0_NS + 20 * MS)
+    c = injector.counters
+    assert c['commands'] == 100 and c['merged_commands'] == 0
+    assert c['input_samples'] + c['coalesced_input_samples'] == 100
+    assert c['input_samples'] <= 11
+    stamps = [j[0] for j in h.joints['']]
+    assert _grid_ok(stamps, T0_NS, T0_NS + 20 * MS) and _finite_outputs(h)
+    assert len(stamps) <= 21 + 11
+    assert h.wait(lambda: len(h.reports()) == 100)
+    assert len(injector.stepper.schedule.intervals) <= 1
+
+
+def test_schedule_stays_bounded_with_gate_and_commands():
+    """forget_before at every pulse end: gate toggles, overlapping and separate commands for
+    10 s of model time never leave more than a couple of intervals in the schedule."""
+    for driver in ('collapse', 'peak_hold'):
+        stepper = InjectorStepper(InjectorParams(driver=driver), t0_s=0.0)
+        longest = 0
+        for k in range(2000):
+            t = k * 0.005
+            stepper.advance_to(t)
+            if k % 4 == 0:
+                stepper.set_switch(t, True)
+            elif k % 4 == 1:
+                stepper.command_pulse(t, 0.003)  # merges with the gate
+            elif k % 4 == 2:
+                stepper.set_switch(t, False)
+            else:
+                stepper.command_pulse(t, 0.001)
+                stepper.command_pulse(t, 0.002)
+            longest = max(longest, len(stepper.schedule.intervals))
+            stepper.pop_reports()
+        assert longest <= 2, driver
