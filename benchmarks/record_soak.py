@@ -187,6 +187,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--qos-depth', type=int,
                     help="the node's qos_depth (history of its sample publishers; default: the "
                          "node's, 100 = 100 ms at 1 kHz)")
+    ap.add_argument('--recorder-depth', type=int,
+                    help="the recorder's --depth (its subscriptions' history; default 1000)")
     ap.add_argument('--out', type=Path, help='output dir (default out/record_soak/<time>)')
     args = ap.parse_args(argv)
     out = args.out or ROOT / 'out' / 'record_soak' / time.strftime('%Y%m%d-%H%M%S')
@@ -216,8 +218,9 @@ def main(argv: list[str] | None = None) -> int:
         if not wait_for_lines(node_log, 'serving', 1, 30, node):
             print(f'record_soak: the node did not start:\n{node_log.read_text()}')
             return 1
-        recorder = start([sys.executable, '-m', 'injector_sim.recorder', '-o', str(bag_dir)],
-                         rec_log, env)
+        depth = ['--depth', str(args.recorder_depth)] if args.recorder_depth else []
+        recorder = start([sys.executable, '-m', 'injector_sim.recorder', '-o', str(bag_dir),
+                          *depth], rec_log, env)
         if not wait_for_lines(rec_log, 'subscribed to', 5 * args.injectors + 1, 30, recorder):
             print(f'record_soak: the recorder did not subscribe:\n{rec_log.read_text()}')
             return 1

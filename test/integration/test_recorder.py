@@ -28,9 +28,10 @@ TOPICS = [f'/injector/{n}/{b}' for n in INJECTORS for b in BASES] + ['/diagnosti
 
 
 def _node(ros_process):
-    node = ros_process('node', '--ros-args', '-p',
-                       f'injector_names:=[{",".join(INJECTORS)}]')
-    return node
+    # qos_depth 1000: 1 s of slack for the recorder on a loaded CI machine (the default 100 ms
+    # loses a batch now and then when other suites run alongside; see README, Recording)
+    return ros_process('node', '--ros-args', '-p', f'injector_names:=[{",".join(INJECTORS)}]',
+                       '-p', 'qos_depth:=1000')
 
 
 def _log(process) -> str:
