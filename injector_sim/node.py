@@ -299,11 +299,10 @@ class _Injector:
         width_s = msg.data
         if not math.isfinite(width_s) or width_s <= 0.0 or width_s > node.max_pulse_width_s:
             self.counters['rejected_commands'] += 1
-            node.get_logger().warning(
+            node.log_throttled(self.label + ':rejected', lambda: (
                 f'{self.label}: rejected command {width_s!r} s: expected a finite pulse width '
                 f'> 0 and <= max_pulse_width_s={node.max_pulse_width_s:g} s '
-                f'({self.counters["rejected_commands"]} rejected so far)',
-                throttle_duration_sec=1.0)
+                f'({self.counters["rejected_commands"]} rejected so far)'))
             return
         t_ns = node.input_instant_ns(self)
         if t_ns is None:
@@ -314,11 +313,10 @@ class _Injector:
         merged = self.stepper.command_pulse(t_s, width_s)
         if merged:
             self.counters['merged_commands'] += 1
-            node.get_logger().warning(
+            node.log_throttled(self.label + ':merged', lambda: (
                 f'{self.label}: command of {width_s:g} s arrived during an active pulse and '
                 f'was merged: the switch stays on until both are done '
-                f'({self.counters["merged_commands"]} merged so far)',
-                throttle_duration_sec=1.0)
+                f'({self.counters["merged_commands"]} merged so far)'))
         node.after_input(self, t_ns, level_before)
 
     def _on_gate(self, msg: Bool) -> None:
@@ -457,6 +455,7 @@ class InjectorNode(Node):
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
+        self._logged_at: dict[str, float] = {}
         for name in PARAMETER_NAMES:
             self.declare_parameter(name, getattr(InjectorParams(), name), model_descriptor(name))
         for name, setting in NODE_SETTINGS.items():
@@ -496,6 +495,16 @@ class InjectorNode(Node):
         self._sampler = threading.Thread(target=self._run_sampler, name='injector_sampler',
                                          daemon=True)
         self._sampler.start()
+
+    def log_throttled(self, key: str, message, level: str = 'warning') -> None:
+        """Log ``message()`` at most once a second per ``key``. rclpy's own throttling
+        (``throttle_duration_sec``) inspects the caller's stack on every call (about 0.5 ms
+        here): a command storm would spend the node's time on suppressed warnings."""
+        now = time.monotonic()
+        if now - self._logged_at.get(key, -math.inf) < 1.0:
+            return
+        self._logged_at[key] = now
+        getattr(self.get_logger(), level)(message())
 
     def _reject_undeclared_overrides(self) -> None:
         """rclpy silently ignores params-file and ``-p`` values of undeclared parameters; a
@@ -541,8 +550,8 @@ class InjectorNode(Node):
             except Exception as error:  # keep serving; a context shut down ends the loop
                 if not self.context.ok():
                     break
-                self.get_logger().error(f'sampler: {type(error).__name__}: {error}',
-                                        throttle_duration_sec=1.0)
+                text = f'sampler: {type(error).__name__}: {error}'
+                self.log_throttled('sampler', lambda text=text: text, level='error')
 
     # Parameters.
     def model_for(self, params: InjectorParams) -> InjectorModel:
@@ -638,16 +647,15 @@ class InjectorNode(Node):
             skip_to = k_last - max_samples
             injector.counters['overruns'] += 1
             injector.counters['skipped_samples'] += skip_to - k0 + 1
-            self.get_logger().warning(
+            self.log_throttled(injector.label + ':overrun', lambda: (
                 f'{injector.label}: fell behind by {(k_last - k0 + 1) * period_ns / 1e6:.1f} ms: '
                 f'skipping {skip_to - k0 + 1} samples ({injector.counters["overruns"]} '
-                'overruns so far)', throttle_duration_sec=1.0)
+                'overruns so far)'))
             t_skip_s = skip_to * period_ns / _NS
             if t_skip_s - stepper.t_s > self.max_catch_up_s:
-                self.get_logger().warning(
+                self.log_throttled(injector.label + ':fast_forward', lambda: (
                     f'{injector.label}: clock jumped {t_skip_s - stepper.t_s:.3f} s ahead: '
-                    f'fast-forwarding the model (exact over the last {self.max_catch_up_s:g} s)',
-                    throttle_duration_sec=1.0)
+                    f'fast-forwarding the model (exact over the last {self.max_catch_up_s:g} s)'))
                 injector.fast_forward(t_skip_s - self.max_catch_up_s)
                 stepper = injector.stepper
             stepper.advance_to(t_skip_s)
@@ -667,9 +675,9 @@ class InjectorNode(Node):
         /clock yet)."""
         now_ns = self._now_ns()
         if now_ns is None:
-            self.get_logger().warning(f'{injector.label}: input ignored: the clock has not '
-                                      'started (use_sim_time without /clock?)',
-                                      throttle_duration_sec=1.0)
+            self.log_throttled(injector.label + ':no_clock', lambda: (
+                f'{injector.label}: input ignored: the clock has not started (use_sim_time '
+                'without /clock?)'))
             return None
         self._catch_up(injector, (now_ns - self.origin_ns) // self.period_ns, reports=False)
         injector.try_apply_params()

@@ -119,3 +119,179 @@ def test_invalid_parameters_exit_1_without_traceback(ros_process, wait_for):
     assert process.proc.returncode == 1
     out = log(process)
     assert 'stroke_m=0.0 is not allowed' in out and 'Traceback' not in out, out
+
+
+# --- reliability (issue #9) -----------------------------------------------------------------
+def _run_node_once(ros_env, installed_ws, *args, timeout_s=60.0):
+    exe = installed_ws / 'lib' / 'injector_sim' / 'node'
+    return subprocess.run([str(exe), *args], env=ros_env, capture_output=True, text=True,
+                          timeout=timeout_s, stdin=subprocess.DEVNULL, check=False)
+
+
+@pytest.mark.parametrize(('text', 'named'), [
+    ('    strok_m: 0.0005\n', "'strok_m' (did you mean 'stroke_m'?)"),
+    ('    stroke_m: abc\n', "stroke_m='abc' has type str"),
+    ('    qos_depth: 1.5\n', "'qos_depth'"),
+    ('    publish_command_sample: 1\n', "'publish_command_sample'"),
+    ('    stroke_m: [0.1,\n', 'params file'),
+])
+def test_invalid_params_file_exits_1_naming_the_key(ros_env, installed_ws, tmp_path, text,
+                                                    named):
+    path = tmp_path / 'params.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    supply_voltage_v: 12.0\n' + text)
+    proc = _run_node_once(ros_env, installed_ws, '--ros-args', '--params-file', str(path))
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert named in proc.stderr and 'Traceback' not in proc.stderr + proc.stdout, proc.stderr
+
+
+def _cpu_s(pid: int) -> float:
+    import os
+
+    fields = open(f'/proc/{pid}/stat').read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def _rss_kib(pid: int) -> int:
+    with open(f'/proc/{pid}/status') as status:
+        for line in status:
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1])
+    raise AssertionError('no VmRSS')
+
+
+@pytest.mark.slow
+def test_command_flood_keeps_rate_grid_and_memory(ros_process, rclpy_node, wait_for, ros_env,
+                                                  repo_root):
+    """A 10 kHz flood of merging and garbage commands from another process (localhost; 5 s,
+    INJECTOR_SIM_FLOOD_S to change): ~/current keeps ~1000 samples/s, JointState stamps stay on
+    the 1 ms grid without gaps or lag growth, RSS stays bounded, the node keeps serving."""
+    import json
+    import os
+    import sys
+    import time
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import JointState
+
+    flood_s = float(os.environ.get('INJECTOR_SIM_FLOOD_S', '5'))
+    process = ros_process('node')
+    arrivals: list[float] = []
+    stamps: list[tuple[int, float]] = []
+    statuses: list = []
+    rclpy_node.create_subscription(Float64, '/injector/current',
+                                   lambda m: arrivals.append(time.monotonic()), QOS)
+    rclpy_node.create_subscription(
+        JointState, '/injector/joint_state',
+        lambda m: stamps.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
+                                 time.time())), QOS)
+    rclpy_node.create_subscription(
+        DiagnosticArray, '/diagnostics',
+        lambda m: statuses.extend(s for s in m.status if s.name.endswith(': status')), 10)
+    assert wait_for(lambda: len(arrivals) > 500 and statuses, 60.0, spin=rclpy_node), \
+        process.output()
+    wait_for(lambda: False, 1.0, spin=rclpy_node)
+    rss = {'before': _rss_kib(process.pid)}
+    cpu_before = _cpu_s(process.pid)
+    flood = subprocess.Popen(
+        [sys.executable, str(repo_root / 'test/node/flood.py'), '--rate', '10000',
+         '--duration', str(flood_s)], env=ros_env, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for(lambda: False, 1.0, spin=rclpy_node)  # discovery, flood start
+        t_start = time.monotonic()
+        rss_during = []
+        while flood.poll() is None and time.monotonic() - t_start < flood_s + 30:
+            wait_for(lambda: False, 0.5, spin=rclpy_node)
+            rss_during.append(_rss_kib(process.pid))
+        out, err = flood.communicate(timeout=30)
+    finally:
+        if flood.poll() is None:
+            flood.kill()
+    assert flood.returncode == 0, err
+    t_end = time.monotonic()
+    cpu_flood = (_cpu_s(process.pid) - cpu_before) / (t_end - t_start + 1.0)
+    sent = json.loads(out.strip().splitlines()[-1])
+    wait_for(lambda: False, 2.0, spin=rclpy_node)
+    rss['after'] = _rss_kib(process.pid)
+    rss['max_during'] = max(rss_during)
+    assert process.alive(), process.output()
+    # Output rate through the flood: whole seconds inside it.
+    per_second = [sum(1 for a in arrivals if t <= a < t + 1.0)
+                  for t in [t_start + k for k in range(int(t_end - t_start) - 1)]]
+    # Time lock: grid stamps without gaps; stamp vs arrival (wall) lag does not grow.
+    grid = [(s, a) for s, a in stamps if s % 1_000_000 == 0]
+    gaps = [b[0] - a[0] for a, b in zip(grid, grid[1:], strict=False) if b[0] - a[0] != 10**6]
+    lags = [a - s / 1e9 for s, a in grid]
+    c = {kv.key: kv.value for kv in statuses[-1].values}
+    summary = {'flood': sent, 'node_cpu': round(cpu_flood, 3), 'current_per_s': per_second,
+               'rss_kib': rss,
+               'grid_gaps': len(gaps), 'lag_ms_first_last_max': [
+                   round(1e3 * lags[0], 2), round(1e3 * lags[-1], 2), round(1e3 * max(lags), 2)],
+               'counters': {k: c[k] for k in ('commands', 'merged_commands', 'rejected_commands',
+                                              'input_samples', 'coalesced_input_samples',
+                                              'overruns', 'skipped_samples')}}
+    print('flood result:', json.dumps(summary))
+    assert sent['rate_hz'] > 8000, summary
+    # The node itself never fell behind (no skipped instants) and stamps every sample on the
+    # grid or at an input instant; the probe (a Python process on a machine the flood loads)
+    # may lose a few when it is starved for longer than the node's 100-sample history.
+    assert int(c['overruns']) == 0 and int(c['skipped_samples']) == 0, summary
+    off_grid = sum(1 for s, _ in stamps if s % 1_000_000)
+    assert off_grid <= int(c['input_samples']), summary
+    assert per_second and min(per_second) >= 850 and max(per_second) <= 1150, summary
+    assert sum(gaps) / 1e6 <= 0.01 * len(grid), summary
+    assert abs(lags[-1] - lags[0]) < 0.05 and max(lags) < 0.5, summary
+    assert int(c['rejected_commands']) > 0 and int(c['merged_commands']) > 0, summary
+    assert rss['after'] - rss['before'] < 20_000 and rss['max_during'] - rss['before'] < 40_000, \
+        summary
+    process.stop(expected_rc=0)
+    assert_clean(process)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+def test_signal_mid_pulse_stops_node_and_recorder_cleanly(ros_process, rclpy_node, wait_for,
+                                                          tmp_path, sig):
+    """Node and recorder running, commands being sent; both signalled mid-pulse: both exit 0,
+    the bag is finished (metadata.yaml) and readable with rosbags."""
+    import time
+
+    from rosbags.rosbag2 import Reader
+
+    node = ros_process('node')
+    bag_dir = tmp_path / 'bag'
+    recorder = ros_process('record', '-o', str(bag_dir))
+    voltage: list[float] = []
+    rclpy_node.create_subscription(Float64, '/injector/voltage',
+                                   lambda m: voltage.append(m.data), QOS)
+    command = rclpy_node.create_publisher(Float64, '/injector/command', QOS)
+    assert wait_for(lambda: command.get_subscription_count() > 0 and voltage
+                    and log(recorder).count('subscribed to') >= 6, 60.0, spin=rclpy_node), \
+        node.output() + recorder.output()
+    wait_for(lambda: False, 0.5, spin=rclpy_node)
+    for _ in range(20):
+        command.publish(Float64(data=0.005))
+        wait_for(lambda: False, 0.02, spin=rclpy_node)
+    n = len(voltage)
+    command.publish(Float64(data=0.08))
+    assert wait_for(lambda: any(v > 0.0 for v in voltage[n:]), 5.0, spin=rclpy_node)
+    time.sleep(0.01)  # inside the 80 ms pulse
+    node.proc.send_signal(sig)
+    recorder.proc.send_signal(sig)
+    for process in (node, recorder):
+        try:
+            process.proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            raise AssertionError(f'{process.argv[0]} ignored {sig!r}:\n' + log(process)) \
+                from None
+    assert node.proc.returncode == 0, log(node)
+    assert recorder.proc.returncode == 0, log(recorder)
+    assert_clean(node)
+    assert_clean(recorder)
+    assert (bag_dir / 'metadata.yaml').exists(), log(recorder)
+    with Reader(bag_dir) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        assert sum(1 for _ in reader.messages()) == sum(counts.values())
+    assert counts.get('/injector/voltage', 0) > 100, counts
+    assert counts.get('/diagnostics', 0) > 0, counts
