@@ -478,6 +478,7 @@ def test_huge_forward_jump_costs_bounded_work(harness):
     start = time.monotonic()
     h.set_clock(T0_NS + 3600 * 10**9)
     elapsed_s = time.monotonic() - start
+    print(f'1 h forward jump caught up in {elapsed_s * 1e3:.1f} ms')
     assert elapsed_s < 3.0, f'catch-up of a 1 h jump took {elapsed_s:.2f} s'
     injector = h.node.injectors[0]
     assert injector.counters['fast_forwards'] == 1
