@@ -287,11 +287,17 @@ class _Injector:
 
     # Inputs (executor thread; the sampler thread runs concurrently, hence the lock).
     def on_command(self, msg: Float64) -> None:
-        with self.node.lock:
+        node = self.node
+        if node.sampler_waiting:
+            time.sleep(0)  # let the sampler have the lock first (see _run_sampler)
+        with node.lock:
             self._on_command(msg)
 
     def on_gate(self, msg: Bool) -> None:
-        with self.node.lock:
+        node = self.node
+        if node.sampler_waiting:
+            time.sleep(0)
+        with node.lock:
             self._on_gate(msg)
 
     def _on_command(self, msg: Float64) -> None:
@@ -483,6 +489,7 @@ class InjectorNode(Node):
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                      DIAGNOSTICS_QOS)
         self.lock = threading.Lock()
+        self.sampler_waiting = False
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.summary_timer = self.create_timer(float(settings['diagnostics_period_s']),
                                                self.publish_summary)
@@ -545,7 +552,12 @@ class InjectorNode(Node):
             elif delay_s > 0.0 and self._stop.wait(delay_s):
                 break
             try:
+                # threading.Lock is not fair: under a command flood the executor thread would
+                # release and retake it before this thread, woken, gets the GIL. The flag makes
+                # input callbacks yield once first.
+                self.sampler_waiting = True
                 with self.lock:
+                    self.sampler_waiting = False
                     self.serve()
             except Exception as error:  # keep serving; a context shut down ends the loop
                 if not self.context.ok():
