@@ -99,7 +99,8 @@ NODE_SETTINGS: dict[str, Setting] = {
         True, 'publish the state at the instant an input (command, gate edge) takes effect '
         'right away, an extra sample off the grid, for low command-to-sample latency'),
     'qos_depth': Setting(
-        100, 'history depth of the reliable output topics [samples]', read_only=True,
+        1000, 'history depth of the reliable output topics [samples]: 1 s of slack at 1 kHz for '
+        'a reader (recorder) that is briefly starved of CPU', read_only=True,
         minimum=1, maximum=100000),
     'diagnostics_period_s': Setting(
         1.0, 'period of the status summary on /diagnostics [s] (node clock)', read_only=True,
