@@ -1,0 +1,234 @@
+"""The ECU demo against the injector node, each in its own process over DDS (localhost).
+
+Both are the installed executables (installed_ws); the node serves inj1..inj4 and is started
+and talked to through injector_sim.testing (the virtual_injectors fixture users get with
+``pytest_plugins = ['injector_sim.testing']``). Measured numbers are printed (pytest -s).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import statistics
+import time
+
+import pytest
+
+pytest.importorskip('rclpy')
+
+# The harness (test/conftest.py) has claimed this run's domain already: the plugin keeps it.
+os.environ['INJECTOR_SIM_TEST_DOMAIN_ID'] = os.environ['ROS_DOMAIN_ID']
+
+from injector_sim.ecu import FAULT_MESSAGES, EngineConfig, target_gas_mass_kg  # noqa: E402
+from injector_sim.testing import (  # noqa: E402
+    STROKE_M,
+    VirtualInjectors,
+    virtual_injectors,  # noqa: F401  (the fixture, as pytest_plugins would register it)
+)
+
+pytestmark = pytest.mark.integration
+
+NAMES = ['inj1', 'inj2', 'inj3', 'inj4']
+FIRING_ORDER = [1, 3, 4, 2]
+LOAD = 0.5
+TOLERANCE = 0.02
+ECU = '/ecu_demo'
+TARGET_KG = target_gas_mass_kg(EngineConfig(), LOAD)
+SPACING_ORDER = [NAMES[c - 1] for c in FIRING_ORDER]
+
+
+def node_command(installed_ws) -> list[str]:
+    return [str(installed_ws / 'lib' / 'injector_sim' / 'node')]
+
+
+def start_ecu(rig: VirtualInjectors, installed_ws, rpm: float, *extra: str):
+    argv = [str(installed_ws / 'lib' / 'injector_sim' / 'ecu_demo'), '--ros-args',
+            '-p', f'rpm:={rpm!r}', '-p', f'load:={LOAD!r}',
+            '-p', 'injector_topics:=[' + ','.join(rig.topics) + ']', *extra]
+    return rig.start_process(argv, name='ecu_demo')
+
+
+def errors(reports) -> list[float]:
+    return [r.injected_mass_kg / TARGET_KG - 1.0 for r in reports]
+
+
+def cycles_to_converge(errs: list[float], tolerance: float = TOLERANCE) -> int | None:
+    """Index of the first pulse from which every later one is within tolerance."""
+    for i in range(len(errs)):
+        if all(abs(e) <= tolerance for e in errs[i:]):
+            return i
+    return None
+
+
+def assert_clean(process) -> None:
+    out = process.output()
+    assert 'Traceback' not in out, out
+
+
+def test_sweep_800_to_6000_rpm(virtual_injectors, installed_ws, ros_env):  # noqa: F811
+    rig = virtual_injectors(NAMES, command=node_command(installed_ws), env=ros_env)
+    commands = {n: rig.record(n, 'command') for n in NAMES}
+    t_start = time.monotonic()
+    # enabled only once the probe's command subscriptions are matched: it counts every command
+    ecu = start_ecu(rig, installed_ws, 800.0, '-p', 'enabled:=false')
+    assert rig.wait_for(lambda: all(c.publishers() for c in commands.values()), 30.0), \
+        ecu.output()
+    rig.set_parameters({'enabled': True}, node=ECU)
+    results = {}
+    for rpm, hold_s in ((800.0, 4.0), (2000.0, 2.5), (4000.0, 2.5), (6000.0, 3.0)):
+        if rpm != 800.0:
+            rig.set_parameters({'rpm': rpm}, node=ECU)
+        t0 = time.monotonic()
+        if rpm == 800.0:  # cold start: the first reports tell how fast the adaptation learns
+            rig.wait_reports(8, 'inj1', timeout_s=30.0, since=t_start)
+            t0 = time.monotonic()
+        time.sleep(hold_s)
+        window = [r for r in rig.reports(since=t0 + 0.5) if r.t < time.monotonic()]
+        errs = errors(window)
+        assert window and all(r.opened for r in window), window[:3]
+        spacing_s = 120.0 / rpm / 4
+        stamps = sorted((r.start_stamp_ns, r.injector) for r in window)
+        # slot of each pulse on the schedule: robust to a report the probe lost
+        first = stamps[0][0]
+        slots = [round((t - first) / 1e9 / spacing_s) for t, _ in stamps]
+        start = SPACING_ORDER.index(stamps[0][1])
+        order = [n for _, n in stamps]
+        out_of_order = sum(n != SPACING_ORDER[(start + k) % 4] for n, k in zip(order, slots,
+                                                                               strict=True))
+        residuals = [(t - first) / 1e9 - k * spacing_s for (t, _), k in zip(stamps, slots,
+                                                                            strict=True)]
+        centre = statistics.median(residuals)
+        gaps = [r - centre for r in residuals]
+        results[rpm] = {
+            'pulses': len(window), 'max_abs_error': max(abs(e) for e in errs),
+            'mean_error': statistics.fmean(errs),
+            'spacing_ms': spacing_s * 1e3,
+            'timing_dev_median_ms': statistics.median(abs(g) for g in gaps) * 1e3,
+            'timing_dev_p99_ms': sorted(abs(g) for g in gaps)[int(0.99 * len(gaps))] * 1e3,
+            'timing_dev_max_ms': max(abs(g) for g in gaps) * 1e3, 'out_of_slot': out_of_order}
+
+        bad = [r for r in window if abs(errors([r])[0]) > TOLERANCE]
+        assert not bad, (rpm, results[rpm], bad)
+        # on time: the pulse starts (the injector's receipt instants) against the equally
+        # spaced schedule, in firing order (a start off by more than half a spacing lands in
+        # another slot: the node's receipt latency has a tail of a few ms on a loaded 2-core
+        # machine, so at 5 ms spacing a few percent do)
+        r = results[rpm]
+        assert r['timing_dev_median_ms'] < 1.0 and r['timing_dev_p99_ms'] < spacing_s * 1e3, r
+        assert out_of_order <= 0.05 * len(order), r
+    cold = errors(rig.reports('inj1', since=t_start))
+    results['cold_start_inj1_errors'] = [round(e, 4) for e in cold[:8]]
+    results['cold_start_pulses_to_2pct'] = {
+        n: cycles_to_converge(errors(rig.reports(n, since=t_start))[:25]) for n in NAMES}
+    ecu.stop(expected_rc=0)
+    assert_clean(ecu)
+    assert 'SIGINT: shutting down' in ecu.output()
+    time.sleep(0.3)
+    counts = {n: len(commands[n].values) for n in NAMES}
+    for n in NAMES:  # every command gave exactly one opening, none missed, none extra
+        rig.assert_every_command_opened(n, counts[n])
+        # the probe's own view (it may lose a report: the node's /diagnostics depth is 10)
+        assert len(rig.reports(n)) >= 0.99 * counts[n] and all(r.opened for r in rig.reports(n))
+    results['commands'] = counts
+    print(f'\nECU sweep (load 0.5, target {TARGET_KG:.4g} kg):')
+    for key, value in results.items():
+        print(f'  {key}: {value}')
+    for n, count in results['cold_start_pulses_to_2pct'].items():
+        assert count is not None and count <= 6, (n, count)
+
+
+def test_supply_voltage_change_is_compensated(virtual_injectors, installed_ws,  # noqa: F811
+                                              ros_env):
+    rig = virtual_injectors(NAMES, command=node_command(installed_ws), env=ros_env,
+                            params={'supply_voltage_v': 12.0})
+    ecu = start_ecu(rig, installed_ws, 3000.0)
+    rig.wait_reports(40, timeout_s=30.0)
+    time.sleep(1.0)
+    before = rig.reports(since=time.monotonic() - 0.5)
+    assert max(abs(e) for e in errors(before)) <= TOLERANCE
+    t_change = time.monotonic()
+    rig.set_parameters({'supply_voltage_v': 10.0})
+    time.sleep(3.0)
+    summary = {}
+    for n in NAMES:
+        errs = errors(rig.reports(n, since=t_change))
+        n_back = cycles_to_converge(errs)
+        summary[n] = {'worst_error': round(max(errs, key=abs), 4),
+                      'cycles_back_within_2pct': n_back, 'pulses': len(errs)}
+        assert max(abs(e) for e in errs) > TOLERANCE, ('the drop was not felt', n, errs[:5])
+        assert n_back is not None and n_back <= 8, (n, errs[:12])
+    ecu.stop(expected_rc=0, sig=signal.SIGTERM)
+    assert_clean(ecu)
+    assert 'SIGTERM: shutting down' in ecu.output()
+    print('\nsupply 12 -> 10 V at 3000 rpm, load 0.5:', summary)
+
+
+def _rig(installed_ws, make_ros_env, log_dir):
+    return VirtualInjectors(NAMES, command=node_command(installed_ws),
+                            env=make_ros_env(installed_ws), log_dir=log_dir)
+
+
+@pytest.fixture(scope='module')
+def fault_rig(installed_ws, make_ros_env, tmp_path_factory):
+    """One node and one ECU (2000 rpm) for all fault cases; inj2 observed."""
+    with _rig(installed_ws, make_ros_env, tmp_path_factory.mktemp('fault_rig')) as rig:
+        ecu = start_ecu(rig, installed_ws, 2000.0)
+        rig.wait_reports(40, timeout_s=30.0)
+        rig.lift = rig.record('inj2', 'lift')
+        rig.current = rig.record('inj2', 'current')
+        yield rig
+        assert_clean(ecu)
+
+
+def _cylinder(rig, number: int, since: float):
+    return [d for d in rig.diagnostics(lambda d: d.name == f'ecu_demo: cylinder {number}',
+                                       since=since)]
+
+
+def _after(recording, t: float) -> list[float]:
+    return [v for v, tv in zip(recording.values, recording.times, strict=True) if tv > t]
+
+
+OBSERVED = {
+    'stuck_closed': lambda lift, cur: max(lift) == 0.0 and max(cur) > 2.0,
+    'stuck_open': lambda lift, cur: min(lift) >= 0.99 * STROKE_M,  # lift without a command
+    'open_coil': lambda lift, cur: max(cur) < 1e-3 and max(lift) == 0.0,
+    'shorted_coil': lambda lift, cur: max(cur) > 8.0 and max(lift) == 0.0,
+    'reduced_stroke': lambda lift, cur: abs(max(lift) - 0.2e-3) < 0.01e-3,
+}
+
+
+@pytest.mark.parametrize('fault', list(OBSERVED))
+def test_fault_is_seen_and_detected(fault_rig, fault):
+    rig = fault_rig
+    t_set = time.monotonic()
+    rig.set_faults({'inj2': fault})
+    status = rig.wait_diagnostic(
+        lambda d: d.name == 'ecu_demo: cylinder 2' and d.level == 2, timeout_s=5.0,
+        since=t_set)
+    t_detect = status.t - t_set
+    assert status.message == FAULT_MESSAGES[fault], status
+    assert status.values['fault'] == fault and status.hardware_id == '/injector/inj2'
+    time.sleep(0.5)
+    lift, current = _after(rig.lift, t_set + 0.1), _after(rig.current, t_set + 0.1)
+    assert lift and OBSERVED[fault](lift, current), (fault, max(lift), min(lift), max(current))
+    # the other cylinders stay healthy; the engine status names the faulty cylinder
+    engine = rig.wait_diagnostic(lambda d: d.name == 'ecu_demo: engine', since=t_set + 0.2)
+    assert engine.level == 2 and engine.message.endswith('cylinder(s) 2'), engine
+    for number in (1, 3, 4):
+        assert all(d.level < 2 for d in _cylinder(rig, number, t_set)), number
+    rig.clear_faults()
+    t_clear = time.monotonic()
+    rig.wait_diagnostic(lambda d: d.name == 'ecu_demo: cylinder 2' and d.level < 2
+                        and d.values['fault'] == 'none', timeout_s=5.0, since=t_clear)
+    print(f'\n{fault}: detected {t_detect * 1e3:.0f} ms after the fault was set; inj2 max lift '
+          f'{max(lift) * 1e3:.3f} mm, min lift {min(lift) * 1e3:.3f} mm, max current '
+          f'{max(current):.3g} A')
+
+
+def test_invalid_parameters_exit_1_without_traceback(ros_process, wait_for):
+    process = ros_process('ecu_demo', '--ros-args', '-p', 'firing_order:=[1,2,2,4]')
+    assert wait_for(lambda: not process.alive(), 60.0)
+    out = process.log_path.read_text(errors='replace')
+    assert process.proc.returncode == 1, out
+    assert 'not a permutation' in out and 'Traceback' not in out, out
