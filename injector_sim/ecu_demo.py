@@ -317,19 +317,30 @@ class EcuDemo(Node):
                     f'({self.resyncs} so far)', throttle_duration_sec=1.0)
                 next_ns = now_ns
 
+    def _injector_connected(self, cylinder: Cylinder) -> bool:
+        """The injector's own ~/command subscription is known (a node whose fully qualified
+        name prefixes the topic: its private topic) and every known subscription of the topic
+        is matched by our publisher, so no command is lost to discovery."""
+        topic = cylinder.topic + '/command'
+        infos = self.get_subscriptions_info_by_topic(topic)
+        owner = any(topic.startswith(
+            (i.node_namespace.rstrip('/') + '/' + i.node_name).rstrip('/') + '/')
+            for i in infos)
+        return owner and cylinder.publisher.get_subscription_count() >= len(infos)
+
     def _wait_for_injectors(self) -> None:
-        """Start the engine once every injector's command subscription is matched (a command
-        published before that would be lost)."""
+        """Start the engine once every injector listens (a command published before that
+        would be lost)."""
         started = time.monotonic()
         warned = False
         while not self._stop.is_set():
-            missing = [c.topic for c in self.cylinders if c.publisher.get_subscription_count() < 1]
+            missing = [c.topic for c in self.cylinders if not self._injector_connected(c)]
             if not missing:
                 self.get_logger().info('all injectors connected: starting injection')
                 return
             if not warned and time.monotonic() - started > 5.0:
                 warned = True
-                self.get_logger().warning(f'waiting for injectors {missing} (nothing subscribes '
+                self.get_logger().warning(f'waiting for injectors {missing} (no node serves '
                                           'their command topics yet)')
             self._stop.wait(0.05)
 
