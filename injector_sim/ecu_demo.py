@@ -242,6 +242,7 @@ class EcuDemo(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(float(p['diagnostics_period_s']), self.publish_status)
         self.injections = 0
+        self._status_count = 0
         self.fuel_cuts = 0
         self.resyncs = 0
         self.lateness_s: deque = deque(maxlen=2000)
@@ -499,7 +500,22 @@ class EcuDemo(Node):
         with self.lock:
             statuses = [self._engine_status()] + [self._cylinder_status(c)
                                                   for c in self.cylinders]
+            self._status_count += 1
+            if self._status_count % 5 == 1:
+                self.get_logger().info(self._summary())
         self.pub_diagnostics.publish(self._array(statuses))
+
+    def _summary(self) -> str:
+        parts = []
+        for c in self.cylinders:
+            error = 'n/a' if c.last_error is None else f'{100 * c.last_error:+.2f} %'
+            parts.append(f'cyl {c.number}: error {error}, dead time '
+                         f'{c.characteristic.dead_time_s * 1e3:.3f} ms, flow '
+                         f'{c.characteristic.flow_kg_per_s * 1e3:.3f} mg/ms'
+                         + (f', FAULT {c.detector.fault}' if c.detector.fault else ''))
+        return (f'{self.rpm:g} rpm, load {self.load:g}, target '
+                f'{target_gas_mass_kg(self.engine, self.load) * 1e6:.3f} mg, {self.injections} '
+                'injections; ' + '; '.join(parts))
 
 
 def _make_executor():

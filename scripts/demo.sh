@@ -31,16 +31,17 @@ fi
 # --- 2. node + ECU demo -------------------------------------------------------------------------
 PARAMS="$("${PY}" -P -c 'from injector_sim.resources import default_params_path as p; print(p())' \
   2>/dev/null || true)"
-NODE_ARGS=()
-[ -n "${PARAMS}" ] && NODE_ARGS=(--ros-args --params-file "${PARAMS}")
-say "node on ROS_DOMAIN_ID=${ROS_DOMAIN_ID} (localhost only) for ${SECONDS_TO_RUN} s"
+NODE_ARGS=(--ros-args -p 'injector_names:=[inj1,inj2,inj3,inj4]')
+[ -n "${PARAMS}" ] && NODE_ARGS+=(--params-file "${PARAMS}")
+say "node (inj1..inj4) + ECU demo (3000 rpm, load 0.5) on ROS_DOMAIN_ID=${ROS_DOMAIN_ID} \
+(localhost only) for ${SECONDS_TO_RUN} s"
 "${INJECTOR_SIM_INSTALL}/lib/injector_sim/node" "${NODE_ARGS[@]}" >"${OUT}/demo_node.log" 2>&1 &
 node_pid=$!
 
-# The pulse source driving the node. None yet: the node runs on its own. When
-# injector_sim/ecu_demo.py lands, swap this line for
-#   DRIVER=("${INJECTOR_SIM_INSTALL}/lib/injector_sim/ecu_demo")
-DRIVER=()
+# The pulse source driving the node: the ECU demo (docs/ecu.md), one command per cylinder and
+# cycle to /injector/inj1..inj4/command, adapting to the pulse reports. DRIVER=() lets the node
+# run on its own.
+DRIVER=("${INJECTOR_SIM_INSTALL}/lib/injector_sim/ecu_demo" --ros-args -p rpm:=3000.0)
 driver_pid=''
 if [ ${#DRIVER[@]} -gt 0 ]; then
   "${DRIVER[@]}" >"${OUT}/demo_driver.log" 2>&1 &
@@ -48,7 +49,8 @@ if [ ${#DRIVER[@]} -gt 0 ]; then
 fi
 
 "${PY}" scripts/echo_topics.py --duration "${SECONDS_TO_RUN}" --rate 1 \
-  --require /injector/current 2>&1 | tee "${OUT}/demo_topics.log"
+  /injector/inj1/command /injector/inj1/current /injector/inj1/lift /injector/inj1/mass_flow \
+  --require /injector/inj1/current --require /injector/inj1/command 2>&1 | tee "${OUT}/demo_topics.log"
 [ "${PIPESTATUS[0]}" -eq 0 ] || status=1
 
 stop() {  # stop NAME PID: SIGINT, then wait up to 10 s, then SIGKILL
@@ -74,7 +76,8 @@ say 'where to look:'
 say "  out/demo.png         plot of the offline 5 ms pulse"
 say "  out/demo.json        its per-pulse report"
 say "  out/demo_topics.log  what the node published (above)"
-say "  out/demo_node.log     the node's own output"
-[ -n "${driver_pid}" ] && say "  out/demo_driver.log   the pulse source's output"
+say "  out/demo_node.log    the node's own output"
+[ -n "${driver_pid}" ] && say "  out/demo_driver.log  the ECU demo's log: target, mass error, learned dead time \
+and flow per cylinder every 5 s (docs/ecu.md)"
 [ "${status}" -eq 0 ] && say 'done' || say 'finished with errors (see above)'
 exit "${status}"
