@@ -152,9 +152,11 @@ INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 executor busy for a few ms, a command storm) is queued, not dropped; deeper would only let a
 flood beyond what the node can take delay every command (an input takes effect on receipt)."""
 
-DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
+"""Pulse reports: reliable, 100 arrays deep (at 4 injectors x 50 Hz, 0.5 s of slack); with 10 a
+briefly starved ECU lost 1-2 % of its reports."""
 
 
 def model_descriptor(name: str) -> ParameterDescriptor:
