@@ -16,7 +16,6 @@ The node wraps the ROS-free core :mod:`injector_sim.ecu`:
 
 from __future__ import annotations
 
-import signal
 import statistics
 import sys
 import threading
@@ -24,7 +23,6 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -33,11 +31,8 @@ from rcl_interfaces.msg import (
     ParameterType,
     SetParametersResult,
 )
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64
 
 from injector_sim.ecu import (
@@ -49,6 +44,7 @@ from injector_sim.ecu import (
     is_linear_region,
     target_gas_mass_kg,
 )
+from injector_sim.ros_main import run_until_signal
 
 NODE_NAME = 'ecu_demo'
 DEFAULT_TOPICS = ['/injector/inj1', '/injector/inj2', '/injector/inj3', '/injector/inj4']
@@ -518,58 +514,17 @@ class EcuDemo(Node):
                 'injections; ' + '; '.join(parts))
 
 
-def _make_executor():
-    try:
-        from rclpy.experimental import EventsExecutor
-    except ImportError:
-        return SingleThreadedExecutor()
-    return EventsExecutor()
+def _finish(node: EcuDemo) -> None:
+    node.stop_scheduler()
+    node.publish_status()  # the final counts
+    time.sleep(0.1)
 
 
 def main(args: list[str] | None = None) -> int:
     """Run the ECU until SIGINT or SIGTERM; exit code 0, or 1 for invalid parameters."""
-    stop = []
-    wake = None
-
-    def request_stop(signum, frame) -> None:
-        stop.append(signum)
-        if wake is not None:
-            wake()
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, request_stop)
     sys.setswitchinterval(SWITCH_INTERVAL_S)
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    executor = None
-    try:
-        try:
-            node = EcuDemo()
-        except (ConfigError, InvalidParameterValueException,
-                InvalidParameterTypeException) as error:
-            print(f'injector_sim ecu_demo: invalid parameters: {error}', file=sys.stderr)
-            return 1
-        executor = _make_executor()
-        if isinstance(executor, SingleThreadedExecutor):
-            wake = node.create_guard_condition(lambda: None).trigger
-        else:
-            wake = executor.wake
-        executor.add_node(node)
-        while not stop:
-            executor.spin_once(timeout_sec=0.5)
-        node.stop_scheduler()
-        node.publish_status()  # the final counts
-        time.sleep(0.1)
-        node.get_logger().info(f'{signal.Signals(stop[0]).name}: shutting down')
-    except ExternalShutdownException:
-        pass
-    finally:
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_until_signal(EcuDemo, 'injector_sim ecu_demo', args, (ConfigError,),
+                            on_stop=_finish)
 
 
 if __name__ == '__main__':

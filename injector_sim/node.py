@@ -20,16 +20,13 @@ from __future__ import annotations
 
 import difflib
 import math
-import os
 import re
-import signal
 import sys
 import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -38,11 +35,8 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64
 
@@ -55,6 +49,7 @@ from injector_sim.params import (
     ParameterError,
     params_from_mapping,
 )
+from injector_sim.ros_main import run_until_signal
 from injector_sim.stepper import InjectorModel, InjectorStepper, Mode, PulseReport, Sample
 
 NODE_NAME = 'injector'
@@ -794,64 +789,9 @@ class InjectorNode(Node):
         self.pub_diagnostics.publish(array)
 
 
-def _make_executor():
-    """rclpy's C++ EventsExecutor where available (lower wake-up cost and latency), else the
-    SingleThreadedExecutor; INJECTOR_SIM_EXECUTOR=single|events chooses."""
-    choice = os.environ.get('INJECTOR_SIM_EXECUTOR', 'events')
-    if choice == 'events':
-        try:
-            from rclpy.experimental import EventsExecutor
-        except ImportError:
-            pass
-        else:
-            return EventsExecutor()
-    return SingleThreadedExecutor()
-
-
 def main(args: list[str] | None = None) -> int:
     """Run the node until SIGINT or SIGTERM; exit code 0, or 1 for invalid parameters."""
-    stop = []
-    wake = None
-
-    def request_stop(signum, frame) -> None:
-        stop.append(signum)
-        if wake is not None:
-            wake()
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, request_stop)
-    try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except RuntimeError as error:  # _rclpy.RCLError: e.g. an unreadable params file
-        print(f'injector_sim node: invalid ROS arguments: {error}', file=sys.stderr)
-        return 1
-    node = None
-    executor = None
-    try:
-        try:
-            node = InjectorNode()
-        except (ParameterError, InvalidParameterValueException,
-                InvalidParameterTypeException) as error:
-            print(f'injector_sim node: invalid parameters: {error}', file=sys.stderr)
-            return 1
-        executor = _make_executor()
-        if isinstance(executor, SingleThreadedExecutor):
-            wake = node.create_guard_condition(lambda: None).trigger
-        else:
-            wake = executor.wake
-        executor.add_node(node)
-        while not stop:
-            executor.spin_once(timeout_sec=0.5)
-        node.get_logger().info(f'{signal.Signals(stop[0]).name}: shutting down')
-    except ExternalShutdownException:
-        pass
-    finally:
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_until_signal(InjectorNode, 'injector_sim node', args, (ParameterError,))
 
 
 if __name__ == '__main__':

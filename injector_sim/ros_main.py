@@ -1,0 +1,81 @@
+"""The shared ``main`` of the project's ROS executables: signals, executor, clean exit codes.
+
+SIGINT and SIGTERM end the spin loop (exit 0, no traceback); invalid parameters or ROS
+arguments end the process with exit 1 and one line on stderr.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from collections.abc import Callable
+
+import rclpy
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+
+def make_executor():
+    """rclpy's C++ EventsExecutor where available (lower wake-up cost and latency), else the
+    SingleThreadedExecutor; INJECTOR_SIM_EXECUTOR=single|events chooses."""
+    if os.environ.get('INJECTOR_SIM_EXECUTOR', 'events') == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:
+            pass
+        else:
+            return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
+def run_until_signal(make_node: Callable[[], Node], label: str, args: list[str] | None,
+                     config_errors: tuple[type[BaseException], ...] = (),
+                     on_stop: Callable[[Node], None] | None = None) -> int:
+    """Create the node with ``make_node`` and spin it until SIGINT or SIGTERM."""
+    stop: list[int] = []
+    wake = None
+
+    def request_stop(signum, frame) -> None:
+        stop.append(signum)
+        if wake is not None:
+            wake()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, request_stop)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except RuntimeError as error:  # _rclpy.RCLError: e.g. an unreadable params file
+        print(f'{label}: invalid ROS arguments: {error}', file=sys.stderr)
+        return 1
+    node = None
+    executor = None
+    try:
+        try:
+            node = make_node()
+        except (*config_errors, InvalidParameterValueException,
+                InvalidParameterTypeException) as error:
+            print(f'{label}: invalid parameters: {error}', file=sys.stderr)
+            return 1
+        executor = make_executor()
+        if isinstance(executor, SingleThreadedExecutor):
+            wake = node.create_guard_condition(lambda: None).trigger
+        else:
+            wake = executor.wake
+        executor.add_node(node)
+        while not stop:
+            executor.spin_once(timeout_sec=0.5)
+        if on_stop is not None:
+            on_stop(node)
+        node.get_logger().info(f'{signal.Signals(stop[0]).name}: shutting down')
+    except ExternalShutdownException:
+        pass
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
