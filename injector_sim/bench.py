@@ -120,16 +120,25 @@ def measure_node(injectors: int, seconds: float, install: Path | None, *, pulses
         args += ['-p', f'injector_names:={names!r}'.replace("'", '"')]
     process = subprocess.Popen(node_command(install) + args, stdout=subprocess.DEVNULL,
                                stderr=subprocess.PIPE, text=True)
+    # The probe has two threads too (publisher loop, executor): with the default 5 ms GIL
+    # switch interval its own stamps would carry up to 5 ms of waiting for the interpreter.
+    switch_interval = sys.getswitchinterval()
+    sys.setswitchinterval(0.0005)
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node('bench_probe', context=context)
     qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    arrivals: dict[str, list[tuple[int, float]]] = {n: [] for n in names}
-    voltages: dict[str, list[tuple[int, float]]] = {n: [] for n in names}
+    # The probe listens to the first injector only: subscribing to every injector's samples
+    # would load this process (not the node) and show up as latency.
+    probe = names[0]
+    arrivals: dict[str, list[tuple[int, float]]] = {probe: []}
+    voltages: dict[str, list[tuple[int, float]]] = {probe: []}
     publishers = {}
     for name in names:
         prefix = '/bench_injector/' + (f'{name}/' if name else '')
         publishers[name] = node.create_publisher(Float64, prefix + 'command', 10)
+        if name != probe:
+            continue
         node.create_subscription(
             Float64, prefix + 'current',
             lambda m, n=name: arrivals[n].append((time.monotonic_ns(), m.data)), qos)
@@ -143,8 +152,8 @@ def measure_node(injectors: int, seconds: float, install: Path | None, *, pulses
     sent: dict[str, list[int]] = {n: [] for n in names}
     try:
         deadline = time.monotonic() + 30.0
-        while time.monotonic() < deadline and not all(
-                publishers[n].get_subscription_count() and arrivals[n] for n in names):
+        while time.monotonic() < deadline and not (
+                all(p.get_subscription_count() for p in publishers.values()) and arrivals[probe]):
             time.sleep(0.05)
         time.sleep(warmup_s)
         ticks0, wall0 = _cpu_ticks(process.pid), time.monotonic()
@@ -168,9 +177,10 @@ def measure_node(injectors: int, seconds: float, install: Path | None, *, pulses
         node.destroy_node()
         rclpy.shutdown(context=context)
         spin.join(timeout=5)
+        sys.setswitchinterval(switch_interval)
     cpu_share = (ticks1 - ticks0) / os.sysconf('SC_CLK_TCK') / (wall1 - wall0)
     latencies = []
-    for name in names:
+    for name in (probe,):
         volts = voltages[name]
         currents = arrivals[name]
         for t_pub in sent[name]:
@@ -183,7 +193,8 @@ def measure_node(injectors: int, seconds: float, install: Path | None, *, pulses
     lat = np.array(latencies) if latencies else np.array([np.nan])
     samples = sum(len(a) for a in arrivals.values())
     return {'injectors': injectors, 'seconds': wall1 - wall0, 'cpu_share_of_core': cpu_share,
-            'commands': sum(len(s) for s in sent.values()), 'latencies_measured': len(latencies),
+            'commands': sum(len(s) for s in sent.values()), 'latency_commands': len(sent[probe]),
+            'latencies_measured': len(latencies),
             'latency_ms_p50': float(np.percentile(lat, 50)),
             'latency_ms_p99': float(np.percentile(lat, 99)), 'latency_ms_max': float(lat.max()),
             'current_samples_received': samples, 'node_exit_code': returncode,

@@ -53,10 +53,6 @@ _WIDTH_MATCH_S = 1e-7
 CLOSE_GUARD_S = 3e-3
 """A command is not sent before the previous pulse of its injector ended plus this (the
 plunger closes ~2.1 ms after the pulse end): a late wake-up must not merge two injections."""
-SWITCH_INTERVAL_S = 0.0005
-"""Python's GIL switch interval in the ECU process (default 5 ms): the scheduler thread gets
-the interpreter within 0.5 ms of its deadline while the executor thread parses reports."""
-
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
@@ -522,7 +518,6 @@ def _finish(node: EcuDemo) -> None:
 
 def main(args: list[str] | None = None) -> int:
     """Run the ECU until SIGINT or SIGTERM; exit code 0, or 1 for invalid parameters."""
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
     return run_until_signal(EcuDemo, 'injector_sim ecu_demo', args, (ConfigError,),
                             on_stop=_finish)
 

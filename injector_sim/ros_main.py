@@ -17,6 +17,11 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+SWITCH_INTERVAL_S = 0.0005
+"""Python's GIL switch interval in our ROS processes (default 5 ms). Each runs a worker thread
+(the node's sampler, the ECU's scheduler) beside the executor thread; with 5 ms a callback
+waited up to 5 ms for the interpreter (command-to-sample latency p99 ~4 ms)."""
+
 
 def make_executor():
     """rclpy's C++ EventsExecutor where available (lower wake-up cost and latency), else the
@@ -45,6 +50,7 @@ def run_until_signal(make_node: Callable[[], Node], label: str, args: list[str] 
 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, request_stop)
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except RuntimeError as error:  # _rclpy.RCLError: e.g. an unreadable params file

@@ -89,5 +89,6 @@ def _table(results: dict) -> str:
                   f"sample p50 {row['latency_ms_p50']:.3f} ms, "
                   f"p99 {row['latency_ms_p99']:.3f} ms, "
                   f"max {row['latency_ms_max']:.3f} ms over {row['latencies_measured']} of "
-                  f"{row['commands']} commands; node exit code {row['node_exit_code']}"]
+                  f"{row['latency_commands']} commands to the first injector "
+                  f"({row['commands']} in all); node exit code {row['node_exit_code']}"]
     return '\n'.join(lines)
