@@ -282,6 +282,14 @@ class _Injector:
         self._msg_mass_flow = Float64()
         self._msg_joint = JointState()
         self._msg_joint.name = [JOINT_NAME]
+        self._float_topics = tuple(
+            (pub, msg, Sample._fields.index(field)) for pub, msg, field in (
+                (self.pub_voltage, self._msg_voltage, 'voltage_v'),
+                (self.pub_current, self._msg_current, 'current_a'),
+                (self.pub_lift, self._msg_lift, 'lift_m'),
+                (self.pub_force, self._msg_force, 'electromagnetic_force_n'),
+                (self.pub_mass_flow, self._msg_mass_flow, 'mass_flow_kg_per_s')))
+        """Float64 outputs in publishing order: (publisher, reused message, Sample index)."""
 
     # Inputs (executor thread; the sampler thread runs concurrently, hence the lock).
     def on_command(self, msg: Float64) -> None:
@@ -340,36 +348,24 @@ class _Injector:
 
     # Outputs.
     def publish(self, samples: Sequence[Sample], stamps_ns: Sequence[int]) -> None:
-        """Publish samples topic by topic (the Float64 topics carry no stamp)."""
-        msg, pub = self._msg_voltage, self.pub_voltage
-        for s in samples:
-            msg.data = s.voltage_v
-            pub.publish(msg)
-        msg, pub = self._msg_current, self.pub_current
-        for s in samples:
-            msg.data = s.current_a
-            pub.publish(msg)
-        msg, pub = self._msg_lift, self.pub_lift
-        for s in samples:
-            msg.data = s.lift_m
-            pub.publish(msg)
-        msg, pub = self._msg_force, self.pub_force
-        for s in samples:
-            msg.data = s.electromagnetic_force_n
-            pub.publish(msg)
-        msg, pub = self._msg_mass_flow, self.pub_mass_flow
-        for s in samples:
-            msg.data = s.mass_flow_kg_per_s
-            pub.publish(msg)
+        """Publish samples topic by topic (the Float64 topics carry no stamp). A topic nobody
+        subscribes to is skipped for the batch (lazy publishing): a publish costs ~10 us of
+        serialisation even without readers, and six topics at 1 kHz are most of the node's CPU."""
+        for pub, msg, field in self._float_topics:
+            if pub.get_subscription_count():
+                for s in samples:
+                    msg.data = s[field]
+                    pub.publish(msg)
         msg, pub = self._msg_joint, self.pub_joint
-        stamp = msg.header.stamp
-        for s, t_ns in zip(samples, stamps_ns, strict=True):
-            stamp.sec = t_ns // _NS
-            stamp.nanosec = t_ns % _NS
-            msg.position = [s.lift_m]
-            msg.velocity = [s.velocity_m_per_s]
-            msg.effort = [s.net_force_n]
-            pub.publish(msg)
+        if pub.get_subscription_count():
+            stamp = msg.header.stamp
+            for s, t_ns in zip(samples, stamps_ns, strict=True):
+                stamp.sec = t_ns // _NS
+                stamp.nanosec = t_ns % _NS
+                msg.position = [s.lift_m]
+                msg.velocity = [s.velocity_m_per_s]
+                msg.effort = [s.net_force_n]
+                pub.publish(msg)
         self.counters['samples'] += len(samples)
 
     def model_for(self, params: InjectorParams) -> InjectorModel:
