@@ -24,43 +24,18 @@ nothing was lost, 1 otherwise.
 from __future__ import annotations
 
 import argparse
-import fcntl
 import json
 import os
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-for _var in ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS'):
-    os.environ.pop(_var, None)
-
-_lock = None
-
-
-def claim_domain() -> int:
-    global _lock
-    if os.environ.get('INJECTOR_SIM_ROS_DOMAIN_ID'):
-        return int(os.environ['INJECTOR_SIM_ROS_DOMAIN_ID'])
-    lock_dir = Path(os.environ.get('TMPDIR', tempfile.gettempdir())) / 'injector_sim_ros_domains'
-    lock_dir.mkdir(parents=True, exist_ok=True)
-    for i in range(40):
-        domain = 20 + (os.getpid() + i) % 40
-        handle = open(lock_dir / f'{domain}.lock', 'a')  # held for the whole run
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        _lock = handle
-        return domain
-    raise SystemExit('record_soak: no free ROS domain in 20..59')
+from injector_sim.ros_env import enforce_network_rule  # noqa: E402
 
 
 def cpu_s(pid: int) -> float:
@@ -194,8 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or ROOT / 'out' / 'record_soak' / time.strftime('%Y%m%d-%H%M%S')
     out.mkdir(parents=True, exist_ok=True)
     bag_dir = out / 'bag'
-    domain = claim_domain()
-    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    domain = enforce_network_rule()  # LOCALHOST discovery, a domain of its own in 20..59
     env = dict(os.environ, PYTHONUNBUFFERED='1',
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get('PYTHONPATH', '')]))
     names = [f'inj{k + 1}' for k in range(args.injectors)]

@@ -44,7 +44,7 @@ from injector_sim.ecu import (
     is_linear_region,
     target_gas_mass_kg,
 )
-from injector_sim.ros_main import run_until_signal
+from injector_sim.ros_main import Setting, run_until_signal
 
 NODE_NAME = 'ecu_demo'
 DEFAULT_TOPICS = ['/injector/inj1', '/injector/inj2', '/injector/inj3', '/injector/inj4']
@@ -114,15 +114,6 @@ class Cylinder:
     last_error: float | None = None
     errors: deque = field(default_factory=lambda: deque(maxlen=20))
     start_errors_s: deque = field(default_factory=lambda: deque(maxlen=200))
-
-
-@dataclass(frozen=True)
-class Setting:
-    default: object
-    description: str
-    read_only: bool = False
-    minimum: float | None = None
-    maximum: float | None = None
 
 
 SETTINGS: dict[str, Setting] = {

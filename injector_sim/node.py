@@ -25,7 +25,6 @@ import sys
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
@@ -49,7 +48,7 @@ from injector_sim.params import (
     ParameterError,
     params_from_mapping,
 )
-from injector_sim.ros_main import run_until_signal
+from injector_sim.ros_main import Setting, run_until_signal
 from injector_sim.stepper import InjectorModel, InjectorStepper, Mode, PulseReport, Sample
 
 NODE_NAME = 'injector'
@@ -60,15 +59,6 @@ SETTLED_CURRENT_A = 1e-6
 
 _NAME_RE = re.compile(r'^[A-Za-z][A-Za-z0-9_]*$')
 _NS = 1_000_000_000
-
-
-@dataclass(frozen=True)
-class Setting:
-    default: object
-    description: str
-    read_only: bool = False
-    minimum: float | None = None
-    maximum: float | None = None
 
 
 NODE_SETTINGS: dict[str, Setting] = {

@@ -1,9 +1,11 @@
-"""The project's network rule for processes it starts itself (bench, demo helpers).
+"""The project's network rule, for every process it starts itself (tests, benchmarks, the
+testing plugin, our entry points): ROS 2 discovery stays on this machine, and each run gets a
+ROS domain of its own, claimed with a lock file so concurrent runs never share one.
 
-ROS 2 discovery stays on this machine and each run gets a ROS domain of its own, claimed with a
-lock file in the range scripts/ros_env.sh uses, so concurrent runs never share one. Mirrors
-scripts/ros_env.sh: INJECTOR_SIM_ROS_DOMAIN_ID picks the domain explicitly, and a domain claimed
-by a project script up the process tree (_INJECTOR_SIM_DOMAIN_OWNER) is kept.
+Ranges (the same lock files as scripts/ros_env.sh): scripts and benchmarks 20-59, test runs
+60-99. Mirrors scripts/ros_env.sh: INJECTOR_SIM_ROS_DOMAIN_ID picks the domain explicitly, and a
+domain claimed by a project script up the process tree (_INJECTOR_SIM_DOMAIN_OWNER) is kept.
+No ROS import here: conftest.py applies the rule before anything imports rclpy.
 """
 
 from __future__ import annotations
@@ -14,36 +16,57 @@ import tempfile
 from pathlib import Path
 
 SCRIPT_DOMAIN_RANGE = range(20, 60)
-_lock = None
+TEST_DOMAIN_RANGE = range(60, 100)
+_locks: dict[int, object] = {}
 
 
-def enforce_network_rule() -> int:
-    """Set ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a claimed ROS_DOMAIN_ID; return it."""
-    global _lock
+def localhost_discovery() -> None:
+    """ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; drop the deprecated and the peer variables."""
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     for name in ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS'):
         os.environ.pop(name, None)
-    explicit = os.environ.get('INJECTOR_SIM_ROS_DOMAIN_ID')
+
+
+def claim_domain(domains: range) -> int:
+    """A domain of ``domains`` whose lock file this process holds (until it exits); a
+    pid-derived one when all are taken."""
+    lock_dir = Path(os.environ.get('TMPDIR', tempfile.gettempdir())) / 'injector_sim_ros_domains'
+    try:
+        lock_dir.mkdir(parents=True, exist_ok=True)
+        os.chmod(lock_dir, 0o1777)
+    except OSError:
+        pass
+    n = len(domains)
+    start = os.getpid() % n
+    for i in range(n):
+        domain = domains[(start + i) % n]
+        if domain in _locks:
+            return domain
+        try:
+            handle = open(lock_dir / f'{domain}.lock', 'a')  # held open for the whole run
+        except OSError:
+            continue
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        _locks[domain] = handle
+        return domain
+    return domains[start]
+
+
+def enforce_network_rule(domains: range = SCRIPT_DOMAIN_RANGE,
+                         explicit_variable: str = 'INJECTOR_SIM_ROS_DOMAIN_ID') -> int:
+    """Apply the rule to ``os.environ`` (so to every child process too); return the domain."""
+    localhost_discovery()
+    explicit = os.environ.get(explicit_variable)
     if explicit:
         os.environ['ROS_DOMAIN_ID'] = explicit
         return int(explicit)
     owner = os.environ.get('_INJECTOR_SIM_DOMAIN_OWNER')
     if owner and os.environ.get('ROS_DOMAIN_ID') == owner:
         return int(owner)
-    lock_dir = Path(os.environ.get('TMPDIR', tempfile.gettempdir())) / 'injector_sim_ros_domains'
-    lock_dir.mkdir(parents=True, exist_ok=True)
-    n = len(SCRIPT_DOMAIN_RANGE)
-    start = os.getpid() % n
-    domain = SCRIPT_DOMAIN_RANGE[start]
-    for i in range(n):
-        candidate = SCRIPT_DOMAIN_RANGE[(start + i) % n]
-        handle = open(lock_dir / f'{candidate}.lock', 'a')  # held open for the whole run
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        _lock, domain = handle, candidate
-        break
+    domain = claim_domain(domains)
     os.environ['ROS_DOMAIN_ID'] = os.environ['_INJECTOR_SIM_DOMAIN_OWNER'] = str(domain)
     return domain

@@ -10,12 +10,25 @@ import os
 import signal
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import rclpy
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+
+
+@dataclass(frozen=True)
+class Setting:
+    """A node setting (a ROS parameter that is not a model parameter) and its range."""
+
+    default: object
+    description: str
+    read_only: bool = False
+    minimum: float | None = None
+    maximum: float | None = None
+
 
 SWITCH_INTERVAL_S = 0.0005
 """Python's GIL switch interval in our ROS processes (default 5 ms). Each runs a worker thread

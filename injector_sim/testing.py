@@ -26,7 +26,6 @@ already). See README, "Testing your ECU against injector_sim".
 
 from __future__ import annotations
 
-import fcntl
 import os
 import signal
 import subprocess
@@ -40,13 +39,12 @@ from pathlib import Path
 
 import pytest
 
+from injector_sim.ros_env import TEST_DOMAIN_RANGE, enforce_network_rule
+
 PACKAGE = 'injector_sim'
-DOMAIN_RANGE = range(60, 100)
 STROKE_M = 0.4e-3
 """Nominal stroke of the paper's injector."""
 
-_domain_lock = None
-_domain: int | None = None
 
 
 # --- network rule ------------------------------------------------------------------------------
@@ -55,32 +53,7 @@ def apply_network_rule() -> int:
 
     Idempotent within a process. ``INJECTOR_SIM_TEST_DOMAIN_ID`` selects the domain (no lock).
     """
-    global _domain, _domain_lock
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    for name in ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS'):
-        os.environ.pop(name, None)
-    explicit = os.environ.get('INJECTOR_SIM_TEST_DOMAIN_ID')
-    if explicit:
-        _domain = int(explicit)
-    elif _domain is None:
-        lock_dir = Path(os.environ.get('TMPDIR', tempfile.gettempdir())) / \
-            'injector_sim_ros_domains'
-        lock_dir.mkdir(parents=True, exist_ok=True)
-        n = len(DOMAIN_RANGE)
-        start = os.getpid() % n
-        _domain = DOMAIN_RANGE[start]
-        for i in range(n):
-            candidate = DOMAIN_RANGE[(start + i) % n]
-            handle = open(lock_dir / f'{candidate}.lock', 'a')  # held open for the whole run
-            try:
-                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
-                handle.close()
-                continue
-            _domain_lock, _domain = handle, candidate
-            break
-    os.environ['ROS_DOMAIN_ID'] = str(_domain)
-    return _domain
+    return enforce_network_rule(TEST_DOMAIN_RANGE, 'INJECTOR_SIM_TEST_DOMAIN_ID')
 
 
 def network_env(base: Mapping[str, str] | None = None) -> dict[str, str]:

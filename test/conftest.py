@@ -21,14 +21,12 @@ Fixtures:
 
 from __future__ import annotations
 
-import fcntl
 import importlib.util
 import os
 import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -37,43 +35,13 @@ import pytest
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = 'injector_sim'
-DOMAIN_RANGE = range(60, 100)
 
-# --- network rule ---------------------------------------------------------------------------
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-for _var in ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS'):
-    os.environ.pop(_var, None)
+# --- network rule (before anything imports rclpy) ---------------------------------------------
+sys.path.insert(0, str(REPO_ROOT))
+from injector_sim.ros_env import TEST_DOMAIN_RANGE, claim_domain, localhost_discovery  # noqa: E402
 
-_domain_lock = None  # keeps the claimed domain's lock file open for the whole run
-
-
-def _claim_domain_id() -> int:
-    global _domain_lock
-    lock_dir = Path(os.environ.get('TMPDIR', tempfile.gettempdir())) / 'injector_sim_ros_domains'
-    try:
-        lock_dir.mkdir(parents=True, exist_ok=True)
-        os.chmod(lock_dir, 0o1777)
-    except OSError:
-        pass
-    n = len(DOMAIN_RANGE)
-    start = os.getpid() % n
-    for i in range(n):
-        domain = DOMAIN_RANGE[(start + i) % n]
-        try:
-            handle = open(lock_dir / f'{domain}.lock', 'a')  # held open on purpose
-        except OSError:
-            continue
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        _domain_lock = handle
-        return domain
-    return DOMAIN_RANGE[start]  # all taken: fall back to a pid-derived one
-
-
-ROS_DOMAIN_ID = _claim_domain_id()
+localhost_discovery()
+ROS_DOMAIN_ID = claim_domain(TEST_DOMAIN_RANGE)
 os.environ['ROS_DOMAIN_ID'] = str(ROS_DOMAIN_ID)
 
 # In-process imports test the source tree (what you edit); subprocesses use the installed
