@@ -64,16 +64,21 @@ def main(argv: list[str] | None = None) -> int:
     counts: dict[str, int] = {}
     last: dict[str, str] = {}
     last_print: dict[str, float] = {}
+    peak: dict[str, float] = {}  # largest scalar value since the last printed line
     subs = {}
 
     def callback_for(topic: str):
         def callback(msg) -> None:
             counts[topic] = counts.get(topic, 0) + 1
             last[topic] = _brief(msg)
+            value = getattr(msg, 'data', None)
+            if isinstance(value, float):
+                peak[topic] = max(value, peak.get(topic, value))
             now = time.monotonic()
             if now - last_print.get(topic, -1e9) >= 1.0 / max(args.rate, 1e-3):
                 last_print[topic] = now
-                print(f'{topic}: {last[topic]}', flush=True)
+                extra = f'  (max since last line: {peak.pop(topic):.6g})' if topic in peak else ''
+                print(f'{topic}: {last[topic]}{extra}', flush=True)
 
         return callback
 
