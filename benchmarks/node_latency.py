@@ -3,7 +3,7 @@
 Not a test (pytest does not collect it). Run from the repo root:
 
     ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=51 PYTHONPATH=. \\
-        /tmp/venv/bin/python test/node/bench_node.py --injectors 1 --duration 20
+        /tmp/venv/bin/python benchmarks/node_latency.py --injectors 1 --duration 20
 
 It starts ``python -m injector_sim.node`` as a process (N injectors via ``injector_names``),
 sends a 5 ms command to every injector every ``--period`` seconds, measures the node's CPU time
