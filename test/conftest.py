@@ -24,7 +24,6 @@ from __future__ import annotations
 import importlib.util
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -39,6 +38,7 @@ PACKAGE = 'injector_sim'
 # --- network rule (before anything imports rclpy) ---------------------------------------------
 sys.path.insert(0, str(REPO_ROOT))
 from injector_sim.ros_env import TEST_DOMAIN_RANGE, claim_domain, localhost_discovery  # noqa: E402
+from injector_sim.testing import Process as RosProcess  # noqa: E402  (one process wrapper)
 
 localhost_discovery()
 ROS_DOMAIN_ID = claim_domain(TEST_DOMAIN_RANGE)
@@ -180,59 +180,6 @@ def installed_ws(tmp_path_factory) -> Path:
 @pytest.fixture
 def ros_env(installed_ws) -> dict:
     return make_ros_env(installed_ws)
-
-
-class RosProcess:
-    """An installed executable running as its own process, output captured to a file."""
-
-    def __init__(self, argv: list[str], env: dict, log_path: Path):
-        self.argv = argv
-        self.log_path = log_path
-        self._log = open(log_path, 'wb')  # closed in stop()/kill()
-        self.proc = subprocess.Popen(
-            argv, env=env, stdin=subprocess.DEVNULL, stdout=self._log,
-            stderr=subprocess.STDOUT, start_new_session=True,
-        )  # fmt: skip
-        self.returncode: int | None = None
-
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def output(self) -> str:
-        self._log.flush()
-        return self.log_path.read_text(errors='replace')
-
-    def stop(self, expected_rc: int | None = 0, timeout_s: float = 15.0) -> int:
-        """SIGINT (like Ctrl-C), wait; SIGKILL after timeout_s. Asserts the exit code."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-                raise AssertionError(
-                    f'{self.argv[0]} ignored SIGINT for {timeout_s} s:\n{self.output()}'
-                ) from None
-        self.returncode = self.proc.returncode
-        self._log.close()
-        if expected_rc is not None:
-            assert self.returncode == expected_rc, (
-                f'{self.argv[0]} exited with {self.returncode}, expected {expected_rc}:\n'
-                f'{self.output()}'
-            )
-        return self.returncode
-
-    def kill(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
-        if not self._log.closed:
-            self._log.close()
 
 
 @pytest.fixture
