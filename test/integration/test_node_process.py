@@ -14,7 +14,9 @@ from std_msgs.msg import Float64  # noqa: E402
 
 pytestmark = pytest.mark.integration
 
-QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+"""The probe's readers keep 1 s, like the node's writers: with 100 a probe starved by the flood
+for more than 100 ms lost samples from its own reader history (seen once in CI: 289 ms)."""
 STROKE_M = 0.4e-3
 
 
@@ -234,7 +236,7 @@ def test_command_flood_keeps_rate_grid_and_memory(ros_process, rclpy_node, wait_
     assert sent['rate_hz'] > 8000, summary
     # The node itself never fell behind (no skipped instants) and stamps every sample on the
     # grid or at an input instant; the probe (a Python process on a machine the flood loads)
-    # may lose a few when it is starved for longer than the node's 100-sample history.
+    # may lose a few when it is starved for longer than its 1000-sample reader history.
     assert int(c['overruns']) == 0 and int(c['skipped_samples']) == 0, summary
     off_grid = sum(1 for s, _ in stamps if s % 1_000_000)
     assert off_grid <= int(c['input_samples']), summary
