@@ -27,6 +27,17 @@ def localhost_discovery() -> None:
         os.environ.pop(name, None)
 
 
+def child_env(base: dict[str, str], domain: int) -> dict[str, str]:
+    """A copy of ``base`` for a child process under the rule on ``domain``, unbuffered output."""
+    env = dict(base)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['ROS_DOMAIN_ID'] = str(domain)
+    for name in ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS'):
+        env.pop(name, None)
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
 def claim_domain(domains: range) -> int:
     """A domain of ``domains`` whose lock file this process holds (until it exits); a
     pid-derived one when all are taken."""

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import pytest
 
-from injector_sim.ros_env import TEST_DOMAIN_RANGE, enforce_network_rule
+from injector_sim.ros_env import TEST_DOMAIN_RANGE, child_env, enforce_network_rule
 
 PACKAGE = 'injector_sim'
 STROKE_M = 0.4e-3
@@ -59,14 +59,7 @@ def apply_network_rule() -> int:
 def network_env(base: Mapping[str, str] | None = None) -> dict[str, str]:
     """Environment for a subprocess of the test: ``base`` (default os.environ) under the
     network rule, on the test's domain, unbuffered Python output."""
-    domain = apply_network_rule()
-    env = dict(os.environ if base is None else base)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env['ROS_DOMAIN_ID'] = str(domain)
-    for name in ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS'):
-        env.pop(name, None)
-    env['PYTHONUNBUFFERED'] = '1'
-    return env
+    return child_env(dict(os.environ if base is None else base), apply_network_rule())
 
 
 def pytest_configure(config) -> None:

@@ -37,7 +37,12 @@ PACKAGE = 'injector_sim'
 
 # --- network rule (before anything imports rclpy) ---------------------------------------------
 sys.path.insert(0, str(REPO_ROOT))
-from injector_sim.ros_env import TEST_DOMAIN_RANGE, claim_domain, localhost_discovery  # noqa: E402
+from injector_sim.ros_env import (  # noqa: E402
+    TEST_DOMAIN_RANGE,
+    child_env,
+    claim_domain,
+    localhost_discovery,
+)
 from injector_sim.testing import Process as RosProcess  # noqa: E402  (one process wrapper)
 
 localhost_discovery()
@@ -83,12 +88,7 @@ def _site_packages(prefix: Path) -> Path:
 
 def make_ros_env(install: Path | None = None, base: dict[str, str] | None = None) -> dict:
     """Environment for a subprocess: network rule, our domain, the install on top of the venv."""
-    env = dict(os.environ if base is None else base)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env['ROS_DOMAIN_ID'] = str(ROS_DOMAIN_ID)
-    for var in ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS'):
-        env.pop(var, None)
-    env['PYTHONUNBUFFERED'] = '1'
+    env = child_env(dict(os.environ if base is None else base), ROS_DOMAIN_ID)
     venv_prefix = _venv_python().parent.parent
 
     def prepend(var: str, *values: Path) -> None:
