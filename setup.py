@@ -36,9 +36,9 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'node = injector_sim.node:main',
-            'record = injector_sim.recorder:main',
-            'ecu_demo = injector_sim.ecu_demo:main',
+            'node = injector_sim.ros.node:main',
+            'record = injector_sim.ros.recorder:main',
+            'ecu_demo = injector_sim.ros.ecu_node:main',
         ],
     },
 )

@@ -5,7 +5,7 @@ Not a test (pytest does not collect it). Run from the repo root:
     ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=51 PYTHONPATH=. \\
         /tmp/venv/bin/python benchmarks/node_latency.py --injectors 1 --duration 20
 
-It starts ``python -m injector_sim.node`` as a process (N injectors via ``injector_names``),
+It starts ``python -m injector_sim.ros.node`` as a process (N injectors via ``injector_names``),
 sends a 5 ms command to every injector every ``--period`` seconds, measures the node's CPU time
 from /proc/<pid>/stat over ``--duration`` seconds, and, for the first injector, the time from
 publishing a command to the first sample of the pulse: on ``~/voltage`` (first value > 0) as
@@ -53,7 +53,7 @@ def main() -> int:
     for arg in opts.node_arg:
         ros_args += arg.split(' ', 1)
     env = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED='1')
-    node_proc = subprocess.Popen([sys.executable, '-m', 'injector_sim.node', *ros_args],
+    node_proc = subprocess.Popen([sys.executable, '-m', 'injector_sim.ros.node', *ros_args],
                                  env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         return measure(opts, names, node_proc)

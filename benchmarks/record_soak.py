@@ -3,8 +3,9 @@
 
     python benchmarks/record_soak.py --duration 60            # default 600 s, 4 injectors
 
-Starts the node (``injector_sim.node``, --injectors injectors, 1 kHz) and the recorder
-(``injector_sim.recorder``) as processes of their own, fires a 5 ms pulse on every injector every
+Starts the node (``injector_sim.ros.node``, --injectors injectors, 1 kHz) and the recorder
+(``injector_sim.ros.recorder``) as processes of their own, fires a 5 ms pulse on every
+injector every
 --pulse-period s, then stops the node (SIGINT), then the recorder (SIGINT), and checks the bag:
 
 * per topic, messages recorded vs sent: the DDS publication sequence numbers the recorder saw
@@ -35,7 +36,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from injector_sim.ros_env import enforce_network_rule  # noqa: E402
+from injector_sim.ros.network import enforce_network_rule  # noqa: E402
 
 
 def cpu_s(pid: int) -> float:
@@ -98,7 +99,7 @@ def parse_summary(text: str) -> dict[str, dict]:
 def analyse(bag_dir: Path, injectors: list[str], rate_hz: float) -> dict:
     import numpy as np
 
-    from injector_sim import bag
+    from injector_sim.storage import bag
 
     info = bag.bag_info(bag_dir)
     wanted = [f'/injector/{n}/{t}' for n in injectors for t in ('joint_state', 'lift')]
@@ -180,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
     from std_msgs.msg import Float64
 
-    node = start([sys.executable, '-m', 'injector_sim.node', '--ros-args',
+    node = start([sys.executable, '-m', 'injector_sim.ros.node', '--ros-args',
                   '-p', f'injector_names:=[{",".join(names)}]',
                   '-p', f'publish_rate_hz:={float(args.rate)}',
                   *(['-p', f'qos_depth:={args.qos_depth}'] if args.qos_depth else [])],
@@ -193,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f'record_soak: the node did not start:\n{node_log.read_text()}')
             return 1
         depth = ['--depth', str(args.recorder_depth)] if args.recorder_depth else []
-        recorder = start([sys.executable, '-m', 'injector_sim.recorder', '-o', str(bag_dir),
+        recorder = start([sys.executable, '-m', 'injector_sim.ros.recorder', '-o', str(bag_dir),
                           *depth], rec_log, env)
         if not wait_for_lines(rec_log, 'subscribed to', 5 * args.injectors + 1, 30, recorder):
             print(f'record_soak: the recorder did not subscribe:\n{rec_log.read_text()}')

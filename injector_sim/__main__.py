@@ -6,7 +6,7 @@ import argparse
 import importlib
 import sys
 
-from injector_sim.params import ParameterError
+from injector_sim.model.params import ParameterError
 
 VERBS = {
     'simulate': ('injector_sim.verbs.simulate', 'run the model offline for a pulse or a train'),

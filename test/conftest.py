@@ -37,7 +37,7 @@ PACKAGE = 'injector_sim'
 
 # --- network rule (before anything imports rclpy) ---------------------------------------------
 sys.path.insert(0, str(REPO_ROOT))
-from injector_sim.ros_env import (  # noqa: E402
+from injector_sim.ros.network import (  # noqa: E402
     TEST_DOMAIN_RANGE,
     child_env,
     claim_domain,

@@ -7,8 +7,8 @@ import json
 import sys
 from pathlib import Path
 
-from injector_sim import bench
-from injector_sim.params import InjectorParams
+from injector_sim.analysis import bench
+from injector_sim.model.params import InjectorParams
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from injector_sim.ros_env import enforce_network_rule
+    from injector_sim.ros.network import enforce_network_rule
 
     params = InjectorParams()
     results: dict = {'machine': bench.machine()}

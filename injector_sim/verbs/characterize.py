@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from injector_sim.characterize import (
+from injector_sim.analysis.characterize import (
     DEFAULT_INLET_PRESSURES_PA,
     DEFAULT_VOLTAGES_V,
     DEFAULT_WIDTHS_S,

@@ -29,8 +29,8 @@ def window(trace: dict[str, np.ndarray], start_s: float, duration_s: float | Non
 
 
 def run(args: argparse.Namespace) -> int:
-    from injector_sim.bag import BagError, read_traces
-    from injector_sim.plot import BAG_FORCE_CURVES, plot_traces
+    from injector_sim.analysis.plot import BAG_FORCE_CURVES, plot_traces
+    from injector_sim.storage.bag import BagError, read_traces
 
     if not (math.isfinite(args.start) and args.start >= 0.0):
         raise ValueError(f'--start {args.start!r}: expected a finite time >= 0 s')

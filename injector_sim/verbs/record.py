@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from injector_sim import recorder
+from injector_sim.ros import recorder
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -6,9 +6,9 @@ import argparse
 import json
 import sys
 
-from injector_sim.params import DRIVER_KINDS, GAS_KINDS, InjectorParams, load_params_file
+from injector_sim.analysis.simulate import pulse_train, simulate, write_trace_csv
+from injector_sim.model.params import DRIVER_KINDS, GAS_KINDS, InjectorParams, load_params_file
 from injector_sim.resources import default_params_path
-from injector_sim.simulate import pulse_train, simulate, write_trace_csv
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -63,14 +63,14 @@ def run(args: argparse.Namespace) -> int:
         write_trace_csv(result, args.trace)
         print(f'trace: {args.trace}', file=sys.stderr)
     if args.plot:
-        from injector_sim.plot import plot_traces
+        from injector_sim.analysis.plot import plot_traces
 
         title = (f'{len(pulses)} x {args.pulse_width * 1e3:g} ms at '
                  f'{params.supply_voltage_v:g} V, driver {params.driver}')
         plot_traces({'injector': result.trace}, args.plot, title=title)
         print(f'plot: {args.plot}', file=sys.stderr)
     if args.bag:
-        from injector_sim.bag import write_simulation_bag
+        from injector_sim.storage.bag import write_simulation_bag
 
         counts = write_simulation_bag(result, args.bag, rate_hz=args.bag_rate)
         print(f'bag: {args.bag} ({sum(counts.values())} messages)', file=sys.stderr)

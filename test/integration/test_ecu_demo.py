@@ -19,7 +19,7 @@ pytest.importorskip('rclpy')
 # The harness (test/conftest.py) has claimed this run's domain already: the plugin keeps it.
 os.environ['INJECTOR_SIM_TEST_DOMAIN_ID'] = os.environ['ROS_DOMAIN_ID']
 
-from injector_sim.ecu import FAULT_MESSAGES, EngineConfig, target_gas_mass_kg  # noqa: E402
+from injector_sim.ecu.controller import FAULT_MESSAGES, EngineConfig, target_gas_mass_kg  # noqa: E402
 from injector_sim.testing import (  # noqa: E402
     STROKE_M,
     VirtualInjectors,

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import yaml
 
-from injector_sim import bag
+from injector_sim.storage import bag
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 

@@ -18,9 +18,9 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Bool, Float64  # noqa: E402
 
-from injector_sim.node import InjectorNode, output_qos  # noqa: E402
-from injector_sim.params import InjectorParams  # noqa: E402
-from injector_sim.stepper import InjectorStepper  # noqa: E402
+from injector_sim.model.params import InjectorParams  # noqa: E402
+from injector_sim.model.stepper import InjectorStepper  # noqa: E402
+from injector_sim.ros.node import InjectorNode, output_qos  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 T0_NS = 1_000_000_000  # first /clock reading: 1 s
@@ -556,7 +556,7 @@ def test_invalid_set_parameters_are_rejected_and_change_nothing(harness):
 
 def test_unknown_parameter_override_is_rejected():
     """rclpy would ignore an undeclared override silently; the node names it."""
-    from injector_sim.params import ParameterError
+    from injector_sim.model.params import ParameterError
 
     context = rclpy.Context()
     rclpy.init(context=context)

@@ -4,10 +4,10 @@ import math
 
 import pytest
 
-from injector_sim import physics
-from injector_sim.drivers import DriveSchedule, PwmHold, SwitchLevel
-from injector_sim.params import InjectorParams
-from injector_sim.stepper import InjectorStepper, Mode
+from injector_sim.model import physics
+from injector_sim.model.drivers import DriveSchedule, PwmHold, SwitchLevel
+from injector_sim.model.params import InjectorParams
+from injector_sim.model.stepper import InjectorStepper, Mode
 
 
 def _stepper(**changes):

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from injector_sim.identify import (
+from injector_sim.analysis.identify import (
     MANUFACTURER_CLOSING_S,
     MANUFACTURER_OPENING_S,
     PAPER_FULL_CLOSE_S,
@@ -16,7 +16,7 @@ from injector_sim.identify import (
     identify,
     pulse_times,
 )
-from injector_sim.params import InjectorParams
+from injector_sim.model.params import InjectorParams
 from injector_sim.resources import default_params_path, source_root
 
 

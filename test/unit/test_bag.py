@@ -1,4 +1,4 @@
-"""injector_sim.bag: offline bags (simulate --bag), read back by two independent readers
+"""injector_sim.storage.bag: offline bags (simulate --bag), read back by two independent readers
 (rosbags and the mcap library's ROS 2 decoder), metadata, plot round trip, bad bags."""
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import yaml
 
-from injector_sim import bag
 from injector_sim.__main__ import main as cli
-from injector_sim.params import InjectorParams
-from injector_sim.simulate import pulse_train, simulate
+from injector_sim.analysis.simulate import pulse_train, simulate
+from injector_sim.model.params import InjectorParams
+from injector_sim.storage import bag
 
 INJECTOR_TOPICS = [f'/injector/{t}'
                    for t in ('voltage', 'current', 'lift', 'force', 'joint_state')]

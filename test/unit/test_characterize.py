@@ -7,9 +7,9 @@ import sys
 
 import pytest
 
-from injector_sim import flow
-from injector_sim.characterize import fit_lines, rusefi_battery_lag_table, sweep
-from injector_sim.params import InjectorParams
+from injector_sim.analysis.characterize import fit_lines, rusefi_battery_lag_table, sweep
+from injector_sim.model import flow
+from injector_sim.model.params import InjectorParams
 from injector_sim.resources import source_root
 
 WIDTHS = [1e-3, 2e-3, 3e-3, 4e-3, 6e-3, 8e-3, 10e-3, 14e-3]

@@ -4,7 +4,7 @@ import dataclasses
 
 import pytest
 
-from injector_sim.ecu import (
+from injector_sim.ecu.controller import (
     EngineConfig,
     FaultDetector,
     InjectorCharacteristic,
@@ -12,9 +12,9 @@ from injector_sim.ecu import (
     is_linear_region,
     target_gas_mass_kg,
 )
-from injector_sim.faults import FAULTS, apply_fault
-from injector_sim.params import InjectorParams
-from injector_sim.stepper import InjectorModel, InjectorStepper
+from injector_sim.model.faults import FAULTS, apply_fault
+from injector_sim.model.params import InjectorParams
+from injector_sim.model.stepper import InjectorModel, InjectorStepper
 
 
 def test_cycle_and_demand():

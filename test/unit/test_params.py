@@ -6,7 +6,7 @@ import textwrap
 
 import pytest
 
-from injector_sim.params import (
+from injector_sim.model.params import (
     PARAMETER_NAMES,
     InjectorParams,
     ParameterError,

@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from injector_sim import physics
-from injector_sim.params import InjectorParams
+from injector_sim.model import physics
+from injector_sim.model.params import InjectorParams
 
 P = InjectorParams()
 

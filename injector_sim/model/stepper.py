@@ -25,9 +25,9 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import NamedTuple
 
-from injector_sim import flow, physics
-from injector_sim.drivers import DriveCircuit, DriveSchedule, PwmHold, SwitchLevel
-from injector_sim.params import InjectorParams
+from injector_sim.model import flow, physics
+from injector_sim.model.drivers import DriveCircuit, DriveSchedule, PwmHold, SwitchLevel
+from injector_sim.model.params import InjectorParams
 
 
 class Mode(IntEnum):

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from injector_sim.params import InjectorParams
-from injector_sim.stepper import InjectorModel, InjectorStepper
+from injector_sim.model.params import InjectorParams
+from injector_sim.model.stepper import InjectorModel, InjectorStepper
 
 DEFAULT_WIDTHS_S = tuple(np.round(np.concatenate([
     np.arange(0.5e-3, 6e-3, 0.25e-3), np.arange(6e-3, 20.1e-3, 1e-3)]), 9))

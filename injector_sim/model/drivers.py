@@ -23,7 +23,7 @@ import math
 from dataclasses import dataclass
 from enum import IntEnum
 
-from injector_sim.params import InjectorParams
+from injector_sim.model.params import InjectorParams
 
 EDGE_RESOLUTION_S = 1e-12
 """PWM edges are computed by arithmetic on the pulse start; instants this close to an edge count

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from injector_sim.params import InjectorParams
+from injector_sim.model.params import InjectorParams
 
 STUCK_FRICTION_COEFFICIENT = 1e6
 """Static friction that no coil or spring force can overcome (a seized plunger)."""

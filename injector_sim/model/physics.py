@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from injector_sim.params import InjectorParams
+from injector_sim.model.params import InjectorParams
 
 
 def inductance_gradient_h_per_m(x_m: float, p: InjectorParams) -> float:

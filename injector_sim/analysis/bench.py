@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from injector_sim.params import InjectorParams
-from injector_sim.reference import solve_reference
-from injector_sim.stepper import InjectorModel, InjectorStepper
+from injector_sim.analysis.reference import solve_reference
+from injector_sim.model.params import InjectorParams
+from injector_sim.model.stepper import InjectorModel, InjectorStepper
 
 PERIOD_S = 0.02
 WIDTH_S = 0.005
@@ -96,7 +96,7 @@ def node_command(install: Path | None) -> list[str]:
     module from this interpreter."""
     if install is not None and (install / 'lib' / 'injector_sim' / 'node').is_file():
         return [str(install / 'lib' / 'injector_sim' / 'node')]
-    return [sys.executable, '-m', 'injector_sim.node']
+    return [sys.executable, '-m', 'injector_sim.ros.node']
 
 
 def _cpu_ticks(pid: int) -> int:

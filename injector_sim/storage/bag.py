@@ -2,7 +2,8 @@
 
 Built on the ``rosbags`` library: it writes the MCAP file (profile ``ros2``, ``ros2msg``
 schemas, ``cdr`` messages) and ``metadata.yaml``; messages are serialized with its Jazzy
-typestore, never by hand. Used by the live recorder (``injector_sim.recorder``, which stores the
+typestore, never by hand. Used by the live recorder (``injector_sim.ros.recorder``, which
+stores the
 CDR bytes it receives as they are), by ``simulate --bag`` (offline, simulated timestamps) and by
 ``plot BAG``.
 """
@@ -33,7 +34,7 @@ INJECTOR_TOPICS = {'voltage': FLOAT64, 'current': FLOAT64, 'lift': FLOAT64, 'for
 
 FLOAT_COLUMNS = {'voltage': 'voltage_v', 'current': 'current_a', 'lift': 'lift_m',
                  'force': 'electromagnetic_force_n'}
-"""Float64 topic basename -> trace column (``injector_sim.simulate.TRACE_COLUMNS``)."""
+"""Float64 topic basename -> trace column (``injector_sim.analysis.simulate.TRACE_COLUMNS``)."""
 
 JOINT_NAME = 'plunger'
 DEFAULT_RATE_HZ = 1000.0
@@ -309,7 +310,7 @@ def report_time_s(report, t_end_s: float) -> float:
 
 def write_simulation_bag(result, path: str | Path, *, rate_hz: float = DEFAULT_RATE_HZ,
                          name: str = 'injector', start_ns: int = 0) -> dict[str, int]:
-    """Write an offline run (``injector_sim.simulate.SimulationResult``) as a bag with the
+    """Write an offline run (``injector_sim.analysis.simulate.SimulationResult``) as a bag with the
     node's topics under ``/<name>``, resampled at ``rate_hz`` (the node's publish rate), log
     times and stamps = ``start_ns`` + simulated time. Returns messages per topic."""
     if not (math.isfinite(rate_hz) and rate_hz > 0.0):

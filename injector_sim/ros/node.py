@@ -1,7 +1,7 @@
 """ROS 2 node serving the injector model in real time (see docs/node.md).
 
 The node is thin: it turns topics and parameters into calls on the ROS-free core
-(:class:`injector_sim.stepper.InjectorStepper`) and the core's samples and pulse reports into
+(:class:`injector_sim.model.stepper.InjectorStepper`) and the core's samples and pulse reports into
 messages. Timing, in short:
 
 - Sample instants lie on a fixed grid of the node's clock (wall time, or /clock under
@@ -39,17 +39,17 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64
 
-from injector_sim.drivers import SwitchLevel
-from injector_sim.faults import FAULTS, apply_fault
-from injector_sim.params import (
+from injector_sim.model.drivers import SwitchLevel
+from injector_sim.model.faults import FAULTS, apply_fault
+from injector_sim.model.params import (
     PARAMETER_FIELDS,
     PARAMETER_NAMES,
     InjectorParams,
     ParameterError,
     params_from_mapping,
 )
-from injector_sim.ros_main import Setting, run_until_signal
-from injector_sim.stepper import InjectorModel, InjectorStepper, Mode, PulseReport, Sample
+from injector_sim.model.stepper import InjectorModel, InjectorStepper, Mode, PulseReport, Sample
+from injector_sim.ros.main import Setting, run_until_signal
 
 NODE_NAME = 'injector'
 JOINT_NAME = 'plunger'

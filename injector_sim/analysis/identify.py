@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 from scipy.optimize import brentq
 
-from injector_sim import physics
-from injector_sim.params import InjectorParams
-from injector_sim.stepper import InjectorStepper
+from injector_sim.model import physics
+from injector_sim.model.params import InjectorParams
+from injector_sim.model.stepper import InjectorStepper
 
 PAPER_OPENING_DELAY_S = 2.17e-3
 """Sec. 5, t_ro."""

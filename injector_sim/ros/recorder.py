@@ -7,7 +7,8 @@ Polls the ROS graph for injector topics (``<namespace>/{voltage,current,lift,for
 std_msgs/Float64, and ``<namespace>/joint_state``, sensor_msgs/JointState) of every injector and
 for ``/diagnostics``, and subscribes to each with its publishers' reliability and durability and
 a deep history. Messages are taken as raw CDR (no deserialization) straight from a wait set, a
-whole burst per wake-up, and handed to a writer thread (``injector_sim.bag``) that stores them
+whole burst per wake-up, and handed to a writer thread (``injector_sim.storage.bag``) that
+stores them
 as they are, with the DDS reception time as log time. SIGINT or SIGTERM (or ``--duration``)
 finishes the bag: summary and metadata.yaml written. At the end a table compares, per topic, the
 messages recorded with those the publisher sent meanwhile (from the DDS publication sequence
@@ -24,7 +25,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from injector_sim.bag import INFINITE_NS, BagError, ThreadedBagWriter, is_recorded, make_qos
+from injector_sim.storage.bag import (
+    INFINITE_NS,
+    BagError,
+    ThreadedBagWriter,
+    is_recorded,
+    make_qos,
+)
 
 DEFAULT_DEPTH = 1000
 """History depth of the recorder's subscriptions (1 s of samples at 1 kHz)."""

@@ -1,6 +1,6 @@
 """A small sequential gas-injection ECU as a ROS 2 node (see docs/ecu.md).
 
-The node wraps the ROS-free core :mod:`injector_sim.ecu`:
+The node wraps the ROS-free core :mod:`injector_sim.ecu.controller`:
 
 - demand: ``rpm`` and ``load`` give the target gas mass per cylinder and cycle;
 - timing: one ``~/command`` per cylinder per four-stroke cycle, in the firing order, equally
@@ -9,7 +9,7 @@ The node wraps the ROS-free core :mod:`injector_sim.ecu`:
   executor's wake-up jitter and drift;
 - pulse width from the per-injector characteristic (dead time + mass / flow), learned from the
   injectors' own pulse reports on /diagnostics (only pulses in the linear region);
-- diagnostics: :class:`injector_sim.ecu.FaultDetector` per injector on those reports; a
+- diagnostics: :class:`injector_sim.ecu.controller.FaultDetector` per injector on those reports; a
   confirmed fault is published at once on /diagnostics at level ERROR, and in the periodic
   status per cylinder (target, delivered mass, error, learned dead time and flow, fault).
 """
@@ -35,7 +35,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
 
-from injector_sim.ecu import (
+from injector_sim.ecu.controller import (
     FAULT_MESSAGES,
     EngineConfig,
     FaultDetector,
@@ -44,7 +44,7 @@ from injector_sim.ecu import (
     is_linear_region,
     target_gas_mass_kg,
 )
-from injector_sim.ros_main import Setting, run_until_signal
+from injector_sim.ros.main import Setting, run_until_signal
 
 NODE_NAME = 'ecu_demo'
 DEFAULT_TOPICS = ['/injector/inj1', '/injector/inj2', '/injector/inj3', '/injector/inj4']

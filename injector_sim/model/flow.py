@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from functools import lru_cache
 
-from injector_sim.params import InjectorParams
+from injector_sim.model.params import InjectorParams
 
 UNIVERSAL_GAS_CONSTANT_J_PER_MOL_K = 8.314462618
 """CODATA 2018."""
