@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.stepper import InjectorStepper, PulseReport, Sample
+from injector_sim.storage.report_codec import REPORT_NUMBER_FIELDS, report_dict
 
 TRACE_COLUMNS = ('t_s', 'mode', 'voltage_v', 'current_a', 'lift_m', 'velocity_m_per_s',
                  'electromagnetic_force_n', 'spring_force_n', 'pressure_force_n',
@@ -17,8 +18,8 @@ TRACE_COLUMNS = ('t_s', 'mode', 'voltage_v', 'current_a', 'lift_m', 'velocity_m_
                  'mass_flow_kg_per_s')
 """Columns of a trace, in CSV order; forces in N (resisting forces positive when resisting)."""
 
-REPORT_KEYS = ('opening_delay_s', 'opening_time_s', 'full_open_s', 'full_close_s', 'max_lift_m',
-               'peak_current_a', 'injected_mass_kg')
+SUMMARY_KEYS = tuple(k for k in REPORT_NUMBER_FIELDS if k not in ('start_s', 'width_s'))
+"""Report fields the JSON summary lifts to its top level (the first pulse's)."""
 
 
 @dataclass
@@ -31,16 +32,12 @@ class SimulationResult:
     def summary(self) -> dict:
         """The JSON summary: the first pulse's times at top level, every pulse in ``pulses``."""
         per_pulse = [report_dict(r) for r in self.reports]
-        first = per_pulse[0] if per_pulse else dict.fromkeys(REPORT_KEYS)
-        return {**{k: first.get(k) for k in REPORT_KEYS}, 'warnings': first.get('warnings', []),
+        first = per_pulse[0] if per_pulse else dict.fromkeys(SUMMARY_KEYS)
+        return {**{k: first.get(k) for k in SUMMARY_KEYS}, 'warnings': first.get('warnings', []),
                 'supply_voltage_v': self.params.supply_voltage_v, 'driver': self.params.driver,
                 'inlet_pressure_pa': self.params.inlet_pressure_pa,
                 'manifold_pressure_pa': self.params.manifold_pressure_pa,
                 'pulses': per_pulse}
-
-
-def report_dict(report: PulseReport) -> dict:
-    return asdict(report)
 
 
 def pulse_train(pulse_width_s: float, pulses: int = 1, period_s: float | None = None,

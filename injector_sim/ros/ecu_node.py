@@ -45,6 +45,7 @@ from injector_sim.ecu.controller import (
     target_gas_mass_kg,
 )
 from injector_sim.ros.main import Setting, run_until_signal
+from injector_sim.storage.report_codec import decode_report_values, value_text
 
 NODE_NAME = 'ecu_demo'
 DEFAULT_TOPICS = ['/injector/inj1', '/injector/inj2', '/injector/inj3', '/injector/inj4']
@@ -61,25 +62,13 @@ DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                              durability=DurabilityPolicy.VOLATILE)
 """Subscription to /diagnostics: at 6000 rpm 200 reports a second; depth for bursts."""
 
-REPORT_FLOATS = ('start_s', 'width_s', 'opening_delay_s', 'opening_time_s', 'full_open_s',
-                 'full_close_s', 'max_lift_m', 'peak_current_a', 'injected_mass_kg')
-
-
 class ConfigError(ValueError):
     """Invalid startup parameters (exit code 1, no traceback)."""
 
 
 def parse_report(status: DiagnosticStatus) -> dict:
-    """A pulse report's key/values as Python values ('n/a' -> None, numbers -> float)."""
-    values: dict = {}
-    for kv in status.values:
-        if kv.key in REPORT_FLOATS:
-            values[kv.key] = None if kv.value == 'n/a' else float(kv.value)
-        elif kv.key == 'warnings':
-            values[kv.key] = kv.value
-        else:
-            values[kv.key] = kv.value
-    return values
+    """A pulse report's key/values as Python values (storage.report_codec)."""
+    return decode_report_values({kv.key: kv.value for kv in status.values})
 
 
 @dataclass
@@ -169,14 +158,6 @@ def _descriptor(name: str) -> ParameterDescriptor:
     else:
         d.type = ParameterType.PARAMETER_STRING_ARRAY
     return d
-
-
-def _fmt(value) -> str:
-    if value is None:
-        return 'n/a'
-    if isinstance(value, float):
-        return f'{value:.6g}'
-    return str(value)
 
 
 def _percentile(values, q: float) -> float | None:
@@ -387,11 +368,7 @@ class EcuDemo(Node):
         cylinder.reports += 1
         if (report.get('max_lift_m') or 0.0) > 0.0:
             cylinder.openings += 1
-        start_ns = None
-        start_stamp = report.get('start_stamp')
-        if start_stamp and start_stamp != 'n/a':
-            sec, _, nsec = start_stamp.partition('.')
-            start_ns = int(sec) * _NS + int(nsec or 0)
+        start_ns = report['start_stamp_ns']
         sent = self._match(cylinder, start_ns)
         width = report.get('width_s')
         if sent is None:
@@ -454,7 +431,7 @@ class EcuDemo(Node):
             level, message = DiagnosticStatus.OK, 'ok'
         return DiagnosticStatus(
             level=level, name=f'{self.get_name()}: cylinder {c.number}', message=message,
-            hardware_id=c.topic, values=[KeyValue(key=k, value=_fmt(v))
+            hardware_id=c.topic, values=[KeyValue(key=k, value=value_text(v, digits=6))
                                          for k, v in values.items()])
 
     def _engine_status(self) -> DiagnosticStatus:
@@ -476,7 +453,7 @@ class EcuDemo(Node):
             level, message = DiagnosticStatus.OK, 'running'
         return DiagnosticStatus(level=level, name=f'{self.get_name()}: engine', message=message,
                                 hardware_id=self.get_fully_qualified_name(),
-                                values=[KeyValue(key=k, value=_fmt(v))
+                                values=[KeyValue(key=k, value=value_text(v, digits=6))
                                         for k, v in values.items()])
 
     def publish_status(self) -> None:

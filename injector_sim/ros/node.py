@@ -39,6 +39,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Float64
 
+from injector_sim.interface import JOINT_NAME, NODE_NAME
 from injector_sim.model.drivers import SwitchLevel
 from injector_sim.model.faults import FAULTS, apply_fault
 from injector_sim.model.params import (
@@ -50,10 +51,14 @@ from injector_sim.model.params import (
 )
 from injector_sim.model.stepper import InjectorModel, InjectorStepper, Mode, PulseReport, Sample
 from injector_sim.ros.main import Setting, run_until_signal
+from injector_sim.storage.report_codec import (
+    PULSE_STATUS_SUFFIX,
+    STATUS_SUFFIX,
+    report_level_message,
+    report_values,
+    value_text,
+)
 
-NODE_NAME = 'injector'
-JOINT_NAME = 'plunger'
-OUTPUT_TOPICS = ('current', 'lift', 'force', 'voltage', 'mass_flow', 'joint_state')
 SETTLED_CURRENT_A = 1e-6
 """A pending parameter change is applied once the coil current is below this (and seated)."""
 
@@ -210,14 +215,6 @@ def _check_setting(name: str, value) -> None:
     if value <= setting.minimum or value > setting.maximum:
         raise ParameterError(f'{name}={value!r} is not allowed: expected > {setting.minimum:g} '
                              f'and <= {setting.maximum:g}')
-
-
-def _fmt(value) -> str:
-    if value is None:
-        return 'n/a'
-    if isinstance(value, float):
-        return f'{value:.9g}'
-    return str(value)
 
 
 def _stamp(msg_stamp, t_ns: int) -> None:
@@ -715,29 +712,13 @@ class InjectorNode(Node):
         self.pub_diagnostics.publish(array)
 
     def _report_status(self, injector: _Injector, report: PulseReport) -> DiagnosticStatus:
-        start_ns = self.origin_ns + round(report.start_s * _NS)
-        values = {
-            'start_stamp': f'{start_ns // _NS}.{start_ns % _NS:09d}',
-            'start_s': report.start_s,
-            'width_s': report.width_s,
-            'opening_delay_s': report.opening_delay_s,
-            'opening_time_s': report.opening_time_s,
-            'full_open_s': report.full_open_s,
-            'full_close_s': report.full_close_s,
-            'max_lift_m': report.max_lift_m,
-            'peak_current_a': report.peak_current_a,
-            'injected_mass_kg': report.injected_mass_kg,
-            'warnings': '; '.join(report.warnings),
-        }
+        values = report_values(report, self.origin_ns)
         values.update(self._counter_values(injector))
-        if report.warnings:
-            level, message = DiagnosticStatus.WARN, '; '.join(report.warnings)
-        else:
-            level, message = DiagnosticStatus.OK, 'pulse opened and closed'
+        level, message = report_level_message(report)
         return DiagnosticStatus(
-            level=level, name=f'{injector.label}: pulse', message=message,
+            level=bytes([level]), name=injector.label + PULSE_STATUS_SUFFIX, message=message,
             hardware_id=injector.label,
-            values=[KeyValue(key=k, value=_fmt(v)) for k, v in values.items()])
+            values=[KeyValue(key=k, value=value_text(v)) for k, v in values.items()])
 
     @staticmethod
     def _counter_values(injector: _Injector) -> dict[str, object]:
@@ -767,11 +748,11 @@ class InjectorNode(Node):
                       'pending_parameters': injector.pending_params is not None, **c}
             array.status.append(DiagnosticStatus(
                 level=DiagnosticStatus.WARN if rose else DiagnosticStatus.OK,
-                name=f'{injector.label}: status',
+                name=injector.label + STATUS_SUFFIX,
                 message=('since the last status: ' + ', '.join(f'{k} +{c[k] - before[k]}'
                                                               for k in rose)) if rose else 'ok',
                 hardware_id=injector.label,
-                values=[KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]))
+                values=[KeyValue(key=k, value=value_text(v)) for k, v in values.items()]))
         self.pub_diagnostics.publish(array)
 
 

@@ -3,8 +3,8 @@
     ros2 run injector_sim record [-o DIR] [--duration S]
     python -m injector_sim record [-o DIR] [--duration S]
 
-Polls the ROS graph for injector topics (``<namespace>/{voltage,current,lift,force}``,
-std_msgs/Float64, and ``<namespace>/joint_state``, sensor_msgs/JointState) of every injector and
+Polls the ROS graph for injector topics (``injector_sim.interface.OUTPUT_TOPICS``: Float64
+signals and the JointState under each injector's namespace) of every injector and
 for ``/diagnostics``, and subscribes to each with its publishers' reliability and durability and
 a deep history. Messages are taken as raw CDR (no deserialization) straight from a wait set, a
 whole burst per wake-up, and handed to a writer thread (``injector_sim.storage.bag``) that

@@ -40,6 +40,7 @@ from pathlib import Path
 import pytest
 
 from injector_sim.ros.network import TEST_DOMAIN_RANGE, child_env, enforce_network_rule
+from injector_sim.storage.report_codec import REPORT_NUMBER_FIELDS, decode_report_values
 
 __all__ = ['PACKAGE', 'STROKE_M', 'Diagnostic', 'Process', 'PulseReport', 'Recording',
            'VirtualInjectors', 'apply_network_rule', 'find_executable', 'network_env',
@@ -142,10 +143,6 @@ class Process:
 
 # --- records -----------------------------------------------------------------------------------
 _NS = 1_000_000_000
-_REPORT_FLOATS = ('start_s', 'width_s', 'opening_delay_s', 'opening_time_s', 'full_open_s',
-                  'full_close_s', 'max_lift_m', 'peak_current_a', 'injected_mass_kg')
-
-
 @dataclass
 class Diagnostic:
     """One DiagnosticStatus as received: ``values`` as strings, ``t`` the receipt time
@@ -161,23 +158,23 @@ class Diagnostic:
 
 @dataclass
 class PulseReport:
-    """A pulse report of one injector (``None`` where the node says 'n/a')."""
+    """A pulse report of one injector as received. Every report field
+    (``storage.report_codec.REPORT_NUMBER_FIELDS``: ``start_s``, ``width_s``,
+    ``opening_delay_s``, ..., ``injected_mass_kg``) reads as an attribute, ``None`` where the
+    node says n/a; ``t`` is the receipt time (time.monotonic())."""
 
     injector: str
     start_stamp_ns: int | None
-    start_s: float | None
-    width_s: float | None
-    opening_delay_s: float | None
-    opening_time_s: float | None
-    full_open_s: float | None
-    full_close_s: float | None
-    max_lift_m: float | None
-    peak_current_a: float | None
-    injected_mass_kg: float | None
+    numbers: dict[str, float | None]
     warnings: str
     level: int
     counters: dict[str, int] = field(default_factory=dict)
     t: float = 0.0
+
+    def __getattr__(self, name: str):
+        if name in REPORT_NUMBER_FIELDS:
+            return self.numbers[name]
+        raise AttributeError(f'{type(self).__name__!r} object has no attribute {name!r}')
 
     @property
     def opened(self) -> bool:
@@ -185,24 +182,16 @@ class PulseReport:
 
     def as_dict(self) -> dict:
         """The key/values as ``injector_sim.ecu.controller`` expects them (FaultDetector, ...)."""
-        return {k: getattr(self, k) for k in (*_REPORT_FLOATS, 'warnings')}
-
-
-def _stamp_ns(text: str | None) -> int | None:
-    if not text or text == 'n/a':
-        return None
-    sec, _, nsec = text.partition('.')
-    return int(sec) * _NS + int(nsec or 0)
+        return {**self.numbers, 'warnings': self.warnings}
 
 
 def _parse_report(injector: str, status: Diagnostic) -> PulseReport:
-    v = status.values
-    floats = {k: None if v.get(k, 'n/a') == 'n/a' else float(v[k]) for k in _REPORT_FLOATS}
+    v = decode_report_values(status.values)
     counters = {k: int(v[k]) for k in ('commands', 'merged_commands', 'rejected_commands',
                                        'overruns', 'skipped_samples') if k in v}
-    return PulseReport(injector=injector, start_stamp_ns=_stamp_ns(v.get('start_stamp')),
-                       warnings=v.get('warnings', ''), level=status.level, counters=counters,
-                       t=status.t, **floats)
+    return PulseReport(injector=injector, start_stamp_ns=v['start_stamp_ns'],
+                       warnings=v['warnings'], level=status.level, counters=counters,
+                       t=status.t, numbers={k: v[k] for k in REPORT_NUMBER_FIELDS})
 
 
 class Recording:

@@ -23,20 +23,26 @@ from pathlib import Path
 
 import numpy as np
 
-FLOAT64 = 'std_msgs/msg/Float64'
-JOINT_STATE = 'sensor_msgs/msg/JointState'
-DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
-DIAGNOSTICS_TOPIC = '/diagnostics'
+from injector_sim.interface import (
+    DIAGNOSTIC_ARRAY,
+    DIAGNOSTICS_TOPIC,
+    FLOAT64,
+    FLOAT_OUTPUTS,
+    JOINT_NAME,
+    JOINT_STATE,
+    OUTPUT_TOPICS,
+    split_output_topic,
+)
+from injector_sim.storage.report_codec import (
+    PULSE_STATUS_SUFFIX,
+    report_level_message,
+    report_values,
+    value_text,
+)
 
-INJECTOR_TOPICS = {'voltage': FLOAT64, 'current': FLOAT64, 'lift': FLOAT64, 'force': FLOAT64,
-                   'joint_state': JOINT_STATE}
-"""Topic basename -> type of what the node publishes per injector, under its namespace/name."""
-
-FLOAT_COLUMNS = {'voltage': 'voltage_v', 'current': 'current_a', 'lift': 'lift_m',
-                 'force': 'electromagnetic_force_n'}
+FLOAT_COLUMNS = {topic.name: topic.sample_field for topic in FLOAT_OUTPUTS}
 """Float64 topic basename -> trace column (``injector_sim.analysis.simulate.TRACE_COLUMNS``)."""
 
-JOINT_NAME = 'plunger'
 DEFAULT_RATE_HZ = 1000.0
 INFINITE_NS = 2**63 - 1  # RMW_DURATION_INFINITE
 
@@ -53,19 +59,11 @@ def typestore():
     return get_typestore(Stores.ROS2_JAZZY)
 
 
-def injector_of(topic: str, msgtype: str) -> tuple[str, str] | None:
-    """``('/inj1', 'current')`` for an injector topic of the right type, else None."""
-    namespace, _, base = topic.rpartition('/')
-    if namespace and INJECTOR_TOPICS.get(base) == msgtype:
-        return namespace, base
-    return None
-
-
 def is_recorded(topic: str, msgtype: str) -> bool:
     """Whether the recorder records ``topic`` (injector topics and ``/diagnostics``)."""
     if topic == DIAGNOSTICS_TOPIC:
         return msgtype == DIAGNOSTIC_ARRAY
-    return injector_of(topic, msgtype) is not None
+    return split_output_topic(topic, msgtype) is not None
 
 
 # --- QoS --------------------------------------------------------------------------------------
@@ -263,7 +261,7 @@ def diagnostics_message(t_ns: int, statuses: Iterable[tuple[int, str, str, str,
     key_value = types['diagnostic_msgs/msg/KeyValue']
     header = types['std_msgs/msg/Header'](stamp=_stamp(t_ns), frame_id='')
     status = [status_cls(level=int(level), name=name, message=message, hardware_id=hardware_id,
-                         values=[key_value(key=k, value=_value_text(v))
+                         values=[key_value(key=k, value=value_text(v))
                                  for k, v in values.items()])
               for level, name, message, hardware_id, values in statuses]
     return types[DIAGNOSTIC_ARRAY](header=header, status=status)
@@ -275,29 +273,11 @@ def offline_qos():
     return make_qos(history=3, depth=0, reliability=1, durability=2)
 
 
-def _value_text(value) -> str:
-    if value is None:
-        return 'n/a'
-    if isinstance(value, float):
-        return f'{value:.9g}'
-    return str(value)
-
-
-REPORT_VALUE_KEYS = ('start_s', 'width_s', 'opening_delay_s', 'opening_time_s', 'full_open_s',
-                     'full_close_s', 'max_lift_m', 'peak_current_a')
-
-
 def pulse_status(label: str, report, start_ns: int = 0) -> tuple[int, str, str, str, dict]:
     """The node's diagnostic status for a finished pulse (``PulseReport``) of injector
     ``label`` (``/injector``): level, name, message, hardware_id, values."""
-    start = start_ns + round(report.start_s * 1e9)
-    warnings = list(report.warnings or [])
-    values = {'start_stamp': f'{start // 1_000_000_000}.{start % 1_000_000_000:09d}',
-              **{key: getattr(report, key) for key in REPORT_VALUE_KEYS},
-              'warnings': '; '.join(warnings)}
-    if warnings:
-        return 1, f'{label}: pulse', '; '.join(warnings), label, values
-    return 0, f'{label}: pulse', 'pulse opened and closed', label, values
+    level, message = report_level_message(report)
+    return level, label + PULSE_STATUS_SUFFIX, message, label, report_values(report, start_ns)
 
 
 def report_time_s(report, t_end_s: float) -> float:
@@ -334,7 +314,7 @@ def write_simulation_bag(result, path: str | Path, *, rate_hz: float = DEFAULT_R
                      key=lambda item: item[0])
     with BagWriter(path) as bag:
         keys = {base: bag.add_topic(f'{prefix}/{base}', msgtype, qos=qos)
-                for base, msgtype in INJECTOR_TOPICS.items()}
+                for base, msgtype, _ in OUTPUT_TOPICS}
         diag = bag.add_topic(DIAGNOSTICS_TOPIC, DIAGNOSTIC_ARRAY, qos=qos)
         store = typestore()
         f64 = store.types[FLOAT64]
@@ -467,7 +447,7 @@ def read_traces(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
     instant (see :func:`_match_samples`), NaN where a topic has no sample."""
     series: dict[str, dict[str, list]] = {}
     for topic, msgtype, t_ns, msg in read_messages(path):
-        found = injector_of(topic, msgtype)
+        found = split_output_topic(topic, msgtype)
         if found is None:
             continue
         namespace, base = found

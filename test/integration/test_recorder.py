@@ -23,7 +23,7 @@ from injector_sim.storage import bag
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 INJECTORS = ('inj1', 'inj2')
-BASES = ('voltage', 'current', 'lift', 'force', 'joint_state')
+BASES = ('voltage', 'current', 'lift', 'force', 'mass_flow', 'joint_state')
 TOPICS = [f'/injector/{n}/{b}' for n in INJECTORS for b in BASES] + ['/diagnostics']
 
 
@@ -203,7 +203,7 @@ def test_cli_verb_with_duration(ros_process, ros_env, tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     counts = bag.bag_info(path).topics
     assert counts['/injector/inj1/joint_state'].count > 1000, proc.stdout
-    assert re.search(r'record: \d+ messages on 11 topics', proc.stdout), proc.stdout
+    assert re.search(rf'record: \d+ messages on {len(TOPICS)} topics', proc.stdout), proc.stdout
     node.stop()
 
 

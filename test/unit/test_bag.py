@@ -12,12 +12,14 @@ import yaml
 
 from injector_sim.__main__ import main as cli
 from injector_sim.analysis.simulate import pulse_train, simulate
+from injector_sim.interface import split_output_topic
 from injector_sim.model.params import InjectorParams
 from injector_sim.storage import bag
+from injector_sim.storage.report_codec import REPORT_FIELDS, decode_report_values
 
 INJECTOR_TOPICS = [f'/injector/{t}'
-                   for t in ('voltage', 'current', 'lift', 'force', 'joint_state')]
-TYPES = {**{t: bag.FLOAT64 for t in INJECTOR_TOPICS[:4]},
+                   for t in ('voltage', 'current', 'lift', 'force', 'mass_flow', 'joint_state')]
+TYPES = {**{t: bag.FLOAT64 for t in INJECTOR_TOPICS[:5]},
          '/injector/joint_state': bag.JOINT_STATE, '/diagnostics': bag.DIAGNOSTIC_ARRAY}
 
 
@@ -103,6 +105,19 @@ def test_rosbags_reader_values_and_order(run, offline_bag):
     assert float(values['opening_delay_s']) == pytest.approx(run.reports[0].opening_delay_s)
 
 
+def test_offline_bag_reports_carry_injected_mass(run, offline_bag):
+    """Regression: offline bags omitted injected_mass_kg (their field list had drifted from the
+    node's); both now encode through storage.report_codec."""
+    path, _ = offline_bag
+    statuses = [m.status[0] for topic, _, _, m in bag.read_messages(path)
+                if topic == '/diagnostics']
+    for status, report in zip(statuses, run.reports, strict=True):
+        values = decode_report_values({kv.key: kv.value for kv in status.values})
+        assert set(REPORT_FIELDS) <= set(values)
+        assert values['injected_mass_kg'] == pytest.approx(report.injected_mass_kg, rel=1e-8)
+        assert values['injected_mass_kg'] > 0.0
+
+
 def test_mcap_reader_agrees(run, offline_bag):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
@@ -180,11 +195,11 @@ def test_match_samples_recovers_offset():
 
 
 def test_topic_classification():
-    assert bag.injector_of('/injector/inj1/current', bag.FLOAT64) == ('/injector/inj1', 'current')
-    assert bag.injector_of('/injector/joint_state', bag.JOINT_STATE) == ('/injector',
-                                                                          'joint_state')
-    assert bag.injector_of('/injector/current', bag.JOINT_STATE) is None
-    assert bag.injector_of('/injector/command', bag.FLOAT64) is None
+    split = split_output_topic
+    assert split('/injector/inj1/current', bag.FLOAT64) == ('/injector/inj1', 'current')
+    assert split('/injector/joint_state', bag.JOINT_STATE) == ('/injector', 'joint_state')
+    assert split('/injector/current', bag.JOINT_STATE) is None
+    assert split('/injector/command', bag.FLOAT64) is None
     assert bag.is_recorded('/diagnostics', bag.DIAGNOSTIC_ARRAY)
     assert not bag.is_recorded('/rosout', 'rcl_interfaces/msg/Log')
 

@@ -1,0 +1,65 @@
+"""The node's interface as data: its topics, their message types and what each carries.
+
+One home for the node (which creates the publishers), the recorder and the bag I/O (which
+select and decode them) and the pytest plugin (which subscribes to them). ROS-free: message
+types are named as ``package/msg/Type`` strings, resolved by rclpy or the rosbags typestore.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+FLOAT64 = 'std_msgs/msg/Float64'
+BOOL = 'std_msgs/msg/Bool'
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
+
+DIAGNOSTICS_TOPIC = '/diagnostics'
+NODE_NAME = 'injector'
+JOINT_NAME = 'plunger'
+
+
+class OutputTopic(NamedTuple):
+    """A per-sample output of one injector, published as ``<injector namespace>/<name>``."""
+
+    name: str
+    msg_type: str
+    sample_field: str | None
+    """The :class:`~injector_sim.model.stepper.Sample` field a Float64 topic carries; None for
+    the JointState (position lift, velocity, effort net force, stamped)."""
+
+
+OUTPUT_TOPICS = (
+    OutputTopic('voltage', FLOAT64, 'voltage_v'),
+    OutputTopic('current', FLOAT64, 'current_a'),
+    OutputTopic('lift', FLOAT64, 'lift_m'),
+    OutputTopic('force', FLOAT64, 'electromagnetic_force_n'),
+    OutputTopic('mass_flow', FLOAT64, 'mass_flow_kg_per_s'),
+    OutputTopic('joint_state', JOINT_STATE, None),
+)
+"""Every output of an injector, in publishing order."""
+
+OUTPUTS_BY_NAME = {topic.name: topic for topic in OUTPUT_TOPICS}
+FLOAT_OUTPUTS = tuple(topic for topic in OUTPUT_TOPICS if topic.msg_type == FLOAT64)
+
+COMMAND_TOPIC = 'command'
+"""std_msgs/Float64: one pulse of ``data`` seconds from receipt."""
+GATE_TOPIC = 'gate'
+"""std_msgs/Bool: the switch level (an ECU's output pin)."""
+INPUT_TOPICS = {COMMAND_TOPIC: FLOAT64, GATE_TOPIC: BOOL}
+
+
+def injector_prefix(node_namespace: str, injector: str) -> str:
+    """Absolute topic prefix of ``injector`` ('' for the node's single unnamed one), e.g.
+    ``/injector/inj1/`` for the node ``/injector``."""
+    base = node_namespace.rstrip('/')
+    return f'{base}/{injector}/' if injector else f'{base}/'
+
+
+def split_output_topic(topic: str, msg_type: str) -> tuple[str, str] | None:
+    """``('/injector/inj1', 'current')`` for an output topic of the right type, else None."""
+    namespace, _, name = topic.rpartition('/')
+    output = OUTPUTS_BY_NAME.get(name)
+    if namespace and output is not None and output.msg_type == msg_type:
+        return namespace, name
+    return None

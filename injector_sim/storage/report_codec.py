@@ -1,0 +1,80 @@
+"""Pulse reports on the wire: the key/value strings of a ``DiagnosticStatus``, and back.
+
+One home for the node (encodes), bags written offline (encode), the pytest plugin and the ECU
+(decode) and the JSON of ``simulate``: the field list is :class:`PulseReport`'s own.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import asdict, fields
+
+from injector_sim.model.stepper import PulseReport
+
+NOT_AVAILABLE = 'n/a'
+WARNING_SEPARATOR = '; '
+PULSE_STATUS_SUFFIX = ': pulse'
+STATUS_SUFFIX = ': status'
+OK, WARN = 0, 1
+"""``DiagnosticStatus`` levels used."""
+
+REPORT_FIELDS = tuple(f.name for f in fields(PulseReport))
+REPORT_NUMBER_FIELDS = tuple(name for name in REPORT_FIELDS if name != 'warnings')
+_NS = 1_000_000_000
+
+
+def value_text(value: object, digits: int = 9) -> str:
+    """A value as a ``KeyValue`` string: floats to ``digits`` significant digits (9: the
+    node's reports, as exact as a float32 and short), None as n/a."""
+    if value is None:
+        return NOT_AVAILABLE
+    if isinstance(value, float):
+        return f'{value:.{digits}g}'
+    return str(value)
+
+
+def stamp_text(t_ns: int) -> str:
+    """``sec.nanosec`` of a clock instant, exact."""
+    return f'{t_ns // _NS}.{t_ns % _NS:09d}'
+
+
+def parse_stamp(text: str | None) -> int | None:
+    if not text or text == NOT_AVAILABLE:
+        return None
+    sec, _, nsec = text.partition('.')
+    return int(sec) * _NS + int(nsec.ljust(9, '0')[:9] if nsec else 0)
+
+
+def report_dict(report: PulseReport) -> dict:
+    """The report as JSON-ready values (``simulate --json``)."""
+    return asdict(report)
+
+
+def report_values(report: PulseReport, origin_ns: int = 0) -> dict[str, object]:
+    """The report's key/values: ``start_stamp`` (its start on the clock whose model time 0 is
+    ``origin_ns``), every report field, warnings joined."""
+    values: dict[str, object] = {
+        'start_stamp': stamp_text(origin_ns + round(report.start_s * _NS))}
+    values.update({name: getattr(report, name) for name in REPORT_NUMBER_FIELDS})
+    values['warnings'] = WARNING_SEPARATOR.join(report.warnings)
+    return values
+
+
+def report_level_message(report: PulseReport) -> tuple[int, str]:
+    """Level and message of the report's status: WARN with its warnings, else OK."""
+    if report.warnings:
+        return WARN, WARNING_SEPARATOR.join(report.warnings)
+    return OK, 'pulse opened and closed'
+
+
+def decode_report_values(values: Mapping[str, str]) -> dict[str, object]:
+    """Key/value strings of a pulse status as Python values: report numbers as float (None
+    for n/a or missing), ``start_stamp_ns`` as int, warnings as the joined string; other keys
+    (the node's counters) as they are."""
+    decoded: dict[str, object] = dict(values)
+    for name in REPORT_NUMBER_FIELDS:
+        text = values.get(name, NOT_AVAILABLE)
+        decoded[name] = None if text == NOT_AVAILABLE else float(text)
+    decoded['warnings'] = values.get('warnings', '')
+    decoded['start_stamp_ns'] = parse_stamp(values.get('start_stamp'))
+    return decoded
