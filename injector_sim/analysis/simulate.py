@@ -59,15 +59,24 @@ def pulse_train(pulse_width_s: float, pulses: int = 1, period_s: float | None = 
 
 
 def simulate(params: InjectorParams, pulses: Sequence[tuple[float, float]], *,
-             t_end_s: float | None = None, sample_period_s: float = 1e-5,
+             t_end_s: float | None = None, sample_period_s: float | None = 1e-5,
              progress: Callable[[float], None] | None = None) -> SimulationResult:
-    """Run ``pulses`` from rest and sample every ``sample_period_s`` until ``t_end_s`` (default:
-    15 ms after the last pulse ends, long enough to close)."""
+    """Run ``pulses`` from rest until ``t_end_s`` (default: 15 ms after the last pulse ends,
+    long enough to close), sampling every ``sample_period_s``; with ``None`` nothing is sampled
+    (the trace is empty) and the run costs only its events. The reports are the same either
+    way (samples are read off the dense output and never change the integration), but for the
+    peak current, which the samples can raise in its last digits."""
     if t_end_s is None:
         t_end_s = max(start + width for start, width in pulses) + 15e-3
     stepper = InjectorStepper(params)
     for start, width in pulses:
         stepper.command_pulse(start, width)
+    if sample_period_s is None:
+        for k in range(1, 101):
+            stepper.advance_to(t_end_s * k / 100)
+            if progress is not None:
+                progress(k / 100)
+        return SimulationResult(params, list(pulses), {}, stepper.finish())
     count = int(math.floor(t_end_s / sample_period_s + 1e-9)) + 1
     rows: list[Sample] = []
     chunk = max(1, count // 100)

@@ -302,8 +302,13 @@ def write_simulation_bag(result, path: str | Path, *, rate_hz: float = DEFAULT_R
     t_grid = np.arange(count, dtype=float) / rate_hz
     t_ns = start_ns + np.rint(t_grid * 1e9).astype(np.int64)
 
+    on_grid = len(t_src) == count and np.allclose(t_src, t_grid, rtol=0.0, atol=1e-12)
+
     def column(key: str) -> np.ndarray:
-        return np.interp(t_grid, t_src, np.asarray(trace[key], dtype=float))
+        """Samples at the grid instants: as they are when the run was sampled on the bag's
+        grid, else interpolated."""
+        values = np.asarray(trace[key], dtype=float)
+        return values if on_grid else np.interp(t_grid, t_src, values)
 
     floats = {base: column(col) for base, col in FLOAT_COLUMNS.items()}
     velocity = column('velocity_m_per_s')

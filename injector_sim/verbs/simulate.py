@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 from injector_sim.analysis.simulate import pulse_train, simulate, write_trace_csv
@@ -57,23 +58,32 @@ def run(args: argparse.Namespace) -> int:
     pulses = pulse_train(args.pulse_width, args.pulses, args.period)
     if not args.sample_period > 0.0:
         raise ValueError(f'--sample-period {args.sample_period!r}: expected > 0 s')
-    result = simulate(params, pulses, sample_period_s=args.sample_period)
+    # Each output samples at its own rate, and only when asked for: the JSON alone costs the
+    # events only.
+    sampled = None
+    if args.trace or args.plot:
+        sampled = simulate(params, pulses, sample_period_s=args.sample_period)
+    if args.bag:
+        from injector_sim.storage.bag import write_simulation_bag
+
+        if not (math.isfinite(args.bag_rate) and args.bag_rate > 0.0):
+            raise ValueError(f'--bag-rate {args.bag_rate!r}: expected a finite rate > 0 Hz')
+        at_bag_rate = simulate(params, pulses, sample_period_s=1.0 / args.bag_rate)
+        counts = write_simulation_bag(at_bag_rate, args.bag, rate_hz=args.bag_rate)
+        print(f'bag: {args.bag} ({sum(counts.values())} messages)', file=sys.stderr)
+    result = sampled or (at_bag_rate if args.bag else
+                         simulate(params, pulses, sample_period_s=None))
     summary = result.summary()
     if args.trace:
-        write_trace_csv(result, args.trace)
+        write_trace_csv(sampled, args.trace)
         print(f'trace: {args.trace}', file=sys.stderr)
     if args.plot:
         from injector_sim.analysis.plot import plot_traces
 
         title = (f'{len(pulses)} x {args.pulse_width * 1e3:g} ms at '
                  f'{params.supply_voltage_v:g} V, driver {params.driver}')
-        plot_traces({'injector': result.trace}, args.plot, title=title)
+        plot_traces({'injector': sampled.trace}, args.plot, title=title)
         print(f'plot: {args.plot}', file=sys.stderr)
-    if args.bag:
-        from injector_sim.storage.bag import write_simulation_bag
-
-        counts = write_simulation_bag(result, args.bag, rate_hz=args.bag_rate)
-        print(f'bag: {args.bag} ({sum(counts.values())} messages)', file=sys.stderr)
     if args.json:
         print(json.dumps(summary, indent=2))
     else:

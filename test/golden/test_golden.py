@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -32,3 +34,27 @@ def test_node_run_matches_golden(name):
     overrides, script = NODE_CASES[name]
     # JSON round trip: the golden files hold lists where the run returns lists of lists.
     assert json.loads(json.dumps(run_node(overrides, script))) == golden(name)
+
+
+def _without_peak_current(summary: dict) -> tuple[dict, list[float]]:
+    peaks = [summary['peak_current_a'], *(p['peak_current_a'] for p in summary['pulses'])]
+    rest = {k: v for k, v in summary.items() if k not in ('peak_current_a', 'pulses')}
+    rest['pulses'] = [{k: v for k, v in p.items() if k != 'peak_current_a'}
+                      for p in summary['pulses']]
+    return rest, peaks
+
+
+@pytest.mark.parametrize('name', sorted(SIMULATE_CASES))
+def test_json_only_simulate_is_events_only_and_agrees(name):
+    """``simulate --json`` alone samples nothing (it costs the events only), and its summary is
+    the sampled run's: samples are read off the dense output and never change the integration.
+    Only the peak current may differ, in the last digits: it is also taken from the samples, and
+    a sample between two integration steps can read a little above both."""
+    out = subprocess.run([sys.executable, '-m', 'injector_sim', 'simulate', '--json',
+                          *SIMULATE_CASES[name]], check=True, capture_output=True,
+                         text=True).stdout
+    events_only, peaks = _without_peak_current(json.loads(out))
+    sampled, sampled_peaks = _without_peak_current(golden(name)['summary'])
+    assert events_only == sampled
+    assert peaks == pytest.approx(sampled_peaks, rel=1e-12, abs=0.0)
+    assert all(p <= s for p, s in zip(peaks, sampled_peaks, strict=True))

@@ -14,6 +14,7 @@ from injector_sim.__main__ import main as cli
 from injector_sim.analysis.simulate import pulse_train, simulate
 from injector_sim.interface import split_output_topic
 from injector_sim.model.params import InjectorParams
+from injector_sim.model.stepper import InjectorStepper
 from injector_sim.storage import bag
 from injector_sim.storage.report_codec import REPORT_FIELDS, decode_report_values
 
@@ -257,3 +258,18 @@ def test_plot_corrupt_bags(offline_bag, tmp_path, capsys):
     (flipped / 'offline.mcap').write_bytes(bytes(raw))
     assert 'error:' in _plot_error([str(flipped), '--out', str(tmp_path / 'x.png')], capsys)
     assert not (tmp_path / 'x.png').exists()
+
+
+def test_simulate_bag_holds_exact_samples_at_its_rate(tmp_path):
+    """``simulate --bag`` samples the model at the bag's own rate: every message is the
+    stepper's state at its stamp, not an interpolation of a finer trace."""
+    bag_dir = tmp_path / 'exact'
+    assert cli(['simulate', '--bag', str(bag_dir), '--bag-rate', '2000']) == 0
+    stepper = InjectorStepper(InjectorParams())
+    stepper.command_pulse(1e-3, 0.005)
+    rows = [m for topic, _, _, m in bag.read_messages(bag_dir)
+            if topic == '/injector/joint_state']
+    assert len(rows) > 30
+    for k, msg in enumerate(rows):
+        sample = stepper.advance_to(k * (1.0 / 2000))
+        assert msg.position[0] == sample.lift_m and msg.velocity[0] == sample.velocity_m_per_s
