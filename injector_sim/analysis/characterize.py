@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,30 +52,58 @@ class LineFit:
     shortest_linear_width_s: float
 
 
+PARALLEL_MIN_PULSES = 200
+"""Below this many pulses a sweep runs in this process: starting workers costs more."""
+
+
+def _operating_point(base: InjectorParams, voltage_v: float, pressure_pa: float,
+                     widths_s: Sequence[float]) -> list[PulseRow]:
+    """One pulse from rest per width at one supply voltage and rail pressure."""
+    model = InjectorModel(base.replace(supply_voltage_v=voltage_v, inlet_pressure_pa=pressure_pa))
+    rows = []
+    for width in widths_s:
+        stepper = InjectorStepper(model)
+        stepper.command_pulse(0.0, float(width))
+        stepper.advance_to(float(width) + 0.03)
+        (report,) = stepper.finish()
+        rows.append(PulseRow(voltage_v, pressure_pa, float(width), report.injected_mass_kg,
+                             report.opening_delay_s, report.full_open_s, report.full_close_s))
+    return rows
+
+
 def sweep(base: InjectorParams, widths_s: Sequence[float] = DEFAULT_WIDTHS_S,
           voltages_v: Sequence[float] = DEFAULT_VOLTAGES_V,
           inlet_pressures_pa: Sequence[float] = DEFAULT_INLET_PRESSURES_PA,
-          progress: Callable[[int, int], None] | None = None) -> list[PulseRow]:
-    """One pulse from rest per (voltage, pressure, width)."""
-    rows = []
-    total = len(widths_s) * len(voltages_v) * len(inlet_pressures_pa)
+          progress: Callable[[int, int], None] | None = None,
+          jobs: int | None = None) -> list[PulseRow]:
+    """One pulse from rest per (voltage, pressure, width), in that nesting (pressure outermost).
+
+    ``jobs`` worker processes share the operating points (default: every core, once the sweep
+    is big enough to pay for starting them); the rows are the same, in the same order, for any
+    number of jobs. ``progress(done, total)`` is called as operating points finish."""
+    points = [(float(v), float(p)) for p in inlet_pressures_pa for v in voltages_v]
+    widths = [float(w) for w in widths_s]
+    total = len(points) * len(widths)
+    if jobs is None:
+        jobs = (os.cpu_count() or 1) if total >= PARALLEL_MIN_PULSES else 1
+    results: list[list[PulseRow] | None] = [None] * len(points)
     done = 0
-    for pressure in inlet_pressures_pa:
-        for voltage in voltages_v:
-            model = InjectorModel(base.replace(supply_voltage_v=float(voltage),
-                                               inlet_pressure_pa=float(pressure)))
-            for width in widths_s:
-                stepper = InjectorStepper(model)
-                stepper.command_pulse(0.0, float(width))
-                stepper.advance_to(float(width) + 0.03)
-                (report,) = stepper.finish()
-                rows.append(PulseRow(float(voltage), float(pressure), float(width),
-                                     report.injected_mass_kg, report.opening_delay_s,
-                                     report.full_open_s, report.full_close_s))
-                done += 1
+    if jobs <= 1 or len(points) == 1:
+        for k, (voltage, pressure) in enumerate(points):
+            results[k] = _operating_point(base, voltage, pressure, widths)
+            done += len(widths)
+            if progress is not None:
+                progress(done, total)
+    else:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(points))) as pool:
+            futures = {pool.submit(_operating_point, base, voltage, pressure, widths): k
+                       for k, (voltage, pressure) in enumerate(points)}
+            for future in as_completed(futures):
+                results[futures[future]] = future.result()
+                done += len(widths)
                 if progress is not None:
                     progress(done, total)
-    return rows
+    return [row for rows in results for row in rows]
 
 
 def fit_lines(rows: Sequence[PulseRow]) -> list[LineFit]:

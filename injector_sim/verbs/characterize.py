@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+import time
 from pathlib import Path
 
 from injector_sim.analysis.characterize import (
@@ -39,6 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='absolute rail pressures [Pa]')
     parser.add_argument('--out', default='out/characterize', metavar='DIR',
                         help='output directory (default: out/characterize)')
+    parser.add_argument('--jobs', type=int, metavar='N',
+                        help='worker processes (default: every core for big sweeps)')
     parser.add_argument('--quiet', action='store_true', help='no progress on stderr')
 
 
@@ -53,11 +57,19 @@ def run(args: argparse.Namespace) -> int:
     for voltage in args.voltages:
         base.replace(supply_voltage_v=voltage)
 
-    def progress(done: int, total: int) -> None:
-        if not args.quiet and (done % 25 == 0 or done == total):
-            print(f'\rcharacterize: {done}/{total} pulses', end='', file=sys.stderr, flush=True)
+    if args.jobs is not None and args.jobs < 1:
+        raise ValueError(f'--jobs {args.jobs}: expected at least 1')
+    started = time.monotonic()
 
-    rows = sweep(base, args.widths, args.voltages, args.inlet_pressures, progress)
+    def progress(done: int, total: int) -> None:
+        if args.quiet:
+            return
+        elapsed = time.monotonic() - started
+        left = elapsed * (total - done) / done if done else math.nan
+        print(f'\rcharacterize: {done}/{total} pulses, {elapsed:.0f} s, about {left:.0f} s '
+              'left ', end='', file=sys.stderr, flush=True)
+
+    rows = sweep(base, args.widths, args.voltages, args.inlet_pressures, progress, args.jobs)
     if not args.quiet:
         print(file=sys.stderr)
     fits = fit_lines(rows)

@@ -76,3 +76,16 @@ def test_cli_rejects_bad_sweeps(tmp_path):
         [sys.executable, '-m', 'injector_sim', 'characterize', '--out', str(tmp_path),
          '--voltages', '12,99'], capture_output=True, text=True, cwd=source_root(), timeout=60)
     assert out.returncode == 2 and 'supply_voltage_v=99.0' in out.stderr
+
+
+def test_parallel_sweep_equals_serial_in_order():
+    """Worker processes share the operating points; the rows are the serial ones, in order."""
+    widths, voltages, pressures = (0.002, 0.004), (10.0, 14.0), (2e5, 3e5)
+    calls = []
+    serial = sweep(InjectorParams(), widths, voltages, pressures, jobs=1)
+    parallel = sweep(InjectorParams(), widths, voltages, pressures,
+                     progress=lambda done, total: calls.append((done, total)), jobs=2)
+    assert parallel == serial
+    assert [(r.inlet_pressure_pa, r.supply_voltage_v) for r in serial[::2]] == [
+        (2e5, 10.0), (2e5, 14.0), (3e5, 10.0), (3e5, 14.0)]
+    assert calls == [(2, 8), (4, 8), (6, 8), (8, 8)]
