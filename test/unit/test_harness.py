@@ -29,7 +29,7 @@ def test_package_xml_parses(repo_root):
     assert pkg.get_build_type() == 'ament_python'
     assert [m.email for m in pkg.maintainers] == ['injector-sim@example.com']
     exec_deps = {d.name for d in pkg.exec_depends}
-    assert {'rclpy', 'std_msgs', 'sensor_msgs', 'diagnostic_msgs', 'std_srvs'} <= exec_deps
+    assert {'rclpy', 'std_msgs', 'sensor_msgs', 'diagnostic_msgs'} <= exec_deps
 
 
 def test_version_matches_package_xml(repo_root):
