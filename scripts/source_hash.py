@@ -18,6 +18,7 @@ PATTERNS = (
     'setup.cfg',
     'resource/*',
     'config/*.yaml',
+    'launch/*.launch.py',
     'injector_sim/**/*.py',
 )
 STAMP_NAME = '.injector_sim_source_hash'

@@ -1,0 +1,43 @@
+"""``ros2 launch injector_sim injector_bench.launch.py [cylinders:=4] [output_dir:=DIR]``.
+
+The injector node serving ``cylinders`` injectors, the ECU demo commanding them and, with
+``output_dir``, the recorder writing a bag there. Which processes and parameters is
+``injector_sim.ros.bringup``'s (``python -m injector_sim bringup`` starts the same without
+ros2 launch). Discovery stays on this machine unless ``discovery_range`` says otherwise.
+"""
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+from injector_sim.ros.bringup import bench_processes
+
+
+def _nodes(context):
+    def arg(name: str) -> str:
+        return LaunchConfiguration(name).perform(context)
+
+    processes = bench_processes(int(arg('cylinders')), arg('output_dir') or None,
+                                arg('params_file') or None)
+    return [Node(package='injector_sim', executable=p.executable, name=p.name,
+                 parameters=[*p.params_files, dict(p.parameters)] if p.parameters or
+                 p.params_files else None,
+                 arguments=list(p.arguments), output='screen', emulate_tty=True)
+            for p in processes]
+
+
+def generate_launch_description() -> LaunchDescription:
+    return LaunchDescription([
+        DeclareLaunchArgument('cylinders', default_value='4',
+                              description='injectors served and commanded (1..16)'),
+        DeclareLaunchArgument('output_dir', default_value='',
+                              description='record a bag into this new directory ("": none)'),
+        DeclareLaunchArgument('params_file', default_value='',
+                              description='ROS params file for the injector node'),
+        DeclareLaunchArgument('discovery_range', default_value='LOCALHOST',
+                              description='ROS_AUTOMATIC_DISCOVERY_RANGE of the processes'),
+        SetEnvironmentVariable('ROS_AUTOMATIC_DISCOVERY_RANGE',
+                               LaunchConfiguration('discovery_range')),
+        OpaqueFunction(function=_nodes),
+    ])
