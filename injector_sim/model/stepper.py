@@ -37,6 +37,8 @@ class Mode(IntEnum):
 
 
 _MODES = tuple(Mode)
+_MOVING = int(Mode.MOVING)
+"""``Sample.mode`` of a MOVING sample."""
 
 LEGAL_TRANSITIONS = frozenset({
     (Mode.SEATED, Mode.MOVING), (Mode.MOVING, Mode.SEATED), (Mode.MOVING, Mode.OPEN),
@@ -645,20 +647,12 @@ class InjectorStepper:
             return self._hold_sample_at(t_s)
         current, lift, velocity = self._state_at(t_s)
         p = self.params
-        mode = self._mode
         e_force = physics.electromagnetic_force_n(current, lift, p)
         s_force = physics.spring_force_n(lift, p)
-        if mode == Mode.MOVING:
-            pressure = 0.0
-            driving = e_force - s_force
-            friction = physics.coulomb_friction_n(velocity, driving, p)
-        else:
-            pressure = physics.seat_pressure_force_n(p) if mode == Mode.SEATED else 0.0
-            driving = e_force - s_force - pressure
-            friction = max(-p.static_friction_n, min(p.static_friction_n, driving))
+        friction = physics.coulomb_friction_n(velocity, e_force - s_force, p)
         self._track(current, lift)
-        return Sample(t_s, int(mode), self.model.drive.coil_voltage_v(self._level, current),
-                      current, lift, velocity, e_force, s_force, pressure, friction,
+        return Sample(t_s, _MOVING, self.model.drive.coil_voltage_v(self._level, current),
+                      current, lift, velocity, e_force, s_force, 0.0, friction,
                       physics.viscous_friction_n(velocity, p),
                       physics.aerodynamic_drag_n(velocity, p), self.model.flow.at(lift))
 
