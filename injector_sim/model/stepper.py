@@ -27,6 +27,7 @@ from typing import NamedTuple
 
 from injector_sim.model import flow, physics
 from injector_sim.model.drivers import DriveCircuit, DriveSchedule, PwmHold, SwitchLevel
+from injector_sim.model.integrator import Step, hermite, hermite_integral, hermite_root, try_step
 from injector_sim.model.params import InjectorParams
 
 
@@ -97,16 +98,6 @@ class Transition:
     reason: str
 
 
-# Dormand-Prince 5(4) tableau.
-_A21 = 1 / 5
-_A31, _A32 = 3 / 40, 9 / 40
-_A41, _A42, _A43 = 44 / 45, -56 / 15, 32 / 9
-_A51, _A52, _A53, _A54 = 19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729
-_A61, _A62, _A63, _A64, _A65 = 9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656
-_B1, _B3, _B4, _B5, _B6 = 35 / 384, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84
-_E1, _E3, _E4, _E5, _E6, _E7 = (71 / 57600, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525,
-                                -1 / 40)
-
 EXIT_SEAT, EXIT_STOP, EXIT_REVERSE, EXIT_CURRENT_ZERO = 'seat', 'stop', 'reverse', 'current_zero'
 
 
@@ -125,24 +116,8 @@ class _Trajectory:
         self.peaks: tuple[float, float] | None = None
 
 
-def _hermite(y0: float, f0: float, y1: float, f1: float, h: float, s: float) -> float:
-    s2 = s * s
-    s3 = s2 * s
-    return ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * f0
-            + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * h * f1)
-
-
 _GAUSS_NODES = (0.5 - 0.5 * math.sqrt(3 / 5), 0.5, 0.5 + 0.5 * math.sqrt(3 / 5))
 _GAUSS_WEIGHTS = (5 / 18, 8 / 18, 5 / 18)
-
-
-def _hermite_integral(y0: float, f0: float, y1: float, f1: float, h: float, s: float) -> float:
-    """Exact integral of the cubic Hermite interpolant over the first fraction ``s`` of a step."""
-    s2 = s * s
-    s3 = s2 * s
-    s4 = s3 * s
-    return h * ((s4 / 2 - s3 + s) * y0 + (s4 / 4 - 2 * s3 / 3 + s2 / 2) * h * f0
-                + (s3 - s4 / 2) * y1 + (s4 / 4 - s3 / 3) * h * f1)
 
 
 def _step_mass_kg(curve: flow.FlowCurve, x0: float, v0: float, x1: float, v1: float, h: float,
@@ -153,36 +128,9 @@ def _step_mass_kg(curve: flow.FlowCurve, x0: float, v0: float, x1: float, v1: fl
         return 0.0
     per_lift, cap = curve.per_lift_kg_per_s_m, curve.max_kg_per_s
     if per_lift * max(x0, x1) <= cap:
-        return per_lift * _hermite_integral(x0, v0, x1, v1, h, s)
-    return h * s * sum(w * curve.at(_hermite(x0, v0, x1, v1, h, s * u))
+        return per_lift * hermite_integral(x0, v0, x1, v1, h, s)
+    return h * s * sum(w * curve.at(hermite(x0, v0, x1, v1, h, s * u))
                        for u, w in zip(_GAUSS_NODES, _GAUSS_WEIGHTS, strict=True))
-
-
-def _hermite_root(y0: float, f0: float, y1: float, f1: float, h: float, target: float) -> float:
-    """Fraction s in (0, 1] where the interpolant crosses ``target`` (Illinois regula falsi)."""
-    lo, hi = 0.0, 1.0
-    g_lo, g_hi = y0 - target, y1 - target
-    if g_hi == 0.0:
-        return 1.0
-    side = 0
-    for _ in range(100):
-        s = hi - g_hi * (hi - lo) / (g_hi - g_lo)
-        if not lo < s < hi:
-            s = 0.5 * (lo + hi)
-        g = _hermite(y0, f0, y1, f1, h, s) - target
-        if g == 0.0 or (hi - lo) * h < 1e-14:
-            return s
-        if (g > 0.0) == (g_hi > 0.0):
-            hi, g_hi = s, g
-            if side == 1:
-                g_lo *= 0.5
-            side = 1
-        else:
-            lo, g_lo = s, g
-            if side == -1:
-                g_hi *= 0.5
-            side = -1
-    return hi
 
 
 class InjectorModel:
@@ -248,22 +196,32 @@ class InjectorModel:
     def extend(self, traj: _Trajectory, tau_needed: float) -> None:
         """Integrate ``traj`` until its last knot reaches ``tau_needed`` or an exit is found."""
         knots = traj.knots
-        while traj.exit is None and knots[-1][0] < tau_needed:
+        if traj.exit is not None or knots[-1][0] >= tau_needed:
+            return  # the common case on the sampling path: nothing to integrate
+        mass_kg = traj.mass_kg
+        level = traj.level
+        f, tolerance, atol, max_step_s = self.derivative, self.tolerance, self._atol, \
+            self.max_step_s
+        curve = self.flow
+        tau, i0, x0, v0, di0, a0, h = knots[-1]
+        while True:
             if len(knots) > 200000:
                 raise RuntimeError('MOVING phase did not end: step size collapsed')
-            tau, i0, x0, v0, di0, a0, h = knots[-1]
-            while True:
-                step = self.try_step(traj.level, i0, x0, v0, di0, a0, h)
-                if step is not None:
-                    break
+            while (step := try_step(f, level, i0, x0, v0, di0, a0, h, tolerance, atol,
+                                    max_step_s)) is None:
                 h *= 0.25
-            new_knot, event = step
-            knots.append((tau + new_knot[0], *new_knot[1:]))
-            traj.mass_kg.append(traj.mass_kg[-1] + _step_mass_kg(
-                self.flow, x0, v0, new_knot[2], new_knot[3], new_knot[0], 1.0))
+            i1, x1, v1, di1, a1, h_next = step
+            tau1 = tau + h
+            knots.append((tau1, i1, x1, v1, di1, a1, h_next))
+            mass_kg.append(mass_kg[-1] + _step_mass_kg(curve, x0, v0, x1, v1, h, 1.0))
+            event = self._locate_event(level, h, i0, x0, v0, di0, a0, i1, x1, v1, di1, a1)
             if event is not None:
                 s, kind, state = event
-                traj.exit = (tau + s * (knots[-1][0] - tau), kind, *state)
+                traj.exit = (tau + s * (tau1 - tau), kind, *state)
+                return
+            if tau1 >= tau_needed:
+                return
+            tau, i0, x0, v0, di0, a0, h = tau1, i1, x1, v1, di1, a1, h_next
 
     def mass_to_kg(self, traj: _Trajectory, tau: float) -> float:
         """Injected mass along ``traj`` from its entry to ``tau`` (knots must reach ``tau``)."""
@@ -276,55 +234,12 @@ class InjectorModel:
         h = t1 - t0
         return traj.mass_kg[k] + _step_mass_kg(self.flow, x0, v0, x1, v1, h, (tau - t0) / h)
 
-    def try_step(self, level: int, i0: float, x0: float, v0: float, di0: float, a0: float,
-                 h: float) -> tuple[tuple, tuple | None] | None:
-        """One Dormand-Prince step of size h; None if rejected (retry with a smaller h)."""
-        f = self.derivative
-        k1i, k1x, k1v = di0, v0, a0
-        i2 = i0 + h * _A21 * k1i
-        x2 = x0 + h * _A21 * k1x
-        v2 = v0 + h * _A21 * k1v
-        k2i, k2v = f(level, i2, x2, v2)
-        k2x = v2
-        i3 = i0 + h * (_A31 * k1i + _A32 * k2i)
-        x3 = x0 + h * (_A31 * k1x + _A32 * k2x)
-        v3 = v0 + h * (_A31 * k1v + _A32 * k2v)
-        k3i, k3v = f(level, i3, x3, v3)
-        k3x = v3
-        i4 = i0 + h * (_A41 * k1i + _A42 * k2i + _A43 * k3i)
-        x4 = x0 + h * (_A41 * k1x + _A42 * k2x + _A43 * k3x)
-        v4 = v0 + h * (_A41 * k1v + _A42 * k2v + _A43 * k3v)
-        k4i, k4v = f(level, i4, x4, v4)
-        k4x = v4
-        i5 = i0 + h * (_A51 * k1i + _A52 * k2i + _A53 * k3i + _A54 * k4i)
-        x5 = x0 + h * (_A51 * k1x + _A52 * k2x + _A53 * k3x + _A54 * k4x)
-        v5 = v0 + h * (_A51 * k1v + _A52 * k2v + _A53 * k3v + _A54 * k4v)
-        k5i, k5v = f(level, i5, x5, v5)
-        k5x = v5
-        i6 = i0 + h * (_A61 * k1i + _A62 * k2i + _A63 * k3i + _A64 * k4i + _A65 * k5i)
-        x6 = x0 + h * (_A61 * k1x + _A62 * k2x + _A63 * k3x + _A64 * k4x + _A65 * k5x)
-        v6 = v0 + h * (_A61 * k1v + _A62 * k2v + _A63 * k3v + _A64 * k4v + _A65 * k5v)
-        k6i, k6v = f(level, i6, x6, v6)
-        k6x = v6
-        i1 = i0 + h * (_B1 * k1i + _B3 * k3i + _B4 * k4i + _B5 * k5i + _B6 * k6i)
-        x1 = x0 + h * (_B1 * k1x + _B3 * k3x + _B4 * k4x + _B5 * k5x + _B6 * k6x)
-        v1 = v0 + h * (_B1 * k1v + _B3 * k3v + _B4 * k4v + _B5 * k5v + _B6 * k6v)
-        k7i, k7v = f(level, i1, x1, v1)
-        k7x = v1
-        tol = self.tolerance
-        ai, ax, av = self._atol
-        ei = h * (_E1 * k1i + _E3 * k3i + _E4 * k4i + _E5 * k5i + _E6 * k6i + _E7 * k7i)
-        ex = h * (_E1 * k1x + _E3 * k3x + _E4 * k4x + _E5 * k5x + _E6 * k6x + _E7 * k7x)
-        ev = h * (_E1 * k1v + _E3 * k3v + _E4 * k4v + _E5 * k5v + _E6 * k6v + _E7 * k7v)
-        error = math.sqrt(((ei / (ai + tol * max(abs(i0), abs(i1)))) ** 2
-                           + (ex / (ax + tol * max(abs(x0), abs(x1)))) ** 2
-                           + (ev / (av + tol * max(abs(v0), abs(v1)))) ** 2) / 3)
-        if error > 1.0 or not math.isfinite(error):
-            return None
-        factor = 5.0 if error == 0.0 else min(5.0, max(0.2, 0.9 * error ** -0.2))
-        h_next = min(h * factor, self.max_step_s)
-        event = self._locate_event(level, h, i0, x0, v0, di0, a0, i1, x1, v1, k7i, k7v)
-        return (h, i1, x1, v1, k7i, k7v, h_next), event
+    def step(self, level: int, i0: float, x0: float, v0: float, di0: float, a0: float,
+             h: float) -> Step | None:
+        """One Dormand-Prince step of the MOVING equations, without guard location; None if
+        rejected. For the stepper's re-integration of a step up to a drive edge."""
+        return try_step(self.derivative, level, i0, x0, v0, di0, a0, h, self.tolerance,
+                        self._atol, self.max_step_s)
 
     def _locate_event(self, level: int, h: float, i0: float, x0: float, v0: float, di0: float,
                       a0: float, i1: float, x1: float, v1: float, di1: float, a1: float
@@ -333,19 +248,19 @@ class InjectorModel:
         stroke = self.params.stroke_m
         found: list[tuple[float, str]] = []
         if x0 > 0.0 >= x1:
-            found.append((_hermite_root(x0, v0, x1, v1, h, 0.0), EXIT_SEAT))
+            found.append((hermite_root(x0, v0, x1, v1, h, 0.0), EXIT_SEAT))
         if x0 < stroke <= x1:
-            found.append((_hermite_root(x0, v0, x1, v1, h, stroke), EXIT_STOP))
+            found.append((hermite_root(x0, v0, x1, v1, h, stroke), EXIT_STOP))
         if v0 * v1 < 0.0:
-            found.append((_hermite_root(v0, a0, v1, a1, h, 0.0), EXIT_REVERSE))
+            found.append((hermite_root(v0, a0, v1, a1, h, 0.0), EXIT_REVERSE))
         if i0 > 0.0 >= i1 and self.drive.blocks_at_zero(level):
-            found.append((_hermite_root(i0, di0, i1, di1, h, 0.0), EXIT_CURRENT_ZERO))
+            found.append((hermite_root(i0, di0, i1, di1, h, 0.0), EXIT_CURRENT_ZERO))
         if not found:
             return None
         s, kind = min(found)
-        current = _hermite(i0, di0, i1, di1, h, s)
-        lift = _hermite(x0, v0, x1, v1, h, s)
-        velocity = _hermite(v0, a0, v1, a1, h, s)
+        current = hermite(i0, di0, i1, di1, h, s)
+        lift = hermite(x0, v0, x1, v1, h, s)
+        velocity = hermite(v0, a0, v1, a1, h, s)
         if kind == EXIT_SEAT:
             lift, velocity = 0.0, 0.0
         elif kind == EXIT_STOP:
@@ -602,14 +517,14 @@ class InjectorStepper:
             if h <= 0.0:
                 return i0, x0, v0
             while True:
-                step = self.model.try_step(traj.level, i0, x0, v0, di0, a0, h)
+                step = self.model.step(traj.level, i0, x0, v0, di0, a0, h)
                 if step is not None:
                     break
                 h *= 0.5
                 t0, i0, x0, v0, di0, a0 = self._advance_within(t0, i0, x0, v0, di0, a0, h,
                                                                traj.level)
                 h = tau - t0
-            (_, i1, x1, v1, *_), _ = step
+            i1, x1, v1, _, _, _ = step
             return i1, min(max(x1, 0.0), self.params.stroke_m), v1
         if k + 1 >= len(knots):
             return i0, x0, v0
@@ -617,15 +532,18 @@ class InjectorStepper:
         h = t1 - t0
         s = (tau - t0) / h
         stroke = self.params.stroke_m
-        return (_hermite(i0, di0, i1, di1, h, s),
-                min(max(_hermite(x0, v0, x1, v1, h, s), 0.0), stroke),
-                _hermite(v0, a0, v1, a1, h, s))
+        return (hermite(i0, di0, i1, di1, h, s),
+                min(max(hermite(x0, v0, x1, v1, h, s), 0.0), stroke),
+                hermite(v0, a0, v1, a1, h, s))
 
-    def _advance_within(self, t0, i0, x0, v0, di0, a0, h, level):
+    def _advance_within(self, t0: float, i0: float, x0: float, v0: float, di0: float,
+                        a0: float, h: float, level: int
+                        ) -> tuple[float, float, float, float, float, float]:
+        """One accepted step of at most ``h`` (halved until accepted): its end time and state."""
         while True:
-            step = self.model.try_step(level, i0, x0, v0, di0, a0, h)
+            step = self.model.step(level, i0, x0, v0, di0, a0, h)
             if step is not None:
-                (_, i1, x1, v1, di1, a1, _), _ = step
+                i1, x1, v1, di1, a1, _ = step
                 return t0 + h, i1, x1, v1, di1, a1
             h *= 0.5
 
