@@ -19,7 +19,6 @@ replayed. The same code path runs with and without a cache hit, so results are b
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -27,8 +26,16 @@ from typing import NamedTuple
 
 from injector_sim.model import flow, physics
 from injector_sim.model.drivers import DriveCircuit, DriveSchedule, PwmHold, SwitchLevel
-from injector_sim.model.integrator import Step, hermite, hermite_integral, hermite_root, try_step
+from injector_sim.model.integrator import Step, hermite, hermite_root, try_step
 from injector_sim.model.params import InjectorParams
+from injector_sim.model.trajectory import (
+    Knot,
+    Trajectory,
+    TrajectoryCache,
+    TrajectoryExit,
+    knot_index,
+    step_mass_kg,
+)
 
 
 class Mode(IntEnum):
@@ -101,38 +108,6 @@ class Transition:
 EXIT_SEAT, EXIT_STOP, EXIT_REVERSE, EXIT_CURRENT_ZERO = 'seat', 'stop', 'reverse', 'current_zero'
 
 
-class _Trajectory:
-    """Edge-free MOVING knots from one entry state: (tau, I, x, v, dI, a, h_next) tuples, and
-    the injected mass from the entry to each knot."""
-
-    __slots__ = ('level', 'knots', 'mass_kg', 'exit', 'peaks')
-
-    def __init__(self, level: int, entry: tuple[float, float, float], h0: float,
-                 derivative: tuple[float, float]) -> None:
-        self.level = level
-        self.knots = [(0.0, *entry, *derivative, h0)]
-        self.mass_kg = [0.0]
-        self.exit: tuple[float, str, float, float, float] | None = None
-        self.peaks: tuple[float, float] | None = None
-
-
-_GAUSS_NODES = (0.5 - 0.5 * math.sqrt(3 / 5), 0.5, 0.5 + 0.5 * math.sqrt(3 / 5))
-_GAUSS_WEIGHTS = (5 / 18, 8 / 18, 5 / 18)
-
-
-def _step_mass_kg(curve: flow.FlowCurve, x0: float, v0: float, x1: float, v1: float, h: float,
-                  s: float) -> float:
-    """Mass through the seat over the first fraction ``s`` of a step: exact while the curtain
-    limits the flow (linear in lift), 3-point Gauss-Legendre where the nozzle caps it."""
-    if s <= 0.0:
-        return 0.0
-    per_lift, cap = curve.per_lift_kg_per_s_m, curve.max_kg_per_s
-    if per_lift * max(x0, x1) <= cap:
-        return per_lift * hermite_integral(x0, v0, x1, v1, h, s)
-    return h * s * sum(w * curve.at(hermite(x0, v0, x1, v1, h, s * u))
-                       for u, w in zip(_GAUSS_NODES, _GAUSS_WEIGHTS, strict=True))
-
-
 class InjectorModel:
     """Parameters, drive circuit, equations of motion and the trajectory cache, shared by any
     number of steppers with the same parameters."""
@@ -161,11 +136,17 @@ class InjectorModel:
             for mode, lift in ((Mode.SEATED, 0.0), (Mode.OPEN, params.stroke_m))}
         """Per hold mode: lift, dL/dx, spring force, seat force, static friction limit."""
         self._atol = (tolerance * 1.0, tolerance * 1e-3, tolerance * 1.0)
-        self._cache: OrderedDict[tuple, _Trajectory] = OrderedDict()
-        self._cache_size = cache_size
-        self.cache_hits = 0
-        self.cache_misses = 0
+        self.cache = TrajectoryCache(cache_size)
+        """MOVING trajectories by entry state, shared by the steppers on this model."""
         self.rhs_evaluations = 0
+
+    @property
+    def cache_hits(self) -> int:
+        return self.cache.hits
+
+    @property
+    def cache_misses(self) -> int:
+        return self.cache.misses
 
     # Equations of motion off the seat.
     def derivative(self, level: int, current_a: float, x_m: float, v_m_per_s: float
@@ -177,32 +158,29 @@ class InjectorModel:
         return (physics.current_derivative_a_per_s(voltage_v, current_a, x_m, v_m_per_s, p),
                 physics.moving_acceleration_m_per_s2(current_a, x_m, v_m_per_s, p))
 
-    def trajectory(self, level: int, entry: tuple[float, float, float]) -> _Trajectory:
+    def trajectory(self, level: int, entry: tuple[float, float, float]) -> Trajectory:
+        """The MOVING trajectory from ``entry`` (I, x, v) at ``level``: from the cache, or new
+        with only its entry knot (:meth:`extend` integrates it on demand)."""
         key = (level, *entry)
-        cached = self._cache.get(key)
+        cached = self.cache.get(key)
         if cached is not None:
-            self._cache.move_to_end(key)
-            self.cache_hits += 1
             return cached
-        self.cache_misses += 1
-        trajectory = _Trajectory(level, entry, min(1e-6, self.max_step_s),
-                                 self.derivative(level, *entry))
-        if self._cache_size:
-            self._cache[key] = trajectory
-            if len(self._cache) > self._cache_size:
-                self._cache.popitem(last=False)
+        trajectory = Trajectory(level, entry, min(1e-6, self.max_step_s),
+                                self.derivative(level, *entry))
+        self.cache.put(key, trajectory)
         return trajectory
 
-    def extend(self, traj: _Trajectory, tau_needed: float) -> None:
+    def extend(self, traj: Trajectory, tau_needed: float) -> None:
         """Integrate ``traj`` until its last knot reaches ``tau_needed`` or an exit is found."""
         knots = traj.knots
-        if traj.exit is not None or knots[-1][0] >= tau_needed:
+        if traj.exit is not None or knots[-1].tau_s >= tau_needed:
             return  # the common case on the sampling path: nothing to integrate
         mass_kg = traj.mass_kg
         level = traj.level
         f, tolerance, atol, max_step_s = self.derivative, self.tolerance, self._atol, \
             self.max_step_s
         curve = self.flow
+        new_knot = tuple.__new__  # Knot(...) is a Python-level __new__; the same tuple, in C
         tau, i0, x0, v0, di0, a0, h = knots[-1]
         while True:
             if len(knots) > 200000:
@@ -212,27 +190,28 @@ class InjectorModel:
                 h *= 0.25
             i1, x1, v1, di1, a1, h_next = step
             tau1 = tau + h
-            knots.append((tau1, i1, x1, v1, di1, a1, h_next))
-            mass_kg.append(mass_kg[-1] + _step_mass_kg(curve, x0, v0, x1, v1, h, 1.0))
+            knots.append(new_knot(Knot, (tau1, i1, x1, v1, di1, a1, h_next)))
+            mass_kg.append(mass_kg[-1] + step_mass_kg(curve, x0, v0, x1, v1, h, 1.0))
             event = self._locate_event(level, h, i0, x0, v0, di0, a0, i1, x1, v1, di1, a1)
             if event is not None:
-                s, kind, state = event
-                traj.exit = (tau + s * (tau1 - tau), kind, *state)
+                s, kind, (current, lift, velocity) = event
+                traj.exit = TrajectoryExit(tau + s * (tau1 - tau), kind, current, lift,
+                                           velocity)
                 return
             if tau1 >= tau_needed:
                 return
             tau, i0, x0, v0, di0, a0, h = tau1, i1, x1, v1, di1, a1, h_next
 
-    def mass_to_kg(self, traj: _Trajectory, tau: float) -> float:
+    def mass_to_kg(self, traj: Trajectory, tau: float) -> float:
         """Injected mass along ``traj`` from its entry to ``tau`` (knots must reach ``tau``)."""
         knots = traj.knots
-        k = InjectorStepper._knot_index(knots, tau)
+        k = knot_index(knots, tau)
         if k + 1 >= len(knots):
             return traj.mass_kg[k]
         t0, _, x0, v0, _, _, _ = knots[k]
         t1, _, x1, v1, _, _, _ = knots[k + 1]
         h = t1 - t0
-        return traj.mass_kg[k] + _step_mass_kg(self.flow, x0, v0, x1, v1, h, (tau - t0) / h)
+        return traj.mass_kg[k] + step_mass_kg(self.flow, x0, v0, x1, v1, h, (tau - t0) / h)
 
     def step(self, level: int, i0: float, x0: float, v0: float, di0: float, a0: float,
              h: float) -> Step | None:
@@ -454,7 +433,7 @@ class InjectorStepper:
             return self._hold_exit[0]
         traj = self._traj
         self.model.extend(traj, min(self._next_edge_s, t_limit_s) - self._t0)
-        return self._t0 + traj.exit[0] if traj.exit is not None else math.inf
+        return self._t0 + traj.exit.tau_s if traj.exit is not None else math.inf
 
     def _take_exit(self) -> None:
         if self._mode == Mode.MOVING:
@@ -509,9 +488,9 @@ class InjectorStepper:
         traj = self._traj
         self.model.extend(traj, tau)
         knots = traj.knots
-        k = self._knot_index(knots, tau)
+        k = knot_index(knots, tau)
         t0, i0, x0, v0, di0, a0, _ = knots[k]
-        if edge and k + 1 < len(knots) and tau < knots[k + 1][0]:
+        if edge and k + 1 < len(knots) and tau < knots[k + 1].tau_s:
             # Re-integrate the step that the edge cuts, exactly up to the edge.
             h = tau - t0
             if h <= 0.0:
@@ -546,19 +525,6 @@ class InjectorStepper:
                 i1, x1, v1, di1, a1, _ = step
                 return t0 + h, i1, x1, v1, di1, a1
             h *= 0.5
-
-    @staticmethod
-    def _knot_index(knots: list[tuple], tau: float) -> int:
-        lo, hi = 0, len(knots) - 1
-        if knots[hi][0] <= tau:
-            return hi
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if knots[mid][0] <= tau:
-                lo = mid
-            else:
-                hi = mid
-        return lo
 
     def _sample_at(self, t_s: float) -> Sample:
         if self._mode != Mode.MOVING:
@@ -633,16 +599,7 @@ class InjectorStepper:
             if lift_m > report.max_lift_m:
                 report.max_lift_m = lift_m
 
-    def _track_knots(self, traj: _Trajectory, tau_end: float) -> None:
-        if self._open_report is None:
-            return
-        if traj.exit is not None and tau_end == traj.exit[0]:
-            if traj.peaks is None:
-                knots = [k for k in traj.knots if k[0] <= tau_end]
-                traj.peaks = (max(k[1] for k in knots), max(k[2] for k in knots))
-            self._track(*traj.peaks)
-            return
-        for knot in traj.knots:
-            if knot[0] > tau_end:
-                break
-            self._track(knot[1], knot[2])
+    def _track_knots(self, traj: Trajectory, tau_end: float) -> None:
+        """Report peaks over the knots the segment passed, up to ``tau_end``."""
+        if self._open_report is not None:
+            self._track(*traj.peaks_until(tau_end))
