@@ -9,7 +9,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import InjectorStepper, PulseReport, Sample
+from injector_sim.model.reports import PulseReport
+from injector_sim.model.stepper import InjectorStepper, Sample
 
 TRACE_COLUMNS = ('t_s', 'mode', 'voltage_v', 'current_a', 'lift_m', 'velocity_m_per_s',
                  'electromagnetic_force_n', 'spring_force_n', 'pressure_force_n',

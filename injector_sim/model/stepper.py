@@ -14,20 +14,25 @@ drive schedule; a drive edge inside a step re-integrates just that step up to th
 trajectory depends only on its entry state and switch level, and is memoised: the steady-state
 segments of a pulse train (breakaway from the seat, release from the stop) are computed once and
 replayed. The same code path runs with and without a cache hit, so results are bit-identical.
+
+The integrator and its dense output are in :mod:`~injector_sim.model.integrator`, the stored
+trajectories and their cache in :mod:`~injector_sim.model.trajectory`, and the pulse reports in
+:mod:`~injector_sim.model.reports`; this module is the automaton that uses them.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import IntEnum
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 from injector_sim.model import flow, physics
 from injector_sim.model.drivers import DriveCircuit, DriveSchedule, PwmHold, SwitchLevel
 from injector_sim.model.integrator import Step, hermite, hermite_root, try_step
 from injector_sim.model.params import InjectorParams
+from injector_sim.model.reports import ReportTracker
 from injector_sim.model.trajectory import (
     Knot,
     Trajectory,
@@ -36,6 +41,9 @@ from injector_sim.model.trajectory import (
     knot_index,
     step_mass_kg,
 )
+
+if TYPE_CHECKING:
+    from injector_sim.model.reports import PulseReport
 
 
 class Mode(IntEnum):
@@ -78,23 +86,6 @@ class Sample(NamedTuple):
         """F_e minus every resisting force (Eq. 8 numerator; excludes the stops' reaction)."""
         return (self.electromagnetic_force_n - self.spring_force_n - self.pressure_force_n
                 - self.friction_force_n - self.viscous_force_n - self.drag_force_n)
-
-
-@dataclass
-class PulseReport:
-    """Timing of one pulse. Opening times are from the pulse start, ``full_close_s`` from the
-    pulse end; ``None`` where the event did not happen."""
-
-    start_s: float
-    width_s: float | None = None
-    opening_delay_s: float | None = None
-    opening_time_s: float | None = None
-    full_open_s: float | None = None
-    full_close_s: float | None = None
-    max_lift_m: float = 0.0
-    peak_current_a: float = 0.0
-    injected_mass_kg: float = 0.0
-    warnings: list[str] = field(default_factory=list)
 
 
 @dataclass(frozen=True, slots=True)
@@ -279,13 +270,11 @@ class InjectorStepper:
         self.schedule = DriveSchedule(self.model.pwm)
         self.record_transitions = record_transitions
         self.transitions: list[Transition] = []
-        self._reports: list[PulseReport] = []
-        self._open_report: PulseReport | None = None
-        self._report_in_pulse = False
-        self._report_lifted = False
+        self._reports = ReportTracker()
+        self._track = self._reports.track
+        """Bound once: the MOVING sample path calls it without looking the tracker up."""
         self.t_s = t0_s
         self._mass_before_segment_kg = 0.0
-        self._report_mass_start_kg = 0.0
         self._mode: Mode | None = None
         self._level = SwitchLevel.OFF
         self._next_edge_s = math.inf
@@ -303,8 +292,8 @@ class InjectorStepper:
         if start_s < self.t_s:
             raise ValueError(f'pulse start {start_s!r} s is before the model time {self.t_s!r} s')
         merged = self.schedule.add_interval(start_s, start_s + width_s)
-        if merged and self._open_report is not None and self._report_in_pulse:
-            self._open_report.warnings.append('command merged with the active pulse')
+        if merged:
+            self._reports.merged_command()
         self._next_edge_s = self.schedule.next_edge_after(self.t_s) \
             if self.schedule.level_at(self.t_s) == self._level else self.t_s
         return merged
@@ -340,13 +329,12 @@ class InjectorStepper:
 
     def pop_reports(self) -> list[PulseReport]:
         """Pulse reports completed since the last call."""
-        reports, self._reports = self._reports, []
-        return reports
+        return self._reports.pop_completed()
 
     def finish(self) -> list[PulseReport]:
         """Close the report in progress as it stands (end of a run) and return all pending."""
-        if self._open_report is not None:
-            self._finalize_report(self.injected_mass_kg(self.t_s))
+        if self._reports.report is not None:
+            self._reports.finalize(self.injected_mass_kg(self.t_s))
         return self.pop_reports()
 
     @property
@@ -411,21 +399,12 @@ class InjectorStepper:
             return
         if self.record_transitions:
             self.transitions.append(Transition(t_s, _MODES[previous], _MODES[mode], reason))
-        report = self._open_report
-        if report is None:
-            return
         if previous == Mode.SEATED and mode == Mode.MOVING:
-            self._report_lifted = True
-            if self._report_in_pulse and report.opening_delay_s is None and \
-                    report.full_open_s is None:
-                report.opening_delay_s = t_s - report.start_s
-        elif mode == Mode.OPEN and report.full_open_s is None and self._report_in_pulse:
-            report.full_open_s = t_s - report.start_s
-            if report.opening_delay_s is not None:
-                report.opening_time_s = report.full_open_s - report.opening_delay_s
-        elif mode == Mode.SEATED and previous == Mode.MOVING and not self._report_in_pulse:
-            report.full_close_s = t_s - (report.start_s + report.width_s)
-            self._finalize_report()
+            self._reports.lifted_off(t_s)
+        elif mode == Mode.OPEN:
+            self._reports.reached_stop(t_s)
+        elif mode == Mode.SEATED and previous == Mode.MOVING:
+            self._reports.seated(t_s, self._mass_before_segment_kg)
 
     def _segment_exit_s(self, t_limit_s: float) -> float:
         """When the current segment ends by itself, looking no further than ``t_limit_s``."""
@@ -460,9 +439,11 @@ class InjectorStepper:
         self._level = new_level
         self._next_edge_s = self.schedule.next_edge_after(t_edge)
         if old_level == SwitchLevel.OFF and new_level != SwitchLevel.OFF:
-            self._start_report(t_edge)
+            self._reports.start(t_edge, self._mass_before_segment_kg,
+                                lifted=self._mode != Mode.SEATED)
         elif new_level == SwitchLevel.OFF and old_level != SwitchLevel.OFF:
-            self._end_report(t_edge)
+            self._reports.end(t_edge, self._mass_before_segment_kg,
+                              seated=self._mode == Mode.SEATED)
             self.schedule.forget_before(t_edge)
         current = self.model.drive.current_after_edge_a(new_level, current)
         self._enter(self._mode, t_edge, current, lift, velocity, 'edge')
@@ -482,6 +463,8 @@ class InjectorStepper:
         return i_inf + (self._entry[0] - i_inf) * math.exp(-(t_s - self._t0) / self._tau_s)
 
     def _state_at(self, t_s: float, edge: bool = False) -> tuple[float, float, float]:
+        """(I, x, v) at ``t_s`` in the current segment; ``edge``: exact at a drive edge that
+        cuts a MOVING step, rather than read off the step's interpolant."""
         if self._mode != Mode.MOVING:
             return self._hold_current_a(t_s), self._entry[1], 0.0
         tau = t_s - self._t0
@@ -548,7 +531,9 @@ class InjectorStepper:
         e_force = 0.5 * current * current * gradient
         driving = e_force - spring - pressure
         friction = holding if driving > holding else (-holding if driving < -holding else driving)
-        report = self._open_report
+        # The report's peak current, inline (the most frequent sample; the lift is constant
+        # and tracked when the segment ends).
+        report = self._reports.report
         if report is not None and current > report.peak_current_a:
             report.peak_current_a = current
         voltage = voltage_on if voltage_on is not None else \
@@ -556,50 +541,7 @@ class InjectorStepper:
         return Sample(t_s, self._mode, voltage, current, lift, 0.0, e_force, spring, pressure,
                       friction, 0.0, 0.0, self._segment_mass_flow_kg_per_s)
 
-    # Pulse reports.
-    def _start_report(self, t_s: float) -> None:
-        if self._open_report is not None:
-            self._open_report.warnings.append('next pulse started before the plunger seated')
-            self._finalize_report()
-        self._open_report = PulseReport(start_s=t_s)
-        self._report_mass_start_kg = self._mass_before_segment_kg
-        self._report_in_pulse = True
-        self._report_lifted = self._mode != Mode.SEATED
-        if self._report_lifted:
-            self._open_report.warnings.append('pulse started with the plunger off the seat')
-
-    def _end_report(self, t_s: float) -> None:
-        report = self._open_report
-        if report is None:
-            return
-        report.width_s = t_s - report.start_s
-        self._report_in_pulse = False
-        if self._mode == Mode.SEATED:
-            if self._report_lifted:
-                report.warnings.append('plunger seated again before the pulse ended')
-            self._finalize_report()
-
-    def _finalize_report(self, mass_now_kg: float | None = None) -> None:
-        report = self._open_report
-        if mass_now_kg is None:
-            mass_now_kg = self._mass_before_segment_kg
-        report.injected_mass_kg = mass_now_kg - self._report_mass_start_kg
-        if not self._report_lifted:
-            report.warnings.append('pulse too short to open')
-        elif report.full_open_s is None:
-            report.warnings.append('pulse too short to reach the stop')
-        self._reports.append(report)
-        self._open_report = None
-
-    def _track(self, current_a: float, lift_m: float) -> None:
-        report = self._open_report
-        if report is not None:
-            if current_a > report.peak_current_a:
-                report.peak_current_a = current_a
-            if lift_m > report.max_lift_m:
-                report.max_lift_m = lift_m
-
     def _track_knots(self, traj: Trajectory, tau_end: float) -> None:
         """Report peaks over the knots the segment passed, up to ``tau_end``."""
-        if self._open_report is not None:
+        if self._reports.report is not None:
             self._track(*traj.peaks_until(tau_end))

@@ -48,7 +48,8 @@ from injector_sim.model.params import (
     ParameterError,
     params_from_mapping,
 )
-from injector_sim.model.stepper import InjectorModel, InjectorStepper, Mode, PulseReport, Sample
+from injector_sim.model.reports import PulseReport
+from injector_sim.model.stepper import InjectorModel, InjectorStepper, Mode, Sample
 from injector_sim.ros.main import Setting, run_until_signal
 
 NODE_NAME = 'injector'
