@@ -14,20 +14,36 @@ drive schedule; a drive edge inside a step re-integrates just that step up to th
 trajectory depends only on its entry state and switch level, and is memoised: the steady-state
 segments of a pulse train (breakaway from the seat, release from the stop) are computed once and
 replayed. The same code path runs with and without a cache hit, so results are bit-identical.
+
+The integrator and its dense output are in :mod:`~injector_sim.model.integrator`, the stored
+trajectories and their cache in :mod:`~injector_sim.model.trajectory`, and the pulse reports in
+:mod:`~injector_sim.model.reports`; this module is the automaton that uses them.
 """
 
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import IntEnum
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 from injector_sim.model import flow, physics
 from injector_sim.model.drivers import DriveCircuit, DriveSchedule, PwmHold, SwitchLevel
+from injector_sim.model.integrator import Step, hermite, hermite_root, try_step
 from injector_sim.model.params import InjectorParams
+from injector_sim.model.reports import ReportTracker
+from injector_sim.model.trajectory import (
+    Knot,
+    Trajectory,
+    TrajectoryCache,
+    TrajectoryExit,
+    knot_index,
+    step_mass_kg,
+)
+
+if TYPE_CHECKING:
+    from injector_sim.model.reports import PulseReport
 
 
 class Mode(IntEnum):
@@ -37,6 +53,8 @@ class Mode(IntEnum):
 
 
 _MODES = tuple(Mode)
+_MOVING = int(Mode.MOVING)
+"""``Sample.mode`` of a MOVING sample."""
 
 LEGAL_TRANSITIONS = frozenset({
     (Mode.SEATED, Mode.MOVING), (Mode.MOVING, Mode.SEATED), (Mode.MOVING, Mode.OPEN),
@@ -70,23 +88,6 @@ class Sample(NamedTuple):
                 - self.friction_force_n - self.viscous_force_n - self.drag_force_n)
 
 
-@dataclass
-class PulseReport:
-    """Timing of one pulse. Opening times are from the pulse start, ``full_close_s`` from the
-    pulse end; ``None`` where the event did not happen."""
-
-    start_s: float
-    width_s: float | None = None
-    opening_delay_s: float | None = None
-    opening_time_s: float | None = None
-    full_open_s: float | None = None
-    full_close_s: float | None = None
-    max_lift_m: float = 0.0
-    peak_current_a: float = 0.0
-    injected_mass_kg: float = 0.0
-    warnings: list[str] = field(default_factory=list)
-
-
 @dataclass(frozen=True, slots=True)
 class Transition:
     t_s: float
@@ -95,92 +96,7 @@ class Transition:
     reason: str
 
 
-# Dormand-Prince 5(4) tableau.
-_A21 = 1 / 5
-_A31, _A32 = 3 / 40, 9 / 40
-_A41, _A42, _A43 = 44 / 45, -56 / 15, 32 / 9
-_A51, _A52, _A53, _A54 = 19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729
-_A61, _A62, _A63, _A64, _A65 = 9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656
-_B1, _B3, _B4, _B5, _B6 = 35 / 384, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84
-_E1, _E3, _E4, _E5, _E6, _E7 = (71 / 57600, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525,
-                                -1 / 40)
-
 EXIT_SEAT, EXIT_STOP, EXIT_REVERSE, EXIT_CURRENT_ZERO = 'seat', 'stop', 'reverse', 'current_zero'
-
-
-class _Trajectory:
-    """Edge-free MOVING knots from one entry state: (tau, I, x, v, dI, a, h_next) tuples, and
-    the injected mass from the entry to each knot."""
-
-    __slots__ = ('level', 'knots', 'mass_kg', 'exit', 'peaks')
-
-    def __init__(self, level: int, entry: tuple[float, float, float], h0: float,
-                 derivative: tuple[float, float]) -> None:
-        self.level = level
-        self.knots = [(0.0, *entry, *derivative, h0)]
-        self.mass_kg = [0.0]
-        self.exit: tuple[float, str, float, float, float] | None = None
-        self.peaks: tuple[float, float] | None = None
-
-
-def _hermite(y0: float, f0: float, y1: float, f1: float, h: float, s: float) -> float:
-    s2 = s * s
-    s3 = s2 * s
-    return ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * f0
-            + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * h * f1)
-
-
-_GAUSS_NODES = (0.5 - 0.5 * math.sqrt(3 / 5), 0.5, 0.5 + 0.5 * math.sqrt(3 / 5))
-_GAUSS_WEIGHTS = (5 / 18, 8 / 18, 5 / 18)
-
-
-def _hermite_integral(y0: float, f0: float, y1: float, f1: float, h: float, s: float) -> float:
-    """Exact integral of the cubic Hermite interpolant over the first fraction ``s`` of a step."""
-    s2 = s * s
-    s3 = s2 * s
-    s4 = s3 * s
-    return h * ((s4 / 2 - s3 + s) * y0 + (s4 / 4 - 2 * s3 / 3 + s2 / 2) * h * f0
-                + (s3 - s4 / 2) * y1 + (s4 / 4 - s3 / 3) * h * f1)
-
-
-def _step_mass_kg(curve: flow.FlowCurve, x0: float, v0: float, x1: float, v1: float, h: float,
-                  s: float) -> float:
-    """Mass through the seat over the first fraction ``s`` of a step: exact while the curtain
-    limits the flow (linear in lift), 3-point Gauss-Legendre where the nozzle caps it."""
-    if s <= 0.0:
-        return 0.0
-    per_lift, cap = curve.per_lift_kg_per_s_m, curve.max_kg_per_s
-    if per_lift * max(x0, x1) <= cap:
-        return per_lift * _hermite_integral(x0, v0, x1, v1, h, s)
-    return h * s * sum(w * curve.at(_hermite(x0, v0, x1, v1, h, s * u))
-                       for u, w in zip(_GAUSS_NODES, _GAUSS_WEIGHTS, strict=True))
-
-
-def _hermite_root(y0: float, f0: float, y1: float, f1: float, h: float, target: float) -> float:
-    """Fraction s in (0, 1] where the interpolant crosses ``target`` (Illinois regula falsi)."""
-    lo, hi = 0.0, 1.0
-    g_lo, g_hi = y0 - target, y1 - target
-    if g_hi == 0.0:
-        return 1.0
-    side = 0
-    for _ in range(100):
-        s = hi - g_hi * (hi - lo) / (g_hi - g_lo)
-        if not lo < s < hi:
-            s = 0.5 * (lo + hi)
-        g = _hermite(y0, f0, y1, f1, h, s) - target
-        if g == 0.0 or (hi - lo) * h < 1e-14:
-            return s
-        if (g > 0.0) == (g_hi > 0.0):
-            hi, g_hi = s, g
-            if side == 1:
-                g_lo *= 0.5
-            side = 1
-        else:
-            lo, g_lo = s, g
-            if side == -1:
-                g_hi *= 0.5
-            side = -1
-    return hi
 
 
 class InjectorModel:
@@ -211,11 +127,17 @@ class InjectorModel:
             for mode, lift in ((Mode.SEATED, 0.0), (Mode.OPEN, params.stroke_m))}
         """Per hold mode: lift, dL/dx, spring force, seat force, static friction limit."""
         self._atol = (tolerance * 1.0, tolerance * 1e-3, tolerance * 1.0)
-        self._cache: OrderedDict[tuple, _Trajectory] = OrderedDict()
-        self._cache_size = cache_size
-        self.cache_hits = 0
-        self.cache_misses = 0
+        self.cache = TrajectoryCache(cache_size)
+        """MOVING trajectories by entry state, shared by the steppers on this model."""
         self.rhs_evaluations = 0
+
+    @property
+    def cache_hits(self) -> int:
+        return self.cache.hits
+
+    @property
+    def cache_misses(self) -> int:
+        return self.cache.misses
 
     # Equations of motion off the seat.
     def derivative(self, level: int, current_a: float, x_m: float, v_m_per_s: float
@@ -227,102 +149,67 @@ class InjectorModel:
         return (physics.current_derivative_a_per_s(voltage_v, current_a, x_m, v_m_per_s, p),
                 physics.moving_acceleration_m_per_s2(current_a, x_m, v_m_per_s, p))
 
-    def trajectory(self, level: int, entry: tuple[float, float, float]) -> _Trajectory:
+    def trajectory(self, level: int, entry: tuple[float, float, float]) -> Trajectory:
+        """The MOVING trajectory from ``entry`` (I, x, v) at ``level``: from the cache, or new
+        with only its entry knot (:meth:`extend` integrates it on demand)."""
         key = (level, *entry)
-        cached = self._cache.get(key)
+        cached = self.cache.get(key)
         if cached is not None:
-            self._cache.move_to_end(key)
-            self.cache_hits += 1
             return cached
-        self.cache_misses += 1
-        trajectory = _Trajectory(level, entry, min(1e-6, self.max_step_s),
-                                 self.derivative(level, *entry))
-        if self._cache_size:
-            self._cache[key] = trajectory
-            if len(self._cache) > self._cache_size:
-                self._cache.popitem(last=False)
+        trajectory = Trajectory(level, entry, min(1e-6, self.max_step_s),
+                                self.derivative(level, *entry))
+        self.cache.put(key, trajectory)
         return trajectory
 
-    def extend(self, traj: _Trajectory, tau_needed: float) -> None:
+    def extend(self, traj: Trajectory, tau_needed: float) -> None:
         """Integrate ``traj`` until its last knot reaches ``tau_needed`` or an exit is found."""
         knots = traj.knots
-        while traj.exit is None and knots[-1][0] < tau_needed:
+        if traj.exit is not None or knots[-1].tau_s >= tau_needed:
+            return  # the common case on the sampling path: nothing to integrate
+        mass_kg = traj.mass_kg
+        level = traj.level
+        f, tolerance, atol, max_step_s = self.derivative, self.tolerance, self._atol, \
+            self.max_step_s
+        curve = self.flow
+        new_knot = tuple.__new__  # Knot(...) is a Python-level __new__; the same tuple, in C
+        tau, i0, x0, v0, di0, a0, h = knots[-1]
+        while True:
             if len(knots) > 200000:
                 raise RuntimeError('MOVING phase did not end: step size collapsed')
-            tau, i0, x0, v0, di0, a0, h = knots[-1]
-            while True:
-                step = self.try_step(traj.level, i0, x0, v0, di0, a0, h)
-                if step is not None:
-                    break
+            while (step := try_step(f, level, i0, x0, v0, di0, a0, h, tolerance, atol,
+                                    max_step_s)) is None:
                 h *= 0.25
-            new_knot, event = step
-            knots.append((tau + new_knot[0], *new_knot[1:]))
-            traj.mass_kg.append(traj.mass_kg[-1] + _step_mass_kg(
-                self.flow, x0, v0, new_knot[2], new_knot[3], new_knot[0], 1.0))
+            i1, x1, v1, di1, a1, h_next = step
+            tau1 = tau + h
+            knots.append(new_knot(Knot, (tau1, i1, x1, v1, di1, a1, h_next)))
+            mass_kg.append(mass_kg[-1] + step_mass_kg(curve, x0, v0, x1, v1, h, 1.0))
+            event = self._locate_event(level, h, i0, x0, v0, di0, a0, i1, x1, v1, di1, a1)
             if event is not None:
-                s, kind, state = event
-                traj.exit = (tau + s * (knots[-1][0] - tau), kind, *state)
+                s, kind, (current, lift, velocity) = event
+                traj.exit = TrajectoryExit(tau + s * (tau1 - tau), kind, current, lift,
+                                           velocity)
+                return
+            if tau1 >= tau_needed:
+                return
+            tau, i0, x0, v0, di0, a0, h = tau1, i1, x1, v1, di1, a1, h_next
 
-    def mass_to_kg(self, traj: _Trajectory, tau: float) -> float:
+    def mass_to_kg(self, traj: Trajectory, tau: float) -> float:
         """Injected mass along ``traj`` from its entry to ``tau`` (knots must reach ``tau``)."""
         knots = traj.knots
-        k = InjectorStepper._knot_index(knots, tau)
+        k = knot_index(knots, tau)
         if k + 1 >= len(knots):
             return traj.mass_kg[k]
         t0, _, x0, v0, _, _, _ = knots[k]
         t1, _, x1, v1, _, _, _ = knots[k + 1]
         h = t1 - t0
-        return traj.mass_kg[k] + _step_mass_kg(self.flow, x0, v0, x1, v1, h, (tau - t0) / h)
+        return traj.mass_kg[k] + step_mass_kg(self.flow, x0, v0, x1, v1, h, (tau - t0) / h)
 
-    def try_step(self, level: int, i0: float, x0: float, v0: float, di0: float, a0: float,
-                 h: float) -> tuple[tuple, tuple | None] | None:
-        """One Dormand-Prince step of size h; None if rejected (retry with a smaller h)."""
-        f = self.derivative
-        k1i, k1x, k1v = di0, v0, a0
-        i2 = i0 + h * _A21 * k1i
-        x2 = x0 + h * _A21 * k1x
-        v2 = v0 + h * _A21 * k1v
-        k2i, k2v = f(level, i2, x2, v2)
-        k2x = v2
-        i3 = i0 + h * (_A31 * k1i + _A32 * k2i)
-        x3 = x0 + h * (_A31 * k1x + _A32 * k2x)
-        v3 = v0 + h * (_A31 * k1v + _A32 * k2v)
-        k3i, k3v = f(level, i3, x3, v3)
-        k3x = v3
-        i4 = i0 + h * (_A41 * k1i + _A42 * k2i + _A43 * k3i)
-        x4 = x0 + h * (_A41 * k1x + _A42 * k2x + _A43 * k3x)
-        v4 = v0 + h * (_A41 * k1v + _A42 * k2v + _A43 * k3v)
-        k4i, k4v = f(level, i4, x4, v4)
-        k4x = v4
-        i5 = i0 + h * (_A51 * k1i + _A52 * k2i + _A53 * k3i + _A54 * k4i)
-        x5 = x0 + h * (_A51 * k1x + _A52 * k2x + _A53 * k3x + _A54 * k4x)
-        v5 = v0 + h * (_A51 * k1v + _A52 * k2v + _A53 * k3v + _A54 * k4v)
-        k5i, k5v = f(level, i5, x5, v5)
-        k5x = v5
-        i6 = i0 + h * (_A61 * k1i + _A62 * k2i + _A63 * k3i + _A64 * k4i + _A65 * k5i)
-        x6 = x0 + h * (_A61 * k1x + _A62 * k2x + _A63 * k3x + _A64 * k4x + _A65 * k5x)
-        v6 = v0 + h * (_A61 * k1v + _A62 * k2v + _A63 * k3v + _A64 * k4v + _A65 * k5v)
-        k6i, k6v = f(level, i6, x6, v6)
-        k6x = v6
-        i1 = i0 + h * (_B1 * k1i + _B3 * k3i + _B4 * k4i + _B5 * k5i + _B6 * k6i)
-        x1 = x0 + h * (_B1 * k1x + _B3 * k3x + _B4 * k4x + _B5 * k5x + _B6 * k6x)
-        v1 = v0 + h * (_B1 * k1v + _B3 * k3v + _B4 * k4v + _B5 * k5v + _B6 * k6v)
-        k7i, k7v = f(level, i1, x1, v1)
-        k7x = v1
-        tol = self.tolerance
-        ai, ax, av = self._atol
-        ei = h * (_E1 * k1i + _E3 * k3i + _E4 * k4i + _E5 * k5i + _E6 * k6i + _E7 * k7i)
-        ex = h * (_E1 * k1x + _E3 * k3x + _E4 * k4x + _E5 * k5x + _E6 * k6x + _E7 * k7x)
-        ev = h * (_E1 * k1v + _E3 * k3v + _E4 * k4v + _E5 * k5v + _E6 * k6v + _E7 * k7v)
-        error = math.sqrt(((ei / (ai + tol * max(abs(i0), abs(i1)))) ** 2
-                           + (ex / (ax + tol * max(abs(x0), abs(x1)))) ** 2
-                           + (ev / (av + tol * max(abs(v0), abs(v1)))) ** 2) / 3)
-        if error > 1.0 or not math.isfinite(error):
-            return None
-        factor = 5.0 if error == 0.0 else min(5.0, max(0.2, 0.9 * error ** -0.2))
-        h_next = min(h * factor, self.max_step_s)
-        event = self._locate_event(level, h, i0, x0, v0, di0, a0, i1, x1, v1, k7i, k7v)
-        return (h, i1, x1, v1, k7i, k7v, h_next), event
+    def step(self, level: int, i0: float, x0: float, v0: float, di0: float, a0: float,
+             h: float) -> Step | None:
+        """One Dormand-Prince step of the MOVING equations, without guard location; None if
+        rejected. For the stepper's re-integration of a step up to a drive edge."""
+        return try_step(self.derivative, level, i0, x0, v0, di0, a0, h, self.tolerance,
+                        self._atol, self.max_step_s)
 
     def _locate_event(self, level: int, h: float, i0: float, x0: float, v0: float, di0: float,
                       a0: float, i1: float, x1: float, v1: float, di1: float, a1: float
@@ -331,19 +218,19 @@ class InjectorModel:
         stroke = self.params.stroke_m
         found: list[tuple[float, str]] = []
         if x0 > 0.0 >= x1:
-            found.append((_hermite_root(x0, v0, x1, v1, h, 0.0), EXIT_SEAT))
+            found.append((hermite_root(x0, v0, x1, v1, h, 0.0), EXIT_SEAT))
         if x0 < stroke <= x1:
-            found.append((_hermite_root(x0, v0, x1, v1, h, stroke), EXIT_STOP))
+            found.append((hermite_root(x0, v0, x1, v1, h, stroke), EXIT_STOP))
         if v0 * v1 < 0.0:
-            found.append((_hermite_root(v0, a0, v1, a1, h, 0.0), EXIT_REVERSE))
+            found.append((hermite_root(v0, a0, v1, a1, h, 0.0), EXIT_REVERSE))
         if i0 > 0.0 >= i1 and self.drive.blocks_at_zero(level):
-            found.append((_hermite_root(i0, di0, i1, di1, h, 0.0), EXIT_CURRENT_ZERO))
+            found.append((hermite_root(i0, di0, i1, di1, h, 0.0), EXIT_CURRENT_ZERO))
         if not found:
             return None
         s, kind = min(found)
-        current = _hermite(i0, di0, i1, di1, h, s)
-        lift = _hermite(x0, v0, x1, v1, h, s)
-        velocity = _hermite(v0, a0, v1, a1, h, s)
+        current = hermite(i0, di0, i1, di1, h, s)
+        lift = hermite(x0, v0, x1, v1, h, s)
+        velocity = hermite(v0, a0, v1, a1, h, s)
         if kind == EXIT_SEAT:
             lift, velocity = 0.0, 0.0
         elif kind == EXIT_STOP:
@@ -383,13 +270,11 @@ class InjectorStepper:
         self.schedule = DriveSchedule(self.model.pwm)
         self.record_transitions = record_transitions
         self.transitions: list[Transition] = []
-        self._reports: list[PulseReport] = []
-        self._open_report: PulseReport | None = None
-        self._report_in_pulse = False
-        self._report_lifted = False
+        self._reports = ReportTracker()
+        self._track = self._reports.track
+        """Bound once: the MOVING sample path calls it without looking the tracker up."""
         self.t_s = t0_s
         self._mass_before_segment_kg = 0.0
-        self._report_mass_start_kg = 0.0
         self._mode: Mode | None = None
         self._level = SwitchLevel.OFF
         self._next_edge_s = math.inf
@@ -407,8 +292,8 @@ class InjectorStepper:
         if start_s < self.t_s:
             raise ValueError(f'pulse start {start_s!r} s is before the model time {self.t_s!r} s')
         merged = self.schedule.add_interval(start_s, start_s + width_s)
-        if merged and self._open_report is not None and self._report_in_pulse:
-            self._open_report.warnings.append('command merged with the active pulse')
+        if merged:
+            self._reports.merged_command()
         self._next_edge_s = self.schedule.next_edge_after(self.t_s) \
             if self.schedule.level_at(self.t_s) == self._level else self.t_s
         return merged
@@ -444,13 +329,12 @@ class InjectorStepper:
 
     def pop_reports(self) -> list[PulseReport]:
         """Pulse reports completed since the last call."""
-        reports, self._reports = self._reports, []
-        return reports
+        return self._reports.pop_completed()
 
     def finish(self) -> list[PulseReport]:
         """Close the report in progress as it stands (end of a run) and return all pending."""
-        if self._open_report is not None:
-            self._finalize_report(self.injected_mass_kg(self.t_s))
+        if self._reports.report is not None:
+            self._reports.finalize(self.injected_mass_kg(self.t_s))
         return self.pop_reports()
 
     @property
@@ -515,21 +399,12 @@ class InjectorStepper:
             return
         if self.record_transitions:
             self.transitions.append(Transition(t_s, _MODES[previous], _MODES[mode], reason))
-        report = self._open_report
-        if report is None:
-            return
         if previous == Mode.SEATED and mode == Mode.MOVING:
-            self._report_lifted = True
-            if self._report_in_pulse and report.opening_delay_s is None and \
-                    report.full_open_s is None:
-                report.opening_delay_s = t_s - report.start_s
-        elif mode == Mode.OPEN and report.full_open_s is None and self._report_in_pulse:
-            report.full_open_s = t_s - report.start_s
-            if report.opening_delay_s is not None:
-                report.opening_time_s = report.full_open_s - report.opening_delay_s
-        elif mode == Mode.SEATED and previous == Mode.MOVING and not self._report_in_pulse:
-            report.full_close_s = t_s - (report.start_s + report.width_s)
-            self._finalize_report()
+            self._reports.lifted_off(t_s)
+        elif mode == Mode.OPEN:
+            self._reports.reached_stop(t_s)
+        elif mode == Mode.SEATED and previous == Mode.MOVING:
+            self._reports.seated(t_s, self._mass_before_segment_kg)
 
     def _segment_exit_s(self, t_limit_s: float) -> float:
         """When the current segment ends by itself, looking no further than ``t_limit_s``."""
@@ -537,7 +412,7 @@ class InjectorStepper:
             return self._hold_exit[0]
         traj = self._traj
         self.model.extend(traj, min(self._next_edge_s, t_limit_s) - self._t0)
-        return self._t0 + traj.exit[0] if traj.exit is not None else math.inf
+        return self._t0 + traj.exit.tau_s if traj.exit is not None else math.inf
 
     def _take_exit(self) -> None:
         if self._mode == Mode.MOVING:
@@ -564,9 +439,11 @@ class InjectorStepper:
         self._level = new_level
         self._next_edge_s = self.schedule.next_edge_after(t_edge)
         if old_level == SwitchLevel.OFF and new_level != SwitchLevel.OFF:
-            self._start_report(t_edge)
+            self._reports.start(t_edge, self._mass_before_segment_kg,
+                                lifted=self._mode != Mode.SEATED)
         elif new_level == SwitchLevel.OFF and old_level != SwitchLevel.OFF:
-            self._end_report(t_edge)
+            self._reports.end(t_edge, self._mass_before_segment_kg,
+                              seated=self._mode == Mode.SEATED)
             self.schedule.forget_before(t_edge)
         current = self.model.drive.current_after_edge_a(new_level, current)
         self._enter(self._mode, t_edge, current, lift, velocity, 'edge')
@@ -586,28 +463,30 @@ class InjectorStepper:
         return i_inf + (self._entry[0] - i_inf) * math.exp(-(t_s - self._t0) / self._tau_s)
 
     def _state_at(self, t_s: float, edge: bool = False) -> tuple[float, float, float]:
+        """(I, x, v) at ``t_s`` in the current segment; ``edge``: exact at a drive edge that
+        cuts a MOVING step, rather than read off the step's interpolant."""
         if self._mode != Mode.MOVING:
             return self._hold_current_a(t_s), self._entry[1], 0.0
         tau = t_s - self._t0
         traj = self._traj
         self.model.extend(traj, tau)
         knots = traj.knots
-        k = self._knot_index(knots, tau)
+        k = knot_index(knots, tau)
         t0, i0, x0, v0, di0, a0, _ = knots[k]
-        if edge and k + 1 < len(knots) and tau < knots[k + 1][0]:
+        if edge and k + 1 < len(knots) and tau < knots[k + 1].tau_s:
             # Re-integrate the step that the edge cuts, exactly up to the edge.
             h = tau - t0
             if h <= 0.0:
                 return i0, x0, v0
             while True:
-                step = self.model.try_step(traj.level, i0, x0, v0, di0, a0, h)
+                step = self.model.step(traj.level, i0, x0, v0, di0, a0, h)
                 if step is not None:
                     break
                 h *= 0.5
                 t0, i0, x0, v0, di0, a0 = self._advance_within(t0, i0, x0, v0, di0, a0, h,
                                                                traj.level)
                 h = tau - t0
-            (_, i1, x1, v1, *_), _ = step
+            i1, x1, v1, _, _, _ = step
             return i1, min(max(x1, 0.0), self.params.stroke_m), v1
         if k + 1 >= len(knots):
             return i0, x0, v0
@@ -615,50 +494,32 @@ class InjectorStepper:
         h = t1 - t0
         s = (tau - t0) / h
         stroke = self.params.stroke_m
-        return (_hermite(i0, di0, i1, di1, h, s),
-                min(max(_hermite(x0, v0, x1, v1, h, s), 0.0), stroke),
-                _hermite(v0, a0, v1, a1, h, s))
+        return (hermite(i0, di0, i1, di1, h, s),
+                min(max(hermite(x0, v0, x1, v1, h, s), 0.0), stroke),
+                hermite(v0, a0, v1, a1, h, s))
 
-    def _advance_within(self, t0, i0, x0, v0, di0, a0, h, level):
+    def _advance_within(self, t0: float, i0: float, x0: float, v0: float, di0: float,
+                        a0: float, h: float, level: int
+                        ) -> tuple[float, float, float, float, float, float]:
+        """One accepted step of at most ``h`` (halved until accepted): its end time and state."""
         while True:
-            step = self.model.try_step(level, i0, x0, v0, di0, a0, h)
+            step = self.model.step(level, i0, x0, v0, di0, a0, h)
             if step is not None:
-                (_, i1, x1, v1, di1, a1, _), _ = step
+                i1, x1, v1, di1, a1, _ = step
                 return t0 + h, i1, x1, v1, di1, a1
             h *= 0.5
-
-    @staticmethod
-    def _knot_index(knots: list[tuple], tau: float) -> int:
-        lo, hi = 0, len(knots) - 1
-        if knots[hi][0] <= tau:
-            return hi
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if knots[mid][0] <= tau:
-                lo = mid
-            else:
-                hi = mid
-        return lo
 
     def _sample_at(self, t_s: float) -> Sample:
         if self._mode != Mode.MOVING:
             return self._hold_sample_at(t_s)
         current, lift, velocity = self._state_at(t_s)
         p = self.params
-        mode = self._mode
         e_force = physics.electromagnetic_force_n(current, lift, p)
         s_force = physics.spring_force_n(lift, p)
-        if mode == Mode.MOVING:
-            pressure = 0.0
-            driving = e_force - s_force
-            friction = physics.coulomb_friction_n(velocity, driving, p)
-        else:
-            pressure = physics.seat_pressure_force_n(p) if mode == Mode.SEATED else 0.0
-            driving = e_force - s_force - pressure
-            friction = max(-p.static_friction_n, min(p.static_friction_n, driving))
+        friction = physics.coulomb_friction_n(velocity, e_force - s_force, p)
         self._track(current, lift)
-        return Sample(t_s, int(mode), self.model.drive.coil_voltage_v(self._level, current),
-                      current, lift, velocity, e_force, s_force, pressure, friction,
+        return Sample(t_s, _MOVING, self.model.drive.coil_voltage_v(self._level, current),
+                      current, lift, velocity, e_force, s_force, 0.0, friction,
                       physics.viscous_friction_n(velocity, p),
                       physics.aerodynamic_drag_n(velocity, p), self.model.flow.at(lift))
 
@@ -670,7 +531,9 @@ class InjectorStepper:
         e_force = 0.5 * current * current * gradient
         driving = e_force - spring - pressure
         friction = holding if driving > holding else (-holding if driving < -holding else driving)
-        report = self._open_report
+        # The report's peak current, inline (the most frequent sample; the lift is constant
+        # and tracked when the segment ends).
+        report = self._reports.report
         if report is not None and current > report.peak_current_a:
             report.peak_current_a = current
         voltage = voltage_on if voltage_on is not None else \
@@ -678,59 +541,7 @@ class InjectorStepper:
         return Sample(t_s, self._mode, voltage, current, lift, 0.0, e_force, spring, pressure,
                       friction, 0.0, 0.0, self._segment_mass_flow_kg_per_s)
 
-    # Pulse reports.
-    def _start_report(self, t_s: float) -> None:
-        if self._open_report is not None:
-            self._open_report.warnings.append('next pulse started before the plunger seated')
-            self._finalize_report()
-        self._open_report = PulseReport(start_s=t_s)
-        self._report_mass_start_kg = self._mass_before_segment_kg
-        self._report_in_pulse = True
-        self._report_lifted = self._mode != Mode.SEATED
-        if self._report_lifted:
-            self._open_report.warnings.append('pulse started with the plunger off the seat')
-
-    def _end_report(self, t_s: float) -> None:
-        report = self._open_report
-        if report is None:
-            return
-        report.width_s = t_s - report.start_s
-        self._report_in_pulse = False
-        if self._mode == Mode.SEATED:
-            if self._report_lifted:
-                report.warnings.append('plunger seated again before the pulse ended')
-            self._finalize_report()
-
-    def _finalize_report(self, mass_now_kg: float | None = None) -> None:
-        report = self._open_report
-        if mass_now_kg is None:
-            mass_now_kg = self._mass_before_segment_kg
-        report.injected_mass_kg = mass_now_kg - self._report_mass_start_kg
-        if not self._report_lifted:
-            report.warnings.append('pulse too short to open')
-        elif report.full_open_s is None:
-            report.warnings.append('pulse too short to reach the stop')
-        self._reports.append(report)
-        self._open_report = None
-
-    def _track(self, current_a: float, lift_m: float) -> None:
-        report = self._open_report
-        if report is not None:
-            if current_a > report.peak_current_a:
-                report.peak_current_a = current_a
-            if lift_m > report.max_lift_m:
-                report.max_lift_m = lift_m
-
-    def _track_knots(self, traj: _Trajectory, tau_end: float) -> None:
-        if self._open_report is None:
-            return
-        if traj.exit is not None and tau_end == traj.exit[0]:
-            if traj.peaks is None:
-                knots = [k for k in traj.knots if k[0] <= tau_end]
-                traj.peaks = (max(k[1] for k in knots), max(k[2] for k in knots))
-            self._track(*traj.peaks)
-            return
-        for knot in traj.knots:
-            if knot[0] > tau_end:
-                break
-            self._track(knot[1], knot[2])
+    def _track_knots(self, traj: Trajectory, tau_end: float) -> None:
+        """Report peaks over the knots the segment passed, up to ``tau_end``."""
+        if self._reports.report is not None:
+            self._track(*traj.peaks_until(tau_end))

@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import asdict, fields
 
-from injector_sim.model.stepper import PulseReport
+from injector_sim.model.reports import PulseReport
 
 NOT_AVAILABLE = 'n/a'
 WARNING_SEPARATOR = '; '
