@@ -18,6 +18,10 @@ from pathlib import Path
 DATA = Path(__file__).resolve().parent / 'data'
 MS = 1_000_000
 T0_NS = 1_000_000_000
+SNAPSHOT_COUNTERS = ('commands', 'merged_commands', 'rejected_commands', 'overruns',
+                     'skipped_samples', 'fast_forwards', 'clock_resets')
+"""Counters a pulse report carries as of when it is published, which depends on when the
+sampler thread ran: not part of the pinned behaviour (the serving tests count them)."""
 
 SIMULATE_CASES = {
     'paper': [],
@@ -82,8 +86,8 @@ def run_node(overrides: dict[str, object], script: list[tuple]) -> dict:
                                qos)
     driver.create_subscription(
         DiagnosticArray, '/diagnostics', lambda a: reports.extend(
-            {kv.key: kv.value for kv in s.values} for s in a.status
-            if s.name.endswith(': pulse')), qos)
+            {kv.key: kv.value for kv in s.values if kv.key not in SNAPSHOT_COUNTERS}
+            for s in a.status if s.name.endswith(': pulse')), qos)
     clock_pub = driver.create_publisher(Clock, '/clock', 10)
     cmd_pub = driver.create_publisher(Float64, '/injector/command', 10)
     gate_pub = driver.create_publisher(Bool, '/injector/gate', 10)
@@ -95,8 +99,9 @@ def run_node(overrides: dict[str, object], script: list[tuple]) -> dict:
                 raise TimeoutError(f'golden node run: {what}')
             executor.spin_once(timeout_sec=0.005)
 
-    def has_stamp(t_ns: int) -> bool:
-        return any(j[0] == t_ns for j in joints[-4:]) and len(currents) >= len(joints)
+    def has_stamp(t_ns: int, count: int = 1) -> bool:
+        return (sum(j[0] == t_ns for j in joints[-4:]) >= count
+                and len(currents) >= len(joints))
 
     now_ns = 0
 
@@ -121,9 +126,11 @@ def run_node(overrides: dict[str, object], script: list[tuple]) -> dict:
             elif step == 'set_clock':
                 set_clock(value)
             else:
+                # The input's own sample follows any grid sample at the same instant.
+                seen = sum(j[0] == now_ns for j in joints[-4:])
                 (cmd_pub if step == 'command' else gate_pub).publish(
                     Float64(data=value) if step == 'command' else Bool(data=value))
-                wait(lambda: has_stamp(now_ns), f'{step} sample at {now_ns}')
+                wait(lambda seen=seen: has_stamp(now_ns, seen + 1), f'{step} sample at {now_ns}')
         expected = sum(1 for step, _ in script if step == 'command')
         wait(lambda: len(reports) >= expected, f'{expected} pulse reports')
     finally:
