@@ -17,11 +17,13 @@ import importlib
 import os
 import sys
 import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from injector_sim.ros.network import localhost_discovery  # noqa: E402
 
 # Network rule, before rclpy is imported: discovery stays on this machine.
-os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ.pop('ROS_LOCALHOST_ONLY', None)
-os.environ.pop('ROS_STATIC_PEERS', None)
+localhost_discovery()
 
 
 def _msg_class(type_name: str):

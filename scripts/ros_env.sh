@@ -35,35 +35,21 @@ unset _injsim_site _injsim_d
 export VIRTUAL_ENV="${INJECTOR_SIM_VENV}"
 
 # --- network rule -------------------------------------------------------------------------------
-export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
-unset ROS_STATIC_PEERS
-unset ROS_LOCALHOST_ONLY  # deprecated switch; the discovery range above replaces it
-
-_injsim_claim_domain() {
-  local dir="${TMPDIR:-/tmp}/injector_sim_ros_domains" start=$(( $$ % 40 )) i id fd
-  mkdir -p "${dir}" 2>/dev/null && chmod 1777 "${dir}" 2>/dev/null
-  if command -v flock >/dev/null 2>&1; then
-    for (( i = 0; i < 40; i++ )); do
-      id=$(( 20 + (start + i) % 40 ))
-      exec {fd}>>"${dir}/${id}.lock" || continue
-      if flock -n "${fd}"; then
-        _INJSIM_DOMAIN_LOCK_FD=${fd}  # held until this shell (and children holding it) exit
-        _injsim_domain=${id}
-        return 0
-      fi
-      exec {fd}>&-
-    done
-  fi
-  _injsim_domain=$(( 20 + start ))
-}
-
-if [ -n "${INJECTOR_SIM_ROS_DOMAIN_ID:-}" ]; then
-  export ROS_DOMAIN_ID="${INJECTOR_SIM_ROS_DOMAIN_ID}"
-elif [ -n "${_INJECTOR_SIM_DOMAIN_OWNER:-}" ] && [ "${ROS_DOMAIN_ID:-}" = "${_INJECTOR_SIM_DOMAIN_OWNER}" ]; then
-  :  # claimed by one of our own scripts up the process tree: keep it
-else
-  _injsim_claim_domain  # not in a subshell: the lock fd must stay open in this shell
-  export ROS_DOMAIN_ID="${_injsim_domain}"
-  unset _injsim_domain
-  export _INJECTOR_SIM_DOMAIN_OWNER="${ROS_DOMAIN_ID}"
-fi
+# One implementation: injector_sim/ros/network.py, run here as a plain script (stdlib only: this
+# file is sourced before the venv exists). It prints the rule as bash; when a domain must be
+# claimed it names a free lock file, this shell opens it and network.py takes the flock on that
+# descriptor (--hold), so the lock belongs to this shell's open file: held until this shell and
+# every child that inherited the descriptor exit. A run that took the domain in between makes
+# network.py close the descriptor and name the next free one.
+_injsim_network() { python3 "${INJECTOR_SIM_ROOT}/injector_sim/ros/network.py" shell --pid $$ "$@"; }
+_injsim_rule="$(_injsim_network)" || { echo 'ros_env.sh: network.py failed' >&2; return 1; }
+eval "${_injsim_rule}"
+while [ -n "${_injsim_claim:-}" ]; do
+  exec {_injsim_fd}>>"${_injsim_claim}" || return 1
+  _injsim_rule="$(_injsim_network --hold "${_injsim_fd}")" || {
+    echo 'ros_env.sh: network.py failed' >&2
+    return 1
+  }
+  eval "${_injsim_rule}"  # not in a subshell: the lock fd must stay open in this shell
+done
+unset _injsim_rule _injsim_claim _injsim_fd

@@ -1,83 +1,239 @@
-"""The project's network rule, for every process it starts itself (tests, benchmarks, the
-testing plugin, our entry points): ROS 2 discovery stays on this machine, and each run gets a
-ROS domain of its own, claimed with a lock file so concurrent runs never share one.
+#!/usr/bin/env python3
+"""The project's network rule, its one implementation: ROS 2 discovery stays on this machine
+(``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``; the deprecated ``ROS_LOCALHOST_ONLY`` and
+``ROS_STATIC_PEERS`` are dropped) and each run gets a ROS domain of its own, claimed with a lock
+file in ``$TMPDIR/injector_sim_ros_domains`` so concurrent runs on one machine never share one.
 
-Ranges (the same lock files as scripts/ros_env.sh): scripts and benchmarks 20-59, test runs
-60-99. Mirrors scripts/ros_env.sh: INJECTOR_SIM_ROS_DOMAIN_ID picks the domain explicitly, and a
-domain claimed by a project script up the process tree (_INJECTOR_SIM_DOMAIN_OWNER) is kept.
-No ROS import here: conftest.py applies the rule before anything imports rclpy.
+Ranges: scripts and benchmarks 20-59, test runs 60-99. ``INJECTOR_SIM_ROS_DOMAIN_ID`` picks the
+domain explicitly (to talk to the node from several terminals), and a domain claimed by a
+project script up the process tree (``_INJECTOR_SIM_DOMAIN_OWNER`` equal to ``ROS_DOMAIN_ID``)
+is kept.
+
+Two ways in, one implementation:
+
+* imported (``injector_sim.ros.network``) by every Python process the project starts itself:
+  tests (test/conftest.py, the pytest plugin), benchmarks, scripts, the CLI;
+* run as a plain script by scripts/ros_env.sh (bash), with whatever ``python3`` is on PATH
+  (ros_env.sh is sourced by scripts/bootstrap.sh before the venv exists): stdlib only, no
+  package import, no ROS import. See :func:`shell_main`.
+
+Lock lifetime. A domain is held by an exclusive ``flock`` on its lock file, and a flock belongs
+to the *open file* it was taken on: it lasts as long as any descriptor of that open file does.
+A Python process opens the file and keeps it open (in ``_locks``) until it exits. A bash shell
+cannot keep a descriptor of a child, so it opens the file itself (``exec {fd}>>FILE``) and lets
+this script take the flock on that inherited descriptor (``shell --hold FD``): the lock then
+belongs to the shell's open file and outlives the script, held until the shell and every child
+that inherited the descriptor have exited, exactly as a ``flock FD`` in bash would be.
 """
 
 from __future__ import annotations
 
+import argparse
 import fcntl
 import os
+import shlex
+import sys
 import tempfile
+from collections.abc import Iterator, MutableMapping
 from pathlib import Path
 
 SCRIPT_DOMAIN_RANGE = range(20, 60)
 TEST_DOMAIN_RANGE = range(60, 100)
+EXPLICIT_VARIABLE = 'INJECTOR_SIM_ROS_DOMAIN_ID'
+"""Picks the domain of scripts and benchmarks explicitly (no lock)."""
+OWNER_VARIABLE = '_INJECTOR_SIM_DOMAIN_OWNER'
+"""The domain a project process up the tree claimed; kept while ROS_DOMAIN_ID still equals it."""
+RULE = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+"""Variables the rule sets."""
+DROPPED = ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS')
+"""Variables the rule removes (the deprecated localhost switch, peers off this machine)."""
 _locks: dict[int, object] = {}
+"""Domains this process holds: domain -> its open lock file (closing it releases the lock)."""
+
+
+# --- the environment ---------------------------------------------------------------------------
+def apply_rule(env: MutableMapping[str, str]) -> MutableMapping[str, str]:
+    """Localhost discovery in ``env`` (a dict or os.environ); returns it."""
+    env.update(RULE)
+    for name in DROPPED:
+        env.pop(name, None)
+    return env
 
 
 def localhost_discovery() -> None:
-    """ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST; drop the deprecated and the peer variables."""
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    for name in ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS'):
-        os.environ.pop(name, None)
+    """The discovery part of the rule in ``os.environ``."""
+    apply_rule(os.environ)
 
 
 def child_env(base: dict[str, str], domain: int) -> dict[str, str]:
     """A copy of ``base`` for a child process under the rule on ``domain``, unbuffered output."""
-    env = dict(base)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env = apply_rule(dict(base))
     env['ROS_DOMAIN_ID'] = str(domain)
-    for name in ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS'):
-        env.pop(name, None)
     env['PYTHONUNBUFFERED'] = '1'
     return env
 
 
-def claim_domain(domains: range) -> int:
-    """A domain of ``domains`` whose lock file this process holds (until it exits); a
-    pid-derived one when all are taken."""
-    lock_dir = Path(os.environ.get('TMPDIR', tempfile.gettempdir())) / 'injector_sim_ros_domains'
+def kept_domain(env: MutableMapping[str, str], explicit_variable: str = EXPLICIT_VARIABLE
+                ) -> int | None:
+    """The domain ``env`` asks for without a claim: ``explicit_variable`` if set, else the one a
+    project process up the tree claimed (owner variable equal to ROS_DOMAIN_ID); else None."""
+    explicit = env.get(explicit_variable)
+    if explicit:
+        return int(explicit)
+    owner = env.get(OWNER_VARIABLE)
+    if owner and env.get('ROS_DOMAIN_ID') == owner:
+        return int(owner)
+    return None
+
+
+# --- locks -------------------------------------------------------------------------------------
+def lock_dir() -> Path:
+    """Where the lock files are (shared by everyone on the machine: sticky, world-writable)."""
+    path = Path(os.environ.get('TMPDIR') or tempfile.gettempdir()) / 'injector_sim_ros_domains'
     try:
-        lock_dir.mkdir(parents=True, exist_ok=True)
-        os.chmod(lock_dir, 0o1777)
+        path.mkdir(parents=True, exist_ok=True)
+        os.chmod(path, 0o1777)
     except OSError:
         pass
+    return path
+
+
+def lock_path(domain: int) -> Path:
+    return lock_dir() / f'{domain}.lock'
+
+
+def try_lock(fd: int) -> bool:
+    """An exclusive, non-blocking flock on the open file ``fd``; True when taken."""
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return False
+    return True
+
+
+def _candidates(domains: range, start: int) -> Iterator[int]:
+    """``domains`` from a start derived from ``start`` (a pid), wrapping around."""
     n = len(domains)
-    start = os.getpid() % n
     for i in range(n):
-        domain = domains[(start + i) % n]
-        if domain in _locks:
+        yield domains[(start + i) % n]
+
+
+def fallback_domain(domains: range, start: int) -> int:
+    """The domain when every one of ``domains`` is taken: derived from ``start`` (no lock)."""
+    return domains[start % len(domains)]
+
+
+def claim_domain(domains: range, start: int | None = None) -> int:
+    """A domain of ``domains`` whose lock file this process holds (until it exits); the one it
+    holds already if any; a pid-derived one when all are taken."""
+    held = next((d for d in _locks if d in domains), None)
+    if held is not None:
+        return held
+    start = os.getpid() if start is None else start
+    for domain in _candidates(domains, start):
+        try:
+            handle = open(lock_path(domain), 'a')  # held open for the whole run
+        except OSError:
+            continue
+        if try_lock(handle.fileno()):
+            _locks[domain] = handle
             return domain
+        handle.close()
+    return fallback_domain(domains, start)
+
+
+def free_domain(domains: range, start: int) -> int | None:
+    """A domain of ``domains`` nobody holds right now (probed: its lock taken and released at
+    once), or None. For a claim by another process, which must then take the lock itself."""
+    for domain in _candidates(domains, start):
         try:
-            handle = open(lock_dir / f'{domain}.lock', 'a')  # held open for the whole run
+            with open(lock_path(domain), 'a') as handle:
+                if try_lock(handle.fileno()):
+                    return domain
         except OSError:
             continue
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            handle.close()
-            continue
-        _locks[domain] = handle
-        return domain
-    return domains[start]
+    return None
 
 
 def enforce_network_rule(domains: range = SCRIPT_DOMAIN_RANGE,
-                         explicit_variable: str = 'INJECTOR_SIM_ROS_DOMAIN_ID') -> int:
+                         explicit_variable: str = EXPLICIT_VARIABLE) -> int:
     """Apply the rule to ``os.environ`` (so to every child process too); return the domain."""
     localhost_discovery()
-    explicit = os.environ.get(explicit_variable)
-    if explicit:
-        os.environ['ROS_DOMAIN_ID'] = explicit
-        return int(explicit)
-    owner = os.environ.get('_INJECTOR_SIM_DOMAIN_OWNER')
-    if owner and os.environ.get('ROS_DOMAIN_ID') == owner:
-        return int(owner)
-    domain = claim_domain(domains)
-    os.environ['ROS_DOMAIN_ID'] = os.environ['_INJECTOR_SIM_DOMAIN_OWNER'] = str(domain)
+    domain = kept_domain(os.environ, explicit_variable)
+    if domain is None:
+        domain = claim_domain(domains)
+        os.environ[OWNER_VARIABLE] = str(domain)
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
     return domain
+
+
+# --- the shell's side (scripts/ros_env.sh) -----------------------------------------------------
+def shell_lines(env: MutableMapping[str, str], pid: int, hold_fd: int | None,
+                domains: range = SCRIPT_DOMAIN_RANGE) -> list[str]:
+    """Bash for ros_env.sh to ``eval``: the rule, and either ROS_DOMAIN_ID or the next step of
+    the claim (see :func:`shell_main`)."""
+    lines = [f'export {k}={shlex.quote(v)}' for k, v in RULE.items()]
+    lines.append('unset ' + ' '.join(DROPPED))
+    domain = kept_domain(env)
+    if domain is not None:
+        return [*lines, f'export ROS_DOMAIN_ID={domain}', '_injsim_claim=']
+    if hold_fd is not None:
+        held = _domain_of_fd(hold_fd, domains)
+        if held is not None and try_lock(hold_fd):
+            return [*lines, f'export ROS_DOMAIN_ID={held} {OWNER_VARIABLE}={held}',
+                    f'_INJSIM_DOMAIN_LOCK_FD={hold_fd}', '_injsim_claim=']
+        lines.append(f'exec {hold_fd}>&-')  # lost the race for it: close, take the next one
+    domain = free_domain(domains, pid)
+    if domain is None:  # all taken: a pid-derived one, unlocked
+        domain = fallback_domain(domains, pid)
+        return [*lines, f'export ROS_DOMAIN_ID={domain} {OWNER_VARIABLE}={domain}',
+                '_injsim_claim=']
+    return [*lines, f'_injsim_claim={shlex.quote(str(lock_path(domain)))}']
+
+
+def _domain_of_fd(fd: int, domains: range) -> int | None:
+    """The domain whose lock file the open descriptor ``fd`` is, if any."""
+    try:
+        st = os.fstat(fd)
+    except OSError:
+        return None
+    for domain in domains:
+        try:
+            other = os.stat(lock_path(domain))
+        except OSError:
+            continue
+        if (other.st_dev, other.st_ino) == (st.st_dev, st.st_ino):
+            return domain
+    return None
+
+
+def shell_main(argv: list[str] | None = None) -> int:
+    """``python3 injector_sim/ros/network.py shell --pid $$ [--hold FD]``: print bash to eval.
+
+    The claim from bash (scripts/ros_env.sh) is a short loop::
+
+        eval "$(python3 network.py shell --pid $$)"        # rule; _injsim_claim=FILE or ''
+        while [ -n "$_injsim_claim" ]; do
+          exec {fd}>>"$_injsim_claim"                       # the shell opens the lock file
+          eval "$(python3 network.py shell --pid $$ --hold $fd)"
+        done
+
+    ``--hold FD`` takes the flock on the shell's descriptor FD and, when it got it, prints
+    ``export ROS_DOMAIN_ID=...`` (the lock stays with the shell's open file); when another run
+    took that domain between the probe and the lock, it prints ``exec FD>&-`` and the next free
+    lock file. Explicit and inherited domains are printed at once, without a claim.
+    """
+    parser = argparse.ArgumentParser(prog='network.py', description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest='command', required=True)
+    shell = sub.add_parser('shell', help='print the rule as bash for scripts/ros_env.sh')
+    shell.add_argument('--pid', type=int, default=os.getppid(),
+                       help='where the search for a free domain starts (the shell: $$)')
+    shell.add_argument('--hold', type=int, metavar='FD',
+                       help="take the lock on the shell's open descriptor FD")
+    args = parser.parse_args(argv)
+    print('\n'.join(shell_lines(os.environ, args.pid, args.hold)))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(shell_main())

@@ -1,0 +1,152 @@
+"""The network rule's one implementation (injector_sim/ros/network.py), from Python and from
+bash (scripts/ros_env.sh): concurrent claims never share a domain, and a lock lives as long as
+the process (or shell) that claimed it.
+
+Every claim here uses a lock directory of its own (TMPDIR=tmp_path), so it neither sees nor
+takes the machine's real domains.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import subprocess
+import sys
+from contextlib import ExitStack
+from pathlib import Path
+
+import pytest
+
+from injector_sim.ros import network
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+SCRIPT = REPO_ROOT / 'injector_sim' / 'ros' / 'network.py'
+FREE = (20, 21, 22, 23)
+"""The only free domains in the concurrency test: adjacent, so that most claimers, whatever pid
+their search starts from, run into 20 first and race for it."""
+
+
+def _env(tmp_path: Path, **extra: str) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items()
+           if k not in (network.EXPLICIT_VARIABLE, network.OWNER_VARIABLE)}
+    return {**env, 'TMPDIR': str(tmp_path), **extra}
+
+
+def _lock_file(tmp_path: Path, domain: int) -> Path:
+    folder = tmp_path / 'injector_sim_ros_domains'
+    folder.mkdir(exist_ok=True)
+    return folder / f'{domain}.lock'
+
+
+def _is_held(tmp_path: Path, domain: int) -> bool:
+    with open(_lock_file(tmp_path, domain), 'a') as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            return True
+        return False
+
+
+def _hold(stack: ExitStack, tmp_path: Path, domain: int):
+    handle = stack.enter_context(open(_lock_file(tmp_path, domain), 'a'))
+    fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    return handle
+
+
+def _shell(tmp_path: Path, hold_fd: int | None = None, **extra: str) -> list[str]:
+    argv = [sys.executable, str(SCRIPT), 'shell', '--pid', '0']
+    if hold_fd is not None:
+        argv += ['--hold', str(hold_fd)]
+    proc = subprocess.run(argv, env=_env(tmp_path, **extra), capture_output=True, text=True,
+                          timeout=30, check=True, pass_fds=() if hold_fd is None else (hold_fd,))
+    return proc.stdout.splitlines()
+
+
+def test_runs_as_a_plain_script_with_the_standard_library_only(tmp_path):
+    """ros_env.sh runs it before the venv exists: no site-packages (-S), no package import."""
+    proc = subprocess.run([sys.executable, '-I', '-S', str(SCRIPT), 'shell', '--pid', '3'],
+                          cwd=tmp_path, env={'PATH': os.environ['PATH'], 'TMPDIR': str(tmp_path)},
+                          capture_output=True, text=True, timeout=30, check=False)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert 'export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST' in lines
+    assert 'unset ROS_LOCALHOST_ONLY ROS_STATIC_PEERS' in lines
+    assert f'_injsim_claim={_lock_file(tmp_path, 23)}' in lines  # 20 + 3: free, so named
+
+
+def test_concurrent_claims_get_different_domains_shell_and_python(tmp_path):
+    """Two bash shells sourcing scripts/ros_env.sh and two Python processes (what benchmarks
+    and scripts call) claim at the same time while only four domains are free: four different
+    domains, each locked while its claimer lives, all free again once they exit."""
+    shell = 'source scripts/ros_env.sh >/dev/null; echo "${ROS_DOMAIN_ID}"; read -r _'
+    python = ('import sys; sys.path.insert(0, sys.argv[1]); '
+              'from injector_sim.ros.network import enforce_network_rule; '
+              'print(enforce_network_rule(), flush=True); sys.stdin.readline()')
+    argvs = [['bash', '-c', shell], [sys.executable, '-c', python, str(REPO_ROOT)]] * 2
+    with ExitStack() as stack:
+        for domain in network.SCRIPT_DOMAIN_RANGE:
+            if domain not in FREE:
+                _hold(stack, tmp_path, domain)
+        claimers = [subprocess.Popen(argv, cwd=REPO_ROOT, env=_env(tmp_path), text=True,
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+                    for argv in argvs]
+        try:
+            domains = [int(c.stdout.readline()) for c in claimers]
+            assert sorted(domains) == list(FREE), domains
+            assert all(_is_held(tmp_path, d) for d in domains), domains
+        finally:
+            for claimer in claimers:
+                claimer.communicate('\n', timeout=30)
+    assert [c.returncode for c in claimers] == [0] * len(claimers)
+    assert not any(_is_held(tmp_path, d) for d in FREE)
+
+
+def test_the_shell_holds_the_lock_on_its_own_descriptor(tmp_path):
+    """`shell --hold FD` locks the open file FD of its parent: the lock outlives network.py and
+    ends when the parent closes FD."""
+    fd = os.open(_lock_file(tmp_path, 21), os.O_WRONLY | os.O_APPEND | os.O_CREAT)
+    try:
+        lines = _shell(tmp_path, hold_fd=fd)
+        assert f'export ROS_DOMAIN_ID=21 {network.OWNER_VARIABLE}=21' in lines
+        assert f'_INJSIM_DOMAIN_LOCK_FD={fd}' in lines and '_injsim_claim=' in lines
+        assert _is_held(tmp_path, 21)
+    finally:
+        os.close(fd)
+    assert not _is_held(tmp_path, 21)
+
+
+def test_a_shell_that_lost_the_race_closes_and_moves_on(tmp_path):
+    """Another run took the domain between the probe and the shell's lock: network.py tells the
+    shell to close that descriptor and names the next free lock file."""
+    with ExitStack() as stack:
+        _hold(stack, tmp_path, 20)
+        fd = os.open(_lock_file(tmp_path, 20), os.O_WRONLY | os.O_APPEND)
+        try:
+            lines = _shell(tmp_path, hold_fd=fd)
+        finally:
+            os.close(fd)
+    assert f'exec {fd}>&-' in lines
+    assert f'_injsim_claim={_lock_file(tmp_path, 21)}' in lines
+    assert not any(line.startswith('export ROS_DOMAIN_ID') for line in lines)
+
+
+@pytest.mark.parametrize(('extra', 'expected'), [
+    ({network.EXPLICIT_VARIABLE: '7'}, 'export ROS_DOMAIN_ID=7'),
+    ({network.OWNER_VARIABLE: '33', 'ROS_DOMAIN_ID': '33'}, 'export ROS_DOMAIN_ID=33'),
+])
+def test_explicit_and_inherited_domains_are_kept_without_a_claim(tmp_path, extra, expected):
+    lines = _shell(tmp_path, **extra)
+    assert expected in lines and '_injsim_claim=' in lines
+    assert not list((tmp_path / 'injector_sim_ros_domains').glob('*.lock'))
+
+
+def test_a_stale_owner_does_not_keep_a_domain():
+    env = {network.OWNER_VARIABLE: '33', 'ROS_DOMAIN_ID': '5'}
+    assert network.kept_domain(env) is None
+    assert network.kept_domain({**env, 'MY_DOMAIN': '9'}, 'MY_DOMAIN') == 9
+
+
+def test_a_process_claims_one_domain_per_range():
+    """The harness claimed this run's test domain: claiming again returns it (the pytest plugin
+    and the harness agree)."""
+    assert network.claim_domain(network.TEST_DOMAIN_RANGE) == int(os.environ['ROS_DOMAIN_ID'])
