@@ -36,26 +36,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from injector_sim.analysis.procstat import cpu_seconds, peak_rss_kib  # noqa: E402
 from injector_sim.ros.network import enforce_network_rule  # noqa: E402
-
-
-def cpu_s(pid: int) -> float:
-    """User + system CPU seconds of a live process."""
-    try:
-        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
-    except (OSError, IndexError, ValueError):
-        return float('nan')
-
-
-def peak_rss_mb(pid: int) -> float:
-    try:
-        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
-            if line.startswith('VmHWM:'):
-                return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return float('nan')
 
 
 def start(argv: list[str], log: Path, env: dict) -> subprocess.Popen:
@@ -202,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
         time.sleep(1.0)  # the last subscriptions match
         pubs = [ecu.create_publisher(Float64, f'/injector/{n}/command', 10) for n in names]
         t0 = time.monotonic()
-        cpu0 = {'node': cpu_s(node.pid), 'recorder': cpu_s(recorder.pid)}
+        cpu0 = {'node': cpu_seconds(node.pid), 'recorder': cpu_seconds(recorder.pid)}
         k = 0
         while time.monotonic() - t0 < args.duration:
             if node.poll() is not None or recorder.poll() is not None:
@@ -216,9 +198,10 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 time.sleep(min(1.0, args.duration))
         elapsed = time.monotonic() - t0
-        cpu = {'node': cpu_s(node.pid) - cpu0['node'],
-               'recorder': cpu_s(recorder.pid) - cpu0['recorder']}
-        rss = {'node': peak_rss_mb(node.pid), 'recorder': peak_rss_mb(recorder.pid)}
+        cpu = {'node': cpu_seconds(node.pid) - cpu0['node'],
+               'recorder': cpu_seconds(recorder.pid) - cpu0['recorder']}
+        rss = {name: peak_rss_kib(proc.pid) / 1024
+               for name, proc in (('node', node), ('recorder', recorder))}
         time.sleep(0.5)
         node_rc = stop(node)
         time.sleep(2.0)  # let the recorder take the node's last messages

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from injector_sim.analysis import procstat
 from injector_sim.analysis.reference import solve_reference
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.stepper import InjectorModel, InjectorStepper
@@ -99,11 +100,6 @@ def node_command(install: Path | None) -> list[str]:
     return [sys.executable, '-m', 'injector_sim.ros.node']
 
 
-def _cpu_ticks(pid: int) -> int:
-    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
-    return int(fields[11]) + int(fields[12])  # utime + stime
-
-
 def measure_node(injectors: int, seconds: float, install: Path | None, *, pulses_hz: float = 50.0,
                  warmup_s: float = 3.0) -> dict:
     """Start the node, drive every injector with 5 ms pulses at ``pulses_hz`` from this process,
@@ -156,7 +152,7 @@ def measure_node(injectors: int, seconds: float, install: Path | None, *, pulses
                 all(p.get_subscription_count() for p in publishers.values()) and arrivals[probe]):
             time.sleep(0.05)
         time.sleep(warmup_s)
-        ticks0, wall0 = _cpu_ticks(process.pid), time.monotonic()
+        cpu0, wall0 = procstat.cpu_seconds(process.pid), time.monotonic()
         next_s = wall0
         while time.monotonic() - wall0 < seconds:
             for name in names:
@@ -164,7 +160,7 @@ def measure_node(injectors: int, seconds: float, install: Path | None, *, pulses
                 publishers[name].publish(Float64(data=WIDTH_S))
             next_s += 1.0 / pulses_hz
             time.sleep(max(0.0, next_s - time.monotonic()))
-        ticks1, wall1 = _cpu_ticks(process.pid), time.monotonic()
+        cpu1, wall1 = procstat.cpu_seconds(process.pid), time.monotonic()
         time.sleep(0.5)
     finally:
         process.send_signal(signal.SIGINT)
@@ -178,7 +174,7 @@ def measure_node(injectors: int, seconds: float, install: Path | None, *, pulses
         rclpy.shutdown(context=context)
         spin.join(timeout=5)
         sys.setswitchinterval(switch_interval)
-    cpu_share = (ticks1 - ticks0) / os.sysconf('SC_CLK_TCK') / (wall1 - wall0)
+    cpu_share = (cpu1 - cpu0) / (wall1 - wall0)
     latencies = []
     for name in (probe,):
         volts = voltages[name]
@@ -202,10 +198,7 @@ def measure_node(injectors: int, seconds: float, install: Path | None, *, pulses
 
 
 def machine() -> dict:
-    cpu = next((line.split(':', 1)[1].strip() for line in
-                Path('/proc/cpuinfo').read_text().splitlines() if line.startswith('model name')),
-               'unknown')
-    return {'cpu': cpu, 'cores': os.cpu_count(), 'python': sys.version.split()[0],
+    return {'cpu': procstat.cpu_model(), 'cores': os.cpu_count(), 'python': sys.version.split()[0],
             'load_average': os.getloadavg()}
 
 

@@ -12,6 +12,8 @@ pytest.importorskip('rclpy')
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
+from injector_sim.analysis.procstat import cpu_seconds, rss_kib  # noqa: E402
+
 pytestmark = pytest.mark.integration
 
 QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
@@ -146,21 +148,6 @@ def test_invalid_params_file_exits_1_naming_the_key(ros_env, installed_ws, tmp_p
     assert named in proc.stderr and 'Traceback' not in proc.stderr + proc.stdout, proc.stderr
 
 
-def _cpu_s(pid: int) -> float:
-    import os
-
-    fields = open(f'/proc/{pid}/stat').read().rsplit(')', 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
-
-
-def _rss_kib(pid: int) -> int:
-    with open(f'/proc/{pid}/status') as status:
-        for line in status:
-            if line.startswith('VmRSS:'):
-                return int(line.split()[1])
-    raise AssertionError('no VmRSS')
-
-
 @pytest.mark.slow
 def test_command_flood_keeps_rate_grid_and_memory(ros_process, rclpy_node, wait_for, ros_env,
                                                   repo_root):
@@ -192,8 +179,8 @@ def test_command_flood_keeps_rate_grid_and_memory(ros_process, rclpy_node, wait_
     assert wait_for(lambda: len(arrivals) > 500 and statuses, 60.0, spin=rclpy_node), \
         process.output()
     wait_for(lambda: False, 1.0, spin=rclpy_node)
-    rss = {'before': _rss_kib(process.pid)}
-    cpu_before = _cpu_s(process.pid)
+    rss = {'before': rss_kib(process.pid)}
+    cpu_before = cpu_seconds(process.pid)
     flood = subprocess.Popen(
         [sys.executable, str(repo_root / 'test/node/flood.py'), '--rate', '10000',
          '--duration', str(flood_s)], env=ros_env, stdout=subprocess.PIPE,
@@ -204,17 +191,17 @@ def test_command_flood_keeps_rate_grid_and_memory(ros_process, rclpy_node, wait_
         rss_during = []
         while flood.poll() is None and time.monotonic() - t_start < flood_s + 30:
             wait_for(lambda: False, 0.5, spin=rclpy_node)
-            rss_during.append(_rss_kib(process.pid))
+            rss_during.append(rss_kib(process.pid))
         out, err = flood.communicate(timeout=30)
     finally:
         if flood.poll() is None:
             flood.kill()
     assert flood.returncode == 0, err
     t_end = time.monotonic()
-    cpu_flood = (_cpu_s(process.pid) - cpu_before) / (t_end - t_start + 1.0)
+    cpu_flood = (cpu_seconds(process.pid) - cpu_before) / (t_end - t_start + 1.0)
     sent = json.loads(out.strip().splitlines()[-1])
     wait_for(lambda: False, 2.0, spin=rclpy_node)
-    rss['after'] = _rss_kib(process.pid)
+    rss['after'] = rss_kib(process.pid)
     rss['max_during'] = max(rss_during)
     assert process.alive(), process.output()
     # Output rate through the flood: whole seconds inside it.

@@ -1,0 +1,27 @@
+"""The /proc reader the benchmarks and the flood test report with."""
+
+import math
+import os
+import subprocess
+import sys
+
+from injector_sim.analysis import procstat
+
+
+def test_reads_this_process():
+    before = procstat.cpu_seconds(os.getpid())
+    sum(range(200_000))
+    assert 0.0 <= before <= procstat.cpu_seconds(os.getpid())
+    rss = procstat.rss_kib(os.getpid())
+    assert 0 < rss <= procstat.peak_rss_kib(os.getpid())  # the peak read after: never lower
+    assert procstat.cpu_model()
+
+
+def test_a_process_that_is_gone_reads_as_nan():
+    proc = subprocess.run([sys.executable, '-c', 'import os; print(os.getpid())'],
+                          capture_output=True, text=True, check=True)
+    pid = int(proc.stdout)  # exited and reaped: /proc/<pid> is gone (or a new process: skip)
+    if os.path.exists(f'/proc/{pid}'):
+        return
+    assert math.isnan(procstat.cpu_seconds(pid))
+    assert math.isnan(procstat.rss_kib(pid))
