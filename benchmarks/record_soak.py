@@ -38,6 +38,7 @@ sys.path.insert(0, str(ROOT))
 
 from injector_sim.analysis.procstat import cpu_seconds, peak_rss_kib  # noqa: E402
 from injector_sim.ros.network import enforce_network_rule  # noqa: E402
+from injector_sim.ros.waiting import wait_for  # noqa: E402
 
 
 def start(argv: list[str], log: Path, env: dict) -> subprocess.Popen:
@@ -57,14 +58,12 @@ def stop(proc: subprocess.Popen, timeout_s: float = 60.0) -> int:
 
 
 def wait_for_lines(log: Path, text: str, count: int, timeout_s: float, proc) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if log.exists() and log.read_text(errors='replace').count(text) >= count:
-            return True
-        if proc.poll() is not None:
-            return False
-        time.sleep(0.1)
-    return False
+    """``text`` at least ``count`` times in ``log`` within ``timeout_s`` (False when ``proc``
+    exits first)."""
+    def seen() -> bool:
+        return log.exists() and log.read_text(errors='replace').count(text) >= count
+
+    return wait_for(lambda: seen() or proc.poll() is not None, timeout_s, step_s=0.1) and seen()
 
 
 def parse_summary(text: str) -> dict[str, dict]:

@@ -16,7 +16,7 @@ Fixtures:
                   .stop(expected_rc=0) (SIGINT, wait, assert the exit code); leftovers are killed
                   at teardown
   rclpy_node      an rclpy node in its own context (in the test process), shut down at teardown
-  wait_for        wait_for(predicate, timeout_s, spin=node) -> bool
+  wait_for        wait_for(predicate, timeout_s, spin=node) -> bool (injector_sim.ros.waiting)
 """
 
 from __future__ import annotations
@@ -26,7 +26,6 @@ import os
 import shutil
 import subprocess
 import sys
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -43,6 +42,7 @@ from injector_sim.ros.network import (  # noqa: E402
     claim_domain,
     localhost_discovery,
 )
+from injector_sim.ros.waiting import EXECUTOR_ATTRIBUTE, wait_for  # noqa: E402
 from injector_sim.testing import Process as RosProcess  # noqa: E402  (one process wrapper)
 
 localhost_discovery()
@@ -217,31 +217,11 @@ def rclpy_node(request) -> Iterator:
     try:
         yield node
     finally:
-        executor = getattr(node, '_test_executor', None)
+        executor = getattr(node, EXECUTOR_ATTRIBUTE, None)  # made by wait_for(spin=node)
         if executor is not None:
             executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=context)
-
-
-def wait_for(predicate: Callable[[], bool], timeout_s: float, spin=None, step_s=0.05) -> bool:
-    """Spin ``spin`` (an rclpy node) or sleep until predicate() is true or timeout_s passes."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        if spin is not None:
-            from rclpy.executors import SingleThreadedExecutor
-
-            executor = getattr(spin, '_test_executor', None)
-            if executor is None:
-                executor = SingleThreadedExecutor(context=spin.context)
-                executor.add_node(spin)
-                spin._test_executor = executor
-            executor.spin_once(timeout_sec=step_s)
-        else:
-            time.sleep(step_s)
-    return predicate()
 
 
 @pytest.fixture(name='wait_for', scope='session')

@@ -40,6 +40,7 @@ from pathlib import Path
 import pytest
 
 from injector_sim.ros.network import TEST_DOMAIN_RANGE, child_env, enforce_network_rule
+from injector_sim.ros.waiting import wait_for
 from injector_sim.storage.report_codec import REPORT_NUMBER_FIELDS, decode_report_values
 
 __all__ = ['PACKAGE', 'STROKE_M', 'Diagnostic', 'Process', 'PulseReport', 'Recording',
@@ -336,12 +337,7 @@ class VirtualInjectors:
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float,
                  step_s: float = 0.02) -> bool:
         """Poll ``predicate`` (the executor spins in the background) until true or timeout."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            time.sleep(step_s)
-        return bool(predicate())
+        return wait_for(predicate, timeout_s, step_s=step_s)
 
     # Inputs.
     def command(self, name: str, width_s: float) -> None:

@@ -12,7 +12,6 @@ import csv
 import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 DATA = Path(__file__).resolve().parent / 'data'
@@ -62,6 +61,7 @@ def run_node(overrides: dict[str, object], script: list[tuple]) -> dict:
     from std_msgs.msg import Bool, Float64
 
     from injector_sim.ros.node import InjectorNode
+    from injector_sim.ros.waiting import wait_for
 
     context = rclpy.Context()
     rclpy.init(context=context)
@@ -93,11 +93,8 @@ def run_node(overrides: dict[str, object], script: list[tuple]) -> dict:
     gate_pub = driver.create_publisher(Bool, '/injector/gate', 10)
 
     def wait(predicate, what: str, timeout_s: float = 30.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while not predicate():
-            if time.monotonic() > deadline:
-                raise TimeoutError(f'golden node run: {what}')
-            executor.spin_once(timeout_sec=0.005)
+        if not wait_for(predicate, timeout_s, spin=executor, step_s=0.005):
+            raise TimeoutError(f'golden node run: {what}')
 
     def has_stamp(t_ns: int, count: int = 1) -> bool:
         return (sum(j[0] == t_ns for j in joints[-4:]) >= count

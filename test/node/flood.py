@@ -40,14 +40,13 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64
 
+    from injector_sim.ros.waiting import wait_for
+
     rclpy.init()
     node = rclpy.create_node(f'flood_{os.getpid()}')
     pub = node.create_publisher(Float64, args.topic,
                                 QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
-    deadline = time.monotonic() + 30.0
-    while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
-        time.sleep(0.05)
-    if pub.get_subscription_count() == 0:
+    if not wait_for(pub.get_subscription_count, 30.0):
         print(f'flood: nobody subscribes {args.topic}', file=sys.stderr)
         return 1
     time.sleep(0.2)

@@ -21,6 +21,7 @@ from std_msgs.msg import Bool, Float64  # noqa: E402
 from injector_sim.model.params import InjectorParams  # noqa: E402
 from injector_sim.model.stepper import InjectorStepper  # noqa: E402
 from injector_sim.ros.node import InjectorNode, output_qos  # noqa: E402
+from injector_sim.ros.waiting import wait_for  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 T0_NS = 1_000_000_000  # first /clock reading: 1 s
@@ -69,12 +70,7 @@ class Harness:
                          and self.clock_pub.get_subscription_count() > 0)
 
     def wait(self, predicate, timeout_s=20.0) -> bool:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            self.executor.spin_once(timeout_sec=0.01)
-        return predicate()
+        return wait_for(predicate, timeout_s, spin=self.executor, step_s=0.01)
 
     def set_clock(self, t_ns: int) -> None:
         """Publish /clock, wait until the node sees it and has published the due samples."""
