@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+import os
 import sys
+from collections.abc import Iterable
 from pathlib import Path
 
 PACKAGE = 'injector_sim'
 DEFAULT_PARAMS_FILE = 'valtek_type30.yaml'
+EXECUTABLES = {
+    'node': 'injector_sim.ros.node',
+    'record': 'injector_sim.ros.recorder',
+    'ecu_demo': 'injector_sim.ros.ecu_node',
+}
+"""The installed executables (``lib/injector_sim/<name>``, setup.py's console_scripts) -> the
+module each runs (its ``main``)."""
 
 _HERE = Path(__file__).resolve().parent
 
@@ -66,6 +75,17 @@ def config_path(name: str) -> Path:
 def default_params_path() -> Path:
     """The default injector parameter file (ROS params-file format)."""
     return config_path(DEFAULT_PARAMS_FILE)
+
+
+def executable_command(name: str, prefixes: Iterable[Path | str] = ()) -> list[str]:
+    """Command line of executable ``name``: ``<prefix>/lib/injector_sim/<name>`` of the first
+    of ``prefixes`` (install prefixes) that has it, else ``python -m <module>`` of this
+    interpreter."""
+    for prefix in prefixes:
+        exe = Path(prefix) / 'lib' / PACKAGE / name
+        if str(prefix) and exe.is_file() and os.access(exe, os.X_OK):
+            return [str(exe)]
+    return [sys.executable, '-m', EXECUTABLES[name]]
 
 
 def _ament_share_dir() -> Path | None:

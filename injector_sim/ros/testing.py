@@ -29,7 +29,6 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -39,6 +38,7 @@ from pathlib import Path
 
 import pytest
 
+from injector_sim.resources import executable_command
 from injector_sim.ros.network import TEST_DOMAIN_RANGE, child_env, enforce_network_rule
 from injector_sim.ros.waiting import wait_for
 from injector_sim.storage.report_codec import REPORT_NUMBER_FIELDS, decode_report_values
@@ -76,15 +76,12 @@ def pytest_configure(config) -> None:
 def find_executable(name: str = 'node') -> list[str]:
     """Command line of an installed injector_sim executable: ``$INJECTOR_SIM_NODE`` (for
     ``node``), else ``<prefix>/lib/injector_sim/<name>`` of the first AMENT_PREFIX_PATH entry
-    that has the package, else ``python -m injector_sim.<module>`` of this interpreter."""
+    that has the package, else ``python -m <its module>`` of this interpreter
+    (``resources.EXECUTABLES``)."""
     if name == 'node' and os.environ.get('INJECTOR_SIM_NODE'):
         return [os.environ['INJECTOR_SIM_NODE']]
-    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
-        exe = Path(prefix) / 'lib' / PACKAGE / name
-        if prefix and exe.is_file() and os.access(exe, os.X_OK):
-            return [str(exe)]
-    module = {'node': 'node', 'ecu_demo': 'ecu_demo', 'record': 'recorder'}[name]
-    return [sys.executable, '-m', f'{PACKAGE}.{module}']
+    prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    return executable_command(name, prefixes)
 
 
 # --- processes ---------------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""``bench``: stepper vs reference, event accuracy, and the node's CPU share and latency."""
+"""``bench``: stepper vs reference, event accuracy, and the node's CPU share and latencies."""
 
 from __future__ import annotations
 
@@ -20,6 +20,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='measurement window per node run (default 30; 0 skips the node)')
     parser.add_argument('--node-injectors', default='1,4', metavar='N,N',
                         help='injector counts for the node runs (default 1,4)')
+    parser.add_argument('--node-pulse-hz', type=float, default=50.0, metavar='HZ',
+                        help='commands per second to every injector (default 50; 0: none, '
+                             'the idle CPU)')
+    parser.add_argument('--node-width', type=float, default=bench.WIDTH_S, metavar='S',
+                        help=f'commanded pulse width [s] (default {bench.WIDTH_S:g})')
+    parser.add_argument('--node-listen-all', action='store_true',
+                        help='the probe subscribes every output of every injector too (each '
+                             'costs the node a DDS write per sample)')
+    parser.add_argument('--node-arg', action='append', default=[], metavar='ARG',
+                        help="extra ROS argument for the node, e.g. '-p batch_rate_hz:=200.0' "
+                             '(repeatable)')
+    parser.add_argument('--node-log-dir', metavar='DIR',
+                        help="where the node's output goes (default: a new temporary dir)")
     parser.add_argument('--install', metavar='DIR', help='colcon install prefix of the node')
     parser.add_argument('--profile', action='store_true',
                         help='print a cProfile of the uncached stepper')
@@ -30,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
     from injector_sim.ros.network import enforce_network_rule
 
     params = InjectorParams()
+    rc = 0
     results: dict = {'machine': bench.machine()}
     _say(f'stepper: {args.seconds:g} s of 5 ms pulses at 50 Hz')
     rows = {}
@@ -59,12 +73,20 @@ def run(args: argparse.Namespace) -> int:
         results['node'] = []
         for count in [int(n) for n in args.node_injectors.split(',') if n.strip()]:
             _say(f'node: {count} injector(s), {args.node_seconds:g} s (ROS_DOMAIN_ID={domain})')
-            results['node'].append(bench.measure_node(count, args.node_seconds, install))
+            row = bench.measure_node(count, args.node_seconds, install,
+                                     pulses_hz=args.node_pulse_hz, width_s=args.node_width,
+                                     listen_all=args.node_listen_all, node_args=args.node_arg,
+                                     log_dir=args.node_log_dir and Path(args.node_log_dir))
+            results['node'].append(row)
+            if row['node_exit_code'] != 0:
+                rc = 1
+                _say(f"node exited with {row['node_exit_code']} (log {row['node_log']}):\n"
+                     f"{row['node_log_tail']}")
     if args.json:
         print(json.dumps(results, indent=2, default=str))
     else:
         print(_table(results))
-    return 0
+    return rc
 
 
 def _say(text: str) -> None:
@@ -84,11 +106,17 @@ def _table(results: dict) -> str:
     if 'profile_uncached' in results:
         lines += ['', results['profile_uncached']]
     for row in results.get('node', []):
-        lines += ['', f"node, {row['injectors']} injector(s) at 1 kHz, {row['seconds']:.0f} s: "
-                  f"{100 * row['cpu_share_of_core']:.1f} % of a core; command to first current "
-                  f"sample p50 {row['latency_ms_p50']:.3f} ms, "
-                  f"p99 {row['latency_ms_p99']:.3f} ms, "
-                  f"max {row['latency_ms_max']:.3f} ms over {row['latencies_measured']} of "
-                  f"{row['latency_commands']} commands to the first injector "
-                  f"({row['commands']} in all); node exit code {row['node_exit_code']}"]
+        commands = (f"a {row['width_s'] * 1e3:g} ms command every {1e3 / row['pulses_hz']:g} ms "
+                    'per injector' if row['pulses_hz'] > 0 else 'no commands')
+        lines += ['', f"node, {row['injectors']} injector(s) at 1 kHz, {commands}"
+                  f"{', probe listening to all outputs' if row['listen_all'] else ''}"
+                  f"{', ' + ' '.join(row['node_args']) if row['node_args'] else ''}, "
+                  f"{row['seconds']:.0f} s: {100 * row['cpu_share_of_core']:.1f} % of a core; "
+                  f"node exit code {row['node_exit_code']}"]
+        if row['latency_commands']:
+            lines.append(f"  latency from the command ({row['latency_commands']} to the first "
+                         f"injector, {row['commands']} in all) to:  p50 / p99 / max [ms]")
+            for kind, stats in row['latency_ms'].items():
+                lines.append(f"  {kind:22} {stats['p50']:7.3f} {stats['p99']:7.3f} "
+                             f"{stats['max']:7.3f}  over {stats['n']}")
     return '\n'.join(lines)

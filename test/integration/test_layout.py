@@ -13,10 +13,9 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.integration
+from injector_sim.resources import EXECUTABLES, PACKAGE
 
-PACKAGE = 'injector_sim'
-EXECUTABLES = ('node', 'record', 'ecu_demo')
+pytestmark = pytest.mark.integration
 
 
 @pytest.fixture(scope='module')

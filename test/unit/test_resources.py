@@ -20,3 +20,24 @@ def test_missing_config_raises():
 
     with pytest.raises(FileNotFoundError, match='no_such_file'):
         resources.config_path('no_such_file.yaml')
+
+
+def test_executables_are_the_console_scripts(repo_root):
+    """resources.EXECUTABLES (what find_executable and bench fall back to) is setup.py's list."""
+    import re
+
+    text = (repo_root / 'setup.py').read_text()
+    scripts = dict(re.findall(r"'(\w+) = ([\w.]+):main'", text))
+    assert scripts == resources.EXECUTABLES
+
+
+def test_executable_command_prefers_an_install(tmp_path):
+    import sys
+
+    assert resources.executable_command('record', [tmp_path]) == [
+        sys.executable, '-m', 'injector_sim.ros.recorder']
+    exe = tmp_path / 'lib' / 'injector_sim' / 'record'
+    exe.parent.mkdir(parents=True)
+    exe.write_text('#!/bin/sh\n')
+    exe.chmod(0o755)
+    assert resources.executable_command('record', ['', tmp_path]) == [str(exe)]

@@ -1,0 +1,32 @@
+"""bench.command_latencies: commands paired with their own pulse by the node's clock."""
+
+import pytest
+
+from injector_sim.analysis.bench import command_latencies
+
+MS = 1_000_000
+
+
+def test_a_probe_that_lags_still_pairs_each_command_with_its_pulse():
+    # Two commands 20 ms apart (monotonic and wall clock 1000 s apart); the node publishes the
+    # rise 1 ms after each (voltage, then current at the same instant, an off-grid joint_state
+    # stamp); the probe receives everything 300 ms late, so both pulses arrive after the second
+    # command was sent.
+    wall0, lag = 1000_000 * MS, 300 * MS
+    sent = [(0, wall0), (20 * MS, wall0 + 20 * MS)]
+    voltages, currents, joints = [], [], []
+    for t in range(0, 40 * MS, MS // 2):
+        on = any(s <= t - MS <= s + 4 * MS for s, _ in sent)  # 5 ms pulses, 1 ms late
+        voltages.append((t + lag, 12.0 if on else 0.0, wall0 + t))
+        currents.append((t + lag + 1000, wall0 + t + 1000))
+        joints.append((t + lag + 2000, wall0 + t))  # every other stamp off the 1 ms grid
+    out = command_latencies(sent, voltages, currents, joints)
+    assert out['voltage_published'] == pytest.approx([1.0, 1.0])
+    assert out['voltage_received'] == pytest.approx([301.0, 301.0])
+    assert out['current_received'] == pytest.approx([301.001, 301.001])
+    assert out['joint_state_received'] == pytest.approx([300.502, 300.502])
+
+
+def test_a_command_without_a_pulse_is_left_out():
+    out = command_latencies([(0, 0)], [(MS, 0.0, MS)], [], [])
+    assert out == {k: [] for k in out}
