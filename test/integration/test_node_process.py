@@ -125,7 +125,7 @@ def test_invalid_parameters_exit_1_without_traceback(ros_process, wait_for):
     assert 'stroke_m=0.0 is not allowed' in out and 'Traceback' not in out, out
 
 
-# --- reliability (issue #9) -----------------------------------------------------------------
+# --- reliability ---------------------------------------------------------------------------
 def _run_node_once(ros_env, installed_ws, *args, timeout_s=60.0):
     exe = installed_ws / 'lib' / 'injector_sim' / 'node'
     return subprocess.run([str(exe), *args], env=ros_env, capture_output=True, text=True,

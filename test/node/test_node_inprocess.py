@@ -382,7 +382,7 @@ def test_faults_change_the_physics_at_once_and_are_validated(harness):
     assert h.node.injectors[0].fault == 'stuck_open'
 
 
-# --- reliability (issue #9) -----------------------------------------------------------------
+# --- reliability ---------------------------------------------------------------------------
 def _finite_outputs(h: Harness, name: str = '') -> bool:
     floats = [v for k, vs in h.floats.items() if k.startswith(f'{name}/') for v in vs]
     joints = [x for j in h.joints[name] for x in j[1:]]

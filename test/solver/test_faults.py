@@ -1,4 +1,4 @@
-"""Each fault changes the physics observably (issue 6), through the same model."""
+"""Each fault changes the physics observably, through the same model."""
 
 import pytest
 

@@ -26,7 +26,7 @@ def test_inductance_is_the_integral_of_eq9(x_m):
 
 
 def test_eq6_force_at_four_amps_on_the_seat():
-    # The figure: 1/2 (4 A)^2 0.990 H/m = 7.92 N.
+    # 1/2 (4 A)^2 0.990 H/m = 7.92 N.
     assert physics.electromagnetic_force_n(4.0, 0.0, P) == pytest.approx(7.92)
 
 
