@@ -37,6 +37,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from injector_sim.analysis.procstat import cpu_seconds, peak_rss_kib  # noqa: E402
+from injector_sim.interface import OUTPUT_TOPICS  # noqa: E402
 from injector_sim.ros.network import enforce_network_rule  # noqa: E402
 from injector_sim.ros.waiting import wait_for  # noqa: E402
 
@@ -146,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
                          "node's, 100 = 100 ms at 1 kHz)")
     ap.add_argument('--recorder-depth', type=int,
                     help="the recorder's --depth (its subscriptions' history; default 1000)")
+    ap.add_argument('--recorder-take', choices=('wait_set', 'executor'), default='wait_set',
+                    help="the recorder's --take: how it takes messages (default wait_set)")
     ap.add_argument('--out', type=Path, help='output dir (default out/record_soak/<time>)')
     args = ap.parse_args(argv)
     out = args.out or ROOT / 'out' / 'record_soak' / time.strftime('%Y%m%d-%H%M%S')
@@ -176,8 +179,9 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         depth = ['--depth', str(args.recorder_depth)] if args.recorder_depth else []
         recorder = start([sys.executable, '-m', 'injector_sim.ros.recorder', '-o', str(bag_dir),
-                          *depth], rec_log, env)
-        if not wait_for_lines(rec_log, 'subscribed to', 5 * args.injectors + 1, 30, recorder):
+                          '--take', args.recorder_take, *depth], rec_log, env)
+        topics = len(OUTPUT_TOPICS) * args.injectors + 1  # and /diagnostics
+        if not wait_for_lines(rec_log, 'subscribed to', topics, 30, recorder):
             print(f'record_soak: the recorder did not subscribe:\n{rec_log.read_text()}')
             return 1
         time.sleep(1.0)  # the last subscriptions match
@@ -235,7 +239,12 @@ def main(argv: list[str] | None = None) -> int:
             problems.append(f'{name}: lift != joint_state position for '
                             f'{r["lift_recorded"] - r["lift_equal_to_joint_state"]} samples')
     size_mb = sum(p.stat().st_size for p in bag_dir.iterdir()) / 1e6
+    # the bag's message rate (first to last message) over the window the CPU was measured in
+    bag_rate = analysis['message_count'] / max(analysis['bag_duration_s'], 1e-9)
+    cpu_per_message_us = 1e6 * cpu['recorder'] / elapsed / max(bag_rate, 1e-9)
     result = {'duration_s': elapsed, 'injectors': args.injectors, 'rate_hz': args.rate,
+              'recorder_take': args.recorder_take, 'bag_msg_per_s': bag_rate,
+              'recorder_cpu_us_per_message': cpu_per_message_us,
               'node_rc': node_rc, 'recorder_rc': rec_rc, 'recorder_finish_s': finish_s,
               'cpu_s': cpu, 'peak_rss_mb': rss, 'bag_mb': size_mb, 'analysis_s': analysis_s,
               'recorder_summary': summary, 'bag': analysis, 'problems': problems}
@@ -245,7 +254,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f'record_soak: {elapsed:.1f} s, {len(summary)} topics, sent {sent}, recorded '
           f'{recorded} ({recorded / elapsed:.0f} msg/s), bag {analysis["message_count"]} '
           f'messages, {size_mb:.0f} MB; CPU node {cpu["node"] / elapsed:.0%}, recorder '
-          f'{cpu["recorder"] / elapsed:.0%}; recorder peak RSS {rss["recorder"]:.0f} MB; '
+          f'{cpu["recorder"] / elapsed:.0%} ({cpu_per_message_us:.1f} us per message, '
+          f'--recorder-take {args.recorder_take}); recorder peak RSS {rss["recorder"]:.0f} MB; '
           f'finish {finish_s:.1f} s; exit codes node {node_rc}, recorder {rec_rc}')
     for name, r in analysis['injectors'].items():
         print(f'  {name}: joint_state {r["grid_samples_recorded"]}/{r["grid_samples_expected"]} '

@@ -50,6 +50,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f'history depth of the subscriptions (default: {DEFAULT_DEPTH})')
     parser.add_argument('--quiet', action='store_true',
                         help='print only the summary at the end')
+    parser.add_argument('--take', choices=sorted(TAKE), default='wait_set',
+                        help='how messages are taken: a wait set (default) or, for comparison, '
+                             "rclpy's executor (public API, slower; docs/recording.md)")
 
 
 def default_output() -> str:
@@ -69,6 +72,24 @@ class _Topic:
     last_seq: int = 0
     seq_gaps: int = 0
     seq_unordered: bool = False
+
+    def account(self, seqs: list[int | None]) -> None:
+        """Count messages taken with these DDS publication sequence numbers (None: unknown)."""
+        last, gaps, unordered = self.last_seq, 0, False
+        for seq in seqs:
+            if seq is None:
+                continue
+            if self.first_seq is None:
+                self.first_seq, last = seq, seq - 1
+            if seq > last + 1:
+                gaps += seq - last - 1
+            elif seq <= last:
+                unordered = True
+            last = seq
+        self.count += len(seqs)
+        self.last_seq = last
+        self.seq_gaps += gaps
+        self.seq_unordered |= unordered
 
     def sent(self) -> int | None:
         """Messages the publisher sent from the first to the last one received, if known."""
@@ -127,6 +148,10 @@ class Recorder:
         self._skipped: set[str] = set()
         self._wait_set = None
 
+    def _callback(self, topic: _Topic):
+        """The subscription's callback: none runs, take() drains the subscriptions itself."""
+        return _unused
+
     def discover(self) -> int:
         """Subscribe to recorded topics that appeared (with a publisher); returns how many."""
         known = {t.name for t in self.topics} | self._skipped
@@ -153,8 +178,10 @@ class Recorder:
             key = self.writer.add_topic(name, msgtype, type_hash=type_hash,
                                         qos=[offered_qos(i) for i in infos])
             qos = subscription_qos(infos, self.depth)
-            subscription = self.node.create_subscription(cls, name, _unused, qos, raw=True)
-            self.topics.append(_Topic(name, msgtype, cls, subscription, key, len(infos)))
+            topic = _Topic(name, msgtype, cls, None, key, len(infos))
+            topic.subscription = self.node.create_subscription(
+                cls, name, self._callback(topic), qos, raw=True)
+            self.topics.append(topic)
             self._wait_set = None
             added += 1
             self.log(f'record: subscribed to {name} [{msgtype}], {qos.reliability.name.lower()} '
@@ -195,27 +222,15 @@ class Recorder:
         for topic in self.topics:
             take = topic.subscription.handle.take_message
             cls, key = topic.cls, topic.key
-            last, gaps, unordered, n = topic.last_seq, 0, False, 0
+            seqs: list[int | None] = []
             while True:
                 taken = take(cls, True)
                 if taken is None:
                     break
                 data, info = taken
-                seq = info['publication_sequence_number']
-                if seq is not None:
-                    if topic.first_seq is None:
-                        topic.first_seq, last = seq, seq - 1
-                    if seq > last + 1:
-                        gaps += seq - last - 1
-                    elif seq <= last:
-                        unordered = True
-                    last = seq
+                seqs.append(info['publication_sequence_number'])
                 append((key, info['received_timestamp'] or now_ns, data))
-                n += 1
-            topic.count += n
-            topic.last_seq = last
-            topic.seq_gaps += gaps
-            topic.seq_unordered |= unordered
+            topic.account(seqs)
         self.writer.submit(batch, horizon_ns)
         return len(batch)
 
@@ -241,6 +256,63 @@ class Recorder:
                             for i, (c, w) in enumerate(zip(r, widths, strict=True)))
                   for r in rows]
         return '\n'.join(lines)
+
+
+class ExecutorRecorder(Recorder):
+    """The same recorder on rclpy's public API only, for comparison (``record --take
+    executor``; measured in docs/recording.md): raw subscriptions whose callbacks, with their
+    MessageInfo (sequence number, reception time), a SingleThreadedExecutor runs, one message
+    per callback."""
+
+    def __init__(self, node, writer: ThreadedBagWriter, **kwargs):
+        from rclpy.executors import SingleThreadedExecutor
+
+        super().__init__(node, writer, **kwargs)
+        self._executor = SingleThreadedExecutor(context=node.context)
+        self._executor.add_node(node)
+        self._batch: list[tuple[int, int, bytes]] = []
+
+    def _callback(self, topic: _Topic):
+        key, append = topic.key, self._batch.append
+
+        def receive(data: bytes, info) -> None:
+            topic.account([info['publication_sequence_number']])
+            append((key, info['received_timestamp'] or time.time_ns(), data))
+
+        return receive
+
+    def spin_once(self, timeout_s: float) -> int:
+        if not self.topics:
+            time.sleep(timeout_s)
+            return 0
+        began_ns = time.time_ns()
+        self._executor.spin_once(timeout_sec=timeout_s)
+        return self._drain(began_ns) if self._batch else 0
+
+    def take(self) -> int:
+        return self._drain(time.time_ns())
+
+    def _drain(self, began_ns: int) -> int:
+        """Run callbacks until two waits in a row find nothing: everything received before
+        ``began_ns`` is in the batch then (the horizon, as Recorder.take)."""
+        idle = 0
+        while idle < 2:
+            before = len(self._batch)
+            self._executor.spin_once(timeout_sec=0)
+            idle = idle + 1 if len(self._batch) == before else 0
+        batch = self._batch[:]
+        self._batch.clear()
+        self.writer.submit(batch, began_ns - ORDER_MARGIN_NS)
+        return len(batch)
+
+    def close(self) -> None:
+        super().close()
+        self._executor.shutdown(timeout_sec=1.0)
+
+
+TAKE = {'wait_set': Recorder, 'executor': ExecutorRecorder}
+"""How messages are taken (``record --take``): a wait set (default; rests on rclpy internals,
+see Recorder.take) or rclpy's executor (public API, several times the CPU per message)."""
 
 
 def _unused(_msg) -> None:  # the subscriptions are drained by Recorder.take, not an executor
@@ -274,7 +346,7 @@ def record(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
                              start_parameter_services=False)
     log = (lambda _text: None) if args.quiet else (lambda text: print(text, flush=True))
     writer = ThreadedBagWriter(output)
-    recorder = Recorder(node, writer, depth=args.depth, log=log)
+    recorder = TAKE[args.take](node, writer, depth=args.depth, log=log)
     started = time.monotonic()
     deadline = None if args.duration is None else started + args.duration
     log(f'record: recording to {output} (SIGINT or SIGTERM to stop)')

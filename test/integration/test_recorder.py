@@ -18,12 +18,13 @@ import numpy as np
 import pytest
 import yaml
 
+from injector_sim.interface import OUTPUT_TOPICS
 from injector_sim.storage import bag
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 INJECTORS = ('inj1', 'inj2')
-BASES = ('voltage', 'current', 'lift', 'force', 'mass_flow', 'joint_state')
+BASES = tuple(t.name for t in OUTPUT_TOPICS)
 TOPICS = [f'/injector/{n}/{b}' for n in INJECTORS for b in BASES] + ['/diagnostics']
 
 
