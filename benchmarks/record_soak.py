@@ -39,6 +39,7 @@ sys.path.insert(0, str(ROOT))
 from injector_sim.analysis.procstat import cpu_seconds, peak_rss_kib  # noqa: E402
 from injector_sim.interface import OUTPUT_TOPICS  # noqa: E402
 from injector_sim.ros.network import enforce_network_rule  # noqa: E402
+from injector_sim.ros.recorder import parse_summary  # noqa: E402
 from injector_sim.ros.waiting import wait_for  # noqa: E402
 
 
@@ -65,17 +66,6 @@ def wait_for_lines(log: Path, text: str, count: int, timeout_s: float, proc) -> 
         return log.exists() and log.read_text(errors='replace').count(text) >= count
 
     return wait_for(lambda: seen() or proc.poll() is not None, timeout_s, step_s=0.1) and seen()
-
-
-def parse_summary(text: str) -> dict[str, dict]:
-    """The recorder's final table: topic -> {recorded, sent, missing}."""
-    rows = {}
-    for line in text.splitlines():
-        parts = line.split()
-        if len(parts) == 5 and parts[0].startswith('/') and parts[2].isdigit():
-            rows[parts[0]] = {'type': parts[1], 'recorded': int(parts[2]),
-                              'sent': None if parts[3] == '?' else int(parts[3])}
-    return rows
 
 
 def analyse(bag_dir: Path, injectors: list[str], rate_hz: float) -> dict:

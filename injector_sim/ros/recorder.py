@@ -196,6 +196,9 @@ class Recorder:
         if not self.topics:
             time.sleep(timeout_s)
             return 0
+        return self._wait_and_take(timeout_s)
+
+    def _wait_and_take(self, timeout_s: float) -> int:
         if self._wait_set is None:
             self._wait_set = self._rclpy.WaitSet(len(self.topics), 0, 0, 0, 0, 0,
                                                  self.node.context.handle)
@@ -258,6 +261,18 @@ class Recorder:
         return '\n'.join(lines)
 
 
+def parse_summary(text: str) -> dict[str, dict]:
+    """The table of :meth:`Recorder.summary` in ``text`` (a recorder's output): topic ->
+    {type, recorded, sent (None where unknown)}."""
+    rows = {}
+    for line in text.splitlines():
+        parts = line.split()
+        if len(parts) == 5 and parts[0].startswith('/') and parts[2].isdigit():
+            rows[parts[0]] = {'type': parts[1], 'recorded': int(parts[2]),
+                              'sent': None if parts[3] == '?' else int(parts[3])}
+    return rows
+
+
 class ExecutorRecorder(Recorder):
     """The same recorder on rclpy's public API only, for comparison (``record --take
     executor``; measured in docs/recording.md): raw subscriptions whose callbacks, with their
@@ -281,10 +296,7 @@ class ExecutorRecorder(Recorder):
 
         return receive
 
-    def spin_once(self, timeout_s: float) -> int:
-        if not self.topics:
-            time.sleep(timeout_s)
-            return 0
+    def _wait_and_take(self, timeout_s: float) -> int:
         began_ns = time.time_ns()
         self._executor.spin_once(timeout_sec=timeout_s)
         return self._drain(began_ns) if self._batch else 0

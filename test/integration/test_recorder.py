@@ -19,6 +19,7 @@ import pytest
 import yaml
 
 from injector_sim.interface import OUTPUT_TOPICS
+from injector_sim.ros.recorder import parse_summary
 from injector_sim.storage import bag
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -64,15 +65,6 @@ def _fire_pulses(rclpy_node, wait_for, seconds: float, period_s: float = 0.05) -
     return fired
 
 
-def _summary(output: str) -> dict[str, tuple[int, str]]:
-    rows = {}
-    for line in output.splitlines():
-        parts = line.split()
-        if len(parts) == 5 and parts[0].startswith('/') and parts[2].isdigit():
-            rows[parts[0]] = (int(parts[2]), parts[3])
-    return rows
-
-
 def _check_complete_bag(path, output: str) -> dict[str, int]:
     """Both readers agree with metadata.yaml and the recorder's table; nothing lost."""
     from mcap.reader import make_reader
@@ -95,11 +87,11 @@ def _check_complete_bag(path, output: str) -> dict[str, int]:
     for topic in TOPICS[:-1]:
         assert counts[topic] > 1000, counts  # > 1 s at 1 kHz
 
-    table = _summary(output)
+    table = parse_summary(output)
     assert set(table) == set(TOPICS), output
-    for topic, (recorded, sent) in table.items():
-        assert recorded == counts[topic]
-        assert sent == str(recorded), f'{topic}: sent {sent}, recorded {recorded}'
+    for topic, row in table.items():
+        assert row['recorded'] == counts[topic]
+        assert row['sent'] == row['recorded'], f'{topic}: {row}'
 
     info = bag.bag_info(path)
     assert {t: i.count for t, i in info.topics.items()} == counts

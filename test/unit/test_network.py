@@ -8,7 +8,6 @@ takes the machine's real domains.
 
 from __future__ import annotations
 
-import fcntl
 import os
 import subprocess
 import sys
@@ -40,16 +39,12 @@ def _lock_file(tmp_path: Path, domain: int) -> Path:
 
 def _is_held(tmp_path: Path, domain: int) -> bool:
     with open(_lock_file(tmp_path, domain), 'a') as handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            return True
-        return False
+        return not network.try_lock(handle.fileno())  # released again when closed
 
 
 def _hold(stack: ExitStack, tmp_path: Path, domain: int):
     handle = stack.enter_context(open(_lock_file(tmp_path, domain), 'a'))
-    fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    assert network.try_lock(handle.fileno())
     return handle
 
 
