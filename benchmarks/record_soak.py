@@ -36,26 +36,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from injector_sim.analysis.procstat import cpu_seconds, peak_rss_kib  # noqa: E402
+from injector_sim.interface import OUTPUT_TOPICS  # noqa: E402
 from injector_sim.ros.network import enforce_network_rule  # noqa: E402
-
-
-def cpu_s(pid: int) -> float:
-    """User + system CPU seconds of a live process."""
-    try:
-        fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
-    except (OSError, IndexError, ValueError):
-        return float('nan')
-
-
-def peak_rss_mb(pid: int) -> float:
-    try:
-        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
-            if line.startswith('VmHWM:'):
-                return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return float('nan')
+from injector_sim.ros.recorder import parse_summary  # noqa: E402
+from injector_sim.ros.waiting import wait_for  # noqa: E402
 
 
 def start(argv: list[str], log: Path, env: dict) -> subprocess.Popen:
@@ -75,25 +60,12 @@ def stop(proc: subprocess.Popen, timeout_s: float = 60.0) -> int:
 
 
 def wait_for_lines(log: Path, text: str, count: int, timeout_s: float, proc) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if log.exists() and log.read_text(errors='replace').count(text) >= count:
-            return True
-        if proc.poll() is not None:
-            return False
-        time.sleep(0.1)
-    return False
+    """``text`` at least ``count`` times in ``log`` within ``timeout_s`` (False when ``proc``
+    exits first)."""
+    def seen() -> bool:
+        return log.exists() and log.read_text(errors='replace').count(text) >= count
 
-
-def parse_summary(text: str) -> dict[str, dict]:
-    """The recorder's final table: topic -> {recorded, sent, missing}."""
-    rows = {}
-    for line in text.splitlines():
-        parts = line.split()
-        if len(parts) == 5 and parts[0].startswith('/') and parts[2].isdigit():
-            rows[parts[0]] = {'type': parts[1], 'recorded': int(parts[2]),
-                              'sent': None if parts[3] == '?' else int(parts[3])}
-    return rows
+    return wait_for(lambda: seen() or proc.poll() is not None, timeout_s, step_s=0.1) and seen()
 
 
 def analyse(bag_dir: Path, injectors: list[str], rate_hz: float) -> dict:
@@ -165,6 +137,8 @@ def main(argv: list[str] | None = None) -> int:
                          "node's, 100 = 100 ms at 1 kHz)")
     ap.add_argument('--recorder-depth', type=int,
                     help="the recorder's --depth (its subscriptions' history; default 1000)")
+    ap.add_argument('--recorder-take', choices=('wait_set', 'executor'), default='wait_set',
+                    help="the recorder's --take: how it takes messages (default wait_set)")
     ap.add_argument('--out', type=Path, help='output dir (default out/record_soak/<time>)')
     args = ap.parse_args(argv)
     out = args.out or ROOT / 'out' / 'record_soak' / time.strftime('%Y%m%d-%H%M%S')
@@ -195,14 +169,15 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         depth = ['--depth', str(args.recorder_depth)] if args.recorder_depth else []
         recorder = start([sys.executable, '-m', 'injector_sim.ros.recorder', '-o', str(bag_dir),
-                          *depth], rec_log, env)
-        if not wait_for_lines(rec_log, 'subscribed to', 5 * args.injectors + 1, 30, recorder):
+                          '--take', args.recorder_take, *depth], rec_log, env)
+        topics = len(OUTPUT_TOPICS) * args.injectors + 1  # and /diagnostics
+        if not wait_for_lines(rec_log, 'subscribed to', topics, 30, recorder):
             print(f'record_soak: the recorder did not subscribe:\n{rec_log.read_text()}')
             return 1
         time.sleep(1.0)  # the last subscriptions match
         pubs = [ecu.create_publisher(Float64, f'/injector/{n}/command', 10) for n in names]
         t0 = time.monotonic()
-        cpu0 = {'node': cpu_s(node.pid), 'recorder': cpu_s(recorder.pid)}
+        cpu0 = {'node': cpu_seconds(node.pid), 'recorder': cpu_seconds(recorder.pid)}
         k = 0
         while time.monotonic() - t0 < args.duration:
             if node.poll() is not None or recorder.poll() is not None:
@@ -216,9 +191,10 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 time.sleep(min(1.0, args.duration))
         elapsed = time.monotonic() - t0
-        cpu = {'node': cpu_s(node.pid) - cpu0['node'],
-               'recorder': cpu_s(recorder.pid) - cpu0['recorder']}
-        rss = {'node': peak_rss_mb(node.pid), 'recorder': peak_rss_mb(recorder.pid)}
+        cpu = {'node': cpu_seconds(node.pid) - cpu0['node'],
+               'recorder': cpu_seconds(recorder.pid) - cpu0['recorder']}
+        rss = {name: peak_rss_kib(proc.pid) / 1024
+               for name, proc in (('node', node), ('recorder', recorder))}
         time.sleep(0.5)
         node_rc = stop(node)
         time.sleep(2.0)  # let the recorder take the node's last messages
@@ -253,7 +229,12 @@ def main(argv: list[str] | None = None) -> int:
             problems.append(f'{name}: lift != joint_state position for '
                             f'{r["lift_recorded"] - r["lift_equal_to_joint_state"]} samples')
     size_mb = sum(p.stat().st_size for p in bag_dir.iterdir()) / 1e6
+    # the bag's message rate (first to last message) over the window the CPU was measured in
+    bag_rate = analysis['message_count'] / max(analysis['bag_duration_s'], 1e-9)
+    cpu_per_message_us = 1e6 * cpu['recorder'] / elapsed / max(bag_rate, 1e-9)
     result = {'duration_s': elapsed, 'injectors': args.injectors, 'rate_hz': args.rate,
+              'recorder_take': args.recorder_take, 'bag_msg_per_s': bag_rate,
+              'recorder_cpu_us_per_message': cpu_per_message_us,
               'node_rc': node_rc, 'recorder_rc': rec_rc, 'recorder_finish_s': finish_s,
               'cpu_s': cpu, 'peak_rss_mb': rss, 'bag_mb': size_mb, 'analysis_s': analysis_s,
               'recorder_summary': summary, 'bag': analysis, 'problems': problems}
@@ -263,7 +244,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f'record_soak: {elapsed:.1f} s, {len(summary)} topics, sent {sent}, recorded '
           f'{recorded} ({recorded / elapsed:.0f} msg/s), bag {analysis["message_count"]} '
           f'messages, {size_mb:.0f} MB; CPU node {cpu["node"] / elapsed:.0%}, recorder '
-          f'{cpu["recorder"] / elapsed:.0%}; recorder peak RSS {rss["recorder"]:.0f} MB; '
+          f'{cpu["recorder"] / elapsed:.0%} ({cpu_per_message_us:.1f} us per message, '
+          f'--recorder-take {args.recorder_take}); recorder peak RSS {rss["recorder"]:.0f} MB; '
           f'finish {finish_s:.1f} s; exit codes node {node_rc}, recorder {rec_rc}')
     for name, r in analysis['injectors'].items():
         print(f'  {name}: joint_state {r["grid_samples_recorded"]}/{r["grid_samples_expected"]} '
