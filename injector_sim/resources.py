@@ -77,6 +77,24 @@ def default_params_path() -> Path:
     return config_path(DEFAULT_PARAMS_FILE)
 
 
+def installed_executable(name: str, package: str = PACKAGE) -> Path:
+    """``<prefix>/lib/<package>/<name>`` of the first prefix on AMENT_PREFIX_PATH (the ament
+    index) that installs ``package``: what ``ros2 run package name`` starts, ros2cli or not."""
+    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        if not prefix:
+            continue
+        marker = Path(prefix) / 'share' / 'ament_index' / 'resource_index' / 'packages' / package
+        if marker.is_file():
+            exe = Path(prefix) / 'lib' / package / name
+            if exe.is_file() and os.access(exe, os.X_OK):
+                return exe
+            available = sorted(p.name for p in (Path(prefix) / 'lib' / package).glob('*'))
+            raise FileNotFoundError(f'package {package} (in {prefix}) has no executable '
+                                    f'{name!r}; it has {available}')
+    raise FileNotFoundError(f'package {package!r} is not on AMENT_PREFIX_PATH (source the '
+                            "workspace's install/setup.bash, or scripts/ros_env.sh)")
+
+
 def executable_command(name: str, prefixes: Iterable[Path | str] = ()) -> list[str]:
     """Command line of executable ``name``: ``<prefix>/lib/injector_sim/<name>`` of the first
     of ``prefixes`` (install prefixes) that has it, else ``python -m <module>`` of this

@@ -19,8 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from injector_sim.interface import NODE_NAME
+from injector_sim.resources import installed_executable
 
-PACKAGE = 'injector_sim'
 MAX_CYLINDERS = 16
 FIRING_ORDERS = {1: [1], 2: [1, 2], 3: [1, 3, 2], 4: [1, 3, 4, 2], 5: [1, 2, 4, 5, 3],
                  6: [1, 5, 3, 6, 2, 4], 8: [1, 8, 4, 3, 6, 5, 7, 2]}
@@ -88,24 +88,6 @@ def ros_arguments(process: BenchProcess) -> list[str]:
     return args
 
 
-def find_executable(name: str, package: str = PACKAGE) -> Path:
-    """``<prefix>/lib/<package>/<name>`` of the first prefix on AMENT_PREFIX_PATH (the ament
-    index) that installs ``package``; what ``ros2 run package name`` starts."""
-    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
-        if not prefix:
-            continue
-        marker = Path(prefix) / 'share' / 'ament_index' / 'resource_index' / 'packages' / package
-        if marker.is_file():
-            exe = Path(prefix) / 'lib' / package / name
-            if exe.is_file() and os.access(exe, os.X_OK):
-                return exe
-            available = sorted(p.name for p in (Path(prefix) / 'lib' / package).glob('*'))
-            raise FileNotFoundError(f'package {package} (in {prefix}) has no executable '
-                                    f'{name!r}; it has {available}')
-    raise FileNotFoundError(f'package {package!r} is not on AMENT_PREFIX_PATH (source the '
-                            "workspace's install/setup.bash, or scripts/ros_env.sh)")
-
-
 def run_bench(processes: Sequence[BenchProcess], log_dir: Path, duration_s: float | None,
               env: Mapping[str, str] | None = None) -> int:
     """Start ``processes`` in order (each one's output in ``log_dir/<name>.log``), run for
@@ -124,7 +106,7 @@ def run_bench(processes: Sequence[BenchProcess], log_dir: Path, duration_s: floa
     try:
         for process in processes:
             log = open(log_dir / f'{process.name}.log', 'wb')
-            argv = [str(find_executable(process.executable)), *ros_arguments(process)]
+            argv = [str(installed_executable(process.executable)), *ros_arguments(process)]
             print(f'bringup: {" ".join(argv)}', file=sys.stderr)
             started.append((process, subprocess.Popen(
                 argv, env=dict(env or os.environ), stdin=subprocess.DEVNULL, stdout=log,
