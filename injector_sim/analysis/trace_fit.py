@@ -1,0 +1,534 @@
+"""Identification from measured coil traces: time, coil voltage, coil current (optional lift).
+
+A trace is a CSV file (format in docs/identification.md): a header row naming the columns with
+their units (``time_s``, ``time [ms]``, ``current_ma``, ...; a name without a unit is taken as
+SI and checked for plausibility), one row per sample, any sample rate from 100 kHz up. Comment
+lines ``# inlet_pressure: 2 bar`` give operating conditions; a column named after a parameter
+(``inlet_pressure_bar``) gives them per pulse (its median over the pulse).
+
+The pulses are found from the voltage edges (half the on level, interpolated); each pulse is
+simulated from rest with its measured supply voltage (the median over the pulse) and
+conditions. The samples are averaged into 10 us bins (less data, the noise averaged), bins
+touching a drive edge are left out (the edge instant is known to half a sample), and the
+residual of a bin is (model - measured) / (noise / sqrt(samples in the bin)); the noise of each
+channel is estimated from the data (second differences, median absolute deviation; at least
+the ADC step / sqrt(12)).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from injector_sim.analysis.detection import detect_opening, pulse_edges
+from injector_sim.analysis.identify import IdentificationError, numeric_fields, resolve_field
+from injector_sim.analysis.units import (
+    UnitError,
+    check_plausible,
+    dimension_of,
+    format_si,
+    to_si,
+    unit_factor,
+)
+from injector_sim.model.params import InjectorParams, ParameterError
+from injector_sim.model.stepper import InjectorStepper
+
+ROLES: dict[str, tuple[str, tuple[str, ...]]] = {
+    'time': ('s', ('time', 't')),
+    'voltage': ('V', ('voltage', 'coil_voltage', 'u', 'u_coil')),
+    'current': ('A', ('current', 'coil_current', 'i', 'i_coil')),
+    'lift': ('m', ('lift', 'x', 'displacement', 'position')),
+}
+"""Column role -> (SI unit, accepted names)."""
+MIN_SAMPLE_RATE_HZ = 95e3
+"""100 kHz, with room for timing jitter."""
+BIN_S = 10e-6
+"""Samples are averaged into bins of about this length (no averaging at <= 100 kHz)."""
+REST_FRACTION = 0.03
+"""Before each pulse the current must be below this share of the trace's peak current."""
+MIN_PRE_TRIGGER_S = 50e-6
+DEFAULT_FREE = ('coil_resistance_ohm', 'inductance_at_seat_h', 'seat_area_m2',
+                'spring_stiffness_n_per_m', 'plunger_mass_kg')
+"""Free parameters unless chosen."""
+
+
+class TraceError(IdentificationError):
+    """A trace that cannot be read or used."""
+
+
+@dataclass
+class Trace:
+    path: Path | None
+    t_s: np.ndarray
+    voltage_v: np.ndarray
+    current_a: np.ndarray
+    lift_m: np.ndarray | None = None
+    condition_columns: dict[str, np.ndarray] = field(default_factory=dict)
+    header_conditions: dict[str, Any] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        return self.path.name if self.path else 'trace'
+
+    @property
+    def sample_interval_s(self) -> float:
+        return float(np.median(np.diff(self.t_s)))
+
+
+_BRACKETED = re.compile(r'^(.*?)\s*[\[(]\s*(.*?)\s*[\])]\s*$')
+
+
+def _split_header(name: str) -> tuple[str, str | None]:
+    """'current [mA]' / 'current (mA)' / 'current_ma' -> ('current', 'mA' or 'ma')."""
+    name = name.strip()
+    match = _BRACKETED.match(name)
+    if match:
+        return match.group(1).strip().lower().replace(' ', '_'), match.group(2)
+    if '_' in name:
+        stem, suffix = name.rsplit('_', 1)
+        if dimension_of(suffix) is not None:
+            return stem.strip().lower(), suffix
+    return name.lower().replace(' ', '_'), None
+
+
+def _role(stem: str) -> str | None:
+    for role, (_, names) in ROLES.items():
+        if stem in names:
+            return role
+    return None
+
+
+def parse_trace(header: Sequence[str], rows: Sequence[Sequence[str]], *,
+                comments: Sequence[str] = (), where: str = 'trace',
+                path: Path | None = None, base: InjectorParams | None = None) -> Trace:
+    """A trace from its header, data rows (strings) and comment lines."""
+    base = base or InjectorParams()
+    fields = numeric_fields(base)
+    columns: dict[str, tuple[int, float, str]] = {}
+    conditions: dict[str, tuple[int, float]] = {}
+    notes = []
+    ignored = []
+    for k, raw in enumerate(header):
+        stem, unit = _split_header(raw)
+        role = _role(stem)
+        if role is None:
+            try:
+                name = resolve_field(stem, fields, where)
+            except IdentificationError:
+                ignored.append(raw.strip())
+                continue
+            si_unit = fields[name].metadata.get('unit', '')
+            try:
+                factor = unit_factor(unit if unit is not None else si_unit, si_unit,
+                                     f'{where}: column {raw.strip()!r}')
+            except UnitError as error:
+                raise TraceError(str(error)) from None
+            conditions[name] = (k, factor)
+            continue
+        if role in columns:
+            raise TraceError(f'{where}: two {role} columns ({header[columns[role][0]].strip()!r}'
+                             f' and {raw.strip()!r})')
+        si_unit = ROLES[role][0]
+        if unit is None:
+            notes.append(f'column {raw.strip()!r} has no unit: taken as {si_unit}')
+        try:
+            factor = unit_factor(unit if unit is not None else si_unit, si_unit,
+                                 f'{where}: column {raw.strip()!r}')
+        except UnitError as error:
+            raise TraceError(str(error)) from None
+        columns[role] = (k, factor, raw.strip())
+    missing = [role for role in ('time', 'voltage', 'current') if role not in columns]
+    if missing:
+        raise TraceError(
+            f'{where}: missing column{"s" if len(missing) > 1 else ""} {", ".join(missing)}; '
+            f'found: {", ".join(h.strip() for h in header) or "(no header)"}. Expected time, '
+            'voltage and current (optional lift), units in the names: time_s, voltage_v, '
+            'current_a, lift_mm or "current [mA]"')
+    if ignored:
+        notes.append('ignored columns: ' + ', '.join(ignored))
+    if len(rows) < 16:
+        raise TraceError(f'{where}: {len(rows)} samples: too few to identify from')
+    wanted = [columns[r][0] for r in columns] + [c[0] for c in conditions.values()]
+    data = np.empty((len(rows), len(header)))
+    data.fill(np.nan)
+    for i, row in enumerate(rows):
+        if len(row) < len(header):
+            raise TraceError(f'{where}: data row {i + 1} has {len(row)} values, the header '
+                             f'{len(header)}')
+        for k in wanted:
+            text = row[k].strip()
+            try:
+                data[i, k] = float(text)
+            except ValueError:
+                raise TraceError(f'{where}: data row {i + 1}, column {header[k].strip()!r}: '
+                                 f'{text!r} is not a number') from None
+            if not math.isfinite(data[i, k]):
+                raise TraceError(f'{where}: data row {i + 1}, column {header[k].strip()!r}: '
+                                 f'{text!r} is not finite')
+
+    def column(role):
+        k, factor, _ = columns[role]
+        return data[:, k] * factor
+
+    t = column('time')
+    dt = np.diff(t)
+    bad = np.flatnonzero(dt <= 0.0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise TraceError(f'{where}: time is not increasing at data row {i + 1} '
+                         f'(t = {t[i]!r} s after {t[i - 1]!r} s)')
+    interval = float(np.median(dt))
+    if 1.0 / interval < MIN_SAMPLE_RATE_HZ:
+        hint = ''
+        if columns['time'][1] == 1.0:
+            hint = (f'; if the time column is in ms (then {1e-3 / interval / 1e3:g} kHz), name '
+                    'it time_ms or "time [ms]"')
+        raise TraceError(f'{where}: sample rate {1.0 / interval:.4g} Hz is below 100 kHz: the '
+                         f'opening kink cannot be resolved{hint}')
+    gaps = np.flatnonzero(dt > 10.0 * interval)
+    if gaps.size:
+        notes.append(f'{gaps.size} gap(s) in the sampling, the first after t = '
+                     f'{t[gaps[0]]:.6g} s')
+    current = column('current')
+    voltage = column('voltage')
+    lift = column('lift') if 'lift' in columns else None
+    for role, values, what in (('current', current, 'peak current'),
+                               ('voltage', voltage, 'peak voltage'),
+                               ('lift', lift, 'peak lift')):
+        if values is None:
+            continue
+        peak = float(np.max(np.abs(values)))
+        if peak == 0.0 and role != 'lift':
+            raise TraceError(f'{where}: column {columns[role][2]!r} is zero throughout: '
+                             'nothing to identify from')
+        try:
+            check_plausible(peak, ROLES[role][0], f'{where}: column {columns[role][2]!r}: '
+                                                  f'{what}')
+        except UnitError as error:
+            unit_hint = {'current': 'current_ma or "current [mA]"',
+                         'voltage': 'voltage_mv', 'lift': 'lift_mm or "lift [mm]"'}[role]
+            raise TraceError(f'{error} (a column in other units is named e.g. {unit_hint})'
+                             ) from None
+    condition_columns = {}
+    for name, (k, factor) in conditions.items():
+        values = data[:, k] * factor
+        unit = fields[name].metadata.get('unit', '')
+        try:
+            check_plausible(float(np.median(values)), unit,
+                            f'{where}: column {header[k].strip()!r}')
+        except UnitError as error:
+            raise TraceError(str(error)) from None
+        condition_columns[name] = values
+    header_conditions = _header_conditions(comments, base, where)
+    return Trace(path, t, voltage, current, lift, condition_columns, header_conditions, notes)
+
+
+def _header_conditions(comments: Sequence[str], base: InjectorParams, where: str
+                       ) -> dict[str, Any]:
+    import dataclasses
+
+    all_fields = {f.name: f for f in dataclasses.fields(base)}
+    numeric = numeric_fields(base)
+    result = {}
+    for line in comments:
+        text = line.lstrip('#').strip()
+        key, sep, value = text.partition(':')
+        if not sep:
+            key, sep, value = text.partition('=')
+        if not sep or not key.strip() or ' ' in key.strip():
+            continue
+        try:
+            name = resolve_field(key.strip(), all_fields, where)
+        except IdentificationError:
+            continue
+        value = value.strip()
+        if name in numeric:
+            unit = numeric[name].metadata.get('unit', '')
+            try:
+                si = to_si(value, unit, f'{where}: header {key.strip()}',
+                           default_unit=None if unit else '')
+                check_plausible(si, unit, f'{where}: header {key.strip()}')
+            except UnitError as error:
+                raise TraceError(str(error)) from None
+            result[name] = si
+        else:
+            result[name] = value.strip('\'"')
+    return result
+
+
+def read_trace_csv(path: str | Path, *, base: InjectorParams | None = None) -> Trace:
+    """Read and validate a trace CSV file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise TraceError(f'trace {path} does not exist') from None
+    except UnicodeDecodeError:
+        raise TraceError(f'trace {path} is not a text (CSV) file') from None
+    lines = text.splitlines()
+    comments = [line for line in lines if line.lstrip().startswith('#')]
+    body = [line for line in lines if line.strip() and not line.lstrip().startswith('#')]
+    if not body:
+        raise TraceError(f'{path}: no header row and no data')
+    delimiter = ';' if ';' in body[0] and ',' not in body[0] else ','
+    reader = list(csv.reader(body, delimiter=delimiter))
+    header, rows = reader[0], reader[1:]
+    if all(_is_number(cell) for cell in header):
+        raise TraceError(f'{path}: the first row holds numbers, not column names: add a header '
+                         'row (time_s,voltage_v,current_a[,lift_m])')
+    return parse_trace(header, rows, comments=comments, where=str(path), path=path, base=base)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def noise_sigma(values: np.ndarray, masks: Sequence[np.ndarray] | None = None) -> float:
+    """Robust noise estimate: MAD of second differences / sqrt(6) (over the stretches
+    ``masks`` select, each on its own), at least the ADC step / sqrt(12) (the step taken as
+    the smallest difference between distinct values)."""
+    pieces = [values[m] for m in masks if np.count_nonzero(m) > 8] if masks else []
+    pieces = pieces or [values]
+    d2 = np.concatenate([v[2:] - 2.0 * v[1:-1] + v[:-2] for v in pieces])
+    sigma = 1.4826 * float(np.median(np.abs(d2 - np.median(d2)))) / math.sqrt(6.0)
+    distinct = np.unique(values)
+    steps = np.diff(distinct)
+    step = float(np.min(steps)) if steps.size else 0.0
+    floor = max(step / math.sqrt(12.0), 1e-9 * float(np.max(np.abs(values))), 1e-15)
+    return max(sigma, floor)
+
+
+# --- the fit problem ----------------------------------------------------------------------------
+@dataclass
+class Segment:
+    trace: Trace
+    index: int
+    t0_s: float
+    """Absolute start of the segment: the model starts from rest here."""
+    start_s: float
+    """Pulse start relative to t0."""
+    width_s: float
+    conditions: dict[str, Any]
+    times_s: np.ndarray
+    """Bin centres relative to t0."""
+    current_a: np.ndarray
+    current_sigma_a: np.ndarray
+    lift_m: np.ndarray | None
+    lift_sigma_m: np.ndarray | None
+    raw: slice
+
+    @property
+    def label(self) -> str:
+        parts = [f'{self.trace.name} pulse {self.index + 1}',
+                 f'{self.width_s * 1e3:.3g} ms', f'{self.conditions["supply_voltage_v"]:.3g} V']
+        if 'inlet_pressure_pa' in self.conditions:
+            parts.append(f'{self.conditions["inlet_pressure_pa"] / 1e5:.3g} bar')
+        return ', '.join(parts)
+
+
+def segments_of(trace: Trace, base: InjectorParams,
+                overrides: Mapping[str, Any] | None = None) -> list[Segment]:
+    """The pulses of ``trace`` as segments from rest, binned, with their conditions:
+    a condition column's median over the pulse, else the trace header, else ``overrides``."""
+    t = trace.t_s
+    pulses = pulse_edges(t, trace.voltage_v)
+    if not pulses:
+        raise TraceError(f'{trace.name}: the voltage never switches on: no pulse to identify '
+                         'from')
+    dt = trace.sample_interval_s
+    peak = float(np.max(trace.current_a))
+    # Noise from the samples inside the pulses: outside, a current ADC that cannot read below
+    # zero clips the noise and would make it look smaller.
+    inside_any = [(t > s + 20 * dt) & (t < e - 20 * dt) for s, e in pulses]
+    sigma_i = noise_sigma(trace.current_a, inside_any)
+    sigma_x = noise_sigma(trace.lift_m, inside_any) if trace.lift_m is not None else None
+    per_bin = max(1, int(round(BIN_S / dt)))
+    segments = []
+    cursor = 0
+    for k, (start, end) in enumerate(pulses):
+        if start - t[0] < MIN_PRE_TRIGGER_S and k == 0:
+            raise TraceError(f'{trace.name}: the trace starts {(start - t[0]) * 1e6:.0f} us '
+                             f'before the first pulse: record at least '
+                             f'{MIN_PRE_TRIGGER_S * 1e6:.0f} us of pre-trigger')
+        if end >= t[-1] - dt:
+            raise TraceError(f'{trace.name}: pulse {k + 1} is still on at the end of the trace')
+        before = (t < start) & (t > start - 0.2e-3)
+        rest = float(np.median(np.abs(trace.current_a[before]))) if np.any(before) else 0.0
+        if rest > REST_FRACTION * peak + 5 * sigma_i:
+            raise TraceError(f'{trace.name}: pulse {k + 1} starts with {rest:.3g} A in the '
+                             'coil: each pulse must start from rest (leave the injector time '
+                             'to close between pulses)')
+        seg_end = t[-1] if k == len(pulses) - 1 else pulses[k + 1][0] - min(
+            0.5e-3, 0.25 * (pulses[k + 1][0] - end))
+        first = cursor
+        last = int(np.searchsorted(t, seg_end, side='right'))
+        count = (last - first) // per_bin * per_bin
+        idx = slice(first, first + count)
+        cursor = last
+        tb = t[idx].reshape(-1, per_bin)
+        keep = np.ones(tb.shape[0], bool)
+        for edge in (start, end):
+            keep &= ~((tb[:, 0] - 1.5 * dt <= edge) & (tb[:, -1] + 1.5 * dt >= edge))
+        t0 = float(t[first])
+        times = tb.mean(axis=1)[keep] - t0
+        current = trace.current_a[idx].reshape(-1, per_bin).mean(axis=1)[keep]
+        lift = lift_sigma = None
+        if trace.lift_m is not None:
+            lift = trace.lift_m[idx].reshape(-1, per_bin).mean(axis=1)[keep]
+            lift_sigma = np.full(lift.size, sigma_x / math.sqrt(per_bin))
+        inside = (t >= start) & (t <= end)
+        conditions = dict(overrides or {})
+        conditions.update(trace.header_conditions)
+        for name, values in trace.condition_columns.items():
+            conditions[name] = float(np.median(values[inside]))
+        on = trace.voltage_v[inside]
+        trim = max(1, on.size // 20)
+        conditions['supply_voltage_v'] = float(np.median(on[trim:-trim] if on.size > 2 * trim
+                                                         else on))
+        try:
+            base.replace(**conditions)
+        except ParameterError as error:
+            raise TraceError(f'{trace.name} pulse {k + 1}: conditions not allowed: {error}'
+                             ) from None
+        segments.append(Segment(trace, k, t0, start - t0, end - start, conditions, times,
+                                current, np.full(current.size, sigma_i / math.sqrt(per_bin)),
+                                lift, lift_sigma, slice(first, first + count)))
+    return segments
+
+
+class TraceProblem:
+    """Noise-weighted residuals of the model's current (and lift) against the measured bins of
+    every pulse of every trace."""
+
+    scale_mode = 'always'
+    kind = 'trace'
+
+    def __init__(self, traces: Sequence[Trace], base: InjectorParams,
+                 overrides: Mapping[str, Any] | None = None) -> None:
+        self.traces = list(traces)
+        self.segments = [s for trace in self.traces for s in segments_of(trace, base, overrides)]
+        self._last: tuple[InjectorParams, list] | None = None
+
+    def simulate(self, params: InjectorParams) -> list[tuple[np.ndarray, np.ndarray, Any]]:
+        """(current, lift, report) of the model at every segment's bins."""
+        if self._last is not None and self._last[0] == params:
+            return self._last[1]
+        out = []
+        for seg in self.segments:
+            stepper = InjectorStepper(params.replace(**seg.conditions))
+            stepper.command_pulse(seg.start_s, seg.width_s)
+            samples = stepper.sample(seg.times_s)
+            stepper.advance_to(max(seg.times_s[-1], seg.start_s + seg.width_s) + 0.05)
+            reports = stepper.finish()
+            out.append((np.array([s.current_a for s in samples]),
+                        np.array([s.lift_m for s in samples]), reports[0] if reports else None))
+        self._last = (params, out)
+        return out
+
+    def residuals(self, params: InjectorParams) -> np.ndarray:
+        parts = []
+        for seg, (current, lift, _) in zip(self.segments, self.simulate(params), strict=True):
+            parts.append((current - seg.current_a) / seg.current_sigma_a)
+            if seg.lift_m is not None:
+                parts.append((lift - seg.lift_m) / seg.lift_sigma_m)
+        return np.concatenate(parts)
+
+    def rows(self, params: InjectorParams) -> list[dict[str, Any]]:
+        rows = []
+        for seg, (current, lift, report) in zip(self.segments, self.simulate(params),
+                                                strict=True):
+            res = current - seg.current_a
+            raw = seg.raw
+            found = detect_opening(seg.trace.t_s[raw], seg.trace.current_a[raw],
+                                   pulse=(seg.t0_s + seg.start_s,
+                                          seg.t0_s + seg.start_s + seg.width_s))
+            row = {
+                'segment': seg.label, 'trace': seg.trace.name, 'pulse': seg.index + 1,
+                'pulse_start_s': seg.t0_s + seg.start_s, 'pulse_width_s': seg.width_s,
+                'conditions': seg.conditions, 'bins': int(seg.times_s.size),
+                'current_noise_a': float(seg.current_sigma_a[0]),
+                'current_rms_residual_a': float(np.sqrt(np.mean(res ** 2))),
+                'current_max_residual_a': float(np.max(np.abs(res))),
+                'model_opening_delay_s': getattr(report, 'opening_delay_s', None),
+                'model_full_open_s': getattr(report, 'full_open_s', None),
+                'model_full_close_s': getattr(report, 'full_close_s', None),
+                'detected_full_open_s': found.full_open_s if found else None,
+                'detected_motion_start_s': found.motion_start_s if found else None,
+            }
+            if seg.lift_m is not None:
+                lift_res = lift - seg.lift_m
+                row['lift_noise_m'] = float(seg.lift_sigma_m[0])
+                row['lift_rms_residual_m'] = float(np.sqrt(np.mean(lift_res ** 2)))
+                row['lift_max_residual_m'] = float(np.max(np.abs(lift_res)))
+            rows.append(row)
+        return rows
+
+
+def plot_trace_fit(problem: TraceProblem, params: InjectorParams, path: Path,
+                   title: str = '', max_segments: int = 4) -> Path:
+    """Measured (binned) current and lift against the fitted model, per pulse, with the
+    residual below and the detected and modelled full-open instants."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    segments = problem.segments[:max_segments]
+    results = problem.simulate(params)[:max_segments]
+    rows = problem.rows(params)[:max_segments]
+    fig = plt.figure(figsize=(12, 4.6 * len(segments)))
+    grid = fig.add_gridspec(2 * len(segments), 1, height_ratios=[3, 1] * len(segments))
+    for k, (seg, (current, lift, _), row) in enumerate(zip(segments, results, rows,
+                                                            strict=True)):
+        ax = fig.add_subplot(grid[2 * k])
+        t_ms = (seg.times_s + seg.t0_s) * 1e3
+        ax.plot(t_ms, seg.current_a, '.', ms=2, color='0.55', label='measured I (10 us bins)')
+        ax.plot(t_ms, current, '-', lw=1.2, color='tab:orange', label='fitted model I')
+        ax.set_ylabel('I [A]')
+        ax.set_title(seg.label, fontsize=9)
+        ax.grid(alpha=0.3)
+        start_ms = (seg.t0_s + seg.start_s) * 1e3
+        for key, style, label in (('detected_full_open_s', '--', 'full open detected (kink)'),
+                                  ('model_full_open_s', ':', 'full open, fitted model')):
+            if row[key] is not None:
+                ax.axvline(start_ms + row[key] * 1e3, color='k', ls=style, lw=1, label=label)
+        if seg.lift_m is not None:
+            twin = ax.twinx()
+            twin.plot(t_ms, seg.lift_m * 1e3, '.', ms=2, color='tab:olive', alpha=0.5,
+                      label='measured x')
+            twin.plot(t_ms, lift * 1e3, '-', lw=1.2, color='tab:green', label='fitted x')
+            twin.set_ylabel('x [mm]')
+        ax.legend(fontsize=7, loc='lower right')
+        res_ax = fig.add_subplot(grid[2 * k + 1], sharex=ax)
+        res_ax.plot(t_ms, (current - seg.current_a) * 1e3, '.', ms=2, color='tab:red')
+        res_ax.axhline(0.0, color='k', lw=0.6)
+        res_ax.set_ylabel('res. [mA]')
+        res_ax.set_xlabel('t [ms]')
+        res_ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return Path(path)
+
+
+def describe_conditions(conditions: Mapping[str, Any], params: InjectorParams) -> str:
+    fields = numeric_fields(params)
+    parts = []
+    for key, value in conditions.items():
+        unit = fields[key].metadata.get('unit', '') if key in fields else ''
+        parts.append(f'{key} {format_si(value, unit) if unit else value}')
+    return ', '.join(parts)
