@@ -27,6 +27,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml'))),
+        ('share/' + PACKAGE + '/config/examples', sorted(glob('config/examples/*'))),
     ],
     install_requires=['setuptools'],
     zip_safe=False,

@@ -63,6 +63,11 @@ def config_path(name: str) -> Path:
     raise FileNotFoundError(f'{PACKAGE}: config file {name!r} not found; tried {tried}')
 
 
+def example_path(name: str) -> Path:
+    """Path of a shipped example (``config/examples/<name>``: datasheets, traces)."""
+    return config_path(f'examples/{name}')
+
+
 def default_params_path() -> Path:
     """The default injector parameter file (ROS params-file format)."""
     return config_path(DEFAULT_PARAMS_FILE)
