@@ -15,6 +15,8 @@ VERBS = {
     'record': ('injector_sim.verbs.record', 'record the injector topics to a rosbag2 bag (MCAP)'),
     'plot': ('injector_sim.verbs.plot', 'plot the injectors in a bag (Fig. 5/6 panels)'),
     'bench': ('injector_sim.verbs.bench', 'benchmarks: stepper vs scipy, node CPU and latency'),
+    'identify': ('injector_sim.verbs.identify',
+                 'fit the model to a datasheet or a measured current trace'),
 }
 """Verb name -> (module, help). A module provides add_arguments(parser) and run(args) -> int."""
 

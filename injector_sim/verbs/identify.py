@@ -1,0 +1,144 @@
+"""``identify``: fit the model to a datasheet or to measured coil traces; params file, report,
+plot. Also the opening-detection error table."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+from pathlib import Path
+
+from injector_sim.analysis.identify import parse_bounds, write_outputs_atomically
+from injector_sim.analysis.units import UnitError, check_plausible
+from injector_sim.model.params import DRIVER_KINDS, load_params_file
+from injector_sim.resources import default_params_path
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(',') if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'{text!r}: expected comma-separated numbers') from None
+    if not values:
+        raise argparse.ArgumentTypeError('expected at least one value')
+    return values
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument('--datasheet', metavar='FILE.yaml',
+                        help='datasheet targets with units and tolerances')
+    source.add_argument('--trace', metavar='FILE.csv', action='append',
+                        help='measured trace: time, coil voltage, coil current [, lift] '
+                             '(repeat for several files, fitted together)')
+    source.add_argument('--detection-table', action='store_true',
+                        help='print the opening-detection error over voltage x pressure '
+                             '(model traces with noise and a 12-bit ADC)')
+    parser.add_argument('--params', metavar='FILE',
+                        help='start parameters, a ROS params file (default: the packaged one)')
+    parser.add_argument('--driver', choices=DRIVER_KINDS,
+                        help='drive circuit of the measurement (default: from --params)')
+    parser.add_argument('--free', metavar='NAME,NAME,...',
+                        help='parameters to fit (default: the free list of the datasheet, else '
+                             'coil resistance, L(0), seat area, spring stiffness, plunger mass '
+                             '[, discharge coefficient for datasheets], those the data depend '
+                             'on)')
+    parser.add_argument('--bounds', metavar='NAME=LO:HI,...',
+                        help='bounds of free parameters, SI or with units (inductance_at_seat_h'
+                             '=5mH:30mH); default start/4 to start*4')
+    parser.add_argument('--starts', type=int, default=4, metavar='N',
+                        help='least-squares starts: the start values, then seeded random points '
+                             '(default 4)')
+    parser.add_argument('--seed', type=int, default=0, help='seed of the random starts')
+    parser.add_argument('--max-evaluations', type=int, default=40, metavar='N',
+                        help='least-squares iterations per start (default 40)')
+    parser.add_argument('--inlet-pressure', type=float, metavar='PA',
+                        help='absolute rail pressure of traces that do not carry it')
+    parser.add_argument('--manifold-pressure', type=float, metavar='PA',
+                        help='absolute manifold pressure of traces that do not carry it')
+    parser.add_argument('--out', metavar='DIR',
+                        help='output directory (default: out/identify/<input name>)')
+    parser.add_argument('--no-plot', action='store_true', help='do not write fit.png')
+    parser.add_argument('--quiet', action='store_true', help='no progress on stderr')
+    table = parser.add_argument_group('--detection-table')
+    table.add_argument('--voltages', type=_floats, default=[9.0, 10.0, 12.0, 14.0, 16.0],
+                       metavar='V,V,...', help='supply voltages [V]')
+    table.add_argument('--inlet-pressures', type=_floats, default=[1.5e5, 2e5, 3e5, 4e5],
+                       metavar='PA,PA,...', help='absolute rail pressures [Pa]')
+    table.add_argument('--sample-rate', type=float, default=1e6, metavar='HZ',
+                       help='sample rate of the synthetic current (default 1 MHz)')
+    table.add_argument('--noise', type=float, default=5e-3, metavar='A',
+                       help='current noise rms before the ADC (default 0.005 A)')
+    table.add_argument('--realisations', type=int, default=3, metavar='N',
+                       help='noise draws per point (default 3)')
+
+
+def _base(args: argparse.Namespace):
+    base = load_params_file(args.params or default_params_path())
+    return base.replace(driver=args.driver) if args.driver else base
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.detection_table:
+        return _detection_table(args)
+    from injector_sim.analysis.identify_report import (
+        format_report,
+        identify_datasheet,
+        identify_traces,
+        output_files,
+    )
+
+    if args.starts < 1:
+        raise ValueError(f'--starts {args.starts}: expected at least 1')
+    base = _base(args)
+    free = [v.strip() for v in args.free.split(',') if v.strip()] if args.free else None
+    bounds = parse_bounds(args.bounds, base) if args.bounds else None
+    started = time.perf_counter()
+
+    def progress(done: int, total: int, cost: float) -> None:
+        if not args.quiet:
+            print(f'identify: start {done}/{total} done, best chi^2 {cost:.4g} '
+                  f'({time.perf_counter() - started:.1f} s)', file=sys.stderr, flush=True)
+
+    common = dict(free=free, bounds=bounds, starts=args.starts, seed=args.seed,
+                  max_nfev=args.max_evaluations, progress=progress)
+    if args.datasheet:
+        outcome = identify_datasheet(args.datasheet, base, **common)
+        stem = Path(args.datasheet).stem
+    else:
+        overrides = {}
+        for name, value in (('inlet_pressure_pa', args.inlet_pressure),
+                            ('manifold_pressure_pa', args.manifold_pressure)):
+            if value is not None:
+                try:
+                    check_plausible(value, 'Pa', f'--{name[:-3].replace("_", "-")}')
+                except UnitError as error:
+                    raise ValueError(str(error)) from None
+                overrides[name] = value
+        outcome = identify_traces(args.trace, base, overrides=overrides, **common)
+        stem = Path(args.trace[0]).stem + (f'+{len(args.trace) - 1}' if len(args.trace) > 1
+                                           else '')
+    out_dir = Path(args.out) if args.out else Path('out') / 'identify' / stem
+    command = 'python -m injector_sim identify ' + ' '.join(
+        shlex.quote(a) for a in (sys.argv[2:] if len(sys.argv) > 2 else []))
+    texts, figures, report = output_files(outcome, out_dir, plot=not args.no_plot,
+                                          command=command.strip())
+    write_outputs_atomically(out_dir, texts, figures)
+    print(format_report(report))
+    return 0
+
+
+def _detection_table(args: argparse.Namespace) -> int:
+    from injector_sim.analysis.detection import detection_error_table, format_detection_table
+
+    base = _base(args)
+    started = time.perf_counter()
+    rows = detection_error_table(base, args.voltages, args.inlet_pressures,
+                                 sample_rate_hz=args.sample_rate, noise_a=args.noise,
+                                 realisations=args.realisations, seed=args.seed)
+    print(format_detection_table(rows))
+    if not args.quiet:
+        print(f'detection table: {len(rows)} points in {time.perf_counter() - started:.1f} s',
+              file=sys.stderr)
+    return 0
