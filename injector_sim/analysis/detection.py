@@ -154,7 +154,8 @@ def detect_opening(t_s: Sequence[float], current_a: Sequence[float],
     """Detect the opening of the (first) pulse in a sampled coil current.
 
     ``pulse`` (start, end) [s] if known; else from the voltage edges, else from the current
-    (start: back-extrapolated from where it first exceeds 2 % of its peak; end: its peak).
+    (start: a line through its rise from 2 % to 10 % of its peak, extrapolated to zero; end:
+    its peak).
     ``window_s`` is w of the kink statistic; by default 100 us, widened to 40 samples (up to
     300 us) at low sample rates. Returns None when there is no pulse. Samples should be about
     uniform, >= 100 kHz.
@@ -177,10 +178,12 @@ def detect_opening(t_s: Sequence[float], current_a: Sequence[float],
         rising = np.flatnonzero(current[:peak_k + 1] > 0.02 * peak)
         if rising.size == 0:
             return None
-        k = int(rising[0])
-        slope = (current[min(k + 5, peak_k)] - current[k]) / (t[min(k + 5, peak_k)] - t[k]
-                                                               or dt)
-        start = float(t[k] - (current[k] / slope if slope > 0 else 0.0))
+        # The early rise is nearly a straight line (U / L(0) t): fit it between 2 % and 10 %
+        # of the peak and extrapolate to zero current.
+        low = int(rising[0])
+        high = max(low + 8, int(np.flatnonzero(current[:peak_k + 1] > 0.1 * peak)[0]))
+        slope, intercept = np.polyfit(t[low:high + 1], current[low:high + 1], 1)
+        start = float(-intercept / slope) if slope > 0 else float(t[low])
         pulse = (start, float(t[peak_k]))
     start, end = pulse
     if window_s is None:

@@ -62,10 +62,12 @@ class Adc:
 DEFAULT_ADCS = {
     'voltage_v': Adc((0.0, 20.0), 0.02),
     'current_a': Adc((0.0, 5.0), 5e-3),
-    'lift_m': Adc((0.0, 0.5e-3), 1.5e-6),
+    'lift_m': Adc((-0.05e-3, 0.5e-3), 1.5e-6),
     'inlet_pressure_pa': Adc((0.0, 5e5), 500.0),
 }
-"""Bench channels: range of a 12-bit ADC and the rms noise before it."""
+"""Bench channels: range of a 12-bit ADC and the rms noise before it. The current sense reads
+no negative current (its noise is clipped while the coil rests); the lift sensor reads a little
+below the seat."""
 
 
 def synthesize_trace(params: InjectorParams, pulses: Sequence[BenchPulse], *,

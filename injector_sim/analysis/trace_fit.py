@@ -209,6 +209,8 @@ def parse_trace(header: Sequence[str], rows: Sequence[Sequence[str]], *,
         if peak == 0.0 and role != 'lift':
             raise TraceError(f'{where}: column {columns[role][2]!r} is zero throughout: '
                              'nothing to identify from')
+        if role == 'voltage' and peak < 1.0:
+            continue  # no pulse, not a unit: said when the pulses are looked for
         try:
             check_plausible(peak, ROLES[role][0], f'{where}: column {columns[role][2]!r}: '
                                                   f'{what}')
@@ -325,8 +327,13 @@ class Segment:
     """Bin centres relative to t0."""
     current_a: np.ndarray
     current_sigma_a: np.ndarray
+    current_used: np.ndarray
+    """Bins whose current enters the fit: from just before the pulse until the coil is at rest
+    again (a current ADC clips the noise of a resting coil, which holds nothing to fit)."""
     lift_m: np.ndarray | None
     lift_sigma_m: np.ndarray | None
+    lift_used: np.ndarray | None
+    """Likewise for the lift: until the plunger rests on the seat again."""
     raw: slice
 
     @property
@@ -384,10 +391,13 @@ def segments_of(trace: Trace, base: InjectorParams,
         t0 = float(t[first])
         times = tb.mean(axis=1)[keep] - t0
         current = trace.current_a[idx].reshape(-1, per_bin).mean(axis=1)[keep]
-        lift = lift_sigma = None
+        lift = lift_sigma = lift_used = None
         if trace.lift_m is not None:
             lift = trace.lift_m[idx].reshape(-1, per_bin).mean(axis=1)[keep]
             lift_sigma = np.full(lift.size, sigma_x / math.sqrt(per_bin))
+            lift_used = _until_rest(times + t0, lift, start, end,
+                                    REST_FRACTION * float(np.max(trace.lift_m)) + 5 * sigma_x)
+        used = _until_rest(times + t0, current, start, end, REST_FRACTION * peak + 5 * sigma_i)
         inside = (t >= start) & (t <= end)
         conditions = dict(overrides or {})
         conditions.update(trace.header_conditions)
@@ -404,8 +414,16 @@ def segments_of(trace: Trace, base: InjectorParams,
                              ) from None
         segments.append(Segment(trace, k, t0, start - t0, end - start, conditions, times,
                                 current, np.full(current.size, sigma_i / math.sqrt(per_bin)),
-                                lift, lift_sigma, slice(first, first + count)))
+                                used, lift, lift_sigma, lift_used, slice(first, first + count)))
     return segments
+
+
+def _until_rest(times: np.ndarray, values: np.ndarray, start: float, end: float,
+                rest_level: float) -> np.ndarray:
+    """Bins from 0.1 ms before the pulse until 0.2 ms after ``values`` is back at rest."""
+    back = np.flatnonzero((times > end) & (np.abs(values) < rest_level))
+    rested = times[back[0]] if back.size else times[-1]
+    return (times > start - 0.1e-3) & (times <= max(rested, end) + 0.2e-3)
 
 
 class TraceProblem:
@@ -420,6 +438,27 @@ class TraceProblem:
         self.traces = list(traces)
         self.segments = [s for trace in self.traces for s in segments_of(trace, base, overrides)]
         self._last: tuple[InjectorParams, list] | None = None
+        self._check_gaps(base)
+
+    def _check_gaps(self, base: InjectorParams) -> None:
+        """Each pulse is simulated from rest: the plunger must have closed before the next
+        pulse. The current cannot tell (a collapse driver cuts it at once while the plunger
+        still moves), so the start parameters' closing time is the yardstick."""
+        for seg, following in zip(self.segments, self.segments[1:], strict=False):
+            if following.trace is not seg.trace:
+                continue
+            stepper = InjectorStepper(base.replace(**seg.conditions))
+            stepper.command_pulse(0.0, seg.width_s)
+            stepper.advance_to(seg.width_s + 0.05)
+            (report,) = stepper.finish()
+            gap = (following.t0_s + following.start_s) - (seg.t0_s + seg.start_s + seg.width_s)
+            closing = report.full_close_s
+            if closing is not None and closing + 0.2e-3 > gap:
+                raise TraceError(
+                    f'{seg.trace.name}: pulse {following.index + 1} starts {gap * 1e3:.3g} ms '
+                    f'after pulse {seg.index + 1} ends, but the plunger takes about '
+                    f'{closing * 1e3:.3g} ms to close (start parameters): each pulse must '
+                    'start from rest; leave a longer gap')
 
     def simulate(self, params: InjectorParams) -> list[tuple[np.ndarray, np.ndarray, Any]]:
         """(current, lift, report) of the model at every segment's bins."""
@@ -427,29 +466,36 @@ class TraceProblem:
             return self._last[1]
         out = []
         for seg in self.segments:
+            # Without a lift channel only the bins whose current is fitted are sampled.
+            wanted = seg.current_used if seg.lift_m is None else seg.current_used | seg.lift_used
             stepper = InjectorStepper(params.replace(**seg.conditions))
             stepper.command_pulse(seg.start_s, seg.width_s)
-            samples = stepper.sample(seg.times_s)
+            samples = stepper.sample(seg.times_s[wanted])
             stepper.advance_to(max(seg.times_s[-1], seg.start_s + seg.width_s) + 0.05)
             reports = stepper.finish()
-            out.append((np.array([s.current_a for s in samples]),
-                        np.array([s.lift_m for s in samples]), reports[0] if reports else None))
+            current = np.full(seg.times_s.size, np.nan)
+            lift = np.full(seg.times_s.size, np.nan)
+            current[wanted] = [s.current_a for s in samples]
+            lift[wanted] = [s.lift_m for s in samples]
+            out.append((current, lift, reports[0] if reports else None))
         self._last = (params, out)
         return out
 
     def residuals(self, params: InjectorParams) -> np.ndarray:
         parts = []
         for seg, (current, lift, _) in zip(self.segments, self.simulate(params), strict=True):
-            parts.append((current - seg.current_a) / seg.current_sigma_a)
+            used = seg.current_used
+            parts.append((current[used] - seg.current_a[used]) / seg.current_sigma_a[used])
             if seg.lift_m is not None:
-                parts.append((lift - seg.lift_m) / seg.lift_sigma_m)
+                used = seg.lift_used
+                parts.append((lift[used] - seg.lift_m[used]) / seg.lift_sigma_m[used])
         return np.concatenate(parts)
 
     def rows(self, params: InjectorParams) -> list[dict[str, Any]]:
         rows = []
         for seg, (current, lift, report) in zip(self.segments, self.simulate(params),
                                                 strict=True):
-            res = current - seg.current_a
+            res = (current - seg.current_a)[seg.current_used]
             raw = seg.raw
             found = detect_opening(seg.trace.t_s[raw], seg.trace.current_a[raw],
                                    pulse=(seg.t0_s + seg.start_s,
@@ -457,7 +503,7 @@ class TraceProblem:
             row = {
                 'segment': seg.label, 'trace': seg.trace.name, 'pulse': seg.index + 1,
                 'pulse_start_s': seg.t0_s + seg.start_s, 'pulse_width_s': seg.width_s,
-                'conditions': seg.conditions, 'bins': int(seg.times_s.size),
+                'conditions': seg.conditions, 'bins': int(np.count_nonzero(seg.current_used)),
                 'current_noise_a': float(seg.current_sigma_a[0]),
                 'current_rms_residual_a': float(np.sqrt(np.mean(res ** 2))),
                 'current_max_residual_a': float(np.max(np.abs(res))),
@@ -468,7 +514,7 @@ class TraceProblem:
                 'detected_motion_start_s': found.motion_start_s if found else None,
             }
             if seg.lift_m is not None:
-                lift_res = lift - seg.lift_m
+                lift_res = (lift - seg.lift_m)[seg.lift_used]
                 row['lift_noise_m'] = float(seg.lift_sigma_m[0])
                 row['lift_rms_residual_m'] = float(np.sqrt(np.mean(lift_res ** 2)))
                 row['lift_max_residual_m'] = float(np.max(np.abs(lift_res)))
@@ -478,8 +524,9 @@ class TraceProblem:
 
 def plot_trace_fit(problem: TraceProblem, params: InjectorParams, path: Path,
                    title: str = '', max_segments: int = 4) -> Path:
-    """Measured (binned) current and lift against the fitted model, per pulse, with the
-    residual below and the detected and modelled full-open instants."""
+    """Per pulse: measured (binned) current and lift against the fitted model with the
+    residual below (left), and a zoom on the opening with the detected and modelled
+    full-open instants (right)."""
     import matplotlib
 
     matplotlib.use('Agg')
@@ -488,35 +535,53 @@ def plot_trace_fit(problem: TraceProblem, params: InjectorParams, path: Path,
     segments = problem.segments[:max_segments]
     results = problem.simulate(params)[:max_segments]
     rows = problem.rows(params)[:max_segments]
-    fig = plt.figure(figsize=(12, 4.6 * len(segments)))
-    grid = fig.add_gridspec(2 * len(segments), 1, height_ratios=[3, 1] * len(segments))
+    fig = plt.figure(figsize=(13, 4.4 * len(segments)))
+    grid = fig.add_gridspec(2 * len(segments), 2, height_ratios=[3, 1] * len(segments),
+                            width_ratios=[3, 2])
     for k, (seg, (current, lift, _), row) in enumerate(zip(segments, results, rows,
                                                             strict=True)):
-        ax = fig.add_subplot(grid[2 * k])
+        used = seg.current_used
         t_ms = (seg.times_s + seg.t0_s) * 1e3
-        ax.plot(t_ms, seg.current_a, '.', ms=2, color='0.55', label='measured I (10 us bins)')
-        ax.plot(t_ms, current, '-', lw=1.2, color='tab:orange', label='fitted model I')
-        ax.set_ylabel('I [A]')
-        ax.set_title(seg.label, fontsize=9)
-        ax.grid(alpha=0.3)
         start_ms = (seg.t0_s + seg.start_s) * 1e3
-        for key, style, label in (('detected_full_open_s', '--', 'full open detected (kink)'),
-                                  ('model_full_open_s', ':', 'full open, fitted model')):
-            if row[key] is not None:
-                ax.axvline(start_ms + row[key] * 1e3, color='k', ls=style, lw=1, label=label)
-        if seg.lift_m is not None:
-            twin = ax.twinx()
-            twin.plot(t_ms, seg.lift_m * 1e3, '.', ms=2, color='tab:olive', alpha=0.5,
-                      label='measured x')
-            twin.plot(t_ms, lift * 1e3, '-', lw=1.2, color='tab:green', label='fitted x')
-            twin.set_ylabel('x [mm]')
-        ax.legend(fontsize=7, loc='lower right')
-        res_ax = fig.add_subplot(grid[2 * k + 1], sharex=ax)
-        res_ax.plot(t_ms, (current - seg.current_a) * 1e3, '.', ms=2, color='tab:red')
-        res_ax.axhline(0.0, color='k', lw=0.6)
-        res_ax.set_ylabel('res. [mA]')
-        res_ax.set_xlabel('t [ms]')
-        res_ax.grid(alpha=0.3)
+        marks = [(row[key], style, label) for key, style, label in (
+            ('detected_full_open_s', '--', 'full open detected (kink)'),
+            ('model_full_open_s', ':', 'full open, fitted model')) if row[key] is not None]
+        for column in (0, 1):
+            ax = fig.add_subplot(grid[2 * k, column])
+            ax.plot(t_ms[used], seg.current_a[used], '.', ms=2, color='0.5',
+                    label='measured I (bins)')
+            ax.plot(t_ms[used], current[used], '-', lw=1.2, color='tab:orange',
+                    label='fitted model I')
+            for instant, style, label in marks:
+                ax.axvline(start_ms + instant * 1e3, color='k', ls=style, lw=1, label=label)
+            ax.set_ylabel('I [A]')
+            ax.grid(alpha=0.3)
+            if seg.lift_m is not None:
+                twin = ax.twinx()
+                twin.plot(t_ms, seg.lift_m * 1e3, '.', ms=2, color='tab:olive', alpha=0.5)
+                twin.plot(t_ms, lift * 1e3, '-', lw=1.2, color='tab:green')
+                twin.set_ylabel('x [mm] (green)')
+            if column == 0:
+                ax.set_title(seg.label, fontsize=9)
+                ax.legend(fontsize=7, loc='lower right')
+                window = (t_ms[used][0], t_ms[used][-1])
+            else:
+                centre = start_ms + (marks[0][0] * 1e3 if marks else seg.width_s * 500)
+                window = (centre - 0.8, centre + 0.8)
+                inside = used & (t_ms >= window[0]) & (t_ms <= window[1])
+                if np.any(inside):
+                    low = min(seg.current_a[inside].min(), current[inside].min())
+                    high = max(seg.current_a[inside].max(), current[inside].max())
+                    ax.set_ylim(low - 0.05 * (high - low), high + 0.05 * (high - low))
+                ax.set_title('opening: the current kink at the stop', fontsize=9)
+            ax.set_xlim(*window)
+            res_ax = fig.add_subplot(grid[2 * k + 1, column], sharex=ax)
+            res_ax.plot(t_ms[used], (current - seg.current_a)[used] * 1e3, '.', ms=2,
+                        color='tab:red')
+            res_ax.axhline(0.0, color='k', lw=0.6)
+            res_ax.set_ylabel('model - meas. [mA]', fontsize=8)
+            res_ax.set_xlabel('t [ms]')
+            res_ax.grid(alpha=0.3)
     if title:
         fig.suptitle(title)
     fig.tight_layout()
