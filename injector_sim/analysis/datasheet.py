@@ -102,7 +102,8 @@ class Target:
             unit = _field_unit(params or InjectorParams(), key)
             text = format_si(value, unit, 4) if unit else value
             parts.append(f'{SHORT_NAMES.get(key, key)} {text}')
-        if self.kind == 'report' and self.pulse_width_s != DEFAULT_PULSE_WIDTH_S:
+        if self.kind == 'report' and (self.pulse_width_s != DEFAULT_PULSE_WIDTH_S
+                                      or self.quantity == 'injected_mass_kg'):
             parts.append(f'{format_si(self.pulse_width_s, "s", 4)} pulse')
         elif self.kind == 'line' and self.line_widths_s != DEFAULT_LINE_WIDTHS_S:
             parts.append('line ' + '/'.join(format_si(w, 's', 3) for w in self.line_widths_s))

@@ -450,13 +450,17 @@ class Analysis:
     dof: int
 
 
-def analyse(result: FitResult, scale_mode: str = 'always') -> Analysis:
+def analyse(result: FitResult, scale_mode: str = 'always',
+            nuisance: tuple[np.ndarray, np.ndarray] | None = None) -> Analysis:
     """Covariance, 95 % intervals, correlations and flat directions at the solution.
 
     cov_z = s^2 (J^T J)^-1 with J the Jacobian of the weighted residuals in z, computed from
     the SVD J = U S V^T (so directions with S ~ 0 are infinite, not numerical noise); s^2 is
     the residual variance chi^2 / (m - p) (``scale_mode='always'``) or max(1, that)
     (``'inflate'``: tolerances are one standard deviation, and only a worse fit widens them).
+    ``nuisance`` = (J_e, sigma_e): quantities held fixed in the fit but known only to sigma_e
+    (e.g. drive-edge instants), with J_e the Jacobian of the residuals with respect to them;
+    their uncertainty is propagated: cov_z += A diag(sigma_e^2) A^T, A = J^+ J_e.
     """
     jac, r = result.jacobian, result.residuals
     m, p = jac.shape
@@ -474,6 +478,10 @@ def analyse(result: FitResult, scale_mode: str = 'always') -> Analysis:
     null = s_full <= NULL_RCOND * largest if largest > 0 else np.ones(p, bool)
     inv = np.where(null, 0.0, 1.0 / np.where(null, 1.0, s_full) ** 2)
     cov = variance * (vt_full.T * inv) @ vt_full
+    if nuisance is not None:
+        jac_e, sigma_e = nuisance
+        mapped = (vt_full.T * inv) @ vt_full @ jac.T @ np.asarray(jac_e)
+        cov = cov + (mapped * np.asarray(sigma_e) ** 2) @ mapped.T
     sigma = np.sqrt(np.maximum(np.diag(cov), 0.0))
     in_null = np.any(np.abs(vt_full[null]) > 1e-6, axis=0) if np.any(null) else np.zeros(p, bool)
     sigma = np.where(in_null, math.inf, sigma)

@@ -33,6 +33,8 @@ from injector_sim.analysis.identify import (
     fit_problem,
     free_parameters,
     independent_parameters,
+    numeric_fields,
+    resolve_field,
 )
 from injector_sim.analysis.trace_fit import (
     DEFAULT_FREE as TRACE_FREE,
@@ -96,7 +98,12 @@ def identify_datasheet(datasheet: Datasheet | str | Path, base: InjectorParams, 
         datasheet = load_datasheet(datasheet, base=base)
     problem = DatasheetProblem(datasheet)
     names = free if free is not None else datasheet.free
-    merged_bounds = {**(datasheet.bounds or {}), **(bounds or {})}
+    # The datasheet's bounds hold for those of its parameters that are free; --bounds must
+    # name free parameters.
+    fields = numeric_fields(base)
+    chosen_names = {resolve_field(n, fields, '--free') for n in (names or DATASHEET_FREE)}
+    merged_bounds = {**{k: v for k, v in (datasheet.bounds or {}).items()
+                        if k in chosen_names}, **(bounds or {})}
     chosen, dropped = choose_free(problem, base, names, DATASHEET_FREE, merged_bounds,
                                   'datasheet', seed)
     result = fit_problem(problem, base, chosen, starts=starts, seed=seed, max_nfev=max_nfev,
@@ -121,7 +128,8 @@ def identify_traces(traces: Sequence[Trace | str | Path], base: InjectorParams, 
     chosen, dropped = choose_free(problem, base, free, TRACE_FREE, bounds, 'trace', seed)
     result = fit_problem(problem, base, chosen, starts=starts, seed=seed, max_nfev=max_nfev,
                          progress=progress)
-    analysis = analyse(result, problem.scale_mode)
+    # The drive edges are known to a sample interval: their uncertainty widens the intervals.
+    analysis = analyse(result, problem.scale_mode, nuisance=problem.nuisance(result.params))
     notes = [f'{t.name}: {n}' for t in loaded for n in t.notes]
     notes += [f'{name}: left out of the default free set, no sample depends on it'
               for name in dropped]

@@ -18,6 +18,7 @@ the ADC step / sqrt(12)).
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import re
 from collections.abc import Mapping, Sequence
@@ -481,7 +482,38 @@ class TraceProblem:
         self._last = (params, out)
         return out
 
+    def nuisance(self, params: InjectorParams) -> tuple[np.ndarray, np.ndarray]:
+        """(Jacobian of the residuals with respect to each pulse's start and end instant,
+        their standard deviation): an edge between two samples is known to one sample
+        interval, so sigma = dt / sqrt(12)."""
+        columns, sigmas = [], []
+        for k, seg in enumerate(self.segments):
+            step = 0.1 * seg.trace.sample_interval_s
+            for edge in ('start', 'end'):
+                shifted = []
+                for sign in (1.0, -1.0):
+                    moved = dataclasses.replace(
+                        seg, start_s=seg.start_s + (sign * step if edge == 'start' else 0.0),
+                        width_s=seg.width_s + sign * step * (1.0 if edge == 'end' else -1.0))
+                    shifted.append(self._residuals(params, {k: moved}))
+                columns.append((shifted[0] - shifted[1]) / (2.0 * step))
+                sigmas.append(seg.trace.sample_interval_s / math.sqrt(12.0))
+        return np.column_stack(columns), np.array(sigmas)
+
     def residuals(self, params: InjectorParams) -> np.ndarray:
+        return self._residuals(params)
+
+    def _residuals(self, params: InjectorParams, replaced: Mapping[int, Segment] | None = None
+                   ) -> np.ndarray:
+        if replaced:
+            saved = self.segments
+            self.segments = [replaced.get(k, s) for k, s in enumerate(saved)]
+            self._last = None
+            try:
+                return self._residuals(params)
+            finally:
+                self.segments = saved
+                self._last = None
         parts = []
         for seg, (current, lift, _) in zip(self.segments, self.simulate(params), strict=True):
             used = seg.current_used

@@ -120,13 +120,28 @@ def run(args: argparse.Namespace) -> int:
         stem = Path(args.trace[0]).stem + (f'+{len(args.trace) - 1}' if len(args.trace) > 1
                                            else '')
     out_dir = Path(args.out) if args.out else Path('out') / 'identify' / stem
-    command = 'python -m injector_sim identify ' + ' '.join(
-        shlex.quote(a) for a in (sys.argv[2:] if len(sys.argv) > 2 else []))
     texts, figures, report = output_files(outcome, out_dir, plot=not args.no_plot,
-                                          command=command.strip())
+                                          command=_command_line(args))
     write_outputs_atomically(out_dir, texts, figures)
     print(format_report(report))
     return 0
+
+
+def _command_line(args: argparse.Namespace) -> str:
+    """The identify command that made a result (for the params file's header)."""
+    parts = ['python -m injector_sim identify']
+    if args.datasheet:
+        parts.append(f'--datasheet {shlex.quote(args.datasheet)}')
+    for path in args.trace or []:
+        parts.append(f'--trace {shlex.quote(path)}')
+    for option, value in (('--params', args.params), ('--driver', args.driver),
+                          ('--free', args.free), ('--bounds', args.bounds),
+                          ('--inlet-pressure', args.inlet_pressure),
+                          ('--manifold-pressure', args.manifold_pressure)):
+        if value is not None:
+            parts.append(f'{option} {shlex.quote(str(value))}')
+    parts.append(f'--starts {args.starts} --seed {args.seed}')
+    return ' '.join(parts)
 
 
 def _detection_table(args: argparse.Namespace) -> int:
