@@ -122,6 +122,8 @@ move by more than 5 % (one standard deviation, relative units)."""
 NULL_RCOND = 1e-10
 """Singular values below this fraction of the largest: the data do not depend on that
 combination at all."""
+SCREENING = 8
+"""Random start candidates drawn per random start; the best by chi^2 are used."""
 _PENALTY = 1e3
 """Residual of a parameter set the schema refuses (a start or step outside what is allowed)."""
 
@@ -383,16 +385,22 @@ def fit_problem(problem: Problem, base: InjectorParams, free: Sequence[FreeParam
                 max_nfev: int = 40, jacobian_step: float = 1e-4,
                 progress: Callable[[int, int, float], None] | None = None) -> FitResult:
     """Bounded least squares of ``problem``'s residuals over ``free``, from ``starts`` starts
-    (the base values and seeded random points); the best is kept and its Jacobian is taken by
-    central differences (step ``jacobian_step`` in z, i.e. 0.01 % relative)."""
+    (the base values and the best of seeded random points, screened); the best is kept and its
+    Jacobian is taken by central differences (step ``jacobian_step`` in z, i.e. 0.01 %
+    relative)."""
     started = time.perf_counter()
     free = list(free)
     objective = _Objective(problem, base, free)
-    points = start_points(free, base, starts, seed)
+    candidates = start_points(free, base, 1 + SCREENING * (starts - 1), seed)
     try:
-        objective(points[0])
+        objective(candidates[0])
     except ParameterError as error:
         raise IdentificationError(f'the start parameters are not valid: {error}') from None
+    # Screened random starts: of SCREENING times as many random points as needed, the ones
+    # the data like best (one evaluation each), so no start is wasted where, say, the model
+    # injector cannot open at all.
+    screened = sorted(candidates[1:], key=lambda z: float(np.sum(objective(z) ** 2)))
+    points = [candidates[0], *screened[:starts - 1]]
     low = np.array([f.z_bounds[0] for f in free])
     high = np.array([f.z_bounds[1] for f in free])
     results: list[StartResult] = []

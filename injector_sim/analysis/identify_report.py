@@ -204,8 +204,14 @@ def format_report(report: Mapping[str, Any]) -> str:
            f' ({n_targets} pulses)')
         + f', {len(report["free"])} free parameters, {len(report["starts"])} starts, '
         f'{report["seconds"]:.1f} s ({report["evaluations"]} evaluations)')
+    best = min(s['chi2'] for s in report['starts'])
+    reached = sum(s['chi2'] <= best * 1.01 + 1e-9 for s in report['starts'])
+    others = sorted(s['chi2'] for s in report['starts'] if s['chi2'] > best * 1.01 + 1e-9)
     lines.append(f'chi^2 = {report["chi2"]:.4g}, dof {report["dof"]}, covariance scaled by '
-                 f'{report["covariance_scale"]:.3g}')
+                 f'{report["covariance_scale"]:.3g}; {reached} of {len(report["starts"])} '
+                 'starts reached it' + (f' (the others ended at chi^2 '
+                                        f'{", ".join(f"{c:.4g}" for c in others)})'
+                                        if others else ''))
     lines.append('')
     if report['kind'] == 'datasheet':
         lines.append(f'{"target":58s} {"datasheet":>13s} {"tolerance":>11s} {"model":>13s} '
