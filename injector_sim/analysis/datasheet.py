@@ -494,7 +494,7 @@ def plot_datasheet_fit(problem: DatasheetProblem, params: InjectorParams, path: 
     for t in masses:
         mass_groups.setdefault(t.conditions, []).append(t)
     for conditions, group in mass_groups.items():
-        widths = np.linspace(0.5e-3, max(t.pulse_width_s for t in group) * 1.2, 25)
+        widths = np.linspace(0.5e-3, max(t.pulse_width_s for t in group) * 1.2, 80)
         model = [predict(params, Target('injected_mass_kg', 'report', 0.0, 1.0, 'kg', 'mg',
                                         conditions, float(w)), cache)[0] * 1e6
                  for w in widths]
