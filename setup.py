@@ -28,6 +28,7 @@ setup(
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml'))),
         ('share/' + PACKAGE + '/launch', sorted(glob('launch/*.launch.py'))),
+        ('share/' + PACKAGE + '/config/examples', sorted(glob('config/examples/*'))),
     ],
     install_requires=['setuptools'],
     zip_safe=False,

@@ -17,6 +17,8 @@ VERBS = {
     'bench': ('injector_sim.verbs.bench', 'benchmarks: stepper vs scipy, node CPU and latency'),
     'bringup': ('injector_sim.verbs.bringup',
                 'start the bench: node, ECU demo and recorder (the launch file without launch)'),
+    'identify': ('injector_sim.verbs.identify',
+                 'fit the model to a datasheet or a measured current trace'),
 }
 """Verb name -> (module, help). A module provides add_arguments(parser) and run(args) -> int."""
 

@@ -19,6 +19,7 @@ PATTERNS = (
     'resource/*',
     'config/*.yaml',
     'launch/*.launch.py',
+    'config/examples/*',
     'injector_sim/**/*.py',
 )
 STAMP_NAME = '.injector_sim_source_hash'

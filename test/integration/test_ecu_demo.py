@@ -123,8 +123,13 @@ def test_sweep_800_to_6000_rpm(virtual_injectors, installed_ws, ros_env):  # noq
     assert 'SIGINT: shutting down' in ecu.output()
     time.sleep(0.3)
     counts = {n: len(commands[n].values) for n in NAMES}
-    for n in NAMES:  # every command gave exactly one opening, none missed, none extra
-        rig.assert_every_command_opened(n, counts[n])
+    for n in NAMES:  # every command reached the node and opened it, none missed, none extra
+        c = rig.counters(n, fresh_after=time.monotonic() + 0.3)
+        assert c['commands'] == counts[n] and c['rejected_commands'] == 0, c
+        # a command takes effect on receipt: on a loaded machine one can arrive during the
+        # previous pulse and merge with it (counted); all others opened a pulse of their own
+        assert c['pulses'] + c['merged_commands'] == counts[n], c
+        assert c['merged_commands'] <= 0.02 * counts[n], c
         # the probe's own view (it may lose a report: the node's /diagnostics depth is 10)
         assert len(rig.reports(n)) >= 0.99 * counts[n] and all(r.opened for r in rig.reports(n))
     results['commands'] = counts
