@@ -182,3 +182,71 @@ class DriveSchedule:
             if candidate_s > after_s:
                 return min(candidate_s, end_s)
         return end_s
+
+
+@dataclass(frozen=True)
+class DrainClampCircuit:
+    """The paper's transistor key with its real switch-off (extension, docs/physics_extensions.md
+    Sec. 5): a low-side switch whose drain is clamped at ``clamp_voltage_v`` to ground.
+
+    While on, the coil sees the supply; after switch-off the current keeps flowing from the
+    supply through the coil into the clamp, so the coil sees U_supply - U_clamp (negative)
+    until its current reaches zero, where the switch blocks. The decay is therefore faster for
+    a higher clamp and slower for a higher supply voltage; the ``collapse`` driver is the limit
+    U_clamp -> infinity. Same interface as :class:`DriveCircuit`.
+    """
+
+    supply_voltage_v: float
+    clamp_voltage_v: float
+    kind: str = 'drain_clamp'
+
+    def __post_init__(self) -> None:
+        if not self.clamp_voltage_v > self.supply_voltage_v:
+            raise ValueError(f'drain clamp {self.clamp_voltage_v!r} V must exceed the supply '
+                             f'{self.supply_voltage_v!r} V, or the switch could not block')
+
+    @classmethod
+    def from_params(cls, p: InjectorParams) -> DrainClampCircuit:
+        return cls(p.supply_voltage_v, p.drain_clamp_voltage_v)
+
+    def coil_voltage_v(self, level: int, current_a: float) -> float:
+        if level == SwitchLevel.ON:
+            return self.supply_voltage_v
+        if level == SwitchLevel.OFF and current_a > 0.0:
+            return self.supply_voltage_v - self.clamp_voltage_v
+        return 0.0
+
+    @property
+    def clamps_off(self) -> bool:
+        return True
+
+    def current_after_edge_a(self, level: int, current_a: float) -> float:
+        """The current is continuous at every edge (no collapse)."""
+        return current_a
+
+    def blocks_at_zero(self, level: int) -> bool:
+        return level == SwitchLevel.OFF
+
+    def supply_power_w(self, level: int, current_a: float) -> float:
+        """Power drawn from the supply: U I while on and while clamping (the clamp current
+        flows through the supply too), zero in freewheel or when blocked."""
+        if level == SwitchLevel.ON or (level == SwitchLevel.OFF and current_a > 0.0):
+            return self.supply_voltage_v * current_a
+        return 0.0
+
+    def clamp_power_w(self, level: int, current_a: float) -> float:
+        """Power dissipated in the clamp: U_clamp I while clamping."""
+        if level == SwitchLevel.OFF and current_a > 0.0:
+            return self.clamp_voltage_v * current_a
+        return 0.0
+
+
+def drive_circuit_for(p: InjectorParams, switch_off_enabled: bool | None = None
+                      ) -> DriveCircuit | DrainClampCircuit:
+    """The drive circuit of a parameter set: the paper's kinds, except that the ``collapse``
+    driver turns off through its drain clamp when the switch-off extension is enabled."""
+    if switch_off_enabled is None:
+        switch_off_enabled = p.model == 'extended' and p.switch_off_model != 'paper'
+    if switch_off_enabled and p.driver == 'collapse':
+        return DrainClampCircuit.from_params(p)
+    return DriveCircuit.from_params(p)

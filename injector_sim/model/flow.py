@@ -120,3 +120,124 @@ def mass_flow_kg_per_s(x_m: float, p: InjectorParams) -> float:
 def static_flow_kg_per_s(p: InjectorParams) -> float:
     """Mass flow with the plunger at the stop: the slope of mass versus pulse width."""
     return mass_flow_kg_per_s(p.stroke_m, p)
+
+
+# Extension (docs/physics_extensions.md Sec. 6): seat curtain and nozzle in series.
+
+SERIES_PRESSURE_RESOLUTION = 1e-14
+"""Relative bracket width at which the intermediate-pressure root search stops."""
+
+
+@dataclass(frozen=True)
+class SeriesFlow:
+    """Seat curtain and outlet nozzle as two restrictions in series.
+
+    Between them the jet from the seat is dissipated at constant stagnation enthalpy (an
+    adiabatic plenum at the rail temperature), so both restrictions see stagnation conditions
+    upstream and mass conservation fixes the intermediate pressure p_m:
+
+        C_s A_c(x) p1 psi(p_m / p1) = C_n A_n p_m psi(p2 / p_m)
+
+    The left side falls and the right side rises with p_m, so the root in [p2, p1] is unique;
+    it is p2 on the seat (x <= 0). ``sqrt(R T)`` cancels: p_m depends on the gas only through
+    gamma. In the incompressible limit (p1 - p2 << p1) the series area is
+    1 / sqrt(1 / (C_s A_c)^2 + 1 / (C_n A_n)^2).
+    """
+
+    seat_diameter_m: float
+    nozzle_area_m2: float
+    seat_discharge_coefficient: float
+    nozzle_discharge_coefficient: float
+    inlet_pressure_pa: float
+    outlet_pressure_pa: float
+    heat_capacity_ratio: float
+    gas_constant_j_per_kg_k: float
+    temperature_k: float
+
+    @classmethod
+    def from_params(cls, p: InjectorParams) -> SeriesFlow:
+        gas = gas_properties(p.gas, p.lpg_propane_fraction)
+        return cls(seat_diameter_m(p), nozzle_area_m2(p), p.seat_discharge_coefficient,
+                   p.nozzle_discharge_coefficient, p.inlet_pressure_pa, p.manifold_pressure_pa,
+                   gas.heat_capacity_ratio, gas.gas_constant_j_per_kg_k, p.gas_temperature_k)
+
+    def curtain_area_m2(self, x_m: float) -> float:
+        return math.pi * self.seat_diameter_m * max(x_m, 0.0)
+
+    def _imbalance(self, pm: float, seat: float, nozzle: float) -> float:
+        g = self.heat_capacity_ratio
+        p1, p2 = self.inlet_pressure_pa, self.outlet_pressure_pa
+        return seat * p1 * flow_function(pm / p1, g) - nozzle * pm * flow_function(p2 / pm, g)
+
+    def intermediate_pressure_pa(self, x_m: float) -> float:
+        """p_m between seat and nozzle at lift ``x_m``: p2 on the seat, rising with lift."""
+        p1, p2 = self.inlet_pressure_pa, self.outlet_pressure_pa
+        seat = self.seat_discharge_coefficient * self.curtain_area_m2(x_m)
+        nozzle = self.nozzle_discharge_coefficient * self.nozzle_area_m2
+        if seat <= 0.0 or p1 <= p2:
+            return p2
+        if nozzle <= 0.0:
+            return p1
+        # Illinois regula falsi on [p2, p1], started at the incompressible estimate.
+        lo, hi = p2, p1
+        f_lo, f_hi = self._imbalance(lo, seat, nozzle), self._imbalance(hi, seat, nozzle)
+        guess = p2 + (p1 - p2) * seat * seat / (seat * seat + nozzle * nozzle)
+        f_guess = self._imbalance(guess, seat, nozzle)
+        if f_guess == 0.0:
+            return guess
+        if f_guess > 0.0:
+            lo, f_lo = guess, f_guess
+        else:
+            hi, f_hi = guess, f_guess
+        side = 0
+        for _ in range(200):
+            if hi - lo <= SERIES_PRESSURE_RESOLUTION * p1:
+                break
+            pm = hi - f_hi * (hi - lo) / (f_hi - f_lo)
+            if not lo < pm < hi:
+                pm = 0.5 * (lo + hi)
+            f = self._imbalance(pm, seat, nozzle)
+            if f == 0.0:
+                return pm
+            if f > 0.0:
+                lo, f_lo = pm, f
+                if side == 1:
+                    f_hi *= 0.5
+                side = 1
+            else:
+                hi, f_hi = pm, f
+                if side == -1:
+                    f_lo *= 0.5
+                side = -1
+        return 0.5 * (lo + hi)
+
+    def mass_flow_kg_per_s(self, x_m: float) -> float:
+        """Mass flow through both restrictions (zero on the seat)."""
+        p1, p2 = self.inlet_pressure_pa, self.outlet_pressure_pa
+        pm = self.intermediate_pressure_pa(x_m)
+        if pm <= p2 or p1 <= p2:
+            return 0.0
+        g = self.heat_capacity_ratio
+        root_rt = math.sqrt(self.gas_constant_j_per_kg_k * self.temperature_k)
+        # Evaluate on the side whose pressure ratio is far from 1 (well conditioned).
+        if pm - p2 < p1 - pm:
+            return (self.seat_discharge_coefficient * self.curtain_area_m2(x_m) * p1
+                    * flow_function(pm / p1, g) / root_rt)
+        return (self.nozzle_discharge_coefficient * self.nozzle_area_m2 * pm
+                * flow_function(p2 / pm, g) / root_rt)
+
+    def effective_area_m2(self, x_m: float) -> float:
+        """Area of one ideal (C_d = 1) orifice passing the same flow at the overall ratio."""
+        p1, p2 = self.inlet_pressure_pa, self.outlet_pressure_pa
+        if p1 <= p2:
+            return 0.0
+        per_area = p1 * flow_function(p2 / p1, self.heat_capacity_ratio) / math.sqrt(
+            self.gas_constant_j_per_kg_k * self.temperature_k)
+        return self.mass_flow_kg_per_s(x_m) / per_area
+
+
+def incompressible_series_area_m2(first_m2: float, second_m2: float) -> float:
+    """1 / sqrt(1/A1^2 + 1/A2^2): two restrictions in series for a small pressure drop."""
+    if first_m2 <= 0.0 or second_m2 <= 0.0:
+        return 0.0
+    return 1.0 / math.sqrt(1.0 / (first_m2 * first_m2) + 1.0 / (second_m2 * second_m2))

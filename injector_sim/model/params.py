@@ -21,12 +21,28 @@ DRIVER_KINDS = ('collapse', 'freewheel', 'flyback', 'peak_hold')
 GAS_KINDS = ('propane', 'butane', 'lpg', 'methane')
 """Gases of the flow model, see :mod:`injector_sim.model.flow`."""
 
+MODEL_KINDS = ('paper', 'extended')
+"""``paper``: Szpica & Kusznier (2020) as published; ``extended``: the ``*_model`` choices below
+(docs/physics_extensions.md). Every ``*_model`` set to ``paper`` is the paper bit for bit."""
+
+EXTENDED_MODEL_SERVED = False
+"""The extended model's elements exist (injector_sim.model.{magnetics,contacts,seat_force,coil},
+flow.SeriesFlow, drivers.DrainClampCircuit) but the stepper does not use them yet, so
+``model='extended'`` is refused rather than silently served as the paper's model. The
+integration (PHYSICS_NOTES.md) sets this to True."""
+
 MAX_WORKING_PRESSURE_DIFFERENCE_PA = 4.5e5
 """Table 1: maximum working pressure, taken as rail pressure above manifold pressure."""
 
 
 class ParameterError(ValueError):
     """A parameter value is missing, unknown, of the wrong type or outside what is allowed."""
+
+
+def _choice(default: str, choices: tuple[str, ...], source: str, description: str) -> Any:
+    return field(default=default, metadata={
+        'source': source, 'choices': choices, 'unit': '',
+        'description': description + ': ' + ', '.join(choices)})
 
 
 def _param(default: Any, source: str, *, minimum: float | None = 0.0, exclusive: bool = True,
@@ -121,6 +137,115 @@ class InjectorParams:
         313.15, 'assumed: vapour leaving a heated reducer', unit='K', maximum=500.0,
         description='gas temperature upstream of the seat (flow model)')
 
+    # The extended model (docs/physics_extensions.md): used only with model='extended'; each
+    # *_model choice 'paper' switches its extension off.
+    model: str = _choice(
+        'paper', MODEL_KINDS, 'docs/physics_extensions.md',
+        'equations: the paper as published, or extended by the *_model choices below')
+    seat_force_model: str = _choice(
+        'face_pressure', ('paper', 'face_pressure'), 'docs/physics_extensions.md, Sec. 1',
+        '(model=extended) seat pressure force: Eq. 5 step at lift-off, or seat area times '
+        '(p1 - p_m(x)) with p_m between seat and nozzle in series (continuous in lift)')
+    contact_model: str = _choice(
+        'restitution', ('paper', 'restitution'), 'docs/physics_extensions.md, Sec. 2',
+        '(model=extended) seat and stop impacts: perfectly inelastic, or Newton restitution '
+        '(bounces)')
+    seat_restitution_coefficient: float = _param(
+        0.3, 'assumed: elastomer foot (Sec. 2); no measured value for this injector',
+        minimum=0.0, exclusive=False, maximum=1.0,
+        description='(contact_model=restitution) rebound/impact speed ratio at the seat')
+    stop_restitution_coefficient: float = _param(
+        0.3, 'assumed: elastomer foot (Sec. 2); no measured value for this injector',
+        minimum=0.0, exclusive=False, maximum=1.0,
+        description='(contact_model=restitution) rebound/impact speed ratio at the stop')
+    contact_capture_height_m: float = _param(
+        1e-6, 'assumed: about the static compression and roughness of the elastomer foot',
+        unit='m', maximum=1e-4,
+        description='(contact_model=restitution) a rebound that would rise less than this '
+                    'is taken as resting contact (ends the bounce sequence)')
+    magnetic_model: str = _choice(
+        'reluctance', ('paper', 'reluctance'), 'docs/physics_extensions.md, Sec. 3',
+        '(model=extended) magnetic circuit: Eq. 6/7/9, or a reluctance network (leakage, '
+        'working gap, iron, eddy currents) identified on Eq. 9 at small current')
+    iron_characteristic: str = _choice(
+        'roschke', ('linear', 'roschke'), 'Modelica FluxTubes, Material.SoftMagnetic',
+        '(magnetic_model=reluctance) iron B-H curve: constant initial permeability, or '
+        "Roschke's mu_r(B) approximation (saturation)")
+    eddy_current_model: str = _choice(
+        'lumped', ('none', 'lumped'), 'Modelica FluxTubes, Basic.EddyCurrent',
+        '(magnetic_model=reluctance) eddy currents in the solid core: none, or a lumped '
+        'element V_m = G dPhi/dt (first-order lag of the flux)')
+    pole_area_m2: float = _param(
+        32.56e-6, 'Table 2 (A = A1), taken as the pole face of the working gap', unit='m^2',
+        description='(magnetic_model=reluctance) cross-section of the working air gap')
+    iron_path_length_m: float = _param(
+        40e-3, 'assumed: mean flux path through pole piece, plunger and housing', unit='m',
+        maximum=1.0, description='(magnetic_model=reluctance) length of the iron path')
+    iron_area_m2: float = _param(
+        32.56e-6, 'assumed: the plunger cross-section (Table 2 A1) along the whole iron path',
+        unit='m^2', description='(magnetic_model=reluctance) cross-section of the iron path')
+    iron_initial_relative_permeability: float = _param(
+        274.0, 'Modelica FluxTubes Material.SoftMagnetic.Steel.X6Cr17 (1.4016), after '
+               'Roschke (2000)', minimum=1.0, exclusive=False,
+        description='(magnetic_model=reluctance) mu_i, the small-signal permeability the '
+                    'identification uses')
+    iron_max_permeability_flux_density_t: float = _param(
+        1.1, 'Modelica FluxTubes X6Cr17, after Roschke (2000)', unit='T',
+        description='(iron_characteristic=roschke) B at maximum permeability, B_myMax')
+    iron_roschke_c_a: float = _param(
+        970.0, 'Modelica FluxTubes X6Cr17, after Roschke (2000)', minimum=0.0, exclusive=False,
+        description='(iron_characteristic=roschke) coefficient c_a of mu_r(B)')
+    iron_roschke_c_b: float = _param(
+        1.2, 'Modelica FluxTubes X6Cr17, after Roschke (2000)', minimum=0.0, exclusive=False,
+        description='(iron_characteristic=roschke) coefficient c_b of mu_r(B)')
+    iron_roschke_exponent: float = _param(
+        8.3, 'Modelica FluxTubes X6Cr17, after Roschke (2000)', minimum=1.0,
+        description='(iron_characteristic=roschke) exponent n of mu_r(B)')
+    iron_resistivity_ohm_m: float = _param(
+        0.60e-6, 'EN 10088-1: 1.4016 (X6Cr17), 0.60 ohm mm^2/m at 20 C', unit='ohm m',
+        description='(eddy_current_model=lumped) electrical resistivity of the core')
+    eddy_core_length_m: float = _param(
+        20e-3, 'assumed: solid round core (plunger and pole piece) carrying the gap flux',
+        unit='m', minimum=0.0, exclusive=False, maximum=1.0,
+        description='(eddy_current_model=lumped) length of solid round core; eddy conductance '
+                    'G = length / (8 pi resistivity)')
+    coil_resistance_model: str = _choice(
+        'copper', ('paper', 'copper'), 'docs/physics_extensions.md, Sec. 4',
+        '(model=extended) coil resistance: constant, or copper at coil_temperature_k')
+    coil_temperature_k: float = _param(
+        293.15, "operating condition; at the reference temperature R is Table 1's", unit='K',
+        maximum=500.0, description='(coil_resistance_model=copper) winding temperature')
+    coil_reference_temperature_k: float = _param(
+        293.15, "IEC 60028 reference 20 C; Table 1's 3 ohm taken at 20 C", unit='K',
+        maximum=500.0,
+        description='(coil_resistance_model=copper) temperature at which R = coil_resistance_ohm')
+    coil_temperature_coefficient_per_k: float = _param(
+        3.93e-3, 'IEC 60028: annealed copper at 20 C', unit='1/K', minimum=0.0, exclusive=False,
+        maximum=0.01, description='(coil_resistance_model=copper) resistance temperature '
+                                  'coefficient alpha at the reference temperature')
+    switch_off_model: str = _choice(
+        'drain_clamp', ('paper', 'drain_clamp'), 'docs/physics_extensions.md, Sec. 5',
+        "(model=extended, driver=collapse) the transistor key's switch-off: current cut at "
+        'once, or the drain clamped at drain_clamp_voltage_v until the current is zero')
+    drain_clamp_voltage_v: float = _param(
+        45.0, 'assumed: an active clamp above the 35 V suppressed load dump of 12 V systems '
+              '(ISO 16750-2)', unit='V', maximum=1000.0,
+        description='(switch_off_model=drain_clamp) drain-to-ground clamp voltage; the coil '
+                    'sees supply minus clamp while its current decays')
+    flow_area_model: str = _choice(
+        'series', ('paper', 'series'), 'docs/physics_extensions.md, Sec. 6',
+        '(model=extended) flow: the smaller of seat curtain and nozzle, or the two in series '
+        '(intermediate pressure solved)')
+    seat_discharge_coefficient: float = _param(
+        0.8, 'assumed: as discharge_coefficient (docs/flow.md)', maximum=1.0,
+        description='(flow_area_model=series or seat_force_model=face_pressure) C_d of the '
+                    'seat curtain')
+    nozzle_discharge_coefficient: float = _param(
+        0.81, 'Lichtarowicz, Duggins & Markland (1965): 0.827 - 0.0085 L/d at high Re, '
+              'L/d = 2 assumed', maximum=1.0,
+        description='(flow_area_model=series or seat_force_model=face_pressure) C_d of the '
+                    'outlet nozzle')
+
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             _check_field(f, getattr(self, f.name))
@@ -193,6 +318,10 @@ def _check_field(f: dataclasses.Field, value: Any) -> None:
 
 
 def _check_consistency(p: InjectorParams) -> None:
+    if p.model == 'extended' and not EXTENDED_MODEL_SERVED:
+        raise ParameterError(
+            "model='extended' is not allowed yet: its elements exist (docs/physics_extensions.md)"
+            ' but the stepper does not serve them; use the elements directly')
     if p.kinetic_friction_coefficient > p.static_friction_coefficient:
         raise ParameterError(
             f'kinetic_friction_coefficient={p.kinetic_friction_coefficient!r} is not allowed: '
@@ -280,5 +409,15 @@ def render_params_file(p: InjectorParams) -> str:
         lines.append(f'    # {meta["description"]}{unit}; source: {meta["source"]}')
         value = getattr(p, f.name)
         lines.append(f"    {f.name}: '{value}'" if isinstance(value, str)
-                     else f'    {f.name}: {value!r}')
+                     else f'    {f.name}: {_yaml_float(value)}')
     return '\n'.join(lines) + '\n'
+
+
+def _yaml_float(value: float) -> str:
+    """``repr`` of a float, with a '.' in the mantissa: YAML 1.1 (PyYAML) reads 1e-06 as a
+    string, 1.0e-06 as a float."""
+    text = repr(value)
+    mantissa, e, exponent = text.partition('e')
+    if e and '.' not in mantissa:
+        return f'{mantissa}.0e{exponent}'
+    return text

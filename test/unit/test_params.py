@@ -123,12 +123,38 @@ def test_replace_validates_and_refuses_unknown_names():
 def test_names_carry_units():
     dimensionless = {'static_friction_coefficient', 'kinetic_friction_coefficient',
                      'drag_coefficient', 'driver', 'pwm_hold_duty', 'discharge_coefficient',
-                     'gas', 'lpg_propane_fraction'}
+                     'gas', 'lpg_propane_fraction', 'model', 'iron_characteristic',
+                     'seat_restitution_coefficient', 'stop_restitution_coefficient',
+                     'iron_initial_relative_permeability', 'iron_roschke_c_a',
+                     'iron_roschke_c_b', 'iron_roschke_exponent', 'seat_discharge_coefficient',
+                     'nozzle_discharge_coefficient'}
     suffixes = ('_kg', '_m', '_ohm', '_h', '_h_per_m', '_h_per_m2', '_h_per_m3', '_n_per_m',
-                '_n_s_per_m', '_m2', '_kg_per_m3', '_m_per_s2', '_pa', '_v', '_hz', '_s', '_k')
+                '_n_s_per_m', '_m2', '_kg_per_m3', '_m_per_s2', '_pa', '_v', '_hz', '_s', '_k',
+                '_t', '_ohm_m', '_per_k', '_model')
     for name in PARAMETER_NAMES:
         assert name in dimensionless or name.endswith(suffixes), name
 
 
 def test_packaged_yaml_is_generated_from_the_schema():
     assert default_params_path().read_text() == render_params_file(InjectorParams())
+
+
+def test_extended_model_is_refused_until_the_stepper_serves_it():
+    """Its elements exist, the stepper does not use them: no silent paper-model fallback."""
+    with pytest.raises(ParameterError, match="model='extended' is not allowed yet"):
+        InjectorParams(model='extended')
+
+
+def test_every_extension_switch_offers_the_paper():
+    from injector_sim.model.extensions import EXTENSION_SWITCHES
+
+    for switch in EXTENSION_SWITCHES.values():
+        assert dataclasses.fields(InjectorParams)[PARAMETER_NAMES.index(switch)].metadata[
+            'choices'][0] == 'paper', switch
+
+
+def test_yaml_floats_without_a_dot_are_written_as_floats():
+    from injector_sim.model.params import _yaml_float
+
+    assert _yaml_float(1e-06) == '1.0e-06' and _yaml_float(3.256e-05) == '3.256e-05'
+    assert _yaml_float(1e+16) == '1.0e+16' and _yaml_float(0.75) == '0.75'

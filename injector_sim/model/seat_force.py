@@ -1,0 +1,67 @@
+"""Seat pressure force continuous in lift (extension, docs/physics_extensions.md Sec. 1).
+
+The paper's Eq. 5 switches the pressure force off in a step once the lift exceeds 5e-7 mm, and
+the step's position then conditions the opening time (the plunger creeps off the seat with an
+almost zero net force, so moving the step by 0.5 um moves full opening by 0.13 ms).
+
+Physically the force is the rail-to-face pressure difference on the seat area. Seated, the
+face sees the manifold pressure p2; lifted, it sees the pressure p_m between the seat curtain
+and the nozzle, which the two restrictions in series fix (:class:`flow.SeriesFlow`):
+
+    F_p(x) = A_seat (p1 - p_m(x)),   p_m(0) = p2,  p_m rising with the curtain area
+
+F_p(0) is the paper's identified seat force exactly; the recovery scale is the lift at which
+the curtain passes as much as the nozzle, C_n A_n / (C_s pi d_seat) = 0.43 mm here, so no
+threshold enters. F_p acts on the way down too (it grows as the plunger nears the seat).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from injector_sim.model.flow import SeriesFlow
+from injector_sim.model.params import InjectorParams
+
+
+def paper_seat_pressure_force_n(x_m: float, seated_force_n: float) -> float:
+    """Eq. 5 as the stepper applies it: the seated force on the seat (x <= 0), zero off it."""
+    return seated_force_n if x_m <= 0.0 else 0.0
+
+
+@dataclass(frozen=True)
+class SeatForce:
+    """Closing force of the gas on the plunger: Eq. 5 (disabled) or A_seat (p1 - p_m(x))."""
+
+    enabled: bool
+    seat_area_m2: float
+    flow: SeriesFlow
+
+    @classmethod
+    def from_params(cls, p: InjectorParams, enabled: bool | None = None) -> SeatForce:
+        if enabled is None:
+            enabled = p.model == 'extended' and p.seat_force_model != 'paper'
+        return cls(enabled, p.seat_area_m2, SeriesFlow.from_params(p))
+
+    @property
+    def seated_force_n(self) -> float:
+        """A_seat (p1 - p2): the paper's (identified) Eq. 5 value, the same expression as
+        ``InjectorParams.seat_pressure_force_n``."""
+        return self.seat_area_m2 * (self.flow.inlet_pressure_pa - self.flow.outlet_pressure_pa)
+
+    def force_n(self, x_m: float) -> float:
+        """Closing pressure force at lift ``x_m`` (positive towards the seat)."""
+        if not self.enabled:
+            return paper_seat_pressure_force_n(x_m, self.seated_force_n)
+        if x_m <= 0.0:
+            return self.seated_force_n
+        return self.seat_area_m2 * (self.flow.inlet_pressure_pa
+                                    - self.flow.intermediate_pressure_pa(x_m))
+
+    @property
+    def recovery_lift_m(self) -> float:
+        """Lift at which the seat curtain's C_d area equals the nozzle's: the scale over which
+        the face pressure recovers (a property of the geometry, not a threshold)."""
+        f = self.flow
+        return (f.nozzle_discharge_coefficient * f.nozzle_area_m2
+                / (f.seat_discharge_coefficient * math.pi * f.seat_diameter_m))
