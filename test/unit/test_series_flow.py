@@ -1,0 +1,83 @@
+"""Seat curtain and nozzle in series: intermediate pressure, area below each restriction."""
+
+import dataclasses
+import math
+
+import pytest
+
+from injector_sim.model import flow
+from injector_sim.model.params import InjectorParams
+
+P = InjectorParams()
+S = flow.SeriesFlow.from_params(P)
+LIFTS = [P.stroke_m * k / 40 for k in range(1, 41)]
+
+
+def _restriction_flows(s, x):
+    pm = s.intermediate_pressure_pa(x)
+    g = s.heat_capacity_ratio
+    root_rt = math.sqrt(s.gas_constant_j_per_kg_k * s.temperature_k)
+    seat = (s.seat_discharge_coefficient * s.curtain_area_m2(x) * s.inlet_pressure_pa
+            * flow.flow_function(pm / s.inlet_pressure_pa, g) / root_rt)
+    nozzle = (s.nozzle_discharge_coefficient * s.nozzle_area_m2 * pm
+              * flow.flow_function(s.outlet_pressure_pa / pm, g) / root_rt)
+    return pm, seat, nozzle
+
+
+@pytest.mark.parametrize('inlet', [1.05e5, 2e5, 5.5e5])
+def test_intermediate_pressure_conserves_mass(inlet):
+    s = flow.SeriesFlow.from_params(dataclasses.replace(P, inlet_pressure_pa=inlet))
+    for x in LIFTS:
+        pm, seat, nozzle = _restriction_flows(s, x)
+        assert s.outlet_pressure_pa < pm < s.inlet_pressure_pa
+        assert seat == pytest.approx(nozzle, rel=1e-9)
+        assert s.mass_flow_kg_per_s(x) == pytest.approx(seat, rel=1e-9)
+
+
+def test_on_the_seat_no_flow_and_manifold_pressure():
+    assert S.intermediate_pressure_pa(0.0) == P.manifold_pressure_pa
+    assert S.mass_flow_kg_per_s(0.0) == 0.0 and S.mass_flow_kg_per_s(-1e-6) == 0.0
+
+
+def test_series_area_is_less_than_each_restriction():
+    """Never more than either; equal to the curtain while it is choked (p_m below the critical
+    ratio: the nozzle then cannot throttle it), strictly less once it is not."""
+    critical = flow.critical_pressure_ratio(S.heat_capacity_ratio)
+    for x in LIFTS:
+        area = S.effective_area_m2(x)
+        curtain = S.seat_discharge_coefficient * S.curtain_area_m2(x)
+        nozzle = S.nozzle_discharge_coefficient * S.nozzle_area_m2
+        assert area <= curtain * (1 + 1e-12) and area < nozzle
+        if S.intermediate_pressure_pa(x) / S.inlet_pressure_pa > critical:
+            assert area < (1 - 1e-4) * min(curtain, nozzle)
+        else:
+            assert area == pytest.approx(curtain, rel=1e-12)
+    full = S.effective_area_m2(P.stroke_m)
+    assert full < 0.9 * S.seat_discharge_coefficient * S.curtain_area_m2(P.stroke_m)
+
+
+def test_small_pressure_drop_tends_to_the_incompressible_series_formula():
+    s = flow.SeriesFlow.from_params(dataclasses.replace(P, inlet_pressure_pa=1.001e5))
+    x = P.stroke_m
+    expected = flow.incompressible_series_area_m2(
+        s.seat_discharge_coefficient * s.curtain_area_m2(x),
+        s.nozzle_discharge_coefficient * s.nozzle_area_m2)
+    assert s.effective_area_m2(x) == pytest.approx(expected, rel=1e-3)
+
+
+def test_a_wide_nozzle_leaves_the_curtain_alone():
+    s = flow.SeriesFlow.from_params(dataclasses.replace(P, nozzle_diameter_m=10e-3))
+    x = 0.1e-3
+    curtain = s.seat_discharge_coefficient * s.curtain_area_m2(x)
+    assert s.effective_area_m2(x) == pytest.approx(curtain, rel=2e-3)
+
+
+def test_static_flow_at_the_paper_case_is_below_the_min_rule():
+    series = S.mass_flow_kg_per_s(P.stroke_m)
+    paper = flow.static_flow_kg_per_s(P)
+    assert paper / series == pytest.approx(1.15, abs=0.02)  # min() overstates by ~15 %
+
+
+def test_the_paper_flow_functions_are_unchanged():
+    assert flow.flow_area_m2(P.stroke_m, P) == pytest.approx(4.62047e-6, rel=1e-5)
+    assert flow.static_flow_kg_per_s(P) == pytest.approx(2.03678e-3, rel=1e-5)
