@@ -25,7 +25,7 @@ from injector_sim.model.params import InjectorParams
 
 
 def paper_seat_pressure_force_n(x_m: float, seated_force_n: float) -> float:
-    """Eq. 5 as the stepper applies it: the seated force on the seat (x <= 0), zero off it."""
+    """Eq. 5 as the paper states it: the seated force at x <= 0, zero once lifted."""
     return seated_force_n if x_m <= 0.0 else 0.0
 
 
@@ -50,13 +50,22 @@ class SeatForce:
         return self.seat_area_m2 * (self.flow.inlet_pressure_pa - self.flow.outlet_pressure_pa)
 
     def force_n(self, x_m: float) -> float:
-        """Closing pressure force at lift ``x_m`` (positive towards the seat)."""
+        """Closing pressure force at lift ``x_m`` (positive towards the seat), as a function of
+        the lift alone: Eq. 5 (disabled) or A_seat (p1 - p_m(x))."""
         if not self.enabled:
             return paper_seat_pressure_force_n(x_m, self.seated_force_n)
         if x_m <= 0.0:
             return self.seated_force_n
         return self.seat_area_m2 * (self.flow.inlet_pressure_pa
                                     - self.flow.intermediate_pressure_pa(x_m))
+
+    def moving_force_n(self, x_m: float) -> float:
+        """The force while MOVING. Disabled: zero, also at x = 0 (the stepper's MOVING mode,
+        physics.moving_acceleration_m_per_s2, has no F_p: the step is at lift-off). Enabled:
+        :meth:`force_n`, continuous through x = 0."""
+        if not self.enabled:
+            return 0.0
+        return self.force_n(x_m)
 
     @property
     def recovery_lift_m(self) -> float:

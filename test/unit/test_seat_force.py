@@ -53,3 +53,10 @@ def test_force_grows_with_the_rail_pressure():
     high = SeatForce.from_params(dataclasses.replace(P, inlet_pressure_pa=5.5e5), True)
     for x in (0.0, 0.1e-3, 0.4e-3):
         assert high.force_n(x) > low.force_n(x)
+
+
+def test_moving_force_is_zero_in_the_paper_and_continuous_in_the_extension():
+    """The stepper's MOVING mode has no F_p (the step is at lift-off, x = 0 included)."""
+    assert OFF.moving_force_n(0.0) == 0.0 and OFF.moving_force_n(0.1e-3) == 0.0
+    for x in (0.0, 1e-9, 0.2e-3):
+        assert ON.moving_force_n(x) == ON.force_n(x)
