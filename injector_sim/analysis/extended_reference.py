@@ -140,9 +140,14 @@ def solve_extended(p: InjectorParams, pulses: Sequence[tuple[float, float]], t_e
     def rhs(_t, y, mode, level, open_coil):
         q, x, v = y[:n], y[ix], y[iv]
         current = el.current(q, x)
-        u = 0.0 if open_coil else drive.coil_voltage_v(level, current)
-        if drive.blocks_at_zero(level) and current <= 0.0 and not open_coil:
+        if open_coil:
             u = 0.0
+        elif drive.blocks_at_zero(level):
+            # The clamp voltage continued through I = 0: the current-zero guard ends the
+            # segment there, and a switch of u at the crossing would stall the implicit solver.
+            u = drive.coil_voltage_v(level, 1.0)
+        else:
+            u = drive.coil_voltage_v(level, current)
         moving = mode == MOVING
         dq = el.derivative(q, u, x, v if moving else 0.0, open_coil)
         if moving:
@@ -151,8 +156,8 @@ def solve_extended(p: InjectorParams, pulses: Sequence[tuple[float, float]], t_e
             friction_power, pressure_power = resisting * v, f_p(x) * v
         else:
             accel = friction_power = pressure_power = 0.0
-        clamp = drive.clamp_power_w(level, current) if isinstance(
-            drive, DrainClampCircuit) and not open_coil else 0.0
+        clamp = drive.clamp_voltage_v * current if isinstance(
+            drive, DrainClampCircuit) and level == SwitchLevel.OFF and not open_coil else 0.0
         supply = u * current + clamp
         return [*dq, v if moving else 0.0, accel, ext.mass_flow_kg_per_s(x, p), supply,
                 el.resistance_ohm * current * current, el.eddy_power(dq), friction_power,
@@ -179,6 +184,12 @@ def solve_extended(p: InjectorParams, pulses: Sequence[tuple[float, float]], t_e
 
         if drive.blocks_at_zero(level) and not open_coil and el.current(y0[:n], y0[ix]) > 0.0:
             make(lambda y: el.current(y[:n], y[ix]), -1, 'current_zero')
+        if open_coil and el.kind == 'eddy' and drive.blocks_at_zero(level):
+            # Blocked switch: the decaying flux induces N dPhi/dt across the open coil; below
+            # the clamp's conducting voltage the clamp would carry current again.
+            lowest = drive.coil_voltage_v(level, 1.0)
+            make(lambda y: el.m.turns * el.derivative(y[:n], 0.0, y[ix], 0.0, True)[1] - lowest,
+                 -1, 'reconduct')
         if mode == SEATED:
             make(lambda y: load_seat(y[:n]), 1, 'breakaway')
         elif mode == OPEN:
@@ -247,7 +258,7 @@ def solve_extended(p: InjectorParams, pulses: Sequence[tuple[float, float]], t_e
                 before = el.energy(y[:n], y[ix])
                 y[:n] = el.cut(y[:n])
                 energy['cut'] += before - el.energy(y[:n], y[ix])
-                open_coil = el.kind == 'eddy'
+                open_coil = True
             level = new_level
             mode = settle(t, mode, y)
             continue
@@ -277,9 +288,12 @@ def solve_extended(p: InjectorParams, pulses: Sequence[tuple[float, float]], t_e
                 kind = 'bounce'
         elif kind == 'reverse':
             y[iv] = 0.0
+        elif kind == 'reconduct':
+            raise NotImplementedError(f'at t = {t!r} s the eddy-current decay would make the '
+                                      'clamp conduct again (not modelled)')
         else:  # current_zero: the switch blocks
             y[:n] = el.cut(y[:n])
-            open_coil = el.kind == 'eddy'
+            open_coil = True
         if new_mode != mode or new_mode == MOVING:
             out.transitions.append((t, mode, new_mode, kind))
         mode = settle(t, new_mode, y)
