@@ -9,6 +9,7 @@ one of the identified seat area (docs/model.md), so force and flow use one seat.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -241,3 +242,120 @@ def incompressible_series_area_m2(first_m2: float, second_m2: float) -> float:
     if first_m2 <= 0.0 or second_m2 <= 0.0:
         return 0.0
     return 1.0 / math.sqrt(1.0 / (first_m2 * first_m2) + 1.0 / (second_m2 * second_m2))
+
+
+def flow_function_slope(pressure_ratio: float, heat_capacity_ratio: float) -> float:
+    """d psi / d r: zero while choked, -inf at r = 1 (psi ~ sqrt(2 (1 - r)) there)."""
+    g = heat_capacity_ratio
+    if pressure_ratio <= critical_pressure_ratio(g):
+        return 0.0
+    if pressure_ratio >= 1.0:
+        return -math.inf
+    r = pressure_ratio
+    psi = flow_function(r, g)
+    return g / (g - 1.0) * (2.0 / g * r ** (2.0 / g - 1.0) - (g + 1.0) / g * r ** (1.0 / g)) / psi
+
+
+def _hermite_cubic(y0: float, f0: float, y1: float, f1: float, h: float, s: float) -> float:
+    s2 = s * s
+    s3 = s2 * s
+    return ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * f0
+            + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * h * f1)
+
+
+@dataclass(frozen=True)
+class SeriesFlowCurve:
+    """:class:`SeriesFlow` tabulated over the stroke for the hot path (built once per
+    parameter set, like :class:`FlowCurve`): piecewise cubic Hermite interpolation of p_m(x)
+    and of the mass flow, with exact slopes at the knots (implicit differentiation of the
+    mass balance). Knots include the lifts where the curtain or the nozzle chokes, where p_m
+    is only once differentiable, so each piece is smooth."""
+
+    lifts_m: tuple[float, ...]
+    pressures_pa: tuple[float, ...]
+    pressure_slopes_pa_per_m: tuple[float, ...]
+    flows_kg_per_s: tuple[float, ...]
+    flow_slopes_kg_per_s_m: tuple[float, ...]
+
+    @classmethod
+    def build(cls, series: SeriesFlow, stroke_m: float, intervals: int = 128
+              ) -> SeriesFlowCurve:
+        lifts = {stroke_m * k / intervals for k in range(intervals + 1)}
+        lifts.update(x for x in _choking_lifts_m(series) if 0.0 < x < stroke_m)
+        lifts = sorted(lifts)
+        pressures, slopes, flows, flow_slopes = [], [], [], []
+        for x in lifts:
+            pm, dpm, flow, dflow = _series_point(series, x)
+            pressures.append(pm)
+            slopes.append(dpm)
+            flows.append(flow)
+            flow_slopes.append(dflow)
+        return cls(tuple(lifts), tuple(pressures), tuple(slopes), tuple(flows),
+                   tuple(flow_slopes))
+
+    def _piece(self, x_m: float) -> tuple[int, float, float]:
+        lifts = self.lifts_m
+        k = min(max(bisect_right(lifts, x_m) - 1, 0), len(lifts) - 2)
+        h = lifts[k + 1] - lifts[k]
+        return k, h, (x_m - lifts[k]) / h
+
+    def face_pressure_pa(self, x_m: float) -> float:
+        """p_m at lift ``x_m`` (p2 on the seat, the stop's value beyond the stroke)."""
+        if x_m <= 0.0:
+            return self.pressures_pa[0]
+        if x_m >= self.lifts_m[-1]:
+            return self.pressures_pa[-1]
+        k, h, s = self._piece(x_m)
+        p, d = self.pressures_pa, self.pressure_slopes_pa_per_m
+        return _hermite_cubic(p[k], d[k], p[k + 1], d[k + 1], h, s)
+
+    def mass_flow_kg_per_s(self, x_m: float) -> float:
+        if x_m <= 0.0:
+            return 0.0
+        if x_m >= self.lifts_m[-1]:
+            return self.flows_kg_per_s[-1]
+        k, h, s = self._piece(x_m)
+        f, d = self.flows_kg_per_s, self.flow_slopes_kg_per_s_m
+        return _hermite_cubic(f[k], d[k], f[k + 1], d[k + 1], h, s)
+
+
+def _series_point(series: SeriesFlow, x_m: float) -> tuple[float, float, float, float]:
+    """(p_m, dp_m/dx, mass flow, d mass flow/dx) at ``x_m``, exactly."""
+    s = series
+    g = s.heat_capacity_ratio
+    p1, p2 = s.inlet_pressure_pa, s.outlet_pressure_pa
+    root_rt = math.sqrt(s.gas_constant_j_per_kg_k * s.temperature_k)
+    per_lift = s.seat_discharge_coefficient * math.pi * s.seat_diameter_m
+    pm = s.intermediate_pressure_pa(x_m)
+    flow = s.mass_flow_kg_per_s(x_m)
+    if x_m <= 0.0 or p1 <= p2:
+        # p_m - p2 grows as x^2 at lift-off; the flow is the choked (or subsonic) curtain's.
+        return pm, 0.0, flow, per_lift * p1 * flow_function(p2 / p1, g) / root_rt
+    seat = per_lift * x_m
+    nozzle = s.nozzle_discharge_coefficient * s.nozzle_area_m2
+    # g(pm, x) = seat(x) p1 psi(pm/p1) - nozzle pm psi(p2/pm) = 0
+    dg_dx = per_lift * p1 * flow_function(pm / p1, g)
+    dg_dpm = (seat * flow_function_slope(pm / p1, g)
+              - nozzle * (flow_function(p2 / pm, g)
+                          - p2 / pm * flow_function_slope(p2 / pm, g)))
+    dpm = -dg_dx / dg_dpm if dg_dpm != 0.0 else 0.0
+    # Mass flow through the seat: d/dx [seat(x) p1 psi(pm/p1)] / sqrt(R T).
+    dflow = (dg_dx + seat * flow_function_slope(pm / p1, g) * dpm) / root_rt
+    return pm, dpm, flow, dflow
+
+
+def _choking_lifts_m(series: SeriesFlow) -> list[float]:
+    """Lifts at which p_m crosses a critical ratio (curtain: p_m = r* p1; nozzle:
+    p_m = p2 / r*): the mass balance is explicit in the lift for a given p_m."""
+    s = series
+    g = s.heat_capacity_ratio
+    p1, p2 = s.inlet_pressure_pa, s.outlet_pressure_pa
+    critical = critical_pressure_ratio(g)
+    per_lift = s.seat_discharge_coefficient * math.pi * s.seat_diameter_m
+    nozzle = s.nozzle_discharge_coefficient * s.nozzle_area_m2
+    lifts = []
+    for pm in (critical * p1, p2 / critical):
+        if p2 < pm < p1:
+            lifts.append(nozzle * pm * flow_function(p2 / pm, g)
+                         / (per_lift * p1 * flow_function(pm / p1, g)))
+    return lifts

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from injector_sim.model.flow import SeriesFlow
+from injector_sim.model.flow import SeriesFlow, SeriesFlowCurve
 from injector_sim.model.params import InjectorParams
 
 
@@ -36,12 +36,17 @@ class SeatForce:
     enabled: bool
     seat_area_m2: float
     flow: SeriesFlow
+    curve: SeriesFlowCurve | None = None
+    """When set, p_m comes from this table (the hot path) instead of the root search."""
 
     @classmethod
-    def from_params(cls, p: InjectorParams, enabled: bool | None = None) -> SeatForce:
+    def from_params(cls, p: InjectorParams, enabled: bool | None = None, *,
+                    tabulated: bool = False) -> SeatForce:
         if enabled is None:
             enabled = p.model == 'extended' and p.seat_force_model != 'paper'
-        return cls(enabled, p.seat_area_m2, SeriesFlow.from_params(p))
+        flow = SeriesFlow.from_params(p)
+        curve = SeriesFlowCurve.build(flow, p.stroke_m) if tabulated and enabled else None
+        return cls(enabled, p.seat_area_m2, flow, curve)
 
     @property
     def seated_force_n(self) -> float:
@@ -56,8 +61,9 @@ class SeatForce:
             return paper_seat_pressure_force_n(x_m, self.seated_force_n)
         if x_m <= 0.0:
             return self.seated_force_n
-        return self.seat_area_m2 * (self.flow.inlet_pressure_pa
-                                    - self.flow.intermediate_pressure_pa(x_m))
+        pm = (self.curve.face_pressure_pa(x_m) if self.curve is not None
+              else self.flow.intermediate_pressure_pa(x_m))
+        return self.seat_area_m2 * (self.flow.inlet_pressure_pa - pm)
 
     def moving_force_n(self, x_m: float) -> float:
         """The force while MOVING. Disabled: zero, also at x = 0 (the stepper's MOVING mode,

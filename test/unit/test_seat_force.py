@@ -60,3 +60,10 @@ def test_moving_force_is_zero_in_the_paper_and_continuous_in_the_extension():
     assert OFF.moving_force_n(0.0) == 0.0 and OFF.moving_force_n(0.1e-3) == 0.0
     for x in (0.0, 1e-9, 0.2e-3):
         assert ON.moving_force_n(x) == ON.force_n(x)
+
+
+def test_tabulated_force_matches_the_exact_one():
+    table = SeatForce.from_params(P, True, tabulated=True)
+    assert table.curve is not None and SeatForce.from_params(P, tabulated=True).curve is None
+    for x in LIFTS:
+        assert table.force_n(x) == pytest.approx(ON.force_n(x), abs=1e-8 * ON.seated_force_n)

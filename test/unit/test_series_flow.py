@@ -81,3 +81,35 @@ def test_static_flow_at_the_paper_case_is_below_the_min_rule():
 def test_the_paper_flow_functions_are_unchanged():
     assert flow.flow_area_m2(P.stroke_m, P) == pytest.approx(4.62047e-6, rel=1e-5)
     assert flow.static_flow_kg_per_s(P) == pytest.approx(2.03678e-3, rel=1e-5)
+
+
+@pytest.mark.parametrize('inlet', [1.05e5, 2e5, 5.5e5])
+def test_tabulated_curve_matches_the_exact_solution(inlet):
+    """The hot-path table (cubic Hermite, exact slopes, knots at the choking lifts)."""
+    p = dataclasses.replace(P, inlet_pressure_pa=inlet)
+    s = flow.SeriesFlow.from_params(p)
+    curve = flow.SeriesFlowCurve.build(s, p.stroke_m)
+    static = s.mass_flow_kg_per_s(p.stroke_m)
+    for k in range(1201):
+        x = p.stroke_m * k / 1201
+        assert curve.face_pressure_pa(x) == pytest.approx(
+            s.intermediate_pressure_pa(x), abs=1e-8 * (inlet - P.manifold_pressure_pa))
+        assert curve.mass_flow_kg_per_s(x) == pytest.approx(s.mass_flow_kg_per_s(x),
+                                                            abs=1e-8 * static)
+    assert curve.face_pressure_pa(0.0) == P.manifold_pressure_pa
+    assert curve.mass_flow_kg_per_s(0.0) == 0.0
+
+
+def test_choking_knots_are_where_the_pressure_ratios_are_critical():
+    critical = flow.critical_pressure_ratio(S.heat_capacity_ratio)
+    curtain, nozzle = flow._choking_lifts_m(S)
+    assert S.intermediate_pressure_pa(curtain) == pytest.approx(critical * S.inlet_pressure_pa)
+    assert S.intermediate_pressure_pa(nozzle) == pytest.approx(S.outlet_pressure_pa / critical)
+
+
+def test_flow_function_slope_is_its_derivative():
+    g, h = 1.11, 1e-7
+    for r in (0.6, 0.8, 0.95):
+        numeric = (flow.flow_function(r + h, g) - flow.flow_function(r - h, g)) / (2 * h)
+        assert flow.flow_function_slope(r, g) == pytest.approx(numeric, rel=1e-6)
+    assert flow.flow_function_slope(0.3, g) == 0.0
