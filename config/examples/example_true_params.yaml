@@ -66,3 +66,59 @@
     lpg_propane_fraction: 0.6
     # gas temperature upstream of the seat (flow model) [K]; source: assumed: vapour leaving a heated reducer
     gas_temperature_k: 313.15
+    # equations: the paper as published, or extended by the *_model choices below: paper, extended; source: docs/physics_extensions.md
+    model: 'paper'
+    # (model=extended) seat pressure force: Eq. 5 step at lift-off, or seat area times (p1 - p_m(x)) with p_m between seat and nozzle in series (continuous in lift): paper, face_pressure; source: docs/physics_extensions.md, Sec. 1
+    seat_force_model: 'face_pressure'
+    # (model=extended) seat and stop impacts: perfectly inelastic, or Newton restitution (bounces): paper, restitution; source: docs/physics_extensions.md, Sec. 2
+    contact_model: 'restitution'
+    # (contact_model=restitution) rebound/impact speed ratio at the seat; source: assumed: elastomer foot (Sec. 2); no measured value for this injector
+    seat_restitution_coefficient: 0.3
+    # (contact_model=restitution) rebound/impact speed ratio at the stop; source: assumed: elastomer foot (Sec. 2); no measured value for this injector
+    stop_restitution_coefficient: 0.3
+    # (contact_model=restitution) a rebound that would rise less than this is taken as resting contact (ends the bounce sequence) [m]; source: assumed: about the static compression and roughness of the elastomer foot
+    contact_capture_height_m: 1.0e-06
+    # (model=extended) magnetic circuit: Eq. 6/7/9, or a reluctance network (leakage, working gap, iron, eddy currents) identified on Eq. 9 at small current: paper, reluctance; source: docs/physics_extensions.md, Sec. 3
+    magnetic_model: 'reluctance'
+    # (magnetic_model=reluctance) iron B-H curve: constant initial permeability, or Roschke's mu_r(B) approximation (saturation): linear, roschke; source: Modelica FluxTubes, Material.SoftMagnetic
+    iron_characteristic: 'roschke'
+    # (magnetic_model=reluctance) eddy currents in the solid core: none, or a lumped element V_m = G dPhi/dt (first-order lag of the flux): none, lumped; source: Modelica FluxTubes, Basic.EddyCurrent
+    eddy_current_model: 'lumped'
+    # (magnetic_model=reluctance) cross-section of the working air gap [m^2]; source: Table 2 (A = A1), taken as the pole face of the working gap
+    pole_area_m2: 3.256e-05
+    # (magnetic_model=reluctance) length of the iron path [m]; source: assumed: mean flux path through pole piece, plunger and housing
+    iron_path_length_m: 0.04
+    # (magnetic_model=reluctance) cross-section of the iron path [m^2]; source: assumed: the plunger cross-section (Table 2 A1) along the whole iron path
+    iron_area_m2: 3.256e-05
+    # (magnetic_model=reluctance) mu_i, the small-signal permeability the identification uses; source: Modelica FluxTubes Material.SoftMagnetic.Steel.X6Cr17 (1.4016), after Roschke (2000)
+    iron_initial_relative_permeability: 274.0
+    # (iron_characteristic=roschke) B at maximum permeability, B_myMax [T]; source: Modelica FluxTubes X6Cr17, after Roschke (2000)
+    iron_max_permeability_flux_density_t: 1.1
+    # (iron_characteristic=roschke) coefficient c_a of mu_r(B); source: Modelica FluxTubes X6Cr17, after Roschke (2000)
+    iron_roschke_c_a: 970.0
+    # (iron_characteristic=roschke) coefficient c_b of mu_r(B); source: Modelica FluxTubes X6Cr17, after Roschke (2000)
+    iron_roschke_c_b: 1.2
+    # (iron_characteristic=roschke) exponent n of mu_r(B); source: Modelica FluxTubes X6Cr17, after Roschke (2000)
+    iron_roschke_exponent: 8.3
+    # (eddy_current_model=lumped) electrical resistivity of the core [ohm m]; source: EN 10088-1: 1.4016 (X6Cr17), 0.60 ohm mm^2/m at 20 C
+    iron_resistivity_ohm_m: 6.0e-07
+    # (eddy_current_model=lumped) length of solid round core; eddy conductance G = length / (8 pi resistivity) [m]; source: assumed: solid round core (plunger and pole piece) carrying the gap flux
+    eddy_core_length_m: 0.02
+    # (model=extended) coil resistance: constant, or copper at coil_temperature_k: paper, copper; source: docs/physics_extensions.md, Sec. 4
+    coil_resistance_model: 'copper'
+    # (coil_resistance_model=copper) winding temperature [K]; source: operating condition; at the reference temperature R is Table 1's
+    coil_temperature_k: 293.15
+    # (coil_resistance_model=copper) temperature at which R = coil_resistance_ohm [K]; source: IEC 60028 reference 20 C; Table 1's 3 ohm taken at 20 C
+    coil_reference_temperature_k: 293.15
+    # (coil_resistance_model=copper) resistance temperature coefficient alpha at the reference temperature [1/K]; source: IEC 60028: annealed copper at 20 C
+    coil_temperature_coefficient_per_k: 0.00393
+    # (model=extended, driver=collapse) the transistor key's switch-off: current cut at once, or the drain clamped at drain_clamp_voltage_v until the current is zero: paper, drain_clamp; source: docs/physics_extensions.md, Sec. 5
+    switch_off_model: 'drain_clamp'
+    # (switch_off_model=drain_clamp) drain-to-ground clamp voltage; the coil sees supply minus clamp while its current decays [V]; source: assumed: an active clamp above the 35 V suppressed load dump of 12 V systems (ISO 16750-2)
+    drain_clamp_voltage_v: 45.0
+    # (model=extended) flow: the smaller of seat curtain and nozzle, or the two in series (intermediate pressure solved): paper, series; source: docs/physics_extensions.md, Sec. 6
+    flow_area_model: 'series'
+    # (flow_area_model=series or seat_force_model=face_pressure) C_d of the seat curtain; source: assumed: as discharge_coefficient (docs/flow.md)
+    seat_discharge_coefficient: 0.8
+    # (flow_area_model=series or seat_force_model=face_pressure) C_d of the outlet nozzle; source: Lichtarowicz, Duggins & Markland (1965): 0.827 - 0.0085 L/d at high Re, L/d = 2 assumed
+    nozzle_discharge_coefficient: 0.81
