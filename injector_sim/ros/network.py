@@ -7,7 +7,11 @@ file in ``$TMPDIR/injector_sim_ros_domains`` so concurrent runs on one machine n
 Ranges: scripts and benchmarks 20-59, test runs 60-99. ``INJECTOR_SIM_ROS_DOMAIN_ID`` picks the
 domain explicitly (to talk to the node from several terminals), and a domain claimed by a
 project script up the process tree (``_INJECTOR_SIM_DOMAIN_OWNER`` equal to ``ROS_DOMAIN_ID``)
-is kept.
+is kept. Test runs (the pytest plugin) can choose too, see :func:`choose_domain`:
+``INJECTOR_SIM_TEST_DOMAIN_ID`` (an explicit domain, locked like a claimed one) and
+``INJECTOR_SIM_TEST_DOMAIN_RANGE`` (``60-99``: where to claim one). Every domain given is
+checked (an integer in 0-101, the IDs ROS 2 documents as safe on Linux); a bad one is a
+:class:`DomainError` naming the variable.
 
 Two ways in, one implementation:
 
@@ -43,12 +47,47 @@ EXPLICIT_VARIABLE = 'INJECTOR_SIM_ROS_DOMAIN_ID'
 """Picks the domain of scripts and benchmarks explicitly (no lock)."""
 OWNER_VARIABLE = '_INJECTOR_SIM_DOMAIN_OWNER'
 """The domain a project process up the tree claimed; kept while ROS_DOMAIN_ID still equals it."""
+TEST_EXPLICIT_VARIABLE = 'INJECTOR_SIM_TEST_DOMAIN_ID'
+"""Picks the domain of a test run explicitly (locked: another run holding it is an error)."""
+TEST_RANGE_VARIABLE = 'INJECTOR_SIM_TEST_DOMAIN_RANGE'
+"""Where a test run claims its domain, ``FIRST-LAST`` inclusive (default 60-99)."""
+VALID_DOMAINS = range(0, 102)
+"""ROS_DOMAIN_IDs this project accepts: 0-101, the ones ROS 2 documents as safe on Linux (higher
+ones collide with the ephemeral port range)."""
 RULE = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
 """Variables the rule sets."""
 DROPPED = ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS')
 """Variables the rule removes (the deprecated localhost switch, peers off this machine)."""
 _locks: dict[int, object] = {}
 """Domains this process holds: domain -> its open lock file (closing it releases the lock)."""
+
+
+class DomainError(ValueError):
+    """A domain (or range) given in the environment that cannot be used; says which and why."""
+
+
+def parse_domain(text: str, source: str) -> int:
+    """``text`` (from ``source``, a variable name) as a ROS_DOMAIN_ID in :data:`VALID_DOMAINS`."""
+    try:
+        domain = int(str(text).strip())
+    except ValueError:
+        raise DomainError(f'{source}={text!r} is not a ROS domain id (an integer in '
+                          f'{VALID_DOMAINS[0]}-{VALID_DOMAINS[-1]})') from None
+    if domain not in VALID_DOMAINS:
+        raise DomainError(f'{source}={domain} is outside {VALID_DOMAINS[0]}-{VALID_DOMAINS[-1]}, '
+                          'the ROS domain ids that are safe on Linux')
+    return domain
+
+
+def parse_range(text: str, source: str) -> range:
+    """``'60-99'`` (inclusive; from ``source``) as a range of valid domains."""
+    first, sep, last = str(text).strip().partition('-')
+    if not sep:
+        raise DomainError(f"{source}={text!r}: expected FIRST-LAST, e.g. '60-99'")
+    low, high = parse_domain(first, source), parse_domain(last, source)
+    if low > high:
+        raise DomainError(f'{source}={text!r}: first domain {low} is above the last {high}')
+    return range(low, high + 1)
 
 
 # --- the environment ---------------------------------------------------------------------------
@@ -79,10 +118,10 @@ def kept_domain(env: MutableMapping[str, str], explicit_variable: str = EXPLICIT
     project process up the tree claimed (owner variable equal to ROS_DOMAIN_ID); else None."""
     explicit = env.get(explicit_variable)
     if explicit:
-        return int(explicit)
+        return parse_domain(explicit, explicit_variable)
     owner = env.get(OWNER_VARIABLE)
     if owner and env.get('ROS_DOMAIN_ID') == owner:
-        return int(owner)
+        return parse_domain(owner, OWNER_VARIABLE)
     return None
 
 
@@ -140,6 +179,56 @@ def claim_domain(domains: range, start: int | None = None) -> int:
             return domain
         handle.close()
     return fallback_domain(domains, start)
+
+
+def claim_explicit(domain: int, source: str, env: MutableMapping[str, str] | None = None) -> int:
+    """Hold the lock of ``domain`` (asked for by ``source``) for this process; a
+    :class:`DomainError` when another process holds it, unless that is a claimer up the process
+    tree (``env``'s owner variable names it: a harness handing its domain down)."""
+    if domain in _locks:
+        return domain
+    env = os.environ if env is None else env
+    if env.get(OWNER_VARIABLE) == str(domain):
+        return domain
+    path = lock_path(domain)
+    try:
+        handle = open(path, 'a')
+    except OSError as error:
+        raise DomainError(f'{source}={domain}: cannot open its lock file {path}: '
+                          f'{error}') from None
+    if not try_lock(handle.fileno()):
+        handle.close()
+        raise DomainError(f'{source}={domain}: domain {domain} is in use by another run (its '
+                          f'lock file {path} is held); pick another or leave {source} unset')
+    _locks[domain] = handle
+    return domain
+
+
+def choose_domain(env: MutableMapping[str, str] | None = None,
+                  explicit_variable: str = TEST_EXPLICIT_VARIABLE,
+                  range_variable: str = TEST_RANGE_VARIABLE,
+                  default: range = TEST_DOMAIN_RANGE) -> int:
+    """The domain of a test run, held by this process: ``explicit_variable`` if set (validated
+    and locked, :func:`claim_explicit`), else one claimed in ``range_variable``'s range (default
+    ``default``); the one this process holds already if it holds one of that range. Raises
+    :class:`DomainError` with the reason."""
+    env = os.environ if env is None else env
+    explicit = env.get(explicit_variable)
+    if explicit:
+        return claim_explicit(parse_domain(explicit, explicit_variable), explicit_variable, env)
+    owner = env.get(OWNER_VARIABLE)
+    text = env.get(range_variable)
+    domains = parse_range(text, range_variable) if text else default
+    if owner and env.get('ROS_DOMAIN_ID') == owner and int(owner) in domains:
+        return parse_domain(owner, OWNER_VARIABLE)
+    held = next((d for d in _locks if d in domains), None)
+    if held is not None:
+        return held
+    domain = claim_domain(domains)
+    if domain not in _locks:
+        raise DomainError(f'every domain of {domains[0]}-{domains[-1]} is in use by another run '
+                          f'(lock files in {lock_dir()}); widen {range_variable}')
+    return domain
 
 
 def free_domain(domains: range, start: int) -> int | None:
@@ -231,7 +320,12 @@ def shell_main(argv: list[str] | None = None) -> int:
     shell.add_argument('--hold', type=int, metavar='FD',
                        help="take the lock on the shell's open descriptor FD")
     args = parser.parse_args(argv)
-    print('\n'.join(shell_lines(os.environ, args.pid, args.hold)))
+    try:
+        lines = shell_lines(os.environ, args.pid, args.hold)
+    except DomainError as error:
+        print(f'network.py: {error}', file=sys.stderr)
+        return 2
+    print('\n'.join(lines))
     return 0
 
 

@@ -4,24 +4,43 @@ In your ``conftest.py``::
 
     pytest_plugins = ['injector_sim.testing']
 
-and in a test::
+and in a test (the complete, runnable version: docs/examples/ecu_example, also in README,
+"Testing your ECU against injector_sim")::
 
     def test_my_ecu(virtual_injectors):
         inj = virtual_injectors(names=['inj1', 'inj2'], params={'supply_voltage_v': 12.0})
-        ecu = inj.start_process(['ros2', 'run', 'my_ecu', 'ecu'], name='ecu')  # your ECU
-        assert inj.wait_reports(20, 'inj1', timeout_s=10.0)
-        lift = inj.record('inj1', 'lift')
-        inj.set_faults({'inj2': 'open_coil'})
+        ecu = inj.start_executable('my_ecu', 'ecu', params={'enabled': False, ...})
+        inj.wait_connected('/my_ecu')              # its publishers seen by every injector
+        inj.set_parameters({'enabled': True}, node='/my_ecu')
+        inj.wait_commands(20, 'inj1')              # counted by the node itself
         ...
 
 The injector node runs as its own process (``lib/injector_sim/node`` of the installed
 package), talked to over DDS from a probe node in the test process whose executor spins in a
-background thread, so the helpers below can simply wait. Network rule: discovery stays on this
-machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) and the test run gets a ROS domain of its
-own (60-99, claimed with a lock file in ``$TMPDIR/injector_sim_ros_domains``), set in
-``os.environ`` at ``pytest_configure`` so every rclpy context and subprocess of the run uses it.
-``INJECTOR_SIM_TEST_DOMAIN_ID`` picks the domain explicitly (a harness that has claimed one
-already). See README, "Testing your ECU against injector_sim".
+background thread, so the helpers below can simply wait. When a test fails, the last lines of
+the log of every process it started (the node, your ECU) are attached to its report.
+
+Network rule: discovery stays on this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``)
+and the test run gets a ROS domain of its own, set in ``os.environ`` at ``pytest_configure`` so
+every rclpy context and subprocess of the run uses it: claimed with a lock file in
+``$TMPDIR/injector_sim_ros_domains`` from ``INJECTOR_SIM_TEST_DOMAIN_RANGE`` (default
+``60-99``), or exactly ``INJECTOR_SIM_TEST_DOMAIN_ID`` (locked too: a domain another run holds
+is refused). A bad value stops pytest at once with a usage error naming the variable
+(``injector_sim.ros.network.choose_domain``).
+
+Fixture scope and cost: ``virtual_injectors`` is function-scoped: each test gets a node of its
+own (started, discovered and stopped: about 2-5 s per test on a small machine, most of it the
+node's start and DDS discovery; teardown is well under a second). To share one node between the
+tests of a module (or session), build the handle yourself, it is a context manager::
+
+    @pytest.fixture(scope='module')
+    def rig():
+        with VirtualInjectors(['inj1', 'inj2']) as handle:
+            yield handle
+
+Then tests see each other's effects: reports and statuses accumulate (filter with ``since=``
+/ ``since_stamp_ns=``), faults and parameters persist (``clear_faults()``), and a failure's
+process logs are not attached (they belong to no single test).
 """
 
 from __future__ import annotations
@@ -38,28 +57,42 @@ from pathlib import Path
 
 import pytest
 
-from injector_sim.resources import executable_command
-from injector_sim.ros.network import TEST_DOMAIN_RANGE, child_env, enforce_network_rule
+from injector_sim.interface import (
+    COMMAND_TOPIC,
+    GATE_TOPIC,
+    INPUT_TOPICS,
+    JOINT_STATE,
+    OUTPUTS_BY_NAME,
+)
+from injector_sim.resources import executable_command, installed_executable
+from injector_sim.ros.network import DomainError, child_env, choose_domain, localhost_discovery
 from injector_sim.ros.waiting import wait_for
 from injector_sim.storage.report_codec import REPORT_NUMBER_FIELDS, decode_report_values
 
-__all__ = ['PACKAGE', 'STROKE_M', 'Diagnostic', 'Process', 'PulseReport', 'Recording',
-           'VirtualInjectors', 'apply_network_rule', 'find_executable', 'network_env',
-           'pytest_configure', 'virtual_injectors']
+__all__ = ['PACKAGE', 'RECORDABLE_TOPICS', 'STROKE_M', 'Diagnostic', 'Process', 'PulseReport',
+           'Recording', 'VirtualInjectors', 'apply_network_rule', 'executable', 'find_executable',
+           'network_env', 'pytest_configure', 'pytest_runtest_makereport', 'virtual_injectors']
 
 PACKAGE = 'injector_sim'
 STROKE_M = 0.4e-3
 """Nominal stroke of the paper's injector."""
-
-
+RECORDABLE_TOPICS = (*OUTPUTS_BY_NAME, *INPUT_TOPICS)
+"""What :meth:`VirtualInjectors.record` can record of an injector (interface.py's table)."""
+LOG_TAIL_LINES = 40
+"""Lines of a process log shown in a failure message or attached to a failed test."""
 
 # --- network rule ------------------------------------------------------------------------------
 def apply_network_rule() -> int:
     """LOCALHOST discovery and a private ROS_DOMAIN_ID in ``os.environ``; returns the domain.
 
-    Idempotent within a process. ``INJECTOR_SIM_TEST_DOMAIN_ID`` selects the domain (no lock).
+    Idempotent within a process. ``INJECTOR_SIM_TEST_DOMAIN_ID`` selects the domain,
+    ``INJECTOR_SIM_TEST_DOMAIN_RANGE`` (``60-99``) where one is claimed; both validated, the
+    domain locked (:func:`injector_sim.ros.network.choose_domain`; raises its DomainError).
     """
-    return enforce_network_rule(TEST_DOMAIN_RANGE, 'INJECTOR_SIM_TEST_DOMAIN_ID')
+    localhost_discovery()
+    domain = choose_domain()
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    return domain
 
 
 def network_env(base: Mapping[str, str] | None = None) -> dict[str, str]:
@@ -70,7 +103,17 @@ def network_env(base: Mapping[str, str] | None = None) -> dict[str, str]:
 
 def pytest_configure(config) -> None:
     """Before any test (and any rclpy context) of the run: the network rule."""
-    apply_network_rule()
+    try:
+        apply_network_rule()
+    except DomainError as error:
+        raise pytest.UsageError(f'injector_sim.testing: {error}') from None
+
+
+def executable(package: str, name: str) -> str:
+    """Path of executable ``name`` of the installed ``package``: what ``ros2 run package name``
+    starts, found through the ament index (AMENT_PREFIX_PATH), with or without ros2cli.
+    FileNotFoundError says what is missing (the package, or which executables it has)."""
+    return str(installed_executable(name, package))
 
 
 def find_executable(name: str = 'node') -> list[str]:
@@ -88,9 +131,12 @@ def find_executable(name: str = 'node') -> list[str]:
 class Process:
     """A process of the test (injector node, your ECU), output in a log file."""
 
-    def __init__(self, argv: Sequence[str], env: Mapping[str, str], log_path: Path) -> None:
+    def __init__(self, argv: Sequence[str], env: Mapping[str, str], log_path: Path,
+                 name: str | None = None) -> None:
         self.argv = list(argv)
+        self.name = name or Path(self.argv[0]).name
         self.log_path = Path(log_path)
+        self.started = time.monotonic()
         self._log = open(self.log_path, 'wb')
         self.proc = subprocess.Popen(self.argv, env=dict(env), stdin=subprocess.DEVNULL,
                                      stdout=self._log, stderr=subprocess.STDOUT,
@@ -108,6 +154,32 @@ class Process:
         if not self._log.closed:
             self._log.flush()
         return self.log_path.read_text(errors='replace')
+
+    def tail(self, lines: int = LOG_TAIL_LINES) -> str:
+        """The last ``lines`` lines of its log."""
+        text = self.output().splitlines()
+        cut = text[-lines:]
+        head = [f'[... {len(text) - len(cut)} earlier lines in {self.log_path}]'] if \
+            len(text) > len(cut) else []
+        return '\n'.join(head + cut)
+
+    def exit_description(self) -> str | None:
+        """'exited with code 1 after 5.2 s' once it has exited (None while it runs)."""
+        rc = self.proc.poll()
+        if rc is None:
+            return None
+        if self.returncode is None:
+            self.returncode = rc
+            self._ended = time.monotonic()
+        ended = getattr(self, '_ended', time.monotonic())
+        how = f'code {rc}' if rc >= 0 else f'signal {signal.Signals(-rc).name}'
+        return f'exited with {how} after {ended - self.started:.1f} s'
+
+    def describe(self) -> str:
+        """Its name, whether and how it exited, and the end of its log (for failure messages)."""
+        state = self.exit_description() or 'still running'
+        return (f'{self.name} ({self.argv[0]}) {state}; last lines of its log '
+                f'({self.log_path}):\n{self.tail()}')
 
     def stop(self, expected_rc: int | None = 0, timeout_s: float = 15.0,
              sig: int = signal.SIGINT) -> int:
@@ -159,7 +231,9 @@ class PulseReport:
     """A pulse report of one injector as received. Every report field
     (``storage.report_codec.REPORT_NUMBER_FIELDS``: ``start_s``, ``width_s``,
     ``opening_delay_s``, ..., ``injected_mass_kg``) reads as an attribute, ``None`` where the
-    node says n/a; ``t`` is the receipt time (time.monotonic())."""
+    node says n/a; ``t`` is the receipt time in the test process (time.monotonic(): what
+    ``since=`` compares with); ``start_stamp_ns`` the pulse's start on the node's clock (ROS
+    time, nanoseconds: what ``since_stamp_ns=`` compares with)."""
 
     injector: str
     start_stamp_ns: int | None
@@ -176,7 +250,13 @@ class PulseReport:
 
     @property
     def opened(self) -> bool:
+        """The plunger lifted at all (``max_lift_m`` > 0), fully or not: see fully_opened."""
         return (self.max_lift_m or 0.0) > 0.0
+
+    @property
+    def fully_opened(self) -> bool:
+        """The plunger reached the stop (the node reports ``full_open_s``)."""
+        return self.full_open_s is not None
 
     def as_dict(self) -> dict:
         """The key/values as ``injector_sim.ecu.controller`` expects them (FaultDetector, ...)."""
@@ -278,6 +358,7 @@ class VirtualInjectors:
                            for n in self._keys()}
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self.node)
+        self._stop = threading.Event()
         self._spinner = threading.Thread(target=self._spin, name='virtual_injectors_spin',
                                          daemon=True)
         self._spinner.start()
@@ -286,10 +367,18 @@ class VirtualInjectors:
                 all(p.get_subscription_count() > 0 for p in self._command_pubs.values())
                 and all(self._statuses[n] for n in self._keys())), connect_timeout_s)
         if not (connected and self.node_process.alive()):
-            output = self.node_process.output()
+            if self.node_process.alive():
+                matched = sum(p.get_subscription_count() > 0
+                              for p in self._command_pubs.values())
+                statuses = [n or '(unnamed)' for n in self._keys() if self._statuses[n]]
+                what = (f'did not come up within {connect_timeout_s} s (command topics '
+                        f'subscribed: {matched} of {len(self._command_pubs)}; statuses '
+                        f'received from: {statuses or "none"})')
+            else:
+                what = f'{self.node_process.exit_description()}, before it came up'
+            description = self.node_process.describe()
             self.close(check=False)
-            raise AssertionError(f'injector node did not come up within {connect_timeout_s} s:'
-                                 f'\n{output}')
+            raise AssertionError(f'injector node {what}.\n{description}')
 
     # Topics.
     def _keys(self) -> list[str]:
@@ -309,7 +398,7 @@ class VirtualInjectors:
         from rclpy.executors import ExternalShutdownException
 
         try:
-            while self._context.ok():
+            while not self._stop.is_set():  # set by close(), before the executor shuts down
                 self._executor.spin_once(timeout_sec=0.1)
         except (ExternalShutdownException, Exception):  # shut down under our feet: done
             pass
@@ -345,24 +434,49 @@ class VirtualInjectors:
         self._gate_pubs[name].publish(self._bool(data=bool(on)))
 
     # Outputs.
-    def reports(self, name: str | None = None, since: float | None = None) -> list[PulseReport]:
-        """Pulse reports received (of ``name``, or all, in receipt order), optionally those
-        received after ``since`` (time.monotonic())."""
+    def reports(self, name: str | None = None, since: float | None = None, *,
+                since_stamp_ns: int | None = None) -> list[PulseReport]:
+        """Pulse reports received (of ``name``, or all, in receipt order).
+
+        ``since``: only those *received* after it, a ``time.monotonic()`` of the test process
+        (take it before the action whose pulses you want; receipt lags the pulse by the
+        pulse's length and the transport). ``since_stamp_ns``: only pulses that *started*
+        after it on the node's clock (``start_stamp_ns``, ROS time in ns; :meth:`now_ns` is
+        that clock now, unless the node runs on /clock): independent of when the test
+        process got round to receiving them."""
         with self._lock:
             found = [r for n in ([name] if name is not None else self._keys())
                      for r in self._reports[n]]
         if name is None:
             found.sort(key=lambda r: r.t)
-        return [r for r in found if since is None or r.t > since]
+        return [r for r in found if (since is None or r.t > since) and (
+            since_stamp_ns is None
+            or (r.start_stamp_ns is not None and r.start_stamp_ns > since_stamp_ns))]
 
     def wait_reports(self, count: int, name: str | None = None, timeout_s: float = 10.0,
-                     since: float | None = None) -> list[PulseReport]:
-        """Wait until ``count`` reports (of ``name``) arrived; returns them (asserts)."""
-        ok = self.wait_for(lambda: len(self.reports(name, since)) >= count, timeout_s)
-        found = self.reports(name, since)
-        assert ok, (f'{len(found)} of {count} pulse reports of {name or "all injectors"} '
-                    f'within {timeout_s} s')
+                     since: float | None = None, *,
+                     since_stamp_ns: int | None = None) -> list[PulseReport]:
+        """Wait until ``count`` reports (of ``name``; ``since``, ``since_stamp_ns`` as in
+        :meth:`reports`) arrived; returns them (asserts)."""
+        ok = self.wait_for(lambda: len(self.reports(name, since, since_stamp_ns=since_stamp_ns))
+                           >= count or not self.node_process.alive(), timeout_s)
+        found = self.reports(name, since, since_stamp_ns=since_stamp_ns)
+        assert ok and len(found) >= count, (
+            f'{len(found)} of {count} pulse reports of {name or "all injectors"} within '
+            f'{timeout_s} s{self._node_state()}')
         return found
+
+    def now_ns(self) -> int:
+        """ROS time now (ns) on the probe's clock: the node's clock too (both system time),
+        unless the node has use_sim_time; for ``since_stamp_ns=``."""
+        return self.node.get_clock().now().nanoseconds
+
+    def _node_state(self) -> str:
+        """'' while the node runs, else how it ended and its log (for failure messages)."""
+        if self.node_process.alive():
+            return ''
+        return f'; the injector node {self.node_process.exit_description()}:\n' \
+               f'{self.node_process.describe()}'
 
     def statuses(self, name: str = '') -> list[Diagnostic]:
         """The node's periodic statuses of injector ``name`` (mode, fault, counters)."""
@@ -376,8 +490,71 @@ class VirtualInjectors:
         if fresh_after is not None:
             assert self.wait_for(lambda: any(s.t > fresh_after for s in self.statuses(name)),
                                  timeout_s), f'no status of {name!r} within {timeout_s} s'
-        last = self.statuses(name)[-1].values
-        return {k: int(v) for k, v in last.items() if v.lstrip('-').isdigit()}
+        return _int_values(self.statuses(name)[-1].values)
+
+    def wait_commands(self, count: int, name: str | None = None,
+                      timeout_s: float = 10.0) -> dict[str, dict[str, int]]:
+        """Wait until injector ``name`` (None: every one) has *received* at least ``count``
+        commands, by the node's own counter (``commands`` in its status, 1 Hz, or in a pulse
+        report): what your ECU sent and the node got, whoever else listens. Returns the
+        latest counters per injector (asserts)."""
+        keys = [name] if name is not None else self._keys()
+
+        def latest(n: str) -> dict[str, int]:  # counters only grow: the most commands
+            with self._lock:
+                found = [_int_values(d.values) for d in self._statuses[n]]
+                found += [r.counters for r in self._reports[n]]
+            return max(found, key=lambda c: c.get('commands', -1), default={})
+
+        ok = self.wait_for(lambda: all(latest(n).get('commands', 0) >= count for n in keys)
+                           or not self.node_process.alive(), timeout_s)
+        result = {n: latest(n) for n in keys}
+        assert ok and all(result[n].get('commands', 0) >= count for n in keys), (
+            f'commands received by the node, wanted {count}: '
+            f'{ {n or "(unnamed)": c.get("commands", 0) for n, c in result.items()} } within '
+            f'{timeout_s} s{self._node_state()}')
+        return result
+
+    def command_publishers(self, name: str = '') -> list[str]:
+        """Nodes (``/namespace/name``) the probe sees publishing on injector ``name``'s
+        command topic, from the ROS graph."""
+        return sorted({_fqn(i) for i in self.node.get_publishers_info_by_topic(
+            f'{self.prefix(name)}/{COMMAND_TOPIC}')})
+
+    def wait_connected(self, node: str, timeout_s: float = 30.0,
+                       topics: Sequence[str] = (COMMAND_TOPIC,)) -> None:
+        """Wait until your ECU node ``node`` ('/my_ecu' or 'my_ecu') publishes on ``topics``
+        (default: the command topic) of every injector and the injector node subscribes to
+        each, by the ROS graph (both endpoints discovered, so matched: the pattern that does
+        not race is to start your ECU disabled, wait for this, then enable it). Asserts,
+        naming the topics still missing and who publishes on them; fails at once when a
+        process of the test exited."""
+        target = node if node.startswith('/') else '/' + node
+
+        def missing() -> list[str]:
+            gone = []
+            for n in self._keys():
+                for topic in topics:
+                    full = f'{self.prefix(n)}/{topic}'
+                    pubs = {_fqn(i) for i in self.node.get_publishers_info_by_topic(full)}
+                    subs = {_fqn(i) for i in self.node.get_subscriptions_info_by_topic(full)}
+                    if target not in pubs or self.node_fqn not in subs:
+                        gone.append(f'{full} (publishers: {sorted(pubs) or "none"}; injector '
+                                    f'node subscribed: {self.node_fqn in subs})')
+            return gone
+
+        ok = self.wait_for(lambda: not missing() or self._exited(), timeout_s)
+        gone = missing()
+        if ok and not gone:
+            return
+        exited = [p.describe() for p in self.processes if not p.alive()]
+        raise AssertionError(
+            f'{target} not connected to every injector within {timeout_s} s; missing: '
+            + '; '.join(gone) + (''.join(f'\n{d}' for d in exited)))
+
+    def _exited(self) -> bool:
+        """A process of the test has exited (before close())."""
+        return any(not p.alive() for p in self.processes)
 
     def diagnostics(self, predicate: Callable[[Diagnostic], bool] | None = None,
                     since: float | None = None) -> list[Diagnostic]:
@@ -395,27 +572,40 @@ class VirtualInjectors:
         return self.diagnostics(predicate, since)[0]
 
     def record(self, name: str, topic: str, timeout_s: float = 10.0) -> Recording:
-        """Start receiving ``~/<name>/<topic>`` (current, lift, voltage, force, mass_flow,
-        joint_state, command); returns its Recording once the first sample is in (command:
-        at once; ``publishers()`` tells when your ECU's publisher is matched). Each recorded
-        1 kHz topic costs the node a DDS write per sample."""
+        """Start receiving ``~/<name>/<topic>`` (:data:`RECORDABLE_TOPICS`: current, lift,
+        voltage, force, mass_flow, joint_state; the inputs command, gate); returns its
+        Recording once the first sample is in (inputs: at once; ``publishers()`` tells when
+        your ECU's publisher is matched *with this recording*, not with the node: use
+        :meth:`wait_connected`). An unknown injector or topic is a ValueError at once. Each
+        recorded 1 kHz topic costs the node a DDS write per sample."""
         key = (name, topic)
         if key in self._recordings:
             return self._recordings[key]
-        recording = self._recordings[key] = Recording()
         full = f'{self.prefix(name)}/{topic}'
-        if topic == 'joint_state':
+        if name not in self._keys() or topic not in RECORDABLE_TOPICS:
+            under = sorted(t for t, _ in self.node.get_topic_names_and_types()
+                           if t.startswith(self.node_fqn + '/'))
+            raise ValueError(
+                f'{full} is not a topic of this node: injectors {self._keys()}, topics '
+                f'{list(RECORDABLE_TOPICS)}; in the graph now under {self.node_fqn}: {under}')
+        recording = self._recordings[key] = Recording()
+        if OUTPUTS_BY_NAME.get(topic) is not None and OUTPUTS_BY_NAME[topic].msg_type == \
+                JOINT_STATE:
             from sensor_msgs.msg import JointState
 
             recording.subscription = self.node.create_subscription(
                 JointState, full, lambda m: recording._add(m.position[0]), self._qos)
         else:
+            kind = self._bool if topic == GATE_TOPIC else self._float64
             recording.subscription = self.node.create_subscription(
-                self._float64, full, lambda m: recording._add(m.data), self._qos)
-            if topic == 'command':
+                kind, full, lambda m: recording._add(m.data), self._qos)
+            if topic in INPUT_TOPICS:
                 return recording
-        assert self.wait_for(lambda: bool(recording.values), timeout_s), \
-            f'no sample on {full} within {timeout_s} s'
+        ok = self.wait_for(lambda: bool(recording.values) or not self.node_process.alive(),
+                           timeout_s)
+        assert ok and recording.values, (
+            f'no sample on {full} within {timeout_s} s (publishers matched: '
+            f'{recording.publishers()}){self._node_state()}')
         return recording
 
     # Parameters.
@@ -468,9 +658,25 @@ class VirtualInjectors:
                       env: Mapping[str, str] | None = None) -> Process:
         """Start a process (your ECU) on the test's network; stopped (SIGINT) at close()."""
         log = self._log_dir / f'{name}.{len(self.processes)}.log'
-        process = Process(argv, network_env(env) if env is not None else self._env, log)
+        process = Process(argv, network_env(env) if env is not None else self._env, log,
+                          name=name)
         self.processes.append(process)
         return process
+
+    def start_executable(self, package: str, executable_name: str, *args: str,
+                         params: Mapping[str, object] | None = None,
+                         remaps: Mapping[str, str] | None = None, name: str | None = None,
+                         env: Mapping[str, str] | None = None) -> Process:
+        """Start ``executable_name`` of the installed ``package`` (what ``ros2 run package
+        executable_name args`` would, found by :func:`executable`), with ``params`` as
+        ``-p key:=value`` and ``remaps`` as ``-r from:=to``; as :meth:`start_process`."""
+        argv = [executable(package, executable_name), *args]
+        ros_args = [a for k, v in (remaps or {}).items() for a in ('-r', f'{k}:={v}')]
+        ros_args += [a for k, v in (params or {}).items()
+                     for a in ('-p', f'{k}:={_param_text(v)}')]
+        if ros_args:
+            argv += ['--ros-args', *ros_args]
+        return self.start_process(argv, name=name or executable_name, env=env)
 
     def close(self, check: bool = True) -> None:
         """Stop every process (SIGINT; the node must exit 0 when ``check``) and the probe."""
@@ -486,8 +692,10 @@ class VirtualInjectors:
         if context is not None and context.ok():
             import rclpy
 
-            self._executor.shutdown(timeout_sec=1.0)
+            self._stop.set()  # the spinner ends within one spin_once; then nothing spins
+            self._executor.wake()
             self._spinner.join(timeout=5.0)
+            self._executor.shutdown(timeout_sec=1.0)
             self.node.destroy_node()
             rclpy.shutdown(context=context)
         if errors:
@@ -498,6 +706,16 @@ class VirtualInjectors:
 
     def __exit__(self, *exc) -> None:
         self.close(check=exc[0] is None)
+
+
+def _int_values(values: Mapping[str, str]) -> dict[str, int]:
+    """The integer values (the counters) of a status's key/values."""
+    return {k: int(v) for k, v in values.items() if v.lstrip('-').isdigit()}
+
+
+def _fqn(info) -> str:
+    """'/namespace/name' of a graph endpoint's node."""
+    return f'{info.node_namespace.rstrip("/")}/{info.node_name}'
 
 
 def _param_text(value) -> str:
@@ -511,12 +729,32 @@ def _param_text(value) -> str:
     return str(value)
 
 
+_HANDLES = pytest.StashKey[list]()
+"""The VirtualInjectors a test's fixture started (for the report hook)."""
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item, call):
+    """A failed test's report gets a section per process it started (the node, your ECU):
+    the last lines of its log, and how it ended."""
+    report = yield
+    if report.failed:
+        for handle in item.stash.get(_HANDLES, []):
+            for process in handle.processes:
+                state = process.exit_description() or 'running'
+                report.sections.append((f'{process.name} log ({state}, {process.log_path})',
+                                        process.tail()))
+    return report
+
+
 @pytest.fixture
-def virtual_injectors(tmp_path) -> Iterator[Callable[..., VirtualInjectors]]:
+def virtual_injectors(request, tmp_path) -> Iterator[Callable[..., VirtualInjectors]]:
     """Factory: ``virtual_injectors(names=[...], params={...}, ...)`` -> VirtualInjectors
     (arguments as :class:`VirtualInjectors`); everything it started is stopped at teardown,
-    and the node must exit cleanly (code 0)."""
+    and the node must exit cleanly (code 0). Function scope: a node per test (see the
+    module's docstring for sharing one, and the cost)."""
     started: list[VirtualInjectors] = []
+    request.node.stash[_HANDLES] = started
 
     def start(*args, **kwargs) -> VirtualInjectors:
         kwargs.setdefault('log_dir', tmp_path)
