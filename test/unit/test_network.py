@@ -145,3 +145,66 @@ def test_a_process_claims_one_domain_per_range():
     """The harness claimed this run's test domain: claiming again returns it (the pytest plugin
     and the harness agree)."""
     assert network.claim_domain(network.TEST_DOMAIN_RANGE) == int(os.environ['ROS_DOMAIN_ID'])
+
+
+@pytest.fixture
+def own_locks(tmp_path, monkeypatch):
+    """Claims of this test in a lock directory (and a lock table) of their own."""
+    monkeypatch.setenv('TMPDIR', str(tmp_path))
+    monkeypatch.setattr(network, '_locks', {})
+    yield network._locks
+    for handle in network._locks.values():
+        handle.close()
+
+
+@pytest.mark.parametrize(('value', 'words'), [
+    ('abc', "INJECTOR_SIM_TEST_DOMAIN_ID='abc' is not a ROS domain id"),
+    ('300', 'INJECTOR_SIM_TEST_DOMAIN_ID=300 is outside 0-101'),
+    ('-1', 'INJECTOR_SIM_TEST_DOMAIN_ID=-1 is outside 0-101'),
+])
+def test_a_bad_explicit_test_domain_is_refused_naming_it(own_locks, value, words):
+    with pytest.raises(network.DomainError, match=words.replace('(', r'\(')):
+        network.choose_domain({network.TEST_EXPLICIT_VARIABLE: value})
+    assert not own_locks
+
+
+def test_an_explicit_test_domain_is_locked_and_one_another_run_holds_is_refused(
+        own_locks, tmp_path):
+    assert network.choose_domain({network.TEST_EXPLICIT_VARIABLE: '7'}) == 7
+    assert _is_held(tmp_path, 7) and 7 in own_locks
+    with ExitStack() as stack:
+        _hold(stack, tmp_path, 8)  # another run
+        with pytest.raises(network.DomainError, match='domain 8 is in use by another run'):
+            network.choose_domain({network.TEST_EXPLICIT_VARIABLE: '8'})
+        # unless it is handed down by the claimer up the tree
+        env = {network.TEST_EXPLICIT_VARIABLE: '8', network.OWNER_VARIABLE: '8'}
+        assert network.choose_domain(env) == 8
+
+
+@pytest.mark.parametrize(('value', 'words'), [
+    ('60', 'expected FIRST-LAST'), ('9-5', 'first domain 9 is above the last 5'),
+    ('50-200', 'INJECTOR_SIM_TEST_DOMAIN_RANGE=200 is outside 0-101'),
+])
+def test_a_bad_test_range_is_refused(own_locks, value, words):
+    with pytest.raises(network.DomainError, match=words):
+        network.choose_domain({network.TEST_RANGE_VARIABLE: value})
+
+
+def test_the_test_range_is_configurable_and_a_full_one_is_an_error(own_locks, tmp_path):
+    with ExitStack() as stack:
+        _hold(stack, tmp_path, 10)
+        env = {network.TEST_RANGE_VARIABLE: '10-11'}
+        assert network.choose_domain(env) == 11 and _is_held(tmp_path, 11)
+        assert network.choose_domain(env) == 11  # held already: the same
+        own_locks.pop(11).close()
+        _hold(stack, tmp_path, 11)
+        with pytest.raises(network.DomainError, match='every domain of 10-11 is in use'):
+            network.choose_domain(env)
+
+
+def test_the_shell_reports_a_bad_explicit_domain_without_a_traceback(tmp_path):
+    proc = subprocess.run([sys.executable, str(SCRIPT), 'shell', '--pid', '0'],
+                          env=_env(tmp_path, **{network.EXPLICIT_VARIABLE: 'abc'}),
+                          capture_output=True, text=True, timeout=30, check=False)
+    assert proc.returncode == 2 and "INJECTOR_SIM_ROS_DOMAIN_ID='abc'" in proc.stderr
+    assert 'Traceback' not in proc.stderr

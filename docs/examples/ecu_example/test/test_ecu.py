@@ -1,0 +1,37 @@
+"""The ECU against two virtual injectors, each in its own process, over DDS."""
+
+from injector_sim.testing import STROKE_M
+
+NAMES = ['inj1', 'inj2']
+
+
+def test_every_command_opens_the_injector_fully(virtual_injectors):
+    inj = virtual_injectors(names=NAMES, params={'supply_voltage_v': 12.0})
+    # started disabled: enabled only once the injector node sees its publishers, so no
+    # command goes out before the node listens
+    ecu = inj.start_executable('ecu_example', 'ecu', params={
+        'injector_topics': inj.topics, 'width_s': 0.004, 'period_s': 0.05, 'enabled': False})
+    inj.wait_connected('/ecu')
+    start_ns = inj.now_ns()
+    inj.set_parameters({'enabled': True}, node='/ecu')
+
+    reports = inj.wait_reports(5, 'inj1', timeout_s=30.0, since_stamp_ns=start_ns)
+    assert all(r.fully_opened and r.full_close_s is not None for r in reports)
+    assert all(r.max_lift_m <= STROKE_M * 1.001 for r in reports)
+    inj.wait_commands(5)                     # counted by the node itself, every injector
+
+    inj.set_parameters({'enabled': False}, node='/ecu')
+    ecu.stop()                               # SIGINT; asserts exit code 0
+    for name in NAMES:                       # each command the node got: one full pulse
+        inj.assert_every_command_opened(name)
+
+
+def test_an_open_coil_stops_the_injector_opening(virtual_injectors):
+    inj = virtual_injectors(names=NAMES)
+    inj.start_executable('ecu_example', 'ecu', params={'injector_topics': inj.topics})
+    inj.wait_reports(2, 'inj2', timeout_s=30.0)
+    inj.set_faults({'inj2': 'open_coil'})
+    after_ns = inj.now_ns()
+    assert not any(r.opened for r in inj.wait_reports(3, 'inj2', timeout_s=30.0,
+                                                      since_stamp_ns=after_ns))
+    assert all(r.fully_opened for r in inj.wait_reports(3, 'inj1', since_stamp_ns=after_ns))
