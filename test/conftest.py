@@ -2,7 +2,9 @@
 
 Network rule (enforced here, whatever the caller's shell says), before anything imports rclpy:
 ROS 2 discovery stays on this machine and this pytest run gets a ROS_DOMAIN_ID of its own from
-the range 60..99, claimed with a lock file so concurrent runs never share a domain.
+the range 60..99 (or as INJECTOR_SIM_TEST_DOMAIN_RANGE / INJECTOR_SIM_TEST_DOMAIN_ID say, as for
+the pytest plugin: injector_sim.ros.network.choose_domain), claimed with a lock file so
+concurrent runs never share a domain.
 
 Fixtures:
   repo_root       the source tree
@@ -37,16 +39,19 @@ PACKAGE = 'injector_sim'
 # --- network rule (before anything imports rclpy) ---------------------------------------------
 sys.path.insert(0, str(REPO_ROOT))
 from injector_sim.ros.network import (  # noqa: E402
-    TEST_DOMAIN_RANGE,
+    DomainError,
     child_env,
-    claim_domain,
+    choose_domain,
     localhost_discovery,
 )
 from injector_sim.ros.waiting import EXECUTOR_ATTRIBUTE, wait_for  # noqa: E402
 from injector_sim.testing import Process as RosProcess  # noqa: E402  (one process wrapper)
 
 localhost_discovery()
-ROS_DOMAIN_ID = claim_domain(TEST_DOMAIN_RANGE)
+try:  # the plugin's choice too: INJECTOR_SIM_TEST_DOMAIN_RANGE / _ID, validated and locked
+    ROS_DOMAIN_ID = choose_domain()
+except DomainError as error:
+    pytest.exit(f'test/conftest.py: {error}', returncode=pytest.ExitCode.USAGE_ERROR)
 os.environ['ROS_DOMAIN_ID'] = str(ROS_DOMAIN_ID)
 
 # In-process imports test the source tree (what you edit); subprocesses use the installed

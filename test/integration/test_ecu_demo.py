@@ -7,7 +7,6 @@ and talked to through injector_sim.testing (the virtual_injectors fixture users 
 
 from __future__ import annotations
 
-import os
 import signal
 import statistics
 import time
@@ -16,9 +15,8 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-# The harness (test/conftest.py) has claimed this run's domain already: the plugin keeps it.
-os.environ['INJECTOR_SIM_TEST_DOMAIN_ID'] = os.environ['ROS_DOMAIN_ID']
-
+# The harness (test/conftest.py) has claimed this run's domain already: the plugin keeps it
+# (the same choice, injector_sim.ros.network.choose_domain, in the same process).
 from injector_sim.ecu.controller import FAULT_MESSAGES, EngineConfig, target_gas_mass_kg  # noqa: E402
 from injector_sim.testing import (  # noqa: E402
     STROKE_M,

@@ -86,8 +86,10 @@ def test_fails(virtual_injectors):
 def test_a_failed_test_shows_the_logs_of_its_processes(installed_ws, make_ros_env, tmp_path):
     (tmp_path / 'conftest.py').write_text("pytest_plugins = ['injector_sim.testing']\n")
     (tmp_path / 'test_user.py').write_text(textwrap.dedent(FAILING_TEST))
+    env = make_ros_env(installed_ws)
+    env.pop('INJECTOR_SIM_TEST_DOMAIN_ID', None)  # a run of its own, as a user's
     proc = subprocess.run([sys.executable, '-m', 'pytest', '-p', 'no:cacheprovider',
-                           'test_user.py'], cwd=tmp_path, env=make_ros_env(installed_ws),
+                           'test_user.py'], cwd=tmp_path, env=env,
                           capture_output=True, text=True, timeout=120, check=False)
     out = proc.stdout
     assert proc.returncode == 1 and 'the test itself fails' in out, out + proc.stderr
