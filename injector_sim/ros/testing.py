@@ -517,9 +517,9 @@ class VirtualInjectors:
 
     def command_publishers(self, name: str = '') -> list[str]:
         """Nodes (``/namespace/name``) the probe sees publishing on injector ``name``'s
-        command topic, from the ROS graph."""
+        command topic, from the ROS graph (the probe itself left out)."""
         return sorted({_fqn(i) for i in self.node.get_publishers_info_by_topic(
-            f'{self.prefix(name)}/{COMMAND_TOPIC}')})
+            f'{self.prefix(name)}/{COMMAND_TOPIC}')} - {self.node.get_fully_qualified_name()})
 
     def wait_connected(self, node: str, timeout_s: float = 30.0,
                        topics: Sequence[str] = (COMMAND_TOPIC,)) -> None:
@@ -530,6 +530,7 @@ class VirtualInjectors:
         naming the topics still missing and who publishes on them; fails at once when a
         process of the test exited."""
         target = node if node.startswith('/') else '/' + node
+        probe = self.node.get_fully_qualified_name()
 
         def missing() -> list[str]:
             gone = []
@@ -537,6 +538,7 @@ class VirtualInjectors:
                 for topic in topics:
                     full = f'{self.prefix(n)}/{topic}'
                     pubs = {_fqn(i) for i in self.node.get_publishers_info_by_topic(full)}
+                    pubs.discard(probe)
                     subs = {_fqn(i) for i in self.node.get_subscriptions_info_by_topic(full)}
                     if target not in pubs or self.node_fqn not in subs:
                         gone.append(f'{full} (publishers: {sorted(pubs) or "none"}; injector '

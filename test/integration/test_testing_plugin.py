@@ -63,6 +63,20 @@ def test_recording_a_topic_that_does_not_exist_names_the_ones_that_do(installed_
         assert rig.record('inj1', 'lift').values  # a real one still works
 
 
+def test_an_ecu_that_never_connects_is_named_with_what_is_missing(installed_ws, make_ros_env,
+                                                                   tmp_path):
+    with _rig(installed_ws, make_ros_env, tmp_path, names=('inj1', 'inj2')) as rig:
+        rig.start_process(['sh', '-c', 'echo ecu-gave-up; exit 3'], name='my_ecu')
+        with pytest.raises(AssertionError) as failure:
+            rig.wait_connected('my_ecu', timeout_s=30.0)  # ends when the process exits
+        message = str(failure.value)
+        assert message.startswith('/my_ecu not connected to every injector'), message
+        assert '/injector/inj1/command (publishers: none; injector node subscribed: True)' in \
+            message and '/injector/inj2/command' in message, message
+        assert 'my_ecu (sh) exited with code 3' in message and 'ecu-gave-up' in message
+        rig.processes.pop()  # its exit code 3 is this test's point, not a teardown failure
+
+
 def test_executable_is_found_through_the_ament_index(installed_ws, make_ros_env, monkeypatch):
     env = make_ros_env(installed_ws)
     monkeypatch.setenv('AMENT_PREFIX_PATH', env['AMENT_PREFIX_PATH'])
