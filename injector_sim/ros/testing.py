@@ -475,8 +475,7 @@ class VirtualInjectors:
         """'' while the node runs, else how it ended and its log (for failure messages)."""
         if self.node_process.alive():
             return ''
-        return f'; the injector node {self.node_process.exit_description()}:\n' \
-               f'{self.node_process.describe()}'
+        return f'; the node has ended: {self.node_process.describe()}'
 
     def statuses(self, name: str = '') -> list[Diagnostic]:
         """The node's periodic statuses of injector ``name`` (mode, fault, counters)."""
@@ -525,8 +524,10 @@ class VirtualInjectors:
                        topics: Sequence[str] = (COMMAND_TOPIC,)) -> None:
         """Wait until your ECU node ``node`` ('/my_ecu' or 'my_ecu') publishes on ``topics``
         (default: the command topic) of every injector and the injector node subscribes to
-        each, by the ROS graph (both endpoints discovered, so matched: the pattern that does
-        not race is to start your ECU disabled, wait for this, then enable it). Asserts,
+        each, by the ROS graph as the probe sees it (both endpoints discovered; discovery on
+        one host reaches every participant at about the same time, but this is not the
+        injector node's own word: it does not report its matched publishers). The pattern
+        that does not race: start your ECU disabled, wait for this, then enable it. Asserts,
         naming the topics still missing and who publishes on them; fails at once when a
         process of the test exited."""
         target = node if node.startswith('/') else '/' + node
