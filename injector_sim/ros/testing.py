@@ -30,8 +30,9 @@ is refused). A bad value stops pytest at once with a usage error naming the vari
 
 Fixture scope and cost: ``virtual_injectors`` is function-scoped: each test gets a node of its
 own (started, discovered and stopped: about 2-5 s per test on a small machine, most of it the
-node's start and DDS discovery; teardown is well under a second). To share one node between the
-tests of a module (or session), build the handle yourself, it is a context manager::
+node's start and DDS discovery; at teardown the node's exit after SIGINT takes most of a second,
+the probe milliseconds). To share one node between the tests of a module (or session), build
+the handle yourself, it is a context manager::
 
     @pytest.fixture(scope='module')
     def rig():
