@@ -1,0 +1,228 @@
+"""One served injector: its stepper, fault, parameters (in force and pending), the index of its
+last sample on the grid, its counters and the pulse reports it has issued. ROS-free.
+
+The clock (origin, grid, backlog) is the server's (:mod:`injector_sim.serving.server`); an
+injector only knows the node-clock instant of its model time 0, to stamp its reports.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from injector_sim.model.drivers import SwitchLevel
+from injector_sim.model.faults import FAULTS, apply_fault
+from injector_sim.model.params import InjectorParams
+from injector_sim.model.stepper import InjectorModel, InjectorStepper, Mode, PulseReport
+
+NS = 1_000_000_000
+
+SETTLED_CURRENT_A = 1e-6
+"""A pending parameter change is applied once the coil current is below this (and seated)."""
+
+COUNTERS = ('commands', 'merged_commands', 'rejected_commands', 'gate_edges', 'samples',
+            'input_samples', 'coalesced_input_samples', 'overruns', 'skipped_samples',
+            'fast_forwards', 'pulses', 'warned_pulses', 'parameter_changes', 'clock_resets',
+            'fault_changes')
+"""Every counter of an injector, in the order of its status."""
+
+REPORT_COUNTERS = ('commands', 'merged_commands', 'rejected_commands', 'overruns',
+                   'skipped_samples', 'fast_forwards', 'clock_resets')
+"""The counters a pulse report carries, as of when it was issued."""
+
+PROBLEM_COUNTERS = ('rejected_commands', 'merged_commands', 'overruns', 'clock_resets',
+                    'fast_forwards')
+"""Counters whose rise since the last summary makes the status a warning."""
+
+
+class ServedReport(NamedTuple):
+    """A finished pulse report as issued: with the node-clock instant of its model time 0 and
+    the injector's :data:`REPORT_COUNTERS` at that moment."""
+
+    report: PulseReport
+    origin_ns: int
+    counters: dict[str, int]
+
+    @property
+    def start_ns(self) -> int:
+        """The pulse start on the node clock."""
+        return self.origin_ns + round(self.report.start_s * NS)
+
+
+class InjectorSummary(NamedTuple):
+    """An injector's periodic status: its state and counters, and which problem counters rose
+    (by how much) since the previous summary."""
+
+    name: str
+    label: str
+    values: dict[str, object]
+    rises: dict[str, int]
+
+
+class ModelCache:
+    """Models by parameters, shared by injectors and restarts (a model holds the trajectory
+    cache that makes a pulse train cheap)."""
+
+    def __init__(self, size: int = 8) -> None:
+        self.size = size
+        self._models: dict[InjectorParams, InjectorModel] = {}
+
+    def get(self, params: InjectorParams) -> InjectorModel:
+        model = self._models.get(params)
+        if model is None:
+            if len(self._models) > self.size:
+                self._models.clear()
+            model = self._models[params] = InjectorModel(params)
+        return model
+
+
+class ServedInjector:
+    """One injector of a server. All methods expect the caller to serialise access."""
+
+    def __init__(self, name: str, label: str, params: InjectorParams,
+                 models: ModelCache) -> None:
+        self.name = name
+        """'' for a node's single unnamed injector."""
+        self.label = label
+        """Name in logs and diagnostics, e.g. ``/injector/inj1``."""
+        self.models = models
+        self.params = params
+        """The parameters in force (without the fault)."""
+        self.pending_params: InjectorParams | None = None
+        """Accepted parameters waiting for the injector to be seated and idle."""
+        self.fault = 'none'
+        self.gate = False
+        self.origin_ns = 0
+        """Node-clock instant of model time 0 (set by the server when its clock starts)."""
+        self.last_k = -1
+        """Index of the last grid instant sampled."""
+        self.input_sample_k = -2
+        """``last_k`` when the last input sample was taken (one per grid period at most)."""
+        self.counters = dict.fromkeys(COUNTERS, 0)
+        self._counters_at_summary = dict(self.counters)
+        self._issued: list[ServedReport] = []
+        self.stepper = InjectorStepper(models.get(params), t0_s=0.0)
+
+    @property
+    def latest_params(self) -> InjectorParams:
+        """The newest accepted parameters: pending, else in force."""
+        return self.pending_params or self.params
+
+    # Reports.
+    def issue(self, reports: list[PulseReport]) -> None:
+        """Count finished reports and keep them, with the counters as of now, for the next
+        :meth:`take_reports`."""
+        counters = self.counters
+        for report in reports:
+            counters['pulses'] += 1
+            if report.warnings:
+                counters['warned_pulses'] += 1
+            self._issued.append(ServedReport(
+                report, self.origin_ns, {k: counters[k] for k in REPORT_COUNTERS}))
+
+    def take_reports(self) -> list[ServedReport]:
+        """The reports issued since the last call."""
+        issued, self._issued = self._issued, []
+        return issued
+
+    def cut_reports(self, warning: str) -> None:
+        """Issue the finished reports and the one in progress as it stands, with ``warning``."""
+        self.issue(self.stepper.pop_reports())
+        cut = self.stepper.finish()
+        for report in cut:
+            report.warnings.append(warning)
+        self.issue(cut)
+
+    # Steppers.
+    def _stepper(self, params: InjectorParams, t0_s: float) -> InjectorStepper:
+        """A fresh stepper for ``params`` with this injector's fault, from ``t0_s`` (seated, or
+        at the stop when stuck open), without inputs."""
+        return InjectorStepper(self.models.get(apply_fault(params, self.fault)), t0_s=t0_s,
+                               start_open=FAULTS[self.fault].starts_open)
+
+    def _adopt_latest(self) -> InjectorParams:
+        """Put the newest accepted parameters in force (counted if they were pending)."""
+        if self.pending_params is not None:
+            self.params = self.pending_params
+            self.pending_params = None
+            self.counters['parameter_changes'] += 1
+        return self.params
+
+    def _restart(self, t0_s: float) -> None:
+        """Continue from ``t0_s`` with a fresh stepper on the newest parameters, keeping the
+        gate level."""
+        self.stepper = self._stepper(self._adopt_latest(), t0_s)
+        if self.gate:
+            self.stepper.set_switch(t0_s, True)
+
+    def reset(self) -> None:
+        """Start over at model time 0 (new clock origin), seated."""
+        self._restart(0.0)
+        self.last_k = -1
+        self.input_sample_k = -2
+
+    def fast_forward(self, t_s: float) -> None:
+        """Continue from about ``t_s`` with a fresh stepper that has the same inputs (the
+        on-intervals still running at ``t_s``, the gate), instead of integrating up to it.
+
+        For long forward jumps of the clock: the model forgets its state within a few time
+        constants (milliseconds), so after the restart and the exact integration up to the end
+        of the jump it is back on the same trajectory. The restart instant is moved back by
+        less than one PWM period so that the hold PWM keeps its phase."""
+        old = self.stepper
+        self.cut_reports('report cut by a forward clock jump (fast-forwarded)')
+        running = [(a, b) for a, b in old.schedule.intervals if b > t_s]
+        pwm = old.model.pwm
+        t0_s = t_s
+        for a, _ in running:
+            if a < t_s and pwm is not None:
+                t0_s = max(old.t_s, a + math.floor((t_s - a) / pwm.period_s) * pwm.period_s)
+        stepper = self._stepper(self._adopt_latest(), t0_s)
+        for a, b in running:
+            start = max(a, t0_s)
+            if b == math.inf:
+                stepper.set_switch(start, True)
+            elif b > start:
+                stepper.command_pulse(start, b - start)
+        self.stepper = stepper
+        self.counters['fast_forwards'] += 1
+
+    def set_fault(self, fault: str) -> bool:
+        """Inject (or clear) ``fault`` now: the physics changes from the current instant (the
+        report in progress is closed). Returns whether it changed."""
+        if fault == self.fault:
+            return False
+        if fault not in FAULTS:
+            raise ValueError(f'unknown fault {fault!r}: expected one of ' + ', '.join(FAULTS))
+        self.issue(self.stepper.finish())
+        self.fault = fault
+        self._restart(self.stepper.t_s)
+        self.counters['fault_changes'] += 1
+        return True
+
+    def try_apply_params(self) -> None:
+        """Swap in pending parameters when seated, undriven, nothing scheduled, no current."""
+        if self.pending_params is None:
+            return
+        stepper = self.stepper
+        if stepper.mode != Mode.SEATED or stepper.level != SwitchLevel.OFF:
+            return
+        if stepper.schedule.next_edge_after(stepper.t_s) != math.inf:
+            return
+        if abs(stepper.advance_to(stepper.t_s).current_a) > SETTLED_CURRENT_A:
+            return
+        self.issue(stepper.pop_reports())
+        self._restart(stepper.t_s)
+
+    # Status.
+    def summary(self) -> InjectorSummary:
+        """State and counters; the problem counters' rises since the previous summary."""
+        c = self.counters
+        before = self._counters_at_summary
+        rises = {k: c[k] - before[k] for k in PROBLEM_COUNTERS if c[k] > before[k]}
+        self._counters_at_summary = dict(c)
+        stepper = self.stepper
+        values = {'mode': Mode(stepper.mode).name.lower(), 'fault': self.fault,
+                  'model_time_s': stepper.t_s, 'gate': self.gate,
+                  'pending_parameters': self.pending_params is not None, **c}
+        return InjectorSummary(self.name, self.label, values, rises)

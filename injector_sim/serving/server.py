@@ -1,0 +1,346 @@
+"""Serving injectors in real time on a clock: what to publish, when, and what an input does.
+
+ROS-free: the host (the node) gives the clock reading and a log sink, and publishes the
+:class:`Batch` es the calls return. Timing:
+
+- The first clock reading > 0 fixes the origin, rounded down to a multiple of the sample
+  period. Grid instant k is ``origin + k * period`` in integer nanoseconds, model time
+  ``k * period / 1e9`` s: nothing accumulates, a long run does not drift.
+- :meth:`InjectorServer.catch_up` samples every grid instant that came due, each exactly once.
+  When more than ``max_backlog_s`` worth is due, the oldest are skipped (the model still
+  advances exactly through them) and counted; a skipped stretch longer than ``max_catch_up_s``
+  is fast-forwarded (:meth:`ServedInjector.fast_forward`) to bound the work.
+- An input (:meth:`InjectorServer.command`, :meth:`InjectorServer.gate`) first samples the grid
+  instants up to its receipt instant, takes effect there and (``publish_command_sample``)
+  samples the state there, at most once per grid period.
+- A clock reading before the model time restarts every injector seated at a new origin.
+- Accepted parameters wait until each injector is seated and idle; faults apply at once.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from injector_sim.model.faults import FAULTS
+from injector_sim.model.params import (
+    PARAMETER_FIELDS,
+    InjectorParams,
+    ParameterError,
+    params_from_mapping,
+)
+from injector_sim.model.stepper import Sample
+from injector_sim.serving.injector import (
+    NS,
+    InjectorSummary,
+    ModelCache,
+    ServedInjector,
+    ServedReport,
+)
+from injector_sim.serving.log import RateLimitedLog
+from injector_sim.serving.settings import (
+    SERVING_SETTINGS,
+    injector_names,
+    parse_faults,
+    resolve_settings,
+)
+
+
+@dataclass(slots=True)
+class Batch:
+    """What one injector has to publish, in this order per topic: samples with their
+    node-clock stamps, and finished pulse reports."""
+
+    injector: ServedInjector
+    samples: list[Sample] = field(default_factory=list)
+    stamps_ns: list[int] = field(default_factory=list)
+    reports: list[ServedReport] = field(default_factory=list)
+
+
+class InputStatus(enum.Enum):
+    ACCEPTED = 'accepted'
+    MERGED = 'merged'
+    """A command during an active pulse or gate-on: the switch stays on until both are done."""
+    REJECTED = 'rejected'
+    """A pulse width that is not finite, <= 0 or > max_pulse_width_s."""
+    UNCHANGED = 'unchanged'
+    """A gate level equal to the current one."""
+    NO_CLOCK = 'no_clock'
+    """The clock has not started (sim time without /clock yet): ignored."""
+
+
+@dataclass(slots=True)
+class InputOutcome:
+    status: InputStatus
+    t_ns: int | None
+    """The node-clock instant it took effect; None if it did not."""
+    batches: list[Batch]
+    """What to publish now: the grid samples before the input, the input sample, reports."""
+
+
+class InjectorServer:
+    """Several injectors with the same parameters on one clock's sample grid.
+
+    ``clock()`` returns the node clock in integer nanoseconds (<= 0 while it has not started).
+    The caller serialises the calls (the node holds one lock)."""
+
+    def __init__(self, params: InjectorParams | None = None,
+                 settings: Mapping[str, Any] | None = None, *, clock: Callable[[], int],
+                 label: str = '/injector', log: RateLimitedLog | None = None) -> None:
+        self.settings = resolve_settings(settings or {})
+        self.params = params if params is not None else InjectorParams()
+        self.clock = clock
+        self.log = log or RateLimitedLog()
+        self.period_ns = max(1, round(NS / float(self.settings['publish_rate_hz'])))
+        self._take_limits()
+        self.models = ModelCache()
+        self.models.get(self.params)
+        names = injector_names(self.settings['injector_names'])
+        self.injectors = [ServedInjector(n, label + (f'/{n}' if n else ''), self.params,
+                                         self.models) for n in (names or [''])]
+        self._by_name = {injector.name: injector for injector in self.injectors}
+        self.origin_ns: int | None = None
+        """Node-clock instant of model time 0; None until the clock has started."""
+        self._now_ns = 0
+        """The last clock reading."""
+        self.set_faults(parse_faults(self.settings['faults'], names))
+
+    def injector(self, name: str = '') -> ServedInjector:
+        return self._by_name[name]
+
+    def _take_limits(self) -> None:
+        s = self.settings
+        self.max_pulse_width_s = float(s['max_pulse_width_s'])
+        self.max_backlog_s = float(s['max_backlog_s'])
+        self.max_catch_up_s = float(s['max_catch_up_s'])
+        self.publish_command_sample = bool(s['publish_command_sample'])
+
+    # Clock.
+    def _started(self) -> bool:
+        """Read the clock: fix the origin on the first reading > 0, restart every injector at
+        a new origin when it jumped back before the model time. False before it started."""
+        now_ns = self.clock()
+        if now_ns <= 0:
+            return False
+        self._now_ns = now_ns
+        origin = self.origin_ns
+        if origin is None or now_ns < origin + max(
+                round(i.stepper.t_s * NS) for i in self.injectors):
+            if origin is not None:
+                self.log('warning', f'clock jumped back to {now_ns / NS:.9f} s: restarting the '
+                         'model seated')
+                for injector in self.injectors:
+                    injector.cut_reports('report cut by the clock jumping back')
+                    injector.counters['clock_resets'] += 1
+            self.origin_ns = now_ns - now_ns % self.period_ns
+            for injector in self.injectors:
+                injector.origin_ns = self.origin_ns
+                injector.reset()
+        return True
+
+    def model_time_s(self, t_ns: int) -> float:
+        return (t_ns - self.origin_ns) / NS
+
+    # Grid.
+    def catch_up(self) -> list[Batch]:
+        """Every grid instant due by now, for every injector, and the finished reports; then
+        pending parameters are applied where the injector is idle."""
+        if not self._started():
+            return []
+        k_due = (self._now_ns - self.origin_ns) // self.period_ns
+        batches = []
+        for injector in self.injectors:
+            batch = Batch(injector)
+            if self._sample_grid(injector, k_due, batch):
+                injector.issue(injector.stepper.pop_reports())
+            injector.try_apply_params()
+            batch.reports = injector.take_reports()
+            if batch.samples or batch.reports:
+                batches.append(batch)
+        return batches
+
+    def _sample_grid(self, injector: ServedInjector, k_last: int, batch: Batch) -> bool:
+        """Sample grid instants up to index ``k_last`` into ``batch``, bounded by the backlog;
+        False if none was due."""
+        k0 = injector.last_k + 1
+        if k_last < k0:
+            return False
+        stepper = injector.stepper
+        period_ns = self.period_ns
+        max_samples = max(1, int(self.max_backlog_s * NS // period_ns))
+        if k_last - k0 + 1 > max_samples:
+            skip_to = k_last - max_samples
+            counters = injector.counters
+            counters['overruns'] += 1
+            counters['skipped_samples'] += skip_to - k0 + 1
+            self.log.throttled(injector.label + ':overrun', lambda: (
+                f'{injector.label}: fell behind by {(k_last - k0 + 1) * period_ns / 1e6:.1f} ms: '
+                f'skipping {skip_to - k0 + 1} samples ({counters["overruns"]} overruns so far)'))
+            t_skip_s = skip_to * period_ns / NS
+            if t_skip_s - stepper.t_s > self.max_catch_up_s:
+                self.log.throttled(injector.label + ':fast_forward', lambda: (
+                    f'{injector.label}: clock jumped {t_skip_s - stepper.t_s:.3f} s ahead: '
+                    f'fast-forwarding the model (exact over the last {self.max_catch_up_s:g} s)'))
+                injector.fast_forward(t_skip_s - self.max_catch_up_s)
+                stepper = injector.stepper
+            stepper.advance_to(t_skip_s)
+            k0 = skip_to + 1
+        ks = range(k0, k_last + 1)
+        samples = stepper.sample([k * period_ns / NS for k in ks])
+        origin_ns = self.origin_ns
+        batch.samples += samples
+        batch.stamps_ns += [origin_ns + k * period_ns for k in ks]
+        injector.counters['samples'] += len(samples)
+        injector.last_k = k_last
+        return True
+
+    # Inputs.
+    def command(self, name: str, width_s: float) -> InputOutcome:
+        """One injection of ``width_s`` from now (the receipt instant)."""
+        injector = self._by_name[name]
+        counters = injector.counters
+        if not math.isfinite(width_s) or width_s <= 0.0 or width_s > self.max_pulse_width_s:
+            counters['rejected_commands'] += 1
+            self.log.throttled(injector.label + ':rejected', lambda: (
+                f'{injector.label}: rejected command {width_s!r} s: expected a finite pulse width '
+                f'> 0 and <= max_pulse_width_s={self.max_pulse_width_s:g} s '
+                f'({counters["rejected_commands"]} rejected so far)'))
+            return InputOutcome(InputStatus.REJECTED, None, [])
+        batch = Batch(injector)
+        t_ns = self._input_instant_ns(injector, batch)
+        if t_ns is None:
+            return InputOutcome(InputStatus.NO_CLOCK, None, [])
+        counters['commands'] += 1
+        t_s = self.model_time_s(t_ns)
+        stepper = injector.stepper
+        level_before = stepper.schedule.level_at(t_s)
+        merged = stepper.command_pulse(t_s, width_s)
+        if merged:
+            counters['merged_commands'] += 1
+            self.log.throttled(injector.label + ':merged', lambda: (
+                f'{injector.label}: command of {width_s:g} s arrived during an active pulse and '
+                f'was merged: the switch stays on until both are done '
+                f'({counters["merged_commands"]} merged so far)'))
+        self._input_sample(injector, t_ns, level_before, batch)
+        batch.reports = injector.take_reports()
+        return InputOutcome(InputStatus.MERGED if merged else InputStatus.ACCEPTED, t_ns,
+                            [batch])
+
+    def gate(self, name: str, on: bool) -> InputOutcome:
+        """The switch level from now on (an ECU's output pin); a repeated level is ignored."""
+        injector = self._by_name[name]
+        on = bool(on)
+        if on == injector.gate:
+            return InputOutcome(InputStatus.UNCHANGED, None, [])
+        batch = Batch(injector)
+        t_ns = self._input_instant_ns(injector, batch)
+        if t_ns is None:
+            return InputOutcome(InputStatus.NO_CLOCK, None, [])
+        injector.gate = on
+        injector.counters['gate_edges'] += 1
+        t_s = self.model_time_s(t_ns)
+        level_before = injector.stepper.schedule.level_at(t_s)
+        injector.stepper.set_switch(t_s, on)
+        self._input_sample(injector, t_ns, level_before, batch)
+        batch.reports = injector.take_reports()
+        return InputOutcome(InputStatus.ACCEPTED, t_ns, [batch])
+
+    def _input_instant_ns(self, injector: ServedInjector, batch: Batch) -> int | None:
+        """Receipt instant of an input, after sampling the grid instants up to and including
+        it into ``batch`` (so a grid sample at that very instant shows the state before the
+        input, whoever got there first); None if the clock has not started. Finished reports
+        wait for :meth:`catch_up`."""
+        if not self._started():
+            self.log.throttled(injector.label + ':no_clock', lambda: (
+                f'{injector.label}: input ignored: the clock has not started (use_sim_time '
+                'without /clock?)'))
+            return None
+        now_ns = self._now_ns
+        self._sample_grid(injector, (now_ns - self.origin_ns) // self.period_ns, batch)
+        injector.try_apply_params()
+        return max(now_ns, self.origin_ns + round(injector.stepper.t_s * NS))
+
+    def _input_sample(self, injector: ServedInjector, t_ns: int, level_before: int,
+                      batch: Batch) -> None:
+        """The state just after the input, at its instant (an extra sample; on a grid instant
+        it follows that instant's grid sample with the same stamp).
+
+        Only when the input changed the switch level there (a merged command changes nothing
+        at that instant), and at most one per grid period, so a command storm cannot multiply
+        the output rate; the others are counted as ``coalesced_input_samples``."""
+        if not self.publish_command_sample:
+            return
+        t_s = self.model_time_s(t_ns)
+        stepper = injector.stepper
+        if stepper.schedule.level_at(t_s) == level_before:
+            return
+        counters = injector.counters
+        if injector.input_sample_k == injector.last_k:
+            counters['coalesced_input_samples'] += 1
+            return
+        injector.input_sample_k = injector.last_k
+        batch.samples.append(stepper.advance_to(t_s))
+        batch.stamps_ns.append(t_ns)
+        counters['input_samples'] += 1
+        counters['samples'] += 1
+
+    # Parameters and faults.
+    def reconfigure(self, changes: Mapping[str, Any]) -> list[Batch]:
+        """Apply a set of model parameter and setting changes, all or nothing: validated
+        together first (:class:`ParameterError` with the reason, nothing changed), then the
+        limits at once, the faults at once, the parameters when each injector is idle. Other
+        names (rclpy's own parameters) are ignored."""
+        model_changes = {k: v for k, v in changes.items() if k in PARAMETER_FIELDS}
+        setting_changes = {k: v for k, v in changes.items() if k in SERVING_SETTINGS}
+        settings = resolve_settings(setting_changes, base=self.settings)
+        params = params_from_mapping(model_changes, base=self.params) if model_changes \
+            else self.params
+        self.settings = settings
+        self._take_limits()
+        if 'faults' in setting_changes:
+            self.set_faults(parse_faults(settings['faults'],
+                                         injector_names(settings['injector_names'])))
+        if params != self.params:
+            self.set_params(params)
+        return self._issued_batches()
+
+    def set_params(self, params: InjectorParams) -> None:
+        """New parameters for every injector, each from the first instant it is seated,
+        undriven, with nothing scheduled and the coil current settled (at once if idle)."""
+        self.params = params
+        for injector in self.injectors:
+            injector.pending_params = params
+            injector.try_apply_params()
+
+    def set_faults(self, faults: Mapping[str, str]) -> None:
+        """Fault per injector name (missing: none), applied at once."""
+        unknown = sorted(set(faults) - set(self._by_name))
+        if unknown:
+            raise ParameterError(f'faults: no injector named {unknown[0]!r}')
+        for name, fault in faults.items():
+            if fault not in FAULTS:
+                raise ParameterError(f'faults: unknown fault {fault!r} for {name!r}')
+        for injector in self.injectors:
+            fault = faults.get(injector.name, 'none')
+            if injector.set_fault(fault):
+                self.log('warning', f'{injector.label}: fault {fault}: '
+                         f'{FAULTS[fault].description}')
+
+    def _issued_batches(self) -> list[Batch]:
+        batches = []
+        for injector in self.injectors:
+            reports = injector.take_reports()
+            if reports:
+                batches.append(Batch(injector, reports=reports))
+        return batches
+
+    # Status.
+    def summary(self) -> list[InjectorSummary]:
+        """Every injector's status (none before the clock started); the rises of its problem
+        counters are since the previous call."""
+        if self.origin_ns is None:
+            return []
+        return [injector.summary() for injector in self.injectors]
