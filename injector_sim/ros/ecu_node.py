@@ -23,14 +23,8 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-    SetParametersResult,
-)
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
@@ -44,8 +38,13 @@ from injector_sim.ecu.controller import (
     is_linear_region,
     target_gas_mass_kg,
 )
-from injector_sim.ros.main import Setting, run_until_signal
-from injector_sim.storage.report_codec import decode_report_values, value_text
+from injector_sim.interface import COMMAND_TOPIC, DIAGNOSTICS_TOPIC
+from injector_sim.model.params import ParameterError
+from injector_sim.ros.diagnostics import DIAGNOSTICS_QOS, diagnostic_array, key_values
+from injector_sim.ros.main import WorkerThread, run_until_signal
+from injector_sim.ros.parameters import declare_settings
+from injector_sim.settings import Setting
+from injector_sim.storage.report_codec import PULSE_STATUS_SUFFIX, decode_report_values
 
 NODE_NAME = 'ecu_demo'
 DEFAULT_TOPICS = ['/injector/inj1', '/injector/inj2', '/injector/inj3', '/injector/inj4']
@@ -57,10 +56,9 @@ plunger closes ~2.1 ms after the pulse end): a late wake-up must not merge two i
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
-DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
-"""Subscription to /diagnostics: at 6000 rpm 200 reports a second; depth for bursts."""
+STATUS_DIGITS = 6
+"""Significant digits of the ECU's status values."""
+
 
 class ConfigError(ValueError):
     """Invalid startup parameters (exit code 1, no traceback)."""
@@ -138,28 +136,6 @@ SETTINGS: dict[str, Setting] = {
 }
 
 
-def _descriptor(name: str) -> ParameterDescriptor:
-    s = SETTINGS[name]
-    d = ParameterDescriptor(name=name, description=s.description, read_only=s.read_only)
-    if isinstance(s.default, bool):
-        d.type = ParameterType.PARAMETER_BOOL
-    elif isinstance(s.default, int):
-        d.type = ParameterType.PARAMETER_INTEGER
-        d.integer_range = [IntegerRange(from_value=int(s.minimum), to_value=int(s.maximum),
-                                        step=1)]
-    elif isinstance(s.default, float):
-        d.type = ParameterType.PARAMETER_DOUBLE
-        d.floating_point_range = [FloatingPointRange(from_value=float(s.minimum),
-                                                     to_value=float(s.maximum), step=0.0)]
-    elif isinstance(s.default, str):
-        d.type = ParameterType.PARAMETER_STRING
-    elif isinstance(s.default[0], int):
-        d.type = ParameterType.PARAMETER_INTEGER_ARRAY
-    else:
-        d.type = ParameterType.PARAMETER_STRING_ARRAY
-    return d
-
-
 def _percentile(values, q: float) -> float | None:
     if not values:
         return None
@@ -170,9 +146,9 @@ def _percentile(values, q: float) -> float | None:
 class EcuDemo(Node):
     def __init__(self, node_name: str = NODE_NAME, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
-        for name, setting in SETTINGS.items():
-            self.declare_parameter(name, setting.default, _descriptor(name))
-        p = {name: self.get_parameter(name).value for name in SETTINGS}
+        p = declare_settings(self, SETTINGS)
+        for name, value in p.items():
+            SETTINGS[name].check(name, value)
         topics = [t.rstrip('/') for t in p['injector_topics'] if t]
         n = int(p['cylinders'])
         try:
@@ -199,9 +175,10 @@ class EcuDemo(Node):
             for i, topic in enumerate(topics)]
         self._by_topic = {c.topic: c for c in self.cylinders}
         for c in self.cylinders:
-            c.publisher = self.create_publisher(Float64, c.topic + '/command', COMMAND_QOS)
-        self.pub_diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(DiagnosticArray, '/diagnostics', self.on_diagnostics,
+            c.publisher = self.create_publisher(Float64, f'{c.topic}/{COMMAND_TOPIC}',
+                                                COMMAND_QOS)
+        self.pub_diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self.on_diagnostics,
                                  DIAGNOSTICS_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(float(p['diagnostics_period_s']), self.publish_status)
@@ -213,9 +190,8 @@ class EcuDemo(Node):
         self.get_logger().info(
             f'{n} cylinders, firing order {list(self.engine.firing_order)}, injectors {topics}, '
             f'{self.rpm:g} rpm, load {self.load:g}')
-        self._stop = threading.Event()
-        self._scheduler = threading.Thread(target=self._run_scheduler, name='ecu_scheduler',
-                                           daemon=True)
+        self._scheduler = WorkerThread(self._run_scheduler, 'ecu_scheduler')
+        self._stop = self._scheduler.stopping
         self._scheduler.start()
 
     def destroy_node(self) -> None:
@@ -223,24 +199,21 @@ class EcuDemo(Node):
         super().destroy_node()
 
     def stop_scheduler(self) -> None:
-        self._stop.set()
-        if self._scheduler.is_alive() and self._scheduler is not threading.current_thread():
-            self._scheduler.join(timeout=5.0)
+        self._scheduler.stop()
 
     # Parameters.
     def _on_set_parameters(self, parameters) -> SetParametersResult:
+        """Runtime settings (the ones not read-only) are attributes of the same name."""
+        changes = {p.name: p.value for p in parameters if p.name in SETTINGS}
+        try:
+            for name, value in changes.items():
+                SETTINGS[name].check(name, value)
+        except ParameterError as error:
+            return SetParametersResult(successful=False, reason=str(error))
         with self.lock:
-            for param in parameters:
-                if param.name == 'rpm':
-                    self.rpm = float(param.value)
-                elif param.name == 'load':
-                    self.load = float(param.value)
-                elif param.name == 'max_duty':
-                    self.max_duty = float(param.value)
-                elif param.name == 'enabled':
-                    self.enabled = bool(param.value)
-                elif param.name == 'error_tolerance':
-                    self.error_tolerance = float(param.value)
+            for name, value in changes.items():
+                if not SETTINGS[name].read_only:
+                    setattr(self, name, SETTINGS[name].kind(value))
         return SetParametersResult(successful=True)
 
     # Timing.
@@ -286,7 +259,7 @@ class EcuDemo(Node):
         """The injector's own ~/command subscription is known (a node whose fully qualified
         name prefixes the topic: its private topic) and every known subscription of the topic
         is matched by our publisher, so no command is lost to discovery."""
-        topic = cylinder.topic + '/command'
+        topic = f'{cylinder.topic}/{COMMAND_TOPIC}'
         infos = self.get_subscriptions_info_by_topic(topic)
         owner = any(topic.startswith(
             (i.node_namespace.rstrip('/') + '/' + i.node_name).rstrip('/') + '/')
@@ -339,7 +312,7 @@ class EcuDemo(Node):
     # Reports.
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            if not status.name.endswith(': pulse'):
+            if not status.name.endswith(PULSE_STATUS_SUFFIX):
                 continue
             cylinder = self._by_topic.get(status.hardware_id)
             if cylinder is not None:
@@ -396,11 +369,7 @@ class EcuDemo(Node):
 
     # Diagnostics.
     def _array(self, statuses: list[DiagnosticStatus]) -> DiagnosticArray:
-        array = DiagnosticArray()
-        t_ns = self._now_ns()
-        array.header.stamp.sec, array.header.stamp.nanosec = t_ns // _NS, t_ns % _NS
-        array.status = statuses
-        return array
+        return diagnostic_array(self._now_ns(), statuses)
 
     def _cylinder_status(self, c: Cylinder) -> DiagnosticStatus:
         fault = c.detector.fault
@@ -431,8 +400,7 @@ class EcuDemo(Node):
             level, message = DiagnosticStatus.OK, 'ok'
         return DiagnosticStatus(
             level=level, name=f'{self.get_name()}: cylinder {c.number}', message=message,
-            hardware_id=c.topic, values=[KeyValue(key=k, value=value_text(v, digits=6))
-                                         for k, v in values.items()])
+            hardware_id=c.topic, values=key_values(values, STATUS_DIGITS))
 
     def _engine_status(self) -> DiagnosticStatus:
         late = list(self.lateness_s)
@@ -453,8 +421,7 @@ class EcuDemo(Node):
             level, message = DiagnosticStatus.OK, 'running'
         return DiagnosticStatus(level=level, name=f'{self.get_name()}: engine', message=message,
                                 hardware_id=self.get_fully_qualified_name(),
-                                values=[KeyValue(key=k, value=value_text(v, digits=6))
-                                        for k, v in values.items()])
+                                values=key_values(values, STATUS_DIGITS))
 
     def publish_status(self) -> None:
         with self.lock:
@@ -486,7 +453,7 @@ def _finish(node: EcuDemo) -> None:
 
 def main(args: list[str] | None = None) -> int:
     """Run the ECU until SIGINT or SIGTERM; exit code 0, or 1 for invalid parameters."""
-    return run_until_signal(EcuDemo, 'injector_sim ecu_demo', args, (ConfigError,),
+    return run_until_signal(EcuDemo, 'injector_sim ecu_demo', args, (ConfigError, ParameterError),
                             on_stop=_finish)
 
 

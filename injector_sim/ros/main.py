@@ -1,4 +1,5 @@
-"""The shared ``main`` of the project's ROS executables: signals, executor, clean exit codes.
+"""What the project's ROS executables (node, ECU node) share: ``main`` (signals, executor, clean
+exit codes) and the worker thread each runs beside the executor.
 
 SIGINT and SIGTERM end the spin loop (exit 0, no traceback); invalid parameters or ROS
 arguments end the process with exit 1 and one line on stderr.
@@ -9,8 +10,8 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import threading
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import rclpy
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
@@ -18,22 +19,28 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-
-@dataclass(frozen=True)
-class Setting:
-    """A node setting (a ROS parameter that is not a model parameter) and its range."""
-
-    default: object
-    description: str
-    read_only: bool = False
-    minimum: float | None = None
-    maximum: float | None = None
-
-
 SWITCH_INTERVAL_S = 0.0005
 """Python's GIL switch interval in our ROS processes (default 5 ms). Each runs a worker thread
 (the node's sampler, the ECU's scheduler) beside the executor thread; with 5 ms a callback
 waited up to 5 ms for the interpreter (command-to-sample latency p99 ~4 ms)."""
+
+
+class WorkerThread:
+    """A daemon thread beside the executor (the node's sampler, the ECU's scheduler) and the
+    event that stops it. ``target`` loops until :attr:`stopping` is set, waiting on it."""
+
+    def __init__(self, target: Callable[[], None], name: str) -> None:
+        self.stopping = threading.Event()
+        self._thread = threading.Thread(target=target, name=name, daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Set :attr:`stopping` and wait for the thread to end (unless called from it)."""
+        self.stopping.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout=timeout_s)
 
 
 def make_executor():

@@ -1,0 +1,60 @@
+"""/diagnostics as the node and the ECU node publish it: QoS, stamped arrays, key/values, and the
+node's pulse reports and injector statuses (values formatted by storage.report_codec)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from injector_sim.serving.injector import InjectorSummary, ServedReport
+from injector_sim.storage.report_codec import (
+    PULSE_STATUS_SUFFIX,
+    STATUS_SUFFIX,
+    report_level_message,
+    report_values,
+    value_text,
+)
+
+NS = 1_000_000_000
+
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+"""Reliable, 100 arrays deep: at 4 injectors x 50 Hz 0.5 s of slack (with 10 a briefly starved
+ECU lost 1-2 % of its reports); the ECU subscribes with it too (200 reports/s at 6000 rpm)."""
+
+
+def key_values(values: Mapping[str, object], digits: int = 9) -> list[KeyValue]:
+    """``KeyValue`` s of ``values``, floats to ``digits`` significant digits, None as n/a."""
+    return [KeyValue(key=k, value=value_text(v, digits)) for k, v in values.items()]
+
+
+def diagnostic_array(t_ns: int, statuses: Iterable[DiagnosticStatus]) -> DiagnosticArray:
+    """An array of ``statuses`` stamped ``t_ns`` (node clock)."""
+    array = DiagnosticArray()
+    array.header.stamp.sec, array.header.stamp.nanosec = divmod(t_ns, NS)
+    array.status = list(statuses)
+    return array
+
+
+def pulse_status(label: str, served: ServedReport) -> DiagnosticStatus:
+    """A pulse report: OK, or WARN with its warnings; key/values from the report codec plus
+    the injector's counters as of the report."""
+    values = report_values(served.report, served.origin_ns)
+    values.update(served.counters)
+    level, message = report_level_message(served.report)
+    return DiagnosticStatus(level=bytes([level]), name=label + PULSE_STATUS_SUFFIX,
+                            message=message, hardware_id=label, values=key_values(values))
+
+
+def injector_status(summary: InjectorSummary) -> DiagnosticStatus:
+    """An injector's periodic status: WARN naming the problem counters that rose."""
+    rises = summary.rises
+    message = ('since the last status: ' + ', '.join(f'{k} +{n}' for k, n in rises.items())
+               if rises else 'ok')
+    return DiagnosticStatus(
+        level=DiagnosticStatus.WARN if rises else DiagnosticStatus.OK,
+        name=summary.label + STATUS_SUFFIX, message=message, hardware_id=summary.label,
+        values=key_values(summary.values))
