@@ -76,34 +76,45 @@ def test_the_swap_waits_for_seated_and_settled(feed):
     assert t_swap_s > 0.02, 'well after the plunger seated'
 
 
+BAD_CHANGES = [
+    {'supply_voltage_v': math.nan}, {'stroke_m': 0.0}, {'stroke_m': 'abc'}, {'stroke_m': True},
+    {'driver': 'bogus'}, {'kinetic_friction_coefficient': 0.9}, {'inlet_pressure_pa': 9e5},
+    {'max_pulse_width_s': math.nan}, {'max_pulse_width_s': 'long'}, {'max_backlog_s': -1.0},
+    {'max_backlog_s': 0.0}, {'publish_command_sample': 3}, {'publish_rate_hz': 10.0},
+    {'qos_depth': 5}, {'faults': ['melted']}, {'faults': ['nobody=open_coil']},
+    {'supply_voltage_v': 24.0, 'stroke_m': -1.0}, {'max_backlog_s': 0.1, 'faults': ['melted']},
+]
+"""NaN, range, type, choice, consistency, read-only, faults; valid ones with invalid ones."""
+
+
 def test_invalid_changes_are_rejected_and_change_nothing(feed):
-    f = feed()
-    f.at(T0_NS)
-    f.command(0.005)
-    f.run_to(T0_NS + 2 * MS)
-    server, injector = f.server, f.injector()
+    """Rejected with a reason, and parameters, stepper, counters and every later output are
+    as in a run without the calls (bit for bit)."""
+    runs = []
+    for with_bad_changes in (False, True):
+        f = feed()
+        f.at(T0_NS)
+        f.command(0.005)
+        f.run_to(T0_NS + 2 * MS)  # mid-pulse
+        server, injector = f.server, f.injector()
 
-    def state():
-        s = injector.stepper
-        return (server.params, dict(server.settings), server.max_pulse_width_s,
-                server.max_backlog_s, server.max_catch_up_s, server.publish_command_sample,
-                injector.pending_params, injector.fault, id(s), s.t_s, s.mode,
-                s.schedule.intervals, dict(injector.counters))
+        def state(server=server, injector=injector):
+            s = injector.stepper
+            return (server.params, dict(server.settings), server.max_pulse_width_s,
+                    server.max_backlog_s, server.max_catch_up_s, server.publish_command_sample,
+                    injector.pending_params, injector.fault, id(s), s.t_s, s.mode,
+                    s.schedule.intervals, dict(injector.counters))
 
-    before = state()
-    bad = [{'supply_voltage_v': math.nan}, {'stroke_m': 0.0}, {'stroke_m': 'abc'},
-           {'stroke_m': True}, {'driver': 'bogus'}, {'kinetic_friction_coefficient': 0.9},
-           {'inlet_pressure_pa': 9e5}, {'max_pulse_width_s': math.nan},
-           {'max_pulse_width_s': 'long'}, {'max_backlog_s': -1.0}, {'max_backlog_s': 0.0},
-           {'publish_command_sample': 3}, {'publish_rate_hz': 10.0}, {'qos_depth': 5},
-           {'faults': ['melted']}, {'faults': ['nobody=open_coil']},
-           {'supply_voltage_v': 24.0, 'stroke_m': -1.0},
-           {'max_backlog_s': 0.1, 'faults': ['melted']}]
-    for changes in bad:
-        with pytest.raises(ParameterError):
-            server.reconfigure(changes)
-        assert state() == before, changes
-    assert server.reconfigure({'use_sim_time': True}) == [], 'other names are not ours'
+        if with_bad_changes:
+            before = state()
+            for changes in BAD_CHANGES:
+                with pytest.raises(ParameterError):
+                    server.reconfigure(changes)
+                assert state() == before, changes
+            assert server.reconfigure({'use_sim_time': True}) == [], 'not ours: ignored'
+        f.run_to(T0_NS + 20 * MS)
+        runs.append((f.samples[''], [(r.report, r.counters) for r in f.reports['']]))
+    assert runs[0] == runs[1]
 
 
 def test_limits_change_at_once(feed):
