@@ -16,27 +16,18 @@ from injector_sim.analysis.characterize import (
     sweep,
     write_outputs,
 )
+from injector_sim.verbs import comma_floats
 from injector_sim.verbs.simulate import params_from_args
-
-
-def _floats(text: str) -> list[float]:
-    try:
-        values = [float(v) for v in text.split(',') if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'{text!r}: expected comma-separated numbers') from None
-    if not values:
-        raise argparse.ArgumentTypeError('expected at least one value')
-    return values
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--params', metavar='FILE', help='ROS params file (default: packaged)')
     parser.add_argument('--driver', help='drive circuit (default: from the params file)')
-    parser.add_argument('--widths', type=_floats, default=list(DEFAULT_WIDTHS_S),
+    parser.add_argument('--widths', type=comma_floats, default=list(DEFAULT_WIDTHS_S),
                         metavar='S,S,...', help='pulse widths [s]')
-    parser.add_argument('--voltages', type=_floats, default=list(DEFAULT_VOLTAGES_V),
+    parser.add_argument('--voltages', type=comma_floats, default=list(DEFAULT_VOLTAGES_V),
                         metavar='V,V,...', help='supply voltages [V]')
-    parser.add_argument('--inlet-pressures', type=_floats,
+    parser.add_argument('--inlet-pressures', type=comma_floats,
                         default=list(DEFAULT_INLET_PRESSURES_PA), metavar='PA,PA,...',
                         help='absolute rail pressures [Pa]')
     parser.add_argument('--out', default='out/characterize', metavar='DIR',

@@ -13,16 +13,7 @@ from injector_sim.analysis.identify import parse_bounds, write_outputs_atomicall
 from injector_sim.analysis.units import UnitError, check_plausible
 from injector_sim.model.params import DRIVER_KINDS, load_params_file
 from injector_sim.resources import default_params_path
-
-
-def _floats(text: str) -> list[float]:
-    try:
-        values = [float(v) for v in text.split(',') if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'{text!r}: expected comma-separated numbers') from None
-    if not values:
-        raise argparse.ArgumentTypeError('expected at least one value')
-    return values
+from injector_sim.verbs import comma_floats
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -62,9 +53,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--no-plot', action='store_true', help='do not write fit.png')
     parser.add_argument('--quiet', action='store_true', help='no progress on stderr')
     table = parser.add_argument_group('--detection-table')
-    table.add_argument('--voltages', type=_floats, default=[9.0, 10.0, 12.0, 14.0, 16.0],
+    table.add_argument('--voltages', type=comma_floats, default=[9.0, 10.0, 12.0, 14.0, 16.0],
                        metavar='V,V,...', help='supply voltages [V]')
-    table.add_argument('--inlet-pressures', type=_floats, default=[1.5e5, 2e5, 3e5, 4e5],
+    table.add_argument('--inlet-pressures', type=comma_floats, default=[1.5e5, 2e5, 3e5, 4e5],
                        metavar='PA,PA,...', help='absolute rail pressures [Pa]')
     table.add_argument('--sample-rate', type=float, default=1e6, metavar='HZ',
                        help='sample rate of the synthetic current (default 1 MHz)')
