@@ -26,6 +26,10 @@ class PulseReport:
     peak_current_a: float = 0.0
     injected_mass_kg: float = 0.0
     warnings: list[str] = field(default_factory=list)
+    stop_bounces: int = 0
+    """Rebounds off the stop (extended model with restitution; 0 in the paper's model)."""
+    seat_bounces: int = 0
+    """Rebounds off the seat after the pulse; their flow is in ``injected_mass_kg``."""
 
 
 class ReportTracker:
@@ -34,7 +38,7 @@ class ReportTracker:
     ``mass_kg`` arguments are the run's injected total at that instant; the report's mass is
     the difference between its start and its completion."""
 
-    __slots__ = ('report', 'in_pulse', 'lifted', 'mass_start_kg', '_completed')
+    __slots__ = ('report', 'in_pulse', 'lifted', 'mass_start_kg', 'can_open', '_completed')
 
     def __init__(self) -> None:
         self.report: PulseReport | None = None
@@ -44,6 +48,9 @@ class ReportTracker:
         self.lifted = False
         """Whether the plunger has been off the seat during the open report."""
         self.mass_start_kg = 0.0
+        self.can_open = True
+        """Whether the drive's steady current can lift the plunger at all (set by the stepper);
+        if not, a pulse that does not open is not "too short" but held on the seat."""
         self._completed: list[PulseReport] = []
 
     def start(self, t_s: float, mass_kg: float, *, lifted: bool) -> None:
@@ -116,7 +123,9 @@ class ReportTracker:
         report = self.report
         report.injected_mass_kg = mass_kg - self.mass_start_kg
         if not self.lifted:
-            report.warnings.append('pulse too short to open')
+            report.warnings.append('pulse too short to open' if self.can_open else
+                                   'plunger did not open: held on the seat beyond the full '
+                                   'coil force')
         elif report.full_open_s is None:
             report.warnings.append('pulse too short to reach the stop')
         self._completed.append(report)

@@ -112,6 +112,10 @@ class InjectorModel:
         self.max_step_s = max_step_s
         self.breakaway_current_a = physics.breakaway_current_a(params)
         self.release_current_a = physics.release_current_a(params)
+        self.can_open = self.breakaway_current_a < self.drive.coil_voltage_v(
+            SwitchLevel.ON, 1.0) / params.coil_resistance_ohm
+        """Whether the steady ON current exceeds the breakaway current (a seized plunger:
+        not)."""
         self.flow = flow.flow_curve(params)
         self.open_mass_flow_kg_per_s = self.flow.at(params.stroke_m)
         self.seat_inductance_h = physics.inductance_h(0.0, params)
@@ -271,6 +275,7 @@ class InjectorStepper:
         self.record_transitions = record_transitions
         self.transitions: list[Transition] = []
         self._reports = ReportTracker()
+        self._reports.can_open = self.model.can_open
         self._track = self._reports.track
         """Bound once: the MOVING sample path calls it without looking the tracker up."""
         self.t_s = t0_s

@@ -33,6 +33,30 @@ SIMULATE_CASES = {
 """Name -> extra arguments of ``python -m injector_sim simulate``: the paper's case and a
 train per drive circuit with gaps short enough to re-open before seating."""
 
+ADDED_REPORT_FIELDS = ('stop_bounces', 'seat_bounces')
+"""Report fields added after the golden files were made (the extended model's bounce counts).
+The paper's model never bounces, so they are 0 in every golden case; :func:`without_added`
+drops them from a run's summary where the golden file has no such key, and only when 0."""
+
+
+def without_added(summary: dict, golden: dict) -> dict:
+    """``summary`` (or a node run) without the added report fields that ``golden`` lacks
+    (each must be 0; the node publishes it as the string '0')."""
+    def strip(run: dict, pinned: dict) -> dict:
+        out = dict(run)
+        for key in ADDED_REPORT_FIELDS:
+            if key in out and key not in pinned and out[key] in (0, '0'):
+                del out[key]
+        return out
+
+    out = strip(summary, golden)
+    for reports in ('pulses', 'reports'):  # simulate's summary; the node's diagnostics
+        if reports in summary and reports in golden:
+            out[reports] = [strip(r, g) for r, g in zip(summary[reports], golden[reports],
+                                                        strict=False)] + summary[reports][
+                                                            len(golden[reports]):]
+    return out
+
 
 def run_simulate(args: list[str], tmp: Path) -> dict:
     """The JSON summary and the sampled trace of one ``simulate`` run."""
