@@ -25,7 +25,7 @@ MODEL_KINDS = ('paper', 'extended')
 """``paper``: Szpica & Kusznier (2020) as published; ``extended``: the ``*_model`` choices below
 (docs/physics_extensions.md). Every ``*_model`` set to ``paper`` is the paper bit for bit."""
 
-EXTENDED_MODEL_SERVED = False
+EXTENDED_MODEL_SERVED = True
 """The extended model's elements exist (injector_sim.model.{magnetics,contacts,seat_force,coil},
 flow.SeriesFlow, drivers.DrainClampCircuit) but the stepper does not use them yet, so
 ``model='extended'`` is refused rather than silently served as the paper's model. The

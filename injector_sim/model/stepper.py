@@ -103,6 +103,13 @@ class InjectorModel:
     """Parameters, drive circuit, equations of motion and the trajectory cache, shared by any
     number of steppers with the same parameters."""
 
+    def __new__(cls, params: InjectorParams | None = None, *args, **kwargs):
+        """``model: extended`` with any extension on: the extended model instead."""
+        from injector_sim.model import extended_stepper
+        if cls is InjectorModel and extended_stepper.serves_extended(params):
+            return extended_stepper.ExtendedModel(params, *args, **kwargs)
+        return super().__new__(cls)
+
     def __init__(self, params: InjectorParams, *, tolerance: float = 1e-8,
                  max_step_s: float = 1e-4, cache_size: int = 64) -> None:
         self.params = params
@@ -262,6 +269,14 @@ class InjectorStepper:
     :meth:`advance_to` and :meth:`sample` evaluate the state at the instants asked for, exactly
     (the trajectory does not depend on which instants are sampled).
     """
+
+    def __new__(cls, params: InjectorParams | InjectorModel | None = None, *args, **kwargs):
+        """``model: extended`` with any extension on (or its model): the extended stepper."""
+        from injector_sim.model import extended_stepper
+        if cls is InjectorStepper and (isinstance(params, extended_stepper.ExtendedModel)
+                                       or extended_stepper.serves_extended(params)):
+            return extended_stepper.ExtendedStepper(params, *args, **kwargs)
+        return super().__new__(cls)
 
     def __init__(self, params: InjectorParams | InjectorModel | None = None, *,
                  t0_s: float = 0.0, record_transitions: bool = False,

@@ -139,10 +139,20 @@ def test_packaged_yaml_is_generated_from_the_schema():
     assert default_params_path().read_text() == render_params_file(InjectorParams())
 
 
-def test_extended_model_is_refused_until_the_stepper_serves_it():
-    """Its elements exist, the stepper does not use them: no silent paper-model fallback."""
-    with pytest.raises(ParameterError, match="model='extended' is not allowed yet"):
-        InjectorParams(model='extended')
+def test_extended_model_is_served_by_the_extended_stepper():
+    """No silent paper-model fallback: model=extended gets the extended automaton, unless
+    every extension is switched to paper (then the paper's stepper is the same model)."""
+    from injector_sim.model.extended_stepper import ExtendedModel, ExtendedStepper
+    from injector_sim.model.extensions import EXTENSION_SWITCHES
+    from injector_sim.model.stepper import InjectorModel, InjectorStepper
+
+    extended = InjectorParams(model='extended')
+    assert isinstance(InjectorModel(extended), ExtendedModel)
+    assert isinstance(InjectorStepper(extended), ExtendedStepper)
+    assert isinstance(InjectorStepper(InjectorModel(extended)), ExtendedStepper)
+    all_paper = extended.replace(**dict.fromkeys(EXTENSION_SWITCHES.values(), 'paper'))
+    assert type(InjectorStepper(all_paper)) is InjectorStepper
+    assert type(InjectorModel(all_paper)) is InjectorModel
 
 
 def test_every_extension_switch_offers_the_paper():
