@@ -46,3 +46,8 @@ def test_examples_load_and_are_not_the_shipped_injector():
     assert 1.0 / trace.sample_interval_s == pytest.approx(200e3)
     assert set(trace.condition_columns) == {'inlet_pressure_pa'}
     assert trace.header_conditions == {'manifold_pressure_pa': 1e5}
+
+
+def test_extended_example_is_the_default_extended_model():
+    assert load_params_file(example_path('valtek_type30_extended.yaml')) == \
+        InjectorParams(model='extended')
