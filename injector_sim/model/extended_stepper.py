@@ -107,6 +107,9 @@ class ExtendedModel:
             self.atol = (*self.atol[:n - 1], tolerance * 1e-5, *self.atol[n:])
         self.rhs_evaluations = 0
 
+    cache_hits = cache_misses = 0
+    """No trajectory cache (the paper model's counters, for the benchmarks)."""
+
     def derivative(self, y: list[float], mode: int, level: int, open_coil: bool) -> list[float]:
         """dy/dt in ``mode`` at switch ``level`` (``open_coil``: switch blocked, I = 0)."""
         self.rhs_evaluations += 1
@@ -469,6 +472,9 @@ class ExtendedStepper:
             into = (-driving if kind == EXIT_SEAT else driving) / p.plunger_mass_kg
             outcome = model.ext.contacts.impact(where, y[n + 1], into, p.plunger_mass_kg)
             captured = outcome.captured or self._bounces >= MAX_BOUNCES_PER_CONTACT
+            if captured and not outcome.captured and self._reports.report is not None:
+                self._reports.report.warnings.append(
+                    f'bounce sequence captured after {MAX_BOUNCES_PER_CONTACT} rebounds')
             self.impacts.append((t, where, y[n + 1], captured))
             self.energy_events['impacts'] += outcome.dissipated_j if captured == \
                 outcome.captured else 0.5 * p.plunger_mass_kg * y[n + 1] ** 2  # forced

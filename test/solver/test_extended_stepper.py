@@ -128,3 +128,46 @@ def test_energy_balance_with_every_extension_and_every_loss():
     paper = _stepper_run(P, 5e-3, {'contacts'})
     assert paper.energy_j()['cut'] > 0.0
     assert abs(paper.energy_residual()) < 1e-5
+
+
+@pytest.mark.parametrize('driver', ['collapse', 'freewheel', 'flyback', 'peak_hold'])
+def test_extended_automaton_with_every_extension_off_agrees_with_the_paper_stepper(driver):
+    """The generic automaton (every mode integrated) against the paper's closed-form holds."""
+    p = dataclasses.replace(P, driver=driver)
+    ours = ExtendedStepper(ExtendedModel(p, enable=False), record_transitions=True)
+    paper = InjectorStepper(p, record_transitions=True)
+    for stepper in (ours, paper):
+        stepper.command_pulse(1e-3, 5e-3)
+        stepper.advance_to(0.02)
+    assert [(t.from_mode, t.to_mode, t.reason) for t in ours.transitions] == \
+        [(t.from_mode, t.to_mode, t.reason) for t in paper.transitions]
+    for a, b in zip(ours.transitions, paper.transitions, strict=True):
+        assert a.t_s == pytest.approx(b.t_s, abs=1e-6)
+    [mine], [theirs] = ours.finish(), paper.finish()
+    # The mass rides along outside the error norm, through the flow curve's kinks (choking,
+    # curtain = nozzle area); the paper's stepper integrates the curtain exactly.
+    assert mine.injected_mass_kg == pytest.approx(theirs.injected_mass_kg, rel=1e-4)
+    assert mine.peak_current_a == pytest.approx(theirs.peak_current_a, rel=1e-5)
+
+
+def test_live_commands_give_the_planned_run():
+    """A command that arrives after the integration ran past its start cuts the step back:
+    the run does not depend on when inputs arrive, only on when they take effect."""
+    times = [k * 2e-5 for k in range(1000)]
+    planned = InjectorStepper(EXTENDED)
+    planned.command_pulse(3e-3, 4e-3)
+    planned.command_pulse(12e-3, 2e-3)
+    expected = planned.sample(times)
+    live = InjectorStepper(EXTENDED)
+    got = []
+    for t in times:
+        if t == 3e-3 - 1e-4 or abs(t - (3e-3 - 1e-4)) < 1e-12:
+            live.command_pulse(3e-3, 4e-3)
+        if abs(t - 11.9e-3) < 1e-12:
+            live.command_pulse(12e-3, 2e-3)
+        got.append(live.advance_to(t))
+    for a, b in zip(expected, got, strict=True):
+        assert a.lift_m == pytest.approx(b.lift_m, abs=1e-12)
+        assert a.current_a == pytest.approx(b.current_a, abs=1e-9)
+    assert [r.injected_mass_kg for r in planned.finish()] == pytest.approx(
+        [r.injected_mass_kg for r in live.finish()], rel=1e-9)
