@@ -52,6 +52,9 @@ from injector_sim.model.stepper import (
 if TYPE_CHECKING:
     from injector_sim.model.reports import PulseReport
 
+_SETTLED_FLUX_WB = 1e-15
+"""Below this the open coil's decaying flux is zeroed in a hold (PHYSICS_NOTES.md Sec. 2)."""
+
 ENERGY_TERMS = ('supply', 'copper', 'eddy', 'friction', 'pressure', 'clamp')
 """Integrated energy terms, in the order of the state vector."""
 
@@ -80,6 +83,9 @@ class ExtendedModel:
         self.pwm = PwmHold.from_params(params)
         self.tolerance = tolerance
         self.max_step_s = max_step_s
+        self.max_hold_step_s = 10.0 * max_step_s
+        """Holds relax to a static state: longer steps there (the error control still
+        limits them where the electrical state moves, and by stability)."""
         tabulated = SeatForce.from_params(p, 'seat_force' in ext.enabled, tabulated=True)
         self.pressure_force_n = seat_force or tabulated.moving_force_n
         """F_p(x) off the seat (0 in the paper's MOVING)."""
@@ -144,26 +150,42 @@ class ExtendedModel:
 
     def try_step(self, y0: list[float], k1: list[float], h: float, mode: int, level: int,
                  open_coil: bool) -> tuple[list[float], list[float], float] | None:
-        """One Dormand-Prince step: (y1, dy/dt at y1, next step size), or None if rejected."""
+        """One Dormand-Prince step: (y1, dy/dt at y1, next step size), or None if rejected.
+
+        The stages are written out (one comprehension over the components each), the inner
+        loop of every segment."""
         f = self.derivative
-        ks = [k1]
-        for row in _A:
-            ks.append(f([y + h * sum(a * k[j] for a, k in zip(row, ks, strict=False))
-                         for j, y in enumerate(y0)], mode, level, open_coil))
-        y1 = [y + h * sum(b * k[j] for b, k in zip(_B, ks, strict=True))
-              for j, y in enumerate(y0)]
+        (a21,), (a31, a32), (a41, a42, a43), (a51, a52, a53, a54), \
+            (a61, a62, a63, a64, a65) = _A
+        b1, _, b3, b4, b5, b6 = _B
+        k2 = f([y + h * a21 * p for y, p in zip(y0, k1, strict=True)], mode, level, open_coil)
+        k3 = f([y + h * (a31 * p + a32 * q) for y, p, q in zip(y0, k1, k2, strict=True)],
+               mode, level, open_coil)
+        k4 = f([y + h * (a41 * p + a42 * q + a43 * r)
+                for y, p, q, r in zip(y0, k1, k2, k3, strict=True)], mode, level, open_coil)
+        k5 = f([y + h * (a51 * p + a52 * q + a53 * r + a54 * t)
+                for y, p, q, r, t in zip(y0, k1, k2, k3, k4, strict=True)],
+               mode, level, open_coil)
+        k6 = f([y + h * (a61 * p + a62 * q + a63 * r + a64 * t + a65 * u)
+                for y, p, q, r, t, u in zip(y0, k1, k2, k3, k4, k5, strict=True)],
+               mode, level, open_coil)
+        y1 = [y + h * (b1 * p + b3 * r + b4 * t + b5 * u + b6 * w)
+              for y, p, r, t, u, w in zip(y0, k1, k3, k4, k5, k6, strict=True)]
         k7 = f(y1, mode, level, open_coil)
-        ks.append(k7)
+        e1, _, e3, e4, e5, e6, e7 = _E
+        tolerance = self.tolerance
         total = 0.0
         for j in range(self.n_error):
-            e = h * sum(c * k[j] for c, k in zip(_E, ks, strict=True))
-            scale = self.atol[j] + self.tolerance * max(abs(y0[j]), abs(y1[j]))
+            e = h * (e1 * k1[j] + e3 * k3[j] + e4 * k4[j] + e5 * k5[j] + e6 * k6[j]
+                     + e7 * k7[j])
+            scale = self.atol[j] + tolerance * max(abs(y0[j]), abs(y1[j]))
             total += (e / scale) ** 2
         error = math.sqrt(total / self.n_error)
         if error > 1.0 or not math.isfinite(error):
             return None
         factor = 5.0 if error == 0.0 else min(5.0, max(0.2, 0.9 * error ** -0.2))
-        return y1, k7, min(h * factor, self.max_step_s)
+        return y1, k7, min(h * factor, self.max_step_s if mode == Mode.MOVING
+                           else self.max_hold_step_s)
 
     # Forces on the state.
     def seat_load(self, q) -> float:
@@ -404,6 +426,7 @@ class ExtendedStepper:
         model, n, stroke = self.model, self._n, self.params.stroke_m
         guards = self._guards(seg)
         t_edge = self._next_edge_s
+        settle = seg.mode != Mode.MOVING and seg.open_coil
         while seg.exit is None and seg.times[-1] < t_needed:
             if len(seg.times) > 200000:
                 raise RuntimeError('extended model: step size collapsed')
@@ -418,6 +441,12 @@ class ExtendedStepper:
                     break
                 h *= 0.25
             y1, k1, h_next = step
+            if settle and all(abs(c) < _SETTLED_FLUX_WB for c in y1[:n]) and any(y1[:n]):
+                # The open coil's flux has decayed to nothing (force ~1e-17 N): zero it, so
+                # the hold is a static state and the steps grow (instead of running at the
+                # stability limit of the eddy decay for the rest of the hold).
+                y1 = [0.0] * n + y1[n:]
+                k1 = model.derivative(y1, seg.mode, seg.level, seg.open_coil)
             t1 = t_edge if clipped else t0 + h
             seg.times.append(t1)
             seg.states.append(y1)
