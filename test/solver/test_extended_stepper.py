@@ -171,3 +171,17 @@ def test_live_commands_give_the_planned_run():
         assert a.current_a == pytest.approx(b.current_a, abs=1e-9)
     assert [r.injected_mass_kg for r in planned.finish()] == pytest.approx(
         [r.injected_mass_kg for r in live.finish()], rel=1e-9)
+
+
+def test_no_mid_stroke_hover_under_pwm_hold():
+    """At 16 % hold duty the paper's plunger sags off the stop (down to 0.32 mm: its force
+    at the stop is Eq. 9's); the network's holds it there (dL/dx at the stop 3.81 H/m)."""
+    def hold_lifts(model):
+        p = InjectorParams(model=model, driver='peak_hold', pwm_hold_duty=0.16)
+        stepper = InjectorStepper(p)
+        stepper.command_pulse(1e-3, 12e-3)
+        samples = stepper.sample([k * 5e-6 for k in range(2600)])
+        return [s.lift_m for s in samples if 6e-3 < s.t_s < 13e-3]
+
+    assert min(hold_lifts('paper')) < 0.9 * P.stroke_m
+    assert min(hold_lifts('extended')) == pytest.approx(P.stroke_m, rel=1e-9)
