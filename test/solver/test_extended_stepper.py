@@ -95,8 +95,10 @@ def test_opening_time_well_conditioned_in_the_seat_force_transition_scale():
     times = []
     for k in (1.0, 10.0):
         stepper = _stepper_run(P, 5e-3, {'seat_force'}, lambda x, k=k: face.force_n(x / k))
-        times.append(_stepper_events(stepper, 5e-3)['full_open_s'])
+        events = _stepper_events(stepper, 5e-3)
+        times.append(events['full_open_s'] - events['opening_delay_s'])  # t_o
     assert times[1] == pytest.approx(times[0], rel=0.01)
+    assert times[1] != times[0]  # the scale does act
 
 
 @pytest.mark.parametrize('restitution', [0.0, 0.3])
