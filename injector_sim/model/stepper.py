@@ -103,6 +103,13 @@ class InjectorModel:
     """Parameters, drive circuit, equations of motion and the trajectory cache, shared by any
     number of steppers with the same parameters."""
 
+    def __new__(cls, params: InjectorParams | None = None, *args, **kwargs):
+        """``model: extended`` with any extension on: the extended model instead."""
+        from injector_sim.model import extended_stepper
+        if cls is InjectorModel and extended_stepper.serves_extended(params):
+            return extended_stepper.ExtendedModel(params, *args, **kwargs)
+        return super().__new__(cls)
+
     def __init__(self, params: InjectorParams, *, tolerance: float = 1e-8,
                  max_step_s: float = 1e-4, cache_size: int = 64) -> None:
         self.params = params
@@ -112,6 +119,10 @@ class InjectorModel:
         self.max_step_s = max_step_s
         self.breakaway_current_a = physics.breakaway_current_a(params)
         self.release_current_a = physics.release_current_a(params)
+        self.can_open = self.breakaway_current_a < self.drive.coil_voltage_v(
+            SwitchLevel.ON, 1.0) / params.coil_resistance_ohm
+        """Whether the steady ON current exceeds the breakaway current (a seized plunger:
+        not)."""
         self.flow = flow.flow_curve(params)
         self.open_mass_flow_kg_per_s = self.flow.at(params.stroke_m)
         self.seat_inductance_h = physics.inductance_h(0.0, params)
@@ -259,6 +270,14 @@ class InjectorStepper:
     (the trajectory does not depend on which instants are sampled).
     """
 
+    def __new__(cls, params: InjectorParams | InjectorModel | None = None, *args, **kwargs):
+        """``model: extended`` with any extension on (or its model): the extended stepper."""
+        from injector_sim.model import extended_stepper
+        if cls is InjectorStepper and (isinstance(params, extended_stepper.ExtendedModel)
+                                       or extended_stepper.serves_extended(params)):
+            return extended_stepper.ExtendedStepper(params, *args, **kwargs)
+        return super().__new__(cls)
+
     def __init__(self, params: InjectorParams | InjectorModel | None = None, *,
                  t0_s: float = 0.0, record_transitions: bool = False,
                  start_open: bool = False) -> None:
@@ -271,6 +290,7 @@ class InjectorStepper:
         self.record_transitions = record_transitions
         self.transitions: list[Transition] = []
         self._reports = ReportTracker()
+        self._reports.can_open = self.model.can_open
         self._track = self._reports.track
         """Bound once: the MOVING sample path calls it without looking the tracker up."""
         self.t_s = t0_s
