@@ -92,9 +92,10 @@ class ReportTracker:
             report.opening_delay_s = t_s - report.start_s
 
     def reached_stop(self, t_s: float) -> None:
-        """The plunger reached the stop: full opening, if first and during the pulse."""
+        """The plunger reached the stop: full opening, if first. After the pulse end too: a
+        plunger still rising then reaches the stop on its momentum."""
         report = self.report
-        if report is None or report.full_open_s is not None or not self.in_pulse:
+        if report is None or report.full_open_s is not None or not self.lifted:
             return
         report.full_open_s = t_s - report.start_s
         if report.opening_delay_s is not None:

@@ -1,8 +1,6 @@
 """Two reporting faults of the paper's model, pinned: a plunger reaching the stop after the
 pulse end, and a seized plunger reported as a too short pulse."""
 
-import pytest
-
 from injector_sim.model.faults import apply_fault
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.stepper import InjectorStepper
@@ -15,9 +13,6 @@ def _report(params, width_s):
     return stepper.finish()[0]
 
 
-@pytest.mark.xfail(strict=True, reason='the fix (ReportTracker.reached_stop after the pulse '
-                   'end) changes the golden short_pulses_14v case, which hits this fault: '
-                   'needs a decided regeneration of that golden file')
 def test_stop_reached_after_the_pulse_end_is_full_open():
     p = InjectorParams()
     report = _report(p, 3.0e-3)
