@@ -319,3 +319,31 @@ def format_detection_table(rows: Sequence[DetectionRow]) -> str:
             f'{ms(r.detected_full_open_s)} | {us(r.full_open_error_s)} | '
             f'{"" if worst is None else f"{worst * 1e6:.1f}"} |')
     return '\n'.join(lines)
+
+
+# --- detection beside the true instants of a simulated train -------------------------------------
+DETECTION_RATE_HZ = 200e3
+"""Current-sense sample rate of ``simulate --detect-opening``: a typical ECU ADC rate."""
+
+
+def detect_train(params: InjectorParams, pulses: Sequence[tuple[float, float]], *,
+                 sample_rate_hz: float = DETECTION_RATE_HZ, noise_a: float = 0.0,
+                 current_full_scale_a: float = 5.0, bits: int = 12,
+                 seed: int = 0) -> list[OpeningDetection | None]:
+    """For each pulse of the train, the opening an ECU would detect from the coil current
+    sampled at ``sample_rate_hz`` (with Gaussian noise ``noise_a`` and a ``bits`` ADC; 0: the
+    clean current), each pulse's stretch up to the next pulse's start."""
+    from injector_sim.analysis.simulate import simulate
+
+    run = simulate(params, pulses, sample_period_s=1.0 / sample_rate_hz)
+    t, current = run.trace['t_s'], run.trace['current_a']
+    if noise_a > 0.0:
+        current = current + np.random.default_rng(seed).normal(0.0, noise_a, current.size)
+        current = quantize(current, current_full_scale_a, bits)
+    ordered = sorted(pulses)
+    found = []
+    for k, (start, width) in enumerate(ordered):
+        stop = ordered[k + 1][0] if k + 1 < len(ordered) else t[-1]
+        inside = (t >= start - 0.5e-3) & (t < stop)
+        found.append(detect_opening(t[inside], current[inside], pulse=(start, start + width)))
+    return found

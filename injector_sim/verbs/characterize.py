@@ -34,6 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='output directory (default: out/characterize)')
     parser.add_argument('--jobs', type=int, metavar='N',
                         help='worker processes (default: every core for big sweeps)')
+    parser.add_argument('--detect-opening', action='store_true',
+                        help='also the error of opening detection from the coil current over '
+                             'voltage x pressure (opening_detection.csv)')
     parser.add_argument('--quiet', action='store_true', help='no progress on stderr')
 
 
@@ -68,4 +71,29 @@ def run(args: argparse.Namespace) -> int:
         else args.inlet_pressures[0]
     for path in write_outputs(rows, fits, Path(args.out), nominal):
         print(path)
+    if args.detect_opening:
+        print(write_detection_table(base, args.voltages, args.inlet_pressures, Path(args.out)))
     return 0
+
+
+def write_detection_table(base, voltages_v, inlet_pressures_pa, out_dir: Path) -> Path:
+    """The opening-detection error over the sweep's voltages and pressures (200 kHz current
+    sense, 5 mA rms noise, 12-bit ADC, three draws) as CSV."""
+    import csv
+    import dataclasses
+
+    from injector_sim.analysis.detection import DETECTION_RATE_HZ, detection_error_table
+
+    rows = detection_error_table(base, voltages_v, inlet_pressures_pa,
+                                 sample_rate_hz=DETECTION_RATE_HZ)
+    path = out_dir / 'opening_detection.csv'
+    names = [f.name for f in dataclasses.fields(rows[0])]
+    partial = path.with_suffix('.csv.part')
+    with partial.open('w', newline='') as f:
+        writer = csv.writer(f)
+        writer.writerow(names)
+        for row in rows:
+            writer.writerow(['' if getattr(row, n) is None else f'{getattr(row, n):.9g}'
+                             for n in names])
+    partial.replace(path)
+    return path

@@ -33,6 +33,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--sample-period', type=float, default=1e-5, metavar='S',
                         help='trace sample period [s] (default: 1e-5)')
     parser.add_argument('--json', action='store_true', help='print a JSON summary on stdout')
+    parser.add_argument('--detect-opening', action='store_true',
+                        help='add to each pulse the opening an ECU detects from the coil current '
+                             '(200 kHz current sense; docs/identification.md)')
+    parser.add_argument('--sense-noise', type=float, default=0.0, metavar='A',
+                        help='rms noise of that current sense, with a 12-bit ADC [A] '
+                             '(default: 0, clean)')
     parser.add_argument('--trace', metavar='FILE.csv', help='write the sampled trace as CSV')
     parser.add_argument('--plot', metavar='FILE.png', help='plot Fig. 5 and Fig. 6 panels')
     parser.add_argument('--bag', metavar='DIR',
@@ -74,6 +80,15 @@ def run(args: argparse.Namespace) -> int:
     result = sampled or (at_bag_rate if args.bag else
                          simulate(params, pulses, sample_period_s=None))
     summary = result.summary()
+    if args.detect_opening:
+        from injector_sim.analysis.detection import detect_train
+
+        if not (math.isfinite(args.sense_noise) and args.sense_noise >= 0.0):
+            raise ValueError(f'--sense-noise {args.sense_noise!r}: expected a finite rms >= 0 A')
+        detections = detect_train(params, pulses, noise_a=args.sense_noise)
+        for pulse, found in zip(summary['pulses'], detections, strict=True):
+            pulse['detected_full_open_s'] = found.full_open_s if found else None
+            pulse['detected_motion_start_s'] = found.motion_start_s if found else None
     if args.trace:
         write_trace_csv(sampled, args.trace)
         print(f'trace: {args.trace}', file=sys.stderr)
@@ -102,6 +117,9 @@ def _describe(k: int, pulse: dict) -> str:
             f'{_ms(pulse["full_close_s"])} after the pulse, max lift '
             f'{pulse["max_lift_m"] * 1e3:.3f} mm, peak current {pulse["peak_current_a"]:.3f} A, '
             f'injected {pulse["injected_mass_kg"] * 1e6:.3f} mg')
+    if 'detected_full_open_s' in pulse:
+        text += (f'; detected from the current: full open {_ms(pulse["detected_full_open_s"])}, '
+                 f'motion start {_ms(pulse["detected_motion_start_s"])}')
     if pulse['warnings']:
         text += ' [' + '; '.join(pulse['warnings']) + ']'
     return text

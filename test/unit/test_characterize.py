@@ -89,3 +89,20 @@ def test_parallel_sweep_equals_serial_in_order():
     assert [(r.inlet_pressure_pa, r.supply_voltage_v) for r in serial[::2]] == [
         (2e5, 10.0), (2e5, 14.0), (3e5, 10.0), (3e5, 14.0)]
     assert calls == [(2, 8), (4, 8), (6, 8), (8, 8)]
+
+
+def test_cli_writes_the_opening_detection_error(tmp_path):
+    """characterize --detect-opening: the detection error over voltage x pressure, against the
+    model's true instants (the detector sees a 200 kHz, 12-bit, noisy current sense)."""
+    out = tmp_path / 'det'
+    subprocess.run([sys.executable, '-m', 'injector_sim', 'characterize', '--quiet',
+                    '--detect-opening', '--widths', '0.004,0.008', '--voltages', '10,14',
+                    '--inlet-pressures', '200000', '--out', str(out)], check=True,
+                   cwd=source_root(), capture_output=True)
+    with (out / 'opening_detection.csv').open() as f:
+        rows = list(csv.DictReader(f))
+    assert [float(r['supply_voltage_v']) for r in rows] == [10.0, 14.0]
+    for row in rows:
+        assert abs(float(row['full_open_error_s'])) < 50e-6
+        assert float(row['detected_full_open_s']) == pytest.approx(
+            float(row['true_full_open_s']), abs=50e-6)
