@@ -141,10 +141,46 @@ def plot(path: str) -> None:
     fig.savefig(path, dpi=110)
 
 
+def small_pulse_plot(path: str, voltages_v=(9.0, 12.0, 16.0)) -> None:
+    """The characterize small-pulse panel, paper against extended: injected mass per pulse
+    against width at a few supply voltages (2 bar abs), from the real-time steppers."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from injector_sim.analysis.characterize import sweep
+
+    widths = [float(w) for w in np.round(np.arange(0.5e-3, 8.01e-3, 0.1e-3), 6)]
+    extended = P.replace(model='extended')
+    fig, axes = plt.subplots(1, 2, sharey=True, figsize=(11, 4.5))
+    for ax, (label, base) in zip(axes, (('paper', P), ('extended', extended)), strict=True):
+        rows = sweep(base, widths, voltages_v, [P.inlet_pressure_pa])
+        for voltage in voltages_v:
+            mine = [r for r in rows if r.supply_voltage_v == voltage]
+            ax.plot([r.pulse_width_s * 1e3 for r in mine],
+                    [r.injected_mass_kg * 1e6 for r in mine], '.-', ms=3, label=f'{voltage:g} V')
+        ax.set_title(f'{label} model')
+        ax.set_xlabel('pulse width [ms]')
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel('injected mass [mg]')
+    axes[0].legend()
+    fig.suptitle('Small-pulse region, 2 bar abs (characterize sweep, 0.1 ms steps)')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--plot', metavar='FILE.png', help='also plot lift and current')
+    parser.add_argument('--small-pulse-plot', metavar='FILE.png',
+                        help='only plot the small-pulse region, paper against extended')
     args = parser.parse_args(argv)
+    if args.small_pulse_plot:
+        small_pulse_plot(args.small_pulse_plot)
+        print(f'plot: {args.small_pulse_plot}', file=sys.stderr)
+        return 0
     for title, section in (('Magnetic identification', magnetic_identification),
                            ('One extension at a time (5 ms, 12 V)', one_at_a_time),
                            ('Seat force conditioning', seat_force_conditioning),
