@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass
 from enum import IntEnum
 
+from injector_sim.model.jit import jitable
 from injector_sim.model.params import InjectorParams
 
 EDGE_RESOLUTION_S = 1e-12
@@ -36,6 +37,21 @@ class SwitchLevel(IntEnum):
     OFF = 0
     ON = 1
     FREEWHEEL = 2
+
+
+_OFF, _ON = int(SwitchLevel.OFF), int(SwitchLevel.ON)
+
+
+@jitable
+def coil_voltage_v(level: int, current_a: float, supply_voltage_v: float,
+                   clamp_voltage_v: float, clamps_off: bool) -> float:
+    """:meth:`DriveCircuit.coil_voltage_v` on plain numbers (also compiled into the kernels)."""
+    if level == _ON:
+        return supply_voltage_v
+    if level == _OFF and clamps_off and current_a > 0.0:
+        return -clamp_voltage_v
+    return 0.0
+
 
 
 @dataclass(frozen=True)
@@ -52,11 +68,8 @@ class DriveCircuit:
 
     def coil_voltage_v(self, level: int, current_a: float) -> float:
         """Voltage across the coil terminals at ``level`` with ``current_a`` flowing."""
-        if level == SwitchLevel.ON:
-            return self.supply_voltage_v
-        if level == SwitchLevel.OFF and self.clamps_off and current_a > 0.0:
-            return -self.clamp_voltage_v
-        return 0.0
+        return coil_voltage_v(level, current_a, self.supply_voltage_v, self.clamp_voltage_v,
+                              self.clamps_off)
 
     @property
     def clamps_off(self) -> bool:

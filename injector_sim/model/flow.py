@@ -13,6 +13,7 @@ from bisect import bisect_right
 from dataclasses import dataclass
 from functools import lru_cache
 
+from injector_sim.model.jit import jitable
 from injector_sim.model.params import InjectorParams
 
 UNIVERSAL_GAS_CONSTANT_J_PER_MOL_K = 8.314462618
@@ -105,7 +106,13 @@ class FlowCurve:
     max_kg_per_s: float
 
     def at(self, x_m: float) -> float:
-        return min(self.per_lift_kg_per_s_m * max(x_m, 0.0), self.max_kg_per_s)
+        return flow_at(self.per_lift_kg_per_s_m, self.max_kg_per_s, x_m)
+
+
+@jitable
+def flow_at(per_lift_kg_per_s_m: float, max_kg_per_s: float, x_m: float) -> float:
+    """:meth:`FlowCurve.at` on plain numbers (also compiled into the kernels)."""
+    return min(per_lift_kg_per_s_m * max(x_m, 0.0), max_kg_per_s)
 
 
 def flow_curve(p: InjectorParams) -> FlowCurve:

@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+from injector_sim.model.jit import jitable
+
 Derivative = Callable[[int, float, float, float], tuple[float, float]]
 """``f(level, current_a, lift_m, velocity_m_per_s) -> (dI/dt, dv/dt)``; ``level`` is passed
 through unchanged (the caller's switch level)."""
@@ -29,6 +31,7 @@ _E1, _E3, _E4, _E5, _E6, _E7 = (71 / 57600, -71 / 16695, 71 / 1920, -17253 / 339
                                 -1 / 40)
 
 
+@jitable
 def try_step(f: Derivative, level: int, i0: float, x0: float, v0: float, di0: float, a0: float,
              h: float, tolerance: float, atol: tuple[float, float, float], max_step_s: float
              ) -> Step | None:
@@ -85,6 +88,7 @@ def try_step(f: Derivative, level: int, i0: float, x0: float, v0: float, di0: fl
     return i1, x1, v1, k7i, k7v, min(h * factor, max_step_s)
 
 
+@jitable
 def hermite(y0: float, f0: float, y1: float, f1: float, h: float, s: float) -> float:
     """Cubic Hermite interpolant through (y0, f0) and (y1, f1) over a step ``h``, at the
     fraction ``s`` of the step."""
@@ -94,6 +98,7 @@ def hermite(y0: float, f0: float, y1: float, f1: float, h: float, s: float) -> f
             + (3 * s2 - 2 * s3) * y1 + (s3 - s2) * h * f1)
 
 
+@jitable
 def hermite_integral(y0: float, f0: float, y1: float, f1: float, h: float, s: float) -> float:
     """Exact integral of the cubic Hermite interpolant over the first fraction ``s`` of a step."""
     s2 = s * s
@@ -103,6 +108,7 @@ def hermite_integral(y0: float, f0: float, y1: float, f1: float, h: float, s: fl
                 + (s3 - s4 / 2) * y1 + (s4 / 4 - s3 / 3) * h * f1)
 
 
+@jitable
 def hermite_root(y0: float, f0: float, y1: float, f1: float, h: float, target: float) -> float:
     """Fraction s in (0, 1] where the interpolant crosses ``target`` (Illinois regula falsi).
 

@@ -9,15 +9,18 @@ from __future__ import annotations
 
 import math
 
+from injector_sim.model.jit import jitable
 from injector_sim.model.params import InjectorParams
 
 
+@jitable
 def inductance_gradient_h_per_m(x_m: float, p: InjectorParams) -> float:
     """dL/dx of Eq. 9: -21e6 x^2 + 10355.6 x + 0.990 [H/m], x in metres."""
     return (p.inductance_gradient_curvature_h_per_m3 * x_m
             + p.inductance_gradient_slope_h_per_m2) * x_m + p.inductance_gradient_h_per_m
 
 
+@jitable
 def inductance_h(x_m: float, p: InjectorParams) -> float:
     """L(x) = L(0) + integral of Eq. 9 from 0 to x; L(0) is identified (docs/model.md)."""
     return p.inductance_at_seat_h + x_m * (
@@ -26,11 +29,13 @@ def inductance_h(x_m: float, p: InjectorParams) -> float:
                  + x_m * p.inductance_gradient_curvature_h_per_m3 / 3))
 
 
+@jitable
 def electromagnetic_force_n(current_a: float, x_m: float, p: InjectorParams) -> float:
     """Eq. 6: F_e = 1/2 I^2 dL/dx (opening)."""
     return 0.5 * current_a * current_a * inductance_gradient_h_per_m(x_m, p)
 
 
+@jitable
 def current_derivative_a_per_s(voltage_v: float, current_a: float, x_m: float,
                                velocity_m_per_s: float, p: InjectorParams) -> float:
     """Eq. 7: dI/dt = (U - R I - dL/dx v I) / L(x)."""
@@ -39,6 +44,7 @@ def current_derivative_a_per_s(voltage_v: float, current_a: float, x_m: float,
             ) / inductance_h(x_m, p)
 
 
+@jitable
 def spring_force_n(x_m: float, p: InjectorParams) -> float:
     """Eq. 4: F_s = k (x0 + x), acting towards the seat (closing)."""
     return p.spring_stiffness_n_per_m * (p.spring_preload_m + x_m)
@@ -49,17 +55,20 @@ def seat_pressure_force_n(p: InjectorParams) -> float:
     return p.seat_pressure_force_n
 
 
+@jitable
 def viscous_friction_n(velocity_m_per_s: float, p: InjectorParams) -> float:
     """Eq. 3: F_v = mu_v v, opposing the motion (returned with the sign of v)."""
     return p.viscous_friction_n_s_per_m * velocity_m_per_s
 
 
+@jitable
 def aerodynamic_drag_n(velocity_m_per_s: float, p: InjectorParams) -> float:
     """Eq. 3: F_df = 1/2 A c_d rho v^2, opposing the motion (returned with the sign of v)."""
     return (0.5 * p.frontal_area_m2 * p.drag_coefficient * p.air_density_kg_per_m3
             * velocity_m_per_s * abs(velocity_m_per_s))
 
 
+@jitable
 def coulomb_friction_n(velocity_m_per_s: float, driving_force_n: float,
                        p: InjectorParams) -> float:
     """Kinetic friction of Eq. 3 (mu_k F_N), returned with the sign of the motion it opposes.
@@ -74,11 +83,13 @@ def coulomb_friction_n(velocity_m_per_s: float, driving_force_n: float,
     return max(-p.kinetic_friction_n, min(p.kinetic_friction_n, driving_force_n))
 
 
+@jitable
 def moving_driving_force_n(current_a: float, x_m: float, p: InjectorParams) -> float:
     """Net force on a lifted plunger before motion resistance: F_e - F_s (F_p = 0 off the seat)."""
     return electromagnetic_force_n(current_a, x_m, p) - spring_force_n(x_m, p)
 
 
+@jitable
 def moving_acceleration_m_per_s2(current_a: float, x_m: float, velocity_m_per_s: float,
                                  p: InjectorParams) -> float:
     """Eq. 8 off the seat: (F_e - F_s - F_fk - F_v - F_df) / m."""

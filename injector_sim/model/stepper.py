@@ -28,9 +28,9 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import TYPE_CHECKING, NamedTuple
 
-from injector_sim.model import flow, physics
+from injector_sim.model import flow, kernels, physics
 from injector_sim.model.drivers import DriveCircuit, DriveSchedule, PwmHold, SwitchLevel
-from injector_sim.model.integrator import Step, hermite, hermite_root, try_step
+from injector_sim.model.integrator import Step, hermite
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.reports import ReportTracker
 from injector_sim.model.trajectory import (
@@ -138,6 +138,11 @@ class InjectorModel:
             for mode, lift in ((Mode.SEATED, 0.0), (Mode.OPEN, params.stroke_m))}
         """Per hold mode: lift, dL/dx, spring force, seat force, static friction limit."""
         self._atol = (tolerance * 1.0, tolerance * 1e-3, tolerance * 1.0)
+        self.moving = kernels.moving_params(params, self.drive, self.flow)
+        """The parameters of the MOVING equations as the kernels take them."""
+        self._kernel_config = kernels.kernel_config(self.moving, tolerance, self._atol,
+                                                    max_step_s)
+        self._knot_rows = kernels.knot_buffer()
         self.cache = TrajectoryCache(cache_size)
         """MOVING trajectories by entry state, shared by the steppers on this model."""
         self.rhs_evaluations = 0
@@ -155,10 +160,7 @@ class InjectorModel:
                    ) -> tuple[float, float]:
         """(dI/dt, dv/dt) of Eq. 7 and Eq. 8 while MOVING."""
         self.rhs_evaluations += 1
-        p = self.params
-        voltage_v = self.drive.coil_voltage_v(level, current_a)
-        return (physics.current_derivative_a_per_s(voltage_v, current_a, x_m, v_m_per_s, p),
-                physics.moving_acceleration_m_per_s2(current_a, x_m, v_m_per_s, p))
+        return kernels.derivative(int(level), self._kernel_config, current_a, x_m, v_m_per_s)
 
     def trajectory(self, level: int, entry: tuple[float, float, float]) -> Trajectory:
         """The MOVING trajectory from ``entry`` (I, x, v) at ``level``: from the cache, or new
@@ -179,30 +181,23 @@ class InjectorModel:
             return  # the common case on the sampling path: nothing to integrate
         mass_kg = traj.mass_kg
         level = traj.level
-        f, tolerance, atol, max_step_s = self.derivative, self.tolerance, self._atol, \
-            self.max_step_s
-        curve = self.flow
+        rows, config = self._knot_rows, self._kernel_config
         new_knot = tuple.__new__  # Knot(...) is a Python-level __new__; the same tuple, in C
-        tau, i0, x0, v0, di0, a0, h = knots[-1]
         while True:
             if len(knots) > 200000:
                 raise RuntimeError('MOVING phase did not end: step size collapsed')
-            while (step := try_step(f, level, i0, x0, v0, di0, a0, h, tolerance, atol,
-                                    max_step_s)) is None:
-                h *= 0.25
-            i1, x1, v1, di1, a1, h_next = step
-            tau1 = tau + h
-            knots.append(new_knot(Knot, (tau1, i1, x1, v1, di1, a1, h_next)))
-            mass_kg.append(mass_kg[-1] + step_mass_kg(curve, x0, v0, x1, v1, h, 1.0))
-            event = self._locate_event(level, h, i0, x0, v0, di0, a0, i1, x1, v1, di1, a1)
-            if event is not None:
-                s, kind, (current, lift, velocity) = event
-                traj.exit = TrajectoryExit(tau + s * (tau1 - tau), kind, current, lift,
+            n, kind, tau, current, lift, velocity, evaluations = kernels.extend_knots(
+                int(level), config, *knots[-1], mass_kg[-1], tau_needed, rows)
+            self.rhs_evaluations += evaluations
+            written = rows[:n].tolist()
+            knots.extend([new_knot(Knot, row[:7]) for row in written])
+            mass_kg.extend([row[7] for row in written])
+            if kind >= 0:
+                traj.exit = TrajectoryExit(tau, kernels.EXIT_KINDS[kind], current, lift,
                                            velocity)
                 return
-            if tau1 >= tau_needed:
+            if knots[-1].tau_s >= tau_needed:
                 return
-            tau, i0, x0, v0, di0, a0, h = tau1, i1, x1, v1, di1, a1, h_next
 
     def mass_to_kg(self, traj: Trajectory, tau: float) -> float:
         """Injected mass along ``traj`` from its entry to ``tau`` (knots must reach ``tau``)."""
@@ -219,38 +214,8 @@ class InjectorModel:
              h: float) -> Step | None:
         """One Dormand-Prince step of the MOVING equations, without guard location; None if
         rejected. For the stepper's re-integration of a step up to a drive edge."""
-        return try_step(self.derivative, level, i0, x0, v0, di0, a0, h, self.tolerance,
-                        self._atol, self.max_step_s)
-
-    def _locate_event(self, level: int, h: float, i0: float, x0: float, v0: float, di0: float,
-                      a0: float, i1: float, x1: float, v1: float, di1: float, a1: float
-                      ) -> tuple[float, str, tuple[float, float, float]] | None:
-        """Earliest guard crossing in the step, as (fraction, kind, state at the crossing)."""
-        stroke = self.params.stroke_m
-        found: list[tuple[float, str]] = []
-        if x0 > 0.0 >= x1:
-            found.append((hermite_root(x0, v0, x1, v1, h, 0.0), EXIT_SEAT))
-        if x0 < stroke <= x1:
-            found.append((hermite_root(x0, v0, x1, v1, h, stroke), EXIT_STOP))
-        if v0 * v1 < 0.0:
-            found.append((hermite_root(v0, a0, v1, a1, h, 0.0), EXIT_REVERSE))
-        if i0 > 0.0 >= i1 and self.drive.blocks_at_zero(level):
-            found.append((hermite_root(i0, di0, i1, di1, h, 0.0), EXIT_CURRENT_ZERO))
-        if not found:
-            return None
-        s, kind = min(found)
-        current = hermite(i0, di0, i1, di1, h, s)
-        lift = hermite(x0, v0, x1, v1, h, s)
-        velocity = hermite(v0, a0, v1, a1, h, s)
-        if kind == EXIT_SEAT:
-            lift, velocity = 0.0, 0.0
-        elif kind == EXIT_STOP:
-            lift, velocity = stroke, 0.0
-        elif kind == EXIT_REVERSE:
-            velocity = 0.0
-        else:
-            current = 0.0
-        return s, kind, (current, min(max(lift, 0.0), stroke), velocity)
+        self.rhs_evaluations += 6
+        return kernels.step(int(level), self._kernel_config, i0, x0, v0, di0, a0, h)
 
 
 def _exp_crossing_s(i0: float, i_inf: float, level: float, tau_s: float) -> float:

@@ -15,8 +15,9 @@ from collections import OrderedDict
 from operator import itemgetter
 from typing import NamedTuple
 
-from injector_sim.model.flow import FlowCurve
+from injector_sim.model.flow import FlowCurve, flow_at
 from injector_sim.model.integrator import hermite, hermite_integral
+from injector_sim.model.jit import jitable
 
 
 class Knot(NamedTuple):
@@ -87,17 +88,23 @@ _GAUSS_NODES = (0.5 - 0.5 * math.sqrt(3 / 5), 0.5, 0.5 + 0.5 * math.sqrt(3 / 5))
 _GAUSS_WEIGHTS = (5 / 18, 8 / 18, 5 / 18)
 
 
+@jitable
 def step_mass_kg(curve: FlowCurve, x0: float, v0: float, x1: float, v1: float, h: float,
                  s: float) -> float:
     """Mass through the seat over the first fraction ``s`` of a step: exact while the curtain
-    limits the flow (linear in lift), 3-point Gauss-Legendre where the nozzle caps it."""
+    limits the flow (linear in lift), 3-point Gauss-Legendre where the nozzle caps it.
+
+    ``curve`` is anything with the :class:`FlowCurve` fields (the kernels pass their
+    parameter tuple)."""
     if s <= 0.0:
         return 0.0
     per_lift, cap = curve.per_lift_kg_per_s_m, curve.max_kg_per_s
     if per_lift * max(x0, x1) <= cap:
         return per_lift * hermite_integral(x0, v0, x1, v1, h, s)
-    return h * s * sum(w * curve.at(hermite(x0, v0, x1, v1, h, s * u))
-                       for u, w in zip(_GAUSS_NODES, _GAUSS_WEIGHTS, strict=True))
+    (u0, u1, u2), (w0, w1, w2) = _GAUSS_NODES, _GAUSS_WEIGHTS
+    return h * s * (w0 * flow_at(per_lift, cap, hermite(x0, v0, x1, v1, h, s * u0))
+                    + w1 * flow_at(per_lift, cap, hermite(x0, v0, x1, v1, h, s * u1))
+                    + w2 * flow_at(per_lift, cap, hermite(x0, v0, x1, v1, h, s * u2)))
 
 
 CacheKey = tuple[int, float, float, float]

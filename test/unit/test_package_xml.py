@@ -16,6 +16,7 @@ ROSDEP_KEY = {
     'ament_index_python': 'ament_index_python',
     'diagnostic_msgs': 'diagnostic_msgs',
     'matplotlib': 'python3-matplotlib',
+    'numba': 'python3-numba',
     'numpy': 'python3-numpy',
     'rcl_interfaces': 'rcl_interfaces',
     'rclpy': 'rclpy',

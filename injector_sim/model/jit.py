@@ -1,0 +1,41 @@
+"""Optional numba compilation of the MOVING hot path, from the one Python source.
+
+The equations (:mod:`~injector_sim.model.physics`), the Dormand-Prince step and the Hermite
+dense output (:mod:`~injector_sim.model.integrator`) are plain Python functions marked
+:func:`jitable`: Python callers call them as they are (``register_jitable`` returns the function
+itself), and :func:`kernel` functions that call them get them compiled in. Only the kernels
+(:mod:`~injector_sim.model.kernels`) are compiled; they run the knot extension loop of a
+MOVING trajectory, so one call integrates many steps without returning to the interpreter.
+
+``INJECTOR_SIM_JIT=0`` (or numba missing) runs the very same kernels as Python functions.
+``NUMBA_DISABLE_JIT=1`` has the same effect through numba itself. Compiled code is cached on
+disk (numba's ``cache=True``, in ``__pycache__`` or ``NUMBA_CACHE_DIR``), so only the first
+process after an install pays the compilation (see docs/performance.md).
+"""
+
+from __future__ import annotations
+
+import os
+
+try:
+    import numba
+    from numba.extending import register_jitable
+except ImportError:  # pragma: no cover - numba is a declared dependency
+    numba = None
+
+ENABLED = numba is not None and os.environ.get('INJECTOR_SIM_JIT', '1') != '0'
+"""Whether :func:`kernel` compiles (numba importable and not switched off)."""
+
+
+def jitable(fn):
+    """Mark a scalar function callable from kernels; Python calls it unchanged."""
+    if numba is None:
+        return fn
+    return register_jitable(fn)
+
+
+def kernel(fn):
+    """Compile ``fn`` (no fastmath, cached on disk) when :data:`ENABLED`; else ``fn`` itself."""
+    if not ENABLED:
+        return fn
+    return numba.njit(cache=True, fastmath=False, nogil=True)(fn)

@@ -1,0 +1,40 @@
+"""The compiled MOVING hot path against the same source run as Python: bit for bit."""
+
+import json
+import os
+import subprocess
+import sys
+
+from injector_sim.model import jit
+
+SCRIPT = r"""
+import json
+from injector_sim.model import jit
+from injector_sim.model.params import InjectorParams
+from injector_sim.model.stepper import InjectorModel, InjectorStepper
+out = {'jit': jit.ENABLED, 'runs': []}
+for driver in ('flyback', 'peak_hold', 'collapse'):
+    model = InjectorModel(InjectorParams(driver=driver), cache_size=0)
+    stepper = InjectorStepper(model, record_transitions=True)
+    for k in range(3):
+        stepper.command_pulse(k * 0.02 + 1e-4, (1.5e-3, 5e-3, 9e-3)[k])
+    samples = [tuple(s)[:6] for s in stepper.sample([i * 1e-5 for i in range(1, 6000)])]
+    out['runs'].append({'samples': [[float(v).hex() for v in s] for s in samples],
+                        'transitions': [[t.t_s.hex(), t.reason] for t in stepper.transitions],
+                        'rhs': model.rhs_evaluations})
+print(json.dumps(out))
+"""
+
+
+def _run(jit_on: str) -> dict:
+    env = dict(os.environ, INJECTOR_SIM_JIT=jit_on)
+    done = subprocess.run([sys.executable, '-c', SCRIPT], env=env, capture_output=True,
+                          text=True, check=True, timeout=300)
+    return json.loads(done.stdout)
+
+
+def test_compiled_and_python_kernels_agree_bit_for_bit():
+    compiled, python = _run('1'), _run('0')
+    assert compiled['jit'] == jit.ENABLED
+    assert not python['jit']
+    assert compiled['runs'] == python['runs']
