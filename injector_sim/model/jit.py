@@ -17,14 +17,17 @@ from __future__ import annotations
 
 import os
 
-try:
-    import numba
-    from numba.extending import register_jitable
-except ImportError:  # pragma: no cover - numba is a declared dependency
-    numba = None
+numba = None
+if os.environ.get('INJECTOR_SIM_JIT', '1') != '0':
+    try:
+        import numba
+        from numba.extending import register_jitable
+    except ImportError:  # pragma: no cover - numba is a declared dependency
+        numba = None
 
-ENABLED = numba is not None and os.environ.get('INJECTOR_SIM_JIT', '1') != '0'
-"""Whether :func:`kernel` compiles (numba importable and not switched off)."""
+ENABLED = numba is not None
+"""Whether :func:`kernel` compiles (numba importable and not switched off; when off, numba is
+not even imported)."""
 
 
 def jitable(fn):

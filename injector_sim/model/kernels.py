@@ -189,3 +189,29 @@ def derivative(level, config, current_a, x_m, v_m_per_s):
 def knot_buffer(rows: int = 256) -> np.ndarray:
     """Scratch rows for :func:`extend_knots`."""
     return np.empty((rows, 8))
+
+
+_warm = False
+
+
+def warm_up() -> None:
+    """Compile the kernels, or load them from numba's disk cache, now rather than inside the
+    first MOVING phase (a cold compile takes seconds, a cache load a few tenths); once per
+    process."""
+    global _warm
+    if _warm:
+        return
+    _warm = True
+    config = kernel_config(moving_params(InjectorParams(), _Drive(), _Drive()), 1e-8,
+                           (1e-8, 1e-11, 1e-8), 1e-4)
+    i, di, a = 1.0, 0.0, 0.0
+    derivative(1, config, i, 0.0, 0.0)
+    step(1, config, i, 0.0, 0.0, di, a, 1e-7)
+    extend_knots(1, config, 0.0, i, 0.0, 0.0, di, a, 1e-7, 0.0, 0.0, knot_buffer(1))
+
+
+class _Drive:
+    """Stand-in drive circuit and flow curve for :func:`warm_up` (only the types matter)."""
+
+    supply_voltage_v = clamp_voltage_v = per_lift_kg_per_s_m = max_kg_per_s = 1.0
+    clamps_off = True

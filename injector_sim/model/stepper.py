@@ -143,6 +143,7 @@ class InjectorModel:
         self._kernel_config = kernels.kernel_config(self.moving, tolerance, self._atol,
                                                     max_step_s)
         self._knot_rows = kernels.knot_buffer()
+        kernels.warm_up()
         self.cache = TrajectoryCache(cache_size)
         """MOVING trajectories by entry state, shared by the steppers on this model."""
         self.rhs_evaluations = 0
