@@ -142,7 +142,6 @@ class InjectorModel:
         """The parameters of the MOVING equations as the kernels take them."""
         self._kernel_config = kernels.kernel_config(self.moving, tolerance, self._atol,
                                                     max_step_s)
-        self._knot_rows = kernels.knot_buffer()
         kernels.warm_up()
         self.cache = TrajectoryCache(cache_size)
         """MOVING trajectories by entry state, shared by the steppers on this model."""
@@ -182,7 +181,7 @@ class InjectorModel:
             return  # the common case on the sampling path: nothing to integrate
         mass_kg = traj.mass_kg
         level = traj.level
-        rows, config = self._knot_rows, self._kernel_config
+        rows, config = kernels.knot_buffer(), self._kernel_config  # per call: thread-safe
         new_knot = tuple.__new__  # Knot(...) is a Python-level __new__; the same tuple, in C
         while True:
             if len(knots) > 200000:
