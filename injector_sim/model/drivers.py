@@ -53,6 +53,11 @@ def coil_voltage_v(level: int, current_a: float, supply_voltage_v: float,
     return 0.0
 
 
+@jitable
+def blocks_at_zero(level: int, clamps_off: bool) -> bool:
+    """:meth:`DriveCircuit.blocks_at_zero` on plain values (also compiled into the kernels)."""
+    return level == _OFF and clamps_off
+
 
 @dataclass(frozen=True)
 class DriveCircuit:
@@ -84,7 +89,7 @@ class DriveCircuit:
 
     def blocks_at_zero(self, level: int) -> bool:
         """Whether current reaching zero at ``level`` stays at zero (diode blocking)."""
-        return level == SwitchLevel.OFF and self.clamps_off
+        return blocks_at_zero(level, self.clamps_off)
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from injector_sim.model import physics
-from injector_sim.model.drivers import coil_voltage_v
+from injector_sim.model.drivers import blocks_at_zero, coil_voltage_v
 from injector_sim.model.integrator import hermite, hermite_root, try_step
 from injector_sim.model.jit import jitable, kernel
 from injector_sim.model.params import InjectorParams
@@ -77,7 +77,6 @@ def _unpack(c):
 EXIT_KINDS = ('current_zero', 'reverse', 'seat', 'stop')
 """Guard names by code; in name order, so ties between codes break as they would by name."""
 _CURRENT_ZERO, _REVERSE, _SEAT, _STOP = 0, 1, 2, 3
-_OFF = 0
 
 
 @jitable
@@ -115,7 +114,7 @@ def locate_event(level: int, h: float, i0: float, x0: float, v0: float, di0: flo
         r = hermite_root(v0, a0, v1, a1, h, 0.0)
         if kind < 0 or r < s or (r == s and _REVERSE < kind):
             s, kind = r, _REVERSE
-    if i0 > 0.0 >= i1 and level == _OFF and p.clamps_off:
+    if i0 > 0.0 >= i1 and blocks_at_zero(level, p.clamps_off):
         r = hermite_root(i0, di0, i1, di1, h, 0.0)
         if kind < 0 or r < s or (r == s and _CURRENT_ZERO < kind):
             s, kind = r, _CURRENT_ZERO

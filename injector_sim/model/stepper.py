@@ -15,8 +15,10 @@ trajectory depends only on its entry state and switch level, and is memoised: th
 segments of a pulse train (breakaway from the seat, release from the stop) are computed once and
 replayed. The same code path runs with and without a cache hit, so results are bit-identical.
 
-The integrator and its dense output are in :mod:`~injector_sim.model.integrator`, the stored
-trajectories and their cache in :mod:`~injector_sim.model.trajectory`, and the pulse reports in
+The integrator and its dense output are in :mod:`~injector_sim.model.integrator`, the MOVING
+knot loop that runs them (compiled by numba from the same source) in
+:mod:`~injector_sim.model.kernels`, the stored trajectories and their cache in
+:mod:`~injector_sim.model.trajectory`, and the pulse reports in
 :mod:`~injector_sim.model.reports`; this module is the automaton that uses them.
 """
 

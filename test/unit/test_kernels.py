@@ -5,7 +5,7 @@ import os
 import subprocess
 import sys
 
-from injector_sim.model import jit
+from injector_sim.model import jit, kernels, stepper
 
 SCRIPT = r"""
 import json
@@ -38,3 +38,9 @@ def test_compiled_and_python_kernels_agree_bit_for_bit():
     assert compiled['jit'] == jit.ENABLED
     assert not python['jit']
     assert compiled['runs'] == python['runs']
+
+
+def test_kernel_exit_codes_name_the_stepper_exits_in_name_order():
+    names = (stepper.EXIT_CURRENT_ZERO, stepper.EXIT_REVERSE, stepper.EXIT_SEAT,
+             stepper.EXIT_STOP)
+    assert kernels.EXIT_KINDS == names == tuple(sorted(names))
