@@ -13,10 +13,13 @@ FLOAT64 = 'std_msgs/msg/Float64'
 BOOL = 'std_msgs/msg/Bool'
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
+JOINT_TRAJECTORY = 'trajectory_msgs/msg/JointTrajectory'
 
 DIAGNOSTICS_TOPIC = '/diagnostics'
 NODE_NAME = 'injector'
 JOINT_NAME = 'plunger'
+SINGLE_INJECTOR_JOINT = JOINT_NAME
+"""The joint name a ``~/schedule`` may give a node's single unnamed injector (or '')."""
 
 
 class OutputTopic(NamedTuple):
@@ -47,6 +50,12 @@ COMMAND_TOPIC = 'command'
 GATE_TOPIC = 'gate'
 """std_msgs/Bool: the switch level (an ECU's output pin)."""
 INPUT_TOPICS = {COMMAND_TOPIC: FLOAT64, GATE_TOPIC: BOOL}
+SCHEDULE_TOPIC = 'schedule'
+"""trajectory_msgs/JointTrajectory on ``~/schedule`` (one per node, not per injector):
+injections at intended instants. ``header.stamp`` the reference instant on the node clock (0:
+the receipt instant); ``joint_names`` the injector names ('' or ``plunger`` for a single
+unnamed injector); per point ``time_from_start`` one injection's start offset and
+``positions[k]`` its width [s] for joint k (0 or NaN: none)."""
 
 
 def injector_prefix(node_namespace: str, injector: str) -> str:

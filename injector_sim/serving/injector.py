@@ -7,6 +7,7 @@ injector only knows the node-clock instant of its model time 0, to stamp its rep
 
 from __future__ import annotations
 
+import heapq
 import math
 from typing import NamedTuple
 
@@ -21,7 +22,9 @@ NS = 1_000_000_000
 SETTLED_CURRENT_A = 1e-6
 """A pending parameter change is applied once the coil current is below this (and seated)."""
 
-COUNTERS = ('commands', 'merged_commands', 'rejected_commands', 'gate_edges', 'samples',
+COUNTERS = ('commands', 'merged_commands', 'rejected_commands', 'scheduled_commands',
+            'late_commands', 'beyond_horizon_commands', 'schedule_overflows',
+            'dropped_scheduled', 'gate_edges', 'samples',
             'input_samples', 'coalesced_input_samples', 'overruns', 'skipped_samples',
             'fast_forwards', 'pulses', 'warned_pulses', 'parameter_changes', 'clock_resets',
             'fault_changes')
@@ -31,8 +34,9 @@ REPORT_COUNTERS = ('commands', 'merged_commands', 'rejected_commands', 'overruns
                    'skipped_samples', 'fast_forwards', 'clock_resets')
 """The counters a pulse report carries, as of when it was issued."""
 
-PROBLEM_COUNTERS = ('rejected_commands', 'merged_commands', 'overruns', 'clock_resets',
-                    'fast_forwards')
+PROBLEM_COUNTERS = ('rejected_commands', 'merged_commands', 'late_commands',
+                    'beyond_horizon_commands', 'schedule_overflows', 'dropped_scheduled',
+                    'overruns', 'clock_resets', 'fast_forwards')
 """Counters whose rise since the last summary makes the status a warning."""
 
 
@@ -43,6 +47,9 @@ class ServedReport(NamedTuple):
     report: PulseReport
     origin_ns: int
     counters: dict[str, int]
+    lateness_s: float | None = None
+    """For a scheduled injection: how late it started after its intended instant (0 for one
+    that started on time); None for a ``~/command`` (no intended instant)."""
 
     @property
     def start_ns(self) -> int:
@@ -102,6 +109,15 @@ class ServedInjector:
         self.counters = dict.fromkeys(COUNTERS, 0)
         self._counters_at_summary = dict(self.counters)
         self._issued: list[ServedReport] = []
+        self.scheduled: list[tuple[int, int, float]] = []
+        """Scheduled injections not yet handed to the stepper: a heap of (start on the node
+        clock [ns], sequence, width [s])."""
+        self._sequence = 0
+        self.lateness_by_start: dict[int, float] = {}
+        """Lateness [s] of the scheduled injections handed to the stepper, by their start on
+        the node clock [ns], until their report is issued."""
+        self.last_lateness_s = 0.0
+        self.max_lateness_s = 0.0
         self.stepper = InjectorStepper(models.get(params), t0_s=0.0)
 
     @property
@@ -118,8 +134,10 @@ class ServedInjector:
             counters['pulses'] += 1
             if report.warnings:
                 counters['warned_pulses'] += 1
+            lateness_s = self.lateness_by_start.pop(
+                self.origin_ns + round(report.start_s * NS), None)
             self._issued.append(ServedReport(
-                report, self.origin_ns, {k: counters[k] for k in REPORT_COUNTERS}))
+                report, self.origin_ns, {k: counters[k] for k in REPORT_COUNTERS}, lateness_s))
 
     def take_reports(self) -> list[ServedReport]:
         """The reports issued since the last call."""
@@ -133,6 +151,40 @@ class ServedInjector:
         for report in cut:
             report.warnings.append(warning)
         self.issue(cut)
+
+    # Schedule.
+    def push_scheduled(self, start_ns: int, width_s: float) -> None:
+        """Keep an injection for its start (handed to the stepper by :meth:`feed_scheduled`)."""
+        self._sequence += 1
+        heapq.heappush(self.scheduled, (start_ns, self._sequence, width_s))
+
+    def start_pulse(self, start_ns: int, width_s: float, lateness_s: float | None) -> bool:
+        """Hand one injection starting at ``start_ns`` (node clock, >= the model time) to the
+        stepper; returns whether it merged with an active or scheduled one."""
+        merged = self.stepper.command_pulse((start_ns - self.origin_ns) / NS, width_s)
+        if lateness_s is not None:
+            if len(self.lateness_by_start) >= 4096:  # reports cut or merged: never looked up
+                self.lateness_by_start.clear()
+            self.lateness_by_start[start_ns] = lateness_s
+        if merged:
+            self.counters['merged_commands'] += 1
+        return merged
+
+    def feed_scheduled(self, up_to_ns: int) -> None:
+        """Hand the scheduled injections starting at or before ``up_to_ns`` to the stepper,
+        before it advances past them: each starts exactly at its instant."""
+        heap = self.scheduled
+        model_ns = self.origin_ns + round(self.stepper.t_s * NS)
+        while heap and heap[0][0] <= up_to_ns:
+            start_ns, _, width_s = heapq.heappop(heap)
+            lateness_s = max(0, model_ns - start_ns) / NS
+            self.start_pulse(max(start_ns, model_ns), width_s, lateness_s)
+
+    def drop_scheduled(self) -> None:
+        """Forget the scheduled injections (the clock jumped back), counted."""
+        self.counters['dropped_scheduled'] += len(self.scheduled)
+        self.scheduled.clear()
+        self.lateness_by_start.clear()
 
     # Steppers.
     def _stepper(self, params: InjectorParams, t0_s: float) -> InjectorStepper:
@@ -225,5 +277,8 @@ class ServedInjector:
         stepper = self.stepper
         values = {'mode': Mode(stepper.mode).name.lower(), 'fault': self.fault,
                   'model_time_s': stepper.t_s, 'gate': self.gate,
-                  'pending_parameters': self.pending_params is not None, **c}
+                  'pending_parameters': self.pending_params is not None,
+                  'pending_scheduled': len(self.scheduled),
+                  'last_lateness_s': self.last_lateness_s, 'max_lateness_s': self.max_lateness_s,
+                  **c}
         return InjectorSummary(self.name, self.label, values, rises)

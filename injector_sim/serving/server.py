@@ -13,7 +13,13 @@ ROS-free: the host (the node) gives the clock reading and a log sink, and publis
 - An input (:meth:`InjectorServer.command`, :meth:`InjectorServer.gate`) first samples the grid
   instants up to its receipt instant, takes effect there and (``publish_command_sample``)
   samples the state there, at most once per grid period.
-- A clock reading before the model time restarts every injector seated at a new origin.
+- A scheduled injection (:meth:`InjectorServer.schedule`) carries its intended start on the
+  node clock: one within ``max_schedule_horizon_s`` waits (at most ``max_scheduled`` per
+  injector) and is handed to the stepper before the model advances past its start, so it starts
+  exactly there, between grid instants too; one whose start has passed starts at once, counted
+  with its lateness; the others are rejected and counted.
+- A clock reading before the model time restarts every injector seated at a new origin (and
+  drops the scheduled injections, counted).
 - Accepted parameters wait until each injector is seated and idle; faults apply at once.
 """
 
@@ -21,10 +27,11 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from injector_sim.interface import SINGLE_INJECTOR_JOINT
 from injector_sim.model.faults import FAULTS
 from injector_sim.model.params import (
     PARAMETER_FIELDS,
@@ -81,6 +88,24 @@ class InputOutcome:
     """What to publish now: the grid samples before the input, the input sample, reports."""
 
 
+@dataclass(slots=True)
+class ScheduleOutcome:
+    """What a schedule message did, entry by entry (counted on the injectors too)."""
+
+    status: InputStatus
+    """ACCEPTED (whatever happened to the entries), or NO_CLOCK (all ignored)."""
+    accepted: int = 0
+    """Waiting for their start, or started at once when late."""
+    late: int = 0
+    lateness_s: list[float] = field(default_factory=list)
+    """Of the late ones, in order."""
+    rejected: int = 0
+    """Bad widths (not finite, < 0 or > max_pulse_width_s) and unknown joints."""
+    beyond_horizon: int = 0
+    overflowed: int = 0
+    batches: list[Batch] = field(default_factory=list)
+
+
 class InjectorServer:
     """Several injectors with the same parameters on one clock's sample grid.
 
@@ -102,6 +127,9 @@ class InjectorServer:
         self.injectors = [ServedInjector(n, label + (f'/{n}' if n else ''), self.params,
                                          self.models) for n in (names or [''])]
         self._by_name = {injector.name: injector for injector in self.injectors}
+        self._by_joint = dict(self._by_name)
+        if names == []:
+            self._by_joint[SINGLE_INJECTOR_JOINT] = self.injectors[0]
         self.origin_ns: int | None = None
         """Node-clock instant of model time 0; None until the clock has started."""
         self._now_ns = 0
@@ -117,6 +145,8 @@ class InjectorServer:
         self.max_backlog_s = float(s['max_backlog_s'])
         self.max_catch_up_s = float(s['max_catch_up_s'])
         self.publish_command_sample = bool(s['publish_command_sample'])
+        self.max_schedule_horizon_ns = round(float(s['max_schedule_horizon_s']) * NS)
+        self.max_scheduled = int(s['max_scheduled'])
 
     # Clock.
     def _started(self) -> bool:
@@ -135,6 +165,7 @@ class InjectorServer:
                 for injector in self.injectors:
                     injector.cut_reports('report cut by the clock jumping back')
                     injector.counters['clock_resets'] += 1
+                    injector.drop_scheduled()
             self.origin_ns = now_ns - now_ns % self.period_ns
             for injector in self.injectors:
                 injector.origin_ns = self.origin_ns
@@ -168,6 +199,8 @@ class InjectorServer:
         k0 = injector.last_k + 1
         if k_last < k0:
             return False
+        if injector.scheduled:
+            injector.feed_scheduled(self.origin_ns + k_last * self.period_ns)
         stepper = injector.stepper
         period_ns = self.period_ns
         max_samples = max(1, int(self.max_backlog_s * NS // period_ns))
@@ -229,6 +262,94 @@ class InjectorServer:
         return InputOutcome(InputStatus.MERGED if merged else InputStatus.ACCEPTED, t_ns,
                             [batch])
 
+    def joint_injector(self, joint: str) -> ServedInjector | None:
+        """The injector a schedule's joint name means: an injector name, or for a node's
+        single unnamed injector '' or :data:`SINGLE_INJECTOR_JOINT`; None if none."""
+        return self._by_joint.get(joint)
+
+    def schedule(self, reference_ns: int, joints: Sequence[str],
+                 points: Sequence[tuple[int, Sequence[float]]]) -> ScheduleOutcome:
+        """Injections at intended instants on the node clock: ``points`` of (start offset
+        from ``reference_ns`` [ns], width [s] per joint of ``joints``); a width of 0 or NaN is
+        no injection. ``reference_ns`` <= 0 means the receipt instant.
+
+        Per injection: a start more than ``max_schedule_horizon_s`` ahead of now is rejected
+        (``beyond_horizon_commands``); one beyond ``max_scheduled`` waiting is rejected
+        (``schedule_overflows``); a start already passed starts at once (``late_commands``,
+        with its lateness); the others start exactly at their instant."""
+        outcome = ScheduleOutcome(InputStatus.ACCEPTED)
+        for index, joint in enumerate(joints):
+            entries = [(offset_ns, widths[index]) for offset_ns, widths in points
+                       if index < len(widths) and widths[index] != 0.0
+                       and not math.isnan(widths[index])]
+            injector = self.joint_injector(joint)
+            if injector is None:
+                outcome.rejected += len(entries)
+                self.log.throttled('schedule:joint', lambda joint=joint: (
+                    f'schedule: no injector named {joint!r} (joint names: '
+                    f'{sorted(self._by_joint)}): its injections are ignored'))
+                continue
+            if not entries:
+                continue
+            batch = Batch(injector)
+            t_ns = self._input_instant_ns(injector, batch)
+            if t_ns is None:
+                return ScheduleOutcome(InputStatus.NO_CLOCK)
+            base_ns = reference_ns if reference_ns > 0 else t_ns
+            t_s = self.model_time_s(t_ns)
+            level_before = injector.stepper.schedule.level_at(t_s)
+            for offset_ns, width_s in sorted(entries):
+                self._schedule_one(injector, base_ns + offset_ns, width_s, t_ns, outcome)
+            self._input_sample(injector, t_ns, level_before, batch)
+            batch.reports = injector.take_reports()
+            outcome.batches.append(batch)
+        return outcome
+
+    def _schedule_one(self, injector: ServedInjector, start_ns: int, width_s: float,
+                      t_ns: int, outcome: ScheduleOutcome) -> None:
+        counters = injector.counters
+        label = injector.label
+        if not math.isfinite(width_s) or width_s <= 0.0 or width_s > self.max_pulse_width_s:
+            counters['rejected_commands'] += 1
+            outcome.rejected += 1
+            self.log.throttled(label + ':rejected', lambda: (
+                f'{label}: rejected scheduled injection {width_s!r} s: expected a finite pulse '
+                f'width > 0 and <= max_pulse_width_s={self.max_pulse_width_s:g} s '
+                f'({counters["rejected_commands"]} rejected so far)'))
+            return
+        if start_ns - t_ns > self.max_schedule_horizon_ns:
+            counters['beyond_horizon_commands'] += 1
+            outcome.beyond_horizon += 1
+            self.log.throttled(label + ':horizon', lambda: (
+                f'{label}: rejected an injection {(start_ns - t_ns) / NS:.6f} s ahead: beyond '
+                f'max_schedule_horizon_s={self.max_schedule_horizon_ns / NS:g} s '
+                f'({counters["beyond_horizon_commands"]} so far)'))
+            return
+        if start_ns > t_ns and len(injector.scheduled) >= self.max_scheduled:
+            counters['schedule_overflows'] += 1
+            outcome.overflowed += 1
+            self.log.throttled(label + ':overflow', lambda: (
+                f'{label}: rejected a scheduled injection: max_scheduled={self.max_scheduled} '
+                f'already waiting ({counters["schedule_overflows"]} so far)'))
+            return
+        counters['commands'] += 1
+        counters['scheduled_commands'] += 1
+        outcome.accepted += 1
+        if start_ns > t_ns:
+            injector.push_scheduled(start_ns, width_s)
+            return
+        lateness_s = (t_ns - start_ns) / NS
+        if lateness_s > 0.0:
+            counters['late_commands'] += 1
+            outcome.late += 1
+            outcome.lateness_s.append(lateness_s)
+            injector.last_lateness_s = lateness_s
+            injector.max_lateness_s = max(injector.max_lateness_s, lateness_s)
+            self.log.throttled(label + ':late', lambda: (
+                f'{label}: a scheduled injection arrived {lateness_s * 1e3:.3f} ms after its '
+                f'start: started at once ({counters["late_commands"]} late so far)'))
+        injector.start_pulse(t_ns, width_s, lateness_s)
+
     def gate(self, name: str, on: bool) -> InputOutcome:
         """The switch level from now on (an ECU's output pin); a repeated level is ignored."""
         injector = self._by_name[name]
@@ -260,8 +381,11 @@ class InjectorServer:
             return None
         now_ns = self._now_ns
         self._sample_grid(injector, (now_ns - self.origin_ns) // self.period_ns, batch)
+        t_ns = max(now_ns, self.origin_ns + round(injector.stepper.t_s * NS))
+        if injector.scheduled:
+            injector.feed_scheduled(t_ns)
         injector.try_apply_params()
-        return max(now_ns, self.origin_ns + round(injector.stepper.t_s * NS))
+        return t_ns
 
     def _input_sample(self, injector: ServedInjector, t_ns: int, level_before: int,
                       batch: Batch) -> None:

@@ -70,6 +70,14 @@ SERVING_SETTINGS: dict[str, Setting] = {
     'max_pulse_width_s': Setting(
         0.1, 'longest accepted ~/command pulse width [s]; longer commands are rejected',
         minimum=0.0, exclusive_minimum=True, maximum=3600.0),
+    'max_schedule_horizon_s': Setting(
+        1.0, 'how far ahead of now a ~/schedule injection may start; later ones are rejected '
+        'and counted as beyond_horizon_commands [s]',
+        minimum=0.0, exclusive_minimum=True, maximum=3600.0),
+    'max_scheduled': Setting(
+        1000, 'most ~/schedule injections waiting for their start, per injector; more are '
+        'rejected and counted as schedule_overflows, so a flood cannot grow the memory '
+        '[injections]', minimum=1, maximum=1000000),
     'max_backlog_s': Setting(
         0.25, 'when more than this much of due samples is pending, the oldest are skipped '
         '(the model still advances exactly) and counted as an overrun [s]',

@@ -1,0 +1,150 @@
+"""Scheduled injections (``~/schedule``): exact starts, lateness, the horizon and the bound."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from injector_sim.model.stepper import InjectorStepper
+from injector_sim.serving import InputStatus
+
+MS = 1_000_000
+T0_NS = 1_000_000_000
+
+
+def schedule(f, reference_ns, points, joints=('',)):
+    outcome = f.server.schedule(reference_ns, list(joints), points)
+    f.take(outcome.batches)
+    return outcome
+
+
+def test_an_in_time_injection_starts_exactly_at_its_instant_between_grid_instants(feed):
+    f = feed()
+    f.at(T0_NS)
+    f.run_to(T0_NS + 2 * MS)
+    start_ns = T0_NS + 7 * MS + 333_333
+    outcome = schedule(f, T0_NS + 2 * MS, [(start_ns - T0_NS - 2 * MS, [0.002])])
+    assert (outcome.accepted, outcome.late, outcome.rejected) == (1, 0, 0)
+    assert f.injector().counters['scheduled_commands'] == 1
+    assert len(f.injector().scheduled) == 1
+    f.run_to(T0_NS + 40 * MS)
+    (served,) = f.reports['']
+    assert served.start_ns == start_ns
+    assert served.lateness_s == 0.0
+    assert served.report.width_s == pytest.approx(0.002, abs=1e-12)
+    # the same as a stepper given the pulse at that model time: bit for bit on the grid
+    reference = InjectorStepper(f.server.params, t0_s=0.0)
+    reference.command_pulse((start_ns - T0_NS) / 1e9, 0.002)
+    stamps = f.stamps()
+    expected = reference.sample([(t - T0_NS) / 1e9 for t in stamps])
+    assert f.values('lift_m') == [s.lift_m for s in expected]
+    assert f.values('current_a') == [s.current_a for s in expected]
+    assert f.injector().counters['late_commands'] == 0
+
+
+def test_a_late_injection_starts_at_once_and_is_counted_with_its_lateness(feed):
+    f = feed()
+    f.at(T0_NS)
+    f.run_to(T0_NS + 5 * MS)
+    outcome = schedule(f, T0_NS, [(MS, [0.002])])
+    assert outcome.late == 1 and outcome.lateness_s == [pytest.approx(0.004, abs=1e-12)]
+    injector = f.injector()
+    assert injector.counters['late_commands'] == 1
+    assert injector.last_lateness_s == pytest.approx(0.004, abs=1e-12)
+    f.run_to(T0_NS + 40 * MS)
+    (served,) = f.reports['']
+    assert served.start_ns == T0_NS + 5 * MS
+    assert served.lateness_s == pytest.approx(0.004, abs=1e-12)
+    values = f.server.summary()[0]
+    assert values.values['max_lateness_s'] == pytest.approx(0.004, abs=1e-12)
+    assert values.rises.get('late_commands') == 1
+
+
+def test_beyond_the_horizon_is_rejected_and_counted(feed):
+    f = feed(max_schedule_horizon_s=0.5)
+    f.at(T0_NS)
+    outcome = schedule(f, T0_NS, [(600 * MS, [0.002]), (400 * MS, [0.002])])
+    assert (outcome.accepted, outcome.beyond_horizon) == (1, 1)
+    counters = f.injector().counters
+    assert counters['beyond_horizon_commands'] == 1 and counters['scheduled_commands'] == 1
+    assert len(f.injector().scheduled) == 1
+
+
+def test_a_flood_is_bounded(feed):
+    f = feed(max_scheduled=10)
+    f.at(T0_NS)
+    for k in range(50):
+        schedule(f, T0_NS, [((100 + 10 * k) * MS, [0.001]), ((104 + 10 * k) * MS, [0.001])])
+    injector = f.injector()
+    assert len(injector.scheduled) == 10
+    assert injector.counters['schedule_overflows'] == 90
+    assert injector.counters['scheduled_commands'] == 10
+    f.run_to(T0_NS + 300 * MS, step_ns=5 * MS)
+    assert len(injector.scheduled) == 0
+    assert len(f.reports['']) == 10
+    starts = sorted(r.start_ns for r in f.reports[''])
+    assert starts == sorted(T0_NS + t * MS for t in (100, 104, 110, 114, 120, 124, 130, 134,
+                                                    140, 144))
+    assert schedule(f, 0, [(10 * MS, [0.001])]).accepted == 1, 'room again'
+
+
+def test_widths_zero_nan_are_none_bad_ones_are_rejected(feed):
+    f = feed()
+    f.at(T0_NS)
+    outcome = schedule(f, T0_NS, [(MS, [0.0]), (2 * MS, [math.nan]), (3 * MS, [-1.0]),
+                                  (4 * MS, [1.0]), (5 * MS, [math.inf])])
+    assert (outcome.accepted, outcome.rejected) == (0, 3)
+    assert f.injector().counters['rejected_commands'] == 3
+    assert f.injector().counters['commands'] == 0
+
+
+def test_joint_names_single_and_named(feed):
+    f = feed()
+    f.at(T0_NS)
+    assert schedule(f, T0_NS, [(MS, [0.001])], joints=['plunger']).accepted == 1
+    assert schedule(f, T0_NS, [(2 * MS, [0.001])], joints=['inj9']).rejected == 1
+    g = feed(injector_names=['inj1', 'inj2'])
+    g.at(T0_NS)
+    outcome = schedule(g, T0_NS, [(MS, [0.001, 0.0]), (3 * MS, [math.nan, 0.002])],
+                       joints=['inj1', 'inj2'])
+    assert outcome.accepted == 2
+    assert len(g.injector('inj1').scheduled) == 1 and len(g.injector('inj2').scheduled) == 1
+    assert schedule(g, T0_NS, [(MS, [0.001])], joints=['plunger']).rejected == 1
+    g.run_to(T0_NS + 30 * MS)
+    assert [r.start_ns for r in g.reports['inj1']] == [T0_NS + MS]
+    assert [r.start_ns for r in g.reports['inj2']] == [T0_NS + 3 * MS]
+
+
+def test_reference_zero_is_the_receipt_instant(feed):
+    f = feed()
+    f.at(T0_NS)
+    f.run_to(T0_NS + 3 * MS)
+    schedule(f, 0, [(2 * MS + 500, [0.001])])
+    f.run_to(T0_NS + 30 * MS)
+    assert [r.start_ns for r in f.reports['']] == [T0_NS + 5 * MS + 500]
+
+
+def test_before_the_clock_started_nothing_is_scheduled(feed):
+    f = feed()
+    assert schedule(f, T0_NS, [(MS, [0.001])]).status == InputStatus.NO_CLOCK
+
+
+def test_a_clock_jump_back_drops_the_schedule_counted(feed):
+    f = feed()
+    f.at(T0_NS)
+    f.run_to(T0_NS + 10 * MS)
+    schedule(f, T0_NS, [(100 * MS, [0.001]), (200 * MS, [0.001])])
+    f.at(T0_NS + 5 * MS)
+    assert f.injector().scheduled == [] and f.injector().counters['dropped_scheduled'] == 2
+
+
+def test_scheduled_injections_survive_a_fault_change(feed):
+    f = feed()
+    f.at(T0_NS)
+    schedule(f, T0_NS, [(20 * MS, [0.002])])
+    f.run_to(T0_NS + 5 * MS)
+    f.reconfigure(faults=['reduced_stroke'])
+    f.reconfigure(faults=[''])
+    f.run_to(T0_NS + 60 * MS)
+    assert [r.start_ns for r in f.reports['']] == [T0_NS + 20 * MS]
