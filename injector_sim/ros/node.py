@@ -2,8 +2,9 @@
 
 A translator between ROS and the serving core (:class:`injector_sim.serving.InjectorServer`):
 parameters are declared from the core's declarations and changes go to it; ``~/command`` and
-``~/gate`` messages become calls on it; the batches it returns (samples, pulse reports) become
-messages on the topics of :mod:`injector_sim.interface`. Timing lives in the core.
+``~/gate`` messages and ``~/schedule`` trajectories become calls on it; the batches it
+returns (samples, pulse reports) become messages on the topics of :mod:`injector_sim.interface`.
+Timing lives in the core.
 
 Threads: the executor runs the input, parameter and status callbacks; a sampler thread wakes
 every ``1/batch_rate_hz`` (200 Hz by default) of the steady clock and publishes the grid samples
@@ -25,6 +26,7 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
 
 from injector_sim.interface import (
     COMMAND_TOPIC,
@@ -34,6 +36,7 @@ from injector_sim.interface import (
     JOINT_NAME,
     NODE_NAME,
     OUTPUT_TOPICS,
+    SCHEDULE_TOPIC,
 )
 from injector_sim.model.params import PARAMETER_NAMES, ParameterError, params_from_mapping
 from injector_sim.model.stepper import Sample
@@ -145,6 +148,8 @@ class InjectorNode(Node):
                     message_class(INPUT_TOPICS[topic]), prefix + topic,
                     partial(callback, injector.name), INPUT_QOS,
                     event_callbacks=_NO_SUBSCRIPTION_EVENTS)
+        self.create_subscription(JointTrajectory, '~/' + SCHEDULE_TOPIC, self._on_schedule,
+                                 INPUT_QOS, event_callbacks=_NO_SUBSCRIPTION_EVENTS)
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                      DIAGNOSTICS_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -213,6 +218,16 @@ class InjectorNode(Node):
             time.sleep(0)  # let the sampler have the lock first (see _run_sampler)
         with self.lock:
             self._publish(self.server.command(name, msg.data).batches)
+
+    def _on_schedule(self, msg: JointTrajectory) -> None:
+        stamp = msg.header.stamp
+        points = [(p.time_from_start.sec * _NS + p.time_from_start.nanosec, p.positions)
+                  for p in msg.points]
+        if self.sampler_waiting:
+            time.sleep(0)
+        with self.lock:
+            self._publish(self.server.schedule(stamp.sec * _NS + stamp.nanosec,
+                                               list(msg.joint_names), points).batches)
 
     def _on_gate(self, name: str, msg) -> None:
         if self.sampler_waiting:

@@ -243,6 +243,9 @@ class PulseReport:
     level: int
     counters: dict[str, int] = field(default_factory=dict)
     t: float = 0.0
+    lateness_s: float | None = None
+    """For an injection sent on ``~/schedule``: how late it started after its intended
+    instant (0.0 on time); None for a ``~/command``."""
 
     def __getattr__(self, name: str):
         if name in REPORT_NUMBER_FIELDS:
@@ -270,7 +273,8 @@ def _parse_report(injector: str, status: Diagnostic) -> PulseReport:
                                        'overruns', 'skipped_samples') if k in v}
     return PulseReport(injector=injector, start_stamp_ns=v['start_stamp_ns'],
                        warnings=v['warnings'], level=status.level, counters=counters,
-                       t=status.t, numbers={k: v[k] for k in REPORT_NUMBER_FIELDS})
+                       t=status.t, numbers={k: v[k] for k in REPORT_NUMBER_FIELDS},
+                       lateness_s=float(v['lateness_s']) if 'lateness_s' in v else None)
 
 
 class Recording:
@@ -332,6 +336,7 @@ class VirtualInjectors:
         self._statuses: dict[str, list[Diagnostic]] = {n: [] for n in self._keys()}
         self._recordings: dict[tuple[str, str], Recording] = {}
         self._param_clients: dict = {}
+        self._schedule_pub = None
         self._float64, self._bool = Float64, Bool
         # deep reader histories: the probe's Python executor may fall behind for a while
         self._qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -433,6 +438,26 @@ class VirtualInjectors:
 
     def gate(self, name: str, on: bool) -> None:
         self._gate_pubs[name].publish(self._bool(data=bool(on)))
+
+    def schedule(self, reference_ns: int, points: Sequence[tuple[int, Sequence[float]]],
+                 joints: Sequence[str] | None = None) -> None:
+        """Injections at intended instants on the node's clock (``~/schedule``, a
+        trajectory_msgs/JointTrajectory): ``points`` of (start offset from ``reference_ns``
+        [ns], width [s] per joint); ``joints`` the injector names (default: all, in order)."""
+        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+        if self._schedule_pub is None:
+            self._schedule_pub = self.node.create_publisher(
+                JointTrajectory, self.node_fqn + '/schedule', self._qos)
+            self.wait_for(lambda: self._schedule_pub.get_subscription_count() > 0, 10.0)
+        msg = JointTrajectory(joint_names=list(joints if joints is not None else self._keys()))
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(reference_ns), 10**9)
+        for offset_ns, widths in points:
+            point = JointTrajectoryPoint(positions=[float(w) for w in widths])
+            point.time_from_start.sec, point.time_from_start.nanosec = divmod(int(offset_ns),
+                                                                              10**9)
+            msg.points.append(point)
+        self._schedule_pub.publish(msg)
 
     # Outputs.
     def reports(self, name: str | None = None, since: float | None = None, *,
