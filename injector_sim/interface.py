@@ -39,8 +39,20 @@ OUTPUT_TOPICS = (
     OutputTopic('force', FLOAT64, 'electromagnetic_force_n'),
     OutputTopic('mass_flow', FLOAT64, 'mass_flow_kg_per_s'),
     OutputTopic('joint_state', JOINT_STATE, None),
+    OutputTopic('signals', JOINT_STATE, None),
 )
 """Every output of an injector, in publishing order."""
+
+JOINT_STATE_TOPIC = 'joint_state'
+SIGNALS_TOPIC = 'signals'
+"""sensor_msgs/JointState: every signal of one sample, stamped with the sample instant; ``name``
+:data:`SIGNAL_NAMES` (SI units in the names), ``position`` their values, ``velocity`` and
+``effort`` empty."""
+SIGNAL_NAMES = ('voltage_v', 'current_a', 'lift_m', 'velocity_m_per_s',
+                'electromagnetic_force_n', 'spring_force_n', 'pressure_force_n',
+                'friction_force_n', 'viscous_force_n', 'drag_force_n', 'mass_flow_kg_per_s',
+                'net_force_n')
+"""The signals of ``~/signals``, in order: the fields (and ``net_force_n``) of a model sample."""
 
 OUTPUTS_BY_NAME = {topic.name: topic for topic in OUTPUT_TOPICS}
 FLOAT_OUTPUTS = tuple(topic for topic in OUTPUT_TOPICS if topic.msg_type == FLOAT64)

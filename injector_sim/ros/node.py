@@ -14,6 +14,7 @@ that came due. One lock serialises them.
 from __future__ import annotations
 
 import importlib
+import operator
 import sys
 import threading
 import time
@@ -37,6 +38,8 @@ from injector_sim.interface import (
     NODE_NAME,
     OUTPUT_TOPICS,
     SCHEDULE_TOPIC,
+    SIGNAL_NAMES,
+    SIGNALS_TOPIC,
 )
 from injector_sim.model.params import PARAMETER_NAMES, ParameterError, params_from_mapping
 from injector_sim.model.stepper import Sample
@@ -94,7 +97,10 @@ class _Outputs:
             msg_class = message_class(topic.msg_type)
             publisher = node.create_publisher(msg_class, prefix + topic.name, qos,
                                               event_callbacks=_NO_PUBLISHER_EVENTS)
-            if topic.sample_field is None:
+            if topic.name == SIGNALS_TOPIC:
+                self.signals, self.signals_msg = publisher, JointState(name=list(SIGNAL_NAMES))
+                self.signal_values = operator.attrgetter(*SIGNAL_NAMES)
+            elif topic.sample_field is None:
                 self.joint, self.joint_msg = publisher, JointState(name=[JOINT_NAME])
             else:
                 self.floats.append((publisher, msg_class(),
@@ -118,6 +124,14 @@ class _Outputs:
                 msg.position = [s.lift_m]
                 msg.velocity = [s.velocity_m_per_s]
                 msg.effort = [s.net_force_n]
+                pub.publish(msg)
+        msg, pub = self.signals_msg, self.signals
+        if pub.get_subscription_count():
+            stamp = msg.header.stamp
+            for s, t_ns in zip(samples, stamps_ns, strict=True):
+                stamp.sec = t_ns // _NS
+                stamp.nanosec = t_ns % _NS
+                msg.position = list(self.signal_values(s))
                 pub.publish(msg)
 
 

@@ -602,7 +602,8 @@ class VirtualInjectors:
 
     def record(self, name: str, topic: str, timeout_s: float = 10.0) -> Recording:
         """Start receiving ``~/<name>/<topic>`` (:data:`RECORDABLE_TOPICS`: current, lift,
-        voltage, force, mass_flow, joint_state; the inputs command, gate); returns its
+        voltage, force, mass_flow, joint_state (the lift), signals (the voltage, its first signal);
+        the inputs command, gate); returns its
         Recording once the first sample is in (inputs: at once; ``publishers()`` tells when
         your ECU's publisher is matched *with this recording*, not with the node: use
         :meth:`wait_connected`). An unknown injector or topic is a ValueError at once. Each

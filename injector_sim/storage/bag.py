@@ -31,6 +31,8 @@ from injector_sim.interface import (
     JOINT_NAME,
     JOINT_STATE,
     OUTPUT_TOPICS,
+    SIGNAL_NAMES,
+    SIGNALS_TOPIC,
     split_output_topic,
 )
 from injector_sim.storage.report_codec import (
@@ -253,6 +255,16 @@ def joint_state_message(t_ns: int, lift_m: float, velocity_m_per_s: float, net_f
                               effort=np.array([net_force_n], dtype=np.float64))
 
 
+def signals_message(t_ns: int, values: Sequence[float]):
+    """The ``signals`` JointState: :data:`~injector_sim.interface.SIGNAL_NAMES` and values."""
+    types = typestore().types
+    header = types['std_msgs/msg/Header'](stamp=_stamp(t_ns), frame_id='')
+    empty = np.zeros(0, dtype=np.float64)
+    return types[JOINT_STATE](header=header, name=list(SIGNAL_NAMES),
+                              position=np.array(values, dtype=np.float64),
+                              velocity=empty, effort=empty)
+
+
 def diagnostics_message(t_ns: int, statuses: Iterable[tuple[int, str, str, str,
                                                              Mapping[str, object]]]):
     """A DiagnosticArray of ``(level, name, message, hardware_id, values)`` statuses."""
@@ -313,6 +325,7 @@ def write_simulation_bag(result, path: str | Path, *, rate_hz: float = DEFAULT_R
     floats = {base: column(col) for base, col in FLOAT_COLUMNS.items()}
     velocity = column('velocity_m_per_s')
     net_force = column('net_force_n')
+    signals = np.column_stack([column(name) for name in SIGNAL_NAMES])
     qos = [offline_qos()]
     prefix = '/' + name.strip('/')
     reports = sorted(((report_time_s(r, t_end), k, r) for k, r in enumerate(result.reports)),
@@ -331,6 +344,7 @@ def write_simulation_bag(result, path: str | Path, *, rate_hz: float = DEFAULT_R
                                                                  FLOAT64))
             bag.write_message(keys['joint_state'], stamp, joint_state_message(
                 stamp, floats['lift'][k], velocity[k], net_force[k]))
+            bag.write_message(keys[SIGNALS_TOPIC], stamp, signals_message(stamp, signals[k]))
             while r < len(reports) and (k == count - 1 or reports[r][0] <= t_grid[k]):
                 _, _, report = reports[r]
                 # published with the first sample once the pulse is final, as the node does
@@ -456,6 +470,8 @@ def read_traces(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
         if found is None:
             continue
         namespace, base = found
+        if base == SIGNALS_TOPIC:
+            continue  # the same values as the other topics (read_messages gives them)
         per = series.setdefault(namespace, {})
         if base == 'joint_state':
             if JOINT_NAME in msg.name:

@@ -371,3 +371,31 @@ def test_summary_is_published_per_injector(harness):
     assert (a.name, a.level) == ('/injector/a: status', DiagnosticStatus.OK)
     assert (b.name, b.level) == ('/injector/b: status', DiagnosticStatus.WARN)
     assert values(b)['rejected_commands'] == '1' and values(b)['fault'] == 'none'
+
+
+def test_signals_carry_every_signal_stamped_equal_to_the_float_topics(harness):
+    from injector_sim.interface import SIGNAL_NAMES
+
+    h = harness()
+    signals = []
+    h.driver.create_subscription(
+        JointState, '/injector/signals', lambda m: signals.append(
+            (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, list(m.name),
+             list(m.position))), output_qos(1000))
+    assert h.wait(lambda: h.driver.count_publishers('/injector/signals') > 0)
+    h.set_clock(T0_NS)
+    h.run_to(T0_NS + 3 * MS)
+    h.set_clock(T0_NS + 3 * MS + 250_000)
+    h.command(0.004)
+    h.run_to(T0_NS + 20 * MS, step_ns=MS // 2)
+    n = h.counters()['samples']
+    assert h.wait(lambda: len(signals) >= n)
+    assert [s[0] for s in signals] == [j[0] for j in h.joints['']]
+    assert all(s[1] == list(SIGNAL_NAMES) for s in signals)
+    column = {name: [s[2][k] for s in signals] for k, name in enumerate(SIGNAL_NAMES)}
+    for topic in OUTPUT_TOPICS:
+        if topic.sample_field is not None:
+            assert column[topic.sample_field] == h.floats[f'/{topic.name}'], topic.name
+    assert column['velocity_m_per_s'] == [j[2] for j in h.joints['']]
+    assert column['net_force_n'] == [j[3] for j in h.joints['']]
+    assert max(column['current_a']) > 1.0 and max(column['lift_m']) > 0.0

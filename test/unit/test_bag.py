@@ -19,9 +19,11 @@ from injector_sim.storage import bag
 from injector_sim.storage.report_codec import REPORT_FIELDS, decode_report_values
 
 INJECTOR_TOPICS = [f'/injector/{t}'
-                   for t in ('voltage', 'current', 'lift', 'force', 'mass_flow', 'joint_state')]
+                   for t in ('voltage', 'current', 'lift', 'force', 'mass_flow', 'joint_state',
+                             'signals')]
 TYPES = {**{t: bag.FLOAT64 for t in INJECTOR_TOPICS[:5]},
-         '/injector/joint_state': bag.JOINT_STATE, '/diagnostics': bag.DIAGNOSTIC_ARRAY}
+         '/injector/joint_state': bag.JOINT_STATE, '/injector/signals': bag.JOINT_STATE,
+         '/diagnostics': bag.DIAGNOSTIC_ARRAY}
 
 
 @pytest.fixture(scope='module')
@@ -144,6 +146,9 @@ def test_mcap_reader_agrees(run, offline_bag):
             seen.setdefault(channel.topic, []).append(decoded)
     assert {t: len(v) for t, v in seen.items()} == counts
     np.testing.assert_array_equal([m.data for m in seen['/injector/current']],
+                                  at_grid(run, 'current_a'))
+    k = list(seen['/injector/signals'][0].name).index('current_a')
+    np.testing.assert_array_equal([m.position[k] for m in seen['/injector/signals']],
                                   at_grid(run, 'current_a'))
     np.testing.assert_array_equal([m.effort[0] for m in seen['/injector/joint_state']],
                                   at_grid(run, 'net_force_n'))
