@@ -74,7 +74,7 @@ def analyse(bag_dir: Path, injectors: list[str], rate_hz: float) -> dict:
     from injector_sim.storage import bag
 
     info = bag.bag_info(bag_dir)
-    wanted = [f'/injector/{n}/{t}' for n in injectors for t in ('joint_state', 'lift')]
+    wanted = [f'/injector/{n}/{t}' for n in injectors for t in ('joint_states', 'lift')]
     stamps: dict[str, list[int]] = {n: [] for n in injectors}
     js_pos: dict[str, list[tuple[int, float]]] = {n: [] for n in injectors}
     lift: dict[str, list[tuple[int, float]]] = {n: [] for n in injectors}
@@ -88,7 +88,7 @@ def analyse(bag_dir: Path, injectors: list[str], rate_hz: float) -> dict:
                     status[name].append((stamp, {kv.key: kv.value for kv in s.values}))
             continue
         name, base = topic.split('/')[2], topic.split('/')[3]
-        if base == 'joint_state':
+        if base == 'joint_states':
             stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
             stamps[name].append(stamp)
             js_pos[name].append((t_ns, float(msg.position[0])))

@@ -18,8 +18,20 @@ JOINT_TRAJECTORY = 'trajectory_msgs/msg/JointTrajectory'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 NODE_NAME = 'injector'
 JOINT_NAME = 'plunger'
+"""The joint of a node's single unnamed injector; a named one's is ``<name>_plunger``
+(:func:`joint_name`), so joint names are unique across the injectors of a node."""
 SINGLE_INJECTOR_JOINT = JOINT_NAME
 """The joint name a ``~/schedule`` may give a node's single unnamed injector (or '')."""
+
+
+def joint_name(injector: str) -> str:
+    """The JointState joint of ``injector`` ('' for a node's single unnamed one)."""
+    return f'{injector}_{JOINT_NAME}' if injector else JOINT_NAME
+
+
+def is_plunger_joint(name: str) -> bool:
+    """A joint name of an injector's plunger, as written now or in older bags."""
+    return name == JOINT_NAME or name.endswith('_' + JOINT_NAME)
 
 
 class OutputTopic(NamedTuple):
@@ -38,12 +50,15 @@ OUTPUT_TOPICS = (
     OutputTopic('lift', FLOAT64, 'lift_m'),
     OutputTopic('force', FLOAT64, 'electromagnetic_force_n'),
     OutputTopic('mass_flow', FLOAT64, 'mass_flow_kg_per_s'),
-    OutputTopic('joint_state', JOINT_STATE, None),
+    OutputTopic('joint_states', JOINT_STATE, None),
     OutputTopic('signals', JOINT_STATE, None),
 )
 """Every output of an injector, in publishing order."""
 
-JOINT_STATE_TOPIC = 'joint_state'
+JOINT_STATE_TOPIC = 'joint_states'
+LEGACY_JOINT_STATE_TOPIC = 'joint_state'
+"""The JointState topic's name before it followed the ROS convention (``joint_states``): bags
+recorded then are read as if it were ``joint_states``."""
 SIGNALS_TOPIC = 'signals'
 """sensor_msgs/JointState: every signal of one sample, stamped with the sample instant; ``name``
 :data:`SIGNAL_NAMES` (SI units in the names), ``position`` their values, ``velocity`` and
@@ -78,8 +93,11 @@ def injector_prefix(node_namespace: str, injector: str) -> str:
 
 
 def split_output_topic(topic: str, msg_type: str) -> tuple[str, str] | None:
-    """``('/injector/inj1', 'current')`` for an output topic of the right type, else None."""
+    """``('/injector/inj1', 'current')`` for an output topic of the right type, else None
+    (the legacy ``joint_state`` as ``joint_states``)."""
     namespace, _, name = topic.rpartition('/')
+    if name == LEGACY_JOINT_STATE_TOPIC:
+        name = JOINT_STATE_TOPIC
     output = OUTPUTS_BY_NAME.get(name)
     if namespace and output is not None and output.msg_type == msg_type:
         return namespace, name

@@ -133,7 +133,7 @@ def measure_node(injectors: int, seconds: float, install: Path | None, *, pulses
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
-    from injector_sim.interface import JOINT_STATE, OUTPUT_TOPICS
+    from injector_sim.interface import JOINT_STATE, JOINT_STATE_TOPIC, OUTPUT_TOPICS
     from injector_sim.ros.waiting import wait_for
 
     names = [f'inj{i + 1}' for i in range(injectors)] if injectors > 1 else ['']
@@ -165,12 +165,14 @@ def measure_node(injectors: int, seconds: float, install: Path | None, *, pulses
         (time.monotonic_ns(), m.data, info['source_timestamp'])), qos)
     node.create_subscription(Float64, prefix[probe] + 'current', lambda m, info: currents.append(
         (time.monotonic_ns(), info['source_timestamp'])), qos)
-    node.create_subscription(JointState, prefix[probe] + 'joint_state', lambda m: joints.append(
-        (time.monotonic_ns(), m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)), qos)
+    node.create_subscription(
+        JointState, prefix[probe] + JOINT_STATE_TOPIC, lambda m: joints.append(
+            (time.monotonic_ns(), m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)),
+        qos)
     if listen_all:
         for name in names:
             for topic in OUTPUT_TOPICS:
-                if name != probe or topic.name not in ('voltage', 'current', 'joint_state'):
+                if name != probe or topic.name not in ('voltage', 'current', JOINT_STATE_TOPIC):
                     node.create_subscription(JointState if topic.msg_type == JOINT_STATE
                                              else Float64, prefix[name] + topic.name,
                                              lambda m: None, qos)

@@ -34,12 +34,12 @@ from injector_sim.interface import (
     DIAGNOSTICS_TOPIC,
     GATE_TOPIC,
     INPUT_TOPICS,
-    JOINT_NAME,
     NODE_NAME,
     OUTPUT_TOPICS,
     SCHEDULE_TOPIC,
     SIGNAL_NAMES,
     SIGNALS_TOPIC,
+    joint_name,
 )
 from injector_sim.model.params import PARAMETER_NAMES, ParameterError, params_from_mapping
 from injector_sim.model.stepper import Sample
@@ -90,7 +90,7 @@ def message_class(msg_type: str) -> type:
 class _Outputs:
     """The output publishers of one injector, from the topic table, with reused messages."""
 
-    def __init__(self, node: Node, prefix: str, qos: QoSProfile) -> None:
+    def __init__(self, node: Node, prefix: str, qos: QoSProfile, injector: str) -> None:
         self.floats = []
         """(publisher, reused message, Sample index) of the Float64 outputs, in order."""
         for topic in OUTPUT_TOPICS:
@@ -101,7 +101,7 @@ class _Outputs:
                 self.signals, self.signals_msg = publisher, JointState(name=list(SIGNAL_NAMES))
                 self.signal_values = operator.attrgetter(*SIGNAL_NAMES)
             elif topic.sample_field is None:
-                self.joint, self.joint_msg = publisher, JointState(name=[JOINT_NAME])
+                self.joint, self.joint_msg = publisher, JointState(name=[joint_name(injector)])
             else:
                 self.floats.append((publisher, msg_class(),
                                     Sample._fields.index(topic.sample_field)))
@@ -155,7 +155,7 @@ class InjectorNode(Node):
         self._outputs: dict[str, _Outputs] = {}
         for injector in self.server.injectors:
             prefix = f'~/{injector.name}/' if injector.name else '~/'
-            self._outputs[injector.name] = _Outputs(self, prefix, qos)
+            self._outputs[injector.name] = _Outputs(self, prefix, qos, injector.name)
             for topic, callback in ((COMMAND_TOPIC, self._on_command),
                                     (GATE_TOPIC, self._on_gate)):
                 self.create_subscription(

@@ -28,11 +28,13 @@ from injector_sim.interface import (
     DIAGNOSTICS_TOPIC,
     FLOAT64,
     FLOAT_OUTPUTS,
-    JOINT_NAME,
     JOINT_STATE,
+    JOINT_STATE_TOPIC,
     OUTPUT_TOPICS,
     SIGNAL_NAMES,
     SIGNALS_TOPIC,
+    is_plunger_joint,
+    joint_name,
     split_output_topic,
 )
 from injector_sim.storage.report_codec import (
@@ -246,10 +248,11 @@ def float64_message(value: float):
     return typestore().types[FLOAT64](data=float(value))
 
 
-def joint_state_message(t_ns: int, lift_m: float, velocity_m_per_s: float, net_force_n: float):
+def joint_state_message(t_ns: int, lift_m: float, velocity_m_per_s: float, net_force_n: float,
+                        joint: str = joint_name('')):
     types = typestore().types
     header = types['std_msgs/msg/Header'](stamp=_stamp(t_ns), frame_id='')
-    return types[JOINT_STATE](header=header, name=[JOINT_NAME],
+    return types[JOINT_STATE](header=header, name=[joint],
                               position=np.array([lift_m], dtype=np.float64),
                               velocity=np.array([velocity_m_per_s], dtype=np.float64),
                               effort=np.array([net_force_n], dtype=np.float64))
@@ -342,7 +345,7 @@ def write_simulation_bag(result, path: str | Path, *, rate_hz: float = DEFAULT_R
             for base, values in floats.items():
                 bag.write(keys[base], stamp, store.serialize_cdr(f64(data=float(values[k])),
                                                                  FLOAT64))
-            bag.write_message(keys['joint_state'], stamp, joint_state_message(
+            bag.write_message(keys[JOINT_STATE_TOPIC], stamp, joint_state_message(
                 stamp, floats['lift'][k], velocity[k], net_force[k]))
             bag.write_message(keys[SIGNALS_TOPIC], stamp, signals_message(stamp, signals[k]))
             while r < len(reports) and (k == count - 1 or reports[r][0] <= t_grid[k]):
@@ -461,9 +464,10 @@ def _injector_name(namespace: str) -> str:
 def read_traces(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
     """Per injector (name -> trace), what the bag holds as trace columns: ``voltage_v``,
     ``current_a``, ``electromagnetic_force_n`` (Float64 topics), ``lift_m``,
-    ``velocity_m_per_s`` and ``net_force_n`` (joint_state). Times ``t_s`` are the joint_state
-    stamps (sample instants) from the first one on; each Float64 sample is matched to its
-    instant (see :func:`_match_samples`), NaN where a topic has no sample."""
+    ``velocity_m_per_s`` and ``net_force_n`` (joint_states, or joint_state in older bags). Times
+    ``t_s`` are the joint_states stamps (sample instants) from the first one on; each Float64
+    sample is matched to its instant (see :func:`_match_samples`), NaN where a topic has no
+    sample."""
     series: dict[str, dict[str, list]] = {}
     for topic, msgtype, t_ns, msg in read_messages(path):
         found = split_output_topic(topic, msgtype)
@@ -473,9 +477,10 @@ def read_traces(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
         if base == SIGNALS_TOPIC:
             continue  # the same values as the other topics (read_messages gives them)
         per = series.setdefault(namespace, {})
-        if base == 'joint_state':
-            if JOINT_NAME in msg.name:
-                i = list(msg.name).index(JOINT_NAME)
+        if base == JOINT_STATE_TOPIC:  # also the legacy joint_state of older bags
+            joints = [k for k, n in enumerate(msg.name) if is_plunger_joint(n)]
+            if len(joints) == 1:
+                i = joints[0]
             elif len(msg.name) == 1:
                 i = 0
             else:
@@ -485,7 +490,7 @@ def read_traces(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
             def pick(values, i=i):
                 return float(values[i]) if len(values) > i else math.nan
 
-            per.setdefault('joint_state', []).append(
+            per.setdefault(JOINT_STATE_TOPIC, []).append(
                 (t_ns, stamp, pick(msg.position), pick(msg.velocity), pick(msg.effort)))
         else:
             per.setdefault(base, []).append((t_ns, float(msg.data)))
@@ -498,7 +503,7 @@ def read_traces(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
 
 
 def _trace_of(per: dict[str, list]) -> dict[str, np.ndarray]:
-    joint = per.get('joint_state')
+    joint = per.get(JOINT_STATE_TOPIC)
     if joint:
         rows = np.array(sorted(joint, key=lambda row: row[0]), dtype=float)
         log_ns, base_ns = rows[:, 0], rows[:, 1]

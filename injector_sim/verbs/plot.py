@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     traces = read_traces(bag)
     if not traces:
         raise BagError(f'{bag}: no injector topics (<ns>/voltage, current, lift, force, '
-                       'joint_state) in the bag')
+                       'joint_states) in the bag')
     traces = {name: window(trace, args.start, args.duration) for name, trace in traces.items()}
     if not any(len(trace['t_s']) for trace in traces.values()):
         raise ValueError(f'--start {args.start:g} s: no samples in that window')

@@ -52,7 +52,7 @@ def test_bringup_verb_runs_the_bench_and_records_it(ros_env, tmp_path):
     assert proc.returncode == 0, proc.stderr + logs_text
     info = bag.bag_info(out)
     for name in ('inj1', 'inj2'):
-        assert info.topics[f'/injector/{name}/joint_state'].count > 1000, logs_text
+        assert info.topics[f'/injector/{name}/joint_states'].count > 1000, logs_text
     pulses = _pulses_per_injector(out)
     assert set(pulses) == {'/injector/inj1', '/injector/inj2'}, logs_text
     assert min(pulses.values()) >= 10, pulses

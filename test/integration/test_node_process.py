@@ -174,7 +174,7 @@ def test_command_flood_keeps_rate_grid_and_memory(ros_process, rclpy_node, wait_
     rclpy_node.create_subscription(Float64, '/injector/current',
                                    lambda m: arrivals.append(time.monotonic()), QOS)
     rclpy_node.create_subscription(
-        JointState, '/injector/joint_state',
+        JointState, '/injector/joint_states',
         lambda m: joints.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
                                  time.time(), m.position[0])), QOS)
     rclpy_node.create_subscription(

@@ -102,7 +102,7 @@ def _check_complete_bag(path, output: str) -> dict[str, int]:
         assert t_ns >= last
         last = t_ns
         rosbags_counts[topic] = rosbags_counts.get(topic, 0) + 1
-        if topic.endswith('/joint_state'):
+        if topic.endswith('/joint_states'):
             stamps.setdefault(topic, []).append(msg.header.stamp.sec * 10**9
                                                 + msg.header.stamp.nanosec)
     assert rosbags_counts == counts
@@ -165,7 +165,7 @@ def test_lift_matches_joint_state(ros_process, rclpy_node, wait_for, tmp_path):
     for name in INJECTORS:
         lift = [(t, m.data) for _, _, t, m in bag.read_messages(path, [f'/injector/{name}/lift'])]
         joint = [(t, m.position[0]) for _, _, t, m in
-                 bag.read_messages(path, [f'/injector/{name}/joint_state'])]
+                 bag.read_messages(path, [f'/injector/{name}/joint_states'])]
         lift_a, joint_a = np.array(lift), np.array(joint)
         index = bag._match_samples(lift_a[:, 0], joint_a[:, 0])
         ok = (index >= 0) & (index < len(joint_a))
@@ -195,7 +195,7 @@ def test_cli_verb_with_duration(ros_process, ros_env, tmp_path):
                           timeout=60, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     counts = bag.bag_info(path).topics
-    assert counts['/injector/inj1/joint_state'].count > 1000, proc.stdout
+    assert counts['/injector/inj1/joint_states'].count > 1000, proc.stdout
     assert re.search(rf'record: \d+ messages on {len(TOPICS)} topics', proc.stdout), proc.stdout
     node.stop()
 

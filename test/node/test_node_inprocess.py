@@ -72,7 +72,7 @@ class Harness:
             prefix = f'/injector/{name}/' if name else '/injector/'
             self.joints[name] = []
             self.driver.create_subscription(
-                JointState, prefix + 'joint_state',
+                JointState, prefix + 'joint_states',
                 lambda m, n=name: self.joints[n].append(
                     (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.position[0],
                      m.velocity[0], m.effort[0], list(m.name))), qos)
@@ -399,3 +399,12 @@ def test_signals_carry_every_signal_stamped_equal_to_the_float_topics(harness):
     assert column['velocity_m_per_s'] == [j[2] for j in h.joints['']]
     assert column['net_force_n'] == [j[3] for j in h.joints['']]
     assert max(column['current_a']) > 1.0 and max(column['lift_m']) > 0.0
+
+
+def test_joint_names_are_unique_per_injector(harness):
+    h = harness(overrides=[Parameter('injector_names', value=['inj1', 'inj2'])],
+                names=('inj1', 'inj2'))
+    h.set_clock(T0_NS)
+    h.run_to(T0_NS + 2 * MS)
+    assert {tuple(j[4]) for j in h.joints['inj1']} == {('inj1_plunger',)}
+    assert {tuple(j[4]) for j in h.joints['inj2']} == {('inj2_plunger',)}

@@ -19,10 +19,10 @@ from injector_sim.storage import bag
 from injector_sim.storage.report_codec import REPORT_FIELDS, decode_report_values
 
 INJECTOR_TOPICS = [f'/injector/{t}'
-                   for t in ('voltage', 'current', 'lift', 'force', 'mass_flow', 'joint_state',
+                   for t in ('voltage', 'current', 'lift', 'force', 'mass_flow', 'joint_states',
                              'signals')]
 TYPES = {**{t: bag.FLOAT64 for t in INJECTOR_TOPICS[:5]},
-         '/injector/joint_state': bag.JOINT_STATE, '/injector/signals': bag.JOINT_STATE,
+         '/injector/joint_states': bag.JOINT_STATE, '/injector/signals': bag.JOINT_STATE,
          '/diagnostics': bag.DIAGNOSTIC_ARRAY}
 
 
@@ -94,7 +94,7 @@ def test_rosbags_reader_values_and_order(run, offline_bag):
         rows = by_topic[f'/injector/{base}']
         assert [t for t, _ in rows] == grid_ns
         np.testing.assert_array_equal([m.data for _, m in rows], at_grid(run, column))
-    rows = by_topic['/injector/joint_state']
+    rows = by_topic['/injector/joint_states']
     assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in rows] == grid_ns
     assert all(list(m.name) == ['plunger'] for _, m in rows)
     np.testing.assert_array_equal([m.position[0] for _, m in rows], at_grid(run, 'lift_m'))
@@ -150,7 +150,7 @@ def test_mcap_reader_agrees(run, offline_bag):
     k = list(seen['/injector/signals'][0].name).index('current_a')
     np.testing.assert_array_equal([m.position[k] for m in seen['/injector/signals']],
                                   at_grid(run, 'current_a'))
-    np.testing.assert_array_equal([m.effort[0] for m in seen['/injector/joint_state']],
+    np.testing.assert_array_equal([m.effort[0] for m in seen['/injector/joint_states']],
                                   at_grid(run, 'net_force_n'))
 
 
@@ -203,7 +203,7 @@ def test_match_samples_recovers_offset():
 def test_topic_classification():
     split = split_output_topic
     assert split('/injector/inj1/current', bag.FLOAT64) == ('/injector/inj1', 'current')
-    assert split('/injector/joint_state', bag.JOINT_STATE) == ('/injector', 'joint_state')
+    assert split('/injector/joint_states', bag.JOINT_STATE) == ('/injector', 'joint_states')
     assert split('/injector/current', bag.JOINT_STATE) is None
     assert split('/injector/command', bag.FLOAT64) is None
     assert bag.is_recorded('/diagnostics', bag.DIAGNOSTIC_ARRAY)
@@ -214,7 +214,7 @@ def test_simulate_bag_plot_round_trip(tmp_path, capsys):
     bag_dir, png = tmp_path / 'sim', tmp_path / 'plot.png'
     assert cli(['simulate', '--pulses', '2', '--period', '0.02', '--bag', str(bag_dir)]) == 0
     info = bag.bag_info(bag_dir)
-    assert info.topics['/injector/joint_state'].count == 42  # 41 ms at 1 kHz
+    assert info.topics['/injector/joint_states'].count == 42  # 41 ms at 1 kHz
     assert info.topics['/diagnostics'].count == 2
     assert cli(['plot', str(bag_dir), '--out', str(png)]) == 0
     assert png.stat().st_size > 10_000
@@ -273,8 +273,27 @@ def test_simulate_bag_holds_exact_samples_at_its_rate(tmp_path):
     stepper = InjectorStepper(InjectorParams())
     stepper.command_pulse(1e-3, 0.005)
     rows = [m for topic, _, _, m in bag.read_messages(bag_dir)
-            if topic == '/injector/joint_state']
+            if topic == '/injector/joint_states']
     assert len(rows) > 30
     for k, msg in enumerate(rows):
         sample = stepper.advance_to(k * (1.0 / 2000))
         assert msg.position[0] == sample.lift_m and msg.velocity[0] == sample.velocity_m_per_s
+
+
+def test_bags_with_the_legacy_joint_state_topic_read_as_before(tmp_path):
+    """Bags recorded before the topic became ``joint_states`` (joint ``plunger``)."""
+    assert split_output_topic('/injector/inj1/joint_state', bag.JOINT_STATE) == (
+        '/injector/inj1', 'joint_states')
+    path = tmp_path / 'legacy'
+    with bag.BagWriter(path) as writer:
+        joints = writer.add_topic('/injector/inj1/joint_state', bag.JOINT_STATE)
+        current = writer.add_topic('/injector/inj1/current', bag.FLOAT64)
+        for k in range(5):
+            t_ns = 1_000_000_000 + k * 1_000_000
+            writer.write_message(joints, t_ns, bag.joint_state_message(
+                t_ns, 1e-6 * k, 0.1 * k, -1.0, joint='plunger'))
+            writer.write_message(current, t_ns, bag.float64_message(0.5 * k))
+    (trace,) = bag.read_traces(path).values()
+    np.testing.assert_array_equal(trace['lift_m'], [1e-6 * k for k in range(5)])
+    np.testing.assert_array_equal(trace['current_a'], [0.5 * k for k in range(5)])
+    np.testing.assert_allclose(trace['t_s'], [1e-3 * k for k in range(5)], atol=1e-15)
