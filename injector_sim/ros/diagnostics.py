@@ -42,9 +42,7 @@ def diagnostic_array(t_ns: int, statuses: Iterable[DiagnosticStatus]) -> Diagnos
 def pulse_status(label: str, served: ServedReport) -> DiagnosticStatus:
     """A pulse report: OK, or WARN with its warnings; key/values from the report codec plus
     the injector's counters as of the report."""
-    values = report_values(served.report, served.origin_ns)
-    if served.lateness_s is not None:
-        values['lateness_s'] = served.lateness_s
+    values = report_values(served.report, served.origin_ns, served.served_values)
     values.update(served.counters)
     level, message = report_level_message(served.report)
     return DiagnosticStatus(level=bytes([level]), name=label + PULSE_STATUS_SUFFIX,

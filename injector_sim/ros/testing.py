@@ -246,6 +246,11 @@ class PulseReport:
     lateness_s: float | None = None
     """For an injection sent on ``~/schedule``: how late it started after its intended
     instant (0.0 on time); None for a ``~/command``."""
+    supply_voltage_v: float | None = None
+    """The supply voltage the pulse ran with [V]."""
+    params_id: str | None = None
+    """Identifier of the parameter set in force during the pulse (a short hash: equal for
+    equal parameters)."""
 
     def __getattr__(self, name: str):
         if name in REPORT_NUMBER_FIELDS:
@@ -274,7 +279,8 @@ def _parse_report(injector: str, status: Diagnostic) -> PulseReport:
     return PulseReport(injector=injector, start_stamp_ns=v['start_stamp_ns'],
                        warnings=v['warnings'], level=status.level, counters=counters,
                        t=status.t, numbers={k: v[k] for k in REPORT_NUMBER_FIELDS},
-                       lateness_s=float(v['lateness_s']) if 'lateness_s' in v else None)
+                       lateness_s=v['lateness_s'], supply_voltage_v=v['supply_voltage_v'],
+                       params_id=v['params_id'])
 
 
 class Recording:

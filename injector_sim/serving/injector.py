@@ -7,8 +7,11 @@ injector only knows the node-clock instant of its model time 0, to stamp its rep
 
 from __future__ import annotations
 
+import hashlib
 import heapq
 import math
+from dataclasses import astuple
+from functools import lru_cache
 from typing import NamedTuple
 
 from injector_sim.model.drivers import SwitchLevel
@@ -40,6 +43,13 @@ PROBLEM_COUNTERS = ('rejected_commands', 'merged_commands', 'late_commands',
 """Counters whose rise since the last summary makes the status a warning."""
 
 
+@lru_cache(maxsize=64)
+def params_id(params: InjectorParams) -> str:
+    """A short identifier of a parameter set (8 hex digits of a hash of its values): reports
+    made with the same parameters carry the same one."""
+    return hashlib.sha256(repr(astuple(params)).encode()).hexdigest()[:8]
+
+
 class ServedReport(NamedTuple):
     """A finished pulse report as issued: with the node-clock instant of its model time 0 and
     the injector's :data:`REPORT_COUNTERS` at that moment."""
@@ -50,6 +60,16 @@ class ServedReport(NamedTuple):
     lateness_s: float | None = None
     """For a scheduled injection: how late it started after its intended instant (0 for one
     that started on time); None for a ``~/command`` (no intended instant)."""
+    supply_voltage_v: float | None = None
+    """The supply voltage the pulse ran with."""
+    params_id: str | None = None
+    """:func:`params_id` of the parameters in force (without the fault) during the pulse."""
+
+    @property
+    def served_values(self) -> dict[str, object]:
+        """What the serving adds to the model's report, by wire name (None: not set)."""
+        return {'lateness_s': self.lateness_s, 'supply_voltage_v': self.supply_voltage_v,
+                'params_id': self.params_id}
 
     @property
     def start_ns(self) -> int:
@@ -118,6 +138,8 @@ class ServedInjector:
         the node clock [ns], until their report is issued."""
         self.last_lateness_s = 0.0
         self.max_lateness_s = 0.0
+        self.injected_mass_total_kg = 0.0
+        """Sum of the injected mass of every pulse reported so far."""
         self.stepper = InjectorStepper(models.get(params), t0_s=0.0)
 
     @property
@@ -130,14 +152,18 @@ class ServedInjector:
         """Count finished reports and keep them, with the counters as of now, for the next
         :meth:`take_reports`."""
         counters = self.counters
+        supply_voltage_v = self.stepper.params.supply_voltage_v
+        identifier = params_id(self.params)
         for report in reports:
             counters['pulses'] += 1
+            self.injected_mass_total_kg += report.injected_mass_kg or 0.0
             if report.warnings:
                 counters['warned_pulses'] += 1
             lateness_s = self.lateness_by_start.pop(
                 self.origin_ns + round(report.start_s * NS), None)
             self._issued.append(ServedReport(
-                report, self.origin_ns, {k: counters[k] for k in REPORT_COUNTERS}, lateness_s))
+                report, self.origin_ns, {k: counters[k] for k in REPORT_COUNTERS}, lateness_s,
+                supply_voltage_v, identifier))
 
     def take_reports(self) -> list[ServedReport]:
         """The reports issued since the last call."""
@@ -280,5 +306,8 @@ class ServedInjector:
                   'pending_parameters': self.pending_params is not None,
                   'pending_scheduled': len(self.scheduled),
                   'last_lateness_s': self.last_lateness_s, 'max_lateness_s': self.max_lateness_s,
+                  'injected_mass_total_kg': self.injected_mass_total_kg,
+                  'supply_voltage_v': self.stepper.params.supply_voltage_v,
+                  'params_id': params_id(self.params),
                   **c}
         return InjectorSummary(self.name, self.label, values, rises)

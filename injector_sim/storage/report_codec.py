@@ -20,6 +20,11 @@ OK, WARN = 0, 1
 
 REPORT_FIELDS = tuple(f.name for f in fields(PulseReport))
 REPORT_NUMBER_FIELDS = tuple(name for name in REPORT_FIELDS if name != 'warnings')
+SERVED_NUMBER_FIELDS = ('lateness_s', 'supply_voltage_v')
+"""Numbers the node adds to a report (not the model's): how late a scheduled injection started,
+the supply voltage the pulse ran with. Missing (older bags, ``simulate``) decode as None."""
+SERVED_TEXT_FIELDS = ('params_id',)
+"""Text the node adds: the identifier of the parameter set in force. Missing: None."""
 _NS = 1_000_000_000
 
 
@@ -50,13 +55,20 @@ def report_dict(report: PulseReport) -> dict:
     return asdict(report)
 
 
-def report_values(report: PulseReport, origin_ns: int = 0) -> dict[str, object]:
+def report_values(report: PulseReport, origin_ns: int = 0,
+                  served: Mapping[str, object] | None = None) -> dict[str, object]:
     """The report's key/values: ``start_stamp`` (its start on the clock whose model time 0 is
-    ``origin_ns``), every report field, warnings joined."""
+    ``origin_ns``), every report field, warnings joined, then the ``served`` fields
+    (:data:`SERVED_NUMBER_FIELDS`, :data:`SERVED_TEXT_FIELDS`) that are not None."""
     values: dict[str, object] = {
         'start_stamp': stamp_text(origin_ns + round(report.start_s * _NS))}
     values.update({name: getattr(report, name) for name in REPORT_NUMBER_FIELDS})
     values['warnings'] = WARNING_SEPARATOR.join(report.warnings)
+    for name, value in (served or {}).items():
+        if name not in SERVED_NUMBER_FIELDS and name not in SERVED_TEXT_FIELDS:
+            raise ValueError(f'{name!r} is not a served report field')
+        if value is not None:
+            values[name] = value
     return values
 
 
@@ -70,11 +82,17 @@ def report_level_message(report: PulseReport) -> tuple[int, str]:
 def decode_report_values(values: Mapping[str, str]) -> dict[str, object]:
     """Key/value strings of a pulse status as Python values: report numbers as float (None
     for n/a or missing), ``start_stamp_ns`` as int, warnings as the joined string; other keys
-    (the node's counters) as they are."""
+    (the node's counters) as they are; the served fields as numbers or text (None if
+    missing)."""
     decoded: dict[str, object] = dict(values)
     for name in REPORT_NUMBER_FIELDS:
         text = values.get(name, NOT_AVAILABLE)
         decoded[name] = None if text == NOT_AVAILABLE else float(text)
+    for name in SERVED_NUMBER_FIELDS:
+        text = values.get(name, NOT_AVAILABLE)
+        decoded[name] = None if text == NOT_AVAILABLE else float(text)
+    for name in SERVED_TEXT_FIELDS:
+        decoded[name] = values.get(name)
     decoded['warnings'] = values.get('warnings', '')
     decoded['start_stamp_ns'] = parse_stamp(values.get('start_stamp'))
     return decoded

@@ -21,6 +21,10 @@ SNAPSHOT_COUNTERS = ('commands', 'merged_commands', 'rejected_commands', 'overru
                      'skipped_samples', 'fast_forwards', 'clock_resets')
 """Counters a pulse report carries as of when it is published, which depends on when the
 sampler thread ran: not part of the pinned behaviour (the serving tests count them)."""
+ADDED_REPORT_KEYS = ('lateness_s', 'supply_voltage_v', 'params_id')
+"""Key/values the node's pulse reports gained after the golden files were made (what the
+serving adds: storage.report_codec.SERVED_*): left out of the comparison, not re-pinned (the
+serving and node tests check them)."""
 
 SIMULATE_CASES = {
     'paper': [],
@@ -86,7 +90,8 @@ def run_node(overrides: dict[str, object], script: list[tuple]) -> dict:
                                qos)
     driver.create_subscription(
         DiagnosticArray, '/diagnostics', lambda a: reports.extend(
-            {kv.key: kv.value for kv in s.values if kv.key not in SNAPSHOT_COUNTERS}
+            {kv.key: kv.value for kv in s.values
+             if kv.key not in SNAPSHOT_COUNTERS and kv.key not in ADDED_REPORT_KEYS}
             for s in a.status if s.name.endswith(': pulse')), qos)
     clock_pub = driver.create_publisher(Clock, '/clock', 10)
     cmd_pub = driver.create_publisher(Float64, '/injector/command', 10)

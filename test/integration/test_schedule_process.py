@@ -48,6 +48,7 @@ def test_scheduled_starts_are_the_intended_instants_and_late_ones_say_so(
         if report.lateness_s == 0.0:  # arrived in time (0.8 s ahead: practically always)
             assert abs(report.start_stamp_ns - intended_ns) <= US
         assert report.width_s == pytest.approx(0.002, abs=1e-9)
+        assert report.supply_voltage_v == 12.0 and len(report.params_id) == 8
     assert any(r.lateness_s == 0.0 for r in on_time), 'none of them arrived 0.8 s early'
     assert late.lateness_s >= 0.05
     assert abs(late.start_stamp_ns - (late_reference_ns + late.lateness_s * 1e9)) <= US

@@ -1,0 +1,55 @@
+"""What the serving adds to a pulse report: supply voltage, parameter-set id, the mass total."""
+
+from __future__ import annotations
+
+import pytest
+
+from injector_sim.model.params import InjectorParams
+from injector_sim.serving.injector import params_id
+from injector_sim.storage.report_codec import decode_report_values, report_values, value_text
+
+MS = 1_000_000
+T0_NS = 1_000_000_000
+
+
+def test_reports_carry_voltage_and_params_id_they_ran_with(feed):
+    f = feed()
+    f.at(T0_NS)
+    f.command(0.003)
+    f.run_to(T0_NS + 2 * MS)
+    f.reconfigure(supply_voltage_v=14.0)  # pending while the pulse runs
+    f.run_to(T0_NS + 40 * MS)
+    f.command(0.003)
+    f.run_to(T0_NS + 80 * MS)
+    first, second = f.reports['']
+    assert first.supply_voltage_v == 12.0 and second.supply_voltage_v == 14.0
+    assert first.params_id == params_id(InjectorParams())
+    assert second.params_id == params_id(InjectorParams(supply_voltage_v=14.0))
+    assert first.params_id != second.params_id and len(first.params_id) == 8
+    summary = f.server.summary()[0].values
+    assert summary['supply_voltage_v'] == 14.0 and summary['params_id'] == second.params_id
+    total = first.report.injected_mass_kg + second.report.injected_mass_kg
+    assert total > 0 and summary['injected_mass_total_kg'] == pytest.approx(total, rel=1e-15)
+
+
+def test_params_id_is_a_function_of_the_values():
+    assert params_id(InjectorParams()) == params_id(InjectorParams())
+    assert params_id(InjectorParams(stroke_m=0.3e-3)) != params_id(InjectorParams())
+
+
+def test_served_fields_round_trip_through_the_codec(feed):
+    f = feed()
+    f.at(T0_NS)
+    f.command(0.003)
+    f.run_to(T0_NS + 40 * MS)
+    (served,) = f.reports['']
+    values = report_values(served.report, served.origin_ns, served.served_values)
+    assert 'lateness_s' not in values, 'None (a ~/command) is left out'
+    decoded = decode_report_values({k: value_text(v) for k, v in values.items()})
+    assert decoded['supply_voltage_v'] == 12.0
+    assert decoded['params_id'] == served.params_id
+    assert decoded['lateness_s'] is None
+    old = decode_report_values({k: value_text(v) for k, v in report_values(served.report).items()})
+    assert old['supply_voltage_v'] is None and old['params_id'] is None
+    with pytest.raises(ValueError):
+        report_values(served.report, 0, {'bogus': 1.0})
