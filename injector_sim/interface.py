@@ -83,6 +83,11 @@ injections at intended instants. ``header.stamp`` the reference instant on the n
 the receipt instant); ``joint_names`` the injector names ('' or ``plunger`` for a single
 unnamed injector); per point ``time_from_start`` one injection's start offset and
 ``positions[k]`` its width [s] for joint k (0 or NaN: none)."""
+SUPPLY_VOLTAGE_TOPIC = 'supply_voltage'
+"""std_msgs/Float64 on ``~/supply_voltage`` (one per node: the battery): the supply voltage
+[V] from receipt on, as ``supply_voltage_v`` applied when each injector is next seated."""
+NODE_INPUT_TOPICS = {SCHEDULE_TOPIC: JOINT_TRAJECTORY, SUPPLY_VOLTAGE_TOPIC: FLOAT64}
+"""The node's own inputs (``~/<topic>``), next to each injector's :data:`INPUT_TOPICS`."""
 
 
 def injector_prefix(node_namespace: str, injector: str) -> str:

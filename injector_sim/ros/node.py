@@ -25,8 +25,10 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
 from trajectory_msgs.msg import JointTrajectory
 
 from injector_sim.interface import (
@@ -39,6 +41,7 @@ from injector_sim.interface import (
     SCHEDULE_TOPIC,
     SIGNAL_NAMES,
     SIGNALS_TOPIC,
+    SUPPLY_VOLTAGE_TOPIC,
     joint_name,
 )
 from injector_sim.model.params import PARAMETER_NAMES, ParameterError, params_from_mapping
@@ -55,7 +58,13 @@ from injector_sim.ros.parameters import (
     declare_settings,
     reject_undeclared_overrides,
 )
-from injector_sim.serving import SERVING_SETTINGS, Batch, InjectorServer, RateLimitedLog
+from injector_sim.serving import (
+    SERVING_SETTINGS,
+    Batch,
+    InjectorServer,
+    InputStatus,
+    RateLimitedLog,
+)
 from injector_sim.serving.injector import ServedReport
 from injector_sim.serving.settings import resolve_settings
 
@@ -164,6 +173,8 @@ class InjectorNode(Node):
                     event_callbacks=_NO_SUBSCRIPTION_EVENTS)
         self.create_subscription(JointTrajectory, '~/' + SCHEDULE_TOPIC, self._on_schedule,
                                  INPUT_QOS, event_callbacks=_NO_SUBSCRIPTION_EVENTS)
+        self.create_subscription(Float64, '~/' + SUPPLY_VOLTAGE_TOPIC, self._on_supply_voltage,
+                                 INPUT_QOS, event_callbacks=_NO_SUBSCRIPTION_EVENTS)
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                      DIAGNOSTICS_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -242,6 +253,15 @@ class InjectorNode(Node):
         with self.lock:
             self._publish(self.server.schedule(stamp.sec * _NS + stamp.nanosec,
                                                list(msg.joint_names), points).batches)
+
+    def _on_supply_voltage(self, msg: Float64) -> None:
+        if self.sampler_waiting:
+            time.sleep(0)
+        with self.lock:
+            outcome = self.server.supply_voltage(msg.data)
+            self._publish(outcome.batches)
+        if outcome.status == InputStatus.ACCEPTED:  # the parameter says what is in force
+            self.set_parameters([Parameter('supply_voltage_v', value=float(msg.data))])
 
     def _on_gate(self, name: str, msg) -> None:
         if self.sampler_waiting:

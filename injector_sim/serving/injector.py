@@ -27,7 +27,8 @@ SETTLED_CURRENT_A = 1e-6
 
 COUNTERS = ('commands', 'merged_commands', 'rejected_commands', 'scheduled_commands',
             'late_commands', 'beyond_horizon_commands', 'schedule_overflows',
-            'dropped_scheduled', 'gate_edges', 'samples',
+            'dropped_scheduled', 'supply_voltage_changes', 'rejected_supply_voltages',
+            'gate_edges', 'samples',
             'input_samples', 'coalesced_input_samples', 'overruns', 'skipped_samples',
             'fast_forwards', 'pulses', 'warned_pulses', 'parameter_changes', 'clock_resets',
             'fault_changes')
@@ -39,6 +40,7 @@ REPORT_COUNTERS = ('commands', 'merged_commands', 'rejected_commands', 'overruns
 
 PROBLEM_COUNTERS = ('rejected_commands', 'merged_commands', 'late_commands',
                     'beyond_horizon_commands', 'schedule_overflows', 'dropped_scheduled',
+                    'rejected_supply_voltages',
                     'overruns', 'clock_resets', 'fast_forwards')
 """Counters whose rise since the last summary makes the status a warning."""
 

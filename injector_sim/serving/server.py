@@ -147,6 +147,7 @@ class InjectorServer:
         self.publish_command_sample = bool(s['publish_command_sample'])
         self.max_schedule_horizon_ns = round(float(s['max_schedule_horizon_s']) * NS)
         self.max_scheduled = int(s['max_scheduled'])
+        self.supply_voltage_deadband_v = float(s['supply_voltage_deadband_v'])
 
     # Clock.
     def _started(self) -> bool:
@@ -410,6 +411,40 @@ class InjectorServer:
         batch.stamps_ns.append(t_ns)
         counters['input_samples'] += 1
         counters['samples'] += 1
+
+    def supply_voltage(self, volts: float) -> InputOutcome:
+        """The supply voltage (the battery) from now on, for every injector.
+
+        The model's parameters are fixed while it runs, so this is a change of
+        ``supply_voltage_v``, taken by each injector from the first instant it is seated,
+        undriven and settled (at once if idle): a pulse running keeps the voltage it started
+        with. A value outside the parameter's range is rejected (counted); one within
+        ``supply_voltage_deadband_v`` of the latest is UNCHANGED."""
+        volts = float(volts)
+        try:
+            params = params_from_mapping({'supply_voltage_v': volts}, base=self.params)
+        except ParameterError as error:
+            reason = str(error)
+            for injector in self.injectors:
+                injector.counters['rejected_supply_voltages'] += 1
+            self.log.throttled('supply_voltage:rejected', lambda: (
+                f'supply_voltage {volts!r} V rejected: {reason}'))
+            return InputOutcome(InputStatus.REJECTED, None, [])
+        if abs(volts - self.params.supply_voltage_v) <= self.supply_voltage_deadband_v:
+            return InputOutcome(InputStatus.UNCHANGED, None, [])
+        if not self._started():
+            return InputOutcome(InputStatus.NO_CLOCK, None, [])
+        batches = []
+        for injector in self.injectors:
+            batch = Batch(injector)
+            self._sample_grid(injector, (self._now_ns - self.origin_ns) // self.period_ns,
+                              batch)
+            if batch.samples:
+                batches.append(batch)
+            injector.counters['supply_voltage_changes'] += 1
+        self.set_params(params)
+        batches += self._issued_batches()
+        return InputOutcome(InputStatus.ACCEPTED, self._now_ns, batches)
 
     # Parameters and faults.
     def reconfigure(self, changes: Mapping[str, Any]) -> list[Batch]:

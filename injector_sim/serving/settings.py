@@ -78,6 +78,10 @@ SERVING_SETTINGS: dict[str, Setting] = {
         1000, 'most ~/schedule injections waiting for their start, per injector; more are '
         'rejected and counted as schedule_overflows, so a flood cannot grow the memory '
         '[injections]', minimum=1, maximum=1000000),
+    'supply_voltage_deadband_v': Setting(
+        0.05, 'a ~/supply_voltage message that differs from the supply voltage in force by less '
+        'than this is ignored (counted as unchanged): a noisy battery reading does not swap the '
+        'model at every message [V]', minimum=0.0, maximum=100.0),
     'max_backlog_s': Setting(
         0.25, 'when more than this much of due samples is pending, the oldest are skipped '
         '(the model still advances exactly) and counted as an overrun [s]',

@@ -53,3 +53,39 @@ def test_served_fields_round_trip_through_the_codec(feed):
     assert old['supply_voltage_v'] is None and old['params_id'] is None
     with pytest.raises(ValueError):
         report_values(served.report, 0, {'bogus': 1.0})
+
+
+# --- ~/supply_voltage ---------------------------------------------------------------------------
+def test_supply_voltage_applies_when_seated_and_reports_say_so(feed):
+    from injector_sim.serving import InputStatus
+
+    f = feed(injector_names=['inj1', 'inj2'])
+    f.at(T0_NS)
+    f.command(0.004, 'inj1')
+    f.run_to(T0_NS + 2 * MS)
+    outcome = f.server.supply_voltage(13.5)
+    f.take(outcome.batches)
+    assert outcome.status == InputStatus.ACCEPTED
+    assert f.injector('inj2').stepper.params.supply_voltage_v == 13.5, 'idle: at once'
+    assert f.injector('inj1').stepper.params.supply_voltage_v == 12.0, 'pulse keeps its own'
+    f.run_to(T0_NS + 40 * MS)
+    assert f.injector('inj1').stepper.params.supply_voltage_v == 13.5
+    f.command(0.004, 'inj1')
+    f.run_to(T0_NS + 80 * MS)
+    assert [r.supply_voltage_v for r in f.reports['inj1']] == [12.0, 13.5]
+    assert f.counters('inj1')['supply_voltage_changes'] == 1
+    assert f.server.params.supply_voltage_v == 13.5
+
+
+def test_supply_voltage_deadband_and_range(feed):
+    from injector_sim.serving import InputStatus
+
+    f = feed()
+    assert f.server.supply_voltage(12.01).status == InputStatus.UNCHANGED
+    f.at(T0_NS)
+    assert f.server.supply_voltage(-3.0).status == InputStatus.REJECTED
+    assert f.server.supply_voltage(float('nan')).status == InputStatus.REJECTED
+    assert f.counters()['rejected_supply_voltages'] == 2
+    assert f.server.supply_voltage(12.04).status == InputStatus.UNCHANGED
+    assert f.server.supply_voltage(12.5).status == InputStatus.ACCEPTED
+    assert f.injector().stepper.params.supply_voltage_v == 12.5
