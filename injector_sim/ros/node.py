@@ -56,6 +56,7 @@ from injector_sim.ros.main import WorkerThread, run_until_signal
 from injector_sim.ros.parameters import (
     declare_model_parameters,
     declare_settings,
+    install_type_coercion,
     reject_undeclared_overrides,
 )
 from injector_sim.serving import (
@@ -152,6 +153,7 @@ class InjectorNode(Node):
         model_values = declare_model_parameters(self)
         setting_values = declare_settings(self, SERVING_SETTINGS)
         reject_undeclared_overrides(self, [*PARAMETER_NAMES, *SERVING_SETTINGS])
+        install_type_coercion(self)
         params = params_from_mapping(model_values, where=f'parameters of {node_name}')
         settings = resolve_settings(setting_values)
         self.log = RateLimitedLog(self._log_sink)
@@ -293,8 +295,35 @@ class InjectorNode(Node):
                     self._now_ns(), [injector_status(s) for s in summaries]))
 
 
+def usage() -> str:
+    """What ``node --help`` prints: the command line, topics and parameters."""
+    lines = [
+        'usage: node [-h] [--ros-args -p NAME:=VALUE ... --params-file FILE -r __ns:=NS ...]',
+        '',
+        'Serve the injector model in real time (docs/node.md). Exit code 0 on SIGINT/SIGTERM,',
+        '1 for invalid parameters.',
+        '',
+        f'per injector (~/ or ~/<name>/ with injector_names), in: '
+        f'{", ".join(INPUT_TOPICS)}; out: {", ".join(t.name for t in OUTPUT_TOPICS)}',
+        f'per node, in: {SCHEDULE_TOPIC} (trajectory_msgs/JointTrajectory), '
+        f'{SUPPLY_VOLTAGE_TOPIC} (std_msgs/Float64); out: {DIAGNOSTICS_TOPIC}',
+        '',
+        'settings:']
+    for name, setting in SERVING_SETTINGS.items():
+        lines.append(f'  {name} (default {setting.default!r}): {setting.description}')
+    lines += ['', "model parameters (InjectorParams, defaults the paper's injector): "
+              + ', '.join(PARAMETER_NAMES)]
+    return '\n'.join(lines)
+
+
 def main(args: list[str] | None = None) -> int:
-    """Run the node until SIGINT or SIGTERM; exit code 0, or 1 for invalid parameters."""
+    """Run the node until SIGINT or SIGTERM; exit code 0, or 1 for invalid parameters.
+    ``-h``/``--help`` (before any ``--ros-args``) prints :func:`usage` and exits 0."""
+    argv = sys.argv[1:] if args is None else list(args)
+    own = argv[:argv.index('--ros-args')] if '--ros-args' in argv else argv
+    if '-h' in own or '--help' in own:
+        print(usage())
+        return 0
     return run_until_signal(InjectorNode, 'injector_sim node', args, (ParameterError,))
 
 

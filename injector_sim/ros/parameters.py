@@ -5,6 +5,13 @@ settings) and the field metadata of :class:`InjectorParams`. Ranges become a
 ``FloatingPointRange``/``IntegerRange`` (inclusive, as rclpy checks them); an exclusive minimum
 is spelled out in ``additional_constraints`` and enforced by the declaration's own validator,
 so rclpy and the validator agree on every bound.
+
+Types are static: a parameter keeps the type of its declaration for the node's life. What a
+params file, ``-p`` or ``ros2 param set`` writes loosely is coerced to it first
+(:func:`coerce_parameter`): an integer for a double parameter becomes that double (``13`` for
+``13.0``), an empty array of any type becomes an empty array of the parameter's type
+(``faults:="[]"``, which ROS reads as a bool array); any other type mismatch is refused by
+rclpy with its reason, and the type stays.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from injector_sim.model.params import (
     PARAMETER_FIELDS,
@@ -29,8 +37,7 @@ _INT64_MAX = 2**63 - 1
 
 
 def _float_range(low: float | None, high: float | None) -> list[FloatingPointRange]:
-    if low is None and high is None:
-        return []
+    """The range of a double parameter; open ends as +-inf (every double has one)."""
     return [FloatingPointRange(from_value=-math.inf if low is None else float(low),
                                to_value=math.inf if high is None else float(high), step=0.0)]
 
@@ -68,16 +75,18 @@ def setting_descriptor(name: str, setting: Setting) -> ParameterDescriptor:
 
 
 def model_descriptor(name: str) -> ParameterDescriptor:
-    """The descriptor of one :class:`InjectorParams` field, from its dataclass metadata;
-    dynamically typed, so a params file may write ``12`` for ``12.0``."""
+    """The descriptor of one :class:`InjectorParams` field, from its dataclass metadata:
+    statically typed (a params file's ``12`` for ``12.0`` is coerced, :func:`coerce_parameter`),
+    the unit in the description (``[-]`` for a dimensionless number)."""
     meta = PARAMETER_FIELDS[name].metadata
-    unit = f' [{meta["unit"]}]' if meta.get('unit') else ''
+    choices = 'choices' in meta or isinstance(getattr(InjectorParams(), name), str)
+    unit = '' if choices else f' [{meta.get("unit") or "-"}]'
     descriptor = ParameterDescriptor(
-        name=name, description=f'{meta["description"]}{unit}; source: {meta["source"]}',
-        dynamic_typing=True)
-    if 'choices' in meta:
+        name=name, description=f'{meta["description"]}{unit}; source: {meta["source"]}')
+    if choices:
         descriptor.type = ParameterType.PARAMETER_STRING
-        descriptor.additional_constraints = 'one of ' + ', '.join(meta['choices'])
+        if 'choices' in meta:
+            descriptor.additional_constraints = 'one of ' + ', '.join(meta['choices'])
         return descriptor
     descriptor.type = ParameterType.PARAMETER_DOUBLE
     low, high = meta.get('minimum'), meta.get('maximum')
@@ -86,10 +95,72 @@ def model_descriptor(name: str) -> ParameterDescriptor:
     return descriptor
 
 
+_ARRAY_TYPES = (ParameterType.PARAMETER_BYTE_ARRAY, ParameterType.PARAMETER_BOOL_ARRAY,
+                ParameterType.PARAMETER_INTEGER_ARRAY, ParameterType.PARAMETER_DOUBLE_ARRAY,
+                ParameterType.PARAMETER_STRING_ARRAY)
+
+
+def coerce_parameter(parameter: Parameter, declared_type: int) -> Parameter:
+    """``parameter`` as the declared type where the value means the same: an integer for a
+    double, an empty array of any type (or no value: ``-p name:=[]``) for an array; else
+    unchanged (rclpy then refuses it)."""
+    kind = parameter.type_.value
+    if kind == declared_type:
+        return parameter
+    if (declared_type == ParameterType.PARAMETER_DOUBLE
+            and kind == ParameterType.PARAMETER_INTEGER):
+        return Parameter(parameter.name, Parameter.Type.DOUBLE, float(parameter.value))
+    if declared_type in _ARRAY_TYPES and (
+            (kind in _ARRAY_TYPES and len(parameter.value) == 0)
+            or kind == ParameterType.PARAMETER_NOT_SET):  # ``-p name:=[]`` arrives untyped
+        return Parameter(parameter.name, Parameter.Type(declared_type), [])
+    return parameter
+
+
+def _coerce_overrides(node: Node, descriptors: Mapping[str, ParameterDescriptor]) -> list[str]:
+    """Coerce the node's overrides (params file, ``-p``) before they are declared. rclpy
+    declares an override by its value alone, and an empty list has no type there: such
+    overrides are taken out; returns their names (the caller sets them once declared)."""
+    overrides = getattr(node, '_parameter_overrides', None)
+    if not overrides:
+        return []
+    empty = []
+    for name, descriptor in descriptors.items():
+        if name in overrides:
+            overrides[name] = coerce_parameter(overrides[name], descriptor.type)
+            if descriptor.type in _ARRAY_TYPES and len(overrides[name].value) == 0:
+                del overrides[name]
+                empty.append(name)
+    return empty
+
+
+def install_type_coercion(node: Node) -> None:
+    """Coerce what ``ros2 param set`` and ``set_parameters`` send to each declared type,
+    before rclpy checks the type (a pre-set callback)."""
+    def coerce(parameters: list[Parameter]) -> list[Parameter]:
+        out = []
+        for p in parameters:
+            if node.has_parameter(p.name):
+                p = coerce_parameter(p, node.describe_parameter(p.name).type)
+            out.append(p)
+        return out
+
+    node.add_pre_set_parameters_callback(coerce)
+
+
 def declare_settings(node: Node, settings: Mapping[str, Setting]) -> dict[str, Any]:
     """Declare every setting (default, descriptor) and return the values in effect."""
+    descriptors = {name: setting_descriptor(name, s) for name, s in settings.items()}
+    empty = _coerce_overrides(node, descriptors)
     for name, setting in settings.items():
-        node.declare_parameter(name, setting.default, setting_descriptor(name, setting))
+        node.declare_parameter(name, setting.default, descriptors[name])
+        # An empty list where the default is [''] means the same: the default stays (a
+        # read-only setting could not be set now); other defaults are replaced.
+        if name in empty and setting.default not in ([], ['']):
+            result = node.set_parameters([Parameter(name, Parameter.Type(
+                descriptors[name].type), [])])[0]
+            if not result.successful:
+                raise ParameterError(f'{name}=[]: {result.reason}')
     return {name: node.get_parameter(name).value for name in settings}
 
 
@@ -97,8 +168,13 @@ def declare_model_parameters(node: Node) -> dict[str, Any]:
     """Declare every :class:`InjectorParams` field (the paper's injector by default) and
     return the values in effect."""
     defaults = InjectorParams()
+    descriptors = {name: model_descriptor(name) for name in PARAMETER_NAMES}
+    _coerce_overrides(node, descriptors)
     for name in PARAMETER_NAMES:
-        node.declare_parameter(name, getattr(defaults, name), model_descriptor(name))
+        default = getattr(defaults, name)
+        if descriptors[name].type == ParameterType.PARAMETER_DOUBLE:
+            default = float(default)
+        node.declare_parameter(name, default, descriptors[name])
     return {name: node.get_parameter(name).value for name in PARAMETER_NAMES}
 
 

@@ -6,6 +6,7 @@ network rule). The serving arithmetic itself is tested without rclpy in test/ser
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import pytest
@@ -269,7 +270,18 @@ def test_descriptors_are_derived_from_the_declarations(harness):
     for name in PARAMETER_NAMES:
         d = node.describe_parameter(name)
         meta = PARAMETER_FIELDS[name].metadata
-        assert d.dynamic_typing and meta['description'] in d.description
+        assert not d.dynamic_typing and meta['description'] in d.description
+        if d.type == ParameterType.PARAMETER_DOUBLE:
+            assert f' [{meta["unit"] or "-"}]' in d.description, name
+            assert len(d.floating_point_range) == 1, name
+            assert node.get_parameter(name).type_ == Parameter.Type.DOUBLE, name
+        else:
+            assert d.type == ParameterType.PARAMETER_STRING, name
+    for name, setting in SERVING_SETTINGS.items():
+        if setting.kind in (int, float):
+            d = node.describe_parameter(name)
+            assert re.search(r'\[[^\]]+\]', d.description), name
+            assert d.floating_point_range or d.integer_range, name
     d = node.describe_parameter('supply_voltage_v')
     assert '[V]' in d.description and 'Table 2' in d.description
     assert d.floating_point_range[0].to_value == 60.0
@@ -426,3 +438,31 @@ def test_supply_voltage_topic_changes_the_parameter_and_the_model(harness):
     assert h.node.get_parameter('supply_voltage_v').value == 13.0
     h.command(0.002)
     assert h.floats['/voltage'][-1] == 13.0
+
+
+def test_parameter_types_are_static_and_loose_values_coerced(harness):
+    h = harness(overrides=[Parameter('supply_voltage_v', value=13),
+                           Parameter('faults', Parameter.Type.BOOL_ARRAY, [])])
+    node = h.node
+    assert node.get_parameter('supply_voltage_v').type_ == Parameter.Type.DOUBLE
+    assert node.get_parameter('supply_voltage_v').value == 13.0
+    assert node.server.params.supply_voltage_v == 13.0
+    assert node.get_parameter('faults').type_ == Parameter.Type.STRING_ARRAY
+    # ros2 param set /injector supply_voltage_v 14  (an integer)
+    (result,) = node.set_parameters([Parameter('supply_voltage_v', value=14)])
+    assert result.successful, result.reason
+    p = node.get_parameter('supply_voltage_v')
+    assert p.type_ == Parameter.Type.DOUBLE and p.value == 14.0
+    # a string is refused with a reason; the type stays
+    (result,) = node.set_parameters([Parameter('supply_voltage_v', value='fourteen')])
+    assert not result.successful and result.reason
+    assert node.get_parameter('supply_voltage_v').type_ == Parameter.Type.DOUBLE
+    # faults:="[]" clears the faults (ROS reads [] as an empty bool array)
+    (result,) = node.set_parameters([Parameter('faults', value=['stuck_closed'])])
+    assert result.successful and node.server.injector('').fault == 'stuck_closed'
+    (result,) = node.set_parameters([Parameter('faults', Parameter.Type.BOOL_ARRAY, [])])
+    assert result.successful, result.reason
+    assert node.server.injector('').fault == 'none'
+    assert node.get_parameter('faults').type_ == Parameter.Type.STRING_ARRAY
+    (result,) = node.set_parameters([Parameter('max_scheduled', value=5.0)])
+    assert not result.successful, 'a double for an integer is not silently truncated'
