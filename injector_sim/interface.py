@@ -86,6 +86,9 @@ unnamed injector); per point ``time_from_start`` one injection's start offset an
 SUPPLY_VOLTAGE_TOPIC = 'supply_voltage'
 """std_msgs/Float64 on ``~/supply_voltage`` (one per node: the battery): the supply voltage
 [V] from receipt on, as ``supply_voltage_v`` applied when each injector is next seated."""
+RESET_SERVICE = 'reset'
+"""std_srvs/Trigger on ``~/reset``: every injector seated from now on, its schedule, gate,
+counters and totals cleared (parameters and faults stay)."""
 NODE_INPUT_TOPICS = {SCHEDULE_TOPIC: JOINT_TRAJECTORY, SUPPLY_VOLTAGE_TOPIC: FLOAT64}
 """The node's own inputs (``~/<topic>``), next to each injector's :data:`INPUT_TOPICS`."""
 

@@ -29,6 +29,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from injector_sim.interface import (
@@ -38,6 +39,7 @@ from injector_sim.interface import (
     INPUT_TOPICS,
     NODE_NAME,
     OUTPUT_TOPICS,
+    RESET_SERVICE,
     SCHEDULE_TOPIC,
     SIGNAL_NAMES,
     SIGNALS_TOPIC,
@@ -177,6 +179,7 @@ class InjectorNode(Node):
                                  INPUT_QOS, event_callbacks=_NO_SUBSCRIPTION_EVENTS)
         self.create_subscription(Float64, '~/' + SUPPLY_VOLTAGE_TOPIC, self._on_supply_voltage,
                                  INPUT_QOS, event_callbacks=_NO_SUBSCRIPTION_EVENTS)
+        self.create_service(Trigger, '~/' + RESET_SERVICE, self._on_reset)
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                      DIAGNOSTICS_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -264,6 +267,14 @@ class InjectorNode(Node):
             self._publish(outcome.batches)
         if outcome.status == InputStatus.ACCEPTED:  # the parameter says what is in force
             self.set_parameters([Parameter('supply_voltage_v', value=float(msg.data))])
+
+    def _on_reset(self, request, response):
+        with self.lock:
+            self._publish(self.server.reset())
+        response.success = True
+        response.message = (f'{len(self.server.injectors)} injector(s) seated, schedules, '
+                            'gate and counters cleared')
+        return response
 
     def _on_gate(self, name: str, msg) -> None:
         if self.sampler_waiting:

@@ -242,6 +242,19 @@ class ServedInjector:
         self.last_k = -1
         self.input_sample_k = -2
 
+    def clear(self) -> None:
+        """Seated from now on, nothing scheduled, gate off, counters and totals cleared; the
+        report in progress is cut (issued first, with the counters as they were)."""
+        self.cut_reports('report cut by a reset')
+        self.scheduled.clear()
+        self.lateness_by_start.clear()
+        self.gate = False
+        self._restart(self.stepper.t_s)
+        self.counters = dict.fromkeys(COUNTERS, 0)
+        self._counters_at_summary = dict(self.counters)
+        self.last_lateness_s = self.max_lateness_s = 0.0
+        self.injected_mass_total_kg = 0.0
+
     def fast_forward(self, t_s: float) -> None:
         """Continue from about ``t_s`` with a fresh stepper that has the same inputs (the
         on-intervals still running at ``t_s``, the gate), instead of integrating up to it.

@@ -446,6 +446,26 @@ class InjectorServer:
         batches += self._issued_batches()
         return InputOutcome(InputStatus.ACCEPTED, self._now_ns, batches)
 
+    def reset(self) -> list[Batch]:
+        """Every injector seated from now on (the grid continues), its schedule, gate level,
+        counters and totals cleared; the reports in progress are cut and returned with the
+        grid samples up to now. Parameters and faults stay."""
+        if not self._started():
+            for injector in self.injectors:
+                injector.clear()
+            return []
+        batches = []
+        for injector in self.injectors:
+            batch = Batch(injector)
+            self._sample_grid(injector, (self._now_ns - self.origin_ns) // self.period_ns,
+                              batch)
+            injector.issue(injector.stepper.pop_reports())
+            injector.clear()
+            batch.reports = injector.take_reports()
+            if batch.samples or batch.reports:
+                batches.append(batch)
+        return batches
+
     # Parameters and faults.
     def reconfigure(self, changes: Mapping[str, Any]) -> list[Batch]:
         """Apply a set of model parameter and setting changes, all or nothing: validated

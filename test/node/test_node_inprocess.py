@@ -466,3 +466,23 @@ def test_parameter_types_are_static_and_loose_values_coerced(harness):
     assert node.get_parameter('faults').type_ == Parameter.Type.STRING_ARRAY
     (result,) = node.set_parameters([Parameter('max_scheduled', value=5.0)])
     assert not result.successful, 'a double for an integer is not silently truncated'
+
+
+def test_reset_service_seats_and_clears(harness):
+    from std_srvs.srv import Trigger
+
+    h = harness()
+    client = h.driver.create_client(Trigger, '/injector/reset')
+    assert h.wait(client.service_is_ready)
+    h.set_clock(T0_NS)
+    h.command(0.005)
+    h.run_to(T0_NS + 3 * MS)
+    assert h.counters()['commands'] == 1
+    future = client.call_async(Trigger.Request())
+    assert h.wait(future.done)
+    assert future.result().success and 'seated' in future.result().message
+    assert h.counters()['commands'] == 0
+    assert h.wait(lambda: any('report cut by a reset' in s.message
+                              for s in h.statuses(': pulse')))
+    h.run_to(T0_NS + 20 * MS)
+    assert h.floats['/current'][-1] == 0.0

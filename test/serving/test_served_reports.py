@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from injector_sim.model.params import InjectorParams
@@ -89,3 +91,28 @@ def test_supply_voltage_deadband_and_range(feed):
     assert f.server.supply_voltage(12.04).status == InputStatus.UNCHANGED
     assert f.server.supply_voltage(12.5).status == InputStatus.ACCEPTED
     assert f.injector().stepper.params.supply_voltage_v == 12.5
+
+
+# --- reset ------------------------------------------------------------------------------------
+def test_reset_seats_the_model_and_clears_counters(feed):
+    from injector_sim.model.stepper import Mode
+
+    f = feed()
+    f.at(T0_NS)
+    f.command(math.nan)
+    f.command(0.005)
+    f.server.schedule(T0_NS, [''], [(50 * MS, [0.002])])
+    f.run_to(T0_NS + 3 * MS)
+    assert f.injector().stepper.mode != Mode.SEATED
+    f.take(f.server.reset())
+    injector = f.injector()
+    (cut,) = f.reports['']
+    assert 'report cut by a reset' in cut.report.warnings and cut.counters['commands'] == 2
+    assert set(injector.counters.values()) == {0} and injector.scheduled == []
+    assert injector.injected_mass_total_kg == 0.0
+    f.run_to(T0_NS + 60 * MS)
+    assert injector.stepper.mode == Mode.SEATED
+    assert max(f.values('current_a')[-50:]) == 0.0, 'nothing runs after the reset'
+    assert f.stamps()[-1] == T0_NS + 60 * MS
+    assert injector.counters['samples'] == len([t for t in f.stamps() if t > T0_NS + 3 * MS])
+    assert f.server.summary()[0].rises == {}
