@@ -41,7 +41,8 @@ class OutputTopic(NamedTuple):
     msg_type: str
     sample_field: str | None
     """The :class:`~injector_sim.model.stepper.Sample` field a Float64 topic carries; None for
-    the JointState (position lift, velocity, effort net force, stamped)."""
+    the JointStates: ``joint_states`` (position lift, velocity, effort net force, stamped) and
+    ``signals`` (every signal, :data:`SIGNAL_NAMES`)."""
 
 
 OUTPUT_TOPICS = (

@@ -63,6 +63,8 @@ from injector_sim.interface import (
     GATE_TOPIC,
     INPUT_TOPICS,
     JOINT_STATE,
+    JOINT_STATE_TOPIC,
+    LEGACY_JOINT_STATE_TOPIC,
     OUTPUTS_BY_NAME,
 )
 from injector_sim.resources import executable_command, installed_executable
@@ -614,6 +616,8 @@ class VirtualInjectors:
         your ECU's publisher is matched *with this recording*, not with the node: use
         :meth:`wait_connected`). An unknown injector or topic is a ValueError at once. Each
         recorded 1 kHz topic costs the node a DDS write per sample."""
+        if topic == LEGACY_JOINT_STATE_TOPIC:
+            topic = JOINT_STATE_TOPIC  # the former name
         key = (name, topic)
         if key in self._recordings:
             return self._recordings[key]

@@ -52,6 +52,9 @@ def test_scheduled_starts_are_the_intended_instants_and_late_ones_say_so(
     assert any(r.lateness_s == 0.0 for r in on_time), 'none of them arrived 0.8 s early'
     assert late.lateness_s >= 0.05
     assert abs(late.start_stamp_ns - (late_reference_ns + late.lateness_s * 1e9)) <= US
+    signals = rig.record('inj1', 'signals')
+    assert rig.record('inj1', 'joint_state') is rig.record('inj1', 'joint_states')
+    assert rig.wait_for(lambda: len(signals.values) > 10, 5.0)
     counters = rig.counters('inj2', fresh_after=time.monotonic(), timeout_s=5.0)
     assert counters['late_commands'] == 1 and counters['scheduled_commands'] == 1
     print(f'lateness of the late one {late.lateness_s * 1e3:.3f} ms; on time '
