@@ -30,6 +30,7 @@ from injector_sim.model.params import (
     PARAMETER_NAMES,
     InjectorParams,
     ParameterError,
+    params_from_mapping,
 )
 from injector_sim.settings import Setting, range_text
 
@@ -170,6 +171,11 @@ def declare_model_parameters(node: Node) -> dict[str, Any]:
     defaults = InjectorParams()
     descriptors = {name: model_descriptor(name) for name in PARAMETER_NAMES}
     _coerce_overrides(node, descriptors)
+    overrides = getattr(node, '_parameter_overrides', None) or {}
+    mistyped = {name: overrides[name].value for name in descriptors
+                if name in overrides and overrides[name].type_.value != descriptors[name].type}
+    if mistyped:  # the project's message (names the field and what it expects), not rclpy's
+        params_from_mapping(mistyped, base=defaults, where=f'parameters of {node.get_name()}')
     for name in PARAMETER_NAMES:
         default = getattr(defaults, name)
         if descriptors[name].type == ParameterType.PARAMETER_DOUBLE:
