@@ -13,10 +13,25 @@ FLOAT64 = 'std_msgs/msg/Float64'
 BOOL = 'std_msgs/msg/Bool'
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
+JOINT_TRAJECTORY = 'trajectory_msgs/msg/JointTrajectory'
 
 DIAGNOSTICS_TOPIC = '/diagnostics'
 NODE_NAME = 'injector'
 JOINT_NAME = 'plunger'
+"""The joint of a node's single unnamed injector; a named one's is ``<name>_plunger``
+(:func:`joint_name`), so joint names are unique across the injectors of a node."""
+SINGLE_INJECTOR_JOINT = JOINT_NAME
+"""The joint name a ``~/schedule`` may give a node's single unnamed injector (or '')."""
+
+
+def joint_name(injector: str) -> str:
+    """The JointState joint of ``injector`` ('' for a node's single unnamed one)."""
+    return f'{injector}_{JOINT_NAME}' if injector else JOINT_NAME
+
+
+def is_plunger_joint(name: str) -> bool:
+    """A joint name of an injector's plunger, as written now or in older bags."""
+    return name == JOINT_NAME or name.endswith('_' + JOINT_NAME)
 
 
 class OutputTopic(NamedTuple):
@@ -26,7 +41,8 @@ class OutputTopic(NamedTuple):
     msg_type: str
     sample_field: str | None
     """The :class:`~injector_sim.model.stepper.Sample` field a Float64 topic carries; None for
-    the JointState (position lift, velocity, effort net force, stamped)."""
+    the JointStates: ``joint_states`` (position lift, velocity, effort net force, stamped) and
+    ``signals`` (every signal, :data:`SIGNAL_NAMES`)."""
 
 
 OUTPUT_TOPICS = (
@@ -35,9 +51,24 @@ OUTPUT_TOPICS = (
     OutputTopic('lift', FLOAT64, 'lift_m'),
     OutputTopic('force', FLOAT64, 'electromagnetic_force_n'),
     OutputTopic('mass_flow', FLOAT64, 'mass_flow_kg_per_s'),
-    OutputTopic('joint_state', JOINT_STATE, None),
+    OutputTopic('joint_states', JOINT_STATE, None),
+    OutputTopic('signals', JOINT_STATE, None),
 )
 """Every output of an injector, in publishing order."""
+
+JOINT_STATE_TOPIC = 'joint_states'
+LEGACY_JOINT_STATE_TOPIC = 'joint_state'
+"""The JointState topic's name before it followed the ROS convention (``joint_states``): bags
+recorded then are read as if it were ``joint_states``."""
+SIGNALS_TOPIC = 'signals'
+"""sensor_msgs/JointState: every signal of one sample, stamped with the sample instant; ``name``
+:data:`SIGNAL_NAMES` (SI units in the names), ``position`` their values, ``velocity`` and
+``effort`` empty."""
+SIGNAL_NAMES = ('voltage_v', 'current_a', 'lift_m', 'velocity_m_per_s',
+                'electromagnetic_force_n', 'spring_force_n', 'pressure_force_n',
+                'friction_force_n', 'viscous_force_n', 'drag_force_n', 'mass_flow_kg_per_s',
+                'net_force_n')
+"""The signals of ``~/signals``, in order: the fields (and ``net_force_n``) of a model sample."""
 
 OUTPUTS_BY_NAME = {topic.name: topic for topic in OUTPUT_TOPICS}
 FLOAT_OUTPUTS = tuple(topic for topic in OUTPUT_TOPICS if topic.msg_type == FLOAT64)
@@ -47,6 +78,20 @@ COMMAND_TOPIC = 'command'
 GATE_TOPIC = 'gate'
 """std_msgs/Bool: the switch level (an ECU's output pin)."""
 INPUT_TOPICS = {COMMAND_TOPIC: FLOAT64, GATE_TOPIC: BOOL}
+SCHEDULE_TOPIC = 'schedule'
+"""trajectory_msgs/JointTrajectory on ``~/schedule`` (one per node, not per injector):
+injections at intended instants. ``header.stamp`` the reference instant on the node clock (0:
+the receipt instant); ``joint_names`` the injector names ('' or ``plunger`` for a single
+unnamed injector); per point ``time_from_start`` one injection's start offset and
+``positions[k]`` its width [s] for joint k (0 or NaN: none)."""
+SUPPLY_VOLTAGE_TOPIC = 'supply_voltage'
+"""std_msgs/Float64 on ``~/supply_voltage`` (one per node: the battery): the supply voltage
+[V] from receipt on, as ``supply_voltage_v`` applied when each injector is next seated."""
+RESET_SERVICE = 'reset'
+"""std_srvs/Trigger on ``~/reset``: every injector seated from now on, its schedule, gate,
+counters and totals cleared (parameters and faults stay)."""
+NODE_INPUT_TOPICS = {SCHEDULE_TOPIC: JOINT_TRAJECTORY, SUPPLY_VOLTAGE_TOPIC: FLOAT64}
+"""The node's own inputs (``~/<topic>``), next to each injector's :data:`INPUT_TOPICS`."""
 
 
 def injector_prefix(node_namespace: str, injector: str) -> str:
@@ -57,8 +102,11 @@ def injector_prefix(node_namespace: str, injector: str) -> str:
 
 
 def split_output_topic(topic: str, msg_type: str) -> tuple[str, str] | None:
-    """``('/injector/inj1', 'current')`` for an output topic of the right type, else None."""
+    """``('/injector/inj1', 'current')`` for an output topic of the right type, else None
+    (the legacy ``joint_state`` as ``joint_states``)."""
     namespace, _, name = topic.rpartition('/')
+    if name == LEGACY_JOINT_STATE_TOPIC:
+        name = JOINT_STATE_TOPIC
     output = OUTPUTS_BY_NAME.get(name)
     if namespace and output is not None and output.msg_type == msg_type:
         return namespace, name

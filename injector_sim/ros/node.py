@@ -2,8 +2,9 @@
 
 A translator between ROS and the serving core (:class:`injector_sim.serving.InjectorServer`):
 parameters are declared from the core's declarations and changes go to it; ``~/command`` and
-``~/gate`` messages become calls on it; the batches it returns (samples, pulse reports) become
-messages on the topics of :mod:`injector_sim.interface`. Timing lives in the core.
+``~/gate`` messages and ``~/schedule`` trajectories become calls on it; the batches it
+returns (samples, pulse reports) become messages on the topics of :mod:`injector_sim.interface`.
+Timing lives in the core.
 
 Threads: the executor runs the input, parameter and status callbacks; a sampler thread wakes
 every ``1/batch_rate_hz`` (200 Hz by default) of the steady clock and publishes the grid samples
@@ -13,6 +14,7 @@ that came due. One lock serialises them.
 from __future__ import annotations
 
 import importlib
+import operator
 import sys
 import threading
 import time
@@ -23,17 +25,26 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
 
 from injector_sim.interface import (
     COMMAND_TOPIC,
     DIAGNOSTICS_TOPIC,
     GATE_TOPIC,
     INPUT_TOPICS,
-    JOINT_NAME,
     NODE_NAME,
     OUTPUT_TOPICS,
+    RESET_SERVICE,
+    SCHEDULE_TOPIC,
+    SIGNAL_NAMES,
+    SIGNALS_TOPIC,
+    SUPPLY_VOLTAGE_TOPIC,
+    joint_name,
 )
 from injector_sim.model.params import PARAMETER_NAMES, ParameterError, params_from_mapping
 from injector_sim.model.stepper import Sample
@@ -47,9 +58,16 @@ from injector_sim.ros.main import WorkerThread, run_until_signal
 from injector_sim.ros.parameters import (
     declare_model_parameters,
     declare_settings,
+    install_type_coercion,
     reject_undeclared_overrides,
 )
-from injector_sim.serving import SERVING_SETTINGS, Batch, InjectorServer, RateLimitedLog
+from injector_sim.serving import (
+    SERVING_SETTINGS,
+    Batch,
+    InjectorServer,
+    InputStatus,
+    RateLimitedLog,
+)
 from injector_sim.serving.injector import ServedReport
 from injector_sim.serving.settings import resolve_settings
 
@@ -84,15 +102,18 @@ def message_class(msg_type: str) -> type:
 class _Outputs:
     """The output publishers of one injector, from the topic table, with reused messages."""
 
-    def __init__(self, node: Node, prefix: str, qos: QoSProfile) -> None:
+    def __init__(self, node: Node, prefix: str, qos: QoSProfile, injector: str) -> None:
         self.floats = []
         """(publisher, reused message, Sample index) of the Float64 outputs, in order."""
         for topic in OUTPUT_TOPICS:
             msg_class = message_class(topic.msg_type)
             publisher = node.create_publisher(msg_class, prefix + topic.name, qos,
                                               event_callbacks=_NO_PUBLISHER_EVENTS)
-            if topic.sample_field is None:
-                self.joint, self.joint_msg = publisher, JointState(name=[JOINT_NAME])
+            if topic.name == SIGNALS_TOPIC:
+                self.signals, self.signals_msg = publisher, JointState(name=list(SIGNAL_NAMES))
+                self.signal_values = operator.attrgetter(*SIGNAL_NAMES)
+            elif topic.sample_field is None:
+                self.joint, self.joint_msg = publisher, JointState(name=[joint_name(injector)])
             else:
                 self.floats.append((publisher, msg_class(),
                                     Sample._fields.index(topic.sample_field)))
@@ -116,6 +137,14 @@ class _Outputs:
                 msg.velocity = [s.velocity_m_per_s]
                 msg.effort = [s.net_force_n]
                 pub.publish(msg)
+        msg, pub = self.signals_msg, self.signals
+        if pub.get_subscription_count():
+            stamp = msg.header.stamp
+            for s, t_ns in zip(samples, stamps_ns, strict=True):
+                stamp.sec = t_ns // _NS
+                stamp.nanosec = t_ns % _NS
+                msg.position = list(self.signal_values(s))
+                pub.publish(msg)
 
 
 class InjectorNode(Node):
@@ -126,6 +155,7 @@ class InjectorNode(Node):
         model_values = declare_model_parameters(self)
         setting_values = declare_settings(self, SERVING_SETTINGS)
         reject_undeclared_overrides(self, [*PARAMETER_NAMES, *SERVING_SETTINGS])
+        install_type_coercion(self)
         params = params_from_mapping(model_values, where=f'parameters of {node_name}')
         settings = resolve_settings(setting_values)
         self.log = RateLimitedLog(self._log_sink)
@@ -138,13 +168,18 @@ class InjectorNode(Node):
         self._outputs: dict[str, _Outputs] = {}
         for injector in self.server.injectors:
             prefix = f'~/{injector.name}/' if injector.name else '~/'
-            self._outputs[injector.name] = _Outputs(self, prefix, qos)
+            self._outputs[injector.name] = _Outputs(self, prefix, qos, injector.name)
             for topic, callback in ((COMMAND_TOPIC, self._on_command),
                                     (GATE_TOPIC, self._on_gate)):
                 self.create_subscription(
                     message_class(INPUT_TOPICS[topic]), prefix + topic,
                     partial(callback, injector.name), INPUT_QOS,
                     event_callbacks=_NO_SUBSCRIPTION_EVENTS)
+        self.create_subscription(JointTrajectory, '~/' + SCHEDULE_TOPIC, self._on_schedule,
+                                 INPUT_QOS, event_callbacks=_NO_SUBSCRIPTION_EVENTS)
+        self.create_subscription(Float64, '~/' + SUPPLY_VOLTAGE_TOPIC, self._on_supply_voltage,
+                                 INPUT_QOS, event_callbacks=_NO_SUBSCRIPTION_EVENTS)
+        self.create_service(Trigger, '~/' + RESET_SERVICE, self._on_reset)
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                      DIAGNOSTICS_QOS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -214,6 +249,33 @@ class InjectorNode(Node):
         with self.lock:
             self._publish(self.server.command(name, msg.data).batches)
 
+    def _on_schedule(self, msg: JointTrajectory) -> None:
+        stamp = msg.header.stamp
+        points = [(p.time_from_start.sec * _NS + p.time_from_start.nanosec, p.positions)
+                  for p in msg.points]
+        if self.sampler_waiting:
+            time.sleep(0)
+        with self.lock:
+            self._publish(self.server.schedule(stamp.sec * _NS + stamp.nanosec,
+                                               list(msg.joint_names), points).batches)
+
+    def _on_supply_voltage(self, msg: Float64) -> None:
+        if self.sampler_waiting:
+            time.sleep(0)
+        with self.lock:
+            outcome = self.server.supply_voltage(msg.data)
+            self._publish(outcome.batches)
+        if outcome.status == InputStatus.ACCEPTED:  # the parameter says what is in force
+            self.set_parameters([Parameter('supply_voltage_v', value=float(msg.data))])
+
+    def _on_reset(self, request, response):
+        with self.lock:
+            self._publish(self.server.reset())
+        response.success = True
+        response.message = (f'{len(self.server.injectors)} injector(s) seated, schedules, '
+                            'gate and counters cleared')
+        return response
+
     def _on_gate(self, name: str, msg) -> None:
         if self.sampler_waiting:
             time.sleep(0)
@@ -244,8 +306,35 @@ class InjectorNode(Node):
                     self._now_ns(), [injector_status(s) for s in summaries]))
 
 
+def usage() -> str:
+    """What ``node --help`` prints: the command line, topics and parameters."""
+    lines = [
+        'usage: node [-h] [--ros-args -p NAME:=VALUE ... --params-file FILE -r __ns:=NS ...]',
+        '',
+        'Serve the injector model in real time (docs/node.md). Exit code 0 on SIGINT/SIGTERM,',
+        '1 for invalid parameters.',
+        '',
+        f'per injector (~/ or ~/<name>/ with injector_names), in: '
+        f'{", ".join(INPUT_TOPICS)}; out: {", ".join(t.name for t in OUTPUT_TOPICS)}',
+        f'per node, in: {SCHEDULE_TOPIC} (trajectory_msgs/JointTrajectory), '
+        f'{SUPPLY_VOLTAGE_TOPIC} (std_msgs/Float64); out: {DIAGNOSTICS_TOPIC}',
+        '',
+        'settings:']
+    for name, setting in SERVING_SETTINGS.items():
+        lines.append(f'  {name} (default {setting.default!r}): {setting.description}')
+    lines += ['', "model parameters (InjectorParams, defaults the paper's injector): "
+              + ', '.join(PARAMETER_NAMES)]
+    return '\n'.join(lines)
+
+
 def main(args: list[str] | None = None) -> int:
-    """Run the node until SIGINT or SIGTERM; exit code 0, or 1 for invalid parameters."""
+    """Run the node until SIGINT or SIGTERM; exit code 0, or 1 for invalid parameters.
+    ``-h``/``--help`` (before any ``--ros-args``) prints :func:`usage` and exits 0."""
+    argv = sys.argv[1:] if args is None else list(args)
+    own = argv[:argv.index('--ros-args')] if '--ros-args' in argv else argv
+    if '-h' in own or '--help' in own:
+        print(usage())
+        return 0
     return run_until_signal(InjectorNode, 'injector_sim node', args, (ParameterError,))
 
 

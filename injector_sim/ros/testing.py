@@ -63,6 +63,8 @@ from injector_sim.interface import (
     GATE_TOPIC,
     INPUT_TOPICS,
     JOINT_STATE,
+    JOINT_STATE_TOPIC,
+    LEGACY_JOINT_STATE_TOPIC,
     OUTPUTS_BY_NAME,
 )
 from injector_sim.resources import executable_command, installed_executable
@@ -243,6 +245,14 @@ class PulseReport:
     level: int
     counters: dict[str, int] = field(default_factory=dict)
     t: float = 0.0
+    lateness_s: float | None = None
+    """For an injection sent on ``~/schedule``: how late it started after its intended
+    instant (0.0 on time); None for a ``~/command``."""
+    supply_voltage_v: float | None = None
+    """The supply voltage the pulse ran with [V]."""
+    params_id: str | None = None
+    """Identifier of the parameter set in force during the pulse (a short hash: equal for
+    equal parameters)."""
 
     def __getattr__(self, name: str):
         if name in REPORT_NUMBER_FIELDS:
@@ -270,7 +280,9 @@ def _parse_report(injector: str, status: Diagnostic) -> PulseReport:
                                        'overruns', 'skipped_samples') if k in v}
     return PulseReport(injector=injector, start_stamp_ns=v['start_stamp_ns'],
                        warnings=v['warnings'], level=status.level, counters=counters,
-                       t=status.t, numbers={k: v[k] for k in REPORT_NUMBER_FIELDS})
+                       t=status.t, numbers={k: v[k] for k in REPORT_NUMBER_FIELDS},
+                       lateness_s=v['lateness_s'], supply_voltage_v=v['supply_voltage_v'],
+                       params_id=v['params_id'])
 
 
 class Recording:
@@ -332,6 +344,7 @@ class VirtualInjectors:
         self._statuses: dict[str, list[Diagnostic]] = {n: [] for n in self._keys()}
         self._recordings: dict[tuple[str, str], Recording] = {}
         self._param_clients: dict = {}
+        self._schedule_pub = None
         self._float64, self._bool = Float64, Bool
         # deep reader histories: the probe's Python executor may fall behind for a while
         self._qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -433,6 +446,26 @@ class VirtualInjectors:
 
     def gate(self, name: str, on: bool) -> None:
         self._gate_pubs[name].publish(self._bool(data=bool(on)))
+
+    def schedule(self, reference_ns: int, points: Sequence[tuple[int, Sequence[float]]],
+                 joints: Sequence[str] | None = None) -> None:
+        """Injections at intended instants on the node's clock (``~/schedule``, a
+        trajectory_msgs/JointTrajectory): ``points`` of (start offset from ``reference_ns``
+        [ns], width [s] per joint); ``joints`` the injector names (default: all, in order)."""
+        from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+        if self._schedule_pub is None:
+            self._schedule_pub = self.node.create_publisher(
+                JointTrajectory, self.node_fqn + '/schedule', self._qos)
+            self.wait_for(lambda: self._schedule_pub.get_subscription_count() > 0, 10.0)
+        msg = JointTrajectory(joint_names=list(joints if joints is not None else self._keys()))
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(reference_ns), 10**9)
+        for offset_ns, widths in points:
+            point = JointTrajectoryPoint(positions=[float(w) for w in widths])
+            point.time_from_start.sec, point.time_from_start.nanosec = divmod(int(offset_ns),
+                                                                              10**9)
+            msg.points.append(point)
+        self._schedule_pub.publish(msg)
 
     # Outputs.
     def reports(self, name: str | None = None, since: float | None = None, *,
@@ -577,11 +610,14 @@ class VirtualInjectors:
 
     def record(self, name: str, topic: str, timeout_s: float = 10.0) -> Recording:
         """Start receiving ``~/<name>/<topic>`` (:data:`RECORDABLE_TOPICS`: current, lift,
-        voltage, force, mass_flow, joint_state; the inputs command, gate); returns its
+        voltage, force, mass_flow, joint_state (the lift), signals (the voltage, its first signal);
+        the inputs command, gate); returns its
         Recording once the first sample is in (inputs: at once; ``publishers()`` tells when
         your ECU's publisher is matched *with this recording*, not with the node: use
         :meth:`wait_connected`). An unknown injector or topic is a ValueError at once. Each
         recorded 1 kHz topic costs the node a DDS write per sample."""
+        if topic == LEGACY_JOINT_STATE_TOPIC:
+            topic = JOINT_STATE_TOPIC  # the former name
         key = (name, topic)
         if key in self._recordings:
             return self._recordings[key]

@@ -6,6 +6,7 @@ network rule). The serving arithmetic itself is tested without rclpy in test/ser
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import pytest
@@ -72,7 +73,7 @@ class Harness:
             prefix = f'/injector/{name}/' if name else '/injector/'
             self.joints[name] = []
             self.driver.create_subscription(
-                JointState, prefix + 'joint_state',
+                JointState, prefix + 'joint_states',
                 lambda m, n=name: self.joints[n].append(
                     (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.position[0],
                      m.velocity[0], m.effort[0], list(m.name))), qos)
@@ -269,7 +270,18 @@ def test_descriptors_are_derived_from_the_declarations(harness):
     for name in PARAMETER_NAMES:
         d = node.describe_parameter(name)
         meta = PARAMETER_FIELDS[name].metadata
-        assert d.dynamic_typing and meta['description'] in d.description
+        assert not d.dynamic_typing and meta['description'] in d.description
+        if d.type == ParameterType.PARAMETER_DOUBLE:
+            assert f' [{meta["unit"] or "-"}]' in d.description, name
+            assert len(d.floating_point_range) == 1, name
+            assert node.get_parameter(name).type_ == Parameter.Type.DOUBLE, name
+        else:
+            assert d.type == ParameterType.PARAMETER_STRING, name
+    for name, setting in SERVING_SETTINGS.items():
+        if setting.kind in (int, float):
+            d = node.describe_parameter(name)
+            assert re.search(r'\[[^\]]+\]', d.description), name
+            assert d.floating_point_range or d.integer_range, name
     d = node.describe_parameter('supply_voltage_v')
     assert '[V]' in d.description and 'Table 2' in d.description
     assert d.floating_point_range[0].to_value == 60.0
@@ -371,3 +383,106 @@ def test_summary_is_published_per_injector(harness):
     assert (a.name, a.level) == ('/injector/a: status', DiagnosticStatus.OK)
     assert (b.name, b.level) == ('/injector/b: status', DiagnosticStatus.WARN)
     assert values(b)['rejected_commands'] == '1' and values(b)['fault'] == 'none'
+
+
+def test_signals_carry_every_signal_stamped_equal_to_the_float_topics(harness):
+    from injector_sim.interface import SIGNAL_NAMES
+
+    h = harness()
+    signals = []
+    h.driver.create_subscription(
+        JointState, '/injector/signals', lambda m: signals.append(
+            (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, list(m.name),
+             list(m.position))), output_qos(1000))
+    assert h.wait(lambda: h.driver.count_publishers('/injector/signals') > 0)
+    h.set_clock(T0_NS)
+    h.run_to(T0_NS + 3 * MS)
+    h.set_clock(T0_NS + 3 * MS + 250_000)
+    h.command(0.004)
+    h.run_to(T0_NS + 20 * MS, step_ns=MS // 2)
+    n = h.counters()['samples']
+    assert h.wait(lambda: len(signals) >= n)
+    assert [s[0] for s in signals] == [j[0] for j in h.joints['']]
+    assert all(s[1] == list(SIGNAL_NAMES) for s in signals)
+    column = {name: [s[2][k] for s in signals] for k, name in enumerate(SIGNAL_NAMES)}
+    for topic in OUTPUT_TOPICS:
+        if topic.sample_field is not None:
+            assert column[topic.sample_field] == h.floats[f'/{topic.name}'], topic.name
+    assert column['velocity_m_per_s'] == [j[2] for j in h.joints['']]
+    assert column['net_force_n'] == [j[3] for j in h.joints['']]
+    assert max(column['current_a']) > 1.0 and max(column['lift_m']) > 0.0
+
+
+def test_joint_names_are_unique_per_injector(harness):
+    h = harness(overrides=[Parameter('injector_names', value=['inj1', 'inj2'])],
+                names=('inj1', 'inj2'))
+    h.set_clock(T0_NS)
+    h.run_to(T0_NS + 2 * MS)
+    assert {tuple(j[4]) for j in h.joints['inj1']} == {('inj1_plunger',)}
+    assert {tuple(j[4]) for j in h.joints['inj2']} == {('inj2_plunger',)}
+
+
+def test_supply_voltage_topic_changes_the_parameter_and_the_model(harness):
+    h = harness()
+    pub = h.driver.create_publisher(Float64, '/injector/supply_voltage', 10)
+    assert h.wait(lambda: pub.get_subscription_count() > 0)
+    h.set_clock(T0_NS)
+    h.run_to(T0_NS + 2 * MS)
+    pub.publish(Float64(data=13.0))
+    assert h.wait(lambda: h.node.get_parameter('supply_voltage_v').value == 13.0)
+    assert h.node.server.injector('').stepper.params.supply_voltage_v == 13.0
+    assert h.counters()['supply_voltage_changes'] == 1
+    assert h.counters()['parameter_changes'] == 1
+    pub.publish(Float64(data=-1.0))
+    assert h.wait(lambda: h.counters()['rejected_supply_voltages'] == 1)
+    assert h.node.get_parameter('supply_voltage_v').value == 13.0
+    h.command(0.002)
+    assert h.floats['/voltage'][-1] == 13.0
+
+
+def test_parameter_types_are_static_and_loose_values_coerced(harness):
+    h = harness(overrides=[Parameter('supply_voltage_v', value=13),
+                           Parameter('faults', Parameter.Type.BOOL_ARRAY, [])])
+    node = h.node
+    assert node.get_parameter('supply_voltage_v').type_ == Parameter.Type.DOUBLE
+    assert node.get_parameter('supply_voltage_v').value == 13.0
+    assert node.server.params.supply_voltage_v == 13.0
+    assert node.get_parameter('faults').type_ == Parameter.Type.STRING_ARRAY
+    # ros2 param set /injector supply_voltage_v 14  (an integer)
+    (result,) = node.set_parameters([Parameter('supply_voltage_v', value=14)])
+    assert result.successful, result.reason
+    p = node.get_parameter('supply_voltage_v')
+    assert p.type_ == Parameter.Type.DOUBLE and p.value == 14.0
+    # a string is refused with a reason; the type stays
+    (result,) = node.set_parameters([Parameter('supply_voltage_v', value='fourteen')])
+    assert not result.successful and result.reason
+    assert node.get_parameter('supply_voltage_v').type_ == Parameter.Type.DOUBLE
+    # faults:="[]" clears the faults (ROS reads [] as an empty bool array)
+    (result,) = node.set_parameters([Parameter('faults', value=['stuck_closed'])])
+    assert result.successful and node.server.injector('').fault == 'stuck_closed'
+    (result,) = node.set_parameters([Parameter('faults', Parameter.Type.BOOL_ARRAY, [])])
+    assert result.successful, result.reason
+    assert node.server.injector('').fault == 'none'
+    assert node.get_parameter('faults').type_ == Parameter.Type.STRING_ARRAY
+    (result,) = node.set_parameters([Parameter('max_scheduled', value=5.0)])
+    assert not result.successful, 'a double for an integer is not silently truncated'
+
+
+def test_reset_service_seats_and_clears(harness):
+    from std_srvs.srv import Trigger
+
+    h = harness()
+    client = h.driver.create_client(Trigger, '/injector/reset')
+    assert h.wait(client.service_is_ready)
+    h.set_clock(T0_NS)
+    h.command(0.005)
+    h.run_to(T0_NS + 3 * MS)
+    assert h.counters()['commands'] == 1
+    future = client.call_async(Trigger.Request())
+    assert h.wait(future.done)
+    assert future.result().success and 'seated' in future.result().message
+    assert h.counters()['commands'] == 0
+    assert h.wait(lambda: any('report cut by a reset' in s.message
+                              for s in h.statuses(': pulse')))
+    h.run_to(T0_NS + 20 * MS)
+    assert h.floats['/current'][-1] == 0.0
