@@ -24,6 +24,7 @@ from functools import partial
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -150,7 +151,8 @@ class _Outputs:
 class InjectorNode(Node):
     """Serves one or more injectors (same parameters) on the grid of the node's clock."""
 
-    def __init__(self, node_name: str = NODE_NAME, **kwargs) -> None:
+    def __init__(self, node_name: str = NODE_NAME, *, start_serving: bool = True,
+                 **kwargs) -> None:
         super().__init__(node_name, **kwargs)
         model_values = declare_model_parameters(self)
         setting_values = declare_settings(self, SERVING_SETTINGS)
@@ -190,8 +192,31 @@ class InjectorNode(Node):
             f'{[i.label for i in self.server.injectors]} at {1e9 / self.server.period_ns:g} '
             f'Hz, driver {params.driver}, {params.supply_voltage_v:g} V')
         self._batch_period_s = 1.0 / float(settings['batch_rate_hz'])
-        self._sampler = WorkerThread(self._run_sampler, 'injector_sampler')
-        self._sampler.start()
+        self._sampler: WorkerThread | None = None
+        if start_serving:
+            self.start_serving()
+
+    @property
+    def serving(self) -> bool:
+        """Whether the sampler runs and inputs are taken (a managed node: while active)."""
+        return self._sampler is not None
+
+    def start_serving(self) -> None:
+        sampler = WorkerThread(lambda: self._run_sampler(sampler.stopping), 'injector_sampler')
+        self._sampler = sampler
+        sampler.start()
+
+    def stop_serving(self) -> None:
+        sampler, self._sampler = self._sampler, None
+        if sampler is not None:
+            sampler.stop()
+
+    def _inactive(self, what: str) -> bool:
+        """True (and a rate-limited warning) when an input arrives while not serving."""
+        if self.serving:
+            return False
+        self.log.throttled('inactive', lambda: f'{what} ignored: the node is not active')
+        return True
 
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
@@ -200,15 +225,14 @@ class InjectorNode(Node):
         getattr(self.get_logger(), level)(text)
 
     def destroy_node(self) -> None:
-        self._sampler.stop()
+        self.stop_serving()
         super().destroy_node()
 
     # Sampling (sampler thread).
-    def _run_sampler(self) -> None:
+    def _run_sampler(self, stopping: threading.Event) -> None:
         """Every batch period (steady clock), publish the due samples. A thread, not an rclpy
         timer: an executor wake-up costs far more than the batch itself."""
         period_s = self._batch_period_s
-        stopping = self._sampler.stopping
         next_s = time.monotonic()
         while not stopping.is_set():
             next_s += period_s
@@ -244,12 +268,16 @@ class InjectorNode(Node):
 
     # Inputs (executor thread).
     def _on_command(self, name: str, msg) -> None:
+        if self._inactive('command'):
+            return
         if self.sampler_waiting:
             time.sleep(0)  # let the sampler have the lock first (see _run_sampler)
         with self.lock:
             self._publish(self.server.command(name, msg.data).batches)
 
     def _on_schedule(self, msg: JointTrajectory) -> None:
+        if self._inactive('schedule'):
+            return
         stamp = msg.header.stamp
         points = [(p.time_from_start.sec * _NS + p.time_from_start.nanosec, p.positions)
                   for p in msg.points]
@@ -260,6 +288,8 @@ class InjectorNode(Node):
                                                list(msg.joint_names), points).batches)
 
     def _on_supply_voltage(self, msg: Float64) -> None:
+        if self._inactive('supply voltage'):
+            return
         if self.sampler_waiting:
             time.sleep(0)
         with self.lock:
@@ -277,6 +307,8 @@ class InjectorNode(Node):
         return response
 
     def _on_gate(self, name: str, msg) -> None:
+        if self._inactive('gate'):
+            return
         if self.sampler_waiting:
             time.sleep(0)
         with self.lock:
@@ -306,6 +338,34 @@ class InjectorNode(Node):
                     self._now_ns(), [injector_status(s) for s in summaries]))
 
 
+class ManagedInjectorNode(LifecycleNodeMixin, InjectorNode):
+    """The injector node as a managed (lifecycle) node, for launch systems that configure and
+    activate hardware drivers (``node --managed``). Parameters are declared and validated at
+    construction (unconfigured); configure and cleanup succeed; only while active does it sample
+    and take inputs. Deactivate publishes the state up to that instant and seats every injector
+    (counters cleared), activate starts a fresh run on the clock's grid."""
+
+    def __init__(self, node_name: str = NODE_NAME, **kwargs) -> None:
+        InjectorNode.__init__(self, node_name, start_serving=False, **kwargs)
+        LifecycleNodeMixin.__init__(self)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        with self.lock:
+            self.server.reset()  # the grid samples of the inactive span are not published
+        self.start_serving()
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.stop_serving()
+        with self.lock:
+            self._publish(self.server.reset())
+        return super().on_deactivate(state)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.stop_serving()
+        return super().on_shutdown(state)
+
+
 def usage() -> str:
     """What ``node --help`` prints: the command line, topics and parameters."""
     lines = [
@@ -313,6 +373,8 @@ def usage() -> str:
         '',
         'Serve the injector model in real time (docs/node.md). Exit code 0 on SIGINT/SIGTERM,',
         '1 for invalid parameters.',
+        '',
+        '  --managed   run as a managed (lifecycle) node: serves only while active',
         '',
         f'per injector (~/ or ~/<name>/ with injector_names), in: '
         f'{", ".join(INPUT_TOPICS)}; out: {", ".join(t.name for t in OUTPUT_TOPICS)}',
@@ -335,7 +397,8 @@ def main(args: list[str] | None = None) -> int:
     if '-h' in own or '--help' in own:
         print(usage())
         return 0
-    return run_until_signal(InjectorNode, 'injector_sim node', args, (ParameterError,))
+    node_class = ManagedInjectorNode if '--managed' in own else InjectorNode
+    return run_until_signal(node_class, 'injector_sim node', args, (ParameterError,))
 
 
 if __name__ == '__main__':
