@@ -171,12 +171,77 @@ def small_pulse_plot(path: str, voltages_v=(9.0, 12.0, 16.0)) -> None:
     fig.savefig(path, dpi=110)
 
 
+def validation() -> list[str]:
+    """Sensitivities on what was not fitted, paper against extended, from the real-time
+    steppers: one 5 ms pulse per variant, and the PWM hold drop-out duty."""
+    from injector_sim.model.stepper import InjectorStepper
+
+    extended = P.replace(model='extended')
+
+    def pulse(p: InjectorParams):
+        stepper = InjectorStepper(p)
+        stepper.command_pulse(1e-3, WIDTH_S)
+        stepper.advance_to(1e-3 + WIDTH_S + 0.03)
+        (report,) = stepper.finish()
+        return report
+
+    turns = 1.21  # L and dL/dx scale with N^2; R with N (same wire)
+    variants = [
+        ('baseline', {}),
+        ('spring stiffness +10 %', {'spring_stiffness_n_per_m': P.spring_stiffness_n_per_m * 1.1}),
+        ('plunger mass +10 %', {'plunger_mass_kg': P.plunger_mass_kg * 1.1}),
+        ('supply 9 V', {'supply_voltage_v': 9.0}),
+        ('supply 16 V', {'supply_voltage_v': 16.0}),
+        ('rail 1.5 bar abs', {'inlet_pressure_pa': 1.5e5}),
+        ('rail 3 bar abs', {'inlet_pressure_pa': 3e5}),
+        ('coil turns +10 % (L, dL/dx x1.21, R x1.1)', {
+            'inductance_at_seat_h': P.inductance_at_seat_h * turns,
+            'inductance_gradient_h_per_m': P.inductance_gradient_h_per_m * turns,
+            'inductance_gradient_slope_h_per_m2': P.inductance_gradient_slope_h_per_m2 * turns,
+            'inductance_gradient_curvature_h_per_m3':
+                P.inductance_gradient_curvature_h_per_m3 * turns,
+            'coil_resistance_ohm': P.coil_resistance_ohm * 1.1}),
+    ]
+    rows = ['| 5 ms, 12 V, 2 bar abs | paper: t_ro / t_fo / t_fc [ms], mass [mg] | '
+            'extended: t_ro / t_fo / t_fc [ms], mass [mg] |', '|---|---|---|']
+    for label, changes in variants:
+        cells = []
+        for base in (P, extended):
+            r = pulse(base.replace(**changes))
+            cells.append(f'{_ms(r.opening_delay_s)} / {_ms(r.full_open_s)} / '
+                         f'{_ms(r.full_close_s)}, {r.injected_mass_kg * 1e6:.3f}')
+        rows.append(f'| {label} | {cells[0]} | {cells[1]} |')
+
+    def holds(base: InjectorParams, duty: float) -> bool:
+        p = base.replace(driver='peak_hold', pwm_hold_duty=duty)
+        stepper = InjectorStepper(p)
+        stepper.command_pulse(1e-3, 0.02)
+        lifts = [s.lift_m for s in stepper.sample([7e-3 + k * 1e-4 for k in range(140)])]
+        return min(lifts) >= 0.999 * p.stroke_m
+
+    cells = []
+    for base in (P, extended):
+        low, high = 0.0, 1.0
+        for _ in range(14):
+            mid = 0.5 * (low + high)
+            low, high = (low, mid) if holds(base, mid) else (mid, high)
+        cells.append(f'{high:.3f}')
+    rows.append(f'| PWM hold drop-out duty (lowest duty holding the stop, 20 ms) | {cells[0]} | '
+                f'{cells[1]} |')
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--plot', metavar='FILE.png', help='also plot lift and current')
+    parser.add_argument('--validation', action='store_true',
+                        help='only the validation table (a few seconds)')
     parser.add_argument('--small-pulse-plot', metavar='FILE.png',
                         help='only plot the small-pulse region, paper against extended')
     args = parser.parse_args(argv)
+    if args.validation:
+        print('\n'.join(validation()))
+        return 0
     if args.small_pulse_plot:
         small_pulse_plot(args.small_pulse_plot)
         print(f'plot: {args.small_pulse_plot}', file=sys.stderr)
@@ -186,7 +251,8 @@ def main(argv: list[str] | None = None) -> int:
                            ('Seat force conditioning', seat_force_conditioning),
                            ('Closing time [ms] vs clamp and supply (8 ms pulses)',
                             closing_versus_clamp_and_supply),
-                           ('Restitution', restitution)):
+                           ('Restitution', restitution),
+                           ('Validation on what was not fitted', validation)):
         print(f'\n### {title}\n', flush=True)
         print('\n'.join(section()), flush=True)
     if args.plot:
