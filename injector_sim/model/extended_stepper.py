@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from collections.abc import Callable, Collection, Iterable
+from collections.abc import Callable, Collection
 from typing import TYPE_CHECKING
 
 from injector_sim.model import flow, physics
@@ -46,11 +46,12 @@ from injector_sim.model.stepper import (
     EXIT_STOP,
     Mode,
     Sample,
+    SteppedAutomaton,
     Transition,
 )
 
 if TYPE_CHECKING:
-    from injector_sim.model.reports import PulseReport
+    pass
 
 _SETTLED_FLUX_WB = 1e-15
 """Below this the open coil's decaying flux is zeroed in a hold (PHYSICS_NOTES.md Sec. 2)."""
@@ -242,7 +243,7 @@ def _root(g: Callable[[float], float], g0: float, g1: float) -> float:
     return hi
 
 
-class ExtendedStepper:
+class ExtendedStepper(SteppedAutomaton):
     """:class:`~injector_sim.model.stepper.InjectorStepper`'s interface on the extended model."""
 
     def __init__(self, params: InjectorParams | ExtendedModel | None = None, *,
@@ -322,17 +323,6 @@ class ExtendedStepper:
                 break
         self.t_s = t_s
         return self._sample_at(t_s)
-
-    def sample(self, times_s: Iterable[float]) -> list[Sample]:
-        return [self.advance_to(t) for t in times_s]
-
-    def pop_reports(self) -> list[PulseReport]:
-        return self._reports.pop_completed()
-
-    def finish(self) -> list[PulseReport]:
-        if self._reports.report is not None:
-            self._reports.finalize(self.injected_mass_kg(self.t_s))
-        return self.pop_reports()
 
     @property
     def mode(self) -> Mode:

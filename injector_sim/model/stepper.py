@@ -229,7 +229,27 @@ def _exp_crossing_s(i0: float, i_inf: float, level: float, tau_s: float) -> floa
     return tau_s * math.log((i0 - i_inf) / (level - i_inf))
 
 
-class InjectorStepper:
+class SteppedAutomaton:
+    """What every stepper of the model offers on top of its own ``advance_to(t_s)``,
+    ``injected_mass_kg(t_s)`` and ``_reports`` (a :class:`ReportTracker`): the paper's
+    :class:`InjectorStepper` and the extended model's stepper alike."""
+
+    def sample(self, times_s: Iterable[float]) -> list[Sample]:
+        """States at ascending instants ``times_s`` (each >= the current time)."""
+        return [self.advance_to(t) for t in times_s]
+
+    def pop_reports(self) -> list[PulseReport]:
+        """Pulse reports completed since the last call."""
+        return self._reports.pop_completed()
+
+    def finish(self) -> list[PulseReport]:
+        """Close the report in progress as it stands (end of a run) and return all pending."""
+        if self._reports.report is not None:
+            self._reports.finalize(self.injected_mass_kg(self.t_s))
+        return self.pop_reports()
+
+
+class InjectorStepper(SteppedAutomaton):
     """Real-time stepper: advance the hybrid model to any later instant and sample it there.
 
     Pulses and gate levels are scheduled with :meth:`command_pulse` and :meth:`set_switch`;
@@ -309,20 +329,6 @@ class InjectorStepper:
                 break
         self.t_s = t_s
         return self._sample_at(t_s)
-
-    def sample(self, times_s: Iterable[float]) -> list[Sample]:
-        """States at ascending instants ``times_s`` (each >= the current time)."""
-        return [self.advance_to(t) for t in times_s]
-
-    def pop_reports(self) -> list[PulseReport]:
-        """Pulse reports completed since the last call."""
-        return self._reports.pop_completed()
-
-    def finish(self) -> list[PulseReport]:
-        """Close the report in progress as it stands (end of a run) and return all pending."""
-        if self._reports.report is not None:
-            self._reports.finalize(self.injected_mass_kg(self.t_s))
-        return self.pop_reports()
 
     @property
     def mode(self) -> Mode:
