@@ -17,7 +17,7 @@ the state, and the open coil's reconduction (raised: not modelled).
 
 Steps are clipped to the drive edges, never to sample instants, so a run does not depend on
 when it is sampled. No trajectory cache: every segment is integrated once, as it is reached
-(PHYSICS_NOTES.md Sec. 2 describes the cache key if pulse trains need it).
+(docs/physics_integration_notes.md Sec. 2 describes the cache key if pulse trains need it).
 
 :func:`~injector_sim.analysis.extended_reference.solve_extended` is the scipy reference that
 this stepper is checked against (test/solver/test_extended_stepper.py).
@@ -54,7 +54,8 @@ if TYPE_CHECKING:
     pass
 
 _SETTLED_FLUX_WB = 1e-15
-"""Below this the open coil's decaying flux is zeroed in a hold (PHYSICS_NOTES.md Sec. 2)."""
+"""Below this the open coil's decaying flux is zeroed in a hold
+(docs/physics_integration_notes.md Sec. 2)."""
 
 ENERGY_TERMS = ('supply', 'copper', 'eddy', 'friction', 'pressure', 'clamp')
 """Integrated energy terms, in the order of the state vector."""

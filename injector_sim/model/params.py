@@ -29,7 +29,7 @@ EXTENDED_MODEL_SERVED = True
 """The extended model's elements exist (injector_sim.model.{magnetics,contacts,seat_force,coil},
 flow.SeriesFlow, drivers.DrainClampCircuit) but the stepper does not use them yet, so
 ``model='extended'`` is refused rather than silently served as the paper's model. The
-integration (PHYSICS_NOTES.md) sets this to True."""
+integration (docs/physics_integration_notes.md) sets this to True."""
 
 MAX_WORKING_PRESSURE_DIFFERENCE_PA = 4.5e5
 """Table 1: maximum working pressure, taken as rail pressure above manifold pressure."""
