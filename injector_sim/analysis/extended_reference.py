@@ -1,10 +1,10 @@
 """Reference solver of the extended model: scipy ``solve_ivp`` restarted at every event.
 
 A prototype for the integration (docs/physics_integration_notes.md), independent of the
-stepper: it composes the
-extension elements (:mod:`injector_sim.model.extensions`) into the hybrid automaton the design
-asks for (docs/physics_extensions.md Sec. 7) and integrates every mode numerically, including
-the holds (their closed forms no longer hold with saturation or eddy currents). It also
+stepper: it composes the extension elements (:mod:`injector_sim.model.extensions`) into the
+hybrid automaton the design asks for (docs/physics_extensions.md Sec. 7) and integrates every
+mode numerically, including the holds (their closed forms no longer hold with saturation or
+eddy currents). It also
 integrates the energy terms, so each run carries its own energy balance. Slow; for studies and
 for checking the stepper once it serves the extended model.
 
