@@ -4,9 +4,8 @@ A prototype for the integration (docs/physics_integration_notes.md), independent
 stepper: it composes the extension elements (:mod:`injector_sim.model.extensions`) into the
 hybrid automaton the design asks for (docs/physics_extensions.md Sec. 7) and integrates every
 mode numerically, including the holds (their closed forms no longer hold with saturation or
-eddy currents). It also
-integrates the energy terms, so each run carries its own energy balance. Slow; for studies and
-for checking the stepper once it serves the extended model.
+eddy currents). It also integrates the energy terms, so each run carries its own energy
+balance. Slow; for studies and for checking the stepper on the extended model.
 
 Electrical state ``q``: (I,) with the paper's magnetics, (Phi,) with the reluctance network
 without eddy currents (I = V_m(Phi, x) / N), (I, Phi) with eddy currents.
