@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from injector_sim.analysis.reference import first_event
 from injector_sim.model import physics
 from injector_sim.model.contacts import MAX_BOUNCES_PER_CONTACT, SEAT, STOP
 from injector_sim.model.drivers import DrainClampCircuit, DriveSchedule, PwmHold, SwitchLevel
@@ -178,12 +179,7 @@ def solve_extended(p: InjectorParams, pulses: Sequence[tuple[float, float]], t_e
                         dense_output=True, first_step=1e-9 if mode == MOVING else None)
         if sol.status < 0:
             raise RuntimeError(f'extended reference failed at t = {t!r} s: {sol.message}')
-        hit = None
-        for fun, times, states in zip(events, sol.t_events, sol.y_events, strict=True):
-            for t_hit, y_hit in zip(times, states, strict=True):
-                if t_hit > t and (hit is None or t_hit < hit[0]):
-                    hit = (t_hit, fun.kind, y_hit.copy())
-                    break
+        hit = first_event(events, sol, t)
         t_stop = hit[0] if hit is not None else sol.t[-1]
         if sample_period_s:
             while next_sample <= t_stop:

@@ -61,6 +61,18 @@ class ReferenceSolution:
         return out
 
 
+def first_event(events, sol, t_s: float):
+    """``(t, kind, state)`` of the earliest event ``solve_ivp`` found strictly after ``t_s``
+    (each event function carries its ``kind``), or None."""
+    hit = None
+    for fun, times, states in zip(events, sol.t_events, sol.y_events, strict=True):
+        for t_hit, y_hit in zip(times, states, strict=True):
+            if t_hit > t_s and (hit is None or t_hit < hit[0]):
+                hit = (t_hit, fun.kind, y_hit.copy())
+                break
+    return hit
+
+
 def solve_reference(params: InjectorParams, pulses: Sequence[tuple[float, float]], t_end_s: float,
                     *, method: str = 'Radau', rtol: float = 1e-11) -> ReferenceSolution:
     """Solve from rest (seated, no current) at t = 0 to ``t_end_s`` for ``(start_s, width_s)``
@@ -142,12 +154,7 @@ def solve_reference(params: InjectorParams, pulses: Sequence[tuple[float, float]
                         first_step=1e-9 if mode == Mode.MOVING else None)
         if sol.status < 0:
             raise RuntimeError(f'reference solver failed at t = {t!r} s: {sol.message}')
-        hit = None
-        for fun, times, states in zip(events, sol.t_events, sol.y_events, strict=True):
-            for t_hit, y_hit in zip(times, states, strict=True):
-                if t_hit > t and (hit is None or t_hit < hit[0]):
-                    hit = (t_hit, fun.kind, y_hit.copy())
-                    break
+        hit = first_event(events, sol, t)
         t_stop = hit[0] if hit is not None else sol.t[-1]
         pieces.append(_Piece(t, t_stop, mode, level, sol.sol))
         if hit is None:
