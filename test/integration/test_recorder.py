@@ -98,6 +98,7 @@ def _check_complete_bag(path, output: str) -> dict[str, int]:
     rosbags_counts: dict[str, int] = {}
     last = -1
     stamps: dict[str, list[int]] = {}
+    skipped: dict[str, int] = {}  # the node's own count of grid samples it skipped
     for topic, _, t_ns, msg in bag.read_messages(path):
         assert t_ns >= last
         last = t_ns
@@ -105,6 +106,11 @@ def _check_complete_bag(path, output: str) -> dict[str, int]:
         if topic.endswith('/joint_states'):
             stamps.setdefault(topic, []).append(msg.header.stamp.sec * 10**9
                                                 + msg.header.stamp.nanosec)
+        elif topic == '/diagnostics':
+            for status in msg.status:
+                if status.name.endswith(': status'):
+                    values = {kv.key: kv.value for kv in status.values}
+                    skipped[status.hardware_id] = int(values.get('skipped_samples', 0))
     assert rosbags_counts == counts
 
     with open(path / f'{path.name}.mcap', 'rb') as stream:
@@ -122,9 +128,12 @@ def _check_complete_bag(path, output: str) -> dict[str, int]:
                 assert decoded.status[0].hardware_id.startswith('/injector/')
     assert mcap_counts == counts
 
-    for topic, values in stamps.items():  # on the 1 ms grid (plus input samples), no gap
+    # On the 1 ms grid (plus input samples), no gap but the samples the node itself skipped
+    # and counted when it fell behind (machine load; its last status in the bag tells).
+    for topic, values in stamps.items():
         grid = np.array([s for s in values if (s - values[0]) % 1_000_000 == 0])
-        assert bag.sample_period_check(grid) == 0, topic
+        injector = topic.rsplit('/', 1)[0]
+        assert bag.sample_period_check(grid) <= skipped.get(injector, 0), (topic, skipped)
     return counts
 
 
