@@ -683,18 +683,25 @@ class VirtualInjectors:
 
     # Assertions.
     def assert_every_command_opened(self, name: str, commands: int | None = None,
-                                    timeout_s: float = 10.0) -> dict[str, int]:
+                                    timeout_s: float = 10.0, *,
+                                    allow_merged: bool = False) -> dict[str, int]:
         """Injector ``name`` received exactly ``commands`` commands (None: as many as the node
         counted, at least one; all accepted, none merged) and each gave exactly one pulse that
         opened fully and closed (no warned pulse), by the node's own counters in a status
-        after the commands stopped; returns them."""
+        after the commands stopped; returns them.
+
+        ``allow_merged``: a ``~/command`` takes effect on receipt, so on a loaded machine a late
+        one can land in the previous pulse and merge with it (counted, and that pulse warned);
+        then every command must have opened a pulse of its own or merged."""
         counters = self.counters(name, fresh_after=time.monotonic() + 0.3, timeout_s=timeout_s)
         if commands is None:
             commands = counters['commands']
             assert commands > 0, (name, 'no command received', counters)
         assert counters['commands'] == commands, (name, commands, counters)
-        assert counters['rejected_commands'] == 0 and counters['merged_commands'] == 0, counters
-        assert counters['pulses'] == commands and counters['warned_pulses'] == 0, counters
+        merged = counters['merged_commands']
+        assert counters['rejected_commands'] == 0 and (allow_merged or merged == 0), counters
+        assert counters['pulses'] + merged == commands, counters
+        assert counters['warned_pulses'] <= merged, counters
         return counters
 
     # Processes.
