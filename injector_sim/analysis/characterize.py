@@ -56,15 +56,21 @@ PARALLEL_MIN_PULSES = 200
 """Below this many pulses a sweep runs in this process: starting workers costs more."""
 
 
+SETTLE_S = 0.03
+"""Each pulse is run this long past its end: the plunger has seated and the current decayed."""
+
+
 def _operating_point(base: InjectorParams, voltage_v: float, pressure_pa: float,
-                     widths_s: Sequence[float]) -> list[PulseRow]:
+                     widths_s: Sequence[float], cache_size: int | None = None) -> list[PulseRow]:
     """One pulse from rest per width at one supply voltage and rail pressure."""
-    model = InjectorModel(base.replace(supply_voltage_v=voltage_v, inlet_pressure_pa=pressure_pa))
+    options = {} if cache_size is None else {'cache_size': cache_size}
+    model = InjectorModel(base.replace(supply_voltage_v=voltage_v, inlet_pressure_pa=pressure_pa),
+                          **options)
     rows = []
     for width in widths_s:
         stepper = InjectorStepper(model)
         stepper.command_pulse(0.0, float(width))
-        stepper.advance_to(float(width) + 0.03)
+        stepper.advance_to(float(width) + SETTLE_S)
         (report,) = stepper.finish()
         rows.append(PulseRow(voltage_v, pressure_pa, float(width), report.injected_mass_kg,
                              report.opening_delay_s, report.full_open_s, report.full_close_s))
@@ -75,12 +81,14 @@ def sweep(base: InjectorParams, widths_s: Sequence[float] = DEFAULT_WIDTHS_S,
           voltages_v: Sequence[float] = DEFAULT_VOLTAGES_V,
           inlet_pressures_pa: Sequence[float] = DEFAULT_INLET_PRESSURES_PA,
           progress: Callable[[int, int], None] | None = None,
-          jobs: int | None = None) -> list[PulseRow]:
+          jobs: int | None = None, cache_size: int | None = None) -> list[PulseRow]:
     """One pulse from rest per (voltage, pressure, width), in that nesting (pressure outermost).
 
     ``jobs`` worker processes share the operating points (default: every core, once the sweep
     is big enough to pay for starting them); the rows are the same, in the same order, for any
-    number of jobs. ``progress(done, total)`` is called as operating points finish."""
+    number of jobs. ``progress(done, total)`` is called as operating points finish.
+    ``cache_size``: the trajectory cache of each operating point's model (default: the
+    model's; 0: none, for benchmarks; the rows are the same)."""
     points = [(float(v), float(p)) for p in inlet_pressures_pa for v in voltages_v]
     widths = [float(w) for w in widths_s]
     total = len(points) * len(widths)
@@ -90,13 +98,14 @@ def sweep(base: InjectorParams, widths_s: Sequence[float] = DEFAULT_WIDTHS_S,
     done = 0
     if jobs <= 1 or len(points) == 1:
         for k, (voltage, pressure) in enumerate(points):
-            results[k] = _operating_point(base, voltage, pressure, widths)
+            results[k] = _operating_point(base, voltage, pressure, widths, cache_size)
             done += len(widths)
             if progress is not None:
                 progress(done, total)
     else:
         with ProcessPoolExecutor(max_workers=min(jobs, len(points))) as pool:
-            futures = {pool.submit(_operating_point, base, voltage, pressure, widths): k
+            futures = {pool.submit(_operating_point, base, voltage, pressure, widths,
+                                   cache_size): k
                        for k, (voltage, pressure) in enumerate(points)}
             for future in as_completed(futures):
                 results[futures[future]] = future.result()
