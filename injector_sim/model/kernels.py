@@ -9,6 +9,7 @@ stepper (:class:`~injector_sim.model.stepper.InjectorModel`) calls only the thre
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -67,11 +68,29 @@ _N = len(MovingParams._fields)
 
 
 @jitable
-def _unpack(c):
+def unpack(c):
     """(MovingParams, tolerance, atol, max step) from :func:`kernel_config`'s array."""
     p = MovingParams(c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10], c[11],
                      c[12], c[13], c[14], c[15], c[16] != 0.0, c[17], c[18])
     return p, c[_N], (c[_N + 1], c[_N + 2], c[_N + 3]), c[_N + 4]
+
+
+@jitable
+def hold_current_a(i_inf_a: float, entry_current_a: float, since_entry_s: float,
+                   time_constant_s: float) -> float:
+    """Coil current in a hold (SEATED or OPEN: constant L): the exponential from the entry
+    current towards ``i_inf_a`` = U / R."""
+    return i_inf_a + (entry_current_a - i_inf_a) * math.exp(-since_entry_s / time_constant_s)
+
+
+@jitable
+def exp_crossing_s(i0: float, i_inf: float, level: float, tau_s: float) -> float:
+    """Time for I(t) = i_inf + (i0 - i_inf) exp(-t/tau) to reach ``level``; inf if never."""
+    if i0 == level:
+        return 0.0
+    if (i0 - level) * (i_inf - level) >= 0.0:
+        return math.inf
+    return tau_s * math.log((i0 - i_inf) / (level - i_inf))
 
 
 EXIT_KINDS = ('current_zero', 'reverse', 'seat', 'stop')
@@ -142,7 +161,7 @@ def extend_knots(level, config, tau, i0, x0, v0, di0, a0, h, mass_kg, tau_needed
     crossed or ``out`` is full.
 
     Returns (rows written, exit kind code or -1, exit tau, I, x, v, RHS evaluations)."""
-    p, tolerance, atol, max_step_s = _unpack(config)
+    p, tolerance, atol, max_step_s = unpack(config)
     context = (level, p)
     evaluations = 0
     n = 0
@@ -174,7 +193,7 @@ def extend_knots(level, config, tau, i0, x0, v0, di0, a0, h, mass_kg, tau_needed
 @kernel
 def step(level, config, i0, x0, v0, di0, a0, h):
     """One Dormand-Prince step of the MOVING equations; None if rejected."""
-    p, tolerance, atol, max_step_s = _unpack(config)
+    p, tolerance, atol, max_step_s = unpack(config)
     return try_step(_rhs, (level, p), i0, x0, v0, di0, a0, h, tolerance, atol,
                     max_step_s)
 
@@ -182,7 +201,7 @@ def step(level, config, i0, x0, v0, di0, a0, h):
 @kernel
 def derivative(level, config, current_a, x_m, v_m_per_s):
     """(dI/dt, dv/dt) of Eq. 7 and Eq. 8 while MOVING."""
-    return moving_rhs(level, current_a, x_m, v_m_per_s, _unpack(config)[0])
+    return moving_rhs(level, current_a, x_m, v_m_per_s, unpack(config)[0])
 
 
 def knot_buffer(rows: int = 256) -> np.ndarray:
