@@ -1,0 +1,193 @@
+"""The compiled events-only automaton against the Python stepper (the reference implementation
+of the automaton): same transitions, instants and report quantities over every driver, trains
+that re-open before seating, pulses too short to open, widths varied every pulse, several
+voltages and pressures; with and without its trajectory memo; and against scipy."""
+
+import itertools
+import json
+import math
+import os
+import random
+import subprocess
+import sys
+
+import pytest
+
+from injector_sim.analysis.bench import worst_event_error_s
+from injector_sim.analysis.reference import solve_reference
+from injector_sim.model import jit
+from injector_sim.model.compiled_automaton import REPORT_FIELDS, CompiledAutomaton, supports
+from injector_sim.model.params import InjectorParams
+from injector_sim.model.stepper import InjectorModel, InjectorStepper
+
+DRIVERS = ('collapse', 'freewheel', 'flyback', 'peak_hold')
+INSTANT_TOLERANCE_S = 1e-12
+REPORT_RELATIVE_TOLERANCE = 1e-12
+PAPER_REFERENCE_TOLERANCE_S = 1e-9
+REFERENCE_TOLERANCE_S = 1e-6  # test_reference_agreement's
+MANIFOLD_PA = 1e5
+
+
+def stepper_run(params, pulses, targets):
+    """The Python stepper given every command first, advanced to each target, finished."""
+    model = InjectorModel(params, cache_size=0)
+    stepper = InjectorStepper(model, record_transitions=True)
+    for start, width in pulses:
+        stepper.command_pulse(start, width)
+    for t in targets:
+        stepper.advance_to(t)
+    return stepper.transitions, stepper.finish(), model.rhs_evaluations
+
+
+def assert_same(params, pulses, targets):
+    """Compiled with and without the memo (twice: the second run replays) against the stepper;
+    returns the uncached compiled run."""
+    transitions, reports, rhs = stepper_run(params, pulses, targets)
+    cold = CompiledAutomaton(params, cache_size=0).run(pulses, targets)
+    cached = CompiledAutomaton(params)
+    runs = [cold, cached.run(pulses, targets), cached.run(pulses, targets)]
+    assert cold.rhs_evaluations == rhs  # the same integration, step for step
+    for run in runs:
+        ours = run.transitions
+        assert [(t.from_mode, t.to_mode, t.reason) for t in ours] == \
+            [(t.from_mode, t.to_mode, t.reason) for t in transitions]
+        for a, b in zip(ours, transitions, strict=True):
+            assert abs(a.t_s - b.t_s) <= INSTANT_TOLERANCE_S, (a, b)
+        assert len(run.reports) == len(reports)
+        for a, b in zip(run.reports, reports, strict=True):
+            assert a.warnings == b.warnings
+            for name in REPORT_FIELDS:
+                x, y = getattr(a, name), getattr(b, name)
+                assert (x is None) == (y is None), name
+                if x is not None:
+                    assert x == pytest.approx(y, rel=REPORT_RELATIVE_TOLERANCE, abs=0.0), name
+    # The memo changes nothing: the replayed runs are the cold run, bit for bit.
+    assert runs[1].transition_rows.tobytes() == cold.transition_rows.tobytes()
+    assert runs[2].report_rows.tobytes() == cold.report_rows.tobytes()
+    return cold, runs[2]
+
+
+def targets_for(t_end_s, count=7):
+    """``advance_to`` instants like ``simulate``'s events-only run: evenly up to the end."""
+    return [t_end_s * k / count for k in range(1, count + 1)]
+
+
+@pytest.mark.parametrize('driver', DRIVERS)
+@pytest.mark.parametrize(('width_ms', 'period_ms'), [(5.0, 6.0), (2.5, 3.5), (3.6, 4.0),
+                                                     (10.0, 20.0)])
+def test_trains_reopening_before_seated(driver, width_ms, period_ms):
+    params = InjectorParams(driver=driver)
+    pulses = [(1e-3 + k * period_ms * 1e-3, width_ms * 1e-3) for k in range(5)]
+    t_end = pulses[-1][0] + width_ms * 1e-3 + 20e-3
+    assert_same(params, pulses, targets_for(t_end))
+
+
+@pytest.mark.parametrize('driver', DRIVERS)
+@pytest.mark.parametrize('seed', [1, 2])
+def test_widths_and_gaps_varied_every_pulse(driver, seed):
+    rng = random.Random(seed)
+    pulses, t = [], 1e-3
+    for _ in range(12):
+        width = rng.uniform(0.3e-3, 8e-3)
+        pulses.append((t, width))
+        t += width + rng.uniform(0.2e-3, 12e-3)
+    assert_same(InjectorParams(driver=driver, supply_voltage_v=rng.choice((9.0, 12.0, 14.0))),
+                pulses, targets_for(t + 20e-3, 13))
+
+
+@pytest.mark.parametrize(('voltage', 'difference_pa'),
+                         list(itertools.product((9.0, 12.0, 16.0), (0.0, 2.5e5, 4.5e5))))
+@pytest.mark.parametrize('width_ms', [0.3, 0.8, 2.0, 5.0, 20.0])
+def test_single_pulses_over_voltage_and_pressure(voltage, difference_pa, width_ms):
+    params = InjectorParams(supply_voltage_v=voltage,
+                            inlet_pressure_pa=MANIFOLD_PA + difference_pa)
+    assert_same(params, [(1e-3, width_ms * 1e-3)], targets_for(width_ms * 1e-3 + 15e-3))
+
+
+def test_pulses_too_short_to_open():
+    cold, _ = assert_same(InjectorParams(supply_voltage_v=9.0),
+                          [(1e-3 + k * 5e-3, 0.2e-3 * (k + 1)) for k in range(4)], [0.03])
+    assert cold.reports[0].warnings == ['pulse too short to open']
+    assert not cold.transitions
+
+
+@pytest.mark.parametrize('driver', DRIVERS)
+def test_pulse_at_time_zero_and_one_target(driver):
+    """``characterize``'s run: a pulse at t = 0, one ``advance_to``, ``finish``."""
+    assert_same(InjectorParams(driver=driver), [(0.0, 3e-3)], [0.033])
+
+
+def test_run_ending_inside_a_pulse_closes_its_report():
+    cold, _ = assert_same(InjectorParams(), [(1e-3, 5e-3), (21e-3, 5e-3)], [0.01, 0.0235])
+    assert cold.reports[-1].width_s is None
+
+
+def test_the_memo_replays_the_bench_train():
+    params = InjectorParams()
+    pulses = [(k * 0.02 + 1e-4, 5e-3) for k in range(10)]
+    cold, warm = assert_same(params, pulses, [0.2])
+    assert cold.cache_hits == 0 and cold.rhs_evaluations > 0
+    assert warm.cache_hits > 0 and warm.rhs_evaluations == 0
+
+
+@pytest.mark.parametrize(('driver', 'pulses', 'bound_s'), [
+    ('collapse', [(1e-3, 5e-3)], PAPER_REFERENCE_TOLERANCE_S),
+    ('collapse', [(k * 0.02 + 1e-4, 5e-3) for k in range(3)], PAPER_REFERENCE_TOLERANCE_S),
+    ('flyback', [(1e-3 + k * 4e-3, 3.6e-3) for k in range(3)], REFERENCE_TOLERANCE_S),
+    ('freewheel', [(1e-3, 2.5e-3), (4.5e-3, 2.5e-3)], REFERENCE_TOLERANCE_S),
+])
+def test_event_error_against_the_scipy_reference(driver, pulses, bound_s):
+    """Measured as bench measures the stepper's (LSODA at rtol 1e-10): the compiled run's
+    worst event error is the stepper's, within 1e-9 s on the paper's pulse train and within
+    test_reference_agreement's bound on re-opening trains of the other drivers."""
+    params = InjectorParams(driver=driver)
+    t_end = pulses[-1][0] + pulses[-1][1] + 15e-3
+    ours = CompiledAutomaton(params, cache_size=0).run(pulses, [t_end]).transitions
+    reference = solve_reference(params, pulses, t_end, method='LSODA', rtol=1e-10)
+    error = worst_event_error_s(ours, reference.transitions)
+    stepper_error = worst_event_error_s(stepper_run(params, pulses, [t_end])[0],
+                                        reference.transitions)
+    assert error <= bound_s
+    assert error == pytest.approx(stepper_error, abs=INSTANT_TOLERANCE_S)
+
+
+def test_extended_model_is_not_supported():
+    params = InjectorParams(model='extended', contact_model='restitution')
+    assert not supports(params)
+    with pytest.raises(ValueError):
+        CompiledAutomaton(params)
+    assert supports(InjectorParams())
+
+
+SCRIPT = r"""
+import json
+from injector_sim.model import jit
+from injector_sim.model.compiled_automaton import CompiledAutomaton
+from injector_sim.model.params import InjectorParams
+out = {'jit': jit.ENABLED, 'runs': []}
+for driver in ('flyback', 'collapse'):
+    automaton = CompiledAutomaton(InjectorParams(driver=driver))
+    pulses = [(1e-4 + k * 4e-3, (1.5e-3, 3.6e-3, 9e-3)[k]) for k in range(3)]
+    for _ in range(2):
+        run = automaton.run(pulses, [0.01, 0.03])
+        out['runs'].append([[float(v).hex() for v in row]
+                            for row in (*run.transition_rows, *run.report_rows)])
+print(json.dumps(out))
+"""
+
+
+def _subprocess_run(jit_on: str) -> dict:
+    env = dict(os.environ, INJECTOR_SIM_JIT=jit_on)
+    done = subprocess.run([sys.executable, '-c', SCRIPT], env=env, capture_output=True,
+                          text=True, check=True, timeout=600)
+    return json.loads(done.stdout)
+
+
+def test_compiled_and_python_runs_agree_bit_for_bit():
+    """``INJECTOR_SIM_JIT=0`` runs the same source as Python: the same numbers."""
+    compiled, python = _subprocess_run('1'), _subprocess_run('0')
+    assert compiled['jit'] == jit.ENABLED
+    assert not python['jit']
+    assert compiled['runs'] == python['runs']
+    assert all(math.isfinite(float.fromhex(v)) or v == 'nan'
+               for run in compiled['runs'] for row in run for v in row)
