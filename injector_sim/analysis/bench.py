@@ -2,7 +2,8 @@
 
 1. The real-time stepper's real-time factor (simulated s per CPU s) on the paper's 5 ms pulse at
    50 Hz, one injector: sampled at 1 kHz like the node, and events only; with the trajectory
-   cache (as served) and without it (every trajectory integrated afresh).
+   cache (as served) and without it (every trajectory integrated afresh); and events only
+   through the compiled automaton, with and without its trajectory memo.
 2. The same pulse train through the scipy reference (LSODA and Radau) and the ratio.
 3. The stepper's worst event-time error against the reference on that run.
 4. The node as its own process: CPU share of one core (from /proc) serving 1 and 4 injectors at
@@ -30,6 +31,7 @@ import numpy as np
 
 from injector_sim.analysis import procstat
 from injector_sim.analysis.reference import solve_reference
+from injector_sim.model.compiled_automaton import CompiledAutomaton
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.stepper import InjectorModel, InjectorStepper
 from injector_sim.resources import executable_command
@@ -67,6 +69,20 @@ def run_stepper(params: InjectorParams, seconds: float, *, cache: bool, sample_r
             'rhs_evaluations': model.rhs_evaluations, 'cache_hits': model.cache_hits,
             'samples': int(len(grid)) if sample_rate_hz else 0,
             'transitions': stepper.transitions}
+
+
+def run_compiled(params: InjectorParams, seconds: float, *, cache: bool) -> dict:
+    """The same train, events only, through the compiled automaton: the whole schedule in one
+    run (compiled code loaded and a fresh memo before the clock starts)."""
+    CompiledAutomaton(params, cache_size=0).run(train(0.02), [0.02])
+    automaton = CompiledAutomaton(params, cache_size=64 if cache else 0)
+    pulses = train(seconds)
+    started = time.process_time()
+    run = automaton.run(pulses, [seconds])
+    cpu_s = time.process_time() - started
+    return {'cpu_s': cpu_s, 'real_time_factor': seconds / cpu_s,
+            'rhs_evaluations': run.rhs_evaluations, 'cache_hits': run.cache_hits, 'samples': 0,
+            'transitions': run.transitions}
 
 
 def run_reference(params: InjectorParams, seconds: float, method: str) -> dict:

@@ -52,6 +52,9 @@ def run(args: argparse.Namespace) -> int:
                                ('stepper, 1 kHz samples, no cache', False, 1000.0),
                                ('stepper, events only, no cache', False, 0.0)):
         rows[label] = bench.run_stepper(params, args.seconds, cache=cache, sample_rate_hz=rate)
+    for label, cache in (('compiled, events only', True), ('compiled, events only, no cache',
+                                                           False)):
+        rows[label] = bench.run_compiled(params, args.seconds, cache=cache)
     _say(f'reference: {args.reference_seconds:g} s')
     ours_ref = bench.run_stepper(params, args.reference_seconds, cache=True, sample_rate_hz=0.0,
                                  record_transitions=True)
@@ -59,6 +62,9 @@ def run(args: argparse.Namespace) -> int:
         rows[f'scipy {method}'] = bench.run_reference(params, args.reference_seconds, method)
         rows[f'scipy {method}']['worst_event_error_s'] = bench.worst_event_error_s(
             ours_ref['transitions'], rows[f'scipy {method}']['transitions'])
+    rows['compiled, events only']['worst_event_error_s'] = bench.worst_event_error_s(
+        bench.run_compiled(params, args.reference_seconds, cache=True)['transitions'],
+        rows['scipy LSODA']['transitions'])
     fastest_reference = max(rows['scipy LSODA']['real_time_factor'],
                             rows['scipy Radau']['real_time_factor'])
     for row in rows.values():
