@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from injector_sim.model import compiled_automaton
+from injector_sim.model.compiled_automaton import CompiledAutomaton
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.stepper import InjectorModel, InjectorStepper
 
@@ -58,14 +60,21 @@ PARALLEL_MIN_PULSES = 200
 
 def _operating_point(base: InjectorParams, voltage_v: float, pressure_pa: float,
                      widths_s: Sequence[float]) -> list[PulseRow]:
-    """One pulse from rest per width at one supply voltage and rail pressure."""
-    model = InjectorModel(base.replace(supply_voltage_v=voltage_v, inlet_pressure_pa=pressure_pa))
+    """One pulse from rest per width at one supply voltage and rail pressure: events only,
+    through the compiled automaton for the paper's model (its trajectory memo shared by the
+    widths), else through the stepper; the same reports either way."""
+    params = base.replace(supply_voltage_v=voltage_v, inlet_pressure_pa=pressure_pa)
+    automaton = CompiledAutomaton(params) if compiled_automaton.supports(params) else None
+    model = None if automaton is not None else InjectorModel(params)
     rows = []
     for width in widths_s:
-        stepper = InjectorStepper(model)
-        stepper.command_pulse(0.0, float(width))
-        stepper.advance_to(float(width) + 0.03)
-        (report,) = stepper.finish()
+        if automaton is not None:
+            (report,) = automaton.run([(0.0, float(width))], [float(width) + 0.03]).reports
+        else:
+            stepper = InjectorStepper(model)
+            stepper.command_pulse(0.0, float(width))
+            stepper.advance_to(float(width) + 0.03)
+            (report,) = stepper.finish()
         rows.append(PulseRow(voltage_v, pressure_pa, float(width), report.injected_mass_kg,
                              report.opening_delay_s, report.full_open_s, report.full_close_s))
     return rows

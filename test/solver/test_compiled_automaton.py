@@ -15,6 +15,7 @@ import pytest
 
 from injector_sim.analysis.bench import worst_event_error_s
 from injector_sim.analysis.reference import solve_reference
+from injector_sim.analysis.simulate import pulse_train, simulate
 from injector_sim.model import jit
 from injector_sim.model.compiled_automaton import REPORT_FIELDS, CompiledAutomaton, supports
 from injector_sim.model.params import InjectorParams
@@ -191,3 +192,14 @@ def test_compiled_and_python_runs_agree_bit_for_bit():
     assert compiled['runs'] == python['runs']
     assert all(math.isfinite(float.fromhex(v)) or v == 'nan'
                for run in compiled['runs'] for row in run for v in row)
+
+
+@pytest.mark.parametrize('driver', DRIVERS)
+def test_events_only_simulate_is_the_steppers_bit_for_bit(driver):
+    """``simulate`` events only runs the compiled automaton (the paper's model, no progress
+    callback); asking for progress keeps the stepper: the same summary, every bit."""
+    params = InjectorParams(driver=driver)
+    pulses = pulse_train(4.5e-3, 6, 6.5e-3)
+    compiled = simulate(params, pulses, sample_period_s=None).summary()
+    stepper = simulate(params, pulses, sample_period_s=None, progress=lambda _: None).summary()
+    assert json.dumps(compiled) == json.dumps(stepper)
