@@ -16,7 +16,8 @@ import pytest
 from injector_sim.analysis.bench import worst_event_error_s
 from injector_sim.analysis.reference import solve_reference
 from injector_sim.analysis.simulate import pulse_train, simulate
-from injector_sim.model import jit
+from injector_sim.model import jit, kernels
+from injector_sim.model import stepper as stepper_module
 from injector_sim.model.compiled_automaton import REPORT_FIELDS, CompiledAutomaton, supports
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.stepper import InjectorModel, InjectorStepper
@@ -162,7 +163,8 @@ def test_extended_model_is_not_supported():
 
 SCRIPT = r"""
 import json
-from injector_sim.model import jit
+from injector_sim.model import jit, kernels
+from injector_sim.model import stepper as stepper_module
 from injector_sim.model.compiled_automaton import CompiledAutomaton
 from injector_sim.model.params import InjectorParams
 out = {'jit': jit.ENABLED, 'runs': []}
@@ -203,3 +205,20 @@ def test_events_only_simulate_is_the_steppers_bit_for_bit(driver):
     compiled = simulate(params, pulses, sample_period_s=None).summary()
     stepper = simulate(params, pulses, sample_period_s=None, progress=lambda _: None).summary()
     assert json.dumps(compiled) == json.dumps(stepper)
+
+
+def test_the_hold_formulas_are_the_steppers():
+    """``stepper.py`` keeps its own copies of the hold current and its threshold crossing;
+    the kernels' (which the compiled run uses) must agree with them on every input."""
+    rng = random.Random(3)
+    for _ in range(2000):
+        i0, i_inf, level = (rng.choice((0.0, 1.0, rng.uniform(-3.0, 3.0))) for _ in range(3))
+        tau = rng.uniform(1e-5, 1e-2)
+        assert kernels.exp_crossing_s(i0, i_inf, level, tau) == \
+            stepper_module._exp_crossing_s(i0, i_inf, level, tau)
+    stepper = InjectorStepper(InjectorParams(driver='freewheel'))
+    stepper.command_pulse(1e-3, 0.2e-3)
+    for t in (1e-3, 1.1e-3, 1.2e-3, 2e-3, 5e-3):
+        sample = stepper.advance_to(t)
+        assert sample.current_a == kernels.hold_current_a(
+            stepper._i_inf, stepper._entry[0], t - stepper._t0, stepper._tau_s)
