@@ -561,7 +561,8 @@ class CompiledRun:
 class CompiledAutomaton:
     """The paper's automaton for one parameter set, run over whole schedules by
     :func:`run_schedule`; ``cache_size`` MOVING trajectories (of up to ``cache_knots`` steps)
-    are memoised across runs (0: none)."""
+    are memoised across runs (0: none). One run at a time: the memo and the scratch rows are
+    the object's own (use one per thread or process)."""
 
     def __init__(self, params: InjectorParams, *, cache_size: int = 64,
                  cache_knots: int = 1024, tolerance: float = 1e-8,
