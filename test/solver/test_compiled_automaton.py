@@ -14,6 +14,7 @@ import sys
 import pytest
 
 from injector_sim.analysis.bench import worst_event_error_s
+from injector_sim.analysis.characterize import sweep
 from injector_sim.analysis.reference import solve_reference
 from injector_sim.analysis.simulate import pulse_train, simulate
 from injector_sim.model import jit, kernels
@@ -222,3 +223,22 @@ def test_the_hold_formulas_are_the_steppers():
         sample = stepper.advance_to(t)
         assert sample.current_a == kernels.hold_current_a(
             stepper._i_inf, stepper._entry[0], t - stepper._t0, stepper._tau_s)
+
+
+@pytest.mark.parametrize('driver', ['collapse', 'flyback'])
+def test_characterize_rows_are_the_steppers(driver):
+    """``characterize`` runs the compiled automaton (one memo per operating point, shared by
+    its widths): each row is what the stepper reports for that pulse, every bit."""
+    base = InjectorParams(driver=driver)
+    widths = (0.3e-3, 1e-3, 2.5e-3, 8e-3)
+    rows = sweep(base, widths_s=widths, voltages_v=(10.0, 14.0), inlet_pressures_pa=(3e5,),
+                 jobs=1)
+    assert len(rows) == 2 * len(widths)
+    for row in rows:
+        params = base.replace(supply_voltage_v=row.supply_voltage_v,
+                              inlet_pressure_pa=row.inlet_pressure_pa)
+        _, (report,), _ = stepper_run(params, [(0.0, row.pulse_width_s)],
+                                      [row.pulse_width_s + 0.03])
+        assert (row.injected_mass_kg, row.opening_delay_s, row.full_open_s, row.full_close_s) \
+            == (report.injected_mass_kg, report.opening_delay_s, report.full_open_s,
+                report.full_close_s)
