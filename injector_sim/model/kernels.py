@@ -4,7 +4,9 @@ loop, as functions of plain numbers that :func:`~injector_sim.model.jit.kernel` 
 Everything here calls the one implementation of the equations (:mod:`physics`, the drive
 voltage, the flow curve) and of the integrator (:mod:`integrator`); nothing is restated. The
 stepper (:class:`~injector_sim.model.stepper.InjectorModel`) calls only the three kernels
-:func:`extend_knots`, :func:`step` and :func:`derivative`.
+:func:`extend_knots`, :func:`step` and :func:`derivative`; the compiled automaton
+(:mod:`~injector_sim.model.compiled_automaton`) calls them too, and the hold formulas
+:func:`hold_current_a` and :func:`exp_crossing_s`.
 """
 
 from __future__ import annotations
