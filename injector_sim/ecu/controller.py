@@ -36,6 +36,20 @@ class EngineConfig:
             raise ValueError(f'gas {self.gas!r}: expected one of {", ".join(STOICHIOMETRIC_AFR)}')
 
 
+STANDARD_FIRING_ORDERS = {1: (1,), 2: (1, 2), 3: (1, 3, 2), 4: (1, 3, 4, 2), 5: (1, 2, 4, 5, 3),
+                          6: (1, 5, 3, 6, 2, 4), 8: (1, 8, 4, 3, 6, 5, 7, 2)}
+"""Common firing orders of inline (and the usual V8) four-stroke engines."""
+
+
+def firing_order_for(cylinders: int, configured: tuple[int, ...]) -> tuple[int, ...]:
+    """``configured`` if it is a permutation of 1..cylinders, else the standard order for that
+    many cylinders (1..cylinders where there is none): the ECU adapts its order when it runs as
+    many cylinders as it found injectors."""
+    if sorted(configured) == list(range(1, cylinders + 1)):
+        return tuple(configured)
+    return STANDARD_FIRING_ORDERS.get(cylinders, tuple(range(1, cylinders + 1)))
+
+
 def cycle_period_s(rpm: float) -> float:
     """One four-stroke cycle (two revolutions)."""
     if not (math.isfinite(rpm) and rpm > 0.0):

@@ -3,56 +3,74 @@
 The node wraps the ROS-free core :mod:`injector_sim.ecu.controller`:
 
 - demand: ``rpm`` and ``load`` give the target gas mass per cylinder and cycle;
-- timing: one ``~/command`` per cylinder per four-stroke cycle, in the firing order, equally
-  spaced by cycle / N on the node's clock. A plain thread with absolute deadlines sends them
-  (like the injector node's sampler): an rclpy timer at the injection spacing would add the
-  executor's wake-up jitter and drift;
+- injectors: ``injector_topics``, or (default) every injector that the node ``injector_node``
+  serves (its ``injector_names``), one cylinder each;
+- timing: one injection per cylinder per four-stroke cycle, in the firing order, equally
+  spaced by cycle / N on the node's clock, each sent ``schedule_lead_s`` ahead on the node's
+  ``~/schedule`` with its intended start, so the node starts it exactly there. A plain thread
+  with absolute deadlines sends them (like the injector node's sampler): an rclpy timer at the
+  injection spacing would add the executor's wake-up jitter and drift;
 - pulse width from the per-injector characteristic (dead time + mass / flow), learned from the
-  injectors' own pulse reports on /diagnostics (only pulses in the linear region);
+  injectors' own pulse reports on /diagnostics (only pulses in the linear region), matched to
+  their commands by intended start (:mod:`injector_sim.ecu.accounting`);
 - diagnostics: :class:`injector_sim.ecu.controller.FaultDetector` per injector on those reports; a
   confirmed fault is published at once on /diagnostics at level ERROR, and in the periodic
-  status per cylinder (target, delivered mass, error, learned dead time and flow, fault).
+  status per cylinder (target, delivered mass, error, learned dead time and flow, fault,
+  injections in time and late).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import sys
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from injector_sim.ecu.accounting import CommandLedger
 from injector_sim.ecu.controller import (
     FAULT_MESSAGES,
     EngineConfig,
     FaultDetector,
     InjectorCharacteristic,
     cycle_period_s,
+    firing_order_for,
     is_linear_region,
     target_gas_mass_kg,
 )
-from injector_sim.interface import COMMAND_TOPIC, DIAGNOSTICS_TOPIC
+from injector_sim.interface import (
+    COMMAND_TOPIC,
+    DIAGNOSTICS_TOPIC,
+    SCHEDULE_TOPIC,
+    injector_prefix,
+)
+from injector_sim.interface import NODE_NAME as INJECTOR_NODE_NAME
 from injector_sim.model.params import ParameterError
 from injector_sim.ros.diagnostics import DIAGNOSTICS_QOS, diagnostic_array, key_values
 from injector_sim.ros.main import WorkerThread, run_until_signal
 from injector_sim.ros.parameters import declare_settings
+from injector_sim.serving.settings import injector_names
 from injector_sim.settings import Setting
 from injector_sim.storage.report_codec import PULSE_STATUS_SUFFIX, decode_report_values
 
 NODE_NAME = 'ecu_demo'
-DEFAULT_TOPICS = ['/injector/inj1', '/injector/inj2', '/injector/inj3', '/injector/inj4']
+DEFAULT_INJECTOR_NODE = '/' + INJECTOR_NODE_NAME
+"""The node whose injectors the ECU discovers by default: ``ros2 run injector_sim node``."""
 _NS = 1_000_000_000
-_WIDTH_MATCH_S = 1e-7
 CLOSE_GUARD_S = 3e-3
-"""A command is not sent before the previous pulse of its injector ended plus this (the
-plunger closes ~2.1 ms after the pulse end): a late wake-up must not merge two injections."""
+"""An injection is not scheduled before the previous pulse of its injector ended plus this
+(the plunger closes ~2.1 ms after the pulse end): two injections must not merge."""
+WARN_AFTER_S = 5.0
+"""How long the ECU waits for its injectors before it says what it is waiting for."""
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
@@ -70,51 +88,44 @@ def parse_report(status: DiagnosticStatus) -> dict:
 
 
 @dataclass
-class Sent:
-    """A command as sent: schedule instant, width, and the target it was meant to deliver."""
-
-    scheduled_ns: int
-    sent_ns: int
-    width_s: float
-    target_kg: float
-
-
-@dataclass
 class Cylinder:
     number: int
     topic: str  # injector topic prefix, also its hardware_id on /diagnostics
     characteristic: InjectorCharacteristic
     detector: FaultDetector
-    publisher: object = None
-    pending: deque = field(default_factory=deque)
-    commands: int = 0
-    reports: int = 0
+    ledger: CommandLedger = dataclasses.field(default_factory=CommandLedger)
+    schedule_topic: str | None = None  # the serving node's ~/schedule, once it is known
+    joint: str = ''  # the injector's name on that node ('' for a node's single one)
     openings: int = 0
-    missing_reports: int = 0
-    unmatched_reports: int = 0
-    merged_reports: int = 0
     delayed_commands: int = 0
     busy_until_ns: int = 0
     last_width_s: float | None = None
     last_target_kg: float | None = None
     last_mass_kg: float | None = None
     last_error: float | None = None
-    errors: deque = field(default_factory=lambda: deque(maxlen=20))
-    start_errors_s: deque = field(default_factory=lambda: deque(maxlen=200))
+    errors: deque = dataclasses.field(default_factory=lambda: deque(maxlen=20))
 
 
 SETTINGS: dict[str, Setting] = {
     'rpm': Setting(2000.0, 'engine speed [1/min]', minimum=100.0, maximum=10000.0),
     'load': Setting(0.5, 'engine load: fraction of the full-load air charge [-]', minimum=0.0,
                     maximum=1.0),
-    'cylinders': Setting(4, 'number of cylinders (four-stroke)', read_only=True, minimum=1,
-                         maximum=16),
-    'firing_order': Setting([1, 3, 4, 2], 'firing order: a permutation of 1..cylinders',
-                            read_only=True),
+    'cylinders': Setting(0, 'number of cylinders (four-stroke); 0: one per injector',
+                         read_only=True, minimum=0, maximum=16),
+    'firing_order': Setting([1, 3, 4, 2], 'firing order: a permutation of 1..cylinders (with '
+                            'cylinders 0 and another number of injectors: the standard order '
+                            'for that number)', read_only=True),
     'injector_topics': Setting(
-        list(DEFAULT_TOPICS), 'topic prefix of the injector of cylinder 1, 2, ... (its '
-        '<prefix>/command is commanded; its pulse reports are the /diagnostics statuses with '
-        'hardware_id <prefix>)', read_only=True),
+        [''], 'topic prefix of the injector of cylinder 1, 2, ... (its injections go to the '
+        '~/schedule of the node serving <prefix>/command; its pulse reports are the '
+        '/diagnostics statuses with hardware_id <prefix>); empty: every injector of '
+        'injector_node', read_only=True),
+    'injector_node': Setting(DEFAULT_INJECTOR_NODE, 'the injector node whose injectors (its '
+                             'injector_names) are the cylinders when injector_topics is empty',
+                             read_only=True),
+    'schedule_lead_s': Setting(0.05, 'how long before its intended start an injection is sent '
+                               "[s] (well inside the node's max_schedule_horizon_s, 1 s)",
+                               minimum=0.0, maximum=0.9, exclusive_minimum=True),
     'max_duty': Setting(0.8, 'longest pulse as a fraction of the cycle [-]', minimum=0.05,
                         maximum=0.95),
     'enabled': Setting(True, 'send injections (false: fuel cut, the schedule keeps running)'),
@@ -150,33 +161,38 @@ class EcuDemo(Node):
         for name, value in p.items():
             SETTINGS[name].check(name, value)
         topics = [t.rstrip('/') for t in p['injector_topics'] if t]
-        n = int(p['cylinders'])
-        try:
+        self._cylinder_count = int(p['cylinders'])
+        self._firing_order = tuple(int(c) for c in p['firing_order'])
+        self.injector_node = p['injector_node']
+        if topics:
+            self._check_cylinders(topics)
+        try:  # validated now; the cylinders are set once the injectors are known
             self.engine = EngineConfig(
-                cylinders=n, firing_order=tuple(int(c) for c in p['firing_order']),
+                cylinders=self._cylinder_count or len(topics) or len(self._firing_order),
+                firing_order=self._firing_order,
                 cylinder_volume_m3=float(p['cylinder_volume_m3']),
                 volumetric_efficiency=float(p['volumetric_efficiency']), gas=p['gas'])
         except ValueError as error:
-            raise ConfigError(str(error)) from None
-        if len(topics) != n or len(set(topics)) != n:
-            raise ConfigError(f'injector_topics {p["injector_topics"]!r}: expected {n} distinct '
-                              f'topic prefixes, one per cylinder')
+            if self._cylinder_count or topics:
+                raise ConfigError(str(error)) from None
+            self.engine = EngineConfig(  # cylinders 0: the order is adapted once they are known
+                cylinders=1, firing_order=(1,), cylinder_volume_m3=float(p['cylinder_volume_m3']),
+                volumetric_efficiency=float(p['volumetric_efficiency']), gas=p['gas'])
+        if not self.injector_node.startswith('/'):
+            self.injector_node = '/' + self.injector_node
+        self._topics = topics
         self.lock = threading.Lock()
         self.rpm = float(p['rpm'])
         self.load = float(p['load'])
         self.max_duty = float(p['max_duty'])
         self.enabled = bool(p['enabled'])
         self.error_tolerance = float(p['error_tolerance'])
-        self.cylinders = [
-            Cylinder(i + 1, topic,
-                     InjectorCharacteristic(dead_time_s=float(p['initial_dead_time_s']),
-                                            flow_kg_per_s=float(p['initial_flow_kg_per_s'])),
-                     FaultDetector(confirm=int(p['fault_confirm'])))
-            for i, topic in enumerate(topics)]
-        self._by_topic = {c.topic: c for c in self.cylinders}
-        for c in self.cylinders:
-            c.publisher = self.create_publisher(Float64, f'{c.topic}/{COMMAND_TOPIC}',
-                                                COMMAND_QOS)
+        self.schedule_lead_s = float(p['schedule_lead_s'])
+        self._initial = (float(p['initial_dead_time_s']), float(p['initial_flow_kg_per_s']),
+                         int(p['fault_confirm']))
+        self.cylinders: list[Cylinder] = []
+        self._by_topic: dict[str, Cylinder] = {}
+        self._schedule_pubs: dict[str, object] = {}
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self.on_diagnostics,
                                  DIAGNOSTICS_QOS)
@@ -186,13 +202,20 @@ class EcuDemo(Node):
         self._status_count = 0
         self.fuel_cuts = 0
         self.resyncs = 0
-        self.lateness_s: deque = deque(maxlen=2000)
-        self.get_logger().info(
-            f'{n} cylinders, firing order {list(self.engine.firing_order)}, injectors {topics}, '
-            f'{self.rpm:g} rpm, load {self.load:g}')
+        self.send_delays_s: deque = deque(maxlen=2000)
+        where = f'injectors {topics}' if topics else f'the injectors of {self.injector_node}'
+        self.get_logger().info(f'{where}, {self.rpm:g} rpm, load {self.load:g}, injections '
+                               f'scheduled {self.schedule_lead_s * 1e3:g} ms ahead')
         self._scheduler = WorkerThread(self._run_scheduler, 'ecu_scheduler')
         self._stop = self._scheduler.stopping
         self._scheduler.start()
+
+    def _check_cylinders(self, topics: list[str]) -> None:
+        """One distinct injector per cylinder (``cylinders`` 0: as many as there are)."""
+        n = self._cylinder_count or len(topics)
+        if len(topics) != n or len(set(topics)) != n:
+            raise ConfigError(f'injector_topics {topics!r}: expected {n} distinct topic '
+                              'prefixes, one per cylinder')
 
     def destroy_node(self) -> None:
         self.stop_scheduler()
@@ -216,22 +239,119 @@ class EcuDemo(Node):
                     setattr(self, name, SETTINGS[name].kind(value))
         return SetParametersResult(successful=True)
 
+    # Injectors.
+    def _discover(self) -> list[str] | None:
+        """Topic prefixes of the injectors ``injector_node`` serves, from its
+        ``injector_names`` parameter (the node's own word, complete at once: the graph shows
+        its subscriptions one by one); waits for the node. None when stopped."""
+        client = AsyncParameterClient(self, self.injector_node)
+        started = time.monotonic()
+        warned = False
+        while not self._stop.is_set():
+            if client.services_are_ready():
+                done = threading.Event()
+                future = client.get_parameters(['injector_names'])
+                future.add_done_callback(lambda _, done=done: done.set())
+                if done.wait(2.0) and future.result() is not None and future.result().values:
+                    names = injector_names(future.result().values[0].string_array_value)
+                    return [injector_prefix(self.injector_node, n).rstrip('/')
+                            for n in names or ['']]
+            if not warned and time.monotonic() - started > WARN_AFTER_S:
+                warned = True
+                self.get_logger().warning(f'waiting for the injector node {self.injector_node} '
+                                          '(injector_topics is empty: its injectors are the '
+                                          'cylinders)')
+            self._stop.wait(0.1)
+        return None
+
+    def _set_cylinders(self, topics: list[str]) -> None:
+        n = len(topics)
+        order = (self._firing_order if self._cylinder_count or self._topics
+                 else firing_order_for(n, self._firing_order))
+        dead_time_s, flow_kg_per_s, confirm = self._initial
+        with self.lock:
+            self.engine = dataclasses.replace(self.engine, cylinders=n, firing_order=order)
+            self.cylinders = [
+                Cylinder(i + 1, topic, InjectorCharacteristic(dead_time_s=dead_time_s,
+                                                              flow_kg_per_s=flow_kg_per_s),
+                         FaultDetector(confirm=confirm))
+                for i, topic in enumerate(topics)]
+            self._by_topic = {c.topic: c for c in self.cylinders}
+        self.get_logger().info(f'{n} cylinder(s), firing order {list(order)}, injectors '
+                               f'{topics}')
+
+    def _serving_node(self, cylinder: Cylinder) -> str | None:
+        """The node serving the injector: the one subscribed to ``<prefix>/command`` whose
+        fully qualified name prefixes it (its private topic)."""
+        topic = f'{cylinder.topic}/{COMMAND_TOPIC}'
+        for info in self.get_subscriptions_info_by_topic(topic):
+            fqn = (info.node_namespace.rstrip('/') + '/' + info.node_name).rstrip('/')
+            if topic.startswith(fqn + '/'):
+                return fqn
+        return None
+
+    def _injector_connected(self, cylinder: Cylinder) -> bool:
+        """The node serving the injector is known, and our publisher on its ``~/schedule``
+        matches every known subscription of that topic, so no injection is lost to
+        discovery."""
+        if cylinder.schedule_topic is None:
+            node = self._serving_node(cylinder)
+            if node is None:
+                return False
+            cylinder.joint = cylinder.topic[len(node):].strip('/')
+            cylinder.schedule_topic = f'{node}/{SCHEDULE_TOPIC}'
+            if cylinder.schedule_topic not in self._schedule_pubs:
+                self._schedule_pubs[cylinder.schedule_topic] = self.create_publisher(
+                    JointTrajectory, cylinder.schedule_topic, COMMAND_QOS)
+        infos = self.get_subscriptions_info_by_topic(cylinder.schedule_topic)
+        return bool(infos) and (self._schedule_pubs[cylinder.schedule_topic]
+                                .get_subscription_count() >= len(infos))
+
+    def _wait_for_injectors(self) -> bool:
+        """Start the engine once every injector listens (an injection published before that
+        would be lost); False when stopped first."""
+        started = time.monotonic()
+        warned = False
+        while not self._stop.is_set():
+            missing = [c.topic for c in self.cylinders if not self._injector_connected(c)]
+            if not missing:
+                self.get_logger().info('all injectors connected: starting injection')
+                return True
+            if not warned and time.monotonic() - started > WARN_AFTER_S:
+                warned = True
+                self.get_logger().warning(f'waiting for injectors {missing} (no node serves '
+                                          'them yet)')
+            self._stop.wait(0.05)
+        return False
+
     # Timing.
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 
     def _run_scheduler(self) -> None:
-        """Injection k at ``t_k = t_(k-1) + cycle/N`` (node clock, absolute, integer ns):
-        nothing accumulates, a late wake-up delays one command, not the ones after it."""
-        order = self.engine.firing_order
-        n = len(order)
+        """Injection k at ``t_k = t_(k-1) + cycle/N`` (node clock, absolute, integer ns), sent
+        at ``t_k - schedule_lead_s``: nothing accumulates, a late wake-up delays one send, not
+        the ones after it, and the node starts each at ``t_k`` if it arrives in time."""
         while not self._stop.is_set() and self._now_ns() <= 0:  # sim time: wait for /clock
             self._stop.wait(0.01)
-        self._wait_for_injectors()
-        next_ns = self._now_ns() + 10_000_000
+        topics = self._topics or self._discover()
+        if topics is None:
+            return
+        try:
+            self._check_cylinders(topics)
+        except ConfigError as error:
+            self.get_logger().error(f'{self.injector_node}: {error}: not injecting')
+            return
+        self._set_cylinders(topics)
+        if not self._wait_for_injectors():
+            return
+        order = self.engine.firing_order
+        n = len(order)
+        next_ns = self._now_ns() + round(self.schedule_lead_s * _NS) + 10_000_000
         k = 0
         while not self._stop.is_set():
-            remaining_s = (next_ns - self._now_ns()) / _NS
+            lead_ns = round(self.schedule_lead_s * _NS)
+            remaining_s = (next_ns - lead_ns - self._now_ns()) / _NS
             if remaining_s > 0.0:
                 # capped: a sim clock may run at another rate; 5 ms keeps rpm changes prompt
                 self._stop.wait(min(remaining_s, 0.005))
@@ -239,7 +359,8 @@ class EcuDemo(Node):
             try:
                 with self.lock:
                     cycle_ns = round(cycle_period_s(self.rpm) * _NS)
-                    self._inject(self.cylinders[order[k % n] - 1], next_ns, cycle_ns)
+                    self._inject(self.cylinders[order[k % n] - 1], next_ns, next_ns - lead_ns,
+                                 cycle_ns)
             except Exception as error:  # keep the engine running; a dead context ends it
                 if not self.context.ok():
                     break
@@ -248,113 +369,55 @@ class EcuDemo(Node):
             k += 1
             next_ns += cycle_ns // n
             now_ns = self._now_ns()
-            if now_ns - next_ns > cycle_ns:  # starved for over a cycle: start again from now
+            if now_ns - (next_ns - lead_ns) > cycle_ns:  # starved for a cycle: start from now
                 self.resyncs += 1
                 self.get_logger().warning(
-                    f'scheduler fell behind by {(now_ns - next_ns) / 1e6:.1f} ms: resynchronised '
-                    f'({self.resyncs} so far)', throttle_duration_sec=1.0)
-                next_ns = now_ns
+                    f'scheduler fell behind by {(now_ns - next_ns + lead_ns) / 1e6:.1f} ms: '
+                    f'resynchronised ({self.resyncs} so far)', throttle_duration_sec=1.0)
+                next_ns = now_ns + lead_ns
 
-    def _injector_connected(self, cylinder: Cylinder) -> bool:
-        """The injector's own ~/command subscription is known (a node whose fully qualified
-        name prefixes the topic: its private topic) and every known subscription of the topic
-        is matched by our publisher, so no command is lost to discovery."""
-        topic = f'{cylinder.topic}/{COMMAND_TOPIC}'
-        infos = self.get_subscriptions_info_by_topic(topic)
-        owner = any(topic.startswith(
-            (i.node_namespace.rstrip('/') + '/' + i.node_name).rstrip('/') + '/')
-            for i in infos)
-        return owner and cylinder.publisher.get_subscription_count() >= len(infos)
-
-    def _wait_for_injectors(self) -> None:
-        """Start the engine once every injector listens (a command published before that
-        would be lost)."""
-        started = time.monotonic()
-        warned = False
-        while not self._stop.is_set():
-            missing = [c.topic for c in self.cylinders if not self._injector_connected(c)]
-            if not missing:
-                self.get_logger().info('all injectors connected: starting injection')
-                return
-            if not warned and time.monotonic() - started > 5.0:
-                warned = True
-                self.get_logger().warning(f'waiting for injectors {missing} (no node serves '
-                                          'their command topics yet)')
-            self._stop.wait(0.05)
-
-    def _inject(self, cylinder: Cylinder, scheduled_ns: int, cycle_ns: int) -> None:
+    def _inject(self, cylinder: Cylinder, intended_ns: int, due_ns: int, cycle_ns: int) -> None:
+        """Schedule one injection of ``cylinder`` at ``intended_ns`` (sent now, due at
+        ``due_ns``)."""
         target = target_gas_mass_kg(self.engine, self.load)
         width = cylinder.characteristic.width_for(target, self.max_duty * cycle_ns / _NS)
         cylinder.last_target_kg = target
         if not self.enabled or width <= 0.0:
             self.fuel_cuts += 1
             return
-        sent_ns = self._now_ns()
-        if sent_ns < cylinder.busy_until_ns:  # the previous pulse was late: do not merge
+        if intended_ns < cylinder.busy_until_ns:  # the previous pulse is not over: no merge
             cylinder.delayed_commands += 1
-            self.lock.release()
-            try:
-                self._stop.wait((cylinder.busy_until_ns - sent_ns) / _NS)
-            finally:
-                self.lock.acquire()
-            sent_ns = self._now_ns()
-        cylinder.publisher.publish(Float64(data=width))
-        cylinder.busy_until_ns = sent_ns + round((width + CLOSE_GUARD_S) * _NS)
-        self.lateness_s.append((sent_ns - scheduled_ns) / _NS)
+            intended_ns = cylinder.busy_until_ns
+        msg = JointTrajectory(joint_names=[cylinder.joint])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(intended_ns, _NS)
+        msg.points.append(JointTrajectoryPoint(positions=[width]))
+        self._schedule_pubs[cylinder.schedule_topic].publish(msg)
+        self.send_delays_s.append((self._now_ns() - due_ns) / _NS)
+        cylinder.busy_until_ns = intended_ns + round((width + CLOSE_GUARD_S) * _NS)
         self.injections += 1
-        cylinder.commands += 1
         cylinder.last_width_s = width
-        cylinder.pending.append(Sent(scheduled_ns, sent_ns, width, target))
-        while len(cylinder.pending) > 50:  # reports stopped coming: forget the oldest
-            cylinder.pending.popleft()
-            cylinder.missing_reports += 1
+        cylinder.ledger.sent(intended_ns, width, target)
 
     # Reports.
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
             if not status.name.endswith(PULSE_STATUS_SUFFIX):
                 continue
-            cylinder = self._by_topic.get(status.hardware_id)
-            if cylinder is not None:
-                with self.lock:
+            with self.lock:
+                cylinder = self._by_topic.get(status.hardware_id)
+                if cylinder is not None:
                     self._on_report(cylinder, parse_report(status))
 
-    def _match(self, cylinder: Cylinder, start_ns: int | None) -> Sent | None:
-        """The command a report belongs to: the last one sent before the pulse started (the
-        injector's receipt instant); older pending ones lost their report."""
-        pending = cylinder.pending
-        if start_ns is None:
-            return None
-        index = None
-        for i, sent in enumerate(pending):
-            if sent.sent_ns > start_ns:
-                break
-            index = i
-        if index is None:
-            return None
-        for _ in range(index):
-            pending.popleft()
-            cylinder.missing_reports += 1
-        return pending.popleft()
-
     def _on_report(self, cylinder: Cylinder, report: dict) -> None:
-        cylinder.reports += 1
         if (report.get('max_lift_m') or 0.0) > 0.0:
             cylinder.openings += 1
-        start_ns = report['start_stamp_ns']
-        sent = self._match(cylinder, start_ns)
-        width = report.get('width_s')
-        if sent is None:
-            cylinder.unmatched_reports += 1
-        elif width is not None and abs(width - sent.width_s) > _WIDTH_MATCH_S:
-            cylinder.merged_reports += 1  # merged with another command, or cut by a fault
-            sent = None
+        sent = cylinder.ledger.report(report['start_stamp_ns'], report.get('width_s'),
+                                      report.get('lateness_s'))
         mass = report.get('injected_mass_kg')
         cylinder.last_mass_kg = mass
         if sent is not None and mass is not None and sent.target_kg > 0.0:
             cylinder.last_error = mass / sent.target_kg - 1.0
             cylinder.errors.append(cylinder.last_error)
-            cylinder.start_errors_s.append((start_ns - sent.scheduled_ns) / _NS)
         was = cylinder.detector.fault
         new = cylinder.detector.observe(report)
         if new is not None:
@@ -374,6 +437,8 @@ class EcuDemo(Node):
     def _cylinder_status(self, c: Cylinder) -> DiagnosticStatus:
         fault = c.detector.fault
         recent = [abs(e) for e in c.errors]
+        ledger = c.ledger
+        starts = ledger.start_errors_s
         values = {
             'injector': c.topic, 'target_mass_kg': c.last_target_kg,
             'last_mass_kg': c.last_mass_kg, 'error': c.last_error,
@@ -382,14 +447,15 @@ class EcuDemo(Node):
             'dead_time_s': c.characteristic.dead_time_s,
             'flow_kg_per_s': c.characteristic.flow_kg_per_s,
             'adaptation_updates': c.characteristic.updates,
-            'fault': fault or 'none', 'commands': c.commands, 'reports': c.reports,
-            'openings': c.openings, 'missing_reports': c.missing_reports,
-            'unmatched_reports': c.unmatched_reports, 'merged_reports': c.merged_reports,
-            'delayed_commands': c.delayed_commands,
-            'start_error_median_s': statistics.median(c.start_errors_s)
-            if c.start_errors_s else None,
-            'start_error_p99_s': _percentile(c.start_errors_s, 0.99),
-            'start_error_max_s': max(c.start_errors_s) if c.start_errors_s else None,
+            'fault': fault or 'none', 'commands': ledger.commands, 'reports': ledger.reports,
+            'in_time': ledger.in_time, 'late': ledger.late,
+            'openings': c.openings, 'missing_reports': ledger.missing_reports,
+            'unmatched_reports': ledger.unmatched_reports,
+            'merged_reports': ledger.merged_reports, 'delayed_commands': c.delayed_commands,
+            'start_error_median_s': statistics.median(starts) if starts else None,
+            'start_error_p99_s': _percentile(starts, 0.99),
+            'start_error_max_s': max(starts) if starts else None,
+            'lateness_max_s': max(ledger.lateness_s) if ledger.lateness_s else None,
         }
         if fault is not None:
             level, message = DiagnosticStatus.ERROR, FAULT_MESSAGES[fault]
@@ -403,20 +469,25 @@ class EcuDemo(Node):
             hardware_id=c.topic, values=key_values(values, STATUS_DIGITS))
 
     def _engine_status(self) -> DiagnosticStatus:
-        late = list(self.lateness_s)
+        delays = list(self.send_delays_s)
         faults = [c.number for c in self.cylinders if c.detector.fault is not None]
         values = {
             'rpm': self.rpm, 'load': self.load, 'cycle_s': cycle_period_s(self.rpm),
             'target_mass_kg': target_gas_mass_kg(self.engine, self.load),
-            'enabled': self.enabled, 'injections': self.injections, 'fuel_cuts': self.fuel_cuts,
+            'enabled': self.enabled, 'cylinders': len(self.cylinders),
+            'schedule_lead_s': self.schedule_lead_s, 'injections': self.injections,
+            'in_time': sum(c.ledger.in_time for c in self.cylinders),
+            'late': sum(c.ledger.late for c in self.cylinders), 'fuel_cuts': self.fuel_cuts,
             'resyncs': self.resyncs,
-            'lateness_median_s': statistics.median(late) if late else None,
-            'lateness_p99_s': _percentile(late, 0.99),
-            'lateness_max_s': max(late) if late else None,
+            'send_delay_median_s': statistics.median(delays) if delays else None,
+            'send_delay_p99_s': _percentile(delays, 0.99),
+            'send_delay_max_s': max(delays) if delays else None,
         }
         if faults:
             level = DiagnosticStatus.ERROR
             message = 'faulty injector(s) on cylinder(s) ' + ', '.join(map(str, faults))
+        elif not self.cylinders:
+            level, message = DiagnosticStatus.WARN, 'waiting for injectors'
         else:
             level, message = DiagnosticStatus.OK, 'running'
         return DiagnosticStatus(level=level, name=f'{self.get_name()}: engine', message=message,
@@ -438,11 +509,12 @@ class EcuDemo(Node):
             error = 'n/a' if c.last_error is None else f'{100 * c.last_error:+.2f} %'
             parts.append(f'cyl {c.number}: error {error}, dead time '
                          f'{c.characteristic.dead_time_s * 1e3:.3f} ms, flow '
-                         f'{c.characteristic.flow_kg_per_s * 1e3:.3f} mg/ms'
+                         f'{c.characteristic.flow_kg_per_s * 1e3:.3f} mg/ms, '
+                         f'{c.ledger.in_time} in time, {c.ledger.late} late'
                          + (f', FAULT {c.detector.fault}' if c.detector.fault else ''))
         return (f'{self.rpm:g} rpm, load {self.load:g}, target '
                 f'{target_gas_mass_kg(self.engine, self.load) * 1e6:.3f} mg, {self.injections} '
-                'injections; ' + '; '.join(parts))
+                'injections; ' + ('; '.join(parts) or 'waiting for injectors'))
 
 
 def _finish(node: EcuDemo) -> None:
