@@ -65,15 +65,19 @@ from injector_sim.interface import (
     JOINT_STATE,
     JOINT_STATE_TOPIC,
     LEGACY_JOINT_STATE_TOPIC,
+    NODE_INPUT_TOPICS,
     OUTPUTS_BY_NAME,
+    SCHEDULE_TOPIC,
+    SINGLE_INJECTOR_JOINT,
 )
 from injector_sim.resources import executable_command, installed_executable
 from injector_sim.ros.network import DomainError, child_env, choose_domain, localhost_discovery
 from injector_sim.ros.waiting import wait_for
 from injector_sim.storage.report_codec import REPORT_NUMBER_FIELDS, decode_report_values
 
-__all__ = ['PACKAGE', 'RECORDABLE_TOPICS', 'STROKE_M', 'Diagnostic', 'Process', 'PulseReport',
-           'Recording', 'VirtualInjectors', 'apply_network_rule', 'executable', 'find_executable',
+__all__ = ['PACKAGE', 'RECORDABLE_TOPICS', 'START_TOLERANCE_NS', 'STROKE_M', 'Diagnostic',
+           'Injection', 'Process', 'PulseReport', 'Recording', 'ScheduleRecording',
+           'VirtualInjectors', 'apply_network_rule', 'executable', 'find_executable',
            'network_env', 'pytest_configure', 'pytest_runtest_makereport', 'virtual_injectors']
 
 PACKAGE = 'injector_sim'
@@ -81,6 +85,9 @@ STROKE_M = 0.4e-3
 """Nominal stroke of the paper's injector."""
 RECORDABLE_TOPICS = (*OUTPUTS_BY_NAME, *INPUT_TOPICS)
 """What :meth:`VirtualInjectors.record` can record of an injector (interface.py's table)."""
+START_TOLERANCE_NS = 1_000
+"""How close a scheduled injection's modelled start is to its intended instant (in time: the
+node starts it exactly there) or to intended + lateness (late: it starts on receipt)."""
 LOG_TAIL_LINES = 40
 """Lines of a process log shown in a failure message or attached to a failed test."""
 
@@ -309,6 +316,49 @@ class Recording:
         self.times.append(time.monotonic())
 
 
+@dataclass(frozen=True)
+class Injection:
+    """One injection of a ``~/schedule`` message as received: its injector, intended start on
+    the node's clock (None for a message stamped 0: "on receipt"), width."""
+
+    injector: str
+    intended_ns: int | None
+    width_s: float
+
+
+class ScheduleRecording:
+    """The injections sent on the node's ``~/schedule`` (by your ECU, or anyone), as received."""
+
+    def __init__(self) -> None:
+        self.injections: list[Injection] = []
+        self.subscription = None
+        self._lock = threading.Lock()
+
+    def publishers(self) -> int:
+        """Publishers matched with this recording's subscription."""
+        return self.subscription.get_publisher_count()
+
+    def of(self, name: str) -> list[Injection]:
+        """The injections of injector ``name`` ('' for a node's single unnamed one)."""
+        with self._lock:
+            return [i for i in self.injections if i.injector == name]
+
+    def _add(self, msg) -> None:
+        import math
+
+        stamp_ns = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
+        joints = ['' if j == SINGLE_INJECTOR_JOINT else j for j in msg.joint_names]
+        found = []
+        for point in msg.points:
+            offset_ns = point.time_from_start.sec * _NS + point.time_from_start.nanosec
+            for joint, width in zip(joints, point.positions, strict=False):
+                if math.isfinite(width) and width > 0.0:
+                    found.append(Injection(joint, stamp_ns + offset_ns if stamp_ns else None,
+                                           float(width)))
+        with self._lock:
+            self.injections.extend(found)
+
+
 # --- the handle --------------------------------------------------------------------------------
 class VirtualInjectors:
     """The injector node as its own process plus a probe node in the test process.
@@ -345,6 +395,7 @@ class VirtualInjectors:
         self._recordings: dict[tuple[str, str], Recording] = {}
         self._param_clients: dict = {}
         self._schedule_pub = None
+        self._schedule_recording: ScheduleRecording | None = None
         self._float64, self._bool = Float64, Bool
         # deep reader histories: the probe's Python executor may fall behind for a while
         self._qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -557,7 +608,8 @@ class VirtualInjectors:
     def wait_connected(self, node: str, timeout_s: float = 30.0,
                        topics: Sequence[str] = (COMMAND_TOPIC,)) -> None:
         """Wait until your ECU node ``node`` ('/my_ecu' or 'my_ecu') publishes on ``topics``
-        (default: the command topic) of every injector and the injector node subscribes to
+        (default: the command topic) of every injector (the node's own inputs, ``schedule``
+        and ``supply_voltage``: the node's one topic) and the injector node subscribes to
         each, by the ROS graph as the probe sees it (both endpoints discovered; discovery on
         one host reaches every participant at about the same time, but this is not the
         injector node's own word: it does not report its matched publishers). The pattern
@@ -566,18 +618,19 @@ class VirtualInjectors:
         process of the test exited."""
         target = node if node.startswith('/') else '/' + node
         probe = self.node.get_fully_qualified_name()
+        fulls = [f'{self.node_fqn}/{topic}' for topic in topics if topic in NODE_INPUT_TOPICS]
+        fulls += [f'{self.prefix(n)}/{topic}' for n in self._keys() for topic in topics
+                  if topic not in NODE_INPUT_TOPICS]
 
         def missing() -> list[str]:
             gone = []
-            for n in self._keys():
-                for topic in topics:
-                    full = f'{self.prefix(n)}/{topic}'
-                    pubs = {_fqn(i) for i in self.node.get_publishers_info_by_topic(full)}
-                    pubs.discard(probe)
-                    subs = {_fqn(i) for i in self.node.get_subscriptions_info_by_topic(full)}
-                    if target not in pubs or self.node_fqn not in subs:
-                        gone.append(f'{full} (publishers: {sorted(pubs) or "none"}; injector '
-                                    f'node subscribed: {self.node_fqn in subs})')
+            for full in fulls:
+                pubs = {_fqn(i) for i in self.node.get_publishers_info_by_topic(full)}
+                pubs.discard(probe)
+                subs = {_fqn(i) for i in self.node.get_subscriptions_info_by_topic(full)}
+                if target not in pubs or self.node_fqn not in subs:
+                    gone.append(f'{full} (publishers: {sorted(pubs) or "none"}; injector '
+                                f'node subscribed: {self.node_fqn in subs})')
             return gone
 
         ok = self.wait_for(lambda: not missing() or self._exited(), timeout_s)
@@ -648,6 +701,19 @@ class VirtualInjectors:
             f'{recording.publishers()}){self._node_state()}')
         return recording
 
+    def record_schedule(self) -> ScheduleRecording:
+        """Start receiving the node's ``~/schedule`` (what your ECU schedules: intended starts
+        and widths per injector); returns its ScheduleRecording at once (``publishers()`` tells
+        when your ECU's publisher is matched with it: start your ECU disabled, wait, enable)."""
+        if self._schedule_recording is None:
+            from trajectory_msgs.msg import JointTrajectory
+
+            recording = ScheduleRecording()
+            recording.subscription = self.node.create_subscription(
+                JointTrajectory, f'{self.node_fqn}/{SCHEDULE_TOPIC}', recording._add, self._qos)
+            self._schedule_recording = recording
+        return self._schedule_recording
+
     # Parameters.
     def set_parameters(self, values: Mapping[str, object], node: str | None = None,
                        timeout_s: float = 10.0) -> None:
@@ -702,6 +768,47 @@ class VirtualInjectors:
         assert counters['rejected_commands'] == 0 and (allow_merged or merged == 0), counters
         assert counters['pulses'] + merged == commands, counters
         assert counters['warned_pulses'] <= merged, counters
+        return counters
+
+    def assert_every_injection_started(self, name: str,
+                                       injections: Sequence[Injection] | None = None,
+                                       timeout_s: float = 10.0) -> dict[str, int]:
+        """For an ECU that schedules ahead on ``~/schedule``: every pulse report of injector
+        ``name`` is a scheduled injection that started exactly at its intended instant (within
+        :data:`START_TOLERANCE_NS`; ``lateness_s`` 0) or, late, on receipt and said by how much
+        (``lateness_s`` > 0, start = intended + lateness); late ones are what the node counts
+        as ``late_commands``. By the node's counters in a status after the injections stopped:
+        ``injections`` (from :meth:`record_schedule`; None: as many as the node counted, at
+        least one) all received and accepted, each one pulse of its own, or merged behind a
+        late one (at most one merge per late injection). Nothing here depends on how many were
+        late: that is machine load. Returns the counters."""
+        counters = self.counters(name, fresh_after=time.monotonic() + 0.3, timeout_s=timeout_s)
+        commands = counters['commands'] if injections is None else len(injections)
+        assert commands > 0, (name, 'no injection received', counters)
+        assert counters['commands'] == commands == counters['scheduled_commands'], (
+            name, commands, counters)
+        for key in ('rejected_commands', 'beyond_horizon_commands', 'schedule_overflows',
+                    'dropped_scheduled'):
+            assert counters[key] == 0, (name, key, counters)
+        merged, late = counters['merged_commands'], counters['late_commands']
+        assert counters['pulses'] + merged == commands and merged <= late, counters
+        reports = self.reports(name)
+        intended = sorted(i.intended_ns for i in injections or () if i.intended_ns is not None)
+        reported_late = 0
+        for r in reports:
+            assert r.lateness_s is not None and r.lateness_s >= 0.0, ('not scheduled', r)
+            start_ns = r.start_stamp_ns - round(r.lateness_s * _NS)
+            reported_late += r.lateness_s > 0.0
+            if injections is not None:
+                near = min(intended, key=lambda t, s=start_ns: abs(t - s), default=None)
+                assert near is not None and abs(near - start_ns) <= START_TOLERANCE_NS, (
+                    'a pulse that started neither at an intended instant nor intended + '
+                    'lateness', r, near)
+        # the probe may lose a report (reliable, but a history of its own): then fewer; a
+        # late injection that merged has no report of its own
+        assert reported_late <= late, (name, reported_late, counters)
+        if len(reports) == commands - merged:
+            assert reported_late >= late - merged, (name, reported_late, counters)
         return counters
 
     # Processes.

@@ -1,14 +1,17 @@
-"""ECU core against the model directly (no ROS): demand, timing, adaptation, fault detection."""
+"""ECU core against the model directly (no ROS): demand, timing, adaptation, fault detection,
+the accounting of scheduled injections against their reports."""
 
 import dataclasses
 
 import pytest
 
+from injector_sim.ecu.accounting import MAX_PENDING, CommandLedger
 from injector_sim.ecu.controller import (
     EngineConfig,
     FaultDetector,
     InjectorCharacteristic,
     cycle_period_s,
+    firing_order_for,
     is_linear_region,
     target_gas_mass_kg,
 )
@@ -71,3 +74,49 @@ def test_healthy_injector_raises_no_fault():
     detector = FaultDetector()
     for width in (3e-3, 5e-3, 8e-3, 2e-3, 12e-3):
         assert detector.observe(_pulse(model, width)) is None
+
+
+def test_firing_order_adapts_to_the_number_of_injectors():
+    assert firing_order_for(4, (1, 3, 4, 2)) == (1, 3, 4, 2)
+    assert firing_order_for(4, (1, 2, 4, 3)) == (1, 2, 4, 3)  # a valid one is kept
+    assert firing_order_for(1, (1, 3, 4, 2)) == (1,)
+    assert firing_order_for(6, (1, 3, 4, 2)) == (1, 5, 3, 6, 2, 4)
+    assert firing_order_for(7, (1, 3, 4, 2)) == tuple(range(1, 8))  # no standard one: in order
+    for n in range(1, 17):
+        assert sorted(firing_order_for(n, (1, 3, 4, 2))) == list(range(1, n + 1))
+
+
+MS = 1_000_000
+
+
+def test_ledger_matches_in_time_reports_exactly_and_late_ones_by_their_lateness():
+    ledger = CommandLedger()
+    ledger.sent(100 * MS, 0.004, 1e-5)
+    ledger.sent(130 * MS + 7, 0.005, 2e-5)
+    sent = ledger.report(100 * MS, 0.004, 0.0)  # in time: started at its intended instant
+    assert sent.intended_ns == 100 * MS and sent.target_kg == 1e-5
+    late = ledger.report(130 * MS + 7 + 3_456_789, 0.005, 0.003456789)  # started on receipt
+    assert late.intended_ns == 130 * MS + 7 and late.target_kg == 2e-5
+    assert (ledger.in_time, ledger.late, ledger.missing_reports, ledger.unmatched_reports,
+            ledger.merged_reports) == (1, 1, 0, 0, 0)
+    assert list(ledger.start_errors_s) == [0.0, pytest.approx(0.003456789, abs=1e-9)]
+    assert list(ledger.lateness_s) == [0.003456789]
+    assert not ledger.pending
+
+
+def test_ledger_counts_lost_merged_and_foreign_reports():
+    ledger = CommandLedger()
+    for k in range(3):
+        ledger.sent((100 + 30 * k) * MS, 0.004, 1e-5)
+    assert ledger.report(50 * MS, 0.002, None) is None  # before every command: not ours
+    assert ledger.unmatched_reports == 1
+    # the first command's report was lost: the second's report drops it as missing
+    assert ledger.report(130 * MS, 0.004, 0.0).intended_ns == 130 * MS
+    assert ledger.missing_reports == 1
+    # the third merged with something else: its width differs; not used, counted
+    assert ledger.report(160 * MS, 0.009, 0.0) is None
+    assert ledger.merged_reports == 1 and ledger.in_time == 2 and not ledger.pending
+    assert ledger.report(None, 0.004, 0.0) is None and ledger.unmatched_reports == 2
+    for k in range(MAX_PENDING + 5):  # reports stopped: memory stays bounded, counted
+        ledger.sent((200 + 30 * k) * MS, 0.004, 1e-5)
+    assert len(ledger.pending) == MAX_PENDING and ledger.missing_reports == 6
