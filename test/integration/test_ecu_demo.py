@@ -19,6 +19,7 @@ pytest.importorskip('rclpy')
 # (the same choice, injector_sim.ros.network.choose_domain, in the same process).
 from injector_sim.ecu.controller import FAULT_MESSAGES, EngineConfig, target_gas_mass_kg  # noqa: E402
 from injector_sim.testing import (  # noqa: E402
+    START_TOLERANCE_NS,
     STROKE_M,
     VirtualInjectors,
     virtual_injectors,  # noqa: F401  (the fixture, as pytest_plugins would register it)
@@ -63,14 +64,20 @@ def assert_clean(process) -> None:
     assert 'Traceback' not in out, out
 
 
+def ecu_status(rig: VirtualInjectors, name: str) -> dict[str, str]:
+    """The ECU's latest status ``ecu_demo: <name>`` (its values as strings)."""
+    found = rig.diagnostics(lambda d: d.name == f'ecu_demo: {name}')
+    assert found, f'no status ecu_demo: {name}'
+    return found[-1].values
+
+
 def test_sweep_800_to_6000_rpm(virtual_injectors, installed_ws, ros_env):  # noqa: F811
     rig = virtual_injectors(NAMES, command=node_command(installed_ws), env=ros_env)
-    commands = {n: rig.record(n, 'command') for n in NAMES}
+    schedule = rig.record_schedule()
     t_start = time.monotonic()
-    # enabled only once the probe's command subscriptions are matched: it counts every command
+    # enabled only once the probe's schedule subscription is matched: it sees every injection
     ecu = start_ecu(rig, installed_ws, 800.0, '-p', 'enabled:=false')
-    assert rig.wait_for(lambda: all(c.publishers() for c in commands.values()), 30.0), \
-        ecu.output()
+    assert rig.wait_for(lambda: schedule.publishers() > 0, 30.0), ecu.output()
     rig.set_parameters({'enabled': True}, node=ECU)
     results = {}
     for rpm, hold_s in ((800.0, 4.0), (2000.0, 2.5), (4000.0, 2.5), (6000.0, 3.0)):
@@ -82,60 +89,104 @@ def test_sweep_800_to_6000_rpm(virtual_injectors, installed_ws, ros_env):  # noq
             t0 = time.monotonic()
         time.sleep(hold_s)
         window = [r for r in rig.reports(since=t0 + 0.5) if r.t < time.monotonic()]
-        errs = errors(window)
         assert window and all(r.opened for r in window), window[:3]
-        spacing_s = 120.0 / rpm / 4
-        stamps = sorted((r.start_stamp_ns, r.injector) for r in window)
-        # slot of each pulse on the schedule: robust to a report the probe lost
-        first = stamps[0][0]
-        slots = [round((t - first) / 1e9 / spacing_s) for t, _ in stamps]
-        start = SPACING_ORDER.index(stamps[0][1])
-        order = [n for _, n in stamps]
-        out_of_order = sum(n != SPACING_ORDER[(start + k) % 4] for n, k in zip(order, slots,
-                                                                               strict=True))
-        residuals = [(t - first) / 1e9 - k * spacing_s for (t, _), k in zip(stamps, slots,
-                                                                            strict=True)]
-        centre = statistics.median(residuals)
-        gaps = [r - centre for r in residuals]
+        # a late injection starts on receipt: only one that late can merge (counted, warned)
+        merged = [r for r in window if 'merged' in r.warnings]
+        own = [r for r in window if r not in merged]
+        bad = [r for r in own if abs(errors([r])[0]) > TOLERANCE]
+        assert not bad, (rpm, bad[:3])
+        late = [r.lateness_s for r in window if r.lateness_s > 0.0]
         results[rpm] = {
-            'pulses': len(window), 'max_abs_error': max(abs(e) for e in errs),
-            'mean_error': statistics.fmean(errs),
-            'spacing_ms': spacing_s * 1e3,
-            'timing_dev_median_ms': statistics.median(abs(g) for g in gaps) * 1e3,
-            'timing_dev_p99_ms': sorted(abs(g) for g in gaps)[int(0.99 * len(gaps))] * 1e3,
-            'timing_dev_max_ms': max(abs(g) for g in gaps) * 1e3, 'out_of_slot': out_of_order}
-
-        # Dosing: within tolerance, but for the few pulses a late command merged with the
-        # previous one (a command takes effect on receipt, so on a loaded machine its transport
-        # latency can reach the next injection at 6000 rpm); every command still opened
-        # (checked below). Timing against the schedule depends on machine load: printed only.
-        bad = [r for r in window if abs(errors([r])[0]) > TOLERANCE]
-        results[rpm]['out_of_tolerance'] = len(bad)
-        assert len(bad) <= 0.02 * len(window), (rpm, results[rpm], bad[:3])
+            'pulses': len(window), 'in_time': len(window) - len(late), 'late': len(late),
+            'max_lateness_ms': max(late, default=0.0) * 1e3, 'merged': len(merged),
+            'max_abs_error': max(abs(e) for e in errors(own)),
+            'mean_error': statistics.fmean(errors(own))}
     cold = errors(rig.reports('inj1', since=t_start))
     results['cold_start_inj1_errors'] = [round(e, 4) for e in cold[:8]]
     results['cold_start_pulses_to_2pct'] = {
         n: cycles_to_converge(errors(rig.reports(n, since=t_start))[:25]) for n in NAMES}
-    ecu.stop(expected_rc=0)
+    ecu.stop(expected_rc=0)  # publishes its final status
     assert_clean(ecu)
     assert 'SIGINT: shutting down' in ecu.output()
     time.sleep(0.3)
-    counts = {n: len(commands[n].values) for n in NAMES}
-    for n in NAMES:  # every command reached the node and opened it, none missed, none extra
-        c = rig.counters(n, fresh_after=time.monotonic() + 0.3)
-        assert c['commands'] == counts[n] and c['rejected_commands'] == 0, c
-        # a command takes effect on receipt: on a loaded machine one can arrive during the
-        # previous pulse and merge with it (counted); all others opened a pulse of their own
-        assert c['pulses'] + c['merged_commands'] == counts[n], c
-        assert c['merged_commands'] <= 0.02 * counts[n], c
-        # the probe's own view (it may lose a report: the node's /diagnostics depth is 10)
-        assert len(rig.reports(n)) >= 0.99 * counts[n] and all(r.opened for r in rig.reports(n))
+    # the injections go out in the firing order, on the cycle timeline
+    order = [i.injector for i in sorted(schedule.injections, key=lambda i: i.intended_ns)]
+    first = SPACING_ORDER.index(order[0])
+    assert order == [SPACING_ORDER[(first + k) % 4] for k in range(len(order))]
+    counts = {}
+    for number, n in enumerate(NAMES, start=1):
+        injections = schedule.of(n)
+        counts[n] = len(injections)
+        # every injection reached the node; in time: started exactly at its instant; late:
+        # started on receipt, counted, its lateness reported
+        c = rig.assert_every_injection_started(n, injections)
+        assert len(rig.reports(n)) >= 0.99 * counts[n]  # the probe may lose a report
+        # the ECU's own accounting: every report matched to its command by intended start
+        status = ecu_status(rig, f'cylinder {number}')
+        in_time, ecu_late = int(status['in_time']), int(status['late'])
+        assert int(status['commands']) == counts[n], status
+        assert int(status['unmatched_reports']) == 0, status
+        # (the last ones were still ahead or in flight when it stopped: no bound on how many)
+        assert in_time + ecu_late == int(status['reports']) > 0, status
+        assert ecu_late <= c['late_commands'], (status, c)
+        if ecu_late == 0:
+            assert float(status['start_error_max_s']) == 0.0, status
+    engine = ecu_status(rig, 'engine')
     results['commands'] = counts
+    results['ecu_in_time_late'] = (engine['in_time'], engine['late'])
     print(f'\nECU sweep (load 0.5, target {TARGET_KG:.4g} kg):')
     for key, value in results.items():
         print(f'  {key}: {value}')
     for n, count in results['cold_start_pulses_to_2pct'].items():
         assert count is not None and count <= 6, (n, count)
+
+
+def test_bare_node_and_bare_ecu_demo_meet(ros_process, rclpy_node, wait_for):
+    """``ros2 run injector_sim node`` and ``ros2 run injector_sim ecu_demo``, both without
+    arguments: the ECU finds the node's one injector and runs one cylinder on it."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from trajectory_msgs.msg import JointTrajectory
+
+    from injector_sim.storage.report_codec import decode_report_values
+
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+    reports, engine, intended = [], [], []
+
+    def on_diagnostics(msg) -> None:
+        for s in msg.status:
+            values = {kv.key: kv.value for kv in s.values}
+            if s.name.endswith(': pulse') and s.hardware_id == '/injector':
+                reports.append(decode_report_values(values))
+            elif s.name == 'ecu_demo: engine':
+                engine.append(values)
+
+    def on_schedule(msg) -> None:
+        assert list(msg.joint_names) == ['']  # the node's single unnamed injector
+        intended.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+
+    rclpy_node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, qos)
+    rclpy_node.create_subscription(JointTrajectory, '/injector/schedule', on_schedule, qos)
+    node = ros_process('node')
+    ecu = ros_process('ecu_demo')
+    assert wait_for(lambda: (len(reports) >= 10 and len(intended) >= 5)
+                    or not (node.alive() and ecu.alive()), 90.0, spin=rclpy_node), (
+        node.output(), ecu.output(), len(reports), len(intended))
+    assert "injectors ['/injector']" in ecu.output()
+    for r in reports:
+        start_ns = r['start_stamp_ns'] - round(r['lateness_s'] * 10**9)
+        assert r['lateness_s'] >= 0.0 and (r['max_lift_m'] or 0.0) > 0.0, r
+        if start_ns >= intended[0]:  # sent once the probe listened: it saw its instant
+            assert min(abs(t - start_ns) for t in intended) <= START_TOLERANCE_NS, r
+    ecu.stop(expected_rc=0)
+    assert wait_for(lambda: engine and engine[-1]['cylinders'] == '1', 5.0, spin=rclpy_node)
+    assert int(engine[-1]['in_time']) + int(engine[-1]['late']) >= 10, engine[-1]
+    node.stop(expected_rc=0)
+    assert 'Traceback' not in ecu.output() + node.output()
+    late = sum(r['lateness_s'] > 0.0 for r in reports)
+    print(f'\nbare pair: {len(reports)} pulses, {len(reports) - late} in time, {late} late')
 
 
 def test_supply_voltage_change_is_compensated(virtual_injectors, installed_ws,  # noqa: F811
