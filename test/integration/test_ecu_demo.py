@@ -141,6 +141,32 @@ def test_sweep_800_to_6000_rpm(virtual_injectors, installed_ws, ros_env):  # noq
         assert count is not None and count <= 6, (n, count)
 
 
+def test_injections_sent_too_late_start_on_receipt_and_are_counted(
+        virtual_injectors, installed_ws, ros_env):  # noqa: F811
+    """``schedule_lead_s`` 1 us: no transport is that fast, so the node gets the injections
+    after their instant; each starts at once, says how late, and the ECU counts it late."""
+    rig = virtual_injectors(NAMES, command=node_command(installed_ws), env=ros_env)
+    schedule = rig.record_schedule()
+    ecu = start_ecu(rig, installed_ws, 2000.0, '-p', 'enabled:=false',
+                    '-p', 'schedule_lead_s:=1e-06')
+    assert rig.wait_for(lambda: schedule.publishers() > 0, 30.0), ecu.output()
+    rig.set_parameters({'enabled': True}, node=ECU)
+    rig.wait_reports(5, 'inj1', timeout_s=30.0)
+    rig.set_parameters({'enabled': False}, node=ECU)
+    time.sleep(0.3)
+    ecu.stop(expected_rc=0)
+    assert_clean(ecu)
+    for number, n in enumerate(NAMES, start=1):
+        c = rig.assert_every_injection_started(n, schedule.of(n))
+        late = [r for r in rig.reports(n) if r.lateness_s > 0.0]
+        assert late and c['late_commands'] >= len(late), c
+        status = ecu_status(rig, f'cylinder {number}')
+        assert int(status['late']) > 0 and float(status['lateness_max_s']) > 0.0, status
+        assert float(status['start_error_max_s']) > 0.0, status
+    print(f'\n1 us lead: late {ecu_status(rig, "engine")["late"]}, in time '
+          f'{ecu_status(rig, "engine")["in_time"]}')
+
+
 def test_bare_node_and_bare_ecu_demo_meet(ros_process, rclpy_node, wait_for):
     """``ros2 run injector_sim node`` and ``ros2 run injector_sim ecu_demo``, both without
     arguments: the ECU finds the node's one injector and runs one cylinder on it."""
