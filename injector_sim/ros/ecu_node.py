@@ -166,18 +166,14 @@ class EcuDemo(Node):
         self.injector_node = p['injector_node']
         if topics:
             self._check_cylinders(topics)
-        try:  # validated now; the cylinders are set once the injectors are known
+        try:  # validated now (a discovered count may adapt the order: _set_cylinders)
             self.engine = EngineConfig(
                 cylinders=self._cylinder_count or len(topics) or len(self._firing_order),
                 firing_order=self._firing_order,
                 cylinder_volume_m3=float(p['cylinder_volume_m3']),
                 volumetric_efficiency=float(p['volumetric_efficiency']), gas=p['gas'])
         except ValueError as error:
-            if self._cylinder_count or topics:
-                raise ConfigError(str(error)) from None
-            self.engine = EngineConfig(  # cylinders 0: the order is adapted once they are known
-                cylinders=1, firing_order=(1,), cylinder_volume_m3=float(p['cylinder_volume_m3']),
-                volumetric_efficiency=float(p['volumetric_efficiency']), gas=p['gas'])
+            raise ConfigError(str(error)) from None
         if not self.injector_node.startswith('/'):
             self.injector_node = '/' + self.injector_node
         self._topics = topics

@@ -10,7 +10,7 @@ setup(
     ],
     install_requires=['setuptools'],
     zip_safe=False,
-    description='A tiny ECU that commands injectors, tested against injector_sim.',
+    description='A tiny ECU that schedules injections ahead, tested against injector_sim.',
     license='Apache-2.0',
     entry_points={'console_scripts': ['ecu = ecu_example.ecu:main']},
 )

@@ -1,7 +1,10 @@
-"""A tiny ECU: one pulse of ``width_s`` on every injector each ``period_s``, while enabled.
+"""A tiny ECU: one pulse of ``width_s`` on every injector each ``period_s``, while enabled,
+each scheduled ``lead_s`` ahead so the injector node starts it exactly at its instant.
 
-Parameters: ``injector_topics`` (topic prefixes, e.g. ``['/injector/inj1']``: it publishes
-``std_msgs/Float64`` on ``<prefix>/command``), ``width_s``, ``period_s``, ``enabled``.
+Parameters: ``injector_node`` (the injector node, e.g. ``/injector``: it publishes
+``trajectory_msgs/JointTrajectory`` on ``<injector_node>/schedule``), ``injector_names`` (the
+node's injectors, e.g. ``['inj1']``; ``['']`` for a node's single unnamed one), ``width_s``,
+``period_s``, ``lead_s``, ``enabled``.
 """
 
 import sys
@@ -9,24 +12,38 @@ import sys
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from std_msgs.msg import Float64
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 
 class Ecu(Node):
     def __init__(self):
         super().__init__('ecu')
-        topics = self.declare_parameter('injector_topics', ['/injector/inj1']).value
+        node = self.declare_parameter('injector_node', '/injector').value
+        self.names = self.declare_parameter('injector_names', ['inj1']).value
         self.width_s = self.declare_parameter('width_s', 0.004).value
-        period_s = self.declare_parameter('period_s', 0.05).value
+        self.period_ns = round(self.declare_parameter('period_s', 0.05).value * 1e9)
+        self.lead_ns = round(self.declare_parameter('lead_s', 0.05).value * 1e9)
         self.declare_parameter('enabled', True)
-        self.pubs = [self.create_publisher(Float64, t.rstrip('/') + '/command', 10)
-                     for t in topics]
-        self.create_timer(period_s, self.tick)
+        self.pub = self.create_publisher(JointTrajectory, node.rstrip('/') + '/schedule', 10)
+        self.next_ns = None  # the next injection's intended instant on the node's clock
+        self.create_timer(min(self.period_ns, self.lead_ns) / 2e9, self.tick)
 
     def tick(self):
-        if self.get_parameter('enabled').value:
-            for pub in self.pubs:
-                pub.publish(Float64(data=self.width_s))
+        """Schedule the next injection once it is less than lead_s away: a steady timeline,
+        whatever this timer's jitter."""
+        now_ns = self.get_clock().now().nanoseconds
+        if not self.get_parameter('enabled').value:
+            self.next_ns = None
+            return
+        if self.next_ns is None or self.next_ns < now_ns:  # (re)start the timeline
+            self.next_ns = now_ns + self.lead_ns
+        if self.next_ns - now_ns > self.lead_ns:
+            return
+        msg = JointTrajectory(joint_names=list(self.names))
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self.next_ns, 10**9)
+        msg.points.append(JointTrajectoryPoint(positions=[self.width_s] * len(self.names)))
+        self.pub.publish(msg)
+        self.next_ns += self.period_ns
 
 
 def main(args=None):
