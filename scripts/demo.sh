@@ -38,9 +38,10 @@ say "node (inj1..inj4) + ECU demo (3000 rpm, load 0.5) on ROS_DOMAIN_ID=${ROS_DO
 "${INJECTOR_SIM_INSTALL}/lib/injector_sim/node" "${NODE_ARGS[@]}" >"${OUT}/demo_node.log" 2>&1 &
 node_pid=$!
 
-# The pulse source driving the node: the ECU demo (docs/ecu.md), one command per cylinder and
-# cycle to /injector/inj1..inj4/command, adapting to the pulse reports. DRIVER=() lets the node
-# run on its own.
+# The pulse source driving the node: the ECU demo (docs/ecu.md) with its defaults, one cylinder
+# per injector of the node /injector (found from its injector_names), one injection per cylinder
+# and cycle scheduled 50 ms ahead on /injector/schedule, adapting to the pulse reports.
+# DRIVER=() lets the node run on its own.
 DRIVER=("${INJECTOR_SIM_INSTALL}/lib/injector_sim/ecu_demo" --ros-args -p rpm:=3000.0)
 driver_pid=''
 if [ ${#DRIVER[@]} -gt 0 ]; then
@@ -49,8 +50,8 @@ if [ ${#DRIVER[@]} -gt 0 ]; then
 fi
 
 "${PY}" scripts/echo_topics.py --duration "${SECONDS_TO_RUN}" --rate 1 \
-  /injector/inj1/command /injector/inj1/current /injector/inj1/lift /injector/inj1/mass_flow \
-  --require /injector/inj1/current --require /injector/inj1/command 2>&1 | tee "${OUT}/demo_topics.log"
+  /injector/schedule /injector/inj1/current /injector/inj1/lift /injector/inj1/mass_flow \
+  --require /injector/inj1/current --require /injector/schedule 2>&1 | tee "${OUT}/demo_topics.log"
 [ "${PIPESTATUS[0]}" -eq 0 ] || status=1
 
 stop() {  # stop NAME PID: SIGINT, then wait up to 10 s, then SIGKILL
@@ -78,6 +79,6 @@ say "  out/demo.json        its per-pulse report"
 say "  out/demo_topics.log  what the node published (above)"
 say "  out/demo_node.log    the node's own output"
 [ -n "${driver_pid}" ] && say "  out/demo_driver.log  the ECU demo's log: target, mass error, learned dead time \
-and flow per cylinder every 5 s (docs/ecu.md)"
+and flow, injections in time and late per cylinder every 5 s (docs/ecu.md)"
 [ "${status}" -eq 0 ] && say 'done' || say 'finished with errors (see above)'
 exit "${status}"
