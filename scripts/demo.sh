@@ -40,7 +40,7 @@ node_pid=$!
 
 # The pulse source driving the node: the ECU demo (docs/ecu.md) with its defaults, one cylinder
 # per injector of the node /injector (found from its injector_names), one injection per cylinder
-# and cycle scheduled 50 ms ahead on /injector/schedule, adapting to the pulse reports.
+# and cycle scheduled 100 ms ahead on /injector/schedule, adapting to the pulse reports.
 # DRIVER=() lets the node run on its own.
 DRIVER=("${INJECTOR_SIM_INSTALL}/lib/injector_sim/ecu_demo" --ros-args -p rpm:=3000.0)
 driver_pid=''

@@ -123,7 +123,7 @@ SETTINGS: dict[str, Setting] = {
     'injector_node': Setting(DEFAULT_INJECTOR_NODE, 'the injector node whose injectors (its '
                              'injector_names) are the cylinders when injector_topics is empty',
                              read_only=True),
-    'schedule_lead_s': Setting(0.05, 'how long before its intended start an injection is sent '
+    'schedule_lead_s': Setting(0.1, 'how long before its intended start an injection is sent '
                                "[s] (well inside the node's max_schedule_horizon_s, 1 s)",
                                minimum=0.0, maximum=0.9, exclusive_minimum=True),
     'max_duty': Setting(0.8, 'longest pulse as a fraction of the cycle [-]', minimum=0.05,
