@@ -298,6 +298,10 @@ class Recording:
     def __init__(self) -> None:
         self.values: list[float] = []
         self.times: list[float] = []  # time.monotonic() at receipt
+        self.stamps_ns: list[int] = []
+        """The sample instants on the node's clock (stamped topics: joint_states, signals;
+        empty for the others): the receipt time lags them by however far the test process
+        is behind."""
         self.subscription = None
 
     def publishers(self) -> int:
@@ -311,9 +315,11 @@ class Recording:
     def since(self, mark: int) -> list[float]:
         return self.values[mark:]
 
-    def _add(self, value: float) -> None:
+    def _add(self, value: float, stamp=None) -> None:
         self.values.append(value)
         self.times.append(time.monotonic())
+        if stamp is not None:
+            self.stamps_ns.append(stamp.sec * _NS + stamp.nanosec)
 
 
 @dataclass(frozen=True)
@@ -687,7 +693,8 @@ class VirtualInjectors:
             from sensor_msgs.msg import JointState
 
             recording.subscription = self.node.create_subscription(
-                JointState, full, lambda m: recording._add(m.position[0]), self._qos)
+                JointState, full, lambda m: recording._add(m.position[0], m.header.stamp),
+                self._qos)
         else:
             kind = self._bool if topic == GATE_TOPIC else self._float64
             recording.subscription = self.node.create_subscription(

@@ -252,7 +252,7 @@ def fault_rig(installed_ws, make_ros_env, tmp_path_factory):
     with _rig(installed_ws, make_ros_env, tmp_path_factory.mktemp('fault_rig')) as rig:
         ecu = start_ecu(rig, installed_ws, 2000.0)
         rig.wait_reports(40, timeout_s=30.0)
-        rig.lift = rig.record('inj2', 'lift')
+        rig.lift = rig.record('inj2', 'joint_states')  # the lift, stamped
         rig.current = rig.record('inj2', 'current')
         yield rig
         assert_clean(ecu)
@@ -265,6 +265,13 @@ def _cylinder(rig, number: int, since: float):
 
 def _after(recording, t: float) -> list[float]:
     return [v for v, tv in zip(recording.values, recording.times, strict=True) if tv > t]
+
+
+def _received_after_stamp(recording, stamp_ns: int) -> float:
+    """When the test process received the first sample of ``recording`` stamped after
+    ``stamp_ns`` (it lags the node by however far it is behind)."""
+    return next(t for t, s in zip(recording.times, recording.stamps_ns, strict=True)
+                if s > stamp_ns)
 
 
 OBSERVED = {
@@ -281,6 +288,7 @@ def test_fault_is_seen_and_detected(fault_rig, fault):
     rig = fault_rig
     t_set = time.monotonic()
     rig.set_faults({'inj2': fault})
+    applied_ns = rig.now_ns()
     status = rig.wait_diagnostic(
         lambda d: d.name == 'ecu_demo: cylinder 2' and d.level == 2, timeout_s=5.0,
         since=t_set)
@@ -288,7 +296,11 @@ def test_fault_is_seen_and_detected(fault_rig, fault):
     assert status.message == FAULT_MESSAGES[fault], status
     assert status.values['fault'] == fault and status.hardware_id == '/injector/inj2'
     time.sleep(0.5)
-    lift, current = _after(rig.lift, t_set + 0.1), _after(rig.current, t_set + 0.1)
+    # what the injector does from 0.1 s after the node confirmed the fault, by the samples'
+    # own instants (the test process may receive samples of before the fault later than that)
+    assert rig.wait_for(lambda: rig.lift.stamps_ns[-1] > applied_ns + 150_000_000, 5.0)
+    t_cut = _received_after_stamp(rig.lift, applied_ns + 100_000_000)
+    lift, current = _after(rig.lift, t_cut), _after(rig.current, t_cut)
     assert lift and OBSERVED[fault](lift, current), (fault, max(lift), min(lift), max(current))
     # the other cylinders stay healthy; the engine status names the faulty cylinder
     engine = rig.wait_diagnostic(lambda d: d.name == 'ecu_demo: engine', since=t_set + 0.2)
