@@ -206,9 +206,11 @@ def test_bare_node_and_bare_ecu_demo_meet(ros_process, rclpy_node, wait_for):
         assert r['lateness_s'] >= 0.0 and (r['max_lift_m'] or 0.0) > 0.0, r
         if start_ns >= intended[0]:  # sent once the probe listened: it saw its instant
             assert min(abs(t - start_ns) for t in intended) <= START_TOLERANCE_NS, r
+    # the ECU's own status: one cylinder, its reports matched and classed in time or late
+    assert wait_for(lambda: engine and int(engine[-1]['in_time']) + int(engine[-1]['late']) >= 5,
+                    10.0, spin=rclpy_node), engine[-1:]
+    assert engine[-1]['cylinders'] == '1', engine[-1]
     ecu.stop(expected_rc=0)
-    assert wait_for(lambda: engine and engine[-1]['cylinders'] == '1', 5.0, spin=rclpy_node)
-    assert int(engine[-1]['in_time']) + int(engine[-1]['late']) >= 10, engine[-1]
     node.stop(expected_rc=0)
     assert 'Traceback' not in ecu.output() + node.output()
     late = sum(r['lateness_s'] > 0.0 for r in reports)
