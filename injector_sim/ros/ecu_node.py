@@ -1,6 +1,7 @@
 """A small sequential gas-injection ECU as a ROS 2 node (see docs/ecu.md).
 
-The node wraps the ROS-free core :mod:`injector_sim.ecu.controller`:
+The node wraps the ROS-free core :mod:`injector_sim.ecu.controller` and
+:mod:`injector_sim.ecu.accounting`:
 
 - demand: ``rpm`` and ``load`` give the target gas mass per cylinder and cycle;
 - injectors: ``injector_topics``, or (default) every injector that the node ``injector_node``
@@ -21,13 +22,12 @@ The node wraps the ROS-free core :mod:`injector_sim.ecu.controller`:
 
 from __future__ import annotations
 
-import dataclasses
 import statistics
 import sys
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
@@ -93,7 +93,7 @@ class Cylinder:
     topic: str  # injector topic prefix, also its hardware_id on /diagnostics
     characteristic: InjectorCharacteristic
     detector: FaultDetector
-    ledger: CommandLedger = dataclasses.field(default_factory=CommandLedger)
+    ledger: CommandLedger = field(default_factory=CommandLedger)
     schedule_topic: str | None = None  # the serving node's ~/schedule, once it is known
     joint: str = ''  # the injector's name on that node ('' for a node's single one)
     openings: int = 0
@@ -103,7 +103,7 @@ class Cylinder:
     last_target_kg: float | None = None
     last_mass_kg: float | None = None
     last_error: float | None = None
-    errors: deque = dataclasses.field(default_factory=lambda: deque(maxlen=20))
+    errors: deque = field(default_factory=lambda: deque(maxlen=20))
 
 
 SETTINGS: dict[str, Setting] = {
@@ -266,7 +266,7 @@ class EcuDemo(Node):
                  else firing_order_for(n, self._firing_order))
         dead_time_s, flow_kg_per_s, confirm = self._initial
         with self.lock:
-            self.engine = dataclasses.replace(self.engine, cylinders=n, firing_order=order)
+            self.engine = replace(self.engine, cylinders=n, firing_order=order)
             self.cylinders = [
                 Cylinder(i + 1, topic, InjectorCharacteristic(dead_time_s=dead_time_s,
                                                               flow_kg_per_s=flow_kg_per_s),
