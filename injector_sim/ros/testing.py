@@ -788,8 +788,19 @@ class VirtualInjectors:
         ``injections`` (from :meth:`record_schedule`; None: as many as the node counted, at
         least one) all received and accepted, each one pulse of its own, or merged behind a
         late one (at most one merge per late injection). Nothing here depends on how many were
-        late: that is machine load. Returns the counters."""
+        late: that is machine load. Returns the counters.
+
+        Waits (up to ``timeout_s``) for a status in which the node has taken all of them and
+        reported their pulses: a loaded node may still have some in its input queue."""
         counters = self.counters(name, fresh_after=time.monotonic() + 0.3, timeout_s=timeout_s)
+        if injections is not None:
+            def settled() -> bool:
+                c = self.counters(name)
+                return (c['commands'] >= len(injections)
+                        and c['pulses'] + c['merged_commands'] >= c['commands'])
+
+            self.wait_for(settled, timeout_s)
+            counters = self.counters(name)
         commands = counters['commands'] if injections is None else len(injections)
         assert commands > 0, (name, 'no injection received', counters)
         assert counters['commands'] == commands == counters['scheduled_commands'], (
