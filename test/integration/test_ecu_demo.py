@@ -19,6 +19,7 @@ pytest.importorskip('rclpy')
 # (the same choice, injector_sim.ros.network.choose_domain, in the same process).
 from injector_sim.ecu.controller import FAULT_MESSAGES, EngineConfig, target_gas_mass_kg  # noqa: E402
 from injector_sim.testing import (  # noqa: E402
+    START_TOLERANCE_NS,
     STROKE_M,
     VirtualInjectors,
     virtual_injectors,  # noqa: F401  (the fixture, as pytest_plugins would register it)
@@ -63,14 +64,34 @@ def assert_clean(process) -> None:
     assert 'Traceback' not in out, out
 
 
+def overran_pulses(rig: VirtualInjectors) -> set[int]:
+    """ids of the reports during whose pulse the node fell behind (``overruns`` rose since the
+    injector's previous report)."""
+    found = set()
+    for n in NAMES:
+        before = None
+        for r in sorted(rig.reports(n), key=lambda r: r.start_stamp_ns):
+            overruns = r.counters.get('overruns', 0)
+            if before is not None and overruns > before:
+                found.add(id(r))
+            before = overruns
+    return found
+
+
+def ecu_status(rig: VirtualInjectors, name: str) -> dict[str, str]:
+    """The ECU's latest status ``ecu_demo: <name>`` (its values as strings)."""
+    found = rig.diagnostics(lambda d: d.name == f'ecu_demo: {name}')
+    assert found, f'no status ecu_demo: {name}'
+    return found[-1].values
+
+
 def test_sweep_800_to_6000_rpm(virtual_injectors, installed_ws, ros_env):  # noqa: F811
     rig = virtual_injectors(NAMES, command=node_command(installed_ws), env=ros_env)
-    commands = {n: rig.record(n, 'command') for n in NAMES}
+    schedule = rig.record_schedule()
     t_start = time.monotonic()
-    # enabled only once the probe's command subscriptions are matched: it counts every command
+    # enabled only once the probe's schedule subscription is matched: it sees every injection
     ecu = start_ecu(rig, installed_ws, 800.0, '-p', 'enabled:=false')
-    assert rig.wait_for(lambda: all(c.publishers() for c in commands.values()), 30.0), \
-        ecu.output()
+    assert rig.wait_for(lambda: schedule.publishers() > 0, 30.0), ecu.output()
     rig.set_parameters({'enabled': True}, node=ECU)
     results = {}
     for rpm, hold_s in ((800.0, 4.0), (2000.0, 2.5), (4000.0, 2.5), (6000.0, 3.0)):
@@ -82,60 +103,136 @@ def test_sweep_800_to_6000_rpm(virtual_injectors, installed_ws, ros_env):  # noq
             t0 = time.monotonic()
         time.sleep(hold_s)
         window = [r for r in rig.reports(since=t0 + 0.5) if r.t < time.monotonic()]
-        errs = errors(window)
         assert window and all(r.opened for r in window), window[:3]
-        spacing_s = 120.0 / rpm / 4
-        stamps = sorted((r.start_stamp_ns, r.injector) for r in window)
-        # slot of each pulse on the schedule: robust to a report the probe lost
-        first = stamps[0][0]
-        slots = [round((t - first) / 1e9 / spacing_s) for t, _ in stamps]
-        start = SPACING_ORDER.index(stamps[0][1])
-        order = [n for _, n in stamps]
-        out_of_order = sum(n != SPACING_ORDER[(start + k) % 4] for n, k in zip(order, slots,
-                                                                               strict=True))
-        residuals = [(t - first) / 1e9 - k * spacing_s for (t, _), k in zip(stamps, slots,
-                                                                            strict=True)]
-        centre = statistics.median(residuals)
-        gaps = [r - centre for r in residuals]
+        # a late injection starts on receipt: only one that late can merge (warned); a node
+        # starved while it ran the pulse (its overruns counter rose) may have cut it: the node's
+        # own word that a dose is not clean, load's doing, not the ECU's
+        starved = overran_pulses(rig)
+        warned = [r for r in window if r.warnings or id(r) in starved]
+        own = [r for r in window if not (r.warnings or id(r) in starved)]
+        bad = [r for r in own if abs(errors([r])[0]) > TOLERANCE]
+        assert not bad, (rpm, [(r.injector, r.start_stamp_ns, r.injected_mass_kg, r.warnings,
+                                r.counters) for r in bad[:3]])
+        late = [r.lateness_s for r in window if r.lateness_s > 0.0]
         results[rpm] = {
-            'pulses': len(window), 'max_abs_error': max(abs(e) for e in errs),
-            'mean_error': statistics.fmean(errs),
-            'spacing_ms': spacing_s * 1e3,
-            'timing_dev_median_ms': statistics.median(abs(g) for g in gaps) * 1e3,
-            'timing_dev_p99_ms': sorted(abs(g) for g in gaps)[int(0.99 * len(gaps))] * 1e3,
-            'timing_dev_max_ms': max(abs(g) for g in gaps) * 1e3, 'out_of_slot': out_of_order}
-
-        # Dosing: within tolerance, but for the few pulses a late command merged with the
-        # previous one (a command takes effect on receipt, so on a loaded machine its transport
-        # latency can reach the next injection at 6000 rpm); every command still opened
-        # (checked below). Timing against the schedule depends on machine load: printed only.
-        bad = [r for r in window if abs(errors([r])[0]) > TOLERANCE]
-        results[rpm]['out_of_tolerance'] = len(bad)
-        assert len(bad) <= 0.02 * len(window), (rpm, results[rpm], bad[:3])
+            'pulses': len(window), 'in_time': len(window) - len(late), 'late': len(late),
+            'max_lateness_ms': max(late, default=0.0) * 1e3, 'warned': len(warned),
+            'max_abs_error': max(abs(e) for e in errors(own)),
+            'mean_error': statistics.fmean(errors(own))}
     cold = errors(rig.reports('inj1', since=t_start))
     results['cold_start_inj1_errors'] = [round(e, 4) for e in cold[:8]]
     results['cold_start_pulses_to_2pct'] = {
         n: cycles_to_converge(errors(rig.reports(n, since=t_start))[:25]) for n in NAMES}
-    ecu.stop(expected_rc=0)
+    ecu.stop(expected_rc=0)  # publishes its final status
     assert_clean(ecu)
     assert 'SIGINT: shutting down' in ecu.output()
     time.sleep(0.3)
-    counts = {n: len(commands[n].values) for n in NAMES}
-    for n in NAMES:  # every command reached the node and opened it, none missed, none extra
-        c = rig.counters(n, fresh_after=time.monotonic() + 0.3)
-        assert c['commands'] == counts[n] and c['rejected_commands'] == 0, c
-        # a command takes effect on receipt: on a loaded machine one can arrive during the
-        # previous pulse and merge with it (counted); all others opened a pulse of their own
-        assert c['pulses'] + c['merged_commands'] == counts[n], c
-        assert c['merged_commands'] <= 0.02 * counts[n], c
-        # the probe's own view (it may lose a report: the node's /diagnostics depth is 10)
-        assert len(rig.reports(n)) >= 0.99 * counts[n] and all(r.opened for r in rig.reports(n))
+    # the injections go out in the firing order, on the cycle timeline
+    order = [i.injector for i in sorted(schedule.injections, key=lambda i: i.intended_ns)]
+    first = SPACING_ORDER.index(order[0])
+    assert order == [SPACING_ORDER[(first + k) % 4] for k in range(len(order))]
+    counts = {}
+    for number, n in enumerate(NAMES, start=1):
+        injections = schedule.of(n)
+        counts[n] = len(injections)
+        # every injection reached the node; in time: started exactly at its instant; late:
+        # started on receipt, counted, its lateness reported
+        c = rig.assert_every_injection_started(n, injections)
+        assert len(rig.reports(n)) >= 0.99 * counts[n]  # the probe may lose a report
+        # the ECU's own accounting: every report matched to its command by intended start
+        status = ecu_status(rig, f'cylinder {number}')
+        in_time, ecu_late = int(status['in_time']), int(status['late'])
+        assert int(status['commands']) == counts[n], status
+        assert int(status['unmatched_reports']) == 0, status
+        # (the last ones were still ahead or in flight when it stopped: no bound on how many)
+        assert in_time + ecu_late == int(status['reports']) > 0, status
+        assert ecu_late <= c['late_commands'], (status, c)
+        if ecu_late == 0:
+            assert float(status['start_error_max_s']) == 0.0, status
+    engine = ecu_status(rig, 'engine')
     results['commands'] = counts
+    results['ecu_in_time_late'] = (engine['in_time'], engine['late'])
     print(f'\nECU sweep (load 0.5, target {TARGET_KG:.4g} kg):')
     for key, value in results.items():
         print(f'  {key}: {value}')
     for n, count in results['cold_start_pulses_to_2pct'].items():
         assert count is not None and count <= 6, (n, count)
+
+
+def test_injections_sent_too_late_start_on_receipt_and_are_counted(
+        virtual_injectors, installed_ws, ros_env):  # noqa: F811
+    """``schedule_lead_s`` 1 us: no transport is that fast, so the node gets the injections
+    after their instant; each starts at once, says how late, and the ECU counts it late."""
+    rig = virtual_injectors(NAMES, command=node_command(installed_ws), env=ros_env)
+    schedule = rig.record_schedule()
+    ecu = start_ecu(rig, installed_ws, 2000.0, '-p', 'enabled:=false',
+                    '-p', 'schedule_lead_s:=1e-06')
+    assert rig.wait_for(lambda: schedule.publishers() > 0, 30.0), ecu.output()
+    rig.set_parameters({'enabled': True}, node=ECU)
+    rig.wait_reports(5, 'inj1', timeout_s=30.0)
+    rig.set_parameters({'enabled': False}, node=ECU)
+    time.sleep(0.3)
+    ecu.stop(expected_rc=0)
+    assert_clean(ecu)
+    for number, n in enumerate(NAMES, start=1):
+        c = rig.assert_every_injection_started(n, schedule.of(n))
+        late = [r for r in rig.reports(n) if r.lateness_s > 0.0]
+        assert late and c['late_commands'] >= len(late), c
+        status = ecu_status(rig, f'cylinder {number}')
+        assert int(status['late']) > 0 and float(status['lateness_max_s']) > 0.0, status
+        assert float(status['start_error_max_s']) > 0.0, status
+    print(f'\n1 us lead: late {ecu_status(rig, "engine")["late"]}, in time '
+          f'{ecu_status(rig, "engine")["in_time"]}')
+
+
+def test_bare_node_and_bare_ecu_demo_meet(ros_process, rclpy_node, wait_for):
+    """``ros2 run injector_sim node`` and ``ros2 run injector_sim ecu_demo``, both without
+    arguments: the ECU finds the node's one injector and runs one cylinder on it."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from trajectory_msgs.msg import JointTrajectory
+
+    from injector_sim.storage.report_codec import decode_report_values
+
+    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+    reports, engine, intended = [], [], []
+
+    def on_diagnostics(msg) -> None:
+        for s in msg.status:
+            values = {kv.key: kv.value for kv in s.values}
+            if s.name.endswith(': pulse') and s.hardware_id == '/injector':
+                reports.append(decode_report_values(values))
+            elif s.name == 'ecu_demo: engine':
+                engine.append(values)
+
+    def on_schedule(msg) -> None:
+        assert list(msg.joint_names) == ['']  # the node's single unnamed injector
+        intended.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+
+    rclpy_node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, qos)
+    rclpy_node.create_subscription(JointTrajectory, '/injector/schedule', on_schedule, qos)
+    node = ros_process('node')
+    ecu = ros_process('ecu_demo')
+    assert wait_for(lambda: (len(reports) >= 10 and len(intended) >= 5)
+                    or not (node.alive() and ecu.alive()), 90.0, spin=rclpy_node), (
+        node.output(), ecu.output(), len(reports), len(intended))
+    assert "injectors ['/injector']" in ecu.output()
+    for r in reports:
+        start_ns = r['start_stamp_ns'] - round(r['lateness_s'] * 10**9)
+        assert r['lateness_s'] >= 0.0 and (r['max_lift_m'] or 0.0) > 0.0, r
+        if start_ns >= intended[0]:  # sent once the probe listened: it saw its instant
+            assert min(abs(t - start_ns) for t in intended) <= START_TOLERANCE_NS, r
+    # the ECU's own status: one cylinder, its reports matched and classed in time or late
+    assert wait_for(lambda: engine and int(engine[-1]['in_time']) + int(engine[-1]['late']) >= 5,
+                    10.0, spin=rclpy_node), engine[-1:]
+    assert engine[-1]['cylinders'] == '1', engine[-1]
+    ecu.stop(expected_rc=0)
+    node.stop(expected_rc=0)
+    assert 'Traceback' not in ecu.output() + node.output()
+    late = sum(r['lateness_s'] > 0.0 for r in reports)
+    print(f'\nbare pair: {len(reports)} pulses, {len(reports) - late} in time, {late} late')
 
 
 def test_supply_voltage_change_is_compensated(virtual_injectors, installed_ws,  # noqa: F811
@@ -175,7 +272,7 @@ def fault_rig(installed_ws, make_ros_env, tmp_path_factory):
     with _rig(installed_ws, make_ros_env, tmp_path_factory.mktemp('fault_rig')) as rig:
         ecu = start_ecu(rig, installed_ws, 2000.0)
         rig.wait_reports(40, timeout_s=30.0)
-        rig.lift = rig.record('inj2', 'lift')
+        rig.lift = rig.record('inj2', 'joint_states')  # the lift, stamped
         rig.current = rig.record('inj2', 'current')
         yield rig
         assert_clean(ecu)
@@ -188,6 +285,13 @@ def _cylinder(rig, number: int, since: float):
 
 def _after(recording, t: float) -> list[float]:
     return [v for v, tv in zip(recording.values, recording.times, strict=True) if tv > t]
+
+
+def _received_after_stamp(recording, stamp_ns: int) -> float:
+    """When the test process received the first sample of ``recording`` stamped after
+    ``stamp_ns`` (it lags the node by however far it is behind)."""
+    return next(t for t, s in zip(recording.times, recording.stamps_ns, strict=True)
+                if s > stamp_ns)
 
 
 OBSERVED = {
@@ -204,6 +308,7 @@ def test_fault_is_seen_and_detected(fault_rig, fault):
     rig = fault_rig
     t_set = time.monotonic()
     rig.set_faults({'inj2': fault})
+    applied_ns = rig.now_ns()
     status = rig.wait_diagnostic(
         lambda d: d.name == 'ecu_demo: cylinder 2' and d.level == 2, timeout_s=5.0,
         since=t_set)
@@ -211,7 +316,11 @@ def test_fault_is_seen_and_detected(fault_rig, fault):
     assert status.message == FAULT_MESSAGES[fault], status
     assert status.values['fault'] == fault and status.hardware_id == '/injector/inj2'
     time.sleep(0.5)
-    lift, current = _after(rig.lift, t_set + 0.1), _after(rig.current, t_set + 0.1)
+    # what the injector does from 0.1 s after the node confirmed the fault, by the samples'
+    # own instants (the test process may receive samples of before the fault later than that)
+    assert rig.wait_for(lambda: rig.lift.stamps_ns[-1] > applied_ns + 150_000_000, 5.0)
+    t_cut = _received_after_stamp(rig.lift, applied_ns + 100_000_000)
+    lift, current = _after(rig.lift, t_cut), _after(rig.current, t_cut)
     assert lift and OBSERVED[fault](lift, current), (fault, max(lift), min(lift), max(current))
     # the other cylinders stay healthy; the engine status names the faulty cylinder
     engine = rig.wait_diagnostic(lambda d: d.name == 'ecu_demo: engine', since=t_set + 0.2)
