@@ -13,6 +13,7 @@ without eddy currents (I = V_m(Phi, x) / N), (I, Phi) with eddy currents.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
@@ -20,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from injector_sim.analysis.reference import first_event
+from injector_sim.analysis.reference import first_event, supply_steps
 from injector_sim.model import physics
 from injector_sim.model.contacts import MAX_BOUNCES_PER_CONTACT, SEAT, STOP
 from injector_sim.model.drivers import DrainClampCircuit, DriveSchedule, PwmHold, SwitchLevel
@@ -54,16 +55,20 @@ class ExtendedSolution:
 
 def solve_extended(p: InjectorParams, pulses: Sequence[tuple[float, float]], t_end_s: float, *,
                    enable: bool | Collection[str] | None = True, rtol: float = 1e-10,
-                   sample_period_s: float | None = None, seat_force=None) -> ExtendedSolution:
+                   sample_period_s: float | None = None, seat_force=None,
+                   supply_voltages: Sequence[tuple[float, float]] = ()) -> ExtendedSolution:
     """Solve from rest (seated, no current) at t = 0 to ``t_end_s``.
 
     ``enable`` selects the extensions (see :func:`extensions.enabled_extensions`);
     ``seat_force`` overrides the closing pressure force F_p(x) (a function of the lift), for
-    conditioning studies.
+    conditioning studies; ``supply_voltages``: ``(t_s, volts)`` steps of the supply (the
+    parameter's value before the first; the drain clamp's coil voltage follows it), each a
+    restart of the integration.
     """
     ext = Extensions.from_params(p, enable)
     el = _Electrical(ext, p)
     drive = ext.drive
+    steps = supply_steps(supply_voltages)
     schedule = DriveSchedule(PwmHold.from_params(p))
     for start_s, width_s in pulses:
         schedule.add_interval(start_s, start_s + width_s)
@@ -172,7 +177,9 @@ def solve_extended(p: InjectorParams, pulses: Sequence[tuple[float, float]], t_e
     if el.kind != 'paper':
         atol[n - 1] = 1e-17  # flux in Wb
     while t < t_end_s:
-        t_edge = min(schedule.next_edge_after(t), t_end_s)
+        while steps and steps[0][0] <= t:
+            drive = dataclasses.replace(drive, supply_voltage_v=steps.pop(0)[1])
+        t_edge = min(schedule.next_edge_after(t), steps[0][0] if steps else math.inf, t_end_s)
         events = guards(mode, level, open_coil, t, y)
         sol = solve_ivp(rhs, (t, t_edge), y, method='Radau', rtol=rtol, atol=atol,
                         args=(mode, level, open_coil), events=events or None,

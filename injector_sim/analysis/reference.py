@@ -8,6 +8,7 @@ schedule (the input), and it is slow: it is used to validate the stepper, not to
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -73,11 +74,23 @@ def first_event(events, sol, t_s: float):
     return hit
 
 
+def supply_steps(supply_voltages: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
+    """A supply voltage schedule ``(t_s, volts)`` in time order, the last of equal instants
+    kept (as the steppers' ``set_supply_voltage`` takes them)."""
+    steps: dict[float, float] = {}
+    for t_s, volts in supply_voltages:
+        steps[float(t_s)] = float(volts)
+    return sorted(steps.items())
+
+
 def solve_reference(params: InjectorParams, pulses: Sequence[tuple[float, float]], t_end_s: float,
-                    *, method: str = 'Radau', rtol: float = 1e-11) -> ReferenceSolution:
+                    *, method: str = 'Radau', rtol: float = 1e-11,
+                    supply_voltages: Sequence[tuple[float, float]] = ()) -> ReferenceSolution:
     """Solve from rest (seated, no current) at t = 0 to ``t_end_s`` for ``(start_s, width_s)``
-    pulses."""
+    pulses; ``supply_voltages``: ``(t_s, volts)`` steps of the supply (the parameter's value
+    before the first), each a restart of the integration."""
     drive = DriveCircuit.from_params(params)
+    steps = supply_steps(supply_voltages)
     schedule = DriveSchedule(PwmHold.from_params(params))
     for start_s, width_s in pulses:
         schedule.add_interval(start_s, start_s + width_s)
@@ -147,7 +160,9 @@ def solve_reference(params: InjectorParams, pulses: Sequence[tuple[float, float]
         return mode_now
 
     while t < t_end_s:
-        t_edge = min(schedule.next_edge_after(t), t_end_s)
+        while steps and steps[0][0] <= t:
+            drive = dataclasses.replace(drive, supply_voltage_v=steps.pop(0)[1])
+        t_edge = min(schedule.next_edge_after(t), steps[0][0] if steps else math.inf, t_end_s)
         events = events_for(mode, level, t, y)
         sol = solve_ivp(rhs, (t, t_edge), y, method=method, rtol=rtol, atol=atol,
                         events=events or None, dense_output=True,
@@ -210,4 +225,4 @@ def pulse_times(transitions: Sequence[Transition], pulses: Sequence[tuple[float,
     return out
 
 
-__all__ = ['ReferenceSolution', 'SwitchLevel', 'pulse_times', 'solve_reference']
+__all__ = ['ReferenceSolution', 'SwitchLevel', 'pulse_times', 'solve_reference', 'supply_steps']

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import bisect
 import math
+from collections import OrderedDict
 from collections.abc import Callable, Collection
 from typing import TYPE_CHECKING
 
@@ -44,10 +45,13 @@ from injector_sim.model.stepper import (
     EXIT_REVERSE,
     EXIT_SEAT,
     EXIT_STOP,
+    SUPPLY_MODELS,
     Mode,
     Sample,
     SteppedAutomaton,
+    SupplySchedule,
     Transition,
+    check_supply_voltage,
 )
 
 if TYPE_CHECKING:
@@ -114,6 +118,31 @@ class ExtendedModel:
         if el.kind != 'paper':
             self.atol = (*self.atol[:n - 1], tolerance * 1e-5, *self.atol[n:])
         self.rhs_evaluations = 0
+        self.base: ExtendedModel = self
+        """The model at the parameters' own supply voltage (itself, or the one this is a
+        variant of)."""
+        self._options = {'tolerance': tolerance, 'max_step_s': max_step_s,
+                         'seat_force': seat_force, 'enable': enable}
+        self._at_supply: OrderedDict[float, ExtendedModel] = OrderedDict()
+
+    def at_supply_voltage(self, volts: float) -> ExtendedModel:
+        """This model with the supply at ``volts`` (the drain clamp's coil voltage follows
+        it): as :meth:`InjectorModel.at_supply_voltage`. ValueError outside the parameter's
+        range or at or above the drain clamp voltage."""
+        base = self.base
+        if volts == base.params.supply_voltage_v:
+            return base
+        variants = base._at_supply
+        model = variants.get(volts)
+        if model is not None:
+            variants.move_to_end(volts)
+            return model
+        model = ExtendedModel(base.params.replace(supply_voltage_v=volts), **base._options)
+        model.base = base
+        variants[volts] = model
+        if len(variants) > SUPPLY_MODELS:
+            variants.popitem(last=False)
+        return model
 
     cache_hits = cache_misses = 0
     """No trajectory cache (the paper model's counters, for the benchmarks)."""
@@ -261,7 +290,9 @@ class ExtendedStepper(SteppedAutomaton):
         self._reports.can_open = self.model.can_open
         self.t_s = t0_s
         self._level = SwitchLevel.OFF
+        self._supply = SupplySchedule()
         self._next_edge_s = math.inf
+        """The next drive edge or supply voltage change."""
         self._open_coil = False
         self._bounces = 0
         self._first_seat_contact_s: float | None = None
@@ -295,8 +326,21 @@ class ExtendedStepper(SteppedAutomaton):
         self.schedule.gate(t_s, on)
         self._schedule_changed()
 
+    def set_supply_voltage(self, t_s: float, volts: float) -> None:
+        """As :meth:`InjectorStepper.set_supply_voltage`: taken like a drive edge (a step
+        ends exactly there), the segment re-entered with the new supply."""
+        check_supply_voltage(self.t_s, t_s, volts)
+        self.model.at_supply_voltage(float(volts))  # validates the range; built once
+        self._supply.add(t_s, float(volts))
+        self._schedule_changed()
+
+    @property
+    def supply_voltage_v(self) -> float:
+        """The supply voltage at the model time (the latest change at or before it)."""
+        return self._supply.at(self.t_s, self.model.params.supply_voltage_v)
+
     def _schedule_changed(self) -> None:
-        self._next_edge_s = self.schedule.next_edge_after(self.t_s) \
+        self._next_edge_s = min(self.schedule.next_edge_after(self.t_s), self._supply.next_s) \
             if self.schedule.level_at(self.t_s) == self._level else self.t_s
         seg = self._seg
         t_edge = self._next_edge_s
@@ -551,7 +595,11 @@ class ExtendedStepper(SteppedAutomaton):
         self._reports.track(current, y[n])
         old_level, new_level = self._level, self.schedule.level_at(t_edge)
         self._level = new_level
-        self._next_edge_s = self.schedule.next_edge_after(t_edge)
+        supply = self._supply
+        if supply.changes and supply.changes[0][0] <= t_edge:
+            self.model = model = model.at_supply_voltage(supply.pop_until(t_edge))
+            self._reports.can_open = model.can_open
+        self._next_edge_s = min(self.schedule.next_edge_after(t_edge), supply.next_s)
         mass = y[n + 2]
         if old_level == SwitchLevel.OFF and new_level != SwitchLevel.OFF:
             self._reports.start(t_edge, mass, lifted=seg.mode != Mode.SEATED)

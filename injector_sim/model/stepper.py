@@ -25,6 +25,7 @@ knot loop that runs them (compiled by numba from the same source) in
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from collections.abc import Iterable
 from dataclasses import dataclass
 from enum import IntEnum
@@ -101,9 +102,68 @@ class Transition:
 EXIT_SEAT, EXIT_STOP, EXIT_REVERSE, EXIT_CURRENT_ZERO = 'seat', 'stop', 'reverse', 'current_zero'
 
 
+SUPPLY_MODELS = 8
+"""Models at other supply voltages kept per base model (least recently used dropped)."""
+
+
+def check_supply_voltage(stepper_t_s: float, t_s: float, volts: float) -> None:
+    """ValueError unless ``t_s`` is finite and not before the stepper's time and ``volts`` is
+    finite and > 0 (both steppers' ``set_supply_voltage``)."""
+    if not math.isfinite(t_s) or t_s < stepper_t_s:
+        raise ValueError(f'supply voltage time {t_s!r} s is before the model time '
+                         f'{stepper_t_s!r} s')
+    if not (math.isfinite(volts) and volts > 0.0):
+        raise ValueError(f'supply voltage {volts!r} V: expected a finite value > 0')
+
+
+class SupplySchedule:
+    """Supply voltage changes not yet reached, as ascending (t_s, volts): piecewise constant,
+    a later change at the same instant replaces the earlier one."""
+
+    __slots__ = ('changes',)
+
+    def __init__(self) -> None:
+        self.changes: list[tuple[float, float]] = []
+
+    def add(self, t_s: float, volts: float) -> None:
+        changes = self.changes
+        k = len(changes)
+        while k and changes[k - 1][0] > t_s:
+            k -= 1
+        if k and changes[k - 1][0] == t_s:
+            changes[k - 1] = (t_s, volts)
+        else:
+            changes.insert(k, (t_s, volts))
+
+    @property
+    def next_s(self) -> float:
+        """The instant of the next change (inf when none)."""
+        return self.changes[0][0] if self.changes else math.inf
+
+    def at(self, t_s: float, volts_now: float) -> float:
+        """The supply at ``t_s`` given ``volts_now`` before the first pending change."""
+        for t_change, volts in self.changes:
+            if t_change > t_s:
+                break
+            volts_now = volts
+        return volts_now
+
+    def pop_until(self, t_s: float) -> float | None:
+        """Remove the changes at or before ``t_s``; the last one's voltage (None if none)."""
+        volts = None
+        changes = self.changes
+        while changes and changes[0][0] <= t_s:
+            volts = changes.pop(0)[1]
+        return volts
+
+
 class InjectorModel:
     """Parameters, drive circuit, equations of motion and the trajectory cache, shared by any
-    number of steppers with the same parameters."""
+    number of steppers with the same parameters.
+
+    The supply voltage is an input too: :meth:`at_supply_voltage` gives the model at another
+    supply (the same parameters otherwise), each with its own trajectory cache, since a cached
+    trajectory is valid only for the voltage it was integrated with."""
 
     def __new__(cls, params: InjectorParams | None = None, *args, **kwargs):
         """``model: extended`` with any extension on: the extended model instead."""
@@ -148,6 +208,32 @@ class InjectorModel:
         self.cache = TrajectoryCache(cache_size)
         """MOVING trajectories by entry state, shared by the steppers on this model."""
         self.rhs_evaluations = 0
+        self.base: InjectorModel = self
+        """The model at the parameters' own supply voltage (itself, or the one this is a
+        variant of)."""
+        self._options = (tolerance, max_step_s, cache_size)
+        self._at_supply: OrderedDict[float, InjectorModel] = OrderedDict()
+
+    def at_supply_voltage(self, volts: float) -> InjectorModel:
+        """This model with the supply at ``volts``: the base model at the parameters' own
+        voltage, else a variant from the base's small LRU (:data:`SUPPLY_MODELS`), shared by
+        every stepper on the base. ParameterError outside the parameter's range."""
+        base = self.base
+        if volts == base.params.supply_voltage_v:
+            return base
+        variants = base._at_supply
+        model = variants.get(volts)
+        if model is not None:
+            variants.move_to_end(volts)
+            return model
+        tolerance, max_step_s, cache_size = base._options
+        model = InjectorModel(base.params.replace(supply_voltage_v=volts), tolerance=tolerance,
+                              max_step_s=max_step_s, cache_size=cache_size)
+        model.base = base
+        variants[volts] = model
+        if len(variants) > SUPPLY_MODELS:
+            variants.popitem(last=False)
+        return model
 
     @property
     def cache_hits(self) -> int:
@@ -284,7 +370,9 @@ class InjectorStepper(SteppedAutomaton):
         self._mass_before_segment_kg = 0.0
         self._mode: Mode | None = None
         self._level = SwitchLevel.OFF
+        self._supply = SupplySchedule()
         self._next_edge_s = math.inf
+        """The next drive edge or supply voltage change."""
         if start_open:
             self._enter(Mode.OPEN, t0_s, 0.0, self.params.stroke_m, 0.0, 'start')
         else:
@@ -301,8 +389,7 @@ class InjectorStepper(SteppedAutomaton):
         merged = self.schedule.add_interval(start_s, start_s + width_s)
         if merged:
             self._reports.merged_command()
-        self._next_edge_s = self.schedule.next_edge_after(self.t_s) \
-            if self.schedule.level_at(self.t_s) == self._level else self.t_s
+        self._schedule_changed()
         return merged
 
     def set_switch(self, t_s: float, on: bool) -> None:
@@ -310,8 +397,29 @@ class InjectorStepper(SteppedAutomaton):
         if not math.isfinite(t_s) or t_s < self.t_s:
             raise ValueError(f'switch time {t_s!r} s is before the model time {self.t_s!r} s')
         self.schedule.gate(t_s, on)
-        self._next_edge_s = self.schedule.next_edge_after(self.t_s) \
+        self._schedule_changed()
+
+    def _schedule_changed(self) -> None:
+        self._next_edge_s = min(self.schedule.next_edge_after(self.t_s), self._supply.next_s) \
             if self.schedule.level_at(self.t_s) == self._level else self.t_s
+
+    def set_supply_voltage(self, t_s: float, volts: float) -> None:
+        """Supply voltage input: the coil sees ``volts`` from ``t_s`` (>= the model time) on,
+        until a later change; a later call for the same instant replaces it.
+
+        Taken like a drive edge: the state at ``t_s`` is exact and the segment is re-entered
+        with the new supply (a hold's exponential and crossing instants recomputed, a MOVING
+        trajectory restarted on the model at that voltage). ValueError for a past instant or a
+        non-finite, non-positive or out-of-range value."""
+        check_supply_voltage(self.t_s, t_s, volts)
+        self.model.at_supply_voltage(float(volts))  # validates the range; built once
+        self._supply.add(t_s, float(volts))
+        self._next_edge_s = min(self._next_edge_s, t_s)
+
+    @property
+    def supply_voltage_v(self) -> float:
+        """The supply voltage at the model time (the latest change at or before it)."""
+        return self._supply.at(self.t_s, self.model.params.supply_voltage_v)
 
     # Evaluation.
     def advance_to(self, t_s: float) -> Sample:
@@ -430,7 +538,11 @@ class InjectorStepper(SteppedAutomaton):
         old_level = self._level
         new_level = self.schedule.level_at(t_edge)
         self._level = new_level
-        self._next_edge_s = self.schedule.next_edge_after(t_edge)
+        supply = self._supply
+        if supply.changes and supply.changes[0][0] <= t_edge:
+            self.model = self.model.at_supply_voltage(supply.pop_until(t_edge))
+            self._reports.can_open = self.model.can_open
+        self._next_edge_s = min(self.schedule.next_edge_after(t_edge), supply.next_s)
         if old_level == SwitchLevel.OFF and new_level != SwitchLevel.OFF:
             self._reports.start(t_edge, self._mass_before_segment_kg,
                                 lifted=self._mode != Mode.SEATED)
