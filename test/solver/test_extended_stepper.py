@@ -11,7 +11,7 @@ from injector_sim.model.extended_stepper import ExtendedModel, ExtendedStepper
 from injector_sim.model.extensions import EXTENSION_SWITCHES
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.seat_force import SeatForce
-from injector_sim.model.stepper import InjectorStepper
+from injector_sim.model.stepper import InjectorStepper, Mode
 
 P = InjectorParams()
 EXTENDED = InjectorParams(model='extended')
@@ -187,3 +187,37 @@ def test_no_mid_stroke_hover_under_pwm_hold():
 
     assert min(hold_lifts('paper')) < 0.9 * P.stroke_m
     assert min(hold_lifts('extended')) == pytest.approx(P.stroke_m, rel=1e-9)
+
+
+def _phase_instants(stepper, width_s):
+    """The middle of the dead time, of the opening flight and of the time at the stop of a
+    run from 0 (the first stop contact ends the flight)."""
+    lift_off = next(t.t_s for t in stepper.transitions if t.reason == 'breakaway')
+    at_stop = next(t for t, where, *_ in stepper.impacts if where == 'stop')
+    return {Mode.SEATED: 0.5 * lift_off, Mode.MOVING: 0.5 * (lift_off + at_stop),
+            Mode.OPEN: 0.5 * (at_stop + width_s)}
+
+
+@pytest.mark.parametrize('driver', ['collapse', 'freewheel', 'flyback', 'peak_hold'])
+@pytest.mark.parametrize('phase', [Mode.SEATED, Mode.MOVING, Mode.OPEN])
+def test_supply_step_within_each_phase_agrees_with_the_reference(driver, phase):
+    """A dip to 9 V in each phase (the drain clamp's switch-off with the collapse driver sees
+    the supply too): every event within 1 us of the reference restarted at the step."""
+    width_s = 5e-3
+    p = dataclasses.replace(P, driver=driver)
+    t_step = _phase_instants(_stepper_run(p, width_s), width_s)[phase]
+    stepper = ExtendedStepper(ExtendedModel(p, enable=True), record_transitions=True)
+    stepper.command_pulse(0.0, width_s)
+    stepper.advance_to(t_step)
+    assert stepper.mode == phase
+    stepper.set_supply_voltage(t_step, 9.0)
+    assert stepper.supply_voltage_v == 9.0
+    stepper.advance_to(width_s + TAIL_S)
+    reference = solve_extended(p, [(0.0, width_s)], width_s + TAIL_S, enable=True,
+                               supply_voltages=[(t_step, 9.0)])
+    assert [(f, t, r) for _, f, t, r in reference.transitions] == \
+        [(t.from_mode.name, t.to_mode.name, t.reason) for t in stepper.transitions]
+    for (t_ref, *_), t in zip(reference.transitions, stepper.transitions, strict=True):
+        assert t.t_s == pytest.approx(t_ref, abs=1e-6)
+    assert stepper.injected_mass_kg(stepper.t_s) == pytest.approx(reference.mass_kg, rel=1e-4)
+    assert abs(stepper.energy_residual()) < 1e-5
