@@ -22,6 +22,9 @@ from injector_sim.model.stepper import InjectorModel, InjectorStepper, Mode
 
 NS = 1_000_000_000
 
+SUPPLY_HISTORY = 256
+"""Supply voltage changes an injector remembers, to give each report its pulse-start value."""
+
 SETTLED_CURRENT_A = 1e-6
 """A pending parameter change is applied once the coil current is below this (and seated)."""
 
@@ -63,9 +66,11 @@ class ServedReport(NamedTuple):
     """For a scheduled injection: how late it started after its intended instant (0 for one
     that started on time); None for a ``~/command`` (no intended instant)."""
     supply_voltage_v: float | None = None
-    """The supply voltage the pulse ran with."""
+    """The supply voltage at the pulse start (the ``~/supply_voltage`` input, else the
+    parameter)."""
     params_id: str | None = None
-    """:func:`params_id` of the parameters in force (without the fault) during the pulse."""
+    """:func:`params_id` of the parameters in force (without the fault) during the pulse:
+    the parameter ``supply_voltage_v`` (the default) counts, the voltage input does not."""
 
     @property
     def served_values(self) -> dict[str, object]:
@@ -142,7 +147,12 @@ class ServedInjector:
         self.max_lateness_s = 0.0
         self.injected_mass_total_kg = 0.0
         """Sum of the injected mass of every pulse reported so far."""
-        self.stepper = InjectorStepper(models.get(params), t0_s=0.0)
+        self.supply_input_v: float | None = None
+        """The latest ``~/supply_voltage`` input (None: none since the parameter was set);
+        every new stepper starts with it."""
+        self._supply_history: list[tuple[float, float]] = []
+        """(model time [s], volts) of the supply changes, ascending, the latest kept."""
+        self.stepper = self._stepper(params, 0.0)
 
     @property
     def latest_params(self) -> InjectorParams:
@@ -154,7 +164,6 @@ class ServedInjector:
         """Count finished reports and keep them, with the counters as of now, for the next
         :meth:`take_reports`."""
         counters = self.counters
-        supply_voltage_v = self.stepper.params.supply_voltage_v
         identifier = params_id(self.params)
         for report in reports:
             counters['pulses'] += 1
@@ -165,7 +174,34 @@ class ServedInjector:
                 self.origin_ns + round(report.start_s * NS), None)
             self._issued.append(ServedReport(
                 report, self.origin_ns, {k: counters[k] for k in REPORT_COUNTERS}, lateness_s,
-                supply_voltage_v, identifier))
+                self.supply_voltage_at(report.start_s), identifier))
+
+    # Supply voltage.
+    def set_supply_voltage(self, t_s: float, volts: float) -> None:
+        """The supply from model time ``t_s`` (>= the model time) on: the stepper follows it
+        at once, whatever it is doing; so does every later stepper (restarts, resets)."""
+        self.stepper.set_supply_voltage(t_s, volts)
+        self.supply_input_v = volts
+        self._note_supply(t_s, volts)
+
+    def supply_voltage_at(self, t_s: float) -> float:
+        """The supply at model time ``t_s`` (the oldest remembered before the first change)."""
+        history = self._supply_history
+        volts = history[0][1] if history else self.stepper.supply_voltage_v
+        for t_change, v in history:
+            if t_change > t_s:
+                break
+            volts = v
+        return volts
+
+    def _note_supply(self, t_s: float, volts: float) -> None:
+        history = self._supply_history
+        while history and history[-1][0] >= t_s:
+            history.pop()
+        if not history or history[-1][1] != volts:
+            history.append((t_s, volts))
+        if len(history) > SUPPLY_HISTORY:
+            del history[:len(history) - SUPPLY_HISTORY]
 
     def take_reports(self) -> list[ServedReport]:
         """The reports issued since the last call."""
@@ -217,9 +253,17 @@ class ServedInjector:
     # Steppers.
     def _stepper(self, params: InjectorParams, t0_s: float) -> InjectorStepper:
         """A fresh stepper for ``params`` with this injector's fault, from ``t0_s`` (seated, or
-        at the stop when stuck open), without inputs."""
-        return InjectorStepper(self.models.get(apply_fault(params, self.fault)), t0_s=t0_s,
-                               start_open=FAULTS[self.fault].starts_open)
+        at the stop when stuck open), without inputs but the supply voltage input, if any
+        (dropped if the new parameters cannot take it, e.g. a lower drain clamp)."""
+        stepper = InjectorStepper(self.models.get(apply_fault(params, self.fault)), t0_s=t0_s,
+                                  start_open=FAULTS[self.fault].starts_open)
+        if self.supply_input_v is not None:
+            try:
+                stepper.set_supply_voltage(t0_s, self.supply_input_v)
+            except ValueError:
+                self.supply_input_v = None
+        self._note_supply(t0_s, stepper.supply_voltage_v)
+        return stepper
 
     def _adopt_latest(self) -> InjectorParams:
         """Put the newest accepted parameters in force (counted if they were pending)."""
@@ -238,6 +282,7 @@ class ServedInjector:
 
     def reset(self) -> None:
         """Start over at model time 0 (new clock origin), seated."""
+        self._supply_history.clear()
         self._restart(0.0)
         self.last_k = -1
         self.input_sample_k = -2
@@ -322,7 +367,7 @@ class ServedInjector:
                   'pending_scheduled': len(self.scheduled),
                   'last_lateness_s': self.last_lateness_s, 'max_lateness_s': self.max_lateness_s,
                   'injected_mass_total_kg': self.injected_mass_total_kg,
-                  'supply_voltage_v': self.stepper.params.supply_voltage_v,
+                  'supply_voltage_v': stepper.supply_voltage_v,
                   'params_id': params_id(self.params),
                   **c}
         return InjectorSummary(self.name, self.label, values, rises)

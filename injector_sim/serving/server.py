@@ -21,6 +21,9 @@ ROS-free: the host (the node) gives the clock reading and a log sink, and publis
 - A clock reading before the model time restarts every injector seated at a new origin (and
   drops the scheduled injections, counted).
 - Accepted parameters wait until each injector is seated and idle; faults apply at once.
+- The supply voltage (:meth:`InjectorServer.supply_voltage`) is an input, not a parameter: every
+  injector follows it at once from its receipt instant, mid-pulse too; the parameter
+  ``supply_voltage_v`` is the value before the first input (and again once it is set).
 """
 
 from __future__ import annotations
@@ -130,6 +133,8 @@ class InjectorServer:
         self._by_joint = dict(self._by_name)
         if names == []:
             self._by_joint[SINGLE_INJECTOR_JOINT] = self.injectors[0]
+        self.supply_input_v: float | None = None
+        """The latest accepted ``~/supply_voltage`` (None: none since the parameter was set)."""
         self.origin_ns: int | None = None
         """Node-clock instant of model time 0; None until the clock has started."""
         self._now_ns = 0
@@ -412,39 +417,49 @@ class InjectorServer:
         counters['input_samples'] += 1
         counters['samples'] += 1
 
-    def supply_voltage(self, volts: float) -> InputOutcome:
-        """The supply voltage (the battery) from now on, for every injector.
+    @property
+    def supply_voltage_v(self) -> float:
+        """The supply in force: the latest input, else the parameter."""
+        return self.supply_input_v if self.supply_input_v is not None \
+            else self.params.supply_voltage_v
 
-        The model's parameters are fixed while it runs, so this is a change of
-        ``supply_voltage_v``, taken by each injector from the first instant it is seated,
-        undriven and settled (at once if idle): a pulse running keeps the voltage it started
-        with. A value outside the parameter's range is rejected (counted); one within
-        ``supply_voltage_deadband_v`` of the latest is UNCHANGED."""
+    def supply_voltage(self, volts: float) -> InputOutcome:
+        """The supply voltage (the battery) from now on, for every injector at once.
+
+        An input, like a command: the grid is sampled up to the receipt instant, then every
+        stepper sees the new supply from that instant on, whatever it is doing (a pulse in
+        its dead time lifts off later after a dip); nothing waits. The parameter
+        ``supply_voltage_v`` does not change. A value the parameter could not take (outside
+        its range, not above the drain clamp) is rejected (counted); one within
+        ``supply_voltage_deadband_v`` of the supply in force is UNCHANGED."""
         volts = float(volts)
         try:
-            params = params_from_mapping({'supply_voltage_v': volts}, base=self.params)
-        except ParameterError as error:
+            params_from_mapping({'supply_voltage_v': volts}, base=self.params)
+            for injector in self.injectors:
+                injector.stepper.model.at_supply_voltage(volts)
+        except (ParameterError, ValueError) as error:
             reason = str(error)
             for injector in self.injectors:
                 injector.counters['rejected_supply_voltages'] += 1
             self.log.throttled('supply_voltage:rejected', lambda: (
                 f'supply_voltage {volts!r} V rejected: {reason}'))
             return InputOutcome(InputStatus.REJECTED, None, [])
-        if abs(volts - self.params.supply_voltage_v) <= self.supply_voltage_deadband_v:
+        if abs(volts - self.supply_voltage_v) <= self.supply_voltage_deadband_v:
             return InputOutcome(InputStatus.UNCHANGED, None, [])
         if not self._started():
             return InputOutcome(InputStatus.NO_CLOCK, None, [])
+        self.supply_input_v = volts
         batches = []
+        t_ns = self._now_ns
         for injector in self.injectors:
             batch = Batch(injector)
-            self._sample_grid(injector, (self._now_ns - self.origin_ns) // self.period_ns,
-                              batch)
-            if batch.samples:
-                batches.append(batch)
+            t_ns = self._input_instant_ns(injector, batch)
+            injector.set_supply_voltage(self.model_time_s(t_ns), volts)
             injector.counters['supply_voltage_changes'] += 1
-        self.set_params(params)
-        batches += self._issued_batches()
-        return InputOutcome(InputStatus.ACCEPTED, self._now_ns, batches)
+            batch.reports = injector.take_reports()
+            if batch.samples or batch.reports:
+                batches.append(batch)
+        return InputOutcome(InputStatus.ACCEPTED, t_ns, batches)
 
     def reset(self) -> list[Batch]:
         """Every injector seated from now on (the grid continues), its schedule, gate level,
@@ -482,6 +497,10 @@ class InjectorServer:
         if 'faults' in setting_changes:
             self.set_faults(parse_faults(settings['faults'],
                                          injector_names(settings['injector_names'])))
+        if 'supply_voltage_v' in model_changes:
+            self.supply_input_v = None  # the parameter set again: it is the supply from now
+            for injector in self.injectors:
+                injector.supply_input_v = None
         if params != self.params:
             self.set_params(params)
         return self._issued_batches()

@@ -58,7 +58,10 @@ def test_served_fields_round_trip_through_the_codec(feed):
 
 
 # --- ~/supply_voltage ---------------------------------------------------------------------------
-def test_supply_voltage_applies_when_seated_and_reports_say_so(feed):
+def test_supply_voltage_applies_mid_pulse_to_every_injector_at_once(feed):
+    """Behaviour change: the input used to be a parameter change taken when each injector was
+    next seated and idle (a running pulse kept its voltage); now every stepper follows it from
+    the receipt instant, the running pulse too, and the parameter stays."""
     from injector_sim.serving import InputStatus
 
     f = feed(injector_names=['inj1', 'inj2'])
@@ -67,16 +70,55 @@ def test_supply_voltage_applies_when_seated_and_reports_say_so(feed):
     f.run_to(T0_NS + 2 * MS)
     outcome = f.server.supply_voltage(13.5)
     f.take(outcome.batches)
-    assert outcome.status == InputStatus.ACCEPTED
-    assert f.injector('inj2').stepper.params.supply_voltage_v == 13.5, 'idle: at once'
-    assert f.injector('inj1').stepper.params.supply_voltage_v == 12.0, 'pulse keeps its own'
+    assert outcome.status == InputStatus.ACCEPTED and outcome.t_ns == T0_NS + 2 * MS
+    for name in ('inj1', 'inj2'):
+        assert f.injector(name).stepper.supply_voltage_v == 13.5
+        assert f.counters(name)['supply_voltage_changes'] == 1
+        assert f.counters(name)['parameter_changes'] == 0
     f.run_to(T0_NS + 40 * MS)
-    assert f.injector('inj1').stepper.params.supply_voltage_v == 13.5
+    on = [(t, s.voltage_v) for t, s in f.samples['inj1'] if T0_NS < t < T0_NS + 4 * MS]
+    assert {v for t, v in on if t <= T0_NS + 2 * MS} == {12.0}, 'the grid up to the receipt'
+    assert {v for t, v in on if t > T0_NS + 2 * MS} == {13.5}, 'the running pulse follows'
     f.command(0.004, 'inj1')
     f.run_to(T0_NS + 80 * MS)
-    assert [r.supply_voltage_v for r in f.reports['inj1']] == [12.0, 13.5]
-    assert f.counters('inj1')['supply_voltage_changes'] == 1
-    assert f.server.params.supply_voltage_v == 13.5
+    first, second = f.reports['inj1']
+    assert (first.supply_voltage_v, second.supply_voltage_v) == (12.0, 13.5), 'at the start'
+    assert first.params_id == second.params_id == params_id(InjectorParams()), \
+        'the input is not a parameter'
+    assert f.server.params.supply_voltage_v == 12.0 and f.server.supply_voltage_v == 13.5
+    assert f.server.summary()[0].values['supply_voltage_v'] == 13.5
+
+
+def test_a_dip_in_the_dead_time_delays_the_lift_off(feed):
+    delays = []
+    for dip in (None, 9.0):
+        f = feed()
+        f.at(T0_NS)
+        f.command(0.004)
+        f.run_to(T0_NS + 1 * MS)
+        assert f.injector().stepper.mode == 0, 'still in the dead time'
+        if dip is not None:
+            f.take(f.server.supply_voltage(dip).batches)
+        f.run_to(T0_NS + 40 * MS)
+        (served,) = f.reports['']
+        assert served.supply_voltage_v == 12.0
+        delays.append(served.report.opening_delay_s)
+    assert delays[1] > delays[0] * 1.05
+
+
+def test_the_supply_input_outlives_restarts_and_yields_to_the_parameter(feed):
+    f = feed()
+    f.at(T0_NS)
+    f.take(f.server.supply_voltage(10.0).batches)
+    f.take(f.server.reset())
+    assert f.injector().stepper.supply_voltage_v == 10.0, 'a reset keeps the battery'
+    f.reconfigure(faults=['stuck_closed'])
+    assert f.injector().stepper.supply_voltage_v == 10.0, 'so does a restart with a fault'
+    f.reconfigure(faults=[])
+    f.reconfigure(supply_voltage_v=14.0)
+    f.run_to(T0_NS + 5 * MS)
+    assert f.injector().stepper.supply_voltage_v == 14.0, 'the parameter set again: in force'
+    assert f.server.supply_voltage(14.02).status.value == 'unchanged'
 
 
 def test_supply_voltage_deadband_and_range(feed):
@@ -90,7 +132,10 @@ def test_supply_voltage_deadband_and_range(feed):
     assert f.counters()['rejected_supply_voltages'] == 2
     assert f.server.supply_voltage(12.04).status == InputStatus.UNCHANGED
     assert f.server.supply_voltage(12.5).status == InputStatus.ACCEPTED
-    assert f.injector().stepper.params.supply_voltage_v == 12.5
+    assert f.injector().stepper.supply_voltage_v == 12.5
+    assert f.server.supply_voltage(12.54).status == InputStatus.UNCHANGED, 'from the input'
+    assert f.server.supply_voltage(12.0).status == InputStatus.ACCEPTED
+    assert f.injector().stepper.supply_voltage_v == 12.0
 
 
 # --- reset ------------------------------------------------------------------------------------
