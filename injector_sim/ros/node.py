@@ -26,7 +26,6 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -66,7 +65,6 @@ from injector_sim.serving import (
     SERVING_SETTINGS,
     Batch,
     InjectorServer,
-    InputStatus,
     RateLimitedLog,
 )
 from injector_sim.serving.injector import ServedReport
@@ -293,10 +291,7 @@ class InjectorNode(Node):
         if self.sampler_waiting:
             time.sleep(0)
         with self.lock:
-            outcome = self.server.supply_voltage(msg.data)
-            self._publish(outcome.batches)
-        if outcome.status == InputStatus.ACCEPTED:  # the parameter says what is in force
-            self.set_parameters([Parameter('supply_voltage_v', value=float(msg.data))])
+            self._publish(self.server.supply_voltage(msg.data).batches)
 
     def _on_reset(self, request, response):
         with self.lock:
