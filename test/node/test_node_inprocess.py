@@ -422,20 +422,21 @@ def test_joint_names_are_unique_per_injector(harness):
     assert {tuple(j[4]) for j in h.joints['inj2']} == {('inj2_plunger',)}
 
 
-def test_supply_voltage_topic_changes_the_parameter_and_the_model(harness):
+def test_supply_voltage_topic_changes_the_model_not_the_parameter(harness):
+    """Behaviour change: the topic used to set the parameter (a change taken when seated);
+    now the model follows the input at once and the parameter stays the default."""
     h = harness()
     pub = h.driver.create_publisher(Float64, '/injector/supply_voltage', 10)
     assert h.wait(lambda: pub.get_subscription_count() > 0)
     h.set_clock(T0_NS)
     h.run_to(T0_NS + 2 * MS)
     pub.publish(Float64(data=13.0))
-    assert h.wait(lambda: h.node.get_parameter('supply_voltage_v').value == 13.0)
-    assert h.node.server.injector('').stepper.params.supply_voltage_v == 13.0
-    assert h.counters()['supply_voltage_changes'] == 1
-    assert h.counters()['parameter_changes'] == 1
+    assert h.wait(lambda: h.counters()['supply_voltage_changes'] == 1)
+    assert h.node.server.injector('').stepper.supply_voltage_v == 13.0
+    assert h.counters()['parameter_changes'] == 0
+    assert h.node.get_parameter('supply_voltage_v').value == 12.0
     pub.publish(Float64(data=-1.0))
     assert h.wait(lambda: h.counters()['rejected_supply_voltages'] == 1)
-    assert h.node.get_parameter('supply_voltage_v').value == 13.0
     h.command(0.002)
     assert h.floats['/voltage'][-1] == 13.0
 
