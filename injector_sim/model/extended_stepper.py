@@ -26,6 +26,8 @@ this stepper is checked against (test/solver/test_extended_stepper.py).
 from __future__ import annotations
 
 import bisect
+import copy
+import dataclasses
 import math
 from collections import OrderedDict
 from collections.abc import Callable, Collection
@@ -107,10 +109,7 @@ class ExtendedModel:
         self.stop_pull_n = physics.spring_force_n(p.stroke_m, p) \
             + self.pressure_force_n(p.stroke_m) - p.static_friction_n
         """F_e below which the plunger leaves the stop (none if <= 0)."""
-        steady_a = self.drive.coil_voltage_v(SwitchLevel.ON, 1.0) / el.resistance_ohm
-        self.can_open = el.m.force_at_current_n(steady_a, 0.0) > self.seat_load_n \
-            if el.kind != 'paper' else \
-            physics.electromagnetic_force_n(steady_a, 0.0, p) > self.seat_load_n
+        self.can_open = self._can_open()
         n = el.size
         self.size = n
         self.n_error = n + 2
@@ -121,8 +120,6 @@ class ExtendedModel:
         self.base: ExtendedModel = self
         """The model at the parameters' own supply voltage (itself, or the one this is a
         variant of)."""
-        self._options = {'tolerance': tolerance, 'max_step_s': max_step_s,
-                         'seat_force': seat_force, 'enable': enable}
         self._at_supply: OrderedDict[float, ExtendedModel] = OrderedDict()
 
     def at_supply_voltage(self, volts: float) -> ExtendedModel:
@@ -137,12 +134,25 @@ class ExtendedModel:
         if model is not None:
             variants.move_to_end(volts)
             return model
-        model = ExtendedModel(base.params.replace(supply_voltage_v=volts), **base._options)
-        model.base = base
+        model = copy.copy(base)  # only the drive depends on the supply: share the rest
+        model.params = base.params.replace(supply_voltage_v=volts)
+        model.ext = dataclasses.replace(base.ext, drive=dataclasses.replace(
+            base.ext.drive, supply_voltage_v=volts))
+        model.drive = model.ext.drive
+        model.can_open = model._can_open()
+        model.rhs_evaluations = 0
         variants[volts] = model
         if len(variants) > SUPPLY_MODELS:
             variants.popitem(last=False)
         return model
+
+    def _can_open(self) -> bool:
+        """Whether the steady ON current lifts the plunger off the seat at all."""
+        el = self.el
+        steady_a = self.drive.coil_voltage_v(SwitchLevel.ON, 1.0) / el.resistance_ohm
+        if el.kind != 'paper':
+            return el.m.force_at_current_n(steady_a, 0.0) > self.seat_load_n
+        return physics.electromagnetic_force_n(steady_a, 0.0, self.params) > self.seat_load_n
 
     cache_hits = cache_misses = 0
     """No trajectory cache (the paper model's counters, for the benchmarks)."""
