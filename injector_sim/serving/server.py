@@ -435,7 +435,9 @@ class InjectorServer:
         volts = float(volts)
         try:
             params_from_mapping({'supply_voltage_v': volts}, base=self.params)
-            for injector in self.injectors:
+            if abs(volts - self.supply_voltage_v) <= self.supply_voltage_deadband_v:
+                return InputOutcome(InputStatus.UNCHANGED, None, [])
+            for injector in self.injectors:  # the models at that voltage (built once)
                 injector.stepper.model.at_supply_voltage(volts)
         except (ParameterError, ValueError) as error:
             reason = str(error)
@@ -444,8 +446,6 @@ class InjectorServer:
             self.log.throttled('supply_voltage:rejected', lambda: (
                 f'supply_voltage {volts!r} V rejected: {reason}'))
             return InputOutcome(InputStatus.REJECTED, None, [])
-        if abs(volts - self.supply_voltage_v) <= self.supply_voltage_deadband_v:
-            return InputOutcome(InputStatus.UNCHANGED, None, [])
         if not self._started():
             return InputOutcome(InputStatus.NO_CLOCK, None, [])
         self.supply_input_v = volts
@@ -497,11 +497,13 @@ class InjectorServer:
         if 'faults' in setting_changes:
             self.set_faults(parse_faults(settings['faults'],
                                          injector_names(settings['injector_names'])))
-        if 'supply_voltage_v' in model_changes:
-            self.supply_input_v = None  # the parameter set again: it is the supply from now
+        supply_from_parameter = 'supply_voltage_v' in model_changes and any(
+            injector.supply_input_v is not None for injector in self.injectors)
+        if supply_from_parameter:  # set again: the parameter is the supply once applied
+            self.supply_input_v = None
             for injector in self.injectors:
                 injector.supply_input_v = None
-        if params != self.params:
+        if params != self.params or supply_from_parameter:
             self.set_params(params)
         return self._issued_batches()
 

@@ -119,6 +119,11 @@ def test_the_supply_input_outlives_restarts_and_yields_to_the_parameter(feed):
     f.run_to(T0_NS + 5 * MS)
     assert f.injector().stepper.supply_voltage_v == 14.0, 'the parameter set again: in force'
     assert f.server.supply_voltage(14.02).status.value == 'unchanged'
+    f.take(f.server.supply_voltage(9.0).batches)
+    f.reconfigure(supply_voltage_v=14.0)  # the same value: still the supply again
+    f.run_to(T0_NS + 10 * MS)
+    assert f.injector().stepper.supply_voltage_v == 14.0
+    assert f.server.supply_voltage_v == 14.0
 
 
 def test_supply_voltage_deadband_and_range(feed):
