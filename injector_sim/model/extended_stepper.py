@@ -135,7 +135,7 @@ class ExtendedModel:
             variants.move_to_end(volts)
             return model
         model = copy.copy(base)  # only the drive depends on the supply: share the rest
-        model.params = base.params.replace(supply_voltage_v=volts)
+        model.params = base.params.with_supply_voltage(volts)
         model.ext = dataclasses.replace(base.ext, drive=dataclasses.replace(
             base.ext.drive, supply_voltage_v=volts))
         model.drive = model.ext.drive

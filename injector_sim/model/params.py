@@ -278,6 +278,17 @@ class InjectorParams:
                                  + ', '.join(PARAMETER_NAMES))
         return dataclasses.replace(self, **changes)
 
+    def with_supply_voltage(self, volts: float) -> InjectorParams:
+        """:meth:`replace` for the supply voltage alone, checking only that field: no other
+        field's validity or derived quantity depends on the supply (``_check_consistency``,
+        the cached properties), and the supply-voltage input changes it up to every
+        millisecond, where a full validation (~40 us) would dominate."""
+        _check_field(PARAMETER_FIELDS['supply_voltage_v'], volts)
+        changed = object.__new__(InjectorParams)
+        changed.__dict__.update(self.__dict__)
+        changed.__dict__['supply_voltage_v'] = volts
+        return changed
+
     def to_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 

@@ -227,7 +227,7 @@ class InjectorModel:
             variants.move_to_end(volts)
             return model
         tolerance, max_step_s, cache_size = base._options
-        model = InjectorModel(base.params.replace(supply_voltage_v=volts), tolerance=tolerance,
+        model = InjectorModel(base.params.with_supply_voltage(volts), tolerance=tolerance,
                               max_step_s=max_step_s, cache_size=cache_size)
         model.base = base
         variants[volts] = model
