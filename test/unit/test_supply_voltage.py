@@ -79,3 +79,16 @@ def test_the_models_per_voltage_are_a_bounded_lru_shared_by_the_steppers():
     a.advance_to(1e-3)
     b.advance_to(1e-3)
     assert a.model is b.model is model.at_supply_voltage(15.0)
+
+
+def test_with_supply_voltage_equals_the_validated_replace_and_checks_the_range():
+    from injector_sim.model.params import InjectorParams, ParameterError
+
+    base = InjectorParams()
+    changed = base.with_supply_voltage(9.25)
+    assert changed == base.replace(supply_voltage_v=9.25)
+    assert changed.seat_pressure_force_n == base.seat_pressure_force_n
+    assert base.supply_voltage_v == InjectorParams().supply_voltage_v, 'the base is unchanged'
+    for bad in (0.0, -1.0, float('nan'), 1e6):
+        with pytest.raises(ParameterError):
+            base.with_supply_voltage(bad)
