@@ -3,15 +3,79 @@ electrical state ``q``: (I,) with the paper's magnetics, (Phi,) with the relucta
 without eddy currents (I = V_m(Phi, x) / N), (I, Phi) with eddy currents.
 
 Shared by the extended stepper (:mod:`injector_sim.model.extended_stepper`) and the scipy
-reference (:mod:`injector_sim.analysis.extended_reference`).
+reference (:mod:`injector_sim.analysis.extended_reference`). The equations are the
+:func:`~injector_sim.model.jit.jitable` functions below, on the kind code and plain numbers, so
+the compiled extended model (:mod:`~injector_sim.model.extended_kernels`) runs them too.
 """
 
 from __future__ import annotations
 
 from injector_sim.model import physics
 from injector_sim.model.extensions import Extensions
-from injector_sim.model.magnetics import MagneticCircuit, PaperMagnetics
+from injector_sim.model.jit import jitable
+from injector_sim.model.magnetics import (
+    CircuitParams,
+    MagneticCircuit,
+    PaperMagnetics,
+    circuit_current_a,
+    circuit_eddy_derivatives,
+    circuit_eddy_loss_w,
+    circuit_force_n,
+    circuit_mmf_a,
+    circuit_static_derivatives,
+)
 from injector_sim.model.params import InjectorParams
+
+PAPER, STATIC, EDDY = 0, 1, 2
+"""Kind codes: the paper's magnetics (q = (I,)), the network without (q = (Phi,)) and with
+eddy currents (q = (I, Phi))."""
+KINDS = ('paper', 'static', 'eddy')
+
+
+@jitable
+def electrical_current(kind: int, q0: float, x_m: float, c: CircuitParams) -> float:
+    """Coil current of the state whose first component is ``q0``."""
+    if kind == STATIC:
+        return circuit_current_a(q0, x_m, c)
+    return q0
+
+
+@jitable
+def electrical_force(kind: int, q0: float, q_last: float, x_m: float, p,
+                     c: CircuitParams) -> float:
+    """F_e: Eq. 6 on the current (paper) or the Maxwell pull of the main flux (last entry)."""
+    if kind == PAPER:
+        return physics.electromagnetic_force_n(q0, x_m, p)
+    return circuit_force_n(q_last, c.pole_area_m2)
+
+
+@jitable
+def electrical_derivative(kind: int, q0: float, q1: float, u: float, x_m: float, v: float,
+                          open_coil: bool, resistance_ohm: float, p, c: CircuitParams
+                          ) -> tuple[float, float]:
+    """dq/dt (second entry 0 for the one-component kinds) at coil voltage ``u``; ``p`` holds
+    the paper's inductance parameters under :mod:`physics`' names."""
+    r = resistance_ohm
+    if kind == PAPER:
+        if open_coil:
+            return 0.0, 0.0
+        gradient = physics.inductance_gradient_h_per_m(x_m, p)
+        return (u - r * q0 - gradient * v * q0) / physics.inductance_h(x_m, p), 0.0
+    if kind == STATIC:
+        if open_coil:
+            return 0.0, 0.0
+        return circuit_static_derivatives(u, r, q0, x_m, v, c)[2], 0.0
+    if open_coil:  # no coil current: the eddy currents alone carry the flux change
+        return 0.0, -circuit_mmf_a(q1, x_m, c) / c.eddy_conductance_s
+    return circuit_eddy_derivatives(u, r, q0, q1, x_m, c)
+
+
+@jitable
+def electrical_eddy_power_w(kind: int, dq1: float, c: CircuitParams) -> float:
+    """G (dPhi/dt)^2 with eddy currents, else 0."""
+    if kind == EDDY:
+        return circuit_eddy_loss_w(dq1, c.eddy_conductance_s)
+    return 0.0
 
 
 class Electrical:
@@ -27,16 +91,15 @@ class Electrical:
             self.kind, self.size = 'eddy', 2
         else:
             self.kind, self.size = 'static', 1
+        self.code = KINDS.index(self.kind)
+        self.circuit: CircuitParams | None = self.m.jit_params \
+            if isinstance(self.m, MagneticCircuit) else None
 
     def current(self, q, x: float) -> float:
-        if self.kind == 'static':
-            return self.m.current_a(q[0], x)
-        return q[0]
+        return electrical_current(self.code, q[0], x, self.circuit)
 
     def force(self, q, x: float) -> float:
-        if self.kind == 'paper':
-            return physics.electromagnetic_force_n(q[0], x, self.p)
-        return self.m.force_n(q[-1])
+        return electrical_force(self.code, q[0], q[-1], x, self.p, self.circuit)
 
     def energy(self, q, x: float) -> float:
         if self.kind == 'paper':
@@ -44,20 +107,9 @@ class Electrical:
         return self.m.stored_energy_j(self.current(q, x), q[-1], x)
 
     def derivative(self, q, u: float, x: float, v: float, open_coil: bool) -> list[float]:
-        r = self.resistance_ohm
-        if self.kind == 'paper':
-            if open_coil:
-                return [0.0]
-            gradient = physics.inductance_gradient_h_per_m(x, self.p)
-            return [(u - r * q[0] - gradient * v * q[0]) / physics.inductance_h(x, self.p)]
-        m: MagneticCircuit = self.m
-        if self.kind == 'static':
-            if open_coil:
-                return [0.0]
-            return [m.static_derivatives(u, r, q[0], x, v)[2]]
-        if open_coil:  # no coil current: the eddy currents alone carry the flux change
-            return [0.0, -m.mmf_a(q[1], x) / m.eddy_conductance_s]
-        return list(m.eddy_derivatives(u, r, q[0], q[1], x))
+        d0, d1 = electrical_derivative(self.code, q[0], q[1] if self.size == 2 else 0.0, u, x,
+                                       v, open_coil, self.resistance_ohm, self.p, self.circuit)
+        return [d0, d1] if self.size == 2 else [d0]
 
     def cut(self, q) -> list[float]:
         """State after the coil current is cut at once (collapse; diode blocking at zero)."""
@@ -66,4 +118,5 @@ class Electrical:
         return [0.0] * self.size
 
     def eddy_power(self, dq) -> float:
-        return self.m.eddy_loss_w(dq[1]) if self.kind == 'eddy' else 0.0
+        return electrical_eddy_power_w(self.code, dq[1], self.circuit) \
+            if self.size == 2 else 0.0

@@ -9,7 +9,6 @@ one of the identified seat area (docs/model.md), so force and flow use one seat.
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -263,6 +262,7 @@ def flow_function_slope(pressure_ratio: float, heat_capacity_ratio: float) -> fl
     return g / (g - 1.0) * (2.0 / g * r ** (2.0 / g - 1.0) - (g + 1.0) / g * r ** (1.0 / g)) / psi
 
 
+@jitable
 def _hermite_cubic(y0: float, f0: float, y1: float, f1: float, h: float, s: float) -> float:
     s2 = s * s
     s3 = s2 * s
@@ -300,30 +300,55 @@ class SeriesFlowCurve:
         return cls(tuple(lifts), tuple(pressures), tuple(slopes), tuple(flows),
                    tuple(flow_slopes))
 
-    def _piece(self, x_m: float) -> tuple[int, float, float]:
-        lifts = self.lifts_m
-        k = min(max(bisect_right(lifts, x_m) - 1, 0), len(lifts) - 2)
-        h = lifts[k + 1] - lifts[k]
-        return k, h, (x_m - lifts[k]) / h
-
     def face_pressure_pa(self, x_m: float) -> float:
         """p_m at lift ``x_m`` (p2 on the seat, the stop's value beyond the stroke)."""
-        if x_m <= 0.0:
-            return self.pressures_pa[0]
-        if x_m >= self.lifts_m[-1]:
-            return self.pressures_pa[-1]
-        k, h, s = self._piece(x_m)
-        p, d = self.pressures_pa, self.pressure_slopes_pa_per_m
-        return _hermite_cubic(p[k], d[k], p[k + 1], d[k + 1], h, s)
+        return tabulated_face_pressure_pa(self.lifts_m, self.pressures_pa,
+                                          self.pressure_slopes_pa_per_m, x_m)
 
     def mass_flow_kg_per_s(self, x_m: float) -> float:
-        if x_m <= 0.0:
-            return 0.0
-        if x_m >= self.lifts_m[-1]:
-            return self.flows_kg_per_s[-1]
-        k, h, s = self._piece(x_m)
-        f, d = self.flows_kg_per_s, self.flow_slopes_kg_per_s_m
-        return _hermite_cubic(f[k], d[k], f[k + 1], d[k + 1], h, s)
+        return tabulated_mass_flow_kg_per_s(self.lifts_m, self.flows_kg_per_s,
+                                            self.flow_slopes_kg_per_s_m, x_m)
+
+
+@jitable
+def _piece(lifts_m, x_m: float) -> tuple[int, float, float]:
+    """(knot index, knot spacing, fraction) of the table piece holding ``x_m``; the index is
+    ``bisect.bisect_right``'s, written out so the compiled model runs the same search."""
+    lo, hi = 0, len(lifts_m)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if x_m < lifts_m[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    k = min(max(lo - 1, 0), len(lifts_m) - 2)
+    h = lifts_m[k + 1] - lifts_m[k]
+    return k, h, (x_m - lifts_m[k]) / h
+
+
+@jitable
+def tabulated_face_pressure_pa(lifts_m, pressures_pa, slopes_pa_per_m, x_m: float) -> float:
+    """:meth:`SeriesFlowCurve.face_pressure_pa` on its tables (tuples or arrays)."""
+    if x_m <= 0.0:
+        return pressures_pa[0]
+    if x_m >= lifts_m[len(lifts_m) - 1]:
+        return pressures_pa[len(pressures_pa) - 1]
+    k, h, s = _piece(lifts_m, x_m)
+    return _hermite_cubic(pressures_pa[k], slopes_pa_per_m[k], pressures_pa[k + 1],
+                          slopes_pa_per_m[k + 1], h, s)
+
+
+@jitable
+def tabulated_mass_flow_kg_per_s(lifts_m, flows_kg_per_s, slopes_kg_per_s_m,
+                                 x_m: float) -> float:
+    """:meth:`SeriesFlowCurve.mass_flow_kg_per_s` on its tables (tuples or arrays)."""
+    if x_m <= 0.0:
+        return 0.0
+    if x_m >= lifts_m[len(lifts_m) - 1]:
+        return flows_kg_per_s[len(flows_kg_per_s) - 1]
+    k, h, s = _piece(lifts_m, x_m)
+    return _hermite_cubic(flows_kg_per_s[k], slopes_kg_per_s_m[k], flows_kg_per_s[k + 1],
+                          slopes_kg_per_s_m[k + 1], h, s)
 
 
 def _series_point(series: SeriesFlow, x_m: float) -> tuple[float, float, float, float]:

@@ -32,9 +32,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from functools import cached_property
+from typing import NamedTuple, Protocol
 
 from injector_sim.model import physics
+from injector_sim.model.jit import jitable
 from injector_sim.model.params import InjectorParams, ParameterError
 
 MU_0_H_PER_M = 1.25663706212e-6
@@ -52,11 +54,82 @@ class Material(Protocol):
 
     initial_relative_permeability: float
 
+    @property
+    def jit_params(self) -> MaterialParams: ...
+
     def field_strength_a_per_m(self, b_t: float) -> float: ...
 
     def field_strength_slope_a_per_m_t(self, b_t: float) -> float: ...
 
     def energy_density_j_per_m3(self, b_t: float) -> float: ...
+
+
+class MaterialParams(NamedTuple):
+    """A material as plain numbers (what the compiled extended model reads): Roschke's
+    constants, or (``roschke`` False) the linear material's permeability alone."""
+
+    roschke: bool
+    initial_relative_permeability: float
+    max_permeability_flux_density_t: float
+    c_a: float
+    c_b: float
+    exponent: float
+
+
+@jitable
+def linear_field_strength_a_per_m(b_t: float, relative_permeability: float) -> float:
+    """H = B / (mu_0 mu_r)."""
+    return b_t / (MU_0_H_PER_M * relative_permeability)
+
+
+@jitable
+def linear_field_strength_slope_a_per_m_t(relative_permeability: float) -> float:
+    return 1.0 / (MU_0_H_PER_M * relative_permeability)
+
+
+@jitable
+def roschke_terms(b_t: float, m: MaterialParams) -> tuple[float, float, float]:
+    """(B_N, numerator, denominator) of Roschke's mu_r(B)."""
+    bn = abs(b_t) / m.max_permeability_flux_density_t
+    numerator = m.initial_relative_permeability - 1.0 + m.c_a * bn
+    denominator = 1.0 + m.c_b * bn + bn ** m.exponent
+    return bn, numerator, denominator
+
+
+@jitable
+def roschke_relative_permeability(b_t: float, m: MaterialParams) -> float:
+    _, numerator, denominator = roschke_terms(b_t, m)
+    return 1.0 + numerator / denominator
+
+
+@jitable
+def roschke_field_strength_a_per_m(b_t: float, m: MaterialParams) -> float:
+    return b_t / (MU_0_H_PER_M * roschke_relative_permeability(b_t, m))
+
+
+@jitable
+def roschke_field_strength_slope_a_per_m_t(b_t: float, m: MaterialParams) -> float:
+    """dH/dB = (mu_r - |B| dmu_r/d|B|) / (mu_0 mu_r^2)."""
+    bn, numerator, denominator = roschke_terms(b_t, m)
+    mu_r = 1.0 + numerator / denominator
+    n = m.exponent
+    d_den = m.c_b + (n * bn ** (n - 1.0) if bn > 0.0 else (1.0 if n == 1.0 else 0.0))
+    dmu_dbn = (m.c_a * denominator - numerator * d_den) / (denominator * denominator)
+    return (mu_r - bn * dmu_dbn) / (MU_0_H_PER_M * mu_r * mu_r)
+
+
+@jitable
+def field_strength_a_per_m(b_t: float, m: MaterialParams) -> float:
+    if m.roschke:
+        return roschke_field_strength_a_per_m(b_t, m)
+    return linear_field_strength_a_per_m(b_t, m.initial_relative_permeability)
+
+
+@jitable
+def field_strength_slope_a_per_m_t(b_t: float, m: MaterialParams) -> float:
+    if m.roschke:
+        return roschke_field_strength_slope_a_per_m_t(b_t, m)
+    return linear_field_strength_slope_a_per_m_t(m.initial_relative_permeability)
 
 
 @dataclass(frozen=True)
@@ -68,11 +141,16 @@ class LinearMaterial:
     def relative_permeability(self, b_t: float) -> float:
         return self.initial_relative_permeability
 
+    @cached_property
+    def jit_params(self) -> MaterialParams:
+        return MaterialParams(False, float(self.initial_relative_permeability), 1.0, 0.0, 0.0,
+                              1.0)
+
     def field_strength_a_per_m(self, b_t: float) -> float:
-        return b_t / (MU_0_H_PER_M * self.initial_relative_permeability)
+        return linear_field_strength_a_per_m(b_t, self.initial_relative_permeability)
 
     def field_strength_slope_a_per_m_t(self, b_t: float) -> float:
-        return 1.0 / (MU_0_H_PER_M * self.initial_relative_permeability)
+        return linear_field_strength_slope_a_per_m_t(self.initial_relative_permeability)
 
     def energy_density_j_per_m3(self, b_t: float) -> float:
         return 0.5 * b_t * b_t / (MU_0_H_PER_M * self.initial_relative_permeability)
@@ -93,27 +171,21 @@ class RoschkeMaterial:
     c_b: float
     exponent: float
 
-    def _terms(self, b_t: float) -> tuple[float, float, float]:
-        bn = abs(b_t) / self.max_permeability_flux_density_t
-        numerator = self.initial_relative_permeability - 1.0 + self.c_a * bn
-        denominator = 1.0 + self.c_b * bn + bn ** self.exponent
-        return bn, numerator, denominator
+    @cached_property
+    def jit_params(self) -> MaterialParams:
+        return MaterialParams(True, float(self.initial_relative_permeability),
+                              float(self.max_permeability_flux_density_t), float(self.c_a),
+                              float(self.c_b), float(self.exponent))
 
     def relative_permeability(self, b_t: float) -> float:
-        _, numerator, denominator = self._terms(b_t)
-        return 1.0 + numerator / denominator
+        return roschke_relative_permeability(b_t, self.jit_params)
 
     def field_strength_a_per_m(self, b_t: float) -> float:
-        return b_t / (MU_0_H_PER_M * self.relative_permeability(b_t))
+        return roschke_field_strength_a_per_m(b_t, self.jit_params)
 
     def field_strength_slope_a_per_m_t(self, b_t: float) -> float:
         """dH/dB = (mu_r - |B| dmu_r/d|B|) / (mu_0 mu_r^2)."""
-        bn, numerator, denominator = self._terms(b_t)
-        mu_r = 1.0 + numerator / denominator
-        n = self.exponent
-        d_den = self.c_b + (n * bn ** (n - 1.0) if bn > 0.0 else (1.0 if n == 1.0 else 0.0))
-        dmu_dbn = (self.c_a * denominator - numerator * d_den) / (denominator * denominator)
-        return (mu_r - bn * dmu_dbn) / (MU_0_H_PER_M * mu_r * mu_r)
+        return roschke_field_strength_slope_a_per_m_t(b_t, self.jit_params)
 
     def energy_density_j_per_m3(self, b_t: float) -> float:
         """int_0^|B| H db, by composite 5-point Gauss-Legendre (24 panels)."""
@@ -142,11 +214,11 @@ class IronPath:
     material: Material
 
     def mmf_a(self, flux_wb: float) -> float:
-        return self.length_m * self.material.field_strength_a_per_m(flux_wb / self.area_m2)
+        return iron_mmf_a(flux_wb, self.length_m, self.area_m2, self.material.jit_params)
 
     def mmf_slope_a_per_wb(self, flux_wb: float) -> float:
-        return self.length_m / self.area_m2 * self.material.field_strength_slope_a_per_m_t(
-            flux_wb / self.area_m2)
+        return iron_mmf_slope_a_per_wb(flux_wb, self.length_m, self.area_m2,
+                                       self.material.jit_params)
 
     def energy_j(self, flux_wb: float) -> float:
         return self.length_m * self.area_m2 * self.material.energy_density_j_per_m3(
@@ -158,6 +230,19 @@ class IronPath:
                                 * self.area_m2)
 
 
+@jitable
+def iron_mmf_a(flux_wb: float, length_m: float, area_m2: float, m: MaterialParams) -> float:
+    """Magnetic voltage l H(Phi / A) of an iron flux tube."""
+    return length_m * field_strength_a_per_m(flux_wb / area_m2, m)
+
+
+@jitable
+def iron_mmf_slope_a_per_wb(flux_wb: float, length_m: float, area_m2: float,
+                            m: MaterialParams) -> float:
+    return length_m / area_m2 * field_strength_slope_a_per_m_t(flux_wb / area_m2, m)
+
+
+@jitable
 def air_gap_reluctance_per_h(length_m: float, area_m2: float) -> float:
     """A homogeneous air gap (no fringing): length / (mu_0 area)."""
     return length_m / (MU_0_H_PER_M * area_m2)
@@ -198,6 +283,82 @@ def _solve_increasing(f, slope, target: float, upper: float) -> float:
     return x
 
 
+class CircuitParams(NamedTuple):
+    """:class:`MagneticCircuit` as plain numbers, under its field names."""
+
+    turns: float
+    pole_area_m2: float
+    constant_gap_m: float
+    stroke_m: float
+    leakage_inductance_h: float
+    iron_length_m: float
+    iron_area_m2: float
+    material: MaterialParams
+    eddy_conductance_s: float
+
+
+@jitable
+def circuit_air_reluctance_per_h(x_m: float, c: CircuitParams) -> float:
+    return air_gap_reluctance_per_h(c.constant_gap_m + c.stroke_m - x_m, c.pole_area_m2)
+
+
+@jitable
+def circuit_air_reluctance_slope_per_h_m(c: CircuitParams) -> float:
+    return -1.0 / (MU_0_H_PER_M * c.pole_area_m2)
+
+
+@jitable
+def circuit_mmf_a(flux_wb: float, x_m: float, c: CircuitParams) -> float:
+    return circuit_air_reluctance_per_h(x_m, c) * flux_wb + iron_mmf_a(
+        flux_wb, c.iron_length_m, c.iron_area_m2, c.material)
+
+
+@jitable
+def circuit_mmf_slope_a_per_wb(flux_wb: float, x_m: float, c: CircuitParams) -> float:
+    return circuit_air_reluctance_per_h(x_m, c) + iron_mmf_slope_a_per_wb(
+        flux_wb, c.iron_length_m, c.iron_area_m2, c.material)
+
+
+@jitable
+def circuit_current_a(flux_wb: float, x_m: float, c: CircuitParams) -> float:
+    return circuit_mmf_a(flux_wb, x_m, c) / c.turns
+
+
+@jitable
+def circuit_force_n(flux_wb: float, pole_area_m2: float) -> float:
+    return flux_wb * flux_wb / (2.0 * MU_0_H_PER_M * pole_area_m2)
+
+
+@jitable
+def circuit_eddy_derivatives(voltage_v: float, resistance_ohm: float, current_a: float,
+                             flux_wb: float, x_m: float, c: CircuitParams
+                             ) -> tuple[float, float]:
+    """:meth:`MagneticCircuit.eddy_derivatives` on plain numbers."""
+    dflux = (c.turns * current_a - circuit_mmf_a(flux_wb, x_m, c)) / c.eddy_conductance_s
+    dcurrent = (voltage_v - resistance_ohm * current_a - c.turns * dflux
+                ) / c.leakage_inductance_h
+    return dcurrent, dflux
+
+
+@jitable
+def circuit_static_derivatives(voltage_v: float, resistance_ohm: float, flux_wb: float,
+                               x_m: float, v_m_per_s: float, c: CircuitParams
+                               ) -> tuple[float, float, float]:
+    """:meth:`MagneticCircuit.static_derivatives` on plain numbers."""
+    n, leak = c.turns, c.leakage_inductance_h
+    current = circuit_mmf_a(flux_wb, x_m, c) / n
+    di_dflux = circuit_mmf_slope_a_per_wb(flux_wb, x_m, c) / n
+    di_dx = circuit_air_reluctance_slope_per_h_m(c) * flux_wb / n
+    dflux = (voltage_v - resistance_ohm * current - leak * di_dx * v_m_per_s
+             ) / (n + leak * di_dflux)
+    return current, di_dflux * dflux + di_dx * v_m_per_s, dflux
+
+
+@jitable
+def circuit_eddy_loss_w(flux_rate_wb_per_s: float, eddy_conductance_s: float) -> float:
+    return eddy_conductance_s * flux_rate_wb_per_s * flux_rate_wb_per_s
+
+
 @dataclass(frozen=True)
 class MagneticCircuit:
     """Leakage inductance in parallel with gap + iron (+ eddy element); see the module doc."""
@@ -229,24 +390,32 @@ class MagneticCircuit:
         return self.eddy_conductance_s > 0.0
 
     # Static relations (eddy-free): the flux a current sustains at a lift.
+    @cached_property
+    def jit_params(self) -> CircuitParams:
+        """The circuit as plain numbers (what the compiled extended model reads)."""
+        return CircuitParams(
+            float(self.turns), float(self.pole_area_m2), float(self.constant_gap_m),
+            float(self.stroke_m), float(self.leakage_inductance_h), float(self.iron.length_m),
+            float(self.iron.area_m2), self.iron.material.jit_params,
+            float(self.eddy_conductance_s))
+
     def air_reluctance_per_h(self, x_m: float) -> float:
-        return air_gap_reluctance_per_h(self.constant_gap_m + self.stroke_m - x_m,
-                                        self.pole_area_m2)
+        return circuit_air_reluctance_per_h(x_m, self.jit_params)
 
     def air_reluctance_slope_per_h_m(self) -> float:
         """dR_air/dx (negative: lifting closes the gap)."""
-        return -1.0 / (MU_0_H_PER_M * self.pole_area_m2)
+        return circuit_air_reluctance_slope_per_h_m(self.jit_params)
 
     def mmf_a(self, flux_wb: float, x_m: float) -> float:
         """Static magnetic voltage of the main path, V_m = R_air Phi + l_fe H(Phi / A_fe)."""
-        return self.air_reluctance_per_h(x_m) * flux_wb + self.iron.mmf_a(flux_wb)
+        return circuit_mmf_a(flux_wb, x_m, self.jit_params)
 
     def mmf_slope_a_per_wb(self, flux_wb: float, x_m: float) -> float:
-        return self.air_reluctance_per_h(x_m) + self.iron.mmf_slope_a_per_wb(flux_wb)
+        return circuit_mmf_slope_a_per_wb(flux_wb, x_m, self.jit_params)
 
     def current_a(self, flux_wb: float, x_m: float) -> float:
         """Coil current that holds main flux ``flux_wb`` at lift ``x_m`` without eddy currents."""
-        return self.mmf_a(flux_wb, x_m) / self.turns
+        return circuit_current_a(flux_wb, x_m, self.jit_params)
 
     def flux_wb(self, current_a: float, x_m: float) -> float:
         """Main-path flux at ``current_a`` (static: eddy currents settled)."""
@@ -286,7 +455,7 @@ class MagneticCircuit:
     # Force and energy.
     def force_n(self, flux_wb: float) -> float:
         """Pull on the plunger (opening) of main flux ``flux_wb``: Phi^2 / (2 mu_0 A_g)."""
-        return flux_wb * flux_wb / (2.0 * MU_0_H_PER_M * self.pole_area_m2)
+        return circuit_force_n(flux_wb, self.pole_area_m2)
 
     def force_at_current_n(self, current_a: float, x_m: float) -> float:
         return self.force_n(self.flux_wb(current_a, x_m))
@@ -314,10 +483,8 @@ class MagneticCircuit:
         G dPhi/dt = N i - V_m(Phi, x);  L_sigma di/dt = u - R i - N dPhi/dt. Motion enters
         through V_m (the gap reluctance), so no separate back-EMF term.
         """
-        dflux = (self.turns * current_a - self.mmf_a(flux_wb, x_m)) / self.eddy_conductance_s
-        dcurrent = (voltage_v - resistance_ohm * current_a - self.turns * dflux
-                    ) / self.leakage_inductance_h
-        return dcurrent, dflux
+        return circuit_eddy_derivatives(voltage_v, resistance_ohm, current_a, flux_wb, x_m,
+                                        self.jit_params)
 
     def static_derivatives(self, voltage_v: float, resistance_ohm: float, flux_wb: float,
                            x_m: float, v_m_per_s: float) -> tuple[float, float, float]:
@@ -326,17 +493,12 @@ class MagneticCircuit:
         d(L_sigma i + N Phi)/dt = u - R i with di = (V_m' dPhi + R_air' Phi dx) / N gives
         dPhi/dt = (u - R i - L_sigma R_air' Phi v / N) / (N + L_sigma V_m' / N).
         """
-        n, leak = self.turns, self.leakage_inductance_h
-        current = self.mmf_a(flux_wb, x_m) / n
-        di_dflux = self.mmf_slope_a_per_wb(flux_wb, x_m) / n
-        di_dx = self.air_reluctance_slope_per_h_m() * flux_wb / n
-        dflux = (voltage_v - resistance_ohm * current - leak * di_dx * v_m_per_s
-                 ) / (n + leak * di_dflux)
-        return current, di_dflux * dflux + di_dx * v_m_per_s, dflux
+        return circuit_static_derivatives(voltage_v, resistance_ohm, flux_wb, x_m, v_m_per_s,
+                                          self.jit_params)
 
     def eddy_loss_w(self, flux_rate_wb_per_s: float) -> float:
         """Power dissipated by eddy currents, G (dPhi/dt)^2."""
-        return self.eddy_conductance_s * flux_rate_wb_per_s * flux_rate_wb_per_s
+        return circuit_eddy_loss_w(flux_rate_wb_per_s, self.eddy_conductance_s)
 
     def flux_for_force_wb(self, force_n: float) -> float:
         """Main flux at which the pull equals ``force_n``: guards become flux thresholds."""

@@ -21,12 +21,20 @@ import math
 from dataclasses import dataclass
 
 from injector_sim.model.flow import SeriesFlow, SeriesFlowCurve
+from injector_sim.model.jit import jitable
 from injector_sim.model.params import InjectorParams
 
 
 def paper_seat_pressure_force_n(x_m: float, seated_force_n: float) -> float:
     """Eq. 5 as the paper states it: the seated force at x <= 0, zero once lifted."""
     return seated_force_n if x_m <= 0.0 else 0.0
+
+
+@jitable
+def face_force_n(seat_area_m2: float, inlet_pressure_pa: float, face_pressure_pa: float
+                 ) -> float:
+    """A_seat (p1 - p_m): the lifted plunger's closing pressure force."""
+    return seat_area_m2 * (inlet_pressure_pa - face_pressure_pa)
 
 
 @dataclass(frozen=True)
@@ -63,7 +71,7 @@ class SeatForce:
             return self.seated_force_n
         pm = (self.curve.face_pressure_pa(x_m) if self.curve is not None
               else self.flow.intermediate_pressure_pa(x_m))
-        return self.seat_area_m2 * (self.flow.inlet_pressure_pa - pm)
+        return face_force_n(self.seat_area_m2, self.flow.inlet_pressure_pa, pm)
 
     def moving_force_n(self, x_m: float) -> float:
         """The force while MOVING. Disabled: zero, also at x = 0 (the stepper's MOVING mode,
