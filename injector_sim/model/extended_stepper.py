@@ -30,17 +30,18 @@ import math
 from collections.abc import Callable, Collection
 from typing import TYPE_CHECKING
 
-from injector_sim.model import flow, physics
+import numpy as np
+
+from injector_sim.model import extended_kernels, flow, kernels, physics
 from injector_sim.model.contacts import MAX_BOUNCES_PER_CONTACT, SEAT, STOP
 from injector_sim.model.drivers import DrainClampCircuit, DriveSchedule, PwmHold, SwitchLevel
 from injector_sim.model.electrical import Electrical
 from injector_sim.model.extensions import Extensions
-from injector_sim.model.integrator import hermite, hermite_root
+from injector_sim.model.integrator import hermite
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.reports import ReportTracker
 from injector_sim.model.seat_force import SeatForce
 from injector_sim.model.stepper import (
-    EXIT_CURRENT_ZERO,
     EXIT_REVERSE,
     EXIT_SEAT,
     EXIT_STOP,
@@ -53,19 +54,8 @@ from injector_sim.model.stepper import (
 if TYPE_CHECKING:
     pass
 
-_SETTLED_FLUX_WB = 1e-15
-"""Below this the open coil's decaying flux is zeroed in a hold
-(docs/physics_integration_notes.md Sec. 2)."""
-
 ENERGY_TERMS = ('supply', 'copper', 'eddy', 'friction', 'pressure', 'clamp')
 """Integrated energy terms, in the order of the state vector."""
-
-# Dormand-Prince 5(4) tableau (as in integrator.py, as rows for the vector step).
-_A = ((1 / 5,), (3 / 40, 9 / 40), (44 / 45, -56 / 15, 32 / 9),
-      (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729),
-      (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656))
-_B = (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84)
-_E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
 
 
 class ExtendedModel:
@@ -114,80 +104,69 @@ class ExtendedModel:
         if el.kind != 'paper':
             self.atol = (*self.atol[:n - 1], tolerance * 1e-5, *self.atol[n:])
         self.rhs_evaluations = 0
+        self._kernel_setup(tabulated, seat_force)
 
     cache_hits = cache_misses = 0
     """No trajectory cache (the paper model's counters, for the benchmarks)."""
 
+    def _kernel_setup(self, tabulated: SeatForce, seat_force: Callable[[float], float] | None
+                      ) -> None:
+        """The compiled RHS's config array (:mod:`~injector_sim.model.extended_kernels`;
+        ``config[extended_kernels.SUPPLY_VOLTAGE]`` is the supply voltage it reads) and, for a
+        Python ``seat_force`` override, the pressure function the uncompiled loop calls."""
+        p, el, ext, drive = self.params, self.el, self.ext, self.drive
+        curve = tabulated.curve if tabulated.curve is not None else (
+            flow.SeriesFlowCurve.build(ext.series_flow, p.stroke_m)
+            if ext.series_flow is not None else None)
+        self.config = extended_kernels.extended_config(
+            moving=kernels.moving_params(p, drive, flow.flow_curve(p)), kind=el.code,
+            drain_clamp=isinstance(drive, DrainClampCircuit), resistance_ohm=el.resistance_ohm,
+            seat_force_enabled=tabulated.enabled, seated_force_n=tabulated.seated_force_n,
+            seat_area_m2=tabulated.seat_area_m2,
+            inlet_pressure_pa=tabulated.flow.inlet_pressure_pa,
+            series_flow=ext.series_flow is not None, tolerance=self.tolerance, atol=self.atol,
+            max_step_s=self.max_step_s, max_hold_step_s=self.max_hold_step_s,
+            seat_load_n=self.seat_load_n, stop_pull_n=self.stop_pull_n, circuit=el.circuit,
+            curve=curve)
+        self._pressure = None if seat_force is None else (lambda c, tab, x: seat_force(x))
+
     def derivative(self, y: list[float], mode: int, level: int, open_coil: bool) -> list[float]:
         """dy/dt in ``mode`` at switch ``level`` (``open_coil``: switch blocked, I = 0)."""
         self.rhs_evaluations += 1
-        el, drive, p = self.el, self.drive, self.params
-        n = self.size
-        q, x, v = y[:n], y[n], y[n + 1]
-        current = el.current(q, x)
-        if open_coil:
-            u = 0.0
-        elif drive.blocks_at_zero(level):
-            # The clamping voltage continued through I = 0 (the current-zero guard ends the
-            # segment there): the interpolant of I stays smooth up to the root.
-            u = drive.coil_voltage_v(level, 1.0)
-        else:
-            u = drive.coil_voltage_v(level, current)
-        moving = mode == Mode.MOVING
-        dq = el.derivative(q, u, x, v if moving else 0.0, open_coil)
-        if moving:
-            f_p = self.pressure_force_n(x)
-            driving = el.force(q, x) - physics.spring_force_n(x, p) - f_p
-            resisting = (physics.coulomb_friction_n(v, driving, p)
-                         + physics.viscous_friction_n(v, p) + physics.aerodynamic_drag_n(v, p))
-            accel = (driving - resisting) / p.plunger_mass_kg
-            friction_power, pressure_power, dx = resisting * v, f_p * v, v
-        else:
-            accel = friction_power = pressure_power = dx = 0.0
-        clamp = drive.clamp_voltage_v * current if isinstance(
-            drive, DrainClampCircuit) and level == SwitchLevel.OFF and not open_coil else 0.0
-        return [*dq, dx, accel, self.mass_flow_kg_per_s(x), u * current + clamp,
-                el.resistance_ohm * current * current, el.eddy_power(dq), friction_power,
-                pressure_power, clamp]
+        args = (self.config, np.array(y, dtype=np.float64), int(mode), int(level),
+                bool(open_coil))
+        if self._pressure is None:
+            return extended_kernels.derivative(*args).tolist()
+        return extended_kernels.derivative_with(
+            self._pressure, args[0], extended_kernels.tables(args[0]), *args[1:]).tolist()
 
     def try_step(self, y0: list[float], k1: list[float], h: float, mode: int, level: int,
                  open_coil: bool) -> tuple[list[float], list[float], float] | None:
-        """One Dormand-Prince step: (y1, dy/dt at y1, next step size), or None if rejected.
+        """One Dormand-Prince step: (y1, dy/dt at y1, next step size), or None if rejected."""
+        self.rhs_evaluations += 6
+        work = extended_kernels.step_work(len(y0))
+        args = (self.config, np.array(y0, dtype=np.float64), np.array(k1, dtype=np.float64),
+                float(h), int(mode), int(level), bool(open_coil), work)
+        accepted, h_next = extended_kernels.try_step(*args) if self._pressure is None \
+            else extended_kernels.try_step_with(
+                self._pressure, args[0], extended_kernels.tables(args[0]), *args[1:])
+        return (work[6].tolist(), work[5].tolist(), float(h_next)) if accepted else None
 
-        The stages are written out (one comprehension over the components each), the inner
-        loop of every segment."""
-        f = self.derivative
-        (a21,), (a31, a32), (a41, a42, a43), (a51, a52, a53, a54), \
-            (a61, a62, a63, a64, a65) = _A
-        b1, _, b3, b4, b5, b6 = _B
-        k2 = f([y + h * a21 * p for y, p in zip(y0, k1, strict=True)], mode, level, open_coil)
-        k3 = f([y + h * (a31 * p + a32 * q) for y, p, q in zip(y0, k1, k2, strict=True)],
-               mode, level, open_coil)
-        k4 = f([y + h * (a41 * p + a42 * q + a43 * r)
-                for y, p, q, r in zip(y0, k1, k2, k3, strict=True)], mode, level, open_coil)
-        k5 = f([y + h * (a51 * p + a52 * q + a53 * r + a54 * t)
-                for y, p, q, r, t in zip(y0, k1, k2, k3, k4, strict=True)],
-               mode, level, open_coil)
-        k6 = f([y + h * (a61 * p + a62 * q + a63 * r + a64 * t + a65 * u)
-                for y, p, q, r, t, u in zip(y0, k1, k2, k3, k4, k5, strict=True)],
-               mode, level, open_coil)
-        y1 = [y + h * (b1 * p + b3 * r + b4 * t + b5 * u + b6 * w)
-              for y, p, r, t, u, w in zip(y0, k1, k3, k4, k5, k6, strict=True)]
-        k7 = f(y1, mode, level, open_coil)
-        e1, _, e3, e4, e5, e6, e7 = _E
-        tolerance = self.tolerance
-        total = 0.0
-        for j in range(self.n_error):
-            e = h * (e1 * k1[j] + e3 * k3[j] + e4 * k4[j] + e5 * k5[j] + e6 * k6[j]
-                     + e7 * k7[j])
-            scale = self.atol[j] + tolerance * max(abs(y0[j]), abs(y1[j]))
-            total += (e / scale) ** 2
-        error = math.sqrt(total / self.n_error)
-        if error > 1.0 or not math.isfinite(error):
-            return None
-        factor = 5.0 if error == 0.0 else min(5.0, max(0.2, 0.9 * error ** -0.2))
-        return y1, k7, min(h * factor, self.max_step_s if mode == Mode.MOVING
-                           else self.max_hold_step_s)
+    def extend(self, t0_s: float, y0: list[float], k0: list[float], h: float, t_edge_s: float,
+               t_needed_s: float, mode: int, level: int, open_coil: bool, out: np.ndarray
+               ) -> tuple[int, str | None, float, list[float] | None]:
+        """:func:`extended_kernels.extend_with` from a segment's last knot: (rows written to
+        ``out``, exit kind or None, exit time, exit state)."""
+        args = (self.config, float(t0_s), np.array(y0, dtype=np.float64),
+                np.array(k0, dtype=np.float64), float(h), float(t_edge_s), float(t_needed_s),
+                int(mode), int(level), bool(open_coil), out)
+        rows, code, t_exit, y_exit, evaluations = extended_kernels.extend(*args) \
+            if self._pressure is None else extended_kernels.extend_with(
+                self._pressure, args[0], extended_kernels.tables(args[0]), *args[1:])
+        self.rhs_evaluations += evaluations
+        if code < 0:
+            return int(rows), None, 0.0, None
+        return int(rows), extended_kernels.EXIT_KINDS[code], float(t_exit), y_exit.tolist()
 
     # Forces on the state.
     def seat_load(self, q) -> float:
@@ -216,32 +195,6 @@ def _hermite_state(seg: _Segment, k: int, s: float) -> list[float]:
     h = t1 - t0
     y0, y1, f0, f1 = seg.states[k], seg.states[k + 1], seg.slopes[k], seg.slopes[k + 1]
     return [hermite(a, fa, b, fb, h, s) for a, fa, b, fb in zip(y0, f0, y1, f1, strict=True)]
-
-
-def _root(g: Callable[[float], float], g0: float, g1: float) -> float:
-    """Fraction in (0, 1] where ``g`` changes sign (Illinois regula falsi, to ~1e-15)."""
-    lo, hi, g_lo, g_hi = 0.0, 1.0, g0, g1
-    if g_hi == 0.0:
-        return 1.0
-    side = 0
-    for _ in range(200):
-        s = hi - g_hi * (hi - lo) / (g_hi - g_lo)
-        if not lo < s < hi:
-            s = 0.5 * (lo + hi)
-        value = g(s)
-        if value == 0.0 or hi - lo < 1e-15:
-            return s
-        if (value > 0.0) == (g_hi > 0.0):
-            hi, g_hi = s, value
-            if side == 1:
-                g_lo *= 0.5
-            side = 1
-        else:
-            lo, g_lo = s, value
-            if side == -1:
-                g_hi *= 0.5
-            side = -1
-    return hi
 
 
 class ExtendedStepper(SteppedAutomaton):
@@ -393,86 +346,38 @@ class ExtendedStepper(SteppedAutomaton):
         if previous == Mode.SEATED and mode == Mode.MOVING:
             self._reports.lifted_off(t_s)
 
-    def _guards(self, seg: _Segment) -> list[tuple[str, Callable[[list[float]], float]]]:
-        """(kind, g) with g rising through 0 at the event, for the segment's mode."""
-        model, n = self.model, self._n
-        el, drive = model.el, model.drive
-        found: list[tuple[str, Callable[[list[float]], float]]] = []
-        if drive.blocks_at_zero(seg.level) and not seg.open_coil:
-            found.append((EXIT_CURRENT_ZERO, lambda y: -el.current(y[:n], y[n])))
-        if seg.open_coil and el.kind == 'eddy' and drive.blocks_at_zero(seg.level):
-            lowest = drive.coil_voltage_v(seg.level, 1.0)
-            found.append(('reconduct', lambda y: lowest - el.m.turns * el.derivative(
-                y[:n], 0.0, y[n], 0.0, True)[1]))
-        if seg.mode == Mode.SEATED:
-            found.append(('breakaway', lambda y: model.seat_load(y[:n])))
-        elif seg.mode == Mode.OPEN:
-            if model.stop_pull_n > 0.0:
-                found.append(('release', lambda y: model.stop_pull(y[:n])))
-        return found
-
     def _extend(self, t_needed: float) -> None:
-        """Integrate the segment until its last knot reaches ``t_needed`` or it exits."""
+        """Integrate the segment until its last knot reaches ``t_needed`` or it exits
+        (:meth:`ExtendedModel.extend`: the compiled loop, guards located inside)."""
         seg = self._seg
-        model, n, stroke = self.model, self._n, self.params.stroke_m
-        guards = self._guards(seg)
-        t_edge = self._next_edge_s
-        settle = seg.mode != Mode.MOVING and seg.open_coil
+        size = len(seg.states[-1])
+        out = extended_kernels.knot_buffer(size)
         while seg.exit is None and seg.times[-1] < t_needed:
             if len(seg.times) > 200000:
                 raise RuntimeError('extended model: step size collapsed')
-            t0, y0, k0 = seg.times[-1], seg.states[-1], seg.slopes[-1]
-            h = seg.h_next[-1]
-            while True:
-                clipped = t0 + h >= t_edge
-                if clipped:
-                    h = t_edge - t0
-                step = model.try_step(y0, k0, h, seg.mode, seg.level, seg.open_coil)
-                if step is not None:
-                    break
-                h *= 0.25
-            y1, k1, h_next = step
-            if settle and all(abs(c) < _SETTLED_FLUX_WB for c in y1[:n]) and any(y1[:n]):
-                # The open coil's flux has decayed to nothing (force ~1e-17 N): zero it, so
-                # the hold is a static state and the steps grow (instead of running at the
-                # stability limit of the eddy decay for the rest of the hold).
-                y1 = [0.0] * n + y1[n:]
-                k1 = model.derivative(y1, seg.mode, seg.level, seg.open_coil)
-            t1 = t_edge if clipped else t0 + h
-            seg.times.append(t1)
-            seg.states.append(y1)
-            seg.slopes.append(k1)
-            seg.h_next.append(h_next)
-            k = len(seg.times) - 2
-            hits: list[tuple[float, str]] = []
-            x0, x1, v0, v1 = y0[n], y1[n], y0[n + 1], y1[n + 1]
-            if seg.mode == Mode.MOVING:
-                dx0, dx1, a0, a1 = k0[n], k1[n], k0[n + 1], k1[n + 1]
-                if x0 > 0.0 >= x1:
-                    hits.append((hermite_root(x0, dx0, x1, dx1, h, 0.0), EXIT_SEAT))
-                if x0 < stroke <= x1:
-                    hits.append((hermite_root(x0, dx0, x1, dx1, h, stroke), EXIT_STOP))
-                if v0 * v1 < 0.0:
-                    hits.append((hermite_root(v0, a0, v1, a1, h, 0.0), EXIT_REVERSE))
-            for kind, g in guards:
-                g0, g1 = g(y0), g(y1)
-                if g0 < 0.0 <= g1:
-                    hits.append((_root(lambda s, g=g, k=k: g(_hermite_state(seg, k, s)), g0, g1),
-                                 kind))
-            if hits:
-                s, kind = min(hits)
-                seg.exit = (t0 + s * (t1 - t0), kind, _hermite_state(seg, k, s))
+            rows, kind, t_exit, y_exit = self.model.extend(
+                seg.times[-1], seg.states[-1], seg.slopes[-1], seg.h_next[-1],
+                self._next_edge_s, t_needed, seg.mode, seg.level, seg.open_coil, out)
+            block = out[:rows]
+            seg.times.extend(block[:, 0].tolist())
+            seg.h_next.extend(block[:, 1].tolist())
+            seg.states.extend(block[:, 2:2 + size].tolist())
+            seg.slopes.extend(block[:, 2 + size:].tolist())
+            if kind is not None:
+                seg.exit = (t_exit, kind, y_exit)
 
     def _track_until(self, t_s: float) -> None:
         seg, n = self._seg, self._n
         if self._reports.report is None:
             self._tracked = len(seg.times)
             return
-        el = self.model.el
-        while self._tracked < len(seg.times) and seg.times[self._tracked] <= t_s:
-            y = seg.states[self._tracked]
-            self._reports.track(el.current(y[:n], y[n]), y[n])
-            self._tracked += 1
+        end = bisect.bisect_right(seg.times, t_s, self._tracked)
+        if end > self._tracked:  # peak current and lift over the knots passed (maxima)
+            current = self.model.el.current
+            states = seg.states[self._tracked:end]
+            self._reports.track(max(current(y, y[n]) for y in states),
+                                max(y[n] for y in states))
+            self._tracked = end
 
     def _take_exit(self) -> None:
         seg, model, n, p = self._seg, self.model, self._n, self.params
