@@ -36,6 +36,7 @@ from injector_sim.model.electrical import (
 )
 from injector_sim.model.flow import (
     flow_at,
+    inlined,
     tabulated_face_pressure_pa,
     tabulated_mass_flow_kg_per_s,
 )
@@ -100,7 +101,7 @@ _STROKE = MovingParams._fields.index('stroke_m')
 _N_CIRCUIT = 14
 _TABLE_SIZE = _CIRCUIT + _N_CIRCUIT
 _TABLES = _TABLE_SIZE + 1
-"""Then five tables of ``c[_TABLE_SIZE]`` entries: lifts, p_m, dp_m/dx, flow, dflow/dx."""
+"""Then :attr:`~injector_sim.model.flow.SeriesFlowCurve.table` (``c[_TABLE_SIZE]`` knots)."""
 
 
 def extended_config(*, moving: MovingParams, kind: int, drain_clamp: bool,
@@ -117,15 +118,13 @@ def extended_config(*, moving: MovingParams, kind: int, drain_clamp: bool,
         circuit.turns, circuit.pole_area_m2, circuit.constant_gap_m, circuit.stroke_m,
         circuit.leakage_inductance_h, circuit.iron_length_m, circuit.iron_area_m2,
         circuit.eddy_conductance_s]
-    tables = [] if curve is None else [
-        *curve.lifts_m, *curve.pressures_pa, *curve.pressure_slopes_pa_per_m,
-        *curve.flows_kg_per_s, *curve.flow_slopes_kg_per_s_m]
+    table = () if curve is None else curve.table
     padded = (*atol, *([0.0] * (4 - len(atol))))
     return np.array([
         *moving, kind, drain_clamp, resistance_ohm, seat_force_enabled, seated_force_n,
         seat_area_m2, inlet_pressure_pa, series_flow and curve is not None, tolerance,
         *padded, max_step_s, max_hold_step_s, seat_load_n, stop_pull_n, 2.0,
-        *circuit_values, *material, 0 if curve is None else len(curve.lifts_m), *tables],
+        *circuit_values, *material, len(table) // 5, *table],
         dtype=np.float64)
 
 
@@ -149,16 +148,6 @@ def _size(c) -> int:
 
 
 @jitable
-def tables(c):
-    """(lifts, p_m, dp_m/dx, flow, dflow/dx) of the series-flow table, views into ``c``
-    (taken once per kernel call and passed down as ``tab``)."""
-    n = int(c[_TABLE_SIZE])
-    k = _TABLES
-    return (c[k:k + n], c[k + n:k + 2 * n], c[k + 2 * n:k + 3 * n], c[k + 3 * n:k + 4 * n],
-            c[k + 4 * n:k + 5 * n])
-
-
-@jitable
 def drive_voltage_v(level: int, current_a: float, c) -> float:
     """Coil voltage of the drive circuit (:class:`~drivers.DriveCircuit`, or the drain clamp
     of :class:`~drivers.DrainClampCircuit`, which sees U_supply - U_clamp while clamping)."""
@@ -172,37 +161,37 @@ def drive_voltage_v(level: int, current_a: float, c) -> float:
     return coil_voltage_v(level, current_a, supply, c[_CLAMP_VOLTAGE], c[_CLAMPS_OFF] != 0.0)
 
 
-@jitable
-def table_pressure_force_n(c, tab, x_m: float) -> float:
+@inlined
+def table_pressure_force_n(c, x_m: float) -> float:
     """F_p(x) while MOVING: 0 (the paper's), or A_seat (p1 - p_m(x)) from the table."""
     if c[_PRESSURE_TABLE] == 0.0:
         return 0.0
     if x_m <= 0.0:
         return c[_SEATED_FORCE]
     return face_force_n(c[_SEAT_AREA], c[_INLET_PRESSURE], tabulated_face_pressure_pa(
-        tab[0], tab[1], tab[2], x_m))
+        c, _TABLES, int(c[_TABLE_SIZE]), x_m))
 
 
-@jitable
-def mass_flow_kg_per_s(c, tab, x_m: float) -> float:
+@inlined
+def mass_flow_kg_per_s(c, x_m: float) -> float:
     """Mass flow: the series restrictions' table, or the paper's curve."""
     if c[_FLOW_TABLE] != 0.0:
-        return tabulated_mass_flow_kg_per_s(tab[0], tab[3], tab[4], x_m)
+        return tabulated_mass_flow_kg_per_s(c, _TABLES, int(c[_TABLE_SIZE]), x_m)
     p = _moving(c)
     return flow_at(p.per_lift_kg_per_s_m, p.max_kg_per_s, x_m)
 
 
 @jitable
-def derivative_with(pressure, c, tab, y, mode: int, level: int, open_coil: bool):
+def derivative_with(pressure, c, y, mode: int, level: int, open_coil: bool):
     """dy/dt in ``mode`` at switch ``level`` (``open_coil``: switch blocked, I = 0), with
-    ``pressure(c, tab, x)`` the pressure force F_p while MOVING."""
+    ``pressure(c, x)`` the pressure force F_p while MOVING."""
     out = np.empty(len(y))
-    derivative_into(pressure, c, tab, y, mode, level, open_coil, out)
+    derivative_into(pressure, c, y, mode, level, open_coil, out)
     return out
 
 
 @jitable
-def derivative_into(pressure, c, tab, y, mode: int, level: int, open_coil: bool, out) -> None:
+def derivative_into(pressure, c, y, mode: int, level: int, open_coil: bool, out) -> None:
     """:func:`derivative_with` written into ``out``."""
     p = _moving(c)
     circuit = _circuit(c)
@@ -223,7 +212,7 @@ def derivative_into(pressure, c, tab, y, mode: int, level: int, open_coil: bool,
     d0, d1 = electrical_derivative(kind, q0, q1, u, x, v if moving else 0.0, open_coil,
                                    c[_RESISTANCE], p, circuit)
     if moving:
-        f_p = pressure(c, tab, x)
+        f_p = pressure(c, x)
         driving = electrical_force(kind, q0, y[n - 1], x, p, circuit) \
             - physics.spring_force_n(x, p) - f_p
         resisting = (physics.coulomb_friction_n(v, driving, p)
@@ -239,7 +228,7 @@ def derivative_into(pressure, c, tab, y, mode: int, level: int, open_coil: bool,
         out[1] = d1
     out[n] = dx
     out[n + 1] = accel
-    out[n + 2] = mass_flow_kg_per_s(c, tab, x)
+    out[n + 2] = mass_flow_kg_per_s(c, x)
     out[n + 3] = u * current + clamp
     out[n + 4] = c[_RESISTANCE] * current * current
     out[n + 5] = electrical_eddy_power_w(kind, d1, circuit)
@@ -249,7 +238,7 @@ def derivative_into(pressure, c, tab, y, mode: int, level: int, open_coil: bool,
 
 
 @jitable
-def try_step_with(pressure, c, tab, y0, k1, h: float, mode: int, level: int, open_coil: bool,
+def try_step_with(pressure, c, y0, k1, h: float, mode: int, level: int, open_coil: bool,
                   work) -> tuple[bool, float]:
     """One Dormand-Prince step: (accepted, next step size); the end state and its derivative
     are left in ``work[6]`` and ``work[5]`` (``work``: :func:`step_work`). The error is the RMS
@@ -259,24 +248,24 @@ def try_step_with(pressure, c, tab, y0, k1, h: float, mode: int, level: int, ope
     size = len(y0)
     for j in range(size):
         stage[j] = y0[j] + h * _A21 * k1[j]
-    derivative_into(pressure, c, tab, stage, mode, level, open_coil, k2)
+    derivative_into(pressure, c, stage, mode, level, open_coil, k2)
     for j in range(size):
         stage[j] = y0[j] + h * (_A31 * k1[j] + _A32 * k2[j])
-    derivative_into(pressure, c, tab, stage, mode, level, open_coil, k3)
+    derivative_into(pressure, c, stage, mode, level, open_coil, k3)
     for j in range(size):
         stage[j] = y0[j] + h * (_A41 * k1[j] + _A42 * k2[j] + _A43 * k3[j])
-    derivative_into(pressure, c, tab, stage, mode, level, open_coil, k4)
+    derivative_into(pressure, c, stage, mode, level, open_coil, k4)
     for j in range(size):
         stage[j] = y0[j] + h * (_A51 * k1[j] + _A52 * k2[j] + _A53 * k3[j] + _A54 * k4[j])
-    derivative_into(pressure, c, tab, stage, mode, level, open_coil, k5)
+    derivative_into(pressure, c, stage, mode, level, open_coil, k5)
     for j in range(size):
         stage[j] = y0[j] + h * (_A61 * k1[j] + _A62 * k2[j] + _A63 * k3[j] + _A64 * k4[j]
                                 + _A65 * k5[j])
-    derivative_into(pressure, c, tab, stage, mode, level, open_coil, k6)
+    derivative_into(pressure, c, stage, mode, level, open_coil, k6)
     for j in range(size):
         y1[j] = y0[j] + h * (_B1 * k1[j] + _B3 * k3[j] + _B4 * k4[j] + _B5 * k5[j]
                              + _B6 * k6[j])
-    derivative_into(pressure, c, tab, y1, mode, level, open_coil, k7)
+    derivative_into(pressure, c, y1, mode, level, open_coil, k7)
     tolerance = c[_TOLERANCE]
     n_error = _size(c) + 2
     total = 0.0
@@ -354,7 +343,7 @@ def guard_root(kind: int, c, level: int, y0, f0, y1, f1, h: float, g0: float,
 
 
 @jitable
-def extend_with(pressure, c, tab, t0: float, y0, k0, h: float, t_edge: float, t_needed: float,
+def extend_with(pressure, c, t0: float, y0, k0, h: float, t_edge: float, t_needed: float,
                 mode: int, level: int, open_coil: bool, out):
     """Integrate a segment from its last knot (t0, y0, dy/dt k0, proposed step h), steps
     clipped to the drive edge ``t_edge``, writing each knot as a row (t, h_next, y, dy/dt) of
@@ -391,7 +380,7 @@ def extend_with(pressure, c, tab, t0: float, y0, k0, h: float, t_edge: float, t_
             if clipped:
                 h = t_edge - t0
             evaluations += 6
-            accepted, h_next = try_step_with(pressure, c, tab, y0, k0, h, mode, level, open_coil,
+            accepted, h_next = try_step_with(pressure, c, y0, k0, h, mode, level, open_coil,
                                              work)
             if accepted:
                 break
@@ -407,7 +396,7 @@ def extend_with(pressure, c, tab, t0: float, y0, k0, h: float, t_edge: float, t_
                 # stability limit of the eddy decay for the rest of the hold).
                 for j in range(n):
                     y1[j] = 0.0
-                derivative_into(pressure, c, tab, y1, mode, level, open_coil, k1)
+                derivative_into(pressure, c, y1, mode, level, open_coil, k1)
                 evaluations += 1
         t1 = t_edge if clipped else t0 + h
         row = out[rows]
@@ -453,20 +442,20 @@ def extend_with(pressure, c, tab, t0: float, y0, k0, h: float, t_edge: float, t_
 @kernel
 def derivative(c, y, mode, level, open_coil):
     """:func:`derivative_with` the tabulated pressure force."""
-    return derivative_with(table_pressure_force_n, c, tables(c), y, mode, level, open_coil)
+    return derivative_with(table_pressure_force_n, c, y, mode, level, open_coil)
 
 
 @kernel
 def try_step(c, y0, k0, h, mode, level, open_coil, work):
     """:func:`try_step_with` the tabulated pressure force."""
-    return try_step_with(table_pressure_force_n, c, tables(c), y0, k0, h, mode, level,
+    return try_step_with(table_pressure_force_n, c, y0, k0, h, mode, level,
                          open_coil, work)
 
 
 @kernel
 def extend(c, t0, y0, k0, h, t_edge, t_needed, mode, level, open_coil, out):
     """:func:`extend_with` the tabulated pressure force."""
-    return extend_with(table_pressure_force_n, c, tables(c), t0, y0, k0, h, t_edge, t_needed,
+    return extend_with(table_pressure_force_n, c, t0, y0, k0, h, t_edge, t_needed,
                        mode, level, open_coil, out)
 
 

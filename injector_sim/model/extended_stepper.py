@@ -128,7 +128,7 @@ class ExtendedModel:
             max_step_s=self.max_step_s, max_hold_step_s=self.max_hold_step_s,
             seat_load_n=self.seat_load_n, stop_pull_n=self.stop_pull_n, circuit=el.circuit,
             curve=curve)
-        self._pressure = None if seat_force is None else (lambda c, tab, x: seat_force(x))
+        self._pressure = None if seat_force is None else (lambda c, x: seat_force(x))
 
     def derivative(self, y: list[float], mode: int, level: int, open_coil: bool) -> list[float]:
         """dy/dt in ``mode`` at switch ``level`` (``open_coil``: switch blocked, I = 0)."""
@@ -137,8 +137,7 @@ class ExtendedModel:
                 bool(open_coil))
         if self._pressure is None:
             return extended_kernels.derivative(*args).tolist()
-        return extended_kernels.derivative_with(
-            self._pressure, args[0], extended_kernels.tables(args[0]), *args[1:]).tolist()
+        return extended_kernels.derivative_with(self._pressure, *args).tolist()
 
     def try_step(self, y0: list[float], k1: list[float], h: float, mode: int, level: int,
                  open_coil: bool) -> tuple[list[float], list[float], float] | None:
@@ -148,8 +147,7 @@ class ExtendedModel:
         args = (self.config, np.array(y0, dtype=np.float64), np.array(k1, dtype=np.float64),
                 float(h), int(mode), int(level), bool(open_coil), work)
         accepted, h_next = extended_kernels.try_step(*args) if self._pressure is None \
-            else extended_kernels.try_step_with(
-                self._pressure, args[0], extended_kernels.tables(args[0]), *args[1:])
+            else extended_kernels.try_step_with(self._pressure, *args)
         return (work[6].tolist(), work[5].tolist(), float(h_next)) if accepted else None
 
     def extend(self, t0_s: float, y0: list[float], k0: list[float], h: float, t_edge_s: float,
@@ -161,8 +159,7 @@ class ExtendedModel:
                 np.array(k0, dtype=np.float64), float(h), float(t_edge_s), float(t_needed_s),
                 int(mode), int(level), bool(open_coil), out)
         rows, code, t_exit, y_exit, evaluations = extended_kernels.extend(*args) \
-            if self._pressure is None else extended_kernels.extend_with(
-                self._pressure, args[0], extended_kernels.tables(args[0]), *args[1:])
+            if self._pressure is None else extended_kernels.extend_with(self._pressure, *args)
         self.rhs_evaluations += evaluations
         if code < 0:
             return int(rows), None, 0.0, None

@@ -10,10 +10,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
+from injector_sim.model import jit
 from injector_sim.model.jit import jitable
 from injector_sim.model.params import InjectorParams
+
+
+def inlined(fn):
+    """:func:`~injector_sim.model.jit.jitable`, inlined into compiled callers: for the pieces
+    that take arrays (the series-flow tables, the extended model's config), where a call per
+    evaluation would pay the arrays' reference counting (about 0.1 us here)."""
+    if jit.numba is None:
+        return fn
+    from numba.extending import register_jitable
+    return register_jitable(inline='always')(fn)
+
 
 UNIVERSAL_GAS_CONSTANT_J_PER_MOL_K = 8.314462618
 """CODATA 2018."""
@@ -300,55 +312,63 @@ class SeriesFlowCurve:
         return cls(tuple(lifts), tuple(pressures), tuple(slopes), tuple(flows),
                    tuple(flow_slopes))
 
+    @cached_property
+    def table(self) -> tuple[float, ...]:
+        """The five columns end to end (lifts, p_m, dp_m/dx, flow, dflow/dx): the form the
+        tabulated functions read (from any offset of a longer sequence, such as the compiled
+        extended model's config)."""
+        return (*self.lifts_m, *self.pressures_pa, *self.pressure_slopes_pa_per_m,
+                *self.flows_kg_per_s, *self.flow_slopes_kg_per_s_m)
+
     def face_pressure_pa(self, x_m: float) -> float:
         """p_m at lift ``x_m`` (p2 on the seat, the stop's value beyond the stroke)."""
-        return tabulated_face_pressure_pa(self.lifts_m, self.pressures_pa,
-                                          self.pressure_slopes_pa_per_m, x_m)
+        return tabulated_face_pressure_pa(self.table, 0, len(self.lifts_m), x_m)
 
     def mass_flow_kg_per_s(self, x_m: float) -> float:
-        return tabulated_mass_flow_kg_per_s(self.lifts_m, self.flows_kg_per_s,
-                                            self.flow_slopes_kg_per_s_m, x_m)
+        return tabulated_mass_flow_kg_per_s(self.table, 0, len(self.lifts_m), x_m)
 
 
-@jitable
-def _piece(lifts_m, x_m: float) -> tuple[int, float, float]:
-    """(knot index, knot spacing, fraction) of the table piece holding ``x_m``; the index is
-    ``bisect.bisect_right``'s, written out so the compiled model runs the same search."""
-    lo, hi = 0, len(lifts_m)
+@inlined
+def _piece(table, start: int, n: int, x_m: float) -> tuple[int, float, float]:
+    """(knot index, knot spacing, fraction) of the piece holding ``x_m`` among the ``n``
+    lifts at ``table[start:]``; the index is ``bisect.bisect_right``'s, written out so the
+    compiled model runs the same search."""
+    lo, hi = 0, n
     while lo < hi:
         mid = (lo + hi) // 2
-        if x_m < lifts_m[mid]:
+        if x_m < table[start + mid]:
             hi = mid
         else:
             lo = mid + 1
-    k = min(max(lo - 1, 0), len(lifts_m) - 2)
-    h = lifts_m[k + 1] - lifts_m[k]
-    return k, h, (x_m - lifts_m[k]) / h
+    k = min(max(lo - 1, 0), n - 2)
+    h = table[start + k + 1] - table[start + k]
+    return k, h, (x_m - table[start + k]) / h
 
 
-@jitable
-def tabulated_face_pressure_pa(lifts_m, pressures_pa, slopes_pa_per_m, x_m: float) -> float:
-    """:meth:`SeriesFlowCurve.face_pressure_pa` on its tables (tuples or arrays)."""
+@inlined
+def tabulated_face_pressure_pa(table, start: int, n: int, x_m: float) -> float:
+    """:meth:`SeriesFlowCurve.face_pressure_pa` on :attr:`SeriesFlowCurve.table` placed at
+    ``table[start:]`` (``n`` knots)."""
+    p, d = start + n, start + 2 * n
     if x_m <= 0.0:
-        return pressures_pa[0]
-    if x_m >= lifts_m[len(lifts_m) - 1]:
-        return pressures_pa[len(pressures_pa) - 1]
-    k, h, s = _piece(lifts_m, x_m)
-    return _hermite_cubic(pressures_pa[k], slopes_pa_per_m[k], pressures_pa[k + 1],
-                          slopes_pa_per_m[k + 1], h, s)
+        return table[p]
+    if x_m >= table[start + n - 1]:
+        return table[p + n - 1]
+    k, h, s = _piece(table, start, n, x_m)
+    return _hermite_cubic(table[p + k], table[d + k], table[p + k + 1], table[d + k + 1], h, s)
 
 
-@jitable
-def tabulated_mass_flow_kg_per_s(lifts_m, flows_kg_per_s, slopes_kg_per_s_m,
-                                 x_m: float) -> float:
-    """:meth:`SeriesFlowCurve.mass_flow_kg_per_s` on its tables (tuples or arrays)."""
+@inlined
+def tabulated_mass_flow_kg_per_s(table, start: int, n: int, x_m: float) -> float:
+    """:meth:`SeriesFlowCurve.mass_flow_kg_per_s` on :attr:`SeriesFlowCurve.table` placed at
+    ``table[start:]`` (``n`` knots)."""
+    f, d = start + 3 * n, start + 4 * n
     if x_m <= 0.0:
         return 0.0
-    if x_m >= lifts_m[len(lifts_m) - 1]:
-        return flows_kg_per_s[len(flows_kg_per_s) - 1]
-    k, h, s = _piece(lifts_m, x_m)
-    return _hermite_cubic(flows_kg_per_s[k], slopes_kg_per_s_m[k], flows_kg_per_s[k + 1],
-                          slopes_kg_per_s_m[k + 1], h, s)
+    if x_m >= table[start + n - 1]:
+        return table[f + n - 1]
+    k, h, s = _piece(table, start, n, x_m)
+    return _hermite_cubic(table[f + k], table[d + k], table[f + k + 1], table[d + k + 1], h, s)
 
 
 def _series_point(series: SeriesFlow, x_m: float) -> tuple[float, float, float, float]:
