@@ -98,6 +98,13 @@ class Electrical:
     def current(self, q, x: float) -> float:
         return electrical_current(self.code, q[0], x, self.circuit)
 
+    def peak_current(self, states) -> float:
+        """The largest coil current over full state vectors ``states`` (non-empty)."""
+        if self.code != STATIC:
+            return max([y[0] for y in states])
+        n = self.size
+        return max([self.current(y, y[n]) for y in states])
+
     def force(self, q, x: float) -> float:
         return electrical_force(self.code, q[0], q[-1], x, self.p, self.circuit)
 

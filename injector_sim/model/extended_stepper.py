@@ -370,10 +370,8 @@ class ExtendedStepper(SteppedAutomaton):
             return
         end = bisect.bisect_right(seg.times, t_s, self._tracked)
         if end > self._tracked:  # peak current and lift over the knots passed (maxima)
-            current = self.model.el.current
             states = seg.states[self._tracked:end]
-            self._reports.track(max(current(y, y[n]) for y in states),
-                                max(y[n] for y in states))
+            self._reports.track(self.model.el.peak_current(states), max([y[n] for y in states]))
             self._tracked = end
 
     def _take_exit(self) -> None:

@@ -1,0 +1,149 @@
+"""The compiled extended model against its element classes and its own uncompiled source:
+the RHS bit for bit on random states for every combination of extension switches (and the
+magnetic and driver variants), a short pulse train event for event with the compiled loop
+and with the same loop run in Python (in process, and in a process with INJECTOR_SIM_JIT=0),
+and the supply voltage read from the config at run time."""
+
+import dataclasses
+import itertools
+import json
+import os
+import random
+import subprocess
+import sys
+
+import pytest
+
+from injector_sim.model import extended_kernels, physics
+from injector_sim.model.drivers import DrainClampCircuit
+from injector_sim.model.extended_stepper import ExtendedModel, ExtendedStepper
+from injector_sim.model.extensions import EXTENSION_NAMES
+from injector_sim.model.params import InjectorParams
+from injector_sim.model.seat_force import SeatForce
+from injector_sim.model.stepper import Mode
+
+EXTENDED = InjectorParams(model='extended')
+SUBSETS = [frozenset(c) for r in range(len(EXTENSION_NAMES) + 1)
+           for c in itertools.combinations(EXTENSION_NAMES, r)]
+VARIANTS = {
+    'roschke_eddy': {},
+    'roschke_static': {'eddy_current_model': 'none'},
+    'linear_eddy': {'iron_characteristic': 'linear'},
+    'linear_static': {'iron_characteristic': 'linear', 'eddy_current_model': 'none'},
+}
+DRIVERS = ('collapse', 'flyback', 'peak_hold', 'freewheel')
+
+
+def _element_derivative(model: ExtendedModel, y, mode, level, open_coil):
+    """dy/dt from the element objects' methods (the model's Python interface), the oracle."""
+    el, drive, p = model.el, model.drive, model.params
+    n = model.size
+    q, x, v = y[:n], y[n], y[n + 1]
+    current = el.current(q, x)
+    if open_coil:
+        u = 0.0
+    elif drive.blocks_at_zero(level):
+        u = drive.coil_voltage_v(level, 1.0)
+    else:
+        u = drive.coil_voltage_v(level, current)
+    moving = mode == Mode.MOVING
+    dq = el.derivative(q, u, x, v if moving else 0.0, open_coil)
+    if moving:
+        f_p = model.pressure_force_n(x)
+        driving = el.force(q, x) - physics.spring_force_n(x, p) - f_p
+        resisting = (physics.coulomb_friction_n(v, driving, p)
+                     + physics.viscous_friction_n(v, p) + physics.aerodynamic_drag_n(v, p))
+        accel = (driving - resisting) / p.plunger_mass_kg
+        friction_power, pressure_power, dx = resisting * v, f_p * v, v
+    else:
+        accel = friction_power = pressure_power = dx = 0.0
+    clamp = drive.clamp_voltage_v * current if isinstance(
+        drive, DrainClampCircuit) and level == 0 and not open_coil else 0.0
+    return [*dq, dx, accel, model.mass_flow_kg_per_s(x), u * current + clamp,
+            el.resistance_ohm * current * current, el.eddy_power(dq), friction_power,
+            pressure_power, clamp]
+
+
+def _random_state(model: ExtendedModel, rng: random.Random):
+    n = model.size
+    stroke = model.params.stroke_m
+    current = rng.uniform(-0.2, 3.0)
+    flux = rng.uniform(-1e-6, 4e-5)
+    q = {'paper': [current], 'static': [flux], 'eddy': [current, flux]}[model.el.kind]
+    x = rng.choice([0.0, stroke, rng.uniform(-1e-5, stroke + 1e-5)])
+    v = rng.choice([0.0, rng.uniform(-3.0, 3.0)])
+    return [*q, x, v, *(rng.uniform(0.0, 1e-3) for _ in range(7))][:n + 9]
+
+
+def _models(subset):
+    drivers = DRIVERS if 'switch_off' in subset or 'magnetics' in subset else DRIVERS[:2]
+    variants = VARIANTS if 'magnetics' in subset else {'roschke_eddy': {}}
+    for driver in drivers:
+        for changes in variants.values():
+            yield ExtendedModel(dataclasses.replace(EXTENDED, driver=driver, **changes),
+                                enable=subset)
+
+
+@pytest.mark.parametrize('subset', SUBSETS, ids=lambda s: '+'.join(sorted(s)) or 'none')
+def test_compiled_rhs_equals_the_elements_bit_for_bit(subset):
+    rng = random.Random(hash(tuple(sorted(subset))) & 0xFFFF)
+    for model in _models(subset):
+        for mode, level, open_coil in itertools.product(Mode, (0, 1, 2), (False, True)):
+            for _ in range(4):
+                y = _random_state(model, rng)
+                assert model.derivative(y, mode, level, open_coil) == \
+                    _element_derivative(model, y, mode, level, open_coil), \
+                    (model.params.driver, model.el.kind, mode, level, open_coil, y)
+
+
+def _train(model: ExtendedModel, pulses: int = 3):
+    stepper = ExtendedStepper(model, record_transitions=True)
+    for k in range(pulses):
+        stepper.command_pulse(0.02 * k, 0.005)
+    samples = [stepper.advance_to(0.02 * pulses * j / 23) for j in range(1, 24)]
+    return {'transitions': [[t.t_s, int(t.from_mode), int(t.to_mode), t.reason]
+                            for t in stepper.transitions],
+            'impacts': [list(i) for i in stepper.impacts],
+            'energy': stepper.energy_j(),
+            'samples': [list(s) for s in samples]}
+
+
+@pytest.mark.parametrize('changes', [{}, {'iron_characteristic': 'linear',
+                                          'eddy_current_model': 'none', 'driver': 'peak_hold'}])
+def test_compiled_loop_equals_the_same_loop_in_python(changes):
+    """The override path runs :func:`extended_kernels.extend_with` as Python; with the
+    tabulated seat force as the override it computes what the compiled loop does."""
+    p = dataclasses.replace(EXTENDED, **changes)
+    tabulated = SeatForce.from_params(p, True, tabulated=True)
+    compiled = _train(ExtendedModel(p))
+    python = _train(ExtendedModel(p, seat_force=tabulated.moving_force_n))
+    assert len(compiled['transitions']) > 10
+    assert compiled == python
+
+
+def test_compiled_run_equals_the_pure_python_process():
+    here = os.path.dirname(os.path.abspath(__file__))
+    root = os.path.dirname(os.path.dirname(here))
+    script = ('import json, sys; from test_extended_kernels import _train, EXTENDED; '
+              'from injector_sim.model.extended_stepper import ExtendedModel; '
+              'json.dump(_train(ExtendedModel(EXTENDED), 2), sys.stdout)')
+    env = {**os.environ, 'INJECTOR_SIM_JIT': '0',
+           'PYTHONPATH': os.pathsep.join([root, here, os.environ.get('PYTHONPATH', '')])}
+    out = subprocess.run([sys.executable, '-c', script], env=env, capture_output=True,
+                         text=True, check=True).stdout
+    compiled = json.loads(json.dumps(_train(ExtendedModel(EXTENDED), 2)))
+    assert compiled['transitions']
+    assert json.loads(out) == compiled
+
+
+def test_the_supply_voltage_is_read_at_run_time():
+    model = ExtendedModel(EXTENDED)
+    y = [1.0, 1e-5, 0.0, 0.0, *([0.0] * 7)]
+    before = model.derivative(y, Mode.SEATED, 1, False)
+    model.config[extended_kernels.SUPPLY_VOLTAGE] = 2.0 * EXTENDED.supply_voltage_v
+    after = model.derivative(y, Mode.SEATED, 1, False)
+    assert after[0] > before[0]
+    stronger = ExtendedModel(dataclasses.replace(
+        EXTENDED, supply_voltage_v=2.0 * EXTENDED.supply_voltage_v,
+        drain_clamp_voltage_v=2.0 * EXTENDED.drain_clamp_voltage_v))
+    assert after[0] == stronger.derivative(y, Mode.SEATED, 1, False)[0]
