@@ -36,7 +36,6 @@ from injector_sim.model.electrical import (
 )
 from injector_sim.model.flow import (
     flow_at,
-    inlined,
     tabulated_face_pressure_pa,
     tabulated_mass_flow_kg_per_s,
 )
@@ -161,7 +160,7 @@ def drive_voltage_v(level: int, current_a: float, c) -> float:
     return coil_voltage_v(level, current_a, supply, c[_CLAMP_VOLTAGE], c[_CLAMPS_OFF] != 0.0)
 
 
-@inlined
+@jitable
 def table_pressure_force_n(c, x_m: float) -> float:
     """F_p(x) while MOVING: 0 (the paper's), or A_seat (p1 - p_m(x)) from the table."""
     if c[_PRESSURE_TABLE] == 0.0:
@@ -172,7 +171,7 @@ def table_pressure_force_n(c, x_m: float) -> float:
         c, _TABLES, int(c[_TABLE_SIZE]), x_m))
 
 
-@inlined
+@jitable
 def mass_flow_kg_per_s(c, x_m: float) -> float:
     """Mass flow: the series restrictions' table, or the paper's curve."""
     if c[_FLOW_TABLE] != 0.0:
@@ -343,15 +342,19 @@ def guard_root(kind: int, c, level: int, y0, f0, y1, f1, h: float, g0: float,
 
 
 @jitable
-def extend_with(pressure, c, t0: float, y0, k0, h: float, t_edge: float, t_needed: float,
-                mode: int, level: int, open_coil: bool, out):
-    """Integrate a segment from its last knot (t0, y0, dy/dt k0, proposed step h), steps
-    clipped to the drive edge ``t_edge``, writing each knot as a row (t, h_next, y, dy/dt) of
-    ``out``, until a knot reaches ``t_needed``, a guard is crossed or ``out`` is full.
+def extend_with(pressure, c, start, mode: int, level: int, open_coil: bool, out
+                ) -> tuple[int, int, int]:
+    """Integrate a segment from its last knot, ``start`` = (t0, proposed step h, drive edge
+    t_edge, t_needed, y0..., dy/dt0...), steps clipped to t_edge, writing each knot as a row
+    (t, h_next, y, dy/dt) of ``out``, until a knot reaches t_needed, a guard is crossed or
+    ``out`` is full (one row is kept free).
 
-    Returns (rows, exit code or -1, exit time, exit state, RHS evaluations)."""
+    Returns (rows, exit code or -1, RHS evaluations); an exit's (time, 0, state) is the row
+    after the knots."""
     n = _size(c)
-    size = len(y0)
+    size = (len(start) - 4) // 2
+    t0, h, t_edge, t_needed = start[0], start[1], start[2], start[3]
+    y0, k0 = start[4:4 + size].copy(), start[4 + size:4 + 2 * size].copy()
     stroke = c[_STROKE]
     blocks = blocks_at_zero(level, c[_CLAMPS_OFF] != 0.0)
     guards = np.empty(2, dtype=np.int64)
@@ -370,11 +373,10 @@ def extend_with(pressure, c, t0: float, y0, k0, h: float, t_edge: float, t_neede
         count += 1
     settle = mode != _MOVING and open_coil
     work = np.empty((8, size))
-    y0, k0 = y0.copy(), k0.copy()
     y1, k1 = work[6], work[5]
     evaluations = 0
     rows = 0
-    while rows < out.shape[0]:
+    while rows < out.shape[0] - 1:
         while True:
             clipped = t0 + h >= t_edge
             if clipped:
@@ -428,15 +430,18 @@ def extend_with(pressure, c, t0: float, y0, k0, h: float, t_edge: float, t_neede
                 if best < 0 or s < best_s or (s == best_s and kind < best):
                     best_s, best = s, kind
         if best >= 0:
-            return (rows, best, t0 + best_s * span,
-                    hermite_state(y0, k0, y1, k1, span, best_s), evaluations)
+            row = out[rows]
+            row[0] = t0 + best_s * span
+            row[1] = 0.0
+            row[2:2 + size] = hermite_state(y0, k0, y1, k1, span, best_s)
+            return rows, best, evaluations
         if t1 >= t_needed:
             break
         t0, h = t1, h_next
         for j in range(size):
             y0[j] = y1[j]
             k0[j] = k1[j]
-    return rows, -1, 0.0, y0, evaluations
+    return rows, -1, evaluations
 
 
 @kernel
@@ -453,12 +458,11 @@ def try_step(c, y0, k0, h, mode, level, open_coil, work):
 
 
 @kernel
-def extend(c, t0, y0, k0, h, t_edge, t_needed, mode, level, open_coil, out):
+def extend(c, start, mode, level, open_coil, out):
     """:func:`extend_with` the tabulated pressure force."""
-    return extend_with(table_pressure_force_n, c, t0, y0, k0, h, t_edge, t_needed,
-                       mode, level, open_coil, out)
+    return extend_with(table_pressure_force_n, c, start, mode, level, open_coil, out)
 
 
-def knot_buffer(state_size: int, rows: int = 256) -> np.ndarray:
-    """Scratch rows for :func:`extend`."""
+def knot_buffer(state_size: int, rows: int = 257) -> np.ndarray:
+    """Scratch rows for :func:`extend` (``rows - 1`` knots and the exit)."""
     return np.empty((rows, 2 + 2 * state_size))

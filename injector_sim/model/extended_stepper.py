@@ -152,18 +152,15 @@ class ExtendedModel:
 
     def extend(self, t0_s: float, y0: list[float], k0: list[float], h: float, t_edge_s: float,
                t_needed_s: float, mode: int, level: int, open_coil: bool, out: np.ndarray
-               ) -> tuple[int, str | None, float, list[float] | None]:
+               ) -> tuple[int, str | None]:
         """:func:`extended_kernels.extend_with` from a segment's last knot: (rows written to
-        ``out``, exit kind or None, exit time, exit state)."""
-        args = (self.config, float(t0_s), np.array(y0, dtype=np.float64),
-                np.array(k0, dtype=np.float64), float(h), float(t_edge_s), float(t_needed_s),
-                int(mode), int(level), bool(open_coil), out)
-        rows, code, t_exit, y_exit, evaluations = extended_kernels.extend(*args) \
-            if self._pressure is None else extended_kernels.extend_with(self._pressure, *args)
+        ``out``, exit kind or None; an exit's time and state are in the row after them)."""
+        args = (self.config, np.array([t0_s, h, t_edge_s, t_needed_s, *y0, *k0],
+                                      dtype=np.float64), int(mode), int(level), open_coil, out)
+        rows, code, evaluations = extended_kernels.extend(*args) if self._pressure is None \
+            else extended_kernels.extend_with(self._pressure, *args)
         self.rhs_evaluations += evaluations
-        if code < 0:
-            return int(rows), None, 0.0, None
-        return int(rows), extended_kernels.EXIT_KINDS[code], float(t_exit), y_exit.tolist()
+        return int(rows), (extended_kernels.EXIT_KINDS[code] if code >= 0 else None)
 
     # Forces on the state.
     def seat_load(self, q) -> float:
@@ -352,7 +349,7 @@ class ExtendedStepper(SteppedAutomaton):
         while seg.exit is None and seg.times[-1] < t_needed:
             if len(seg.times) > 200000:
                 raise RuntimeError('extended model: step size collapsed')
-            rows, kind, t_exit, y_exit = self.model.extend(
+            rows, kind = self.model.extend(
                 seg.times[-1], seg.states[-1], seg.slopes[-1], seg.h_next[-1],
                 self._next_edge_s, t_needed, seg.mode, seg.level, seg.open_coil, out)
             block = out[:rows]
@@ -361,7 +358,7 @@ class ExtendedStepper(SteppedAutomaton):
             seg.states.extend(block[:, 2:2 + size].tolist())
             seg.slopes.extend(block[:, 2 + size:].tolist())
             if kind is not None:
-                seg.exit = (t_exit, kind, y_exit)
+                seg.exit = (float(out[rows, 0]), kind, out[rows, 2:2 + size].tolist())
 
     def _track_until(self, t_s: float) -> None:
         seg, n = self._seg, self._n

@@ -12,20 +12,8 @@ import math
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
-from injector_sim.model import jit
 from injector_sim.model.jit import jitable
 from injector_sim.model.params import InjectorParams
-
-
-def inlined(fn):
-    """:func:`~injector_sim.model.jit.jitable`, inlined into compiled callers: for the pieces
-    that take arrays (the series-flow tables, the extended model's config), where a call per
-    evaluation would pay the arrays' reference counting (about 0.1 us here)."""
-    if jit.numba is None:
-        return fn
-    from numba.extending import register_jitable
-    return register_jitable(inline='always')(fn)
-
 
 UNIVERSAL_GAS_CONSTANT_J_PER_MOL_K = 8.314462618
 """CODATA 2018."""
@@ -328,7 +316,7 @@ class SeriesFlowCurve:
         return tabulated_mass_flow_kg_per_s(self.table, 0, len(self.lifts_m), x_m)
 
 
-@inlined
+@jitable
 def _piece(table, start: int, n: int, x_m: float) -> tuple[int, float, float]:
     """(knot index, knot spacing, fraction) of the piece holding ``x_m`` among the ``n``
     lifts at ``table[start:]``; the index is ``bisect.bisect_right``'s, written out so the
@@ -345,7 +333,7 @@ def _piece(table, start: int, n: int, x_m: float) -> tuple[int, float, float]:
     return k, h, (x_m - table[start + k]) / h
 
 
-@inlined
+@jitable
 def tabulated_face_pressure_pa(table, start: int, n: int, x_m: float) -> float:
     """:meth:`SeriesFlowCurve.face_pressure_pa` on :attr:`SeriesFlowCurve.table` placed at
     ``table[start:]`` (``n`` knots)."""
@@ -358,7 +346,7 @@ def tabulated_face_pressure_pa(table, start: int, n: int, x_m: float) -> float:
     return _hermite_cubic(table[p + k], table[d + k], table[p + k + 1], table[d + k + 1], h, s)
 
 
-@inlined
+@jitable
 def tabulated_mass_flow_kg_per_s(table, start: int, n: int, x_m: float) -> float:
     """:meth:`SeriesFlowCurve.mass_flow_kg_per_s` on :attr:`SeriesFlowCurve.table` placed at
     ``table[start:]`` (``n`` knots)."""
