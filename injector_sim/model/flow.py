@@ -319,16 +319,19 @@ class SeriesFlowCurve:
 @jitable
 def _piece(table, start: int, n: int, x_m: float) -> tuple[int, float, float]:
     """(knot index, knot spacing, fraction) of the piece holding ``x_m`` among the ``n``
-    lifts at ``table[start:]``; the index is ``bisect.bisect_right``'s, written out so the
-    compiled model runs the same search."""
-    lo, hi = 0, n
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if x_m < table[start + mid]:
-            hi = mid
-        else:
-            lo = mid + 1
-    k = min(max(lo - 1, 0), n - 2)
+    sorted lifts at ``table[start:]``. The index is ``bisect.bisect_right``'s minus one
+    (clamped to a piece): the last knot at or below ``x_m``, found from the uniform grid's
+    guess (the lifts are a uniform grid with at most a few knots inserted) by walking."""
+    first, last = table[start], table[start + n - 1]
+    if first <= x_m <= last:
+        k = min(int((x_m - first) / (last - first) * (n - 1)), n - 1)
+        while k > 0 and table[start + k] > x_m:
+            k -= 1
+        while k < n - 1 and table[start + k + 1] <= x_m:
+            k += 1
+    else:
+        k = 0 if x_m < first else n - 1  # beyond the table, or NaN (as bisect_right)
+    k = min(max(k, 0), n - 2)
     h = table[start + k + 1] - table[start + k]
     return k, h, (x_m - table[start + k]) / h
 

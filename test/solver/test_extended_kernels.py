@@ -2,11 +2,13 @@
 the RHS bit for bit on random states for every combination of extension switches (and the
 magnetic and driver variants), a short pulse train event for event with the compiled loop
 and with the same loop run in Python (in process, and in a process with INJECTOR_SIM_JIT=0),
-and the supply voltage read from the config at run time."""
+the supply voltage read from the config at run time, and the table search."""
 
+import bisect
 import dataclasses
 import itertools
 import json
+import math
 import os
 import random
 import subprocess
@@ -18,6 +20,7 @@ from injector_sim.model import extended_kernels, physics
 from injector_sim.model.drivers import DrainClampCircuit
 from injector_sim.model.extended_stepper import ExtendedModel, ExtendedStepper
 from injector_sim.model.extensions import EXTENSION_NAMES
+from injector_sim.model.flow import SeriesFlow, SeriesFlowCurve, _piece
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.seat_force import SeatForce
 from injector_sim.model.stepper import Mode
@@ -147,3 +150,15 @@ def test_the_supply_voltage_is_read_at_run_time():
         EXTENDED, supply_voltage_v=2.0 * EXTENDED.supply_voltage_v,
         drain_clamp_voltage_v=2.0 * EXTENDED.drain_clamp_voltage_v))
     assert after[0] == stronger.derivative(y, Mode.SEATED, 1, False)[0]
+
+
+def test_table_piece_is_bisect_right():
+    curve = SeriesFlowCurve.build(SeriesFlow.from_params(EXTENDED), EXTENDED.stroke_m)
+    lifts, n = curve.lifts_m, len(curve.lifts_m)
+    assert n > 129  # the uniform grid and the inserted choking lifts
+    rng = random.Random(5)
+    lifts_around = [math.nextafter(x, d) for x in lifts for d in (-math.inf, math.inf)]
+    for x in [*lifts, *lifts_around, *(rng.uniform(-1e-4, 1.1 * lifts[-1]) for _ in range(2000)),
+              -math.inf, math.inf, math.nan]:
+        assert _piece(curve.table, 0, n, x)[0] == min(max(bisect.bisect_right(lifts, x) - 1, 0),
+                                                     n - 2), x
