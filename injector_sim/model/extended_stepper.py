@@ -15,6 +15,10 @@ MOVING -> MOVING event with the rebound velocity, capture below the threshold), 
 reversal, current zero behind a blocking driver, breakaway and release as force thresholds on
 the state, and the open coil's reconduction (raised: not modelled).
 
+The RHS, the step and each segment's knot loop with its guards run compiled
+(:mod:`~injector_sim.model.extended_kernels`, from the elements' own jitable functions); the
+automaton here enters and leaves segments and appends the knots.
+
 Steps are clipped to the drive edges, never to sample instants, so a run does not depend on
 when it is sampled. No trajectory cache: every segment is integrated once, as it is reached
 (docs/physics_integration_notes.md Sec. 2 describes the cache key if pulse trains need it).
