@@ -466,3 +466,19 @@ def extend(c, start, mode, level, open_coil, out):
 def knot_buffer(state_size: int, rows: int = 257) -> np.ndarray:
     """Scratch rows for :func:`extend` (``rows - 1`` knots and the exit)."""
     return np.empty((rows, 2 + 2 * state_size))
+
+
+_warm = False
+
+
+def warm_up(c: np.ndarray) -> None:
+    """Compile the kernels, or load them from numba's disk cache, now (``c``: any model's
+    config) rather than inside the first served segment; once per process."""
+    global _warm
+    if _warm:
+        return
+    _warm = True
+    y = np.zeros(_size(c) + 9)
+    k = derivative(c, y, _SEATED, _OFF, False)
+    extend(c, np.array([0.0, 1e-9, 1.0, 0.0, *y, *k]), _SEATED, _OFF, False,
+           knot_buffer(len(y), 2))

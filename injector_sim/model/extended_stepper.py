@@ -133,6 +133,7 @@ class ExtendedModel:
             seat_load_n=self.seat_load_n, stop_pull_n=self.stop_pull_n, circuit=el.circuit,
             curve=curve)
         self._pressure = None if seat_force is None else (lambda c, x: seat_force(x))
+        extended_kernels.warm_up(self.config)
 
     def derivative(self, y: list[float], mode: int, level: int, open_coil: bool) -> list[float]:
         """dy/dt in ``mode`` at switch ``level`` (``open_coil``: switch blocked, I = 0)."""
