@@ -9,9 +9,8 @@ one of the identified seat area (docs/model.md), so force and flow use one seat.
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 from injector_sim.model.jit import jitable
 from injector_sim.model.params import InjectorParams
@@ -263,6 +262,7 @@ def flow_function_slope(pressure_ratio: float, heat_capacity_ratio: float) -> fl
     return g / (g - 1.0) * (2.0 / g * r ** (2.0 / g - 1.0) - (g + 1.0) / g * r ** (1.0 / g)) / psi
 
 
+@jitable
 def _hermite_cubic(y0: float, f0: float, y1: float, f1: float, h: float, s: float) -> float:
     s2 = s * s
     s3 = s2 * s
@@ -300,30 +300,66 @@ class SeriesFlowCurve:
         return cls(tuple(lifts), tuple(pressures), tuple(slopes), tuple(flows),
                    tuple(flow_slopes))
 
-    def _piece(self, x_m: float) -> tuple[int, float, float]:
-        lifts = self.lifts_m
-        k = min(max(bisect_right(lifts, x_m) - 1, 0), len(lifts) - 2)
-        h = lifts[k + 1] - lifts[k]
-        return k, h, (x_m - lifts[k]) / h
+    @cached_property
+    def table(self) -> tuple[float, ...]:
+        """The five columns end to end (lifts, p_m, dp_m/dx, flow, dflow/dx): the form the
+        tabulated functions read (from any offset of a longer sequence, such as the compiled
+        extended model's config)."""
+        return (*self.lifts_m, *self.pressures_pa, *self.pressure_slopes_pa_per_m,
+                *self.flows_kg_per_s, *self.flow_slopes_kg_per_s_m)
 
     def face_pressure_pa(self, x_m: float) -> float:
         """p_m at lift ``x_m`` (p2 on the seat, the stop's value beyond the stroke)."""
-        if x_m <= 0.0:
-            return self.pressures_pa[0]
-        if x_m >= self.lifts_m[-1]:
-            return self.pressures_pa[-1]
-        k, h, s = self._piece(x_m)
-        p, d = self.pressures_pa, self.pressure_slopes_pa_per_m
-        return _hermite_cubic(p[k], d[k], p[k + 1], d[k + 1], h, s)
+        return tabulated_face_pressure_pa(self.table, 0, len(self.lifts_m), x_m)
 
     def mass_flow_kg_per_s(self, x_m: float) -> float:
-        if x_m <= 0.0:
-            return 0.0
-        if x_m >= self.lifts_m[-1]:
-            return self.flows_kg_per_s[-1]
-        k, h, s = self._piece(x_m)
-        f, d = self.flows_kg_per_s, self.flow_slopes_kg_per_s_m
-        return _hermite_cubic(f[k], d[k], f[k + 1], d[k + 1], h, s)
+        return tabulated_mass_flow_kg_per_s(self.table, 0, len(self.lifts_m), x_m)
+
+
+@jitable
+def _piece(table, start: int, n: int, x_m: float) -> tuple[int, float, float]:
+    """(knot index, knot spacing, fraction) of the piece holding ``x_m`` among the ``n``
+    sorted lifts at ``table[start:]``. The index is ``bisect.bisect_right``'s minus one
+    (clamped to a piece): the last knot at or below ``x_m``, found from the uniform grid's
+    guess (the lifts are a uniform grid with at most a few knots inserted) by walking."""
+    first, last = table[start], table[start + n - 1]
+    if first <= x_m <= last:
+        k = min(int((x_m - first) / (last - first) * (n - 1)), n - 1)
+        while k > 0 and table[start + k] > x_m:
+            k -= 1
+        while k < n - 1 and table[start + k + 1] <= x_m:
+            k += 1
+    else:
+        k = 0 if x_m < first else n - 1  # beyond the table, or NaN (as bisect_right)
+    k = min(max(k, 0), n - 2)
+    h = table[start + k + 1] - table[start + k]
+    return k, h, (x_m - table[start + k]) / h
+
+
+@jitable
+def tabulated_face_pressure_pa(table, start: int, n: int, x_m: float) -> float:
+    """:meth:`SeriesFlowCurve.face_pressure_pa` on :attr:`SeriesFlowCurve.table` placed at
+    ``table[start:]`` (``n`` knots)."""
+    p, d = start + n, start + 2 * n
+    if x_m <= 0.0:
+        return table[p]
+    if x_m >= table[start + n - 1]:
+        return table[p + n - 1]
+    k, h, s = _piece(table, start, n, x_m)
+    return _hermite_cubic(table[p + k], table[d + k], table[p + k + 1], table[d + k + 1], h, s)
+
+
+@jitable
+def tabulated_mass_flow_kg_per_s(table, start: int, n: int, x_m: float) -> float:
+    """:meth:`SeriesFlowCurve.mass_flow_kg_per_s` on :attr:`SeriesFlowCurve.table` placed at
+    ``table[start:]`` (``n`` knots)."""
+    f, d = start + 3 * n, start + 4 * n
+    if x_m <= 0.0:
+        return 0.0
+    if x_m >= table[start + n - 1]:
+        return table[f + n - 1]
+    k, h, s = _piece(table, start, n, x_m)
+    return _hermite_cubic(table[f + k], table[d + k], table[f + k + 1], table[d + k + 1], h, s)
 
 
 def _series_point(series: SeriesFlow, x_m: float) -> tuple[float, float, float, float]:
