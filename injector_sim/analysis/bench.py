@@ -18,6 +18,7 @@ import io
 import os
 import pstats
 import signal
+import struct
 import subprocess
 import sys
 import tempfile
@@ -30,6 +31,7 @@ import numpy as np
 
 from injector_sim.analysis import procstat
 from injector_sim.analysis.reference import solve_reference
+from injector_sim.interface import OUTPUT_TOPICS, SIGNALS_TOPIC
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.stepper import InjectorModel, InjectorStepper
 from injector_sim.resources import executable_command
@@ -133,7 +135,7 @@ def measure_node(injectors: int, seconds: float, install: Path | None, *, pulses
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
-    from injector_sim.interface import JOINT_STATE, JOINT_STATE_TOPIC, OUTPUT_TOPICS
+    from injector_sim.interface import JOINT_STATE, JOINT_STATE_TOPIC
     from injector_sim.ros.waiting import wait_for
 
     names = [f'inj{i + 1}' for i in range(injectors)] if injectors > 1 else ['']
@@ -286,3 +288,310 @@ def default_install() -> Path | None:
     root = source_root()
     candidate = root / '.build' / 'install' if root else None
     return candidate if candidate is not None and candidate.is_dir() else None
+
+
+# --- node scaling: many injectors, by what is subscribed, next to what rclpy itself costs ---
+
+SUBSCRIPTIONS = {
+    'lazy': 'nothing subscribed but /diagnostics: the node publishes no sample',
+    'all': 'every output topic of every injector subscribed',
+    'signals': "only each injector's stamped all-signals topic (~/<name>/signals) subscribed",
+}
+"""What the probe subscribes in a scaling run (:func:`measure_scaling`)."""
+
+FLOOR = 'rclpy floor'
+"""The layout of a run of :func:`floor_main` (a bare rclpy publisher) in place of the node."""
+
+
+def subscribed_topics(subscription: str) -> tuple[str, ...]:
+    """The output topics of each injector that ``subscription`` (:data:`SUBSCRIPTIONS`) reads."""
+    if subscription not in SUBSCRIPTIONS:
+        raise ValueError(f'unknown subscription {subscription!r}; '
+                         f'one of {", ".join(SUBSCRIPTIONS)}')
+    return {'lazy': (), 'all': tuple(t.name for t in OUTPUT_TOPICS),
+            'signals': (SIGNALS_TOPIC,)}[subscription]
+
+
+def process_layout(injectors: int, per_process: int | None = None) -> list[list[str]]:
+    """Injector names ``inj1..`` split into processes of at most ``per_process`` (None: one)."""
+    names = [f'inj{i + 1}' for i in range(injectors)]
+    size = per_process or injectors
+    return [names[i:i + size] for i in range(0, injectors, size)]
+
+
+def cdr_stamp_ns(data: bytes) -> int:
+    """The header stamp of a serialised stamped message (CDR: a 4-byte encapsulation header,
+    then ``header.stamp`` as int32 sec, uint32 nanosec in the byte order the header states),
+    read without deserialising the message."""
+    sec, nanosec = struct.unpack_from('<iI' if data[1] & 1 else '>iI', data, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+def measure_scaling(injectors: int, subscription: str, seconds: float, install: Path | None, *,
+                    per_process: int | None = None, floor: bool = False,
+                    pulses_hz: float = 50.0, width_s: float = WIDTH_S, warmup_s: float = 2.0,
+                    log_dir: Path | None = None) -> dict:
+    """Serve ``injectors`` at 1 kHz in node processes of ``per_process`` injectors each (None:
+    one process), or run the bare rclpy publisher of the same topics (``floor``), and measure
+    over ``seconds``: the summed CPU share of one core (/proc), messages per second published
+    (the node's own ``samples`` counter, from its status on /diagnostics, times the topics
+    subscribed), the stamp-to-arrival lag of the first injector's ``~/signals`` in each process
+    (the sample's stamp to its DDS reception timestamp here, so this probe's executor is not
+    in it) and the samples the node skipped (its ``skipped_samples`` counter).
+
+    ``subscription`` (:data:`SUBSCRIPTIONS`) picks what is subscribed. Every subscription but
+    those lag samples and /diagnostics belongs to a second node of this probe that is never
+    spun: DDS matches and receives them (the publisher pays what it pays for any reader) and
+    this process's Python does nothing per message, so the probe cannot fall behind and stall
+    nothing. The node gets a ``width_s`` command at ``pulses_hz`` per injector (the floor none).
+    Each process's output goes to
+    ``<log_dir>/scaling_<node|floor>_<injectors>_<subscription>_<k>.log``."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    from injector_sim.interface import (
+        COMMAND_TOPIC,
+        DIAGNOSTICS_TOPIC,
+        JOINT_STATE,
+        OUTPUTS_BY_NAME,
+    )
+    from injector_sim.ros.diagnostics import DIAGNOSTICS_QOS
+    from injector_sim.ros.waiting import wait_for
+    from injector_sim.storage.report_codec import STATUS_SUFFIX
+
+    topics = subscribed_topics(subscription)
+    layout = process_layout(injectors, per_process)
+    kind = 'floor' if floor else 'node'
+    log_dir = Path(log_dir or tempfile.mkdtemp(prefix='injector_sim_bench_'))
+    log_dir.mkdir(parents=True, exist_ok=True)
+    node_names = [f'bench_{kind}_{k + 1}' for k in range(len(layout))]
+    processes, logs = [], []
+    for k, (node_name, names) in enumerate(zip(node_names, layout, strict=True)):
+        if floor:
+            command = [sys.executable, '-m', 'injector_sim.analysis.bench', 'floor', node_name,
+                       ','.join(names)]
+        else:
+            command = node_command(install) + [
+                '--ros-args', '-r', f'__node:={node_name}',
+                '-p', f'injector_names:=[{",".join(names)}]']
+        logs.append(log_dir / f'scaling_{kind}_{injectors}_{subscription}_{k + 1}.log')
+        with open(logs[-1], 'wb') as log:
+            processes.append(subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=log,
+                                              stderr=subprocess.STDOUT))
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    probe = rclpy.create_node('bench_scaling_probe', context=context)
+    sinks = rclpy.create_node('bench_scaling_sinks', context=context)  # never spun
+    reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    status_marker = STATUS_SUFFIX.encode()
+    statuses: dict[str, list[tuple[int, int, int]]] = {}  # name: (stamp, samples, skipped)
+    lags: list[tuple[int, int]] = []  # (reception ns, stamp ns) of the lag samples
+
+    def on_diagnostics(data: bytes) -> None:
+        if status_marker not in data:  # pulse reports: not decoded
+            return
+        msg = deserialize_message(data, DiagnosticArray)
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        for status in msg.status:
+            if status.name.endswith(STATUS_SUFFIX):
+                values = {kv.key: kv.value for kv in status.values}
+                statuses.setdefault(status.name, []).append(
+                    (stamp, int(values.get('samples', 0)),
+                     int(values.get('skipped_samples', 0))))
+
+    probe.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, on_diagnostics,
+                              DIAGNOSTICS_QOS, raw=True)
+    sink_subscriptions = []
+    for node_name, names in zip(node_names, layout, strict=True):
+        for name in names:
+            for topic in topics:
+                path = f'/{node_name}/{name}/{topic}'
+                msg_type = JointState if OUTPUTS_BY_NAME[topic].msg_type == JOINT_STATE \
+                    else Float64
+                if name == names[0] and topic == SIGNALS_TOPIC:
+                    probe.create_subscription(
+                        JointState, path, lambda data, info: lags.append(
+                            (info['received_timestamp'], cdr_stamp_ns(data))), reliable,
+                        raw=True)
+                else:
+                    sink_subscriptions.append(sinks.create_subscription(
+                        msg_type, path, lambda data: None, reliable, raw=True))
+    commands = [probe.create_publisher(Float64, f'/{node_name}/{name}/{COMMAND_TOPIC}', 10)
+                for node_name, names in zip(node_names, layout, strict=True) for name in names] \
+        if not floor and pulses_hz > 0 else []
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(probe)
+    spin = threading.Thread(target=executor.spin, daemon=True)
+    spin.start()
+    sent, ready = 0, False
+    cpu0 = cpu1 = probe0 = probe1 = NAN
+    wall0 = wall1 = time.monotonic()
+    wall0_ns = wall1_ns = time.time_ns()
+    try:
+        ready = wait_for(lambda: any(p.poll() is not None for p in processes) or (
+            len(statuses) >= injectors and all(s.get_publisher_count() for s in sink_subscriptions)
+            and all(p.get_subscription_count() for p in commands)
+            and (SIGNALS_TOPIC not in topics or len(lags) > 0)), 60.0) \
+            and all(p.poll() is None for p in processes)
+        if ready:
+            time.sleep(warmup_s)
+            cpu0, probe0 = _cpu(processes), time.process_time()
+            wall0, wall0_ns = time.monotonic(), time.time_ns()
+            next_s = wall0
+            while time.monotonic() - wall0 < seconds and all(p.poll() is None for p in processes):
+                if commands:
+                    for publisher in commands:
+                        publisher.publish(Float64(data=width_s))
+                    sent += len(commands)
+                    next_s += 1.0 / pulses_hz
+                else:
+                    next_s += 0.1
+                time.sleep(max(0.0, next_s - time.monotonic()))
+            cpu1, probe1 = _cpu(processes), time.process_time()
+            wall1, wall1_ns = time.monotonic(), time.time_ns()
+            wait_for(lambda: all(v[-1][0] > wall1_ns for v in statuses.values()), 3.0)
+    finally:
+        exit_codes = [_stop(p) for p in processes]
+        executor.shutdown()
+        probe.destroy_node()
+        sinks.destroy_node()
+        rclpy.shutdown(context=context)
+        spin.join(timeout=5)
+    samples_per_s, skipped = 0.0, 0
+    for values in statuses.values():
+        before = [v for v in values if v[0] <= wall0_ns]
+        after = [v for v in values if v[0] >= wall1_ns]
+        if before and after:
+            (t0, n0, s0), (t1, n1, s1) = before[-1], after[0]
+            samples_per_s += (n1 - n0) / ((t1 - t0) / 1e9)
+            skipped += s1 - s0
+    lag_ms = [(rx - stamp) / 1e6 for rx, stamp in lags if wall0_ns <= stamp <= wall1_ns]
+    window_s = wall1 - wall0
+    return {'layout': FLOOR if floor else 'node', 'injectors': injectors,
+            'processes': len(layout), 'subscription': subscription, 'topics': list(topics),
+            'seconds': window_s,
+            'cpu_share_of_core': (cpu1 - cpu0) / window_s if window_s > 0 else NAN,
+            'probe_cpu_share_of_core': (probe1 - probe0) / window_s if window_s > 0 else NAN,
+            'samples_per_s': samples_per_s, 'messages_per_s': samples_per_s * len(topics),
+            'lag_ms': _stats(lag_ms), 'skipped_samples': None if floor else skipped,
+            'ready': ready, 'commands': sent, 'pulses_hz': 0.0 if floor else pulses_hz,
+            'exit_codes': exit_codes, 'logs': [str(p) for p in logs],
+            'log_tails': [p.read_text(errors='replace')[-2000:] for p in logs],
+            'load_average': os.getloadavg()}
+
+
+NAN = float('nan')
+
+
+def _cpu(processes: Sequence[subprocess.Popen]) -> float:
+    return sum(procstat.cpu_seconds(p.pid) for p in processes)
+
+
+def _stop(process: subprocess.Popen) -> int:
+    """SIGINT, then the exit code (killed after 20 s)."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+    try:
+        return process.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        return process.wait()
+
+
+def floor_main(argv: Sequence[str]) -> int:
+    """``python -m injector_sim.analysis.bench floor NODE_NAME inj1,inj2,..``: a bare rclpy
+    publisher, what rclpy itself costs for the node's output. Per injector the node's output
+    topics (same types and QoS), and, like the node's sampler, a thread that wakes at 200 Hz and
+    publishes the due 1 kHz grid samples on every topic that has a subscriber, each sample a
+    message of the straightforward rclpy kind (one reused message, its fields set, publish());
+    a status per injector on /diagnostics every second with its ``samples`` count. No model,
+    no inputs. Runs until SIGINT."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.executors import ExternalShutdownException
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64, Header
+
+    from injector_sim.interface import DIAGNOSTICS_TOPIC, JOINT_STATE, SIGNAL_NAMES, joint_name
+    from injector_sim.ros.diagnostics import DIAGNOSTICS_QOS
+    from injector_sim.ros.node import output_qos
+    from injector_sim.serving import SERVING_SETTINGS
+    from injector_sim.storage.report_codec import STATUS_SUFFIX
+
+    node_name, names = argv[0], [n for n in argv[1].split(',') if n]
+    period_ns = round(1e9 / SERVING_SETTINGS['publish_rate_hz'].default)
+    batch_s = 1.0 / SERVING_SETTINGS['batch_rate_hz'].default
+    rclpy.init()
+    node = rclpy.create_node(node_name)
+    qos = output_qos(int(SERVING_SETTINGS['qos_depth'].default))
+    outputs = []  # per injector: [(publisher, message, kind)]
+    for name in names:
+        topics = []
+        for topic in OUTPUT_TOPICS:
+            if topic.name == SIGNALS_TOPIC:
+                msg, what = JointState(name=list(SIGNAL_NAMES)), 'signals'
+            elif topic.msg_type == JOINT_STATE:
+                msg, what = JointState(name=[joint_name(name)]), 'joint'
+            else:
+                msg, what = Float64(), 'float'
+            topics.append((node.create_publisher(type(msg), f'~/{name}/{topic.name}', qos),
+                           msg, what))
+        outputs.append(topics)
+    samples = dict.fromkeys(names, 0)
+    diagnostics = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+    stopping = threading.Event()
+
+    def publish_status() -> None:
+        now = node.get_clock().now().to_msg()
+        diagnostics.publish(DiagnosticArray(header=Header(stamp=now), status=[DiagnosticStatus(
+            name=f'{node.get_fully_qualified_name()}/{n}{STATUS_SUFFIX}', hardware_id=n,
+            values=[KeyValue(key='samples', value=str(samples[n]))]) for n in names]))
+
+    def publish_loop() -> None:
+        next_ns = time.time_ns() // period_ns * period_ns
+        while not stopping.wait(batch_s):
+            due = range(next_ns + period_ns, time.time_ns() + 1, period_ns)
+            if not due:
+                continue
+            next_ns = due[-1]
+            for name, topics in zip(names, outputs, strict=True):
+                for publisher, msg, what in topics:
+                    if not publisher.get_subscription_count():
+                        continue
+                    for t_ns in due:
+                        value = t_ns * 1e-12
+                        if what == 'float':
+                            msg.data = value
+                        else:
+                            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, 10**9)
+                            if what == 'joint':
+                                msg.position, msg.velocity, msg.effort = [value], [value], [value]
+                            else:
+                                msg.position = [value] * len(SIGNAL_NAMES)
+                        publisher.publish(msg)
+                samples[name] += len(due)
+
+    node.create_timer(1.0, publish_status)
+    thread = threading.Thread(target=publish_loop, name='floor_publisher', daemon=True)
+    thread.start()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        stopping.set()
+        thread.join(timeout=5)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    if sys.argv[1:2] != ['floor'] or len(sys.argv) != 4:
+        sys.exit('usage: python -m injector_sim.analysis.bench floor NODE_NAME NAME,NAME,..')
+    sys.exit(floor_main(sys.argv[2:]))

@@ -1,4 +1,5 @@
-"""``bench``: stepper vs reference, event accuracy, and the node's CPU share and latencies."""
+"""``bench``: stepper vs reference, event accuracy, the node's CPU share and latencies, and
+(``--scaling``) the node-scaling table next to the rclpy floor."""
 
 from __future__ import annotations
 
@@ -33,6 +34,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              '(repeatable)')
     parser.add_argument('--node-log-dir', metavar='DIR',
                         help="where the node's output goes (default: a new temporary dir)")
+    parser.add_argument('--scaling', action='store_true',
+                        help='the node-scaling table: injector counts x what is subscribed, '
+                             'next to the rclpy floor and the multi-process layout')
+    parser.add_argument('--scaling-injectors', default='1,2,4,8,16', metavar='N,N',
+                        help='injector counts of the scaling table (default 1,2,4,8,16)')
+    parser.add_argument('--scaling-subscriptions', default=','.join(bench.SUBSCRIPTIONS),
+                        metavar='S,S', help='what the probe subscribes, of: ' + '; '.join(
+                            f'{k}: {v}' for k, v in bench.SUBSCRIPTIONS.items())
+                        + f' (default {",".join(bench.SUBSCRIPTIONS)})')
+    parser.add_argument('--scaling-seconds', type=float, default=5.0, metavar='S',
+                        help='measurement window per scaling run (default 5)')
+    parser.add_argument('--scaling-split', type=int, default=8, metavar='N',
+                        help='counts above N are also run as processes of N injectors each, '
+                             'CPU summed (default 8; 0: never)')
+    parser.add_argument('--scaling-floor', action=argparse.BooleanOptionalAction, default=True,
+                        help='also run the bare rclpy publisher of the same topics and counts '
+                             '(default on; never for lazy, which publishes nothing)')
     parser.add_argument('--install', metavar='DIR', help='colcon install prefix of the node')
     parser.add_argument('--profile', action='store_true',
                         help='print a cProfile of the uncached stepper')
@@ -82,11 +100,48 @@ def run(args: argparse.Namespace) -> int:
                 rc = 1
                 _say(f"node exited with {row['node_exit_code']} (log {row['node_log']}):\n"
                      f"{row['node_log_tail']}")
+    if args.scaling:
+        domain = enforce_network_rule()
+        install = Path(args.install) if args.install else bench.default_install()
+        results['scaling'] = []
+        for spec in _scaling_runs(args):
+            _say(f"scaling: {spec['layout']}, {spec['injectors']} injector(s) in "
+                 f"{spec['processes']} process(es), {spec['subscription']}, "
+                 f'{args.scaling_seconds:g} s (ROS_DOMAIN_ID={domain})')
+            row = bench.measure_scaling(
+                spec['injectors'], spec['subscription'], args.scaling_seconds, install,
+                per_process=spec['per_process'], floor=spec['layout'] == bench.FLOOR,
+                pulses_hz=args.node_pulse_hz, width_s=args.node_width,
+                log_dir=args.node_log_dir and Path(args.node_log_dir))
+            results['scaling'].append(row)
+            if not row['ready'] or any(row['exit_codes']):
+                rc = 1
+                _say(f"not measured or a process failed: ready {row['ready']}, exit codes "
+                     f"{row['exit_codes']} (logs {row['logs']}):\n" + '\n'.join(row['log_tails']))
     if args.json:
         print(json.dumps(results, indent=2, default=str))
     else:
         print(_table(results))
     return rc
+
+
+def _scaling_runs(args: argparse.Namespace) -> list[dict]:
+    """The runs of the scaling table, in table order: the node per count and subscription, the
+    multi-process layout of the counts above ``--scaling-split``, then the rclpy floor."""
+    counts = [int(n) for n in args.scaling_injectors.split(',') if n.strip()]
+    subscriptions = [s.strip() for s in args.scaling_subscriptions.split(',') if s.strip()]
+    for subscription in subscriptions:
+        bench.subscribed_topics(subscription)  # an unknown one fails before any run
+    split = args.scaling_split
+    runs = [dict(layout='node', injectors=n, subscription=s, per_process=None, processes=1)
+            for n in counts for s in subscriptions]
+    runs += [dict(layout='node', injectors=n, subscription=s, per_process=split,
+                  processes=len(bench.process_layout(n, split)))
+             for n in counts if 0 < split < n for s in subscriptions]
+    if args.scaling_floor:
+        runs += [dict(layout=bench.FLOOR, injectors=n, subscription=s, per_process=None,
+                      processes=1) for n in counts for s in subscriptions if s != 'lazy']
+    return runs
 
 
 def _say(text: str) -> None:
@@ -119,4 +174,31 @@ def _table(results: dict) -> str:
             for kind, stats in row['latency_ms'].items():
                 lines.append(f"  {kind:22} {stats['p50']:7.3f} {stats['p99']:7.3f} "
                              f"{stats['max']:7.3f}  over {stats['n']}")
+    if results.get('scaling'):
+        lines += ['', _scaling_table(results['scaling'])]
     return '\n'.join(lines)
+
+
+def _scaling_table(rows: list[dict]) -> str:
+    first = rows[0]
+    lines = [f"node scaling: 1 kHz per injector, {first['seconds']:.0f} s windows; node rows: a "
+             f"{first['pulses_hz']:g} Hz command per injector; lag: sample stamp to DDS "
+             "arrival at the probe, first injector of each process; CPU summed over processes",
+             f"{'layout':16} {'injectors':>9} {'subscribed':>10} {'CPU % core':>10} "
+             f"{'msgs/s':>8} {'lag p50':>8} {'lag p99':>8} {'skipped':>7} {'probe %':>7}"]
+    for row in rows:
+        layout = row['layout'] if row['processes'] == 1 else \
+            f"node {row['processes']} procs"
+        lag = row['lag_ms']
+        skipped = '-' if row['skipped_samples'] is None else str(row['skipped_samples'])
+        lines.append(
+            f"{layout:16} {row['injectors']:9d} {row['subscription']:>10} "
+            f"{100 * row['cpu_share_of_core']:10.1f} {row['messages_per_s']:8.0f} "
+            f"{_ms(lag['p50'])} {_ms(lag['p99'])} {skipped:>7} "
+            f"{100 * row['probe_cpu_share_of_core']:7.1f}")
+    return '\n'.join(lines)
+
+
+def _ms(value: float) -> str:
+    return f"{'-':>8}" if value != value else f'{value:6.2f}ms'
+
