@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import importlib
 import operator
+import struct
 import sys
 import threading
 import time
@@ -28,6 +29,7 @@ from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallba
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -100,52 +102,116 @@ def message_class(msg_type: str) -> type:
     return getattr(importlib.import_module(f'{package}.msg'), name)
 
 
+class _Wire:
+    """The serialised form of a message with the places of its stamp and of its per-sample
+    doubles, so a sample is published as bytes. The message is serialised once by rclpy with
+    marker values in those fields, the markers are located, and per sample only those bytes are
+    rewritten: what is sent is the message that publishing it would send (CDR padding aside,
+    which rclpy's serialiser leaves unset), without rclpy converting the message (a JointState's
+    name list above all) and serialising it on every publish.
+
+    ``doubles``: the message's float64 fields that change per sample (a scalar, or an array of
+    fixed length), in the order :meth:`serialised` takes their values."""
+
+    _STAMP = (1_234_567_891, 987_654_321)
+
+    def __init__(self, msg, doubles: Sequence[str]) -> None:
+        sizes = [1 if isinstance(getattr(msg, f), float) else len(getattr(msg, f))
+                 for f in doubles]
+        markers = [float.fromhex(f'0x1.{k + 1:013x}p-1000') for k in range(sum(sizes))]
+        first = 0
+        for field, n in zip(doubles, sizes, strict=True):
+            value = markers[first:first + n]
+            setattr(msg, field, value[0] if isinstance(getattr(msg, field), float) else value)
+            first += n
+        stamped = hasattr(msg, 'header')
+        if stamped:
+            msg.header.stamp.sec, msg.header.stamp.nanosec = self._STAMP
+        data = serialize_message(msg)
+        order = '<' if data[1] & 1 else '>'  # the CDR encapsulation header says
+        self.template = bytearray(data)
+        self.stamp: tuple[struct.Struct, int] | None = None
+        if stamped:
+            packer = struct.Struct(order + 'iI')
+            self.stamp = (packer, _located(data, packer, self._STAMP))
+        self.runs: list[tuple[struct.Struct, int, int, int]] = []
+        """(packer, offset, index of the first value, value count) of each field."""
+        first = 0
+        for n in sizes:
+            packer = struct.Struct(f'{order}{n}d')
+            self.runs.append((packer, _located(data, packer, markers[first:first + n]),
+                              first, n))
+            first += n
+
+    def serialised(self, t_ns: int, values: Sequence[float]) -> bytes:
+        """The message stamped ``t_ns`` (if it has a header) with ``values`` (the doubles)."""
+        buf = self.template
+        if self.stamp is not None:
+            packer, offset = self.stamp
+            packer.pack_into(buf, offset, t_ns // _NS, t_ns % _NS)
+        for packer, offset, first, n in self.runs:
+            packer.pack_into(buf, offset, *values[first:first + n])
+        return bytes(buf)
+
+
+def _located(data: bytes, packer: struct.Struct, values: Sequence) -> int:
+    """The one offset in ``data`` of ``values`` packed by ``packer``."""
+    packed = packer.pack(*values)
+    if data.count(packed) != 1:
+        raise ValueError('marker values not found exactly once in the serialised message')
+    return data.index(packed)
+
+
 class _Outputs:
-    """The output publishers of one injector, from the topic table, with reused messages."""
+    """The output publishers of one injector, from the topic table, each with the wire form of
+    its message (:class:`_Wire`)."""
 
     def __init__(self, node: Node, prefix: str, qos: QoSProfile, injector: str) -> None:
         self.floats = []
-        """(publisher, reused message, Sample index) of the Float64 outputs, in order."""
+        """(publisher, serialised bytes before the value, value packer, Sample index) of the
+        Float64 outputs, in order: a Float64 is its encapsulation header and the double."""
         for topic in OUTPUT_TOPICS:
             msg_class = message_class(topic.msg_type)
             publisher = node.create_publisher(msg_class, prefix + topic.name, qos,
                                               event_callbacks=_NO_PUBLISHER_EVENTS)
             if topic.name == SIGNALS_TOPIC:
-                self.signals, self.signals_msg = publisher, JointState(name=list(SIGNAL_NAMES))
+                self.signals = publisher
+                self.signals_wire = _Wire(JointState(name=list(SIGNAL_NAMES),
+                                                     position=[0.0] * len(SIGNAL_NAMES)),
+                                          ('position',))
                 self.signal_values = operator.attrgetter(*SIGNAL_NAMES)
             elif topic.sample_field is None:
-                self.joint, self.joint_msg = publisher, JointState(name=[joint_name(injector)])
+                self.joint = publisher
+                self.joint_wire = _Wire(JointState(name=[joint_name(injector)], position=[0.0],
+                                                   velocity=[0.0], effort=[0.0]),
+                                        ('position', 'velocity', 'effort'))
             else:
-                self.floats.append((publisher, msg_class(),
+                wire = _Wire(msg_class(), ('data',))
+                (packer, offset, _, _), = wire.runs
+                if offset + packer.size != len(wire.template):
+                    raise ValueError(f'{topic.msg_type}: the value is not its last field')
+                self.floats.append((publisher, bytes(wire.template[:offset]), packer.pack,
                                     Sample._fields.index(topic.sample_field)))
 
     def publish(self, samples: Sequence[Sample], stamps_ns: Sequence[int]) -> None:
-        """Publish samples topic by topic (the Float64 topics carry no stamp). A topic nobody
-        subscribes to is skipped for the batch (lazy publishing): a publish costs ~10 us of
-        serialisation even without readers, and six topics at 1 kHz are most of the node's CPU."""
-        for pub, msg, field in self.floats:
+        """Publish samples topic by topic, as serialised messages (the Float64 topics carry no
+        stamp). A topic nobody subscribes to is skipped for the batch (lazy publishing): a
+        publish costs ~10 us of DDS write even without readers, and seven topics at 1 kHz are
+        most of the node's CPU."""
+        for pub, head, pack, field in self.floats:
             if pub.get_subscription_count():
                 for s in samples:
-                    msg.data = s[field]
-                    pub.publish(msg)
-        msg, pub = self.joint_msg, self.joint
+                    pub.publish(head + pack(s[field]))
+        pub = self.joint
         if pub.get_subscription_count():
-            stamp = msg.header.stamp
+            serialised = self.joint_wire.serialised
             for s, t_ns in zip(samples, stamps_ns, strict=True):
-                stamp.sec = t_ns // _NS
-                stamp.nanosec = t_ns % _NS
-                msg.position = [s.lift_m]
-                msg.velocity = [s.velocity_m_per_s]
-                msg.effort = [s.net_force_n]
-                pub.publish(msg)
-        msg, pub = self.signals_msg, self.signals
+                pub.publish(serialised(t_ns, (s.lift_m, s.velocity_m_per_s, s.net_force_n)))
+        pub = self.signals
         if pub.get_subscription_count():
-            stamp = msg.header.stamp
+            serialised, values = self.signals_wire.serialised, self.signal_values
             for s, t_ns in zip(samples, stamps_ns, strict=True):
-                stamp.sec = t_ns // _NS
-                stamp.nanosec = t_ns % _NS
-                msg.position = list(self.signal_values(s))
-                pub.publish(msg)
+                pub.publish(serialised(t_ns, values(s)))
 
 
 class InjectorNode(Node):

@@ -4,6 +4,7 @@ they are printed (pytest -s)."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
@@ -29,3 +30,51 @@ def test_bench_verb_measures_the_installed_node(installed_ws, ros_env, tmp_path)
     assert row['node_args'] == ['-p batch_rate_hz:=200.0'] and row['listen_all']
     assert all(stats['n'] > 0 for stats in row['latency_ms'].values()), row['latency_ms']
     assert 'Traceback' not in (tmp_path / 'node_2.log').read_text()
+
+
+def test_bench_scaling_table_measures_node_and_floor(installed_ws, ros_env, tmp_path):
+    """The scaling table's runs, short and with one injector: every row measured, processes
+    exit 0, the counters read from the node's (and the floor's) own status."""
+    env = {**ros_env, 'INJECTOR_SIM_ROS_DOMAIN_ID': ros_env['ROS_DOMAIN_ID']}
+    proc = subprocess.run(
+        [sys.executable, '-m', 'injector_sim', 'bench', '--seconds', '0.05',
+         '--reference-seconds', '0.02', '--node-seconds', '0', '--scaling',
+         '--scaling-injectors', '1', '--scaling-subscriptions', 'lazy,signals',
+         '--scaling-seconds', '1', '--install', str(installed_ws), '--node-log-dir',
+         str(tmp_path), '--json'],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=240, check=False)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    rows = json.loads(proc.stdout)['scaling']
+    for row in rows:
+        print(json.dumps({k: v for k, v in row.items() if k != 'log_tails'}))
+    assert [(r['layout'], r['subscription']) for r in rows] == [
+        ('node', 'lazy'), ('node', 'signals'), ('rclpy floor', 'signals')]
+    for row in rows:
+        assert row['ready'] and row['exit_codes'] == [0], row['log_tails']
+        assert row['injectors'] == row['processes'] == 1
+        assert row['samples_per_s'] > 0
+        assert row['messages_per_s'] == row['samples_per_s'] * len(row['topics'])
+        assert (row['lag_ms']['n'] > 0) == (row['subscription'] == 'signals')
+        assert 'Traceback' not in ''.join(row['log_tails'])
+    node_lazy, node_signals, floor = rows
+    assert node_lazy['topics'] == [] and node_signals['topics'] == floor['topics'] == ['signals']
+    assert node_lazy['skipped_samples'] >= 0 and node_signals['skipped_samples'] >= 0
+    assert floor['skipped_samples'] is None and floor['commands'] == 0
+    assert node_lazy['commands'] > 0 and node_signals['commands'] > 0
+
+
+def test_scaling_runs_split_the_large_counts_into_processes():
+    from injector_sim.analysis import bench
+    from injector_sim.verbs.bench import _scaling_runs
+
+    assert bench.process_layout(5, 2) == [['inj1', 'inj2'], ['inj3', 'inj4'], ['inj5']]
+    assert bench.process_layout(3) == [['inj1', 'inj2', 'inj3']]
+    args = argparse.Namespace(scaling_injectors='8,16', scaling_subscriptions='lazy,all',
+                              scaling_split=8, scaling_floor=True)
+    runs = [(r['layout'], r['injectors'], r['subscription'], r['processes'])
+            for r in _scaling_runs(args)]
+    assert runs == [('node', 8, 'lazy', 1), ('node', 8, 'all', 1), ('node', 16, 'lazy', 1),
+                    ('node', 16, 'all', 1), ('node', 16, 'lazy', 2), ('node', 16, 'all', 2),
+                    (bench.FLOOR, 8, 'all', 1), (bench.FLOOR, 16, 'all', 1)]
+    with pytest.raises(ValueError, match='unknown subscription'):
+        _scaling_runs(argparse.Namespace(**{**vars(args), 'scaling_subscriptions': 'every'}))

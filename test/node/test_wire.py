@@ -1,0 +1,59 @@
+"""The node's wire form of its outputs (``ros/node.py``: a message serialised once, per sample
+only the stamp and values rewritten) is what rclpy serialises for the same message: the same
+length, and it reads back as that message. Bytes are not compared: rclpy's serialiser leaves
+CDR padding bytes unset (they differ between two serialisations of one message)."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64  # noqa: E402
+
+from injector_sim.interface import SIGNAL_NAMES, joint_name  # noqa: E402
+from injector_sim.ros.node import _Wire  # noqa: E402
+
+VALUES = [0.0, -0.0, 1.0, -2.5e-300, 5e-324, 1.7976931348623157e308, math.inf, -math.inf]
+STAMPS_NS = [0, 1, 999_999_999, 1_000_000_000, 1_765_000_000_123_456_789, 2**31 * 10**9 - 1]
+
+
+def _values(n: int, rng: random.Random) -> list[float]:
+    return [rng.choice(VALUES) if rng.random() < 0.3 else rng.uniform(-1e3, 1e3)
+            for _ in range(n)]
+
+
+def test_float64_wire_is_rclpys_serialisation():
+    wire = _Wire(Float64(), ('data',))
+    rng = random.Random(1)
+    for value in VALUES + _values(50, rng):
+        data = wire.serialised(0, [value])
+        assert data == serialize_message(Float64(data=value))  # no padding in a Float64
+        assert deserialize_message(data, Float64) == Float64(data=value)
+
+
+@pytest.mark.parametrize('names, fields', [
+    (list(SIGNAL_NAMES), ('position',)),
+    ([joint_name('inj1')], ('position', 'velocity', 'effort')),
+    ([joint_name('')], ('position', 'velocity', 'effort')),
+])
+def test_joint_state_wire_is_rclpys_serialisation(names, fields):
+    template = JointState(name=list(names), **{f: [0.0] * (len(names)) for f in fields})
+    wire = _Wire(template, fields)
+    rng = random.Random(2)
+    for t_ns in STAMPS_NS + [rng.randrange(0, 2**31 * 10**9) for _ in range(50)]:
+        values = _values(len(names) * len(fields), rng)
+        data = wire.serialised(t_ns, values)
+        expected = JointState(name=list(names))
+        expected.header.stamp.sec, expected.header.stamp.nanosec = divmod(t_ns, 10**9)
+        for k, field in enumerate(fields):
+            setattr(expected, field, values[k * len(names):(k + 1) * len(names)])
+        assert len(data) == len(serialize_message(expected))
+        back = deserialize_message(data, JointState)
+        assert back == expected
+        assert back.header.stamp.sec * 10**9 + back.header.stamp.nanosec == t_ns
