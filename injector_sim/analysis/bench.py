@@ -337,7 +337,11 @@ def measure_scaling(injectors: int, subscription: str, seconds: float, install: 
     (the node's own ``samples`` counter, from its status on /diagnostics, times the topics
     subscribed), the stamp-to-arrival lag of the first injector's ``~/signals`` in each process
     (the sample's stamp to its DDS reception timestamp here, so this probe's executor is not
-    in it) and the samples the node skipped (its ``skipped_samples`` counter).
+    in it) and the samples the node skipped (its ``skipped_samples`` counter). A node too busy
+    to publish its status around the window (its sampler behind, holding the lock) leaves
+    ``skipped_samples`` None and the rate counted by the probe instead
+    (``samples_counted_by``): the distinct stamps of those lag samples, times the injectors of
+    each process.
 
     ``subscription`` (:data:`SUBSCRIPTIONS`) picks what is subscribed. Every subscription but
     those lag samples and /diagnostics belongs to a second node of this probe that is never
@@ -390,7 +394,7 @@ def measure_scaling(injectors: int, subscription: str, seconds: float, install: 
     reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
     status_marker = STATUS_SUFFIX.encode()
     statuses: dict[str, list[tuple[int, int, int]]] = {}  # name: (stamp, samples, skipped)
-    lags: list[tuple[int, int]] = []  # (reception ns, stamp ns) of the lag samples
+    lags: list[tuple[int, int, int]] = []  # (reception ns, stamp ns, process) of lag samples
 
     def on_diagnostics(data: bytes) -> None:
         if status_marker not in data:  # pulse reports: not decoded
@@ -407,7 +411,7 @@ def measure_scaling(injectors: int, subscription: str, seconds: float, install: 
     probe.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, on_diagnostics,
                               DIAGNOSTICS_QOS, raw=True)
     sink_subscriptions = []
-    for node_name, names in zip(node_names, layout, strict=True):
+    for k, (node_name, names) in enumerate(zip(node_names, layout, strict=True)):
         for name in names:
             for topic in topics:
                 path = f'/{node_name}/{name}/{topic}'
@@ -415,8 +419,8 @@ def measure_scaling(injectors: int, subscription: str, seconds: float, install: 
                     else Float64
                 if name == names[0] and topic == SIGNALS_TOPIC:
                     probe.create_subscription(
-                        JointState, path, lambda data, info: lags.append(
-                            (info['received_timestamp'], cdr_stamp_ns(data))), reliable,
+                        JointState, path, lambda data, info, k=k: lags.append(
+                            (info['received_timestamp'], cdr_stamp_ns(data), k)), reliable,
                         raw=True)
                 else:
                     sink_subscriptions.append(sinks.create_subscription(
@@ -454,7 +458,7 @@ def measure_scaling(injectors: int, subscription: str, seconds: float, install: 
                 time.sleep(max(0.0, next_s - time.monotonic()))
             cpu1, probe1 = _cpu(processes), time.process_time()
             wall1, wall1_ns = time.monotonic(), time.time_ns()
-            wait_for(lambda: all(v[-1][0] > wall1_ns for v in statuses.values()), 3.0)
+            wait_for(lambda: all(v[-1][0] >= wall1_ns for v in statuses.values()), 10.0)
     finally:
         exit_codes = [_stop(p) for p in processes]
         executor.shutdown()
@@ -463,6 +467,8 @@ def measure_scaling(injectors: int, subscription: str, seconds: float, install: 
         rclpy.shutdown(context=context)
         spin.join(timeout=5)
     samples_per_s, skipped = 0.0, 0
+    window_ns = wall1_ns - wall0_ns
+    counted = len(statuses) >= injectors
     for values in statuses.values():
         before = [v for v in values if v[0] <= wall0_ns]
         after = [v for v in values if v[0] >= wall1_ns]
@@ -470,7 +476,16 @@ def measure_scaling(injectors: int, subscription: str, seconds: float, install: 
             (t0, n0, s0), (t1, n1, s1) = before[-1], after[0]
             samples_per_s += (n1 - n0) / ((t1 - t0) / 1e9)
             skipped += s1 - s0
-    lag_ms = [(rx - stamp) / 1e6 for rx, stamp in lags if wall0_ns <= stamp <= wall1_ns]
+        else:
+            counted = False
+    counted_by = 'node status'
+    if not counted:  # a status around the window did not arrive: the node was too busy
+        skipped, counted_by = None, 'probe'
+        samples_per_s = sum(
+            len(names) * len({stamp for _, stamp, k in lags if k == first and
+                              wall0_ns <= stamp <= wall1_ns}) / (window_ns / 1e9)
+            for first, names in enumerate(layout)) if SIGNALS_TOPIC in topics else NAN
+    lag_ms = [(rx - stamp) / 1e6 for rx, stamp, _ in lags if wall0_ns <= stamp <= wall1_ns]
     window_s = wall1 - wall0
     return {'layout': FLOOR if floor else 'node', 'injectors': injectors,
             'processes': len(layout), 'subscription': subscription, 'topics': list(topics),
@@ -479,6 +494,7 @@ def measure_scaling(injectors: int, subscription: str, seconds: float, install: 
             'probe_cpu_share_of_core': (probe1 - probe0) / window_s if window_s > 0 else NAN,
             'samples_per_s': samples_per_s, 'messages_per_s': samples_per_s * len(topics),
             'lag_ms': _stats(lag_ms), 'skipped_samples': None if floor else skipped,
+            'counted': counted, 'samples_counted_by': counted_by,
             'ready': ready, 'commands': sent, 'pulses_hz': 0.0 if floor else pulses_hz,
             'exit_codes': exit_codes, 'logs': [str(p) for p in logs],
             'log_tails': [p.read_text(errors='replace')[-2000:] for p in logs],

@@ -183,20 +183,29 @@ def _scaling_table(rows: list[dict]) -> str:
     first = rows[0]
     lines = [f"node scaling: 1 kHz per injector, {first['seconds']:.0f} s windows; node rows: a "
              f"{first['pulses_hz']:g} Hz command per injector; lag: sample stamp to DDS "
-             "arrival at the probe, first injector of each process; CPU summed over processes",
+             "arrival at the probe, first injector of each process; CPU summed over processes; "
+             "~: counted by the probe, ?: no status from the node around the window",
              f"{'layout':16} {'injectors':>9} {'subscribed':>10} {'CPU % core':>10} "
              f"{'msgs/s':>8} {'lag p50':>8} {'lag p99':>8} {'skipped':>7} {'probe %':>7}"]
     for row in rows:
         layout = row['layout'] if row['processes'] == 1 else \
             f"node {row['processes']} procs"
         lag = row['lag_ms']
-        skipped = '-' if row['skipped_samples'] is None else str(row['skipped_samples'])
+        skipped = '-' if row['layout'] == bench.FLOOR else \
+            '?' if row['skipped_samples'] is None else str(row['skipped_samples'])
+        messages = row['messages_per_s']
         lines.append(
             f"{layout:16} {row['injectors']:9d} {row['subscription']:>10} "
-            f"{100 * row['cpu_share_of_core']:10.1f} {row['messages_per_s']:8.0f} "
+            f"{100 * row['cpu_share_of_core']:10.1f} "
+            f"{'?' if messages != messages else _approx(row) + f'{messages:.0f}':>8} "
             f"{_ms(lag['p50'])} {_ms(lag['p99'])} {skipped:>7} "
             f"{100 * row['probe_cpu_share_of_core']:7.1f}")
     return '\n'.join(lines)
+
+
+def _approx(row: dict) -> str:
+    """'~' for a rate the probe counted (the node published no status around the window)."""
+    return '' if row.get('samples_counted_by') == 'node status' else '~'
 
 
 def _ms(value: float) -> str:

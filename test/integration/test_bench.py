@@ -50,7 +50,7 @@ def test_bench_scaling_table_measures_node_and_floor(installed_ws, ros_env, tmp_
     assert [(r['layout'], r['subscription']) for r in rows] == [
         ('node', 'lazy'), ('node', 'signals'), ('rclpy floor', 'signals')]
     for row in rows:
-        assert row['ready'] and row['exit_codes'] == [0], row['log_tails']
+        assert row['ready'] and row['counted'] and row['exit_codes'] == [0], row['log_tails']
         assert row['injectors'] == row['processes'] == 1
         assert row['samples_per_s'] > 0
         assert row['messages_per_s'] == row['samples_per_s'] * len(row['topics'])
