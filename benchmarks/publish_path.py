@@ -36,8 +36,9 @@ from std_msgs.msg import Float64
 rclpy.init()
 node = rclpy.create_node("publish_path_readers")
 qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-subs = [node.create_subscription(JointState if t in ("joint_states", "signals") else Float64,
-                                 t, lambda m: None, qos, raw=True) for t in sys.argv[1:]]
+stamped = ("/joint_states", "/signals")
+subs = [node.create_subscription(JointState if t.endswith(stamped) else Float64, t,
+                                 lambda m: None, qos, raw=True) for t in sys.argv[1:]]
 while True:
     time.sleep(1)
 """
