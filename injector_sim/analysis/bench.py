@@ -526,10 +526,11 @@ def floor_main(argv: Sequence[str]) -> int:
     publishes the due 1 kHz grid samples on every topic that has a subscriber, each sample a
     message of the straightforward rclpy kind (one reused message, its fields set, publish());
     a status per injector on /diagnostics every second with its ``samples`` count. No model,
-    no inputs. Runs until SIGINT."""
+    no inputs. Runs until SIGINT or SIGTERM, then exits 0."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64, Header
 
@@ -542,7 +543,7 @@ def floor_main(argv: Sequence[str]) -> int:
     node_name, names = argv[0], [n for n in argv[1].split(',') if n]
     period_ns = round(1e9 / SERVING_SETTINGS['publish_rate_hz'].default)
     batch_s = 1.0 / SERVING_SETTINGS['batch_rate_hz'].default
-    rclpy.init()
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # SIGINT: see the end
     node = rclpy.create_node(node_name)
     qos = output_qos(int(SERVING_SETTINGS['qos_depth'].default))
     outputs = []  # per injector: [(publisher, message, kind)]
@@ -595,15 +596,17 @@ def floor_main(argv: Sequence[str]) -> int:
     node.create_timer(1.0, publish_status)
     thread = threading.Thread(target=publish_loop, name='floor_publisher', daemon=True)
     thread.start()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        stopping.set()
-        thread.join(timeout=5)
-        node.destroy_node()
-        rclpy.try_shutdown()
+    # SIGINT stops the publisher thread before the context is shut down, never during a publish
+    signal.signal(signal.SIGINT, lambda *_: stopping.set())
+    signal.signal(signal.SIGTERM, lambda *_: stopping.set())
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    while not stopping.is_set():
+        executor.spin_once(timeout_sec=0.1)
+    thread.join(timeout=5)
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown()
     return 0
 
 
