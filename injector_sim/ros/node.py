@@ -29,7 +29,7 @@ from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallba
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -106,9 +106,9 @@ class _Wire:
     """The serialised form of a message with the places of its stamp and of its per-sample
     doubles, so a sample is published as bytes. The message is serialised once by rclpy with
     marker values in those fields, the markers are located, and per sample only those bytes are
-    rewritten: what is sent is the message that publishing it would send (CDR padding aside,
-    which rclpy's serialiser leaves unset), without rclpy converting the message (a JointState's
-    name list above all) and serialising it on every publish.
+    rewritten: what is sent is the message that publishing it would send (CDR padding bytes
+    aside, which rclpy's serialiser leaves unset), without rclpy converting the message (a
+    JointState's name list above all) and serialising it on every publish.
 
     ``doubles``: the message's float64 fields that change per sample (a scalar, or an array of
     fixed length), in the order :meth:`serialised` takes their values."""
@@ -128,6 +128,7 @@ class _Wire:
         if stamped:
             msg.header.stamp.sec, msg.header.stamp.nanosec = self._STAMP
         data = serialize_message(msg)
+        data = data[:_serialised_size(data, type(msg))]
         order = '<' if data[1] & 1 else '>'  # the CDR encapsulation header says
         self.template = bytearray(data)
         self.stamp: tuple[struct.Struct, int] | None = None
@@ -152,6 +153,21 @@ class _Wire:
         for packer, offset, first, n in self.runs:
             packer.pack_into(buf, offset, *values[first:first + n])
         return bytes(buf)
+
+
+def _serialised_size(data: bytes, msg_class: type) -> int:
+    """The length of the message in ``data``: the shortest prefix that deserialises.
+    rclpy's ``serialize_message`` returns the serialiser's size estimate, which for a JointState
+    with empty arrays is longer than the message (8 bytes of whatever the buffer held); a
+    publish sends the message only, and a strict reader (rosbags) rejects the longer form."""
+    size = len(data)
+    while size > 4:
+        try:
+            deserialize_message(data[:size - 1], msg_class)
+        except RuntimeError:  # rclpy raises RMWError for a truncated message
+            return size
+        size -= 1
+    return size
 
 
 def _located(data: bytes, packer: struct.Struct, values: Sequence) -> int:

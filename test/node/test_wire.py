@@ -1,7 +1,8 @@
 """The node's wire form of its outputs (``ros/node.py``: a message serialised once, per sample
-only the stamp and values rewritten) is what rclpy serialises for the same message: the same
-length, and it reads back as that message. Bytes are not compared: rclpy's serialiser leaves
-CDR padding bytes unset (they differ between two serialisations of one message)."""
+only the stamp and values rewritten) reads back as the same message, and through DDS it is
+received as a publish of that message is: same length, same contents, readable by the bags'
+strict CDR reader. Bytes are not compared: CDR padding bytes are left unset by rclpy's
+serialiser (they differ between two serialisations of one message)."""
 
 from __future__ import annotations
 
@@ -53,7 +54,48 @@ def test_joint_state_wire_is_rclpys_serialisation(names, fields):
         expected.header.stamp.sec, expected.header.stamp.nanosec = divmod(t_ns, 10**9)
         for k, field in enumerate(fields):
             setattr(expected, field, values[k * len(names):(k + 1) * len(names)])
-        assert len(data) == len(serialize_message(expected))
         back = deserialize_message(data, JointState)
         assert back == expected
         assert back.header.stamp.sec * 10**9 + back.header.stamp.nanosec == t_ns
+
+
+def test_wire_is_what_a_publish_of_the_message_sends():
+    """Through DDS: a reader receives the node's wire form of a message and the message
+    published by rclpy with the same length and contents, and the strict CDR reader of the bags
+    (rosbags, the recorder's) reads both."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from injector_sim.ros.waiting import wait_for
+    from injector_sim.storage.bag import typestore
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node('test_wire', context=context)
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        received: list[bytes] = []
+        node.create_subscription(JointState, '/test_wire', received.append, qos, raw=True)
+        publisher = node.create_publisher(JointState, '/test_wire', qos)
+        assert wait_for(lambda: publisher.get_subscription_count() > 0, 10.0, spin=node)
+        for names, fields in ((list(SIGNAL_NAMES), ('position',)),
+                              ([joint_name('inj1')], ('position', 'velocity', 'effort'))):
+            values = _values(len(names) * len(fields), random.Random(3))
+            wire = _Wire(JointState(name=list(names), **{f: [0.0] * len(names) for f in fields}),
+                         fields)
+            message = JointState(name=list(names))
+            message.header.stamp.sec, message.header.stamp.nanosec = 17, 250_000_000
+            for k, field in enumerate(fields):
+                setattr(message, field, values[k * len(names):(k + 1) * len(names)])
+            received.clear()
+            publisher.publish(message)
+            publisher.publish(wire.serialised(17_250_000_000, values))
+            assert wait_for(lambda: len(received) == 2, 10.0, spin=node)
+            sent_as_message, sent_as_wire = received
+            assert len(sent_as_wire) == len(sent_as_message)
+            assert deserialize_message(sent_as_wire, JointState) == message
+            for data in received:
+                back = typestore().deserialize_cdr(data, 'sensor_msgs/msg/JointState')
+                assert list(back.name) == names and list(back.position) == values[:len(names)]
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
