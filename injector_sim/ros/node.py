@@ -145,7 +145,8 @@ class _Wire:
             first += n
 
     def serialised(self, t_ns: int, values: Sequence[float]) -> bytes:
-        """The message stamped ``t_ns`` (if it has a header) with ``values`` (the doubles)."""
+        """The message stamped ``t_ns`` (if it has a header) with ``values`` (the doubles).
+        Rewrites one buffer: callers hold the node's lock, as every publish does."""
         buf = self.template
         if self.stamp is not None:
             packer, offset = self.stamp
