@@ -8,6 +8,10 @@
 4. The node as its own process: CPU share of one core (from /proc) serving 1 and 4 injectors at
    1 kHz, and command-to-sample latencies across processes (published by the node, received by
    the probe; see LATENCIES).
+5. Node scaling (:func:`measure_scaling`): 1-16 injectors by what is subscribed (lazy, every
+   output, ``~/signals`` only), in one node process or several, next to the rclpy floor (a
+   bare rclpy publisher of the same messages, :func:`floor_main`, run as
+   ``python -m injector_sim.analysis.bench floor``).
 """
 
 from __future__ import annotations
