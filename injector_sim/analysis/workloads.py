@@ -230,6 +230,7 @@ def run_reference(params: InjectorParams, script: DriveScript) -> RunResult:
 
 
 WORKLOADS = ('paper_train', 'ecu_closed_loop', 'characterize_sweep')
+REFERENCE_RUN = 'scipy LSODA'
 
 
 def run_workloads(seconds: float, reference_seconds: float, *,
@@ -264,7 +265,7 @@ def run_workloads(seconds: float, reference_seconds: float, *,
                                                      sample_rate_hz=rate))
             if reference_seconds > 0.0:
                 script = function(params, reference_seconds, cache=True).script
-                add(model, name, 'scipy LSODA', run_reference(params, script))
+                add(model, name, REFERENCE_RUN, run_reference(params, script))
         if progress is not None:
             progress(f'{model} model: characterize_sweep')
         for cache in caches:
@@ -281,5 +282,6 @@ def format_rows(rows: list[dict]) -> list[str]:
         lines.append(f"{row['model']:9} {row['workload']:19} {row['run']:26} "
                      f"{row['real_time_factor']:11.1f} "
                      f"{100 * row['cpu_share_per_injector']:11.2f}% {row['pulses']:7d} "
-                     f"{row['voltage_steps']:8d} {row['reopened_unseated']:9d}")
+                     f"{row['voltage_steps']:8d} "
+                     f"{'-' if row['run'] == REFERENCE_RUN else row['reopened_unseated']:>9}")
     return lines

@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from injector_sim.analysis import bench
+from injector_sim.analysis import bench, workloads
 from injector_sim.model.params import InjectorParams
 
 
@@ -17,6 +17,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='simulated seconds of the 50 Hz train for the stepper (default 10)')
     parser.add_argument('--reference-seconds', type=float, default=1.0, metavar='S',
                         help='simulated seconds for the scipy reference (default 1)')
+    parser.add_argument('--workload-seconds', type=float, default=2.0, metavar='S',
+                        help='simulated seconds of each stepper workload (paper train, ECU '
+                             'closed loop with a cranking dip and alternator ripple, a '
+                             'characterize sweep) on each model (default 2; 0 skips them)')
+    parser.add_argument('--workload-reference-seconds', type=float, default=0.2, metavar='S',
+                        help='simulated seconds of the scipy reference on each workload '
+                             '(default 0.2; 0 skips it)')
+    parser.add_argument('--workload-models', default=','.join(workloads.MODELS), metavar='M,M',
+                        help=f'models of the workloads (default {",".join(workloads.MODELS)})')
     parser.add_argument('--node-seconds', type=float, default=30.0, metavar='S',
                         help='measurement window per node run (default 30; 0 skips the node)')
     parser.add_argument('--node-injectors', default='1,4', metavar='N,N',
@@ -89,6 +98,15 @@ def run(args: argparse.Namespace) -> int:
         row.pop('transitions', None)
         row['vs_fastest_reference'] = row['real_time_factor'] / fastest_reference
     results['stepper'] = rows
+    if args.workload_seconds > 0:
+        models = tuple(m.strip() for m in args.workload_models.split(',') if m.strip())
+        unknown = sorted(set(models) - set(workloads.MODELS))
+        if unknown:
+            raise SystemExit(f'bench: unknown --workload-models {unknown}; known: '
+                             f'{", ".join(workloads.MODELS)}')
+        results['workloads'] = workloads.run_workloads(
+            args.workload_seconds, args.workload_reference_seconds, models=models,
+            progress=lambda text: _say(f'workloads: {text}'))
     if args.profile:
         results['profile_uncached'] = bench.profile_cold_stepper(params)
     if args.node_seconds > 0:
@@ -164,6 +182,9 @@ def _table(results: dict) -> str:
         lines.append(f"{label:38} {row['real_time_factor']:12.1f} "
                      f"{row['vs_fastest_reference']:9.1f} {row['rhs_evaluations']:10d} "
                      f"{'' if err is None else f'{err:.1e} s':>10}")
+    if results.get('workloads'):
+        lines += ['', 'stepper workloads (CPU/injector: share of one core for one injector '
+                  'in real time):', *workloads.format_rows(results['workloads'])]
     if 'profile_uncached' in results:
         lines += ['', results['profile_uncached']]
     for row in results.get('node', []):

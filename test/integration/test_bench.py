@@ -18,12 +18,17 @@ def test_bench_verb_measures_the_installed_node(installed_ws, ros_env, tmp_path)
     env = {**ros_env, 'INJECTOR_SIM_ROS_DOMAIN_ID': ros_env['ROS_DOMAIN_ID']}  # the test's
     proc = subprocess.run(
         [sys.executable, '-m', 'injector_sim', 'bench', '--seconds', '0.05',
-         '--reference-seconds', '0.02', '--node-seconds', '1', '--node-injectors', '2',
+         '--reference-seconds', '0.02', '--workload-seconds', '0.05',
+         '--workload-reference-seconds', '0.02', '--node-seconds', '1', '--node-injectors', '2',
          '--node-listen-all', '--node-arg', '-p batch_rate_hz:=200.0', '--install',
          str(installed_ws), '--node-log-dir', str(tmp_path), '--json'],
         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=180, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    (row,) = json.loads(proc.stdout)['node']
+    results = json.loads(proc.stdout)
+    assert {(r['model'], r['workload']) for r in results['workloads']} == {
+        (m, w) for m in ('paper', 'extended')
+        for w in ('paper_train', 'ecu_closed_loop', 'characterize_sweep')}
+    (row,) = results['node']
     print(json.dumps({k: v for k, v in row.items() if k != 'node_log_tail'}, indent=1))
     assert row['node_exit_code'] == 0, row['node_log_tail']
     assert row['commands'] == 2 * row['latency_commands'] > 0
@@ -38,7 +43,8 @@ def test_bench_scaling_table_measures_node_and_floor(installed_ws, ros_env, tmp_
     env = {**ros_env, 'INJECTOR_SIM_ROS_DOMAIN_ID': ros_env['ROS_DOMAIN_ID']}
     proc = subprocess.run(
         [sys.executable, '-m', 'injector_sim', 'bench', '--seconds', '0.05',
-         '--reference-seconds', '0.02', '--node-seconds', '0', '--scaling',
+         '--reference-seconds', '0.02', '--workload-seconds', '0', '--node-seconds', '0',
+         '--scaling',
          '--scaling-injectors', '1', '--scaling-subscriptions', 'lazy,signals',
          '--scaling-seconds', '1', '--install', str(installed_ws), '--node-log-dir',
          str(tmp_path), '--json'],
