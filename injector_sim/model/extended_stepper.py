@@ -52,13 +52,13 @@ from injector_sim.model.stepper import (
     EXIT_REVERSE,
     EXIT_SEAT,
     EXIT_STOP,
-    SUPPLY_MODELS,
     Mode,
     Sample,
     SteppedAutomaton,
     SupplySchedule,
     Transition,
     check_supply_voltage,
+    supply_variant,
 )
 
 if TYPE_CHECKING:
@@ -121,26 +121,18 @@ class ExtendedModel:
         """This model with the supply at ``volts`` (the drain clamp's coil voltage follows
         it): as :meth:`InjectorModel.at_supply_voltage`. ValueError outside the parameter's
         range or at or above the drain clamp voltage."""
-        base = self.base
-        if volts == base.params.supply_voltage_v:
-            return base
-        variants = base._at_supply
-        model = variants.get(volts)
-        if model is not None:
-            variants.move_to_end(volts)
-            return model
-        model = copy.copy(base)  # only the drive depends on the supply: share the rest
-        model.params = base.params.with_supply_voltage(volts)
-        model.ext = dataclasses.replace(base.ext, drive=dataclasses.replace(
-            base.ext.drive, supply_voltage_v=volts))
+        return supply_variant(self.base, volts, self.base._build_at_supply)
+
+    def _build_at_supply(self, volts: float) -> ExtendedModel:
+        model = copy.copy(self)  # only the drive depends on the supply: share the rest
+        model.params = self.params.with_supply_voltage(volts)
+        model.ext = dataclasses.replace(self.ext, drive=dataclasses.replace(
+            self.ext.drive, supply_voltage_v=volts))
         model.drive = model.ext.drive
-        model.config = base.config.copy()
+        model.config = self.config.copy()
         model.config[extended_kernels.SUPPLY_VOLTAGE] = volts
         model.can_open = model._can_open()
         model.rhs_evaluations = 0
-        variants[volts] = model
-        if len(variants) > SUPPLY_MODELS:
-            variants.popitem(last=False)
         return model
 
     def _can_open(self) -> bool:

@@ -106,6 +106,25 @@ SUPPLY_MODELS = 8
 """Models at other supply voltages kept per base model (least recently used dropped)."""
 
 
+def supply_variant(base, volts: float, build):
+    """``base`` at supply ``volts``: ``base`` itself at its parameters' own voltage, else the
+    variant from ``base``'s LRU of :data:`SUPPLY_MODELS`, made by ``build(volts)`` (from the
+    base) when missing. Both models' ``at_supply_voltage``."""
+    if volts == base.params.supply_voltage_v:
+        return base
+    variants = base._at_supply
+    model = variants.get(volts)
+    if model is not None:
+        variants.move_to_end(volts)
+        return model
+    model = build(volts)
+    model.base = base
+    variants[volts] = model
+    if len(variants) > SUPPLY_MODELS:
+        variants.popitem(last=False)
+    return model
+
+
 def check_supply_voltage(stepper_t_s: float, t_s: float, volts: float) -> None:
     """ValueError unless ``t_s`` is finite and not before the stepper's time and ``volts`` is
     finite and > 0 (both steppers' ``set_supply_voltage``)."""
@@ -218,22 +237,12 @@ class InjectorModel:
         """This model with the supply at ``volts``: the base model at the parameters' own
         voltage, else a variant from the base's small LRU (:data:`SUPPLY_MODELS`), shared by
         every stepper on the base. ParameterError outside the parameter's range."""
-        base = self.base
-        if volts == base.params.supply_voltage_v:
-            return base
-        variants = base._at_supply
-        model = variants.get(volts)
-        if model is not None:
-            variants.move_to_end(volts)
-            return model
-        tolerance, max_step_s, cache_size = base._options
-        model = InjectorModel(base.params.with_supply_voltage(volts), tolerance=tolerance,
-                              max_step_s=max_step_s, cache_size=cache_size)
-        model.base = base
-        variants[volts] = model
-        if len(variants) > SUPPLY_MODELS:
-            variants.popitem(last=False)
-        return model
+        return supply_variant(self.base, volts, self.base._build_at_supply)
+
+    def _build_at_supply(self, volts: float) -> InjectorModel:
+        tolerance, max_step_s, cache_size = self._options
+        return InjectorModel(self.params.with_supply_voltage(volts), tolerance=tolerance,
+                             max_step_s=max_step_s, cache_size=cache_size)
 
     @property
     def cache_hits(self) -> int:
@@ -304,15 +313,6 @@ class InjectorModel:
         rejected. For the stepper's re-integration of a step up to a drive edge."""
         self.rhs_evaluations += 6
         return kernels.step(int(level), self._kernel_config, i0, x0, v0, di0, a0, h)
-
-
-def _exp_crossing_s(i0: float, i_inf: float, level: float, tau_s: float) -> float:
-    """Time for I(t) = i_inf + (i0 - i_inf) exp(-t/tau) to reach ``level``; inf if never."""
-    if i0 == level:
-        return 0.0
-    if (i0 - level) * (i_inf - level) >= 0.0:
-        return math.inf
-    return tau_s * math.log((i0 - i_inf) / (level - i_inf))
 
 
 class SteppedAutomaton:
@@ -484,10 +484,10 @@ class InjectorStepper(SteppedAutomaton):
             threshold, kind = model.breakaway_current_a, 'breakaway'
         else:
             threshold, kind = model.release_current_a, 'release'
-        t_cross = _exp_crossing_s(current_a, i_inf, threshold, tau_s) \
+        t_cross = kernels.exp_crossing_s(current_a, i_inf, threshold, tau_s) \
             if 0.0 < threshold < math.inf else math.inf
         if model.drive.blocks_at_zero(self._level) and current_a > 0.0:
-            t_zero = _exp_crossing_s(current_a, i_inf, 0.0, tau_s)
+            t_zero = kernels.exp_crossing_s(current_a, i_inf, 0.0, tau_s)
             if t_zero < t_cross:
                 t_cross, threshold, kind = t_zero, 0.0, EXIT_CURRENT_ZERO
         self._hold_exit = (t_s + t_cross, kind, threshold)
@@ -564,8 +564,7 @@ class InjectorStepper(SteppedAutomaton):
         return self._mass_before_segment_kg + self._segment_mass_flow_kg_per_s * (t_s - self._t0)
 
     def _hold_current_a(self, t_s: float) -> float:
-        i_inf = self._i_inf
-        return i_inf + (self._entry[0] - i_inf) * math.exp(-(t_s - self._t0) / self._tau_s)
+        return kernels.hold_current_a(self._i_inf, self._entry[0], t_s - self._t0, self._tau_s)
 
     def _state_at(self, t_s: float, edge: bool = False) -> tuple[float, float, float]:
         """(I, x, v) at ``t_s`` in the current segment; ``edge``: exact at a drive edge that
@@ -630,8 +629,8 @@ class InjectorStepper(SteppedAutomaton):
 
     def _hold_sample_at(self, t_s: float) -> Sample:
         """SEATED or OPEN: lift, spring, seat force and flow are the segment's constants."""
-        current = self._i_inf + (self._entry[0] - self._i_inf) * math.exp(
-            -(t_s - self._t0) / self._tau_s)
+        current = kernels.hold_current_a(self._i_inf, self._entry[0], t_s - self._t0,
+                                         self._tau_s)
         lift, gradient, spring, pressure, holding, voltage_on = self._hold_constants
         e_force = 0.5 * current * current * gradient
         driving = e_force - spring - pressure

@@ -18,7 +18,6 @@ from injector_sim.analysis.characterize import sweep
 from injector_sim.analysis.reference import solve_reference
 from injector_sim.analysis.simulate import pulse_train, simulate
 from injector_sim.model import jit, kernels
-from injector_sim.model import stepper as stepper_module
 from injector_sim.model.compiled_automaton import REPORT_FIELDS, CompiledAutomaton, supports
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.stepper import InjectorModel, InjectorStepper
@@ -209,14 +208,8 @@ def test_events_only_simulate_is_the_steppers_bit_for_bit(driver):
 
 
 def test_the_hold_formulas_are_the_steppers():
-    """``stepper.py`` keeps its own copies of the hold current and its threshold crossing;
-    the kernels' (which the compiled run uses) must agree with them on every input."""
-    rng = random.Random(3)
-    for _ in range(2000):
-        i0, i_inf, level = (rng.choice((0.0, 1.0, rng.uniform(-3.0, 3.0))) for _ in range(3))
-        tau = rng.uniform(1e-5, 1e-2)
-        assert kernels.exp_crossing_s(i0, i_inf, level, tau) == \
-            stepper_module._exp_crossing_s(i0, i_inf, level, tau)
+    """The stepper's hold current is the kernels' formula (which the compiled run uses),
+    every sample along a hold."""
     stepper = InjectorStepper(InjectorParams(driver='freewheel'))
     stepper.command_pulse(1e-3, 0.2e-3)
     for t in (1e-3, 1.1e-3, 1.2e-3, 2e-3, 5e-3):
