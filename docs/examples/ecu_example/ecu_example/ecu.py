@@ -19,6 +19,7 @@ class Ecu(Node):
     def __init__(self):
         super().__init__('ecu')
         node = self.declare_parameter('injector_node', '/injector').value
+        self.injector_node = '/' + node.strip('/')
         self.names = self.declare_parameter('injector_names', ['inj1']).value
         self.width_s = self.declare_parameter('width_s', 0.004).value
         self.period_ns = round(self.declare_parameter('period_s', 0.05).value * 1e9)
@@ -28,11 +29,19 @@ class Ecu(Node):
         self.next_ns = None  # the next injection's intended instant on the node's clock
         self.create_timer(min(self.period_ns, self.lead_ns) / 2e9, self.tick)
 
+    def matched(self):
+        """Whether the graph shows the injector node's subscription and the publisher has
+        matched every subscriber the graph shows: an injection sent before is lost to it."""
+        infos = self.get_subscriptions_info_by_topic(self.pub.topic_name)
+        listening = any(f"{i.node_namespace.rstrip('/')}/{i.node_name}" == self.injector_node
+                        for i in infos)
+        return listening and self.pub.get_subscription_count() >= len(infos)
+
     def tick(self):
         """Schedule the next injection once it is less than lead_s away: a steady timeline,
         whatever this timer's jitter."""
         now_ns = self.get_clock().now().nanoseconds
-        if not self.get_parameter('enabled').value:
+        if not self.get_parameter('enabled').value or not self.matched():
             self.next_ns = None
             return
         if self.next_ns is None or self.next_ns < now_ns:  # (re)start the timeline
