@@ -287,9 +287,9 @@ class EcuDemo(Node):
         return None
 
     def _injector_connected(self, cylinder: Cylinder) -> bool:
-        """The node serving the injector is known, and our publisher on its ``~/schedule``
-        matches every known subscription of that topic, so no injection is lost to
-        discovery."""
+        """The node serving the injector is known, the graph shows its own subscription of its
+        ``~/schedule`` (not only someone else's, a recorder's), and our publisher matches every
+        known subscription of that topic, so no injection is lost to discovery."""
         if cylinder.schedule_topic is None:
             node = self._serving_node(cylinder)
             if node is None:
@@ -300,8 +300,11 @@ class EcuDemo(Node):
                 self._schedule_pubs[cylinder.schedule_topic] = self.create_publisher(
                     JointTrajectory, cylinder.schedule_topic, COMMAND_QOS)
         infos = self.get_subscriptions_info_by_topic(cylinder.schedule_topic)
-        return bool(infos) and (self._schedule_pubs[cylinder.schedule_topic]
-                                .get_subscription_count() >= len(infos))
+        serving = cylinder.schedule_topic[:-len(SCHEDULE_TOPIC) - 1]
+        listening = any(f"{i.node_namespace.rstrip('/')}/{i.node_name}" == serving
+                        for i in infos)
+        return listening and (self._schedule_pubs[cylinder.schedule_topic]
+                              .get_subscription_count() >= len(infos))
 
     def _wait_for_injectors(self) -> bool:
         """Start the engine once every injector listens (an injection published before that
