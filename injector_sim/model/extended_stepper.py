@@ -263,25 +263,7 @@ class ExtendedStepper(SteppedAutomaton):
         self._tracked = 0
         self._start(Mode.OPEN if start_open else Mode.SEATED, t0_s, y, 'start', None)
 
-    # Inputs (as InjectorStepper's).
-    def command_pulse(self, start_s: float, width_s: float) -> bool:
-        if not (math.isfinite(start_s) and math.isfinite(width_s)) or width_s <= 0.0:
-            raise ValueError(f'pulse start {start_s!r} s, width {width_s!r} s: expected finite '
-                             'values and a width > 0')
-        if start_s < self.t_s:
-            raise ValueError(f'pulse start {start_s!r} s is before the model time {self.t_s!r} s')
-        merged = self.schedule.add_interval(start_s, start_s + width_s)
-        if merged:
-            self._reports.merged_command()
-        self._schedule_changed()
-        return merged
-
-    def set_switch(self, t_s: float, on: bool) -> None:
-        if not math.isfinite(t_s) or t_s < self.t_s:
-            raise ValueError(f'switch time {t_s!r} s is before the model time {self.t_s!r} s')
-        self.schedule.gate(t_s, on)
-        self._schedule_changed()
-
+    # Inputs (command_pulse, set_switch: SteppedAutomaton).
     def set_supply_voltage(self, t_s: float, volts: float) -> None:
         """As :meth:`InjectorStepper.set_supply_voltage`: taken like a drive edge (a step
         ends exactly there), the segment re-entered with the new supply."""
@@ -289,24 +271,6 @@ class ExtendedStepper(SteppedAutomaton):
         self.model.at_supply_voltage(float(volts))  # validates the range; built once
         self._supply.add(t_s, float(volts))
         self._schedule_changed()
-
-    @property
-    def supply_voltage_v(self) -> float:
-        """The supply voltage at the model time (the latest change at or before it)."""
-        return self._supply.at(self.t_s, self.model.params.supply_voltage_v)
-
-    def _schedule_changed(self) -> None:
-        self._next_edge_s = min(self.schedule.next_edge_after(self.t_s), self._supply.next_s) \
-            if self.schedule.level_at(self.t_s) == self._level else self.t_s
-        seg = self._seg
-        t_edge = self._next_edge_s
-        if seg.times[-1] > t_edge:  # integrated past the new edge: cut back to it
-            k = max(bisect.bisect_right(seg.times, t_edge) - 1, 0)
-            del seg.times[k + 1:], seg.states[k + 1:], seg.slopes[k + 1:], seg.h_next[k + 1:]
-            self._tracked = min(self._tracked, k + 1)
-            seg.exit = None
-        elif seg.exit is not None and seg.exit[0] > t_edge:
-            seg.exit = None
 
     # Evaluation.
     def advance_to(self, t_s: float) -> Sample:

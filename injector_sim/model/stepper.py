@@ -317,8 +317,40 @@ class InjectorModel:
 
 class SteppedAutomaton:
     """What every stepper of the model offers on top of its own ``advance_to(t_s)``,
-    ``injected_mass_kg(t_s)`` and ``_reports`` (a :class:`ReportTracker`): the paper's
-    :class:`InjectorStepper` and the extended model's stepper alike."""
+    ``injected_mass_kg(t_s)`` and ``set_supply_voltage``: the paper's :class:`InjectorStepper`
+    and the extended model's stepper alike. Each keeps ``t_s``, ``model``, ``schedule`` (a
+    :class:`DriveSchedule`), ``_level``, ``_supply`` (a :class:`SupplySchedule`),
+    ``_next_edge_s`` (its next input instant) and ``_reports`` (a :class:`ReportTracker`)."""
+
+    # Inputs: the drive schedule and the supply, the same for both automata.
+    def command_pulse(self, start_s: float, width_s: float) -> bool:
+        """Schedule one injection; returns True if it merged with an active or scheduled one."""
+        if not (math.isfinite(start_s) and math.isfinite(width_s)) or width_s <= 0.0:
+            raise ValueError(f'pulse start {start_s!r} s, width {width_s!r} s: expected finite '
+                             'values and a width > 0')
+        if start_s < self.t_s:
+            raise ValueError(f'pulse start {start_s!r} s is before the model time {self.t_s!r} s')
+        merged = self.schedule.add_interval(start_s, start_s + width_s)
+        if merged:
+            self._reports.merged_command()
+        self._schedule_changed()
+        return merged
+
+    def set_switch(self, t_s: float, on: bool) -> None:
+        """Gate input (the ECU pin level) from ``t_s`` on."""
+        if not math.isfinite(t_s) or t_s < self.t_s:
+            raise ValueError(f'switch time {t_s!r} s is before the model time {self.t_s!r} s')
+        self.schedule.gate(t_s, on)
+        self._schedule_changed()
+
+    def _schedule_changed(self) -> None:
+        self._next_edge_s = min(self.schedule.next_edge_after(self.t_s), self._supply.next_s) \
+            if self.schedule.level_at(self.t_s) == self._level else self.t_s
+
+    @property
+    def supply_voltage_v(self) -> float:
+        """The supply voltage at the model time (the latest change at or before it)."""
+        return self._supply.at(self.t_s, self.model.params.supply_voltage_v)
 
     def sample(self, times_s: Iterable[float]) -> list[Sample]:
         """States at ascending instants ``times_s`` (each >= the current time)."""
@@ -378,31 +410,7 @@ class InjectorStepper(SteppedAutomaton):
         else:
             self._enter(Mode.SEATED, t0_s, 0.0, 0.0, 0.0, 'start')
 
-    # Inputs.
-    def command_pulse(self, start_s: float, width_s: float) -> bool:
-        """Schedule one injection; returns True if it merged with an active or scheduled one."""
-        if not (math.isfinite(start_s) and math.isfinite(width_s)) or width_s <= 0.0:
-            raise ValueError(f'pulse start {start_s!r} s, width {width_s!r} s: expected finite '
-                             'values and a width > 0')
-        if start_s < self.t_s:
-            raise ValueError(f'pulse start {start_s!r} s is before the model time {self.t_s!r} s')
-        merged = self.schedule.add_interval(start_s, start_s + width_s)
-        if merged:
-            self._reports.merged_command()
-        self._schedule_changed()
-        return merged
-
-    def set_switch(self, t_s: float, on: bool) -> None:
-        """Gate input (the ECU pin level) from ``t_s`` on."""
-        if not math.isfinite(t_s) or t_s < self.t_s:
-            raise ValueError(f'switch time {t_s!r} s is before the model time {self.t_s!r} s')
-        self.schedule.gate(t_s, on)
-        self._schedule_changed()
-
-    def _schedule_changed(self) -> None:
-        self._next_edge_s = min(self.schedule.next_edge_after(self.t_s), self._supply.next_s) \
-            if self.schedule.level_at(self.t_s) == self._level else self.t_s
-
+    # Inputs (command_pulse, set_switch: SteppedAutomaton).
     def set_supply_voltage(self, t_s: float, volts: float) -> None:
         """Supply voltage input: the coil sees ``volts`` from ``t_s`` (>= the model time) on,
         until a later change; a later call for the same instant replaces it.
@@ -415,11 +423,6 @@ class InjectorStepper(SteppedAutomaton):
         self.model.at_supply_voltage(float(volts))  # validates the range; built once
         self._supply.add(t_s, float(volts))
         self._next_edge_s = min(self._next_edge_s, t_s)
-
-    @property
-    def supply_voltage_v(self) -> float:
-        """The supply voltage at the model time (the latest change at or before it)."""
-        return self._supply.at(self.t_s, self.model.params.supply_voltage_v)
 
     # Evaluation.
     def advance_to(self, t_s: float) -> Sample:
