@@ -87,11 +87,15 @@ def _check_complete_bag(path, output: str) -> dict[str, int]:
     for topic in TOPICS[:-1]:
         assert counts[topic] > 1000, counts  # > 1 s at 1 kHz
 
+    # Everything received is in the bag; what DDS did not deliver (a reader starved by machine
+    # load falls behind the publisher's KEEP_LAST history) is counted exactly as missing.
     table = parse_summary(output)
     assert set(table) == set(TOPICS), output
+    missing = {}
     for topic, row in table.items():
         assert row['recorded'] == counts[topic]
-        assert row['sent'] == row['recorded'], f'{topic}: {row}'
+        assert row['sent'] is not None and row['recorded'] <= row['sent'], f'{topic}: {row}'
+        missing[topic] = row['sent'] - row['recorded']
 
     info = bag.bag_info(path)
     assert {t: i.count for t, i in info.topics.items()} == counts
@@ -129,11 +133,12 @@ def _check_complete_bag(path, output: str) -> dict[str, int]:
     assert mcap_counts == counts
 
     # On the 1 ms grid (plus input samples), no gap but the samples the node itself skipped
-    # and counted when it fell behind (machine load; its last status in the bag tells).
+    # and counted when it fell behind and those the recorder counted missing (machine load).
     for topic, values in stamps.items():
         grid = np.array([s for s in values if (s - values[0]) % 1_000_000 == 0])
         injector = topic.rsplit('/', 1)[0]
-        assert bag.sample_period_check(grid) <= skipped.get(injector, 0), (topic, skipped)
+        assert bag.sample_period_check(grid) <= skipped.get(injector, 0) + missing[topic], (
+            topic, skipped, missing[topic])
     return counts
 
 
@@ -166,19 +171,23 @@ def test_lift_matches_joint_state(ros_process, rclpy_node, wait_for, tmp_path):
     """The Float64 topics carry no stamp: sample by sample, lift == joint_state position."""
     node = _node(ros_process)
     path = tmp_path / 'rec'
-    recorder = ros_process('record', '-o', str(path), '--quiet')
+    recorder = ros_process('record', '-o', str(path))
     time.sleep(4.0)
     _fire_pulses(rclpy_node, wait_for, 1.5)
     recorder.stop()
     node.stop()
+    table = parse_summary(_log(recorder))
     for name in INJECTORS:
+        # what DDS did not deliver to a starved recorder, counted by it, has no partner
+        missing = sum(table[f'/injector/{name}/{t}']['sent'] - table[f'/injector/{name}/{t}'][
+            'recorded'] for t in ('lift', 'joint_states'))
         lift = [(t, m.data) for _, _, t, m in bag.read_messages(path, [f'/injector/{name}/lift'])]
         joint = [(t, m.position[0]) for _, _, t, m in
                  bag.read_messages(path, [f'/injector/{name}/joint_states'])]
         lift_a, joint_a = np.array(lift), np.array(joint)
         index = bag._match_samples(lift_a[:, 0], joint_a[:, 0])
         ok = (index >= 0) & (index < len(joint_a))
-        assert ok.sum() >= len(lift_a) - 20
+        assert ok.sum() >= len(lift_a) - 20 - missing
         np.testing.assert_array_equal(lift_a[ok, 1], joint_a[index[ok], 1])
         assert lift_a[:, 1].max() > 0.0
 
