@@ -101,20 +101,21 @@ def _check_complete_bag(path, output: str) -> dict[str, int]:
     assert {t: i.count for t, i in info.topics.items()} == counts
     rosbags_counts: dict[str, int] = {}
     last = -1
-    stamps: dict[str, list[int]] = {}
-    skipped: dict[str, int] = {}  # the node's own count of grid samples it skipped
+    stamps: dict[str, list[tuple[int, int]]] = {}  # (log time, stamp)
+    skipped: dict[str, tuple[int, int]] = {}  # the node's own count of grid samples it skipped,
+    # as of its last status in the bag (log time, count)
     for topic, _, t_ns, msg in bag.read_messages(path):
         assert t_ns >= last
         last = t_ns
         rosbags_counts[topic] = rosbags_counts.get(topic, 0) + 1
         if topic.endswith('/joint_states'):
-            stamps.setdefault(topic, []).append(msg.header.stamp.sec * 10**9
-                                                + msg.header.stamp.nanosec)
+            stamps.setdefault(topic, []).append(
+                (t_ns, msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec))
         elif topic == '/diagnostics':
             for status in msg.status:
                 if status.name.endswith(': status'):
                     values = {kv.key: kv.value for kv in status.values}
-                    skipped[status.hardware_id] = int(values.get('skipped_samples', 0))
+                    skipped[status.hardware_id] = (t_ns, int(values.get('skipped_samples', 0)))
     assert rosbags_counts == counts
 
     with open(path / f'{path.name}.mcap', 'rb') as stream:
@@ -133,11 +134,14 @@ def _check_complete_bag(path, output: str) -> dict[str, int]:
     assert mcap_counts == counts
 
     # On the 1 ms grid (plus input samples), no gap but the samples the node itself skipped
-    # and counted when it fell behind and those the recorder counted missing (machine load).
+    # and counted when it fell behind and those the recorder counted missing (machine load),
+    # up to the node's last status in the bag (what it skipped later it has not said yet).
     for topic, values in stamps.items():
-        grid = np.array([s for s in values if (s - values[0]) % 1_000_000 == 0])
         injector = topic.rsplit('/', 1)[0]
-        assert bag.sample_period_check(grid) <= skipped.get(injector, 0) + missing[topic], (
+        said_ns, count = skipped.get(injector, (0, 0))
+        first = values[0][1]
+        grid = np.array([s for t, s in values if t <= said_ns and (s - first) % 1_000_000 == 0])
+        assert bag.sample_period_check(grid) <= count + missing[topic], (
             topic, skipped, missing[topic])
     return counts
 
