@@ -273,21 +273,12 @@ class ExtendedStepper(SteppedAutomaton):
         self._schedule_changed()
 
     # Evaluation.
-    def advance_to(self, t_s: float) -> Sample:
-        if t_s < self.t_s:
-            raise ValueError(f'cannot go back in time: {t_s!r} s < {self.t_s!r} s')
-        while True:
-            t_edge = self._next_edge_s
-            self._extend(min(t_s, t_edge))
-            seg = self._seg
-            if seg.exit is not None and seg.exit[0] <= t_s and seg.exit[0] <= t_edge:
-                self._take_exit()
-            elif t_edge <= t_s:
-                self._take_edge(t_edge)
-            else:
-                break
-        self.t_s = t_s
-        return self._sample_at(t_s)
+    def _segment_exit_s(self, t_limit_s: float) -> float:
+        """When the current segment ends by itself, integrating no further than ``t_limit_s``
+        or the next input instant (inf if not by then)."""
+        self._extend(min(t_limit_s, self._next_edge_s))
+        exit_ = self._seg.exit
+        return exit_[0] if exit_ is not None else math.inf
 
     @property
     def mode(self) -> Mode:

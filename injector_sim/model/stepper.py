@@ -352,6 +352,24 @@ class SteppedAutomaton:
         """The supply voltage at the model time (the latest change at or before it)."""
         return self._supply.at(self.t_s, self.model.params.supply_voltage_v)
 
+    # Evaluation.
+    def advance_to(self, t_s: float) -> Sample:
+        """Advance the model to ``t_s`` (>= the current time) and return the state there: segment
+        exits and input instants (``_segment_exit_s``, ``_next_edge_s``) taken in time order."""
+        if t_s < self.t_s:
+            raise ValueError(f'cannot go back in time: {t_s!r} s < {self.t_s!r} s')
+        while True:
+            t_exit = self._segment_exit_s(t_s)
+            t_edge = self._next_edge_s
+            if t_exit <= t_s and t_exit <= t_edge:
+                self._take_exit()
+            elif t_edge <= t_s:
+                self._take_edge(t_edge)
+            else:
+                break
+        self.t_s = t_s
+        return self._sample_at(t_s)
+
     def sample(self, times_s: Iterable[float]) -> list[Sample]:
         """States at ascending instants ``times_s`` (each >= the current time)."""
         return [self.advance_to(t) for t in times_s]
@@ -424,23 +442,7 @@ class InjectorStepper(SteppedAutomaton):
         self._supply.add(t_s, float(volts))
         self._next_edge_s = min(self._next_edge_s, t_s)
 
-    # Evaluation.
-    def advance_to(self, t_s: float) -> Sample:
-        """Advance the model to ``t_s`` (>= the current time) and return the state there."""
-        if t_s < self.t_s:
-            raise ValueError(f'cannot go back in time: {t_s!r} s < {self.t_s!r} s')
-        while True:
-            t_exit = self._segment_exit_s(t_s)
-            t_edge = self._next_edge_s
-            if t_exit <= t_s and t_exit <= t_edge:
-                self._take_exit()
-            elif t_edge <= t_s:
-                self._take_edge(t_edge)
-            else:
-                break
-        self.t_s = t_s
-        return self._sample_at(t_s)
-
+    # Evaluation (advance_to: SteppedAutomaton).
     @property
     def mode(self) -> Mode:
         return self._mode
