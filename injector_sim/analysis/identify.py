@@ -122,6 +122,9 @@ move by more than 5 % (one standard deviation, relative units)."""
 NULL_RCOND = 1e-10
 """Singular values below this fraction of the largest: the data do not depend on that
 combination at all."""
+_LARGEST_EXP_ARGUMENT = 700.0
+"""A log-scaled interval half-width beyond which exp overflows: the interval is then the
+parameter's bounds, as for a direction the data do not see at all."""
 SCREENING = 8
 """Random start candidates drawn per random start; the best by chi^2 are used."""
 _PENALTY = 1e3
@@ -508,7 +511,7 @@ def analyse(result: FitResult, scale_mode: str = 'always',
     for j, f in enumerate(result.free):
         value = f.from_z(result.z[j])
         half = CI_Z * sigma[j]
-        if math.isinf(half):
+        if math.isinf(half) or (f.log and half > _LARGEST_EXP_ARGUMENT):
             ci = (f.lower, f.upper)
         elif f.log:
             ci = (value * math.exp(-half), value * math.exp(half))

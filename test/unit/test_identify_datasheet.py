@@ -18,6 +18,7 @@ from injector_sim.analysis.datasheet import (
 )
 from injector_sim.analysis.examples import DatasheetSpec, synthesize_datasheet
 from injector_sim.analysis.identify import (
+    CI_Z,
     IdentificationError,
     analyse,
     fit_problem,
@@ -232,3 +233,31 @@ def test_outputs_are_all_or_nothing(tmp_path):
                                  {'fit.png': failing_plot})
     assert sorted(p.name for p in out.iterdir()) == ['params.yaml']
     assert (out / 'params.yaml').read_text() == 'old\n'
+
+
+def test_wide_interval_of_a_log_parameter_is_its_bounds_not_an_overflow():
+    """Regression: a half-width beyond exp's range raised OverflowError (math range error)
+    instead of reporting the parameter as not determined."""
+    import numpy as np
+
+    from injector_sim.analysis.identify import FitResult
+
+    free = free_parameters(SHIPPED, ['inductance_at_seat_h', 'seat_area_m2'],
+                           bounds={'seat_area_m2': (1e-9, 1e-3)})
+    assert free[1].log
+    jacobian = np.array([[1.0, 0.0], [0.0, 1e-9], [0.0, 0.0]])
+    z = np.array([f.to_z(getattr(SHIPPED, f.name)) for f in free])
+    result = FitResult(SHIPPED, SHIPPED, free, z, np.ones(3), jacobian, 3.0, [], 0, 0.0)
+    analysis = analyse(result)
+    wide = analysis.estimates[1]
+    assert math.isfinite(wide.sigma_rel) and _exp_overflows(CI_Z * wide.sigma_rel)
+    assert wide.ci95 == (free[1].lower, free[1].upper)
+    assert wide.verdict.startswith('not determined')
+
+
+def _exp_overflows(argument: float) -> bool:
+    try:
+        math.exp(argument)
+    except OverflowError:
+        return True
+    return False
