@@ -237,7 +237,8 @@ class InjectorNode(Node):
         super().__init__(node_name, **kwargs)
         model_values = declare_model_parameters(self)
         setting_values = declare_settings(self, SERVING_SETTINGS)
-        reject_undeclared_overrides(self, [*PARAMETER_NAMES, *SERVING_SETTINGS])
+        reject_undeclared_overrides(self, [*PARAMETER_NAMES, *SERVING_SETTINGS],
+                                    argv=[*sys.argv, *(kwargs.get('cli_args') or [])])
         install_type_coercion(self)
         params = params_from_mapping(model_values, where=f'parameters of {node_name}')
         settings = resolve_settings(setting_values)

@@ -9,18 +9,26 @@ so rclpy and the validator agree on every bound.
 Types are static: a parameter keeps the type of its declaration for the node's life. What a
 params file, ``-p`` or ``ros2 param set`` writes loosely is coerced to it first
 (:func:`coerce_parameter`): an integer for a double parameter becomes that double (``13`` for
-``13.0``), an empty array of any type becomes an empty array of the parameter's type
-(``faults:="[]"``, which ROS reads as a bool array); any other type mismatch is refused by
-rclpy with its reason, and the type stays.
+``13.0``), a string that is a number too (rclpy's own YAML path, ``ros2 param load`` and
+``set``, turns ``1.0e-06`` into the string ``'1e-06'``), an empty array of any type becomes an
+empty array of the parameter's type (``faults:="[]"``, which ROS reads as a bool array); any
+other type mismatch is refused by rclpy with its reason, and the type stays.
+
+Overrides of parameters the node does not have are fatal (rclpy would ignore a typo silently),
+except those of a params file's shared sections (``/**:`` and other wildcard node names, which
+also hold other nodes' parameters, e.g. ``robot_description``): those are left alone with an
+info line, unless the name is close to one of the node's own (then it is a typo).
 """
 
 from __future__ import annotations
 
 import difflib
 import math
-from collections.abc import Iterable, Mapping
+import sys
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
+import yaml
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -32,6 +40,7 @@ from injector_sim.model.params import (
     ParameterError,
     params_from_mapping,
 )
+from injector_sim.ros.rclpy_internals import parameter_overrides
 from injector_sim.settings import Setting, range_text
 
 _INT64_MAX = 2**63 - 1
@@ -101,16 +110,27 @@ _ARRAY_TYPES = (ParameterType.PARAMETER_BYTE_ARRAY, ParameterType.PARAMETER_BOOL
                 ParameterType.PARAMETER_STRING_ARRAY)
 
 
+def _number(text: str) -> float | None:
+    """The number a string parameter spells (``'1e-06'``), else None."""
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
 def coerce_parameter(parameter: Parameter, declared_type: int) -> Parameter:
-    """``parameter`` as the declared type where the value means the same: an integer for a
-    double, an empty array of any type (or no value: ``-p name:=[]``) for an array; else
-    unchanged (rclpy then refuses it)."""
+    """``parameter`` as the declared type where the value means the same: an integer, or a
+    string that is a number, for a double; an empty array of any type (or no value:
+    ``-p name:=[]``) for an array; else unchanged (rclpy then refuses it)."""
     kind = parameter.type_.value
     if kind == declared_type:
         return parameter
-    if (declared_type == ParameterType.PARAMETER_DOUBLE
-            and kind == ParameterType.PARAMETER_INTEGER):
-        return Parameter(parameter.name, Parameter.Type.DOUBLE, float(parameter.value))
+    if declared_type == ParameterType.PARAMETER_DOUBLE:
+        value = (float(parameter.value) if kind == ParameterType.PARAMETER_INTEGER
+                 else _number(parameter.value) if kind == ParameterType.PARAMETER_STRING
+                 else None)
+        if value is not None:
+            return Parameter(parameter.name, Parameter.Type.DOUBLE, value)
     if declared_type in _ARRAY_TYPES and (
             (kind in _ARRAY_TYPES and len(parameter.value) == 0)
             or kind == ParameterType.PARAMETER_NOT_SET):  # ``-p name:=[]`` arrives untyped
@@ -122,9 +142,7 @@ def _coerce_overrides(node: Node, descriptors: Mapping[str, ParameterDescriptor]
     """Coerce the node's overrides (params file, ``-p``) before they are declared. rclpy
     declares an override by its value alone, and an empty list has no type there: such
     overrides are taken out; returns their names (the caller sets them once declared)."""
-    overrides = getattr(node, '_parameter_overrides', None)
-    if not overrides:
-        return []
+    overrides = parameter_overrides(node)
     empty = []
     for name, descriptor in descriptors.items():
         if name in overrides:
@@ -154,14 +172,19 @@ def declare_settings(node: Node, settings: Mapping[str, Setting]) -> dict[str, A
     descriptors = {name: setting_descriptor(name, s) for name, s in settings.items()}
     empty = _coerce_overrides(node, descriptors)
     for name, setting in settings.items():
-        node.declare_parameter(name, setting.default, descriptors[name])
-        # An empty list where the default is [''] means the same: the default stays (a
-        # read-only setting could not be set now); other defaults are replaced.
-        if name in empty and setting.default not in ([], ['']):
-            result = node.set_parameters([Parameter(name, Parameter.Type(
-                descriptors[name].type), [])])[0]
+        kind = Parameter.Type(descriptors[name].type)
+        if setting.default == [] or name in empty and setting.default != ['']:
+            # rclpy types a [] default as a byte array: declared by type, then set to [].
+            # (An empty list where the default is [''] means the same: that default stays, as
+            # a read-only setting could not be set now.)
+            node.declare_parameter(name, kind, descriptors[name])
+            if name in parameter_overrides(node) and name not in empty:
+                continue  # declared with the override's value
+            result = node.set_parameters([Parameter(name, kind, [])])[0]
             if not result.successful:
                 raise ParameterError(f'{name}=[]: {result.reason}')
+        else:
+            node.declare_parameter(name, setting.default, descriptors[name])
     return {name: node.get_parameter(name).value for name in settings}
 
 
@@ -171,7 +194,7 @@ def declare_model_parameters(node: Node) -> dict[str, Any]:
     defaults = InjectorParams()
     descriptors = {name: model_descriptor(name) for name in PARAMETER_NAMES}
     _coerce_overrides(node, descriptors)
-    overrides = getattr(node, '_parameter_overrides', None) or {}
+    overrides = parameter_overrides(node)
     mistyped = {name: overrides[name].value for name in descriptors
                 if name in overrides and overrides[name].type_.value != descriptors[name].type}
     if mistyped:  # the project's message (names the field and what it expects), not rclpy's
@@ -184,19 +207,76 @@ def declare_model_parameters(node: Node) -> dict[str, Any]:
     return {name: node.get_parameter(name).value for name in PARAMETER_NAMES}
 
 
-def reject_undeclared_overrides(node: Node, known: Iterable[str]) -> None:
+def _flat_names(values: object, prefix: str = '') -> set[str]:
+    """The parameter names of a ``ros__parameters`` mapping (nested keys joined by '.')."""
+    if not isinstance(values, dict):
+        return set()
+    names = set()
+    for key, value in values.items():
+        name = f'{prefix}{key}'
+        names |= _flat_names(value, name + '.') if isinstance(value, dict) else {name}
+    return names
+
+
+def params_file_paths(argv: Sequence[str]) -> list[str]:
+    """The ``--params-file`` paths among the ROS arguments of ``argv``."""
+    paths, ros = [], False
+    for arg, following in zip(argv, [*argv[1:], None], strict=True):
+        if arg == '--ros-args':
+            ros = True
+        elif arg == '--':
+            ros = False
+        elif ros and arg == '--params-file' and following is not None:
+            paths.append(following)
+    return paths
+
+
+def shared_section_names(argv: Sequence[str]) -> set[str]:
+    """Parameter names that the params files of ``argv`` set only in shared sections (a
+    wildcard node name: ``/**``, ``/*``, ``/ns/*``), never in a section naming a node."""
+    shared: set[str] = set()
+    named: set[str] = set()
+    for path in params_file_paths(argv):
+        try:
+            with open(path, encoding='utf-8') as file:
+                sections = yaml.safe_load(file)
+        except (OSError, yaml.YAMLError):
+            continue  # rcl read it already: nothing here to classify
+        if not isinstance(sections, dict):
+            continue
+        for node_name, section in sections.items():
+            names = _flat_names(section.get('ros__parameters') if isinstance(section, dict)
+                                else None)
+            (shared if '*' in str(node_name).rsplit('/', 1)[-1] else named).update(names)
+    return shared - named
+
+
+def reject_undeclared_overrides(node: Node, known: Iterable[str],
+                                argv: Sequence[str] | None = None) -> None:
     """rclpy silently ignores params-file and ``-p`` values of undeclared parameters: a typo
     would leave the default in place unnoticed. Raise :class:`ParameterError` naming them
-    (with the closest of ``known``)."""
-    overrides = getattr(node, '_parameter_overrides', None) or {}
+    (with the closest of ``known``), except a shared section's parameters that are not close
+    to any of ``known`` (another node's: an info line). ``argv``: the process's command line
+    (default ``sys.argv``, what ``rclpy.init`` reads), for its params files."""
+    overrides = parameter_overrides(node)
     unknown = sorted(name for name in overrides if not node.has_parameter(name))
     if not unknown:
         return
     known = list(known)
-    named = []
+    shared = shared_section_names(sys.argv if argv is None else argv)
+    named, others = [], []
     for name in unknown:
         close = difflib.get_close_matches(name, known, n=1)
+        if name in shared and not close:
+            others.append(name)
+            continue
         named.append(f"'{name}'" + (f" (did you mean '{close[0]}'?)" if close else ''))
+    if others:
+        node.get_logger().info(
+            f"left alone: {', '.join(others)} (a shared params file section's, not parameters "
+            'of this node)')
+    if not named:
+        return
     raise ParameterError(
         f"unknown parameter{'s' if len(named) > 1 else ''} {', '.join(named)}: not a "
         f'parameter of {node.get_fully_qualified_name()} (params file or -p); see '

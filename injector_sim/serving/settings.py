@@ -106,7 +106,7 @@ SERVING_SETTINGS: dict[str, Setting] = {
         'directly under the node (~/command); with names each injector has ~/<name>/command, '
         '~/<name>/current, ...', read_only=True, check_value=_check_injector_names),
     'faults': Setting(
-        [''], 'injected faults, applied at once: entries FAULT (every injector) or NAME=FAULT '
+        [], 'injected faults, applied at once: entries FAULT (every injector) or NAME=FAULT '
         '(one of injector_names); faults: ' + ', '.join(FAULTS),
         check_value=_check_fault_names),
 }
