@@ -49,12 +49,22 @@ def pulse_status(label: str, served: ServedReport) -> DiagnosticStatus:
                             message=message, hardware_id=label, values=key_values(values))
 
 
-def injector_status(summary: InjectorSummary) -> DiagnosticStatus:
-    """An injector's periodic status: WARN naming the problem counters that rose."""
+def injector_status(summary: InjectorSummary,
+                    lifecycle_state: str | None = None) -> DiagnosticStatus:
+    """An injector's periodic status: WARN while a fault is injected (naming it) or when
+    problem counters rose (naming them). ``lifecycle_state`` (a managed node's: 'inactive',
+    'active') is a value too, and leads the message unless active."""
+    fault = summary.values.get('fault', 'none')
     rises = summary.rises
-    message = ('since the last status: ' + ', '.join(f'{k} +{n}' for k, n in rises.items())
-               if rises else 'ok')
+    parts = [f'fault {fault} injected'] if fault != 'none' else []
+    if rises:
+        parts.append('since the last status: ' + ', '.join(f'{k} +{n}' for k, n in rises.items()))
+    if lifecycle_state not in (None, 'active'):
+        parts.insert(0, lifecycle_state)
+    values = dict(summary.values)
+    if lifecycle_state is not None:
+        values['lifecycle_state'] = lifecycle_state
     return DiagnosticStatus(
-        level=DiagnosticStatus.WARN if rises else DiagnosticStatus.OK,
-        name=summary.label + STATUS_SUFFIX, message=message, hardware_id=summary.label,
-        values=key_values(summary.values))
+        level=DiagnosticStatus.WARN if rises or fault != 'none' else DiagnosticStatus.OK,
+        name=summary.label + STATUS_SUFFIX, message='; '.join(parts) or 'ok',
+        hardware_id=summary.label, values=key_values(values))

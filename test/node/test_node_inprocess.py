@@ -367,6 +367,11 @@ def test_injector_status_encoding():
     warned = injector_status(summary._replace(rises={'rejected_commands': 2, 'overruns': 1}))
     assert warned.level == DiagnosticStatus.WARN
     assert warned.message == 'since the last status: rejected_commands +2, overruns +1'
+    faulty = injector_status(summary._replace(values={**summary.values, 'fault': 'open_coil'}))
+    assert (faulty.level, faulty.message) == (DiagnosticStatus.WARN, 'fault open_coil injected')
+    inactive = injector_status(summary, lifecycle_state='inactive')
+    assert (inactive.level, inactive.message) == (DiagnosticStatus.OK, 'inactive')
+    assert values(inactive)['lifecycle_state'] == 'inactive'
 
 
 def test_summary_is_published_per_injector(harness):
@@ -383,6 +388,21 @@ def test_summary_is_published_per_injector(harness):
     assert (a.name, a.level) == ('/injector/a: status', DiagnosticStatus.OK)
     assert (b.name, b.level) == ('/injector/b: status', DiagnosticStatus.WARN)
     assert values(b)['rejected_commands'] == '1' and values(b)['fault'] == 'none'
+
+
+def test_an_injected_fault_shows_in_that_injectors_status(harness):
+    h = harness(overrides=[Parameter('injector_names', value=['inj1', 'inj2']),
+                           Parameter('faults', value=['inj2=open_coil']),
+                           Parameter('diagnostics_period_s', value=3600.0)],
+                names=('inj1', 'inj2'))
+    h.set_clock(T0_NS)
+    for _ in range(2):  # the fault is a state, not a rise: it stays WARN
+        h.node.publish_summary()
+    assert h.wait(lambda: len(h.statuses(': status')) == 4)
+    inj1, inj2 = h.statuses(': status')[-2:]
+    assert (inj1.name, inj1.level) == ('/injector/inj1: status', DiagnosticStatus.OK)
+    assert (inj2.name, inj2.level) == ('/injector/inj2: status', DiagnosticStatus.WARN)
+    assert inj2.message == 'fault open_coil injected' and values(inj2)['fault'] == 'open_coil'
 
 
 def test_signals_carry_every_signal_stamped_equal_to_the_float_topics(harness):
