@@ -58,8 +58,10 @@ def make_executor():
 
 def run_until_signal(make_node: Callable[[], Node], label: str, args: list[str] | None,
                      config_errors: tuple[type[BaseException], ...] = (),
-                     on_stop: Callable[[Node], None] | None = None) -> int:
-    """Create the node with ``make_node`` and spin it until SIGINT or SIGTERM."""
+                     on_stop: Callable[[Node], None] | None = None,
+                     finished: Callable[[Node], bool] | None = None) -> int:
+    """Create the node with ``make_node`` and spin it until SIGINT or SIGTERM, or until
+    ``finished(node)`` (checked after each executor wake-up: a managed node shut down)."""
     stop: list[int] = []
     wake = None
 
@@ -91,11 +93,12 @@ def run_until_signal(make_node: Callable[[], Node], label: str, args: list[str] 
         else:
             wake = executor.wake
         executor.add_node(node)
-        while not stop:
+        while not stop and not (finished is not None and finished(node)):
             executor.spin_once(timeout_sec=0.5)
         if on_stop is not None:
             on_stop(node)
-        node.get_logger().info(f'{signal.Signals(stop[0]).name}: shutting down')
+        if stop:
+            node.get_logger().info(f'{signal.Signals(stop[0]).name}: shutting down')
     except ExternalShutdownException:
         pass
     finally:

@@ -27,8 +27,18 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.publisher import Publisher
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSPolicyKind,
+    QoSProfile,
+    ReliabilityPolicy,
+)
 from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.service import Service
+from rclpy.subscription import Subscription
+from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -89,9 +99,7 @@ INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 executor busy for a few ms, a command storm) is queued, not dropped; deeper would only let a
 flood beyond what the node can take delay every command (an input takes effect on receipt)."""
 
-# No QoS event handlers: each one is a waitable the executor polls on every wake-up.
-_NO_PUBLISHER_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
-_NO_SUBSCRIPTION_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
+QOS_POLICY_NAMES = {kind.value: kind.name for kind in QoSPolicyKind}
 
 
 def message_class(msg_type: str) -> type:
@@ -181,14 +189,18 @@ class _Outputs:
     """The output publishers of one injector, from the topic table, each with the wire form of
     its message (:class:`_Wire`)."""
 
-    def __init__(self, node: Node, prefix: str, qos: QoSProfile, injector: str) -> None:
+    def __init__(self, node: InjectorNode, prefix: str, qos: QoSProfile,
+                 injector: str) -> None:
         self.floats = []
         """(publisher, serialised bytes before the value, value packer, Sample index) of the
         Float64 outputs, in order: a Float64 is its encapsulation header and the double."""
+        self.publishers = []
         for topic in OUTPUT_TOPICS:
             msg_class = message_class(topic.msg_type)
             publisher = node.create_publisher(msg_class, prefix + topic.name, qos,
-                                              event_callbacks=_NO_PUBLISHER_EVENTS)
+                                              event_callbacks=node.qos_events(prefix + topic.name,
+                                                                              publisher=True))
+            self.publishers.append(publisher)
             if topic.name == SIGNALS_TOPIC:
                 self.signals = publisher
                 self.signals_wire = _Wire(JointState(name=list(SIGNAL_NAMES),
@@ -248,35 +260,62 @@ class InjectorNode(Node):
         """Set while the sampler waits for the lock: input callbacks yield to it first."""
         self.server = InjectorServer(params, settings, clock=self._now_ns,
                                      label=self.get_fully_qualified_name(), log=self.log)
-        qos = output_qos(int(settings['qos_depth']))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._batch_period_s = 1.0 / float(settings['batch_rate_hz'])
+        self._sampler: WorkerThread | None = None
         self._outputs: dict[str, _Outputs] = {}
+        self._interface: list = []
+        """The topics, service and timer of :meth:`create_interface` (destroyed together)."""
+        self.pub_diagnostics = None
+        if start_serving:
+            self.create_interface()
+            self.start_serving()
+
+    def create_interface(self) -> None:
+        """The node's topics, reset service and status timer (a managed node: at configure;
+        before that it publishes, subscribes to and serves nothing)."""
+        settings = self.server.settings
+        qos = output_qos(int(settings['qos_depth']))
+        entities = self._interface
         for injector in self.server.injectors:
             prefix = f'~/{injector.name}/' if injector.name else '~/'
-            self._outputs[injector.name] = _Outputs(self, prefix, qos, injector.name)
+            outputs = _Outputs(self, prefix, qos, injector.name)
+            self._outputs[injector.name] = outputs
+            entities += outputs.publishers
             for topic, callback in ((COMMAND_TOPIC, self._on_command),
                                     (GATE_TOPIC, self._on_gate)):
-                self.create_subscription(
+                entities.append(self.create_subscription(
                     message_class(INPUT_TOPICS[topic]), prefix + topic,
                     partial(callback, injector.name), INPUT_QOS,
-                    event_callbacks=_NO_SUBSCRIPTION_EVENTS)
-        self.create_subscription(JointTrajectory, '~/' + SCHEDULE_TOPIC, self._on_schedule,
-                                 INPUT_QOS, event_callbacks=_NO_SUBSCRIPTION_EVENTS)
-        self.create_subscription(Float64, '~/' + SUPPLY_VOLTAGE_TOPIC, self._on_supply_voltage,
-                                 INPUT_QOS, event_callbacks=_NO_SUBSCRIPTION_EVENTS)
-        self.create_service(Trigger, '~/' + RESET_SERVICE, self._on_reset)
+                    event_callbacks=self.qos_events(prefix + topic)))
+        for msg_class, topic, callback in (
+                (JointTrajectory, SCHEDULE_TOPIC, self._on_schedule),
+                (Float64, SUPPLY_VOLTAGE_TOPIC, self._on_supply_voltage)):
+            entities.append(self.create_subscription(
+                msg_class, '~/' + topic, callback, INPUT_QOS,
+                event_callbacks=self.qos_events('~/' + topic)))
+        entities.append(self.create_service(Trigger, '~/' + RESET_SERVICE, self._on_reset))
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                      DIAGNOSTICS_QOS)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.summary_timer = self.create_timer(float(settings['diagnostics_period_s']),
-                                               self.publish_summary)
+        entities.append(self.pub_diagnostics)
+        entities.append(self.create_timer(float(settings['diagnostics_period_s']),
+                                          self.publish_summary))
+        params = self.server.params
         self.get_logger().info(
             f'serving {len(self.server.injectors)} injector(s) '
             f'{[i.label for i in self.server.injectors]} at {1e9 / self.server.period_ns:g} '
             f'Hz, driver {params.driver}, {params.supply_voltage_v:g} V')
-        self._batch_period_s = 1.0 / float(settings['batch_rate_hz'])
-        self._sampler: WorkerThread | None = None
-        if start_serving:
-            self.start_serving()
+
+    def destroy_interface(self) -> None:
+        """Destroy what :meth:`create_interface` made (a managed node's cleanup, shutdown)."""
+        with self.lock:
+            entities, self._interface = self._interface, []
+            self._outputs = {}
+            self.pub_diagnostics = None
+        destroy = {Publisher: self.destroy_publisher, Subscription: self.destroy_subscription,
+                   Service: self.destroy_service, Timer: self.destroy_timer}
+        for entity in entities:
+            destroy[type(entity)](entity)
 
     @property
     def serving(self) -> bool:
@@ -299,6 +338,26 @@ class InjectorNode(Node):
             return False
         self.log.throttled('inactive', lambda: f'{what} ignored: the node is not active')
         return True
+
+    def qos_events(self, topic: str, publisher: bool = False):
+        """Event callbacks of an endpoint on ``topic``: only incompatible QoS, reported (a
+        peer that can never match, e.g. a best-effort ``ros2 topic pub`` of ``~/command``,
+        is otherwise silent); a warning per topic, rate-limited, with rmw's running count."""
+        name = self.resolve_topic_name(topic)
+        if publisher:
+            what = 'a subscription with incompatible QoS ({}) receives nothing from here'
+        else:
+            what = 'a publisher with incompatible QoS ({}): nothing it sends arrives here'
+
+        def report(event) -> None:
+            policy = QOS_POLICY_NAMES.get(int(event.last_policy_kind), event.last_policy_kind)
+            self.log.throttled('qos ' + name, lambda: (
+                f'{name}: {what.format(policy)} (ours: reliable, volatile; '
+                f'{event.total_count} so far)'))
+
+        if publisher:
+            return PublisherEventCallbacks(incompatible_qos=report, use_default_callbacks=False)
+        return SubscriptionEventCallbacks(incompatible_qos=report, use_default_callbacks=False)
 
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
@@ -342,6 +401,8 @@ class InjectorNode(Node):
         self._publish(self.server.catch_up())
 
     def _publish(self, batches: list[Batch]) -> None:
+        if self.pub_diagnostics is None:
+            return  # a managed node before configure or after cleanup: no topics
         for batch in batches:
             if batch.samples:
                 self._outputs[batch.injector.name].publish(batch.samples, batch.stamps_ns)
@@ -379,7 +440,10 @@ class InjectorNode(Node):
 
     def _on_reset(self, request, response):
         with self.lock:
-            self._publish(self.server.reset())
+            if self.serving:
+                self._publish(self.server.reset())
+            else:  # inactive: the time since deactivation is not sampled
+                self.server.restart()
         response.success = True
         response.message = (f'{len(self.server.injectors)} injector(s) seated, schedules, '
                             'gate and counters cleared')
@@ -408,40 +472,71 @@ class InjectorNode(Node):
         self.pub_diagnostics.publish(diagnostic_array(
             self._now_ns(), [pulse_status(label, report) for report in reports]))
 
+    lifecycle_state: str | None = None
+    """A managed node's primary state ('unconfigured', 'inactive', 'active', 'finalized');
+    None for a plain node."""
+
+    @property
+    def finished(self) -> bool:
+        """The node is done and its process should exit (a managed node, once shut down)."""
+        return self.lifecycle_state == 'finalized'
+
     def publish_summary(self) -> None:
-        """Periodic status per injector: counters; WARN if a problem counter rose since."""
+        """Periodic status per injector: counters; WARN if a fault is injected or a problem
+        counter rose since; a managed node's lifecycle state."""
         with self.lock:
             summaries = self.server.summary()
-            if summaries:
-                self.pub_diagnostics.publish(diagnostic_array(
-                    self._now_ns(), [injector_status(s) for s in summaries]))
+            if summaries and self.pub_diagnostics is not None:
+                self.pub_diagnostics.publish(diagnostic_array(self._now_ns(), [
+                    injector_status(s, self.lifecycle_state) for s in summaries]))
 
 
 class ManagedInjectorNode(LifecycleNodeMixin, InjectorNode):
     """The injector node as a managed (lifecycle) node, for launch systems that configure and
     activate hardware drivers (``node --managed``). Parameters are declared and validated at
-    construction (unconfigured); configure and cleanup succeed; only while active does it sample
-    and take inputs. Deactivate publishes the state up to that instant and seats every injector
-    (counters cleared), activate starts a fresh run on the clock's grid."""
+    construction (unconfigured: only the lifecycle and parameter services exist); configure
+    creates the topics, the reset service and the status (lifecycle state included), cleanup
+    and shutdown destroy them; only while active does it sample and take inputs. Deactivate
+    publishes the state up to that instant and seats every injector (counters cleared);
+    activate starts a fresh run at that instant, as does ``~/reset`` while inactive. After
+    shutdown (finalized) the process exits."""
 
     def __init__(self, node_name: str = NODE_NAME, **kwargs) -> None:
         InjectorNode.__init__(self, node_name, start_serving=False, **kwargs)
         LifecycleNodeMixin.__init__(self)
+        self.lifecycle_state = 'unconfigured'
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.create_interface()
+        with self.lock:
+            self.server.restart()
+        self.lifecycle_state = 'inactive'
+        return super().on_configure(state)
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         with self.lock:
-            self.server.reset()  # the grid samples of the inactive span are not published
+            self.server.restart()  # the grid samples of the inactive span are not published
         self.start_serving()
+        self.lifecycle_state = 'active'
         return super().on_activate(state)
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.stop_serving()
         with self.lock:
             self._publish(self.server.reset())
+        self.lifecycle_state = 'inactive'
         return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.destroy_interface()
+        self.lifecycle_state = 'unconfigured'
+        return super().on_cleanup(state)
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.stop_serving()
+        self.destroy_interface()
+        self.lifecycle_state = 'finalized'
+        self.get_logger().info('finalized: exiting')
         return super().on_shutdown(state)
 
 
@@ -477,7 +572,8 @@ def main(args: list[str] | None = None) -> int:
         print(usage())
         return 0
     node_class = ManagedInjectorNode if '--managed' in own else InjectorNode
-    return run_until_signal(node_class, 'injector_sim node', args, (ParameterError,))
+    return run_until_signal(node_class, 'injector_sim node', args, (ParameterError,),
+                            finished=operator.attrgetter('finished'))
 
 
 if __name__ == '__main__':

@@ -481,6 +481,15 @@ class InjectorServer:
                 batches.append(batch)
         return batches
 
+    def restart(self) -> None:
+        """A fresh run from now: every injector cleared as by :meth:`reset` and seated at
+        model time 0 on a new origin (the grid instant at or before now), so nothing of the
+        time before is sampled or counted as lag (a managed node's activation)."""
+        for injector in self.injectors:
+            injector.clear()
+        self.origin_ns = None
+        self._started()
+
     # Parameters and faults.
     def reconfigure(self, changes: Mapping[str, Any]) -> list[Batch]:
         """Apply a set of model parameter and setting changes, all or nothing: validated

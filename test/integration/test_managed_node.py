@@ -40,21 +40,46 @@ class Lifecycle:
         return self._call(self.change, request).success
 
 
+LAG_WARNINGS = ('fell behind', 'clock jumped')
+
+
+def _statuses(rclpy_node, statuses: list) -> None:
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from injector_sim.ros.diagnostics import DIAGNOSTICS_QOS
+
+    rclpy_node.create_subscription(
+        DiagnosticArray, '/diagnostics', lambda m: statuses.extend(
+            {kv.key: kv.value for kv in s.values} for s in m.status
+            if s.name == '/injector: status'), DIAGNOSTICS_QOS)
+
+
 def test_managed_node_serves_only_while_active(ros_process, rclpy_node, wait_for):
+    from std_srvs.srv import Trigger
+
     node = ros_process('node', '--managed')
-    current, lift = [], []
+    current, lift, statuses = [], [], []
     rclpy_node.create_subscription(Float64, '/injector/current',
                                    lambda m: current.append(m.data), QOS)
     rclpy_node.create_subscription(Float64, '/injector/lift', lambda m: lift.append(m.data), QOS)
+    _statuses(rclpy_node, statuses)
     command = rclpy_node.create_publisher(Float64, '/injector/command', QOS)
+    reset = rclpy_node.create_client(Trigger, '/injector/reset')
     lifecycle = Lifecycle(rclpy_node, wait_for)
     assert lifecycle.state() == State.PRIMARY_STATE_UNCONFIGURED
-    assert wait_for(lambda: command.get_subscription_count() > 0, 30.0, spin=rclpy_node)
 
-    # Unconfigured and inactive: nothing is published, commands are ignored.
-    assert not wait_for(lambda: current, 1.0, spin=rclpy_node)
+    # Unconfigured: no topic, no reset service, no status, no "serving" line.
+    assert not wait_for(lambda: command.get_subscription_count() or reset.service_is_ready()
+                        or statuses or rclpy_node.count_publishers('/injector/current'),
+                        2.0, spin=rclpy_node)
+    assert 'serving' not in node.output()
+
+    # Configured (inactive): the topics exist, the status says inactive, commands are ignored.
     assert lifecycle.transition(Transition.TRANSITION_CONFIGURE)
     assert lifecycle.state() == State.PRIMARY_STATE_INACTIVE
+    assert wait_for(lambda: command.get_subscription_count() > 0 and statuses, 30.0,
+                    spin=rclpy_node), node.output()
+    assert statuses[-1]['lifecycle_state'] == 'inactive'
     command.publish(Float64(data=0.005))
     assert not wait_for(lambda: current, 1.0, spin=rclpy_node)
 
@@ -67,21 +92,40 @@ def test_managed_node_serves_only_while_active(ros_process, rclpy_node, wait_for
         if wait_for(lambda: max(lift, default=0.0) >= 0.999 * STROKE_M, 5.0, spin=rclpy_node):
             break
     assert max(lift) >= 0.999 * STROKE_M, node.output()
+    assert wait_for(lambda: statuses[-1]['lifecycle_state'] == 'active', 30.0, spin=rclpy_node)
 
-    # Deactivated: the stream stops (after what was in flight) until activated again.
-    assert lifecycle.transition(Transition.TRANSITION_DEACTIVATE)
-    assert lifecycle.state() == State.PRIMARY_STATE_INACTIVE
-    wait_for(lambda: False, 0.5, spin=rclpy_node)  # drain what was published before
-    count = len(current)
-    assert not wait_for(lambda: len(current) > count, 1.0, spin=rclpy_node)
-    assert lifecycle.transition(Transition.TRANSITION_ACTIVATE)
-    assert wait_for(lambda: len(current) > count + 100, 30.0, spin=rclpy_node)
+    # Deactivated: the stream stops (after what was in flight) until activated again, a fresh
+    # run then: no lag over the inactive span, also after a reset while inactive.
+    for reset_while_inactive in (False, True):
+        assert lifecycle.transition(Transition.TRANSITION_DEACTIVATE)
+        assert lifecycle.state() == State.PRIMARY_STATE_INACTIVE
+        wait_for(lambda: False, 0.5, spin=rclpy_node)  # drain what was published before
+        count = len(current)
+        assert not wait_for(lambda: len(current) > count, 1.5, spin=rclpy_node)
+        if reset_while_inactive:
+            future = reset.call_async(Trigger.Request())
+            assert wait_for(future.done, 30.0, spin=rclpy_node) and future.result().success
+            wait_for(lambda: False, 1.5, spin=rclpy_node)
+        assert lifecycle.transition(Transition.TRANSITION_ACTIVATE)
+        assert wait_for(lambda: len(current) > count + 100, 30.0, spin=rclpy_node)
+    assert not any(w in node.output() for w in LAG_WARNINGS), node.output()
 
     assert lifecycle.transition(Transition.TRANSITION_DEACTIVATE)
     assert lifecycle.transition(Transition.TRANSITION_CLEANUP)
     assert lifecycle.state() == State.PRIMARY_STATE_UNCONFIGURED
+    assert wait_for(lambda: not command.get_subscription_count(), 30.0, spin=rclpy_node)
     node.stop(expected_rc=0)
     assert 'Traceback' not in node.output()
+
+
+def test_managed_node_exits_after_shutdown(ros_process, rclpy_node, wait_for):
+    node = ros_process('node', '--managed')
+    lifecycle = Lifecycle(rclpy_node, wait_for)
+    assert lifecycle.transition(Transition.TRANSITION_CONFIGURE)
+    assert lifecycle.transition(Transition.TRANSITION_INACTIVE_SHUTDOWN)
+    assert wait_for(lambda: not node.alive(), 30.0), node.output()
+    assert node.proc.returncode == 0, node.output()
+    assert 'finalized: exiting' in node.output() and 'Traceback' not in node.output()
 
 
 def test_help_names_the_managed_mode(installed_ws):
