@@ -3,7 +3,9 @@
 The injector node serving ``cylinders`` injectors, the ECU demo commanding them and, with
 ``output_dir``, the recorder writing a bag there. Which processes and parameters is
 ``injector_sim.ros.bringup``'s (``python -m injector_sim bringup`` starts the same without
-ros2 launch). Discovery stays on this machine unless ``discovery_range`` says otherwise.
+ros2 launch). Every name is relative: included under ``PushROSNamespace('engine1')`` the bench
+runs as ``/engine1/injector``, ``/engine1/ecu_demo``. Discovery stays on this machine unless
+``discovery_range`` says otherwise. ``emulate_tty:=true`` for colours on a terminal.
 """
 
 from launch import LaunchDescription
@@ -23,7 +25,7 @@ def _nodes(context):
     return [Node(package='injector_sim', executable=p.executable, name=p.name,
                  parameters=[*p.params_files, dict(p.parameters)] if p.parameters or
                  p.params_files else None,
-                 arguments=list(p.arguments), output='screen', emulate_tty=True)
+                 arguments=list(p.arguments), output='screen')
             for p in processes]
 
 
@@ -37,6 +39,9 @@ def generate_launch_description() -> LaunchDescription:
                               description='ROS params file for the injector node'),
         DeclareLaunchArgument('discovery_range', default_value='LOCALHOST',
                               description='ROS_AUTOMATIC_DISCOVERY_RANGE of the processes'),
+        DeclareLaunchArgument('emulate_tty', default_value='false',
+                              description='give the processes a terminal (colours; escape '
+                                          'codes in a redirected log)'),
         SetEnvironmentVariable('ROS_AUTOMATIC_DISCOVERY_RANGE',
                                LaunchConfiguration('discovery_range')),
         OpaqueFunction(function=_nodes),

@@ -1,9 +1,12 @@
-"""The injector bench as data: which executables, named how, with which parameters.
+"""The injector bench and the node alone as data: which executables, named how, with which
+parameters and ROS arguments.
 
-One description serves two ways of starting it: the launch file
-``share/injector_sim/launch/injector_bench.launch.py`` (``ros2 launch`` on a ROS install) turns it
-into launch_ros ``Node`` actions, and ``python -m injector_sim bringup`` (the PyPI setup, which
-has no ``ros2 launch``) starts the same processes itself. No ROS import here.
+One description serves two ways of starting them: the launch files
+``share/injector_sim/launch/injector_bench.launch.py`` and ``injector.launch.py`` (``ros2 launch``
+on a ROS install) turn it into launch_ros ``Node`` actions, and ``python -m injector_sim bringup``
+(the PyPI setup, which has no ``ros2 launch``) starts the same processes itself. Every name is
+relative, so the bench works in any namespace (``PushROSNamespace``, ``--namespace``). No ROS
+import here.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ class BenchProcess:
     parameters: Mapping[str, object] = field(default_factory=dict)
     arguments: tuple[str, ...] = ()
     params_files: tuple[str, ...] = ()
+    log_level: str | None = None
 
 
 def injector_names(cylinders: int) -> list[str]:
@@ -47,19 +51,38 @@ def firing_order(cylinders: int) -> list[int]:
     return FIRING_ORDERS.get(cylinders, list(range(1, cylinders + 1)))
 
 
+LOG_LEVELS = ('debug', 'info', 'warn', 'error', 'fatal')
+
+
+def node_process(name: str = NODE_NAME, params_file: str | None = None,
+                 names: Sequence[str] = (), use_sim_time: bool = False, managed: bool = False,
+                 log_level: str | None = None) -> BenchProcess:
+    """The injector node alone: its name, params file, injectors (none: one unnamed), sim
+    time, managed (lifecycle) or not, log level."""
+    if log_level is not None and log_level not in LOG_LEVELS:
+        raise ValueError(f'log_level={log_level!r}: expected one of {", ".join(LOG_LEVELS)}')
+    parameters: dict[str, object] = {}
+    if names:
+        parameters['injector_names'] = list(names)
+    if use_sim_time:
+        parameters['use_sim_time'] = True
+    return BenchProcess('node', name, parameters, ('--managed',) if managed else (),
+                        (params_file,) if params_file else (), log_level)
+
+
 def bench_processes(cylinders: int = 4, output_dir: str | None = None,
                     params_file: str | None = None) -> list[BenchProcess]:
-    """The injector node serving ``cylinders`` injectors, the ECU demo commanding them and,
-    with ``output_dir``, the recorder writing a bag there."""
+    """The injector node serving ``cylinders`` injectors, the ECU demo commanding them (by
+    relative topic names, so in the node's namespace) and, with ``output_dir``, the recorder
+    writing a bag there."""
     if not 1 <= cylinders <= MAX_CYLINDERS:
         raise ValueError(f'cylinders={cylinders!r}: expected 1..{MAX_CYLINDERS}')
     names = injector_names(cylinders)
-    files = (params_file,) if params_file else ()
     processes = [
-        BenchProcess('node', NODE_NAME, {'injector_names': names}, params_files=files),
+        node_process(NODE_NAME, params_file, names),
         BenchProcess('ecu_demo', 'ecu_demo', {
             'cylinders': cylinders, 'firing_order': firing_order(cylinders),
-            'injector_topics': [f'/{NODE_NAME}/{n}' for n in names]}),
+            'injector_topics': [f'{NODE_NAME}/{n}' for n in names]}),
     ]
     if output_dir:
         processes.append(BenchProcess('record', 'injector_recorder', arguments=(
@@ -78,9 +101,14 @@ def parameter_text(value: object) -> str:
     return repr(value)
 
 
-def ros_arguments(process: BenchProcess) -> list[str]:
-    """The command-line arguments ``ros2 run`` would be given for ``process``."""
+def ros_arguments(process: BenchProcess, namespace: str = '') -> list[str]:
+    """The command-line arguments ``ros2 run`` would be given for ``process`` (in
+    ``namespace``, '': the root)."""
     args = [*process.arguments, '--ros-args', '-r', f'__node:={process.name}']
+    if namespace.strip('/'):
+        args += ['-r', f'__ns:=/{namespace.strip("/")}']
+    if process.log_level:
+        args += ['--log-level', process.log_level]
     for path in process.params_files:
         args += ['--params-file', path]
     for name, value in process.parameters.items():
@@ -89,8 +117,9 @@ def ros_arguments(process: BenchProcess) -> list[str]:
 
 
 def run_bench(processes: Sequence[BenchProcess], log_dir: Path, duration_s: float | None,
-              env: Mapping[str, str] | None = None) -> int:
-    """Start ``processes`` in order (each one's output in ``log_dir/<name>.log``), run for
+              env: Mapping[str, str] | None = None, namespace: str = '') -> int:
+    """Start ``processes`` in order (in ``namespace``; each one's output in
+    ``log_dir/<name>.log``), run for
     ``duration_s`` (None: until SIGINT or SIGTERM or a process exits), stop them in reverse
     order with SIGINT. Returns 0 when every process exited cleanly, else the first non-zero
     exit code."""
@@ -106,7 +135,8 @@ def run_bench(processes: Sequence[BenchProcess], log_dir: Path, duration_s: floa
     try:
         for process in processes:
             log = open(log_dir / f'{process.name}.log', 'wb')
-            argv = [str(installed_executable(process.executable)), *ros_arguments(process)]
+            argv = [str(installed_executable(process.executable)),
+                    *ros_arguments(process, namespace)]
             print(f'bringup: {" ".join(argv)}', file=sys.stderr)
             started.append((process, subprocess.Popen(
                 argv, env=dict(env or os.environ), stdin=subprocess.DEVNULL, stdout=log,

@@ -160,7 +160,8 @@ class EcuDemo(Node):
         p = declare_settings(self, SETTINGS)
         for name, value in p.items():
             SETTINGS[name].check(name, value)
-        topics = [t.rstrip('/') for t in p['injector_topics'] if t]
+        # Relative names resolve in this node's namespace (a namespaced bench).
+        topics = [self.resolve_topic_name(t.rstrip('/')) for t in p['injector_topics'] if t]
         self._cylinder_count = int(p['cylinders'])
         self._firing_order = tuple(int(c) for c in p['firing_order'])
         self.injector_node = p['injector_node']
@@ -174,8 +175,7 @@ class EcuDemo(Node):
                 volumetric_efficiency=float(p['volumetric_efficiency']), gas=p['gas'])
         except ValueError as error:
             raise ConfigError(str(error)) from None
-        if not self.injector_node.startswith('/'):
-            self.injector_node = '/' + self.injector_node
+        self.injector_node = self.resolve_topic_name(self.injector_node)
         self._topics = topics
         self.lock = threading.Lock()
         self.rpm = float(p['rpm'])
