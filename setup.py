@@ -29,6 +29,7 @@ setup(
         ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml'))),
         ('share/' + PACKAGE + '/launch', sorted(glob('launch/*.launch.py'))),
         ('share/' + PACKAGE + '/config/examples', sorted(glob('config/examples/*'))),
+        ('share/' + PACKAGE + '/doc', sorted(glob('docs/*.md') + glob('docs/*.png'))),
     ],
     install_requires=['setuptools'],
     zip_safe=False,

@@ -72,6 +72,21 @@ def config_path(name: str) -> Path:
     raise FileNotFoundError(f'{PACKAGE}: config file {name!r} not found; tried {tried}')
 
 
+def doc_path(name: str) -> Path:
+    """Path of a user doc: the installed copy (``share/injector_sim/doc/<name>``, setup.py),
+    else the source tree's ``docs/<name>``."""
+    share = share_dir()
+    candidates = [share / 'doc' / name] if share is not None else []
+    root = source_root()
+    if root is not None:
+        candidates.append(root / 'docs' / name)
+    for path in candidates:
+        if path.is_file():
+            return path
+    tried = ', '.join(str(p) for p in candidates) or '(no share dir, no source tree)'
+    raise FileNotFoundError(f'{PACKAGE}: doc {name!r} not found; tried {tried}')
+
+
 def example_path(name: str) -> Path:
     """Path of a shipped example (``config/examples/<name>``: datasheets, traces)."""
     return config_path(f'examples/{name}')

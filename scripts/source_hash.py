@@ -20,6 +20,8 @@ PATTERNS = (
     'config/*.yaml',
     'launch/*.launch.py',
     'config/examples/*',
+    'docs/*.md',
+    'docs/*.png',
     'injector_sim/**/*.py',
 )
 STAMP_NAME = '.injector_sim_source_hash'

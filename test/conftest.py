@@ -139,7 +139,7 @@ def copy_package_source(dest: Path) -> Path:
         if (REPO_ROOT / name).exists():
             shutil.copy2(REPO_ROOT / name, dest / name)
     ignore = shutil.ignore_patterns('__pycache__', '*.pyc')
-    for name in ('resource', 'config', 'launch', PACKAGE):
+    for name in ('resource', 'config', 'launch', 'docs', PACKAGE):
         if (REPO_ROOT / name).is_dir():
             shutil.copytree(REPO_ROOT / name, dest / name, ignore=ignore)
     return dest

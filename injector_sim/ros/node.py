@@ -60,6 +60,7 @@ from injector_sim.interface import (
 )
 from injector_sim.model.params import PARAMETER_NAMES, ParameterError, params_from_mapping
 from injector_sim.model.stepper import Sample
+from injector_sim.resources import doc_path
 from injector_sim.ros.diagnostics import (
     DIAGNOSTICS_QOS,
     diagnostic_array,
@@ -540,13 +541,23 @@ class ManagedInjectorNode(LifecycleNodeMixin, InjectorNode):
         return super().on_shutdown(state)
 
 
+def node_doc() -> str:
+    """Where the node's manual is: the installed copy, else the source tree's."""
+    try:
+        return str(doc_path('node.md'))
+    except FileNotFoundError as error:
+        return f'docs/node.md of the injector_sim sources ({error})'
+
+
 def usage() -> str:
     """What ``node --help`` prints: the command line, topics and parameters."""
     lines = [
         'usage: node [-h] [--ros-args -p NAME:=VALUE ... --params-file FILE -r __ns:=NS ...]',
         '',
-        'Serve the injector model in real time (docs/node.md). Exit code 0 on SIGINT/SIGTERM,',
-        '1 for invalid parameters.',
+        'Serve the injector model in real time. Exit code 0 on SIGINT/SIGTERM, 1 for invalid',
+        'parameters.',
+        '',
+        f'  manual: {node_doc()}',
         '',
         '  --managed   run as a managed (lifecycle) node: serves only while active',
         '',

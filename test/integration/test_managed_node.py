@@ -101,13 +101,13 @@ def test_managed_node_serves_only_while_active(ros_process, rclpy_node, wait_for
         assert lifecycle.state() == State.PRIMARY_STATE_INACTIVE
         wait_for(lambda: False, 0.5, spin=rclpy_node)  # drain what was published before
         count = len(current)
-        assert not wait_for(lambda: len(current) > count, 1.5, spin=rclpy_node)
+        assert not wait_for(lambda c=count: len(current) > c, 1.5, spin=rclpy_node)
         if reset_while_inactive:
             future = reset.call_async(Trigger.Request())
             assert wait_for(future.done, 30.0, spin=rclpy_node) and future.result().success
             wait_for(lambda: False, 1.5, spin=rclpy_node)
         assert lifecycle.transition(Transition.TRANSITION_ACTIVATE)
-        assert wait_for(lambda: len(current) > count + 100, 30.0, spin=rclpy_node)
+        assert wait_for(lambda c=count: len(current) > c + 100, 30.0, spin=rclpy_node)
     assert not any(w in node.output() for w in LAG_WARNINGS), node.output()
 
     assert lifecycle.transition(Transition.TRANSITION_DEACTIVATE)

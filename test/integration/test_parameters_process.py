@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import subprocess
 import time
+from pathlib import Path
 
 import pytest
 
@@ -26,6 +27,9 @@ def test_help_prints_usage_and_exits_0(installed_ws, ros_env):
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith('usage: node') and 'max_schedule_horizon_s' in proc.stdout
     assert 'serving' not in proc.stderr, 'the node did not start'
+    manual = Path(proc.stdout.split('manual: ', 1)[1].split()[0])
+    assert manual == installed_ws / 'share' / 'injector_sim' / 'doc' / 'node.md', manual
+    assert manual.read_text().startswith('#'), 'the installed manual'
 
 
 def test_integers_for_doubles_and_empty_faults(virtual_injectors, installed_ws,  # noqa: F811
