@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 PACKAGE = 'injector_sim'
@@ -113,6 +113,22 @@ def installed_executable(name: str, package: str = PACKAGE) -> Path:
                                     f'{name!r}; it has {available}')
     raise FileNotFoundError(f'package {package!r} is not on AMENT_PREFIX_PATH (source the '
                             "workspace's install/setup.bash, or scripts/ros_env.sh)")
+
+
+def installed_env(prefix: Path | str, base: Mapping[str, str] | None = None) -> dict[str, str]:
+    """``base`` (default: this process's environment) with the install ``prefix`` on top, as
+    its ``local_setup.bash`` would put it: on AMENT_PREFIX_PATH, and its site-packages on
+    PYTHONPATH, where an installed executable finds its package (and metadata) when nobody
+    sourced the workspace."""
+    env = dict(os.environ if base is None else base)
+    prefix = Path(prefix)
+    sites = sorted(prefix.glob('lib/python3*/site-packages'))
+    for var, path in (('AMENT_PREFIX_PATH', prefix), ('PYTHONPATH', sites[-1] if sites else None)):
+        if path is None:
+            continue
+        parts = [p for p in env.get(var, '').split(os.pathsep) if p and p != str(path)]
+        env[var] = os.pathsep.join([str(path), *parts])
+    return env
 
 
 def executable_command(name: str, prefixes: Iterable[Path | str] = ()) -> list[str]:

@@ -40,7 +40,7 @@ from injector_sim.interface import OUTPUT_TOPICS, SIGNALS_TOPIC
 from injector_sim.model.compiled_automaton import CompiledAutomaton
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.stepper import InjectorModel, InjectorStepper
-from injector_sim.resources import executable_command
+from injector_sim.resources import executable_command, installed_env
 
 PERIOD_S = 0.02
 WIDTH_S = 0.005
@@ -168,8 +168,9 @@ def measure_node(injectors: int, seconds: float, install: Path | None, *, pulses
     log_dir.mkdir(parents=True, exist_ok=True)
     log_path = log_dir / f'node_{injectors}.log'
     with open(log_path, 'wb') as log:  # stdout and stderr: nothing the node says is lost
-        process = subprocess.Popen(node_command(install) + args, stdin=subprocess.DEVNULL,
-                                   stdout=log, stderr=subprocess.STDOUT)
+        process = subprocess.Popen(  # the install on top: the workspace need not be sourced
+            node_command(install) + args, stdin=subprocess.DEVNULL, stdout=log,
+            stderr=subprocess.STDOUT, env=installed_env(install) if install else None)
     # The probe has two threads too (publisher loop, executor): with the default 5 ms GIL
     # switch interval its own stamps would carry up to 5 ms of waiting for the interpreter.
     switch_interval = sys.getswitchinterval()
@@ -405,8 +406,9 @@ def measure_scaling(injectors: int, subscription: str, seconds: float, install: 
                 '-p', f'injector_names:=[{",".join(names)}]']
         logs.append(log_dir / f'scaling_{kind}_{injectors}_{subscription}_{k + 1}.log')
         with open(logs[-1], 'wb') as log:
-            processes.append(subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=log,
-                                              stderr=subprocess.STDOUT))
+            processes.append(subprocess.Popen(
+                command, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                env=installed_env(install) if install else None))
     context = rclpy.Context()
     rclpy.init(context=context)
     probe = rclpy.create_node('bench_scaling_probe', context=context)

@@ -14,15 +14,18 @@ import pytest
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 
-def test_bench_verb_measures_the_installed_node(installed_ws, ros_env, tmp_path):
-    env = {**ros_env, 'INJECTOR_SIM_ROS_DOMAIN_ID': ros_env['ROS_DOMAIN_ID']}  # the test's
+def test_bench_verb_measures_the_installed_node(installed_ws, ros_env, tmp_path, repo_root):
+    """As README writes it: ``.venv/bin/python -m injector_sim bench`` in the clone, the
+    workspace not sourced (no PYTHONPATH, no AMENT_PREFIX_PATH): the node still starts."""
+    env = {k: v for k, v in ros_env.items() if k not in ('PYTHONPATH', 'AMENT_PREFIX_PATH')}
+    env['INJECTOR_SIM_ROS_DOMAIN_ID'] = ros_env['ROS_DOMAIN_ID']  # the test's
     proc = subprocess.run(
         [sys.executable, '-m', 'injector_sim', 'bench', '--seconds', '0.05',
          '--reference-seconds', '0.02', '--workload-seconds', '0.05',
          '--workload-reference-seconds', '0.02', '--node-seconds', '1', '--node-injectors', '2',
          '--node-listen-all', '--node-arg', '-p batch_rate_hz:=200.0', '--install',
          str(installed_ws), '--node-log-dir', str(tmp_path), '--json'],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=180, check=False)
+        cwd=repo_root, env=env, capture_output=True, text=True, timeout=180, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     results = json.loads(proc.stdout)
     assert {(r['model'], r['workload']) for r in results['workloads']} == {
