@@ -54,6 +54,18 @@ def _statuses(rclpy_node, statuses: list) -> None:
             if s.name == '/injector: status'), DIAGNOSTICS_QOS)
 
 
+def _drained(received: list, rclpy_node, wait_for, quiet_s: float = 0.5,
+             timeout_s: float = 30.0) -> bool:
+    """Whether the stream went quiet for ``quiet_s`` (what was in flight before a transition
+    arrives first, however loaded the machine) within ``timeout_s``."""
+    for _ in range(int(timeout_s / quiet_s)):
+        count = len(received)
+        wait_for(lambda: False, quiet_s, spin=rclpy_node)
+        if len(received) == count:
+            return True
+    return False
+
+
 def test_managed_node_serves_only_while_active(ros_process, rclpy_node, wait_for):
     from std_srvs.srv import Trigger
 
@@ -99,7 +111,7 @@ def test_managed_node_serves_only_while_active(ros_process, rclpy_node, wait_for
     for reset_while_inactive in (False, True):
         assert lifecycle.transition(Transition.TRANSITION_DEACTIVATE)
         assert lifecycle.state() == State.PRIMARY_STATE_INACTIVE
-        wait_for(lambda: False, 0.5, spin=rclpy_node)  # drain what was published before
+        assert _drained(current, rclpy_node, wait_for), 'samples kept coming while inactive'
         count = len(current)
         assert not wait_for(lambda c=count: len(current) > c, 1.5, spin=rclpy_node)
         if reset_while_inactive:
