@@ -4,8 +4,8 @@ In your ``conftest.py``::
 
     pytest_plugins = ['injector_sim.testing']
 
-and in a test (the complete, runnable version: docs/examples/ecu_example, also in README,
-"Testing your ECU against injector_sim")::
+and in a test (the complete, runnable version: docs/examples/ecu_example, shown in
+docs/testing.md)::
 
     def test_my_ecu(virtual_injectors):
         inj = virtual_injectors(names=['inj1', 'inj2'], params={'supply_voltage_v': 12.0})

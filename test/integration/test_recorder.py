@@ -31,7 +31,7 @@ TOPICS = [f'/injector/{n}/{b}' for n in INJECTORS for b in BASES] + ['/diagnosti
 
 def _node(ros_process):
     # qos_depth 1000: 1 s of slack for the recorder on a loaded CI machine (the default 100 ms
-    # loses a batch now and then when other suites run alongside; see README, Recording)
+    # loses a batch now and then when other suites run alongside; see docs/recording.md)
     return ros_process('node', '--ros-args', '-p', f'injector_names:=[{",".join(INJECTORS)}]',
                        '-p', 'qos_depth:=1000')
 
