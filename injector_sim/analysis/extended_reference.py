@@ -167,9 +167,15 @@ def solve_extended(p: InjectorParams, pulses: Sequence[tuple[float, float]], t_e
             return MOVING
         return mode
 
-    t, mode, open_coil = 0.0, SEATED, False
+    def blocked(level_now, q, x):
+        """A switch that blocks at zero with no current through it: the coil is open (at
+        rest before the first pulse, or a pulse ending on a current already at zero)."""
+        return drive.blocks_at_zero(level_now) and el.current(q, x) <= 0.0
+
+    t, mode = 0.0, SEATED
     y = np.zeros(n + 3 + len(names))
     level = schedule.level_at(0.0)
+    open_coil = blocked(level, y[:n], 0.0)
     energy_start = el.energy(y[:n], 0.0) + mechanical_energy(y)
     bounces = 0
     next_sample = 0.0
@@ -206,6 +212,8 @@ def solve_extended(p: InjectorParams, pulses: Sequence[tuple[float, float]], t_e
                 before = el.energy(y[:n], y[ix])
                 y[:n] = el.cut(y[:n])
                 energy['cut'] += before - el.energy(y[:n], y[ix])
+                open_coil = True
+            elif blocked(new_level, y[:n], y[ix]):
                 open_coil = True
             level = new_level
             mode = settle(t, mode, y)
