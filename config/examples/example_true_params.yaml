@@ -86,6 +86,12 @@
     eddy_current_model: 'lumped'
     # (magnetic_model=reluctance) cross-section of the working air gap [m^2]; source: Table 2 (A = A1), taken as the pole face of the working gap
     pole_area_m2: 3.256e-05
+    # (magnetic_model=reluctance) turns N of the coil; source: identified: the reluctance network fitted to L(0) and Eq. 9 over the 0.4 mm stroke (python -m injector_sim identify --magnetics; docs/physics_extensions.md Sec. 3)
+    coil_turns: 126.98356883851963
+    # (magnetic_model=reluctance) air length g_c in series with the working gap on the pole area (the gap left at the stop, radial gaps): the gap is g_c + stroke - lift [m]; source: identified: the reluctance network fitted to L(0) and Eq. 9 over the 0.4 mm stroke (python -m injector_sim identify --magnetics; docs/physics_extensions.md Sec. 3)
+    constant_gap_m: 0.00027036584759389243
+    # (magnetic_model=reluctance) leakage inductance L_sigma, the part of the coil inductance that does not depend on the lift [H]; source: identified: the reluctance network fitted to L(0) and Eq. 9 over the 0.4 mm stroke (python -m injector_sim identify --magnetics; docs/physics_extensions.md Sec. 3)
+    leakage_inductance_h: 0.00958381226343679
     # (magnetic_model=reluctance) length of the iron path [m]; source: assumed: mean flux path through pole piece, plunger and housing
     iron_path_length_m: 0.04
     # (magnetic_model=reluctance) cross-section of the iron path [m^2]; source: assumed: the plunger cross-section (Table 2 A1) along the whole iron path

@@ -12,8 +12,9 @@ import dataclasses
 import sys
 
 from injector_sim.analysis.extended_reference import pulse_events, solve_extended
+from injector_sim.analysis.magnetic_fit import inductance_match
 from injector_sim.model.extensions import EXTENSION_NAMES
-from injector_sim.model.magnetics import MagneticCircuit, inductance_match
+from injector_sim.model.magnetics import MagneticCircuit
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.seat_force import SeatForce
 
@@ -195,6 +196,8 @@ def validation() -> list[str]:
         ('rail 1.5 bar abs', {'inlet_pressure_pa': 1.5e5}),
         ('rail 3 bar abs', {'inlet_pressure_pa': 3e5}),
         ('coil turns +10 % (L, dL/dx x1.21, R x1.1)', {
+            'coil_turns': P.coil_turns * 1.1,
+            'leakage_inductance_h': P.leakage_inductance_h * turns,
             'inductance_at_seat_h': P.inductance_at_seat_h * turns,
             'inductance_gradient_h_per_m': P.inductance_gradient_h_per_m * turns,
             'inductance_gradient_slope_h_per_m2': P.inductance_gradient_slope_h_per_m2 * turns,

@@ -36,6 +36,7 @@ from injector_sim.analysis.identify import (
     numeric_fields,
     resolve_field,
 )
+from injector_sim.analysis.magnetic_fit import free_for_magnetics, seated_inductance_field
 from injector_sim.analysis.trace_fit import (
     DEFAULT_FREE as TRACE_FREE,
 )
@@ -69,7 +70,9 @@ def choose_free(problem, base: InjectorParams, names: Sequence[str] | None,
     """Free parameters: ``names`` if given (then each must influence the data), else
     ``defaults`` less those no datum depends on."""
     explicit = names is not None
-    chosen = list(names) if explicit else list(defaults)
+    chosen = list(names) if explicit else [seated_inductance_field(base) if name ==
+                                           'inductance_at_seat_h' else name
+                                           for name in defaults]
     free = free_parameters(base, chosen, bounds if explicit else {
         k: v for k, v in (bounds or {}).items() if k in chosen})
     independent = independent_parameters(problem, base, free, seed=seed)
@@ -97,7 +100,7 @@ def identify_datasheet(datasheet: Datasheet | str | Path, base: InjectorParams, 
     if not isinstance(datasheet, Datasheet):
         datasheet = load_datasheet(datasheet, base=base)
     problem = DatasheetProblem(datasheet)
-    names = free if free is not None else datasheet.free
+    names, swaps = free_for_magnetics(base, free if free is not None else datasheet.free)
     # The datasheet's bounds hold for those of its parameters that are free; --bounds must
     # name free parameters.
     fields = numeric_fields(base)
@@ -110,8 +113,8 @@ def identify_datasheet(datasheet: Datasheet | str | Path, base: InjectorParams, 
                          progress=progress)
     analysis = analyse(result, problem.scale_mode)
     inputs = [str(datasheet.path) if datasheet.path else datasheet.name]
-    notes = [f'{name}: left out of the default free set, no target depends on it'
-             for name in dropped]
+    notes = swaps + [f'{name}: left out of the default free set, no target depends on it'
+                     for name in dropped]
     return Outcome('datasheet', inputs, problem, result, analysis, dropped, notes)
 
 
@@ -125,12 +128,13 @@ def identify_traces(traces: Sequence[Trace | str | Path], base: InjectorParams, 
     if not loaded:
         raise IdentificationError('no trace given')
     problem = TraceProblem(loaded, base, overrides)
+    free, swaps = free_for_magnetics(base, free)
     chosen, dropped = choose_free(problem, base, free, TRACE_FREE, bounds, 'trace', seed)
     result = fit_problem(problem, base, chosen, starts=starts, seed=seed, max_nfev=max_nfev,
                          progress=progress)
     # The drive edges are known to a sample interval: their uncertainty widens the intervals.
     analysis = analyse(result, problem.scale_mode, nuisance=problem.nuisance(result.params))
-    notes = [f'{t.name}: {n}' for t in loaded for n in t.notes]
+    notes = swaps + [f'{t.name}: {n}' for t in loaded for n in t.notes]
     notes += [f'{name}: left out of the default free set, no sample depends on it'
               for name in dropped]
     return Outcome('trace', [str(t.path) if t.path else t.name for t in loaded], problem,

@@ -21,11 +21,9 @@ which rises as the gap closes at any fixed current, with or without saturation. 
 energy W = L_sigma i^2 / 2 + R_air Phi^2 / 2 + A_fe l_fe int_0^B H db, and the coil power splits
 exactly as u i = R i^2 + dW/dt + F v + G (dPhi/dt)^2.
 
-Identification (:func:`identify_circuit`): with the iron at its initial permeability (the
-small-signal state an LCR meter measures), L(x) = L_sigma + K / (G0 - x) with K = N^2 mu_0 A_g.
-Its three constants are fixed by three properties of the paper's L(x) where the paper is valid:
-L(0) (the seated current rise), dL/dx(0) = 0.990 H/m (the breakaway force) and
-L(s) - L(0) = int Eq. 9 (the magnetic work over the stroke at constant current).
+The circuit is geometry: turns, leakage and gaps are parameters (``coil_turns``,
+``leakage_inductance_h``, ``constant_gap_m``), fitted once to the paper's L(x) by an explicit
+identification step (:mod:`injector_sim.analysis.magnetic_fit`), never when parameters load.
 """
 
 from __future__ import annotations
@@ -37,7 +35,7 @@ from typing import NamedTuple, Protocol
 
 from injector_sim.model import physics
 from injector_sim.model.jit import jitable
-from injector_sim.model.params import InjectorParams, ParameterError
+from injector_sim.model.params import InjectorParams
 
 MU_0_H_PER_M = 1.25663706212e-6
 """Vacuum permeability, CODATA 2018."""
@@ -373,7 +371,11 @@ class MagneticCircuit:
 
     @classmethod
     def from_params(cls, p: InjectorParams) -> MagneticCircuit:
-        """Geometry and material from ``p``, identified on its L(0) and Eq. 9."""
+        """The circuit of ``p`` as it stands: its coil (turns, leakage), gaps, iron and stroke.
+
+        Nothing is fitted here: a change of stroke moves the seat away from the stop with the
+        same coil and gap at the stop. Fitting the network to a measured L(x) is
+        :func:`injector_sim.analysis.magnetic_fit.fit_magnetic_network`."""
         if p.iron_characteristic == 'roschke':
             material: Material = RoschkeMaterial(
                 p.iron_initial_relative_permeability, p.iron_max_permeability_flux_density_t,
@@ -382,8 +384,9 @@ class MagneticCircuit:
             material = LinearMaterial(p.iron_initial_relative_permeability)
         eddy = (solid_core_eddy_conductance_s(p.eddy_core_length_m, p.iron_resistivity_ohm_m)
                 if p.eddy_current_model == 'lumped' else 0.0)
-        return identify_circuit(InductanceTargets.from_params(p), p.pole_area_m2,
-                                IronPath(p.iron_path_length_m, p.iron_area_m2, material), eddy)
+        return cls(p.coil_turns, p.pole_area_m2, p.constant_gap_m, p.stroke_m,
+                   p.leakage_inductance_h,
+                   IronPath(p.iron_path_length_m, p.iron_area_m2, material), eddy)
 
     @property
     def has_eddy_currents(self) -> bool:
@@ -503,97 +506,6 @@ class MagneticCircuit:
     def flux_for_force_wb(self, force_n: float) -> float:
         """Main flux at which the pull equals ``force_n``: guards become flux thresholds."""
         return math.sqrt(2.0 * MU_0_H_PER_M * self.pole_area_m2 * max(force_n, 0.0))
-
-
-# Identification on the paper's L(x).
-
-@dataclass(frozen=True)
-class InductanceTargets:
-    """What the reluctance network must reproduce at small current: L(0), dL/dx(0), and the
-    rise L(s) - L(0) over the stroke (the integral of Eq. 9)."""
-
-    inductance_at_seat_h: float
-    gradient_at_seat_h_per_m: float
-    rise_over_stroke_h: float
-    stroke_m: float
-
-    @classmethod
-    def from_params(cls, p: InjectorParams) -> InductanceTargets:
-        seat = physics.inductance_h(0.0, p)
-        return cls(seat, physics.inductance_gradient_h_per_m(0.0, p),
-                   physics.inductance_h(p.stroke_m, p) - seat, p.stroke_m)
-
-
-def identify_circuit(targets: InductanceTargets, pole_area_m2: float, iron: IronPath,
-                     eddy_conductance_s: float = 0.0) -> MagneticCircuit:
-    """The circuit whose small-signal L(x) = L_sigma + K / (G0 - x) meets ``targets`` exactly.
-
-    dL/dx(0) = K / G0^2 and L(s) - L(0) = K s / (G0 (G0 - s)) give
-    G0 = s dL / (dL - s L'(0)), K = L'(0) G0^2, L_sigma = L(0) - K / G0; then
-    N = sqrt(K / (mu_0 A_g)) and the constant gap g_c = G0 - s - (iron's air-equivalent length).
-    """
-    s, slope, rise = targets.stroke_m, targets.gradient_at_seat_h_per_m, targets.rise_over_stroke_h
-    if not (slope > 0.0 and rise > s * slope):
-        raise ParameterError(
-            f'the inductance over the stroke (rise {rise:.4g} H, dL/dx(0) {slope:.4g} H/m) '
-            'cannot come from a closing gap: a reluctance network needs dL/dx(0) > 0 and a mean '
-            'gradient above dL/dx(0)')
-    total_gap = s * rise / (rise - s * slope)
-    k = slope * total_gap * total_gap
-    leakage = targets.inductance_at_seat_h - k / total_gap
-    iron_gap = iron.small_signal_reluctance_per_h * MU_0_H_PER_M * pole_area_m2
-    constant_gap = total_gap - s - iron_gap
-    if leakage <= 0.0:
-        raise ParameterError(f'identified leakage inductance {leakage:.4g} H <= 0: L(0) is too '
-                             'small for the Eq. 9 gradient')
-    if constant_gap < 0.0:
-        raise ParameterError(
-            f'the iron path alone ({iron_gap * 1e3:.4g} mm air-equivalent) exceeds the '
-            f'identified reluctance ({(total_gap - s) * 1e3:.4g} mm at the stop): shorten '
-            'iron_path_length_m or raise its area or permeability')
-    turns = math.sqrt(k / (MU_0_H_PER_M * pole_area_m2))
-    return MagneticCircuit(turns, pole_area_m2, constant_gap, s, leakage, iron,
-                           eddy_conductance_s)
-
-
-@dataclass(frozen=True)
-class InductanceMatch:
-    """How the identified circuit's small-signal L(x) compares with the paper's."""
-
-    valid_lift_m: float
-    """Lift up to which Eq. 9's dL/dx rises as the gap closes (its maximum, or the stroke)."""
-    max_inductance_error: float
-    """max |L_circuit - L_paper| / L_paper over the stroke."""
-    inductance_error_at_stop: float
-    gradient_error_at_seat: float
-    max_gradient_error_valid: float
-    """max |dL/dx_circuit - Eq. 9| / Eq. 9 over [0, valid_lift_m]."""
-    gradient_at_stop_h_per_m: float
-    paper_gradient_at_stop_h_per_m: float
-
-
-def inductance_match(circuit: MagneticCircuit, p: InjectorParams,
-                     samples: int = 401) -> InductanceMatch:
-    s = p.stroke_m
-    curvature = p.inductance_gradient_curvature_h_per_m3
-    slope = p.inductance_gradient_slope_h_per_m2
-    peak = -slope / (2.0 * curvature) if curvature < 0.0 else s
-    valid = min(max(peak, 0.0), s)
-    lifts = [s * k / (samples - 1) for k in range(samples)]
-    l_error = max(abs(circuit.small_signal_inductance_h(x) - physics.inductance_h(x, p))
-                  / physics.inductance_h(x, p) for x in lifts)
-    g_error = max(abs(circuit.small_signal_inductance_gradient_h_per_m(x)
-                      - physics.inductance_gradient_h_per_m(x, p))
-                  / physics.inductance_gradient_h_per_m(x, p)
-                  for x in (valid * k / (samples - 1) for k in range(samples)))
-    seat_paper = physics.inductance_gradient_h_per_m(0.0, p)
-    return InductanceMatch(
-        valid, l_error,
-        abs(circuit.small_signal_inductance_h(s) - physics.inductance_h(s, p))
-        / physics.inductance_h(s, p),
-        abs(circuit.small_signal_inductance_gradient_h_per_m(0.0) - seat_paper) / seat_paper,
-        g_error, circuit.small_signal_inductance_gradient_h_per_m(s),
-        physics.inductance_gradient_h_per_m(s, p))
 
 
 # The paper's magnetics behind the same interface.

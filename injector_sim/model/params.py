@@ -31,6 +31,12 @@ flow.SeriesFlow, drivers.DrainClampCircuit) but the stepper does not use them ye
 ``model='extended'`` is refused rather than silently served as the paper's model. The
 integration (docs/physics_integration_notes.md) sets this to True."""
 
+MAGNETIC_NETWORK_SOURCE = (
+    'identified: the reluctance network fitted to L(0) and Eq. 9 over the 0.4 mm stroke '
+    '(python -m injector_sim identify --magnetics; docs/physics_extensions.md Sec. 3)')
+"""Source of the reluctance network's coil and gaps in the presets: fitted once, then geometry
+(a change of stroke, area, spring or mass keeps them)."""
+
 MAX_WORKING_PRESSURE_DIFFERENCE_PA = 4.5e5
 """Table 1: maximum working pressure, taken as rail pressure above manifold pressure."""
 
@@ -178,6 +184,19 @@ class InjectorParams:
     pole_area_m2: float = _param(
         32.56e-6, 'Table 2 (A = A1), taken as the pole face of the working gap', unit='m^2',
         description='(magnetic_model=reluctance) cross-section of the working air gap')
+    coil_turns: float = _param(
+        126.98356883851963, MAGNETIC_NETWORK_SOURCE, minimum=1.0, exclusive=False,
+        maximum=1e5, description='(magnetic_model=reluctance) turns N of the coil')
+    constant_gap_m: float = _param(
+        0.00027036584759389243, MAGNETIC_NETWORK_SOURCE, minimum=0.0, exclusive=False,
+        unit='m', maximum=0.1,
+        description='(magnetic_model=reluctance) air length g_c in series with the working '
+                    'gap on the pole area (the gap left at the stop, radial gaps): the gap is '
+                    'g_c + stroke - lift')
+    leakage_inductance_h: float = _param(
+        0.00958381226343679, MAGNETIC_NETWORK_SOURCE, unit='H', maximum=10.0,
+        description='(magnetic_model=reluctance) leakage inductance L_sigma, the part of the '
+                    'coil inductance that does not depend on the lift')
     iron_path_length_m: float = _param(
         40e-3, 'assumed: mean flux path through pole piece, plunger and housing', unit='m',
         maximum=1.0, description='(magnetic_model=reluctance) length of the iron path')
@@ -406,8 +425,9 @@ def load_params_file(path: str | Path, *, ignore: frozenset[str] = frozenset()
     return params_from_mapping(read_ros_params_file(path), ignore=ignore, where=str(path))
 
 
-def render_params_file(p: InjectorParams) -> str:
-    """``p`` as a commented ROS 2 params file (how config/valtek_type30.yaml is made)."""
+def render_params_file(p: InjectorParams, sources: Mapping[str, str] | None = None) -> str:
+    """``p`` as a commented ROS 2 params file (how config/valtek_type30.yaml is made);
+    ``sources``: field name -> source, in place of the schema's (values fitted by a tool)."""
     lines = ['# Valtek Rail Type 30 low-pressure gas injector, as in Szpica & Kusznier (2020).',
              '# ROS 2 params file: `ros2 run injector_sim node --ros-args --params-file <this>`;',
              '# the CLI reads it too (`python -m injector_sim simulate --params <this file>`).',
@@ -417,7 +437,8 @@ def render_params_file(p: InjectorParams) -> str:
     for f in dataclasses.fields(p):
         meta = f.metadata
         unit = f' [{meta["unit"]}]' if meta.get('unit') else ''
-        lines.append(f'    # {meta["description"]}{unit}; source: {meta["source"]}')
+        source = (sources or {}).get(f.name, meta['source'])
+        lines.append(f'    # {meta["description"]}{unit}; source: {source}')
         value = getattr(p, f.name)
         lines.append(f"    {f.name}: '{value}'" if isinstance(value, str)
                      else f'    {f.name}: {_yaml_float(value)}')

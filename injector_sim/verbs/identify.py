@@ -11,7 +11,7 @@ from pathlib import Path
 
 from injector_sim.analysis.identify import parse_bounds, write_outputs_atomically
 from injector_sim.analysis.units import UnitError, check_plausible
-from injector_sim.model.params import DRIVER_KINDS, load_params_file
+from injector_sim.model.params import DRIVER_KINDS, load_params_file, render_params_file
 from injector_sim.resources import default_params_path
 from injector_sim.verbs import comma_floats
 
@@ -23,6 +23,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     source.add_argument('--trace', metavar='FILE.csv', action='append',
                         help='measured trace: time, coil voltage, coil current [, lift] '
                              '(repeat for several files, fitted together)')
+    source.add_argument('--magnetics', action='store_true',
+                        help='fit the reluctance network (coil turns, gap at the stop, leakage '
+                             'inductance) to L(0) and Eq. 9 of --params over its stroke; writes '
+                             'params.yaml with the fitted values and their source')
     source.add_argument('--detection-table', action='store_true',
                         help='print the opening-detection error over voltage x pressure '
                              '(model traces with noise and a 12-bit ADC)')
@@ -73,6 +77,8 @@ def _base(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     if args.detection_table:
         return _detection_table(args)
+    if args.magnetics:
+        return _magnetics(args)
     from injector_sim.analysis.identify_report import (
         format_report,
         identify_datasheet,
@@ -121,6 +127,8 @@ def run(args: argparse.Namespace) -> int:
 def _command_line(args: argparse.Namespace) -> str:
     """The identify command that made a result (for the params file's header)."""
     parts = ['python -m injector_sim identify']
+    if args.magnetics:
+        parts.append('--magnetics')
     if args.datasheet:
         parts.append(f'--datasheet {shlex.quote(args.datasheet)}')
     for path in args.trace or []:
@@ -147,4 +155,31 @@ def _detection_table(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(f'detection table: {len(rows)} points in {time.perf_counter() - started:.1f} s',
               file=sys.stderr)
+    return 0
+
+
+def _magnetics(args: argparse.Namespace) -> int:
+    """The network fitted to the measured inductance of --params, as a params file."""
+    from injector_sim.analysis.magnetic_fit import (
+        FITTED_FIELDS,
+        fit_magnetic_network,
+        fitted_sources,
+        inductance_match,
+    )
+    from injector_sim.model.magnetics import MagneticCircuit
+
+    base = _base(args)
+    fitted = fit_magnetic_network(base)
+    command = _command_line(args).replace(f' --starts {args.starts} --seed {args.seed}', '')
+    source = args.params or str(default_params_path())
+    head = [f'# The reluctance network of {source} fitted to its L(0) and Eq. 9 over the '
+            f'{base.stroke_m * 1e3:g} mm stroke', f'# (`{command}`); every other value as there.']
+    text = '\n'.join(head) + '\n' + render_params_file(fitted, fitted_sources(fitted, command))
+    out_dir = Path(args.out) if args.out else Path('out') / 'identify' / 'magnetics'
+    write_outputs_atomically(out_dir, {'params.yaml': text})
+    match = inductance_match(MagneticCircuit.from_params(fitted), fitted)
+    for name in FITTED_FIELDS:
+        print(f'{name}: {getattr(base, name)!r} -> {getattr(fitted, name)!r}')
+    print(f'max |L - L(Eq. 9)| / L over the stroke: {100 * match.max_inductance_error:.2f} %')
+    print(f"wrote: {out_dir / 'params.yaml'}")
     return 0

@@ -1,4 +1,5 @@
-"""Reluctance network: identification on the paper's L(x), force, saturation, energy, dynamics."""
+"""Reluctance network: the preset's circuit, force, saturation, energy, dynamics (its
+identification on the paper's L(x): test_magnetic_fit.py)."""
 
 import dataclasses
 import math
@@ -8,7 +9,7 @@ from scipy.integrate import quad
 
 from injector_sim.model import magnetics as mg
 from injector_sim.model import physics
-from injector_sim.model.params import InjectorParams, ParameterError
+from injector_sim.model.params import InjectorParams
 
 P = InjectorParams()
 SATURATING = mg.MagneticCircuit.from_params(P)
@@ -18,22 +19,6 @@ LIFTS = [P.stroke_m * k / 8 for k in range(9)]
 CURRENTS = [0.05, 0.5, 1.0, 1.86, 2.5, 3.0, 4.0]
 
 
-def test_identification_meets_the_paper_where_it_is_valid():
-    for circuit in (SATURATING, LINEAR):
-        assert circuit.small_signal_inductance_h(0.0) == pytest.approx(
-            P.inductance_at_seat_h, rel=1e-12)
-        assert circuit.small_signal_inductance_gradient_h_per_m(0.0) == pytest.approx(
-            P.inductance_gradient_h_per_m, rel=1e-12)
-        assert circuit.small_signal_inductance_h(P.stroke_m) == pytest.approx(
-            physics.inductance_h(P.stroke_m, P), rel=1e-12)
-    match = mg.inductance_match(SATURATING, P)
-    assert match.valid_lift_m == pytest.approx(10355.6 / 42e6)
-    assert match.max_inductance_error < 0.01
-    assert match.gradient_error_at_seat < 1e-12 and match.inductance_error_at_stop < 1e-12
-    # Eq. 9 falls towards the stop; the network's gradient keeps rising.
-    assert match.gradient_at_stop_h_per_m > 2 * match.paper_gradient_at_stop_h_per_m
-
-
 def test_identified_values_are_physical():
     c = SATURATING
     assert 100 < c.turns < 150
@@ -41,11 +26,6 @@ def test_identified_values_are_physical():
     assert 0.0 < c.leakage_inductance_h < P.inductance_at_seat_h
     assert c.eddy_conductance_s == pytest.approx(20e-3 / (8 * math.pi * 0.6e-6))
     assert 20e-6 < c.eddy_conductance_s / c.air_reluctance_per_h(0.0) < 1e-3  # tau_eddy
-
-
-def test_an_iron_path_longer_than_the_identified_reluctance_is_refused():
-    with pytest.raises(ParameterError, match='iron path alone'):
-        mg.MagneticCircuit.from_params(dataclasses.replace(P, iron_path_length_m=0.2))
 
 
 def test_linear_iron_reproduces_the_paper_breakaway_force_on_the_seat():

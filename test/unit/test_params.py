@@ -127,7 +127,7 @@ def test_names_carry_units():
                      'seat_restitution_coefficient', 'stop_restitution_coefficient',
                      'iron_initial_relative_permeability', 'iron_roschke_c_a',
                      'iron_roschke_c_b', 'iron_roschke_exponent', 'seat_discharge_coefficient',
-                     'nozzle_discharge_coefficient'}
+                     'nozzle_discharge_coefficient', 'coil_turns'}
     suffixes = ('_kg', '_m', '_ohm', '_h', '_h_per_m', '_h_per_m2', '_h_per_m3', '_n_per_m',
                 '_n_s_per_m', '_m2', '_kg_per_m3', '_m_per_s2', '_pa', '_v', '_hz', '_s', '_k',
                 '_t', '_ohm_m', '_per_k', '_model')
