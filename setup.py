@@ -42,6 +42,7 @@ setup(
             'node = injector_sim.ros.node:main',
             'record = injector_sim.ros.recorder:main',
             'ecu_demo = injector_sim.ros.ecu_node:main',
+            'warm_up = injector_sim.warm_up:main',
         ],
     },
 )

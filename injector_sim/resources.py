@@ -13,6 +13,7 @@ EXECUTABLES = {
     'node': 'injector_sim.ros.node',
     'record': 'injector_sim.ros.recorder',
     'ecu_demo': 'injector_sim.ros.ecu_node',
+    'warm_up': 'injector_sim.warm_up',
 }
 """The installed executables (``lib/injector_sim/<name>``, setup.py's console_scripts) -> the
 module each runs (its ``main``)."""

@@ -4,7 +4,8 @@
 #      matches requirements.txt,
 #   2. colcon build of injector_sim into .build/install (merged layout), run with the venv's
 #      python so lib/injector_sim/* get a .venv/bin/python shebang; skipped when the sources
-#      hash (scripts/source_hash.py) matches .build/install/.injector_sim_source_hash.
+#      hash (scripts/source_hash.py) matches .build/install/.injector_sim_source_hash,
+#   3. lib/injector_sim/warm_up: numba's cache of the install filled, once per build.
 # Set INJECTOR_SIM_FORCE_BUILD=1 to rebuild anyway. Output of the build: .build/colcon_build.log.
 set -euo pipefail
 
@@ -65,9 +66,11 @@ fi
 # --- 2. colcon build ----------------------------------------------------------------------------
 src_hash="$("${VENV}/bin/python" scripts/source_hash.py)"
 build_stamp="${INSTALL}/.injector_sim_source_hash"
+warm_stamp="${INSTALL}/.injector_sim_warm_hash"
 if [ -n "${INJECTOR_SIM_FORCE_BUILD:-}" ] || [ ! -x "${INSTALL}/lib/injector_sim/node" ] ||
   [ "$(cat "${build_stamp}" 2>/dev/null || true)" != "${src_hash}" ]; then
   say 'colcon build -> .build/install'
+  rm -f "${warm_stamp}"  # the installed modules are new: their numba cache is to be refilled
   # PYTHONPATH from a sourced ros_env.sh would let setup.py see the old install: drop it here.
   if ! env -u PYTHONPATH -u AMENT_PREFIX_PATH "${VENV}/bin/python" -m colcon \
     --log-base "${BUILD}/log" build \
@@ -88,4 +91,20 @@ if [ "${shebang}" != "#!${VENV}/bin/python" ]; then
   say "error: unexpected shebang in lib/injector_sim/node: ${shebang}"
   exit 1
 fi
-say "ready: ${INSTALL}/lib/injector_sim/{node,record,ecu_demo}"
+# --- 3. numba cache of the install ----------------------------------------------------------------
+# The installed node loads its compiled kernels from numba's cache beside the installed modules;
+# fill it once per build, so that no served process compiles (docs/performance.md, Start-up).
+if [ "$(cat "${warm_stamp}" 2>/dev/null || true)" != "${src_hash}" ]; then
+  say 'warm_up: compiling the model into the numba cache of the install (first build: ~30 s)'
+  # shellcheck source=scripts/ros_env.sh
+  source "${ROOT}/scripts/ros_env.sh"
+  if ! "${INSTALL}/lib/injector_sim/warm_up" >"${BUILD}/warm_up.log" 2>&1; then
+    cat "${BUILD}/warm_up.log"
+    say 'error: warm_up failed (log above, also in .build/warm_up.log)'
+    exit 1
+  fi
+  echo "${src_hash}" >"${warm_stamp}"
+else
+  say 'numba cache of the install up to date'
+fi
+say "ready: ${INSTALL}/lib/injector_sim/{node,record,ecu_demo,warm_up}"

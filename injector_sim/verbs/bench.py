@@ -60,6 +60,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--scaling-floor', action=argparse.BooleanOptionalAction, default=True,
                         help='also run the bare rclpy publisher of the same topics and counts '
                              '(default on; never for lazy, which publishes nothing)')
+    parser.add_argument('--startup', action=argparse.BooleanOptionalAction, default=None,
+                        help="the node's start-up to its first sample: cold (an empty numba "
+                             'cache), the first start on the installed cache, and warm '
+                             '(default: with the node runs, --node-seconds > 0)')
     parser.add_argument('--install', metavar='DIR', help='colcon install prefix of the node')
     parser.add_argument('--profile', action='store_true',
                         help='print a cProfile of the uncached stepper')
@@ -124,6 +128,15 @@ def run(args: argparse.Namespace) -> int:
                 rc = 1
                 _say(f"node exited with {row['node_exit_code']} (log {row['node_log']}):\n"
                      f"{row['node_log_tail']}")
+    if args.startup or (args.startup is None and args.node_seconds > 0):
+        from injector_sim.analysis.startup import measure_startup
+
+        domain = enforce_network_rule()
+        _say(f'start-up: the node to its first sample, cold and warm (ROS_DOMAIN_ID={domain})')
+        install = Path(args.install) if args.install else bench.default_install()
+        results['startup'] = measure_startup(install)
+        if any(run['first_sample_s'] is None for run in results['startup'].values()):
+            rc = 1
     if args.scaling:
         domain = enforce_network_rule()
         install = Path(args.install) if args.install else bench.default_install()
@@ -201,6 +214,15 @@ def _table(results: dict) -> str:
             for kind, stats in row['latency_ms'].items():
                 lines.append(f"  {kind:22} {stats['p50']:7.3f} {stats['p99']:7.3f} "
                              f"{stats['max']:7.3f}  over {stats['n']}")
+    if results.get('startup'):
+        lines += ['', 'node start-up, process start to the first sample [s] (node CPU by then):']
+        from injector_sim.analysis.startup import RUNS
+
+        for key, run in results['startup'].items():
+            first, cpu = run['first_sample_s'], run['node_cpu_s']
+            lines.append(f"  {RUNS[key]:56} {'none' if first is None else f'{first:6.2f}'}"
+                         f"{'' if cpu is None else f'  ({cpu:.2f} CPU)'}"
+                         f"{'' if first is not None else '  ' + run['log_tail'][-200:]}")
     if results.get('scaling'):
         lines += ['', _scaling_table(results['scaling'])]
     return '\n'.join(lines)

@@ -23,7 +23,8 @@ def test_bench_verb_measures_the_installed_node(installed_ws, ros_env, tmp_path,
         [sys.executable, '-m', 'injector_sim', 'bench', '--seconds', '0.05',
          '--reference-seconds', '0.02', '--workload-seconds', '0.05',
          '--workload-reference-seconds', '0.02', '--node-seconds', '1', '--node-injectors', '2',
-         '--node-listen-all', '--node-arg', '-p batch_rate_hz:=200.0', '--install',
+         '--node-listen-all', '--node-arg', '-p batch_rate_hz:=200.0', '--no-startup',
+         '--install',
          str(installed_ws), '--node-log-dir', str(tmp_path), '--json'],
         cwd=repo_root, env=env, capture_output=True, text=True, timeout=180, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -1,0 +1,91 @@
+"""Start-up of the installed node: process start to its first published sample.
+
+What ``ros2 run injector_sim node`` (here ``scripts/run.sh node``) costs before it serves:
+the interpreter, rclpy, the model and its compiled kernels (numba compiles them on a cold
+cache, or loads them from a warm one). The probe subscribes before the node starts; the time is
+the first ``~/current`` sample's DDS source timestamp minus the wall clock just before the
+process was started (both CLOCK_REALTIME on this machine), and the node's CPU seconds by then
+(what machine load does not stretch). A measurement, asserting nothing.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from injector_sim.analysis import procstat
+from injector_sim.resources import executable_command
+
+RUNS = {'cold': 'empty numba cache (a fresh install without the warm-up)',
+        'installed_first': 'the installed cache, first start',
+        'warm': 'the installed cache, started again'}
+"""The runs of :func:`measure_startup`, in order."""
+NODE_NAME = 'startup_probe_node'
+TIMEOUT_S = 60.0
+
+
+def measure_first_sample(install: Path | None, *, numba_cache_dir: Path | None = None,
+                         node_args: Sequence[str] = ()) -> dict:
+    """Start the node, wait for its first sample; ``numba_cache_dir``: run it with that
+    NUMBA_CACHE_DIR (an empty one is a cold cache) instead of the installed cache."""
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64
+
+    from injector_sim.ros.waiting import wait_for
+
+    env = dict(os.environ)
+    if numba_cache_dir is not None:
+        env['NUMBA_CACHE_DIR'] = str(numba_cache_dir)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('startup_probe', context=context)
+    stamps: list[int] = []
+    node.create_subscription(
+        Float64, f'/{NODE_NAME}/current',
+        lambda _m, info: stamps.append(info['source_timestamp']),
+        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    command = executable_command('node', [install] if install is not None else []) + [
+        '--ros-args', '-r', f'__node:={NODE_NAME}', *node_args]
+    log = tempfile.TemporaryFile()
+    started_ns = time.time_ns()
+    process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=log,
+                               stderr=subprocess.STDOUT, env=env)
+    cpu_at_first_s = None
+    try:
+        wait_for(lambda: bool(stamps) or process.poll() is not None, TIMEOUT_S, spin=node,
+                 step_s=0.005)
+        if stamps:
+            cpu_at_first_s = procstat.cpu_seconds(process.pid)
+    finally:
+        process.send_signal(signal.SIGINT)
+        try:
+            returncode = process.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            returncode = process.wait()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    log.seek(0)
+    tail = log.read().decode(errors='replace')[-1500:]
+    log.close()
+    first_s = (stamps[0] - started_ns) * 1e-9 if stamps else None
+    return {'first_sample_s': first_s, 'node_cpu_s': cpu_at_first_s,
+            'node_exit_code': returncode,
+            'numba_cache': 'empty' if numba_cache_dir is not None else 'installed',
+            'command': command, 'log_tail': tail if first_s is None else ''}
+
+
+def measure_startup(install: Path | None, *, node_args: Sequence[str] = ()) -> dict:
+    """Cold (an empty NUMBA_CACHE_DIR: a fresh install without the warm-up) and warm (the
+    installed cache, started twice: the first start after setup, then again)."""
+    with tempfile.TemporaryDirectory(prefix='injector_sim_numba_') as empty:
+        cold = measure_first_sample(install, numba_cache_dir=Path(empty), node_args=node_args)
+    first = measure_first_sample(install, node_args=node_args)
+    warm = measure_first_sample(install, node_args=node_args)
+    return {'cold': cold, 'installed_first': first, 'warm': warm}
