@@ -30,9 +30,11 @@ TIMEOUT_S = 60.0
 
 
 def measure_first_sample(install: Path | None, *, numba_cache_dir: Path | None = None,
-                         node_args: Sequence[str] = ()) -> dict:
+                         node_args: Sequence[str] = (), command: Sequence[str] = ()) -> dict:
     """Start the node, wait for its first sample; ``numba_cache_dir``: run it with that
-    NUMBA_CACHE_DIR (an empty one is a cold cache) instead of the installed cache."""
+    NUMBA_CACHE_DIR (an empty one is a cold cache) instead of the installed cache;
+    ``command``: what starts the node (default: the installed executable of ``install``),
+    e.g. ``['bash', 'scripts/run.sh', 'node']``."""
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64
@@ -50,7 +52,8 @@ def measure_first_sample(install: Path | None, *, numba_cache_dir: Path | None =
         Float64, f'/{NODE_NAME}/current',
         lambda _m, info: stamps.append(info['source_timestamp']),
         QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-    command = executable_command('node', [install] if install is not None else []) + [
+    command = list(command or executable_command(
+        'node', [install] if install is not None else [])) + [
         '--ros-args', '-r', f'__node:={NODE_NAME}', *node_args]
     log = tempfile.TemporaryFile()
     started_ns = time.time_ns()
