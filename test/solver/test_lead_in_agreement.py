@@ -23,11 +23,14 @@ PAPER = InjectorParams()
 SCENARIOS = {
     'late_pulse': [(3.7e-3, 5e-3)],
     'reopen_while_closing': [(1.3e-3, 5e-3), (7.3e-3, 5e-3)],
+    'reopen_while_bouncing': [(0.9e-3, 5e-3), (8.7e-3, 3e-3)],
     'train_seating_between': [(2.1e-3, 2.5e-3), (14.6e-3, 4e-3), (27.9e-3, 1.2e-3)],
 }
 """Pulse lists ``(start_s, width_s)``: each first pulse starts after an idle lead-in. The second
 pulse of ``reopen_while_closing`` starts 1 ms after the first ends, while the plunger falls
-(it seats 2-2.5 ms after the end); ``train_seating_between`` seats between its pulses."""
+(it seats 2-2.5 ms after the end); that of ``reopen_while_bouncing`` 2.8 ms after, after the
+extended preset's first seat contact and before its last bounce; ``train_seating_between``
+seats between its pulses."""
 
 
 def _name(mode) -> str:
@@ -59,15 +62,18 @@ def _windows(pulses):
 
 def _extended_pulse_events(solution, pulses):
     """Opening delay, first stop contact (from the start) and first seat contact (from the
-    end) of each pulse, from the extended reference's transitions and impacts."""
+    end) of each pulse, from the extended reference's transitions and impacts. A pulse whose
+    plunger is still bouncing on the seat when the next one starts has no full close (the
+    reports' rule: it did not seat)."""
     events = []
     for start, end, following in _windows(pulses):
         delay = next((t - start for t, _, _, reason in solution.transitions
                       if reason == 'breakaway' and start <= t < end), None)
         full_open = next((t - start for t, where, *_ in solution.impacts
                           if where == STOP and start <= t <= end), None)
-        full_close = next((t - end for t, where, *_ in solution.impacts
-                           if where == SEAT and end <= t < following), None)
+        seat_impacts = [(t, captured) for t, where, _, captured in solution.impacts
+                        if where == SEAT and end <= t < following]
+        full_close = seat_impacts[0][0] - end if any(c for _, c in seat_impacts) else None
         events.append((delay, full_open, full_close))
     return events
 
