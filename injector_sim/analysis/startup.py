@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from injector_sim.analysis import procstat
-from injector_sim.resources import executable_command
+from injector_sim.resources import executable_command, installed_env
 
 RUNS = {'cold': 'empty numba cache (a fresh install without the warm-up)',
         'installed_first': 'the installed cache, first start',
@@ -41,7 +41,7 @@ def measure_first_sample(install: Path | None, *, numba_cache_dir: Path | None =
 
     from injector_sim.ros.waiting import wait_for
 
-    env = dict(os.environ)
+    env = installed_env(install) if install is not None else dict(os.environ)
     if numba_cache_dir is not None:
         env['NUMBA_CACHE_DIR'] = str(numba_cache_dir)
     context = rclpy.Context()
