@@ -13,6 +13,8 @@ VERBS = {
     'characterize': ('injector_sim.verbs.characterize',
                      'sweep width x voltage x pressure: mass, dead time, ECU tables'),
     'record': ('injector_sim.verbs.record', 'record the injector topics to a rosbag2 bag (MCAP)'),
+    'reindex': ('injector_sim.verbs.reindex',
+                'finish a bag whose recorder was killed: readable by every reader again'),
     'plot': ('injector_sim.verbs.plot', 'plot the injectors in a bag (Fig. 5/6 panels)'),
     'bench': ('injector_sim.verbs.bench', 'benchmarks: stepper vs scipy, node CPU and latency'),
     'bringup': ('injector_sim.verbs.bringup',

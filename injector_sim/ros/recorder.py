@@ -25,12 +25,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from injector_sim.storage.bag import (
+from injector_sim.storage.bag import is_recorded, make_qos
+from injector_sim.storage.bag_writer import (
+    FLUSH_PERIOD_S,
     INFINITE_NS,
     BagError,
     ThreadedBagWriter,
-    is_recorded,
-    make_qos,
 )
 
 DEFAULT_DEPTH = 1000
@@ -357,7 +357,7 @@ def record(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
     node = rclpy.create_node('injector_sim_recorder', context=context,
                              start_parameter_services=False)
     log = (lambda _text: None) if args.quiet else (lambda text: print(text, flush=True))
-    writer = ThreadedBagWriter(output)
+    writer = ThreadedBagWriter(output, flush_period_s=FLUSH_PERIOD_S)
     recorder = TAKE[args.take](node, writer, depth=args.depth, log=log)
     started = time.monotonic()
     deadline = None if args.duration is None else started + args.duration

@@ -1,24 +1,20 @@
 """rosbag2 bags of the injector topics (MCAP storage, format version 9), ROS-free.
 
 Built on the ``rosbags`` library: it writes the MCAP file (profile ``ros2``, ``ros2msg``
-schemas, ``cdr`` messages) and ``metadata.yaml``; messages are serialized with its Jazzy
-typestore, never by hand. Used by the live recorder (``injector_sim.ros.recorder``, which
-stores the
-CDR bytes it receives as they are), by ``simulate --bag`` (offline, simulated timestamps) and by
-``plot BAG``.
+schemas, ``cdr`` messages; ``storage.bag_writer``) and ``metadata.yaml``
+(``storage.bag_metadata``); messages are serialized with its Jazzy typestore, never by hand.
+Used by the live recorder (``injector_sim.ros.recorder``, which stores the CDR bytes it
+receives as they are), by ``simulate --bag`` (offline, simulated timestamps), by ``plot BAG``
+and ``simulate --replay BAG``. A bag a killed recorder left is read from its intact records
+(``storage.recovery``) until ``reindex`` finishes it.
 """
 
 from __future__ import annotations
 
-import bisect
 import contextlib
 import math
-import operator
-import queue
-import threading
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +33,18 @@ from injector_sim.interface import (
     joint_name,
     split_output_topic,
 )
+from injector_sim.storage.bag_writer import (
+    INFINITE_NS,
+    BagError,
+    BagWriter,
+    typestore,
+)
+from injector_sim.storage.recovery import (
+    StreamRead,
+    is_finished,
+    recover_hint,
+    stream_messages,
+)
 from injector_sim.storage.report_codec import (
     PULSE_STATUS_SUFFIX,
     report_level_message,
@@ -48,19 +56,6 @@ FLOAT_COLUMNS = {topic.name: topic.sample_field for topic in FLOAT_OUTPUTS}
 """Float64 topic basename -> trace column (``injector_sim.analysis.simulate.TRACE_COLUMNS``)."""
 
 DEFAULT_RATE_HZ = 1000.0
-INFINITE_NS = 2**63 - 1  # RMW_DURATION_INFINITE
-
-
-class BagError(ValueError):
-    """A bag that cannot be written or read (missing, not a bag, corrupt)."""
-
-
-@lru_cache(maxsize=1)
-def typestore():
-    """The ROS 2 Jazzy message types of rosbags (definitions, RIHS01 hashes, CDR serde)."""
-    from rosbags.typesys import Stores, get_typestore
-
-    return get_typestore(Stores.ROS2_JAZZY)
 
 
 def is_recorded(topic: str, msgtype: str) -> bool:
@@ -91,151 +86,6 @@ def make_qos(*, history: int = 1, depth: int = 10, reliability: int = 1, durabil
                QosDurability(int(durability)), qos_time(deadline_ns), qos_time(lifespan_ns),
                QosLiveliness(int(liveliness)), qos_time(liveliness_lease_duration_ns),
                bool(avoid_ros_namespace_conventions))
-
-
-# --- writing ----------------------------------------------------------------------------------
-class BagWriter:
-    """A rosbag2 bag being written: MCAP storage, metadata version 9. Not thread-safe."""
-
-    def __init__(self, path: str | Path):
-        from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
-
-        self.path = Path(path)
-        try:
-            self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
-            self._writer.open()
-        except (WriterError, OSError) as error:
-            raise BagError(f'cannot create bag {self.path}: {error}') from None
-        self._connections: list = []
-        self.topics: dict[str, tuple[str, str]] = {}
-        """topic -> (type, type_description_hash) of each connection, in order."""
-        self.counts: dict[str, int] = {}
-        self.closed = False
-
-    def add_topic(self, topic: str, msgtype: str, *, type_hash: str | None = None,
-                  qos: Sequence = ()) -> int:
-        """Register ``topic``; returns the key for :meth:`write`. ``type_hash`` is the
-        publisher's RIHS01 hash (default: the typestore's); ``qos`` the offered profiles."""
-        store = typestore()
-        if msgtype not in store.types:
-            raise BagError(f'{topic}: message type {msgtype} is not in the Jazzy typestore')
-        msgdef, _ = store.generate_msgdef(msgtype, ros_version=2)
-        digest = type_hash or store.hash_rihs01(msgtype)
-        connection = self._writer.add_connection(topic, msgtype, msgdef=msgdef, rihs01=digest,
-                                                 offered_qos_profiles=list(qos))
-        self._connections.append(connection)
-        self.topics[topic] = (msgtype, digest)
-        self.counts[topic] = 0
-        return len(self._connections) - 1
-
-    def write(self, key: int, t_ns: int, data: bytes | memoryview) -> None:
-        """Store one CDR-serialized message with log time ``t_ns``."""
-        connection = self._connections[key]
-        self._writer.write(connection, t_ns, data)
-        self.counts[connection.topic] += 1
-
-    def write_message(self, key: int, t_ns: int, message) -> None:
-        """Serialize a typestore message and store it."""
-        msgtype = self._connections[key].msgtype
-        self.write(key, t_ns, typestore().serialize_cdr(message, msgtype))
-
-    def set_custom_data(self, key: str, value: str) -> None:
-        self._writer.set_custom_data(key, value)
-
-    def close(self) -> None:
-        """Write the MCAP summary and metadata.yaml. Idempotent."""
-        if not self.closed:
-            self.closed = True
-            self._writer.close()
-
-    def __enter__(self) -> BagWriter:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
-class ThreadedBagWriter:
-    """A :class:`BagWriter` fed through a queue by one writer thread, so whoever receives the
-    messages never waits for the disk. Submit batches of ``(key, t_ns, data)``.
-
-    Messages are written in log-time order: a batch comes with a horizon, a time before which
-    every message has been submitted (for the recorder: the instant it began taking them);
-    later ones are held back and merged with the next batch."""
-
-    def __init__(self, path: str | Path):
-        self.bag = BagWriter(path)
-        self.path = self.bag.path
-        self._queue: queue.SimpleQueue = queue.SimpleQueue()
-        self._lock = threading.Lock()
-        self._submitted = 0
-        self._written = 0
-        self.max_backlog = 0
-        """Most messages ever submitted and not yet written."""
-        self.error: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, name='bag-writer', daemon=True)
-        self._thread.start()
-
-    def add_topic(self, topic: str, msgtype: str, *, type_hash: str | None = None,
-                  qos: Sequence = ()) -> int:
-        with self._lock:  # the writer thread takes it per batch
-            return self.bag.add_topic(topic, msgtype, type_hash=type_hash, qos=qos)
-
-    def submit(self, batch: list[tuple[int, int, bytes]], horizon_ns: int | None = None
-               ) -> None:
-        """Queue ``batch``; ``horizon_ns``: no message submitted later has an earlier log time
-        (None: write the batch as it comes, unsorted)."""
-        if batch or horizon_ns is not None:
-            self._submitted += len(batch)
-            backlog = self._submitted - self._written
-            if backlog > self.max_backlog:
-                self.max_backlog = backlog
-            self._queue.put((batch, horizon_ns))
-
-    @property
-    def backlog(self) -> int:
-        return self._submitted - self._written
-
-    def _run(self) -> None:
-        held: list[tuple[int, int, bytes]] = []
-        by_time = operator.itemgetter(1)
-        while True:
-            item = self._queue.get()
-            if item is None:
-                batch, horizon = held, None
-                held = []
-                batch.sort(key=by_time)
-            else:
-                batch, horizon = item
-                if horizon is not None:
-                    batch = held + batch
-                    batch.sort(key=by_time)
-                    cut = bisect.bisect_left(batch, horizon, key=by_time)
-                    batch, held = batch[:cut], batch[cut:]
-            if self.error is None:
-                try:
-                    with self._lock:
-                        write = self.bag.write
-                        for key, t_ns, data in batch:
-                            write(key, t_ns, data)
-                except BaseException as error:  # reported by close()
-                    self.error = error
-            self._written += len(batch)
-            if item is None:
-                return
-
-    def close(self) -> None:
-        """Write what is queued, then close the bag (summary, metadata.yaml)."""
-        if self._thread.is_alive():
-            self._queue.put(None)
-            self._thread.join()
-        self.bag.close()
-        if self.error is not None:
-            raise BagError(f'writing {self.path} failed: {self.error}') from self.error
-
-    @property
-    def counts(self) -> dict[str, int]:
-        return self.bag.counts
 
 
 # --- offline bags -----------------------------------------------------------------------------
@@ -378,6 +228,8 @@ class BagInfo:
     duration_ns: int
     message_count: int
     topics: dict[str, TopicInfo]
+    finished: bool = True
+    """False for a bag its recorder did not finish (read from its intact records)."""
 
 
 @contextlib.contextmanager
@@ -388,6 +240,9 @@ def open_bag(path: str | Path) -> Iterator:
     path = Path(path)
     if not path.exists():
         raise BagError(f'bag {path} does not exist')
+    if unfinished_mcap(path) is not None:
+        raise BagError(f'bag {path} was not finished (its recorder was killed?): run '
+                       f'`{recover_hint(path)}` to make it readable by every reader')
     if path.is_dir() and not (path / 'metadata.yaml').exists():
         raise BagError(f'{path} is not a rosbag2 bag (no metadata.yaml)')
     try:
@@ -400,6 +255,16 @@ def open_bag(path: str | Path) -> Iterator:
     finally:
         with contextlib.suppress(Exception):
             reader.close()
+
+
+def unfinished_mcap(path: str | Path) -> Path | None:
+    """The MCAP file of a bag directory its writer did not finish (a killed recorder), else
+    None: read with :mod:`injector_sim.storage.recovery` until ``reindex`` finishes it."""
+    path = Path(path)
+    files = sorted(path.glob('*.mcap')) if path.is_dir() else []
+    if len(files) == 1 and not is_finished(files[0]):
+        return files[0]
+    return None
 
 
 def _one_line(error: BaseException) -> str:
@@ -420,7 +285,10 @@ def read_metadata(path: str | Path) -> dict:
 
 
 def bag_info(path: str | Path) -> BagInfo:
-    """Topics (type, count, hash, offered QoS) and extent of a bag."""
+    """Topics (type, count, hash, offered QoS) and extent of a bag; of an unfinished one
+    (``finished`` False), what its intact records hold."""
+    if (unfinished := unfinished_mcap(path)) is not None:
+        return _unfinished_info(Path(path), unfinished)
     with open_bag(path) as reader:
         topics: dict[str, TopicInfo] = {}
         for connection in reader.connections:
@@ -437,12 +305,39 @@ def bag_info(path: str | Path) -> BagInfo:
                        reader.duration, reader.message_count, topics)
 
 
+def _unfinished_info(path: Path, mcap: Path) -> BagInfo:
+    read = StreamRead()
+    topics: dict[str, TopicInfo] = {}
+    start_ns, end_ns = INFINITE_NS, 0
+    for channel, t_ns, _ in stream_messages(mcap, read):
+        info = topics.get(channel.topic)
+        if info is None:
+            info = topics[channel.topic] = TopicInfo(channel.topic, channel.msgtype, 0, '')
+        info.count += 1
+        start_ns, end_ns = min(start_ns, t_ns), max(end_ns, t_ns)
+    meta = read_metadata(path) if (path / 'metadata.yaml').exists() else {}
+    for entry in meta.get('topics_with_message_count') or []:
+        topic = entry['topic_metadata']
+        if topic['name'] in topics:
+            topics[topic['name']].type_hash = topic.get('type_description_hash', '')
+    count = sum(t.count for t in topics.values())
+    return BagInfo(path, meta.get('storage_identifier', 'mcap'), meta.get('version', 0),
+                   start_ns if count else 0, end_ns - start_ns if count else 0, count, topics,
+                   finished=False)
+
+
 def read_messages(path: str | Path, topics: Iterable[str] | None = None
                   ) -> Iterator[tuple[str, str, int, object]]:
     """``(topic, type, log_time_ns, message)`` in log-time order, deserialized with the
     typestore. Corrupt data raises :class:`BagError`."""
     wanted = None if topics is None else set(topics)
     store = typestore()
+    if (unfinished := unfinished_mcap(path)) is not None:
+        for channel, t_ns, data in stream_messages(unfinished):
+            if wanted is None or channel.topic in wanted:
+                yield (channel.topic, channel.msgtype, t_ns,
+                       store.deserialize_cdr(data, channel.msgtype))
+        return
     with open_bag(path) as reader:
         connections = [c for c in reader.connections if wanted is None or c.topic in wanted]
         if not connections:

@@ -19,7 +19,7 @@ from std_msgs.msg import Float64  # noqa: E402
 from injector_sim.ros.recorder import TAKE, Recorder  # noqa: E402
 from injector_sim.ros.waiting import wait_for  # noqa: E402
 from injector_sim.storage import bag  # noqa: E402
-from injector_sim.storage.bag import ThreadedBagWriter  # noqa: E402
+from injector_sim.storage.bag_writer import ThreadedBagWriter  # noqa: E402
 
 TOPIC = '/injector/inj1/current'
 COUNT = 200

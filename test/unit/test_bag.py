@@ -16,6 +16,7 @@ from injector_sim.interface import split_output_topic
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.stepper import InjectorStepper
 from injector_sim.storage import bag
+from injector_sim.storage.bag_writer import ThreadedBagWriter
 from injector_sim.storage.report_codec import REPORT_FIELDS, decode_report_values
 
 INJECTOR_TOPICS = [f'/injector/{t}'
@@ -179,7 +180,7 @@ def test_existing_bag_is_not_overwritten(offline_bag):
 
 
 def test_threaded_writer(tmp_path):
-    writer = bag.ThreadedBagWriter(tmp_path / 'tw')
+    writer = ThreadedBagWriter(tmp_path / 'tw')
     key = writer.add_topic('/x/current', bag.FLOAT64)
     data = bag.typestore().serialize_cdr(bag.float64_message(1.5), bag.FLOAT64)
     for k in range(10):

@@ -1,0 +1,247 @@
+"""Writing rosbag2 bags (MCAP storage, format version 9) over rosbags, crash-safe, ROS-free.
+
+``BagWriter`` writes one bag from one thread; ``ThreadedBagWriter`` feeds it from a queue so
+the live recorder never waits for the disk. A recording flushes every ``FLUSH_PERIOD_S``: a
+killed recorder leaves metadata.yaml and an MCAP missing only its summary
+(``injector_sim.storage.recovery``).
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+import operator
+import os
+import queue
+import threading
+import time
+from collections.abc import Sequence
+from functools import lru_cache
+from pathlib import Path
+
+from injector_sim.storage.bag_metadata import (
+    ROS_DISTRO,
+    TYPESTORE_NAME,
+    TopicEntry,
+    metadata_dict,
+    write_metadata,
+)
+
+INFINITE_NS = 2**63 - 1  # RMW_DURATION_INFINITE
+FLUSH_PERIOD_S = 0.5
+"""How often a live recording closes its MCAP chunk, syncs it to disk and rewrites
+metadata.yaml: what a killed recorder (or a power loss) can lose (docs/recording.md)."""
+
+
+class BagError(ValueError):
+    """A bag that cannot be written or read (missing, not a bag, corrupt)."""
+
+
+@lru_cache(maxsize=1)
+def typestore():
+    """The ROS 2 Jazzy message types of rosbags (definitions, RIHS01 hashes, CDR serde)."""
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores(TYPESTORE_NAME))
+
+
+class BagWriter:
+    """A rosbag2 bag being written: MCAP storage, metadata version 9. Not thread-safe.
+
+    metadata.yaml is written at once and at every :meth:`flush`; with ``flush_period_s`` the
+    writer flushes by itself that often (a recording), so a killed writer leaves a bag whose
+    MCAP lacks only its summary: ``storage.recovery`` reads it, ``reindex`` finishes it."""
+
+    def __init__(self, path: str | Path, *, flush_period_s: float | None = None):
+        from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+
+        self.path = Path(path)
+        try:
+            self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+            self._writer.open()
+        except (WriterError, OSError) as error:
+            raise BagError(f'cannot create bag {self.path}: {error}') from None
+        self._connections: list = []
+        self.topics: dict[str, tuple[str, str]] = {}
+        """topic -> (type, type_description_hash) of each connection, in order."""
+        self.counts: dict[str, int] = {}
+        self.closed = False
+        self.file_name = self._writer.storage.path.name
+        self.flush_period_s = flush_period_s
+        self.flushes = 0
+        self._next_flush_s = math.inf if flush_period_s is None \
+            else time.monotonic() + flush_period_s
+        self._write_metadata()
+
+    def add_topic(self, topic: str, msgtype: str, *, type_hash: str | None = None,
+                  qos: Sequence = ()) -> int:
+        """Register ``topic``; returns the key for :meth:`write`. ``type_hash`` is the
+        publisher's RIHS01 hash (default: the typestore's); ``qos`` the offered profiles."""
+        store = typestore()
+        if msgtype not in store.types:
+            raise BagError(f'{topic}: message type {msgtype} is not in the Jazzy typestore')
+        msgdef, _ = store.generate_msgdef(msgtype, ros_version=2)
+        digest = type_hash or store.hash_rihs01(msgtype)
+        connection = self._writer.add_connection(topic, msgtype, msgdef=msgdef, rihs01=digest,
+                                                 offered_qos_profiles=list(qos))
+        self._connections.append(connection)
+        self.topics[topic] = (msgtype, digest)
+        self.counts[topic] = 0
+        return len(self._connections) - 1
+
+    def write(self, key: int, t_ns: int, data: bytes | memoryview) -> None:
+        """Store one CDR-serialized message with log time ``t_ns``."""
+        connection = self._connections[key]
+        self._writer.write(connection, t_ns, data)
+        self.counts[connection.topic] += 1
+        if time.monotonic() >= self._next_flush_s:
+            self.flush()
+
+    def write_message(self, key: int, t_ns: int, message) -> None:
+        """Serialize a typestore message and store it."""
+        msgtype = self._connections[key].msgtype
+        self.write(key, t_ns, typestore().serialize_cdr(message, msgtype))
+
+    def set_custom_data(self, key: str, value: str) -> None:
+        self._writer.set_custom_data(key, value)
+
+    def flush(self) -> None:
+        """Close the MCAP chunk (if it holds messages), sync the file to disk, rewrite
+        metadata.yaml: everything written so far survives a kill or a power loss."""
+        if self.closed:
+            return
+        storage = self._writer.storage  # rosbags' McapWriter (pinned by test_bag.py)
+        if storage.chunk.msgs:
+            storage.close_chunk()
+        storage.bio.flush()
+        os.fsync(storage.bio.fileno())
+        self._write_metadata()
+        self.flushes += 1
+        if self.flush_period_s is not None:
+            self._next_flush_s = time.monotonic() + self.flush_period_s
+
+    def flush_if_due(self) -> None:
+        if time.monotonic() >= self._next_flush_s:
+            self.flush()
+
+    def _write_metadata(self) -> None:
+        writer = self._writer
+        topics = [TopicEntry(c.topic, c.msgtype, c.digest, c.ext.offered_qos_profiles,
+                             writer.counts[c.id]) for c in writer.connections]
+        write_metadata(self.path, metadata_dict(self.file_name, topics, writer.min_timestamp,
+                                                writer.max_timestamp, writer.custom_data))
+
+    def close(self) -> None:
+        """Write the MCAP summary and metadata.yaml. Idempotent."""
+        if not self.closed:
+            storage = self._writer.storage
+            close_storage = storage.close
+
+            def close_with_distro(version: int, metadata: str) -> None:
+                # rosbags names itself as the distribution in the MCAP's copy of the metadata
+                close_storage(version, metadata.replace('ros_distro: rosbags',
+                                                        f'ros_distro: {ROS_DISTRO}'))
+
+            storage.close = close_with_distro
+            self._writer.close()
+            self._write_metadata()
+            self.closed = True
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class ThreadedBagWriter:
+    """A :class:`BagWriter` fed through a queue by one writer thread, so whoever receives the
+    messages never waits for the disk. Submit batches of ``(key, t_ns, data)``.
+
+    Messages are written in log-time order: a batch comes with a horizon, a time before which
+    every message has been submitted (for the recorder: the instant it began taking them);
+    later ones are held back and merged with the next batch."""
+
+    def __init__(self, path: str | Path, *, flush_period_s: float | None = None):
+        self.bag = BagWriter(path, flush_period_s=flush_period_s)
+        self.path = self.bag.path
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._submitted = 0
+        self._written = 0
+        self.max_backlog = 0
+        """Most messages ever submitted and not yet written."""
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name='bag-writer', daemon=True)
+        self._thread.start()
+
+    def add_topic(self, topic: str, msgtype: str, *, type_hash: str | None = None,
+                  qos: Sequence = ()) -> int:
+        with self._lock:  # the writer thread takes it per batch
+            return self.bag.add_topic(topic, msgtype, type_hash=type_hash, qos=qos)
+
+    def submit(self, batch: list[tuple[int, int, bytes]], horizon_ns: int | None = None
+               ) -> None:
+        """Queue ``batch``; ``horizon_ns``: no message submitted later has an earlier log time
+        (None: write the batch as it comes, unsorted)."""
+        if batch or horizon_ns is not None:
+            self._submitted += len(batch)
+            backlog = self._submitted - self._written
+            if backlog > self.max_backlog:
+                self.max_backlog = backlog
+            self._queue.put((batch, horizon_ns))
+
+    @property
+    def backlog(self) -> int:
+        return self._submitted - self._written
+
+    def _run(self) -> None:
+        held: list[tuple[int, int, bytes]] = []
+        by_time = operator.itemgetter(1)
+        timeout_s = self.bag.flush_period_s
+        while True:
+            try:
+                item = self._queue.get(timeout=timeout_s)
+            except queue.Empty:  # nothing to write: flush what was, on time
+                if self.error is None:
+                    try:
+                        with self._lock:
+                            self.bag.flush_if_due()
+                    except BaseException as error:  # reported by close()
+                        self.error = error
+                continue
+            if item is None:
+                batch, horizon = held, None
+                held = []
+                batch.sort(key=by_time)
+            else:
+                batch, horizon = item
+                if horizon is not None:
+                    batch = held + batch
+                    batch.sort(key=by_time)
+                    cut = bisect.bisect_left(batch, horizon, key=by_time)
+                    batch, held = batch[:cut], batch[cut:]
+            if self.error is None:
+                try:
+                    with self._lock:
+                        write = self.bag.write
+                        for key, t_ns, data in batch:
+                            write(key, t_ns, data)
+                except BaseException as error:  # reported by close()
+                    self.error = error
+            self._written += len(batch)
+            if item is None:
+                return
+
+    def close(self) -> None:
+        """Write what is queued, then close the bag (summary, metadata.yaml)."""
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
+        self.bag.close()
+        if self.error is not None:
+            raise BagError(f'writing {self.path} failed: {self.error}') from self.error
+
+    @property
+    def counts(self) -> dict[str, int]:
+        return self.bag.counts

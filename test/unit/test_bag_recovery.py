@@ -1,0 +1,112 @@
+"""A bag writer killed with SIGKILL mid-recording: the project's reader reads what it flushed
+(and open_bag names ``reindex``), ``reindex`` finishes the bag, rosbags and the mcap library
+then read it; at most one flush period plus the writer's queue is lost."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+import yaml
+
+from injector_sim.__main__ import main as cli
+from injector_sim.storage import bag
+from injector_sim.storage.bag_metadata import ROS_DISTRO
+from injector_sim.storage.bag_writer import FLUSH_PERIOD_S, BagWriter
+from injector_sim.storage.recovery import is_finished, mcap_file, stream_messages
+
+WRITER = textwrap.dedent("""
+    import sys, time
+    from injector_sim.storage import bag
+    from injector_sim.storage.bag_writer import ThreadedBagWriter, FLUSH_PERIOD_S
+    writer = ThreadedBagWriter(sys.argv[1], flush_period_s=FLUSH_PERIOD_S)
+    key = writer.add_topic('/injector/current', bag.FLOAT64, qos=[bag.offline_qos()])
+    store, n = bag.typestore(), 0
+    while True:
+        batch = []
+        for _ in range(20):
+            data = store.serialize_cdr(bag.float64_message(n), bag.FLOAT64)
+            batch.append((key, time.time_ns(), data))
+            n += 1
+        writer.submit(batch, time.time_ns())
+        print(n, batch[-1][1], flush=True)
+        time.sleep(0.005)
+""")
+
+
+@pytest.fixture
+def killed_bag(tmp_path):
+    """A bag whose writer was killed with SIGKILL after about 3 s; (path, last line printed:
+    messages submitted and the last log time)."""
+    path = tmp_path / 'killed'
+    log = tmp_path / 'writer.log'
+    with log.open('w') as out:
+        process = subprocess.Popen([sys.executable, '-c', WRITER, str(path)], stdout=out)
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and log.read_text().count('\n') < 100:
+            time.sleep(0.05)  # started (the interpreter's start-up is machine load)
+        time.sleep(3.0)
+        process.send_signal(signal.SIGKILL)
+        process.wait()
+    last = log.read_text().splitlines()[-1].split()
+    return path, int(last[0]), int(last[1])
+
+
+def test_killed_writer_bag_is_read_then_reindexed(killed_bag, capsys):
+    from mcap.reader import make_reader
+    from rosbags.rosbag2 import Reader
+
+    path, submitted, last_submitted_ns = killed_bag
+    assert (path / 'metadata.yaml').exists()  # written early, rewritten at every flush
+    assert not is_finished(mcap_file(path))
+    with pytest.raises(bag.BagError, match='reindex'):
+        with bag.open_bag(path):
+            pass
+    messages = list(bag.read_messages(path))  # the project's reader reads the intact part
+    values = [m.data for _, _, _, m in messages]
+    assert values == [float(k) for k in range(len(values))]  # in order, none torn or doubled
+    assert not bag.bag_info(path).finished
+    lost_s = (last_submitted_ns - messages[-1][2]) * 1e-9
+    assert 0.0 <= lost_s <= 1.0, lost_s
+
+    assert cli(['reindex', str(path)]) == 0
+    assert 'recovered' in capsys.readouterr().out
+    assert is_finished(mcap_file(path))
+    with Reader(path) as reader:
+        assert reader.message_count == len(values)
+    with mcap_file(path).open('rb') as stream:
+        assert sum(1 for _ in make_reader(stream).iter_messages()) == len(values)
+    meta = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['message_count'] == len(values) and meta['ros_distro'] == ROS_DISTRO
+    assert [m.data for _, _, _, m in bag.read_messages(path)] == values
+    assert cli(['reindex', str(path)]) == 0  # a finished bag is left as it is
+    assert 'nothing to do' in capsys.readouterr().out
+
+
+def test_flush_makes_every_written_message_recoverable(tmp_path):
+    path = tmp_path / 'flushed'
+    writer = BagWriter(path, flush_period_s=FLUSH_PERIOD_S)
+    key = writer.add_topic('/injector/lift', bag.FLOAT64)
+    for k in range(10):
+        writer.write_message(key, k, bag.float64_message(k))
+    writer.flush()  # what a kill leaves: no summary, no footer
+    messages = list(stream_messages(mcap_file(path)))
+    assert [(c.topic, c.msgtype, t) for c, t, _ in messages] == [
+        ('/injector/lift', bag.FLOAT64, k) for k in range(10)]
+    meta = bag.read_metadata(path)
+    assert meta['message_count'] == 10 and meta['ros_distro'] == ROS_DISTRO
+    writer.close()
+    assert bag.read_metadata(path)['ros_distro'] == ROS_DISTRO
+
+
+def test_rosbags_internals_the_flush_rests_on(tmp_path):
+    """BagWriter.flush closes rosbags' pending MCAP chunk and syncs its file."""
+    writer = BagWriter(tmp_path / 'internals')
+    storage = writer._writer.storage
+    assert callable(storage.close_chunk) and hasattr(storage.chunk, 'msgs')
+    assert storage.bio.fileno() >= 0
+    writer.close()
