@@ -111,3 +111,16 @@ def split_output_topic(topic: str, msg_type: str) -> tuple[str, str] | None:
     if namespace and output is not None and output.msg_type == msg_type:
         return namespace, name
     return None
+
+
+INPUTS_BY_NAME = {**INPUT_TOPICS, **NODE_INPUT_TOPICS}
+"""Every input topic's basename -> type: an injector's and the node's."""
+
+
+def split_input_topic(topic: str, msg_type: str) -> tuple[str, str] | None:
+    """``('/injector/inj1', 'command')`` (or ``('/injector', 'schedule')``) for an input topic
+    of the right type, else None: what an ECU asks of the node (recorded, replayed)."""
+    namespace, _, name = topic.rpartition('/')
+    if namespace and INPUTS_BY_NAME.get(name) == msg_type:
+        return namespace, name
+    return None

@@ -22,7 +22,7 @@ import importlib
 import signal
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from injector_sim.storage.bag import is_recorded, make_qos
@@ -37,6 +37,12 @@ DEFAULT_DEPTH = 1000
 """History depth of the recorder's subscriptions (1 s of samples at 1 kHz)."""
 ORDER_MARGIN_NS = 50_000_000
 """Messages received in the last 50 ms before a take are held back to be sorted with the next."""
+STREAM_IDLE_S = 1.0
+"""A publisher's stream silent this long is over (the publisher died): a lower sequence number
+then begins a new one instead of meaning two publishers at once."""
+TAIL_GRACE_S = 0.5
+"""After a stop, how long the recorder waits for a message sent after it on each topic (the
+end of the tail it counts losses in)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -60,6 +66,18 @@ def default_output() -> str:
 
 
 @dataclass
+class _Stream:
+    """The messages of one publisher incarnation on a topic: DDS publication sequence
+    numbers ``first`` to ``last`` received (a restarted publisher counts from 1 again)."""
+
+    first: int
+    last: int
+    gaps: int = 0
+    seen_s: float = 0.0
+    """When it last received (monotonic)."""
+
+
+@dataclass
 class _Topic:
     name: str
     msgtype: str
@@ -68,36 +86,66 @@ class _Topic:
     key: int
     publishers: int
     count: int = 0
-    first_seq: int | None = None
-    last_seq: int = 0
-    seq_gaps: int = 0
-    seq_unordered: bool = False
+    streams: list[_Stream] = field(default_factory=list)
+    concurrent: bool = False
+    """Two publishers sent at once (their numbers interleave): sent and missing unknown."""
+    tail_seq: int | None = None
+    """The first sequence number of the newest stream sent after the recording stopped (not
+    recorded): the numbers missing before it are the tail losses."""
 
-    def account(self, seqs: list[int | None]) -> None:
-        """Count messages taken with these DDS publication sequence numbers (None: unknown)."""
-        last, gaps, unordered = self.last_seq, 0, False
+    def account(self, seqs: list[int | None], now_s: float | None = None) -> None:
+        """Count messages taken (at ``now_s``, monotonic) with these DDS publication sequence
+        numbers (None: unknown).
+
+        A number continues the stream with the greatest last number below it among the newest
+        and those that received within ``STREAM_IDLE_S`` (an older one: publishers sending at
+        once, counts unknown); without one it begins a new stream (the publisher restarted
+        and counts from 1 again)."""
+        now_s = time.monotonic() if now_s is None else now_s
+        streams = self.streams
         for seq in seqs:
             if seq is None:
                 continue
-            if self.first_seq is None:
-                self.first_seq, last = seq, seq - 1
-            if seq > last + 1:
-                gaps += seq - last - 1
-            elif seq <= last:
-                unordered = True
-            last = seq
+            newest = streams[-1] if streams else None
+            stream = newest if newest is not None and seq > newest.last else None
+            for candidate in streams[:-1]:
+                if stream is not None and candidate.last <= stream.last:
+                    continue
+                if candidate.last < seq and now_s - candidate.seen_s < STREAM_IDLE_S:
+                    stream = candidate
+            if stream is None:
+                streams.append(_Stream(seq, seq, seen_s=now_s))
+                continue
+            if stream is not newest:
+                self.concurrent = True
+            stream.gaps += seq - stream.last - 1
+            stream.last = seq
+            stream.seen_s = now_s
         self.count += len(seqs)
-        self.last_seq = last
-        self.seq_gaps += gaps
-        self.seq_unordered |= unordered
+
+    @property
+    def restarts(self) -> int:
+        """How often a new publisher took over the topic while it was recorded."""
+        return max(0, len(self.streams) - 1)
+
+    @property
+    def seq_gaps(self) -> int:
+        return sum(s.gaps for s in self.streams)
 
     def sent(self) -> int | None:
-        """Messages the publisher sent from the first to the last one received, if known."""
-        if self.first_seq is None:
+        """Messages the publisher(s) sent while recorded, if known: each stream from its first
+        to its last number (to ``tail_seq`` for the newest, the tail), and for a publisher
+        that (re)appeared while the topic was recorded, its messages before the first
+        received (sent before it matched the recorder)."""
+        if not self.streams:
             return 0
-        if self.seq_unordered or self.publishers != 1:
+        if self.concurrent:
             return None
-        return self.last_seq - self.first_seq + 1
+        total = sum(s.last - s.first + 1 for s in self.streams)
+        total += sum(s.first - 1 for s in self.streams[1:])
+        if self.tail_seq is not None and self.tail_seq > self.streams[-1].last:
+            total += self.tail_seq - self.streams[-1].last - 1
+        return total
 
 
 def _message_class(msgtype: str) -> type:
@@ -147,6 +195,9 @@ class Recorder:
         self.topics: list[_Topic] = []
         self._skipped: set[str] = set()
         self._wait_set = None
+        self.stop_ns: int | None = None
+        """Wall-clock instant the recording stopped (:meth:`finish`); later messages are not
+        recorded."""
 
     def _callback(self, topic: _Topic):
         """The subscription's callback: none runs, take() drains the subscriptions itself."""
@@ -186,9 +237,8 @@ class Recorder:
             added += 1
             self.log(f'record: subscribed to {name} [{msgtype}], {qos.reliability.name.lower()} '
                      f'{qos.durability.name.lower()}, {len(infos)} publisher(s)')
-        for topic in self.topics:  # a second publisher makes the sequence numbers ambiguous
-            if topic.publishers == 1 and self.node.count_publishers(topic.name) > 1:
-                topic.publishers = self.node.count_publishers(topic.name)
+        for topic in self.topics:
+            topic.publishers = max(topic.publishers, self.node.count_publishers(topic.name))
         return added
 
     def spin_once(self, timeout_s: float) -> int:
@@ -220,6 +270,7 @@ class Recorder:
         """
         now_ns = time.time_ns()
         horizon_ns = now_ns - ORDER_MARGIN_NS
+        stop_ns = self.stop_ns
         batch: list[tuple[int, int, bytes]] = []
         append = batch.append
         for topic in self.topics:
@@ -231,11 +282,34 @@ class Recorder:
                 if taken is None:
                     break
                 data, info = taken
+                if stop_ns is not None and info['source_timestamp'] > stop_ns:
+                    self._note_tail(topic, info['publication_sequence_number'])
+                    continue
                 seqs.append(info['publication_sequence_number'])
                 append((key, info['received_timestamp'] or now_ns, data))
             topic.account(seqs)
         self.writer.submit(batch, horizon_ns)
         return len(batch)
+
+    def _note_tail(self, topic: _Topic, seq: int | None) -> None:
+        """A message sent after the stop: not recorded, its number closes the tail."""
+        if topic.tail_seq is None and seq is not None and topic.streams \
+                and seq > topic.streams[-1].last:
+            topic.tail_seq = seq
+
+    def finish(self, grace_s: float = TAIL_GRACE_S) -> None:
+        """Stop recording now: take what was sent before, and for up to ``grace_s`` wait
+        for each topic's first message sent after the stop, so that messages sent before it
+        and never received count as missing (the tail losses)."""
+        self.stop_ns = time.time_ns()
+        deadline = time.monotonic() + grace_s
+        while True:
+            self.take()
+            waiting = [t for t in self.topics if t.tail_seq is None and t.streams]
+            left_s = deadline - time.monotonic()
+            if not waiting or left_s <= 0.0:
+                return
+            self.spin_once(min(0.05, left_s))
 
     def close(self) -> None:
         for topic in self.topics:
@@ -243,15 +317,16 @@ class Recorder:
         self._wait_set = None
 
     def summary(self, elapsed_s: float) -> str:
-        rows = [('topic', 'type', 'recorded', 'sent', 'missing')]
+        rows = [('topic', 'type', 'recorded', 'sent', 'missing', 'restarts')]
         total = 0
         for topic in sorted(self.topics, key=lambda t: t.name):
             sent = topic.sent()
             total += topic.count
             rows.append((topic.name, topic.msgtype, str(topic.count),
                          '?' if sent is None else str(sent),
-                         '?' if sent is None else str(sent - topic.count)))
-        widths = [max(len(r[i]) for r in rows) for i in range(5)]
+                         '?' if sent is None else str(sent - topic.count),
+                         str(topic.restarts)))
+        widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
         lines = [f'record: {total} messages on {len(self.topics)} topics in {elapsed_s:.1f} s '
                  f'({total / max(elapsed_s, 1e-9):.0f} msg/s) to {self.writer.path}, '
                  f'max writer backlog {self.writer.max_backlog} messages']
@@ -263,13 +338,14 @@ class Recorder:
 
 def parse_summary(text: str) -> dict[str, dict]:
     """The table of :meth:`Recorder.summary` in ``text`` (a recorder's output): topic ->
-    {type, recorded, sent (None where unknown)}."""
+    {type, recorded, sent (None where unknown), restarts (0 in tables before the column)}."""
     rows = {}
     for line in text.splitlines():
         parts = line.split()
-        if len(parts) == 5 and parts[0].startswith('/') and parts[2].isdigit():
+        if len(parts) in (5, 6) and parts[0].startswith('/') and parts[2].isdigit():
             rows[parts[0]] = {'type': parts[1], 'recorded': int(parts[2]),
-                              'sent': None if parts[3] == '?' else int(parts[3])}
+                              'sent': None if parts[3] == '?' else int(parts[3]),
+                              'restarts': int(parts[5]) if len(parts) == 6 else 0}
     return rows
 
 
@@ -291,6 +367,9 @@ class ExecutorRecorder(Recorder):
         key, append = topic.key, self._batch.append
 
         def receive(data: bytes, info) -> None:
+            if self.stop_ns is not None and info['source_timestamp'] > self.stop_ns:
+                self._note_tail(topic, info['publication_sequence_number'])
+                return
             topic.account([info['publication_sequence_number']])
             append((key, info['received_timestamp'] or time.time_ns(), data))
 
@@ -372,7 +451,7 @@ def record(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
                 recorder.discover()
                 next_poll = now + args.poll_period
             recorder.spin_once(0.05)
-        recorder.take()  # what is still queued in the subscriptions
+        recorder.finish()  # what is still queued in the subscriptions, and the tail
         if stop:
             log(f'record: {signal.Signals(stop[0]).name}: finishing the bag')
     finally:

@@ -31,6 +31,7 @@ from injector_sim.interface import (
     SIGNALS_TOPIC,
     is_plunger_joint,
     joint_name,
+    split_input_topic,
     split_output_topic,
 )
 from injector_sim.storage.bag_writer import (
@@ -59,10 +60,12 @@ DEFAULT_RATE_HZ = 1000.0
 
 
 def is_recorded(topic: str, msgtype: str) -> bool:
-    """Whether the recorder records ``topic`` (injector topics and ``/diagnostics``)."""
+    """Whether the recorder records ``topic``: the injectors' outputs and inputs, the node's
+    inputs and ``/diagnostics``."""
     if topic == DIAGNOSTICS_TOPIC:
         return msgtype == DIAGNOSTIC_ARRAY
-    return split_output_topic(topic, msgtype) is not None
+    return (split_output_topic(topic, msgtype) is not None
+            or split_input_topic(topic, msgtype) is not None)
 
 
 # --- QoS --------------------------------------------------------------------------------------

@@ -209,6 +209,12 @@ def test_topic_classification():
     assert split('/injector/command', bag.FLOAT64) is None
     assert bag.is_recorded('/diagnostics', bag.DIAGNOSTIC_ARRAY)
     assert not bag.is_recorded('/rosout', 'rcl_interfaces/msg/Log')
+    for topic, msgtype in (('/injector/inj1/command', bag.FLOAT64),
+                           ('/injector/inj1/gate', 'std_msgs/msg/Bool'),
+                           ('/injector/schedule', 'trajectory_msgs/msg/JointTrajectory'),
+                           ('/injector/supply_voltage', bag.FLOAT64)):
+        assert bag.is_recorded(topic, msgtype), topic  # the inputs: a bag can be replayed
+    assert not bag.is_recorded('/injector/gate', bag.FLOAT64)
 
 
 def test_simulate_bag_plot_round_trip(tmp_path, capsys):
