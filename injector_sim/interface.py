@@ -16,6 +16,10 @@ DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 JOINT_TRAJECTORY = 'trajectory_msgs/msg/JointTrajectory'
 
 DIAGNOSTICS_TOPIC = '/diagnostics'
+CLOCK_TOPIC = '/clock'
+CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
+"""Sim time: the node's clock when ``use_sim_time`` (recorded, so a replay knows when each
+input arrived on it)."""
 NODE_NAME = 'injector'
 JOINT_NAME = 'plunger'
 """The joint of a node's single unnamed injector; a named one's is ``<name>_plunger``

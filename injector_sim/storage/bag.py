@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from injector_sim.interface import (
+    CLOCK_TOPIC,
+    CLOCK_TYPE,
     DIAGNOSTIC_ARRAY,
     DIAGNOSTICS_TOPIC,
     FLOAT64,
@@ -64,6 +66,8 @@ def is_recorded(topic: str, msgtype: str) -> bool:
     inputs and ``/diagnostics``."""
     if topic == DIAGNOSTICS_TOPIC:
         return msgtype == DIAGNOSTIC_ARRAY
+    if topic == CLOCK_TOPIC:
+        return msgtype == CLOCK_TYPE
     return (split_output_topic(topic, msgtype) is not None
             or split_input_topic(topic, msgtype) is not None)
 

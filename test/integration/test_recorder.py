@@ -2,7 +2,9 @@
 
 A recorder stopped with SIGINT (or SIGTERM) mid-run leaves a complete bag: readable by rosbags
 and by the mcap library's ROS 2 decoder, metadata.yaml version 9 with hashes and offered QoS,
-every message the node sent while subscribed, in order, with the right values.
+every message the node sent while subscribed (and the commands sent to it), in order, with the
+right values. One killed with SIGKILL leaves a bag the project reads and ``reindex`` finishes,
+short of at most the last second. A node killed and restarted keeps the counts known.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow]
 INJECTORS = ('inj1', 'inj2')
 BASES = tuple(t.name for t in OUTPUT_TOPICS)
 TOPICS = [f'/injector/{n}/{b}' for n in INJECTORS for b in BASES] + ['/diagnostics']
+COMMANDS = [f'/injector/{n}/command' for n in INJECTORS]
 
 
 def _node(ros_process):
@@ -65,8 +68,9 @@ def _fire_pulses(rclpy_node, wait_for, seconds: float, period_s: float = 0.05) -
     return fired
 
 
-def _check_complete_bag(path, output: str) -> dict[str, int]:
-    """Both readers agree with metadata.yaml and the recorder's table; nothing lost."""
+def _check_complete_bag(path, output: str, inputs: tuple[str, ...] = ()) -> dict[str, int]:
+    """Both readers agree with metadata.yaml and the recorder's table; nothing lost.
+    ``inputs``: the input topics the test published on (recorded too)."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
@@ -83,14 +87,15 @@ def _check_complete_bag(path, output: str) -> dict[str, int]:
         [qos] = topic['offered_qos_profiles']  # one publisher each
         assert qos['reliability'] == 'reliable' and qos['durability'] == 'volatile'
         assert qos['history'] == 'unknown'  # not announced over DDS; rosbag2 stores the same
-    assert set(counts) == set(TOPICS)
+    assert meta['ros_distro'] == 'jazzy'
+    assert set(counts) == set(TOPICS) | set(inputs)
     for topic in TOPICS[:-1]:
         assert counts[topic] > 1000, counts  # > 1 s at 1 kHz
 
     # Everything received is in the bag; what DDS did not deliver (a reader starved by machine
     # load falls behind the publisher's KEEP_LAST history) is counted exactly as missing.
     table = parse_summary(output)
-    assert set(table) == set(TOPICS), output
+    assert set(table) == set(TOPICS) | set(inputs), output
     missing = {}
     for topic, row in table.items():
         assert row['recorded'] == counts[topic]
@@ -131,6 +136,8 @@ def _check_complete_bag(path, output: str) -> dict[str, int]:
             mcap_counts[channel.topic] = mcap_counts.get(channel.topic, 0) + 1
             if channel.topic == '/diagnostics':
                 assert decoded.status[0].hardware_id.startswith('/injector/')
+            elif channel.topic in inputs:
+                assert decoded.data == 0.005  # what _fire_pulses sends
     assert mcap_counts == counts
 
     # On the 1 ms grid (plus input samples), no gap but the samples the node itself skipped
@@ -156,7 +163,8 @@ def test_sigint_mid_run_leaves_complete_bag(ros_process, rclpy_node, wait_for, t
     recorder.stop(expected_rc=0)  # SIGINT while the node keeps publishing
     output = _log(recorder)
     assert 'SIGINT: finishing the bag' in output
-    counts = _check_complete_bag(path, output)
+    counts = _check_complete_bag(path, output, inputs=tuple(COMMANDS))
+    assert 0 < counts[COMMANDS[0]] <= fired
     node.stop()
 
     traces = bag.read_traces(path)
@@ -198,6 +206,100 @@ def test_lift_matches_joint_state(ros_process, rclpy_node, wait_for, tmp_path):
         assert ok.any(), (name, len(lift_a), missing)
         np.testing.assert_array_equal(lift_a[ok, 1], joint_a[index[ok], 1])
         assert lift_a[:, 1].max() > 0.0
+
+
+def test_sigkill_mid_run_leaves_a_bag_reindex_finishes(ros_process, rclpy_node, wait_for,
+                                                       tmp_path, capsys):
+    """kill -9 of the recorder: the project reads the bag (open_bag names reindex): every
+    message of the recorder's last flush (its metadata.yaml) and more, without a gap the node
+    did not make; ``reindex`` makes rosbags and the mcap library read the same messages."""
+    from mcap.reader import make_reader
+    from rosbags.rosbag2 import Reader
+
+    from injector_sim.__main__ import main as cli
+    from injector_sim.storage.recovery import is_finished, mcap_file
+
+    node = _node(ros_process)
+    path = tmp_path / 'killed'
+    recorder = ros_process('record', '-o', str(path))
+    _wait_subscribed(recorder, wait_for)
+    _fire_pulses(rclpy_node, wait_for, 3.0)
+    killed_ns = time.time_ns()
+    recorder.stop(expected_rc=-signal.SIGKILL, sig=signal.SIGKILL)
+    node.stop()
+    assert (path / 'metadata.yaml').exists() and not is_finished(mcap_file(path))
+    with pytest.raises(bag.BagError, match='reindex'):
+        with bag.open_bag(path):
+            pass
+
+    def read_all():
+        last_ns, stamps, counts = {}, {}, {}
+        for topic, _, t_ns, msg in bag.read_messages(path):
+            counts[topic] = counts.get(topic, 0) + 1
+            last_ns[topic] = t_ns
+            if topic.endswith('/joint_states'):
+                stamps.setdefault(topic, []).append(
+                    msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+        return last_ns, stamps, counts
+
+    flushed = bag.read_metadata(path)  # as of the recorder's last flush before the kill
+    last_ns, stamps, counts = read_all()
+    assert set(TOPICS[:-1]) <= set(counts), counts
+    for entry in flushed['topics_with_message_count']:  # everything flushed is recovered
+        assert counts.get(entry['topic_metadata']['name'], 0) >= entry['message_count'], entry
+    flushed_end_ns = (flushed['starting_time']['nanoseconds_since_epoch']
+                      + flushed['duration']['nanoseconds'])
+    assert max(last_ns.values()) >= flushed_end_ns
+    # how long before the kill the bag ends is the flush period plus how far the recorder
+    # lagged behind DDS (machine load): measured in docs/recording.md, printed here
+    print(f'recorder killed: bag ends {(killed_ns - max(last_ns.values())) * 1e-9:.3f} s '
+          'before the kill')
+    skipped = {}  # the node's own count of grid samples it skipped (machine load)
+    for _, _, _, msg in bag.read_messages(path, ['/diagnostics']):
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if 'skipped_samples' in values:
+                skipped[status.hardware_id] = int(values['skipped_samples'])
+    for topic, values in stamps.items():  # on the grid; gaps only where the node skipped
+        grid = np.array([s for s in values if (s - values[0]) % 1_000_000 == 0])
+        gaps = np.flatnonzero(np.diff(grid) != 1_000_000)
+        assert bag.sample_period_check(grid) <= skipped.get(topic.rsplit('/', 1)[0], 0), (
+            topic, skipped, [(int(grid[g]), int(grid[g + 1] - grid[g])) for g in gaps[:10]])
+
+    assert cli(['reindex', str(path)]) == 0, capsys.readouterr()
+    assert is_finished(mcap_file(path))
+    assert read_all()[2] == counts  # the project's reader, now over rosbags
+    with Reader(path) as reader:
+        assert reader.message_count == sum(counts.values())
+    with mcap_file(path).open('rb') as stream:
+        assert sum(1 for _ in make_reader(stream).iter_messages()) == sum(counts.values())
+
+
+def test_node_restart_keeps_the_counts(ros_process, wait_for, tmp_path):
+    """The node killed with SIGKILL and started again: its new publishers count from 1; the
+    recorder's table still knows sent and missing for every topic, and shows the restart."""
+    node = _node(ros_process)
+    path = tmp_path / 'restart'
+    recorder = ros_process('record', '-o', str(path))
+    _wait_subscribed(recorder, wait_for)
+    time.sleep(1.5)
+    node.stop(expected_rc=-signal.SIGKILL, sig=signal.SIGKILL)
+    time.sleep(2.0)  # longer than the recorder's STREAM_IDLE_S
+    node = _node(ros_process)
+    assert wait_for(lambda: 'serving' in node.output() or not node.alive(), 60.0)
+    assert node.alive(), node.output()
+    time.sleep(3.0)
+    recorder.stop(expected_rc=0)
+    node.stop()
+    table = parse_summary(_log(recorder))
+    assert set(TOPICS) <= set(table), _log(recorder)
+    for topic in TOPICS:
+        row = table[topic]
+        assert row['sent'] is not None, (topic, row)
+        assert row['restarts'] == 1, (topic, row)
+        assert row['recorded'] <= row['sent'], (topic, row)
+    counts = {t: i.count for t, i in bag.bag_info(path).topics.items()}
+    assert all(table[t]['recorded'] == counts[t] for t in TOPICS)
 
 
 def test_sigterm_finishes_the_bag(ros_process, wait_for, tmp_path):
