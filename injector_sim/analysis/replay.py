@@ -5,9 +5,10 @@ A bag of the recorder holds the node's inputs (``~/command``, ``~/gate`` per inj
 ``~/schedule``, ``~/supply_voltage``, and ``/clock`` under sim time) and its pulse reports on
 ``/diagnostics``. Each input is given to an :class:`~injector_sim.serving.InjectorServer` (the
 node's own core, with the node's clock origin, recovered from the reports) at the instant the
-node received it: on sim time the ``/clock`` value the recorder had received by then (exact
-where the clock steps between inputs, as a test harness does), else the recorder's reception
-time (within the DDS delivery jitter of the node's). A scheduled injection starts at its
+node received it: on sim time the ``/clock`` value sent last before it (exact where the clock
+steps between inputs, as a test harness does), else its send time, which the recorder stores
+as MCAP publish time (within the DDS delivery time of the node's receipt). A scheduled
+injection starts at its
 intended instant either way. With the recorded run's parameters the reports are the same
 (every value as published, 9 significant digits); with others, the differences per pulse are
 what a calibration engineer looks at: timings and mass.
@@ -15,7 +16,7 @@ what a calibration engineer looks at: timings and mass.
 
 from __future__ import annotations
 
-import math
+from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,9 +35,9 @@ from injector_sim.interface import (
     split_output_topic,
 )
 from injector_sim.model.params import InjectorParams
-from injector_sim.serving import InjectorServer
+from injector_sim.serving import InjectorServer, RateLimitedLog
 from injector_sim.serving.injector import params_id
-from injector_sim.storage.bag import read_messages
+from injector_sim.storage.bag import read_sent_messages
 from injector_sim.storage.report_codec import (
     PULSE_STATUS_SUFFIX,
     parse_stamp,
@@ -94,8 +95,9 @@ def _stamp_ns(stamp) -> int:
 
 
 def _grid_period_ns(stamps: list[int]) -> int | None:
-    steps = [b - a for a, b in zip(stamps, stamps[1:], strict=False) if b > a]
-    return math.gcd(*steps[:2000]) if steps else None
+    """The sample period: the commonest step between stamps (input samples fall between)."""
+    steps = Counter(b - a for a, b in zip(stamps, stamps[1:], strict=False) if b > a)
+    return steps.most_common(1)[0][0] if steps else None
 
 
 def _node_of(namespaces: Iterable[str], joints: dict[str, str]) -> dict[str, tuple[str, str]]:
@@ -120,8 +122,8 @@ def read_run(path: str | Path) -> list[RecordedRun]:
     joints: dict[str, str] = {}
     clock: list[tuple[int, int]] = []
     end_ns = 0
-    for topic, msgtype, t_ns, msg in read_messages(path):
-        end_ns = max(end_ns, t_ns)
+    for topic, msgtype, log_ns, t_ns, msg in read_sent_messages(path):
+        end_ns = max(end_ns, log_ns)
         if topic == CLOCK_TOPIC and msgtype == CLOCK_TYPE:
             clock.append((t_ns, _stamp_ns(msg.clock)))
         elif topic == DIAGNOSTICS_TOPIC:
@@ -149,6 +151,7 @@ def read_run(path: str | Path) -> list[RecordedRun]:
         if period:
             run.period_ns = period
         run.reports[namespace] = reports.get(namespace, [])
+    clock.sort()
     clock_index = 0
     for t_ns, namespace, kind, msg in sorted(inputs, key=lambda item: item[0]):
         if kind in (SCHEDULE_TOPIC, SUPPLY_VOLTAGE_TOPIC):
@@ -175,6 +178,9 @@ class PulseComparison:
     start_ns: int
     recorded: dict[str, str] | None
     replayed: dict[str, str] | None
+    late_in_run: bool = False
+    """The node started it (or one it merged with) late, when it received it: an instant a
+    wall-clock bag does not hold, so the replay cannot start it there."""
 
     @property
     def identical(self) -> bool:
@@ -210,7 +216,8 @@ def replay_run(run: RecordedRun, params: InjectorParams) -> ReplayResult:
     now = [0]
     server = InjectorServer(params, {'injector_names': [n for n in run.injectors if n],
                                      'publish_rate_hz': NS / run.period_ns},
-                            clock=lambda: now[0], label=run.node.rstrip('/') or '/')
+                            clock=lambda: now[0], label=run.node.rstrip('/') or '/',
+                            log=RateLimitedLog(lambda _level, _text: None))
     origin = run.origin_ns()
     first = next((i.t_ns for i in run.inputs if i.t_ns > 0), run.end_ns)
     now[0] = origin if origin is not None and 0 < origin <= first else first
@@ -247,14 +254,34 @@ def replay_run(run: RecordedRun, params: InjectorParams) -> ReplayResult:
         label = injector_prefix(run.node, name).rstrip('/')
         recorded = {_start(v): v for v in run.reports.get(label, [])}
         replay = {_start(v): v for v in replayed.get(label, [])}
-        since = min(replay, default=0)  # the recording began before the first input replayed
+        if not recorded or not replay:
+            continue
+        # compared where both ran: from the first input replayed to the bag's last report
+        since, until = max(min(replay), min(recorded)), max(recorded)
+        late = [_late_window(v) for v in recorded.values() if _number(v, 'lateness_s')]
         for start in sorted(set(recorded) | set(replay)):
-            if start not in replay and start < since:
-                continue
-            pulses.append(PulseComparison(label, start, recorded.get(start), replay.get(start)))
+            if since <= start <= until:
+                pulses.append(PulseComparison(
+                    label, start, recorded.get(start), replay.get(start),
+                    late_in_run=any(a <= start <= b for a, b in late)))
     ids = {v.get('params_id') for r in run.reports.values() for v in r} - {None}
     return ReplayResult(run.node, params_id(params), ids, run.sim_time,
                         sum(i.t_ns > 0 for i in run.inputs), pulses)
+
+
+def _number(values: dict[str, str], name: str) -> float:
+    try:
+        return float(values.get(name, 'n/a'))
+    except ValueError:
+        return 0.0
+
+
+def _late_window(values: dict[str, str]) -> tuple[int, int]:
+    """From the intended start of a late pulse to its end: the injections the node received
+    late and started (or merged) there."""
+    start = _start(values)
+    return (start - round(_number(values, 'lateness_s') * NS),
+            start + round(_number(values, 'width_s') * NS))
 
 
 def _start(values: dict[str, str]) -> int:
@@ -275,9 +302,11 @@ def summary_dict(result: ReplayResult) -> dict:
             'recorded_params_ids': sorted(result.recorded_params_ids),
             'sim_time': result.sim_time, 'inputs': result.inputs,
             'pulses': len(result.pulses), 'identical': result.identical,
+            'late_in_run': sum(p.late_in_run for p in result.pulses),
             'comparisons': [{'injector': p.injector, 'start_stamp_ns': p.start_ns,
-                             'identical': p.identical, 'recorded': p.recorded,
-                             'replayed': p.replayed} for p in result.pulses]}
+                             'identical': p.identical, 'late_in_run': p.late_in_run,
+                             'recorded': p.recorded, 'replayed': p.replayed}
+                            for p in result.pulses]}
 
 
 def _stat(values: list[float]) -> str:
@@ -291,13 +320,17 @@ def describe(result: ReplayResult) -> str:
     """The comparison as text: a verdict, then per injector the mean (and largest) difference
     replayed - recorded of the timings [us] and the injected mass [%]; the pulses that differ
     one per line (at most 20)."""
-    pulses = result.pulses
+    late = sum(p.late_in_run for p in result.pulses)
+    pulses = [p for p in result.pulses if not p.late_in_run]
     both = [p for p in pulses if p.recorded is not None and p.replayed is not None]
     lines = [f'replay {result.node}: {result.inputs} inputs, {len(pulses)} pulses, '
              f'{result.identical} identical to the recorded reports, '
              f'{sum(p.replayed is None for p in pulses)} only recorded, '
              f'{sum(p.recorded is None for p in pulses)} only replayed '
-             f'({"sim time: /clock" if result.sim_time else "wall clock: reception times"})']
+             f'({"sim time: /clock" if result.sim_time else "wall clock: send times"})']
+    if late:
+        lines.append(f'  {late} more pulses the node started late (it received them after '
+                     'their start, an instant the bag does not hold): not compared')
     if result.recorded_params_ids and result.params_id not in result.recorded_params_ids:
         lines.append(f'  parameters {result.params_id}; the recorded run had '
                      f'{", ".join(sorted(result.recorded_params_ids))}')

@@ -271,7 +271,7 @@ class Recorder:
         now_ns = time.time_ns()
         horizon_ns = now_ns - ORDER_MARGIN_NS
         stop_ns = self.stop_ns
-        batch: list[tuple[int, int, bytes]] = []
+        batch: list[tuple[int, int, bytes, int | None]] = []
         append = batch.append
         for topic in self.topics:
             take = topic.subscription.handle.take_message
@@ -286,7 +286,8 @@ class Recorder:
                     self._note_tail(topic, info['publication_sequence_number'])
                     continue
                 seqs.append(info['publication_sequence_number'])
-                append((key, info['received_timestamp'] or now_ns, data))
+                append((key, info['received_timestamp'] or now_ns, data,
+                        info['source_timestamp'] or None))
             topic.account(seqs)
         self.writer.submit(batch, horizon_ns)
         return len(batch)
@@ -361,7 +362,7 @@ class ExecutorRecorder(Recorder):
         super().__init__(node, writer, **kwargs)
         self._executor = SingleThreadedExecutor(context=node.context)
         self._executor.add_node(node)
-        self._batch: list[tuple[int, int, bytes]] = []
+        self._batch: list[tuple] = []
 
     def _callback(self, topic: _Topic):
         key, append = topic.key, self._batch.append
@@ -371,7 +372,8 @@ class ExecutorRecorder(Recorder):
                 self._note_tail(topic, info['publication_sequence_number'])
                 return
             topic.account([info['publication_sequence_number']])
-            append((key, info['received_timestamp'] or time.time_ns(), data))
+            append((key, info['received_timestamp'] or time.time_ns(), data,
+                    info['source_timestamp'] or None))
 
         return receive
 

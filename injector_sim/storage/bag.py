@@ -45,6 +45,7 @@ from injector_sim.storage.bag_writer import (
 from injector_sim.storage.recovery import (
     StreamRead,
     is_finished,
+    mcap_file,
     recover_hint,
     stream_messages,
 )
@@ -316,7 +317,7 @@ def _unfinished_info(path: Path, mcap: Path) -> BagInfo:
     read = StreamRead()
     topics: dict[str, TopicInfo] = {}
     start_ns, end_ns = INFINITE_NS, 0
-    for channel, t_ns, _ in stream_messages(mcap, read):
+    for channel, t_ns, _, _ in stream_messages(mcap, read):
         info = topics.get(channel.topic)
         if info is None:
             info = topics[channel.topic] = TopicInfo(channel.topic, channel.msgtype, 0, '')
@@ -340,10 +341,8 @@ def read_messages(path: str | Path, topics: Iterable[str] | None = None
     wanted = None if topics is None else set(topics)
     store = typestore()
     if (unfinished := unfinished_mcap(path)) is not None:
-        for channel, t_ns, data in stream_messages(unfinished):
-            if wanted is None or channel.topic in wanted:
-                yield (channel.topic, channel.msgtype, t_ns,
-                       store.deserialize_cdr(data, channel.msgtype))
+        for topic, msgtype, t_ns, _, message in read_sent_messages(unfinished, wanted):
+            yield topic, msgtype, t_ns, message
         return
     with open_bag(path) as reader:
         connections = [c for c in reader.connections if wanted is None or c.topic in wanted]
@@ -357,6 +356,27 @@ def read_messages(path: str | Path, topics: Iterable[str] | None = None
             raise
         except Exception as error:
             raise BagError(f'bag {path} is corrupt: {_one_line(error)}') from None
+
+
+def read_sent_messages(path: str | Path, topics: Iterable[str] | None = None
+                       ) -> Iterator[tuple[str, str, int, int, object]]:
+    """``(topic, type, log_time_ns, publish_time_ns, message)`` in file order (log-time order
+    for the recorder's bags), from the MCAP records themselves, finished or not: the publish
+    time is the publisher's send time where the recorder stored it, else the log time."""
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f'bag {path} does not exist')
+    wanted = None if topics is None else set(topics)
+    store = typestore()
+    try:
+        for channel, t_ns, publish_ns, data in stream_messages(mcap_file(path)):
+            if wanted is None or channel.topic in wanted:
+                yield (channel.topic, channel.msgtype, t_ns, publish_ns,
+                       store.deserialize_cdr(data, channel.msgtype))
+    except BagError:
+        raise
+    except Exception as error:
+        raise BagError(f'bag {path} is corrupt: {_one_line(error)}') from None
 
 
 def _injector_name(namespace: str) -> str:

@@ -13,6 +13,7 @@ import math
 import operator
 import os
 import queue
+import struct
 import threading
 import time
 from collections.abc import Sequence
@@ -31,6 +32,12 @@ INFINITE_NS = 2**63 - 1  # RMW_DURATION_INFINITE
 FLUSH_PERIOD_S = 0.5
 """How often a live recording closes its MCAP chunk, syncs it to disk and rewrites
 metadata.yaml: what a killed recorder (or a power loss) can lose (docs/recording.md)."""
+
+
+_U64 = struct.Struct('<Q')
+_MESSAGE_RECORD_HEAD = 31
+_ROSBAGS_CHUNK_BYTES = 2**20
+"""rosbags closes a chunk once it holds more than this."""
 
 
 class BagError(ValueError):
@@ -89,13 +96,31 @@ class BagWriter:
         self.counts[topic] = 0
         return len(self._connections) - 1
 
-    def write(self, key: int, t_ns: int, data: bytes | memoryview) -> None:
-        """Store one CDR-serialized message with log time ``t_ns``."""
+    def write(self, key: int, t_ns: int, data: bytes | memoryview,
+              publish_ns: int | None = None) -> None:
+        """Store one CDR-serialized message with log time ``t_ns`` (the reception) and MCAP
+        publish time ``publish_ns`` (the publisher's send time, rosbag2's send_timestamp;
+        default: the log time)."""
         connection = self._connections[key]
-        self._writer.write(connection, t_ns, data)
+        if publish_ns is None or publish_ns == t_ns:
+            self._writer.write(connection, t_ns, data)
+        else:
+            self._write_with_publish_time(connection, t_ns, data, publish_ns)
         self.counts[connection.topic] += 1
         if time.monotonic() >= self._next_flush_s:
             self.flush()
+
+    def _write_with_publish_time(self, connection, t_ns: int, data, publish_ns: int) -> None:
+        """rosbags writes the log time as publish time too: write the message, then set its
+        record's publish time in the pending chunk (closed first if the record would make
+        rosbags close it on the way; record layout: opcode u8, length u64, channel u16,
+        sequence u32, log time u64, publish time u64)."""
+        storage = self._writer.storage
+        if storage.chunk.bio.tell() + len(data) + _MESSAGE_RECORD_HEAD > _ROSBAGS_CHUNK_BYTES:
+            storage.close_chunk()
+        self._writer.write(connection, t_ns, data)
+        start = storage.chunk.msgs[connection.id][-1][1]
+        storage.chunk.bio.getbuffer()[start + 23:start + 31] = _U64.pack(publish_ns)
 
     def write_message(self, key: int, t_ns: int, message) -> None:
         """Serialize a typestore message and store it."""
@@ -156,7 +181,8 @@ class BagWriter:
 
 class ThreadedBagWriter:
     """A :class:`BagWriter` fed through a queue by one writer thread, so whoever receives the
-    messages never waits for the disk. Submit batches of ``(key, t_ns, data)``.
+    messages never waits for the disk. Submit batches of ``(key, t_ns, data)`` or ``(key,
+    t_ns, data, publish_ns)``.
 
     Messages are written in log-time order: a batch comes with a horizon, a time before which
     every message has been submitted (for the recorder: the instant it began taking them);
@@ -180,7 +206,7 @@ class ThreadedBagWriter:
         with self._lock:  # the writer thread takes it per batch
             return self.bag.add_topic(topic, msgtype, type_hash=type_hash, qos=qos)
 
-    def submit(self, batch: list[tuple[int, int, bytes]], horizon_ns: int | None = None
+    def submit(self, batch: list[tuple], horizon_ns: int | None = None
                ) -> None:
         """Queue ``batch``; ``horizon_ns``: no message submitted later has an earlier log time
         (None: write the batch as it comes, unsorted)."""
@@ -196,7 +222,7 @@ class ThreadedBagWriter:
         return self._submitted - self._written
 
     def _run(self) -> None:
-        held: list[tuple[int, int, bytes]] = []
+        held: list[tuple] = []
         by_time = operator.itemgetter(1)
         timeout_s = self.bag.flush_period_s
         while True:
@@ -225,8 +251,8 @@ class ThreadedBagWriter:
                 try:
                     with self._lock:
                         write = self.bag.write
-                        for key, t_ns, data in batch:
-                            write(key, t_ns, data)
+                        for key, t_ns, data, *publish_ns in batch:
+                            write(key, t_ns, data, *publish_ns)
                 except BaseException as error:  # reported by close()
                     self.error = error
             self._written += len(batch)

@@ -109,10 +109,10 @@ def _records(data: memoryview) -> Iterator[tuple[int, memoryview, int]]:
 
 
 def stream_messages(path: str | Path, read: StreamRead | None = None
-                    ) -> Iterator[tuple[Channel, int, memoryview]]:
-    """``(channel, log_time_ns, data)`` of every message in the intact records of an MCAP
-    file, in file order (the bag writer writes in log-time order); ``read`` is filled in as
-    the file is read (channels, intact bytes, whether it was finished)."""
+                    ) -> Iterator[tuple[Channel, int, int, memoryview]]:
+    """``(channel, log_time_ns, publish_time_ns, data)`` of every message in the intact
+    records of an MCAP file, in file order (the bag writer writes in log-time order); ``read``
+    is filled in as the file is read (channels, intact bytes, whether it was finished)."""
     read = read if read is not None else StreamRead()
     schemas: dict[int, str] = {}
     raw = Path(path).read_bytes()
@@ -135,9 +135,10 @@ def stream_messages(path: str | Path, read: StreamRead | None = None
             channel.msgtype = schemas.get(schema_id, '')
             read.channels.setdefault(channel.id, channel)
         elif opcode == OP_MESSAGE:
-            channel_id, _sequence, log_time = struct.unpack_from('<HIQ', content, 0)
+            channel_id, _sequence, log_time, publish_time = struct.unpack_from(
+                '<HIQQ', content, 0)
             read.messages += 1
-            yield read.channels[channel_id], log_time, content[22:]
+            yield read.channels[channel_id], log_time, publish_time, content[22:]
 
     for opcode, content, end in _records(body):
         if opcode == OP_CHUNK:
@@ -197,7 +198,7 @@ def reindex(bag: str | Path) -> StreamRead:
     try:
         writer = BagWriter(work / source.stem)
         keys: dict[int, int] = {}
-        for channel, t_ns, data in stream_messages(source, read):
+        for channel, t_ns, publish_ns, data in stream_messages(source, read):
             key = keys.get(channel.id)
             if key is None:
                 known = topics.get(channel.topic, {})
@@ -206,7 +207,7 @@ def reindex(bag: str | Path) -> StreamRead:
                 key = keys[channel.id] = writer.add_topic(
                     channel.topic, channel.msgtype, qos=qos,
                     type_hash=known.get('type_description_hash'))
-            writer.write(key, t_ns, data)
+            writer.write(key, t_ns, data, publish_ns)
         for channel in read.channels.values():  # topics subscribed but never received
             if channel.id not in keys and channel.msgtype:
                 known = topics.get(channel.topic, {})

@@ -45,6 +45,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="write the node's topics as a rosbag2 bag (MCAP), simulated time")
     parser.add_argument('--bag-rate', type=float, default=1000.0, metavar='HZ',
                         help='sample rate of the --bag topics [Hz] (default: 1000, the node)')
+    parser.add_argument('--replay', metavar='BAG',
+                        help="re-run a recorded run's inputs (commands, schedule, gate, supply "
+                             'voltage) with --params and compare its pulse reports with the '
+                             'recorded ones (docs/recording.md)')
 
 
 def params_from_args(args: argparse.Namespace) -> InjectorParams:
@@ -61,6 +65,8 @@ def params_from_args(args: argparse.Namespace) -> InjectorParams:
 
 def run(args: argparse.Namespace) -> int:
     params = params_from_args(args)
+    if args.replay:
+        return replay(args.replay, params, as_json=args.json)
     pulses = pulse_train(args.pulse_width, args.pulses, args.period)
     if not args.sample_period > 0.0:
         raise ValueError(f'--sample-period {args.sample_period!r}: expected > 0 s')
@@ -123,3 +129,19 @@ def _describe(k: int, pulse: dict) -> str:
     if pulse['warnings']:
         text += ' [' + '; '.join(pulse['warnings']) + ']'
     return text
+
+
+def replay(bag: str, params: InjectorParams, *, as_json: bool = False) -> int:
+    """``simulate --replay BAG``: the comparison per node, as text or JSON."""
+    from injector_sim.analysis.replay import describe, replay_bag, summary_dict
+    from injector_sim.storage.bag import BagError
+
+    results = replay_bag(bag, params)
+    if not results:
+        raise BagError(f'{bag}: no injector inputs recorded (command, gate, schedule, '
+                       'supply_voltage): nothing to replay')
+    if as_json:
+        print(json.dumps([summary_dict(r) for r in results], indent=2))
+    else:
+        print('\n'.join(describe(r) for r in results))
+    return 0

@@ -95,7 +95,7 @@ def test_flush_makes_every_written_message_recoverable(tmp_path):
         writer.write_message(key, k, bag.float64_message(k))
     writer.flush()  # what a kill leaves: no summary, no footer
     messages = list(stream_messages(mcap_file(path)))
-    assert [(c.topic, c.msgtype, t) for c, t, _ in messages] == [
+    assert [(c.topic, c.msgtype, t) for c, t, _, _ in messages] == [
         ('/injector/lift', bag.FLOAT64, k) for k in range(10)]
     meta = bag.read_metadata(path)
     assert meta['message_count'] == 10 and meta['ros_distro'] == ROS_DISTRO
@@ -110,3 +110,23 @@ def test_rosbags_internals_the_flush_rests_on(tmp_path):
     assert callable(storage.close_chunk) and hasattr(storage.chunk, 'msgs')
     assert storage.bio.fileno() >= 0
     writer.close()
+
+
+def test_publish_times_are_stored_and_read_back_by_mcap(tmp_path):
+    """The recorder stores the publisher's send time as MCAP publish time (rosbag2's
+    send_timestamp), also across rosbags' 1 MiB chunks and through reindex."""
+    from mcap.reader import make_reader
+
+    path = tmp_path / 'sent'
+    writer = BagWriter(path)
+    key = writer.add_topic('/injector/lift', bag.FLOAT64)
+    payload = bag.typestore().serialize_cdr(bag.float64_message(0.5), bag.FLOAT64)
+    count = 60_000  # about 3 MiB: several chunks
+    for k in range(count):
+        writer.write(key, 1_000 + 10 * k, payload, publish_ns=990 + 10 * k)
+    writer.close()
+    with mcap_file(path).open('rb') as stream:
+        times = [(m.log_time, m.publish_time) for _, _, m in make_reader(stream).iter_messages()]
+    assert times == [(1_000 + 10 * k, 990 + 10 * k) for k in range(count)]
+    sent = [(t, p) for _, _, t, p, _ in bag.read_sent_messages(path)]
+    assert sent == times

@@ -1,0 +1,115 @@
+"""``simulate --replay BAG``: a run recorded from the node with the ECU demo (real processes,
+real DDS), replayed offline through the same serving core and model.
+
+With the node's parameters every pulse report is the same as published (every value to its 9
+digits), but for pulses the supply-voltage step ran through (the node received it at an instant
+the bag knows only within DDS delivery); with other parameters the differences are tabled.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import pytest
+
+from injector_sim.__main__ import main as cli
+from injector_sim.model.params import load_params_file, render_params_file
+from injector_sim.resources import default_params_path
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+INJECTORS = ('inj1', 'inj2')
+SUPPLY_STEP_V = 11.0
+
+
+def _replay(capsys, *args: str) -> list[dict]:
+    assert cli(['simulate', '--json', *args]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+@pytest.fixture(scope='module')
+def ecu_bag(tmp_path_factory, installed_ws, make_ros_env):
+    """Node (2 injectors), ECU demo at 3000 rpm and the recorder; a supply voltage step sent
+    mid-run from here. Returns (bag, wall-clock instant of the step)."""
+    import rclpy
+    from std_msgs.msg import Float64
+
+    from injector_sim.testing import Process
+
+    env = make_ros_env(installed_ws)
+    tmp = tmp_path_factory.mktemp('replay')
+    exe = installed_ws / 'lib' / 'injector_sim'
+    path = tmp / 'ecu_run'
+    node = Process([str(exe / 'node'), '--ros-args', '-p',
+                    f'injector_names:=[{",".join(INJECTORS)}]', '-p', 'qos_depth:=1000'],
+                   env, tmp / 'node.log')
+    recorder = Process([str(exe / 'record'), '-o', str(path)], env, tmp / 'record.log')
+    ecu = Process([str(exe / 'ecu_demo'), '--ros-args', '-p', 'rpm:=3000.0'], env,
+                  tmp / 'ecu.log')
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    probe = rclpy.create_node('replay_probe', context=context)
+    try:
+        deadline = time.monotonic() + 90.0
+        while time.monotonic() < deadline and ecu.output().count('pulse') == 0 \
+                and 'subscribed to /injector/schedule' not in recorder.output():
+            time.sleep(0.2)
+        assert 'subscribed to /injector/schedule' in recorder.output(), (
+            recorder.output(), ecu.output())
+        time.sleep(2.0)
+        supply = probe.create_publisher(Float64, '/injector/supply_voltage', 10)
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and 'subscribed to /injector/supply_voltage' \
+                not in recorder.output():
+            time.sleep(0.1)  # the recorder's next poll finds the publisher
+        time.sleep(0.5)
+        step_ns = time.time_ns()
+        supply.publish(Float64(data=SUPPLY_STEP_V))
+        time.sleep(2.0)
+        recorder.stop(expected_rc=0)
+    finally:
+        probe.destroy_node()
+        rclpy.shutdown(context=context)
+        for process in (ecu, recorder, node):
+            process.kill()
+    return path, step_ns
+
+
+def test_same_params_give_the_same_reports(ecu_bag, capsys):
+    path, step_ns = ecu_bag
+    [result] = _replay(capsys, '--replay', str(path))
+    assert result['node'] == '/injector' and not result['sim_time']
+    assert result['params_id'] in result['recorded_params_ids']
+    # a pulse the node started late (machine load) started when it received it: an instant
+    # the bag does not hold, so not compared (how many is machine load)
+    pulses = [p for p in result['comparisons'] if not p['late_in_run']]
+    assert len(pulses) >= 40, result['pulses']
+    assert all(p['recorded'] is not None and p['replayed'] is not None for p in pulses), [
+        p for p in pulses if p['recorded'] is None or p['replayed'] is None][:3]
+    volts = {f'{float(p["recorded"]["supply_voltage_v"]):g}' for p in pulses}
+    assert volts == {'12', f'{SUPPLY_STEP_V:g}'}, volts  # the step was recorded and replayed
+    differing = [p for p in pulses if not p['identical']]
+    for p in differing:  # the step ran through these: they started within 50 ms before it
+        assert step_ns - 50_000_000 <= p['start_stamp_ns'] <= step_ns + 50_000_000, p
+    assert len(differing) <= 4, differing
+    print(f'\nreplay: {len(pulses) - len(differing)} of {len(pulses)} pulses identical, '
+          f'{result["late_in_run"]} late in the run')
+
+
+def test_other_params_give_the_difference_table(ecu_bag, capsys, tmp_path):
+    path, _ = ecu_bag
+    params = load_params_file(default_params_path())
+    changed = tmp_path / 'heavier.yaml'
+    changed.write_text(render_params_file(params.replace(
+        plunger_mass_kg=params.plunger_mass_kg * 1.5)))
+    [result] = _replay(capsys, '--replay', str(path), '--params', str(changed))
+    assert result['params_id'] not in result['recorded_params_ids']
+    both = [p for p in result['comparisons'] if not p['late_in_run']
+            and p['recorded'] is not None and p['replayed'] is not None]
+    assert both and not any(p['identical'] for p in both)
+    assert all(float(p['replayed']['opening_time_s']) > float(p['recorded']['opening_time_s'])
+               for p in both)  # a heavier plunger opens slower
+    assert cli(['simulate', '--replay', str(path), '--params', str(changed)]) == 0
+    text = capsys.readouterr().out
+    assert 'opening_time [us]' in text and 'mass [%]' in text and '0 identical' in text
