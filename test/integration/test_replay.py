@@ -113,3 +113,68 @@ def test_other_params_give_the_difference_table(ecu_bag, capsys, tmp_path):
     assert cli(['simulate', '--replay', str(path), '--params', str(changed)]) == 0
     text = capsys.readouterr().out
     assert 'opening_time [us]' in text and 'mass [%]' in text and '0 identical' in text
+
+
+def test_sim_time_run_replays_bit_for_bit(ros_process, rclpy_node, wait_for, tmp_path, capsys):
+    """The node on sim time, /clock stepped by this test, commands, a gate pulse and a supply
+    voltage change sent between steps: every replayed report equals the recorded one, the
+    on-receipt commands too (their instant is the /clock value sent before them)."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Bool, Float64
+
+    ms = 1_000_000
+    t0_ns = 1000 * 10**9
+    node = ros_process('node', '--ros-args', '-p', 'use_sim_time:=true')
+    path = tmp_path / 'sim_run'
+    pubs = {name: rclpy_node.create_publisher(cls, topic, 10) for name, cls, topic in (
+        ('clock', Clock, '/clock'), ('command', Float64, '/injector/command'),
+        ('gate', Bool, '/injector/gate'), ('supply', Float64, '/injector/supply_voltage'))}
+    stamps: list[int] = []
+    rclpy_node.create_subscription(
+        JointState, '/injector/joint_states',
+        lambda m: stamps.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec),
+        QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
+    assert wait_for(lambda: all(p.get_subscription_count() for p in pubs.values()), 60.0,
+                    spin=rclpy_node), node.output()
+    recorder = ros_process('record', '-o', str(path))
+    assert wait_for(lambda: recorder.output().count('subscribed to') >= 10
+                    or not recorder.alive(), 60.0, spin=rclpy_node), recorder.output()
+    now = [0]
+
+    def seen(t_ns: int) -> int:
+        return sum(s == t_ns for s in stamps[-4:])
+
+    def set_clock(t_ns: int) -> None:
+        now[0] = t_ns
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(t_ns, 10**9)
+        pubs['clock'].publish(msg)
+        assert wait_for(lambda: seen(t_ns) >= 1, 30.0, spin=rclpy_node), f'sample at {t_ns}'
+
+    def send(name: str, msg, sample: bool = True) -> None:
+        before = seen(now[0])
+        pubs[name].publish(msg)
+        if sample:  # the input's own sample: the node took it at this clock
+            assert wait_for(lambda: seen(now[0]) > before, 30.0, spin=rclpy_node), name
+        else:
+            wait_for(lambda: False, 0.3, spin=rclpy_node)
+
+    script = {10: ('command', Float64(data=0.005)), 30: ('supply', Float64(data=10.5)),
+              40: ('command', Float64(data=0.004)), 70: ('gate', Bool(data=True)),
+              76: ('gate', Bool(data=False)), 100: ('command', Float64(data=0.006))}
+    set_clock(t0_ns)
+    for k in range(1, 140):
+        set_clock(t0_ns + k * ms)
+        if k in script:
+            name, msg = script[k]
+            send(name, msg, sample=name != 'supply')
+    recorder.stop(expected_rc=0)
+    node.stop()
+
+    [result] = _replay(capsys, '--replay', str(path))
+    assert result['sim_time']
+    assert result['pulses'] == 4 and result['late_in_run'] == 0, result  # 3 commands, a gate
+    assert result['identical'] == 4, [p for p in result['comparisons'] if not p['identical']]
+    assert {p['recorded']['supply_voltage_v'] for p in result['comparisons']} == {'12', '10.5'}
