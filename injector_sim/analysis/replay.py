@@ -36,7 +36,7 @@ from injector_sim.interface import (
 )
 from injector_sim.model.params import InjectorParams
 from injector_sim.serving import InjectorServer, RateLimitedLog
-from injector_sim.serving.injector import params_id
+from injector_sim.serving.injector import NS, params_id
 from injector_sim.storage.bag import read_sent_messages
 from injector_sim.storage.report_codec import (
     PULSE_STATUS_SUFFIX,
@@ -45,7 +45,6 @@ from injector_sim.storage.report_codec import (
     value_text,
 )
 
-NS = 1_000_000_000
 COMPARED_FIELDS = ('width_s', 'opening_delay_s', 'opening_time_s', 'full_open_s',
                    'full_close_s', 'max_lift_m', 'peak_current_a', 'injected_mass_kg',
                    'lateness_s', 'supply_voltage_v')

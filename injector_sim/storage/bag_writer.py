@@ -34,8 +34,12 @@ FLUSH_PERIOD_S = 0.5
 metadata.yaml: what a killed recorder (or a power loss) can lose (docs/recording.md)."""
 
 
-_U64 = struct.Struct('<Q')
-_MESSAGE_RECORD_HEAD = 31
+_OP_MESSAGE = 0x05
+_MESSAGE_HEAD = struct.Struct('<BQHIQQ')
+"""An MCAP message record before its data: opcode, record length, channel, sequence, log time,
+publish time."""
+_MESSAGE_FIELDS_BYTES = 22
+"""Channel, sequence, log time and publish time: the record length less the data."""
 _ROSBAGS_CHUNK_BYTES = 2**20
 """rosbags closes a chunk once it holds more than this."""
 
@@ -100,27 +104,42 @@ class BagWriter:
               publish_ns: int | None = None) -> None:
         """Store one CDR-serialized message with log time ``t_ns`` (the reception) and MCAP
         publish time ``publish_ns`` (the publisher's send time, rosbag2's send_timestamp;
-        default: the log time)."""
+        default: the log time).
+
+        The record goes straight into rosbags' pending MCAP chunk, as its ``McapWriter.write``
+        would put it (with the publish time, which rosbags sets to the log time) and with its
+        bookkeeping (chunk index and times, channel statistics, the writer's counts and
+        extent): a third of the CPU of ``Writer.write`` per message, which a recorder of 28
+        topics at 1 kHz needs to keep up (pinned by test_bag_recovery.py)."""
         connection = self._connections[key]
-        if publish_ns is None or publish_ns == t_ns:
-            self._writer.write(connection, t_ns, data)
-        else:
-            self._write_with_publish_time(connection, t_ns, data, publish_ns)
+        writer = self._writer
+        storage = writer.storage
+        chunk = storage.chunk
+        bio = chunk.bio
+        cid = connection.id
+        chunk.msgs[cid].append((t_ns, bio.tell()))
+        bio.write(_MESSAGE_HEAD.pack(_OP_MESSAGE, _MESSAGE_FIELDS_BYTES + len(data), cid, 0,
+                                     t_ns, t_ns if publish_ns is None else publish_ns))
+        bio.write(data)
+        if t_ns < chunk.message_start_time:
+            chunk.message_start_time = t_ns
+        if t_ns > chunk.message_end_time:
+            chunk.message_end_time = t_ns
+        if t_ns < storage.message_start_time:
+            storage.message_start_time = t_ns
+        if t_ns > storage.message_end_time:
+            storage.message_end_time = t_ns
+        storage.channel_stats[cid] += 1
+        writer.counts[cid] += 1
+        if t_ns < writer.min_timestamp:
+            writer.min_timestamp = t_ns
+        if t_ns > writer.max_timestamp:
+            writer.max_timestamp = t_ns
         self.counts[connection.topic] += 1
+        if bio.tell() > _ROSBAGS_CHUNK_BYTES:
+            storage.close_chunk()
         if time.monotonic() >= self._next_flush_s:
             self.flush()
-
-    def _write_with_publish_time(self, connection, t_ns: int, data, publish_ns: int) -> None:
-        """rosbags writes the log time as publish time too: write the message, then set its
-        record's publish time in the pending chunk (closed first if the record would make
-        rosbags close it on the way; record layout: opcode u8, length u64, channel u16,
-        sequence u32, log time u64, publish time u64)."""
-        storage = self._writer.storage
-        if storage.chunk.bio.tell() + len(data) + _MESSAGE_RECORD_HEAD > _ROSBAGS_CHUNK_BYTES:
-            storage.close_chunk()
-        self._writer.write(connection, t_ns, data)
-        start = storage.chunk.msgs[connection.id][-1][1]
-        storage.chunk.bio.getbuffer()[start + 23:start + 31] = _U64.pack(publish_ns)
 
     def write_message(self, key: int, t_ns: int, message) -> None:
         """Serialize a typestore message and store it."""
