@@ -1,18 +1,20 @@
-"""``record``: write what the injector node(s) publish to a rosbag2 bag (MCAP), losslessly.
+"""``record``: write what the injector node(s) publish and are sent to a rosbag2 bag (MCAP).
 
     ros2 run injector_sim record [-o DIR] [--duration S]
     python -m injector_sim record [-o DIR] [--duration S]
 
-Polls the ROS graph for injector topics (``injector_sim.interface.OUTPUT_TOPICS``: Float64
-signals and the JointState under each injector's namespace) of every injector and
-for ``/diagnostics``, and subscribes to each with its publishers' reliability and durability and
-a deep history. Messages are taken as raw CDR (no deserialization) straight from a wait set, a
-whole burst per wake-up, and handed to a writer thread (``injector_sim.storage.bag``) that
-stores them
-as they are, with the DDS reception time as log time. SIGINT or SIGTERM (or ``--duration``)
-finishes the bag: summary and metadata.yaml written. At the end a table compares, per topic, the
-messages recorded with those the publisher sent meanwhile (from the DDS publication sequence
-numbers: first to last received).
+Polls the ROS graph for injector topics (``injector_sim.storage.bag.is_recorded``: the outputs
+of ``injector_sim.interface.OUTPUT_TOPICS`` under each injector's namespace, the inputs
+``command``, ``gate``, ``schedule``, ``supply_voltage``, ``/clock`` and ``/diagnostics``), and
+subscribes to each with its publishers' reliability and durability and a deep history.
+Messages are taken as raw CDR (no deserialization) straight from a wait set, a whole burst per
+wake-up, and handed to a writer thread (``injector_sim.storage.bag_writer``) that stores them
+as they are, with the DDS reception time as log time and the send time as publish time, and
+flushes every 0.5 s (a killed recorder leaves a bag ``reindex`` finishes). SIGINT or SIGTERM
+(or ``--duration``) finishes the bag: summary and metadata.yaml written. At the end a table
+compares, per topic, the messages recorded with those the publishers sent meanwhile (from the
+DDS publication sequence numbers, per publisher stream, so across node restarts, and up to the
+first message sent after the stop).
 """
 
 from __future__ import annotations
@@ -85,6 +87,7 @@ class _Topic:
     subscription: object
     key: int
     publishers: int
+    """Publishers of the topic when it was subscribed."""
     count: int = 0
     streams: list[_Stream] = field(default_factory=list)
     concurrent: bool = False
@@ -237,8 +240,6 @@ class Recorder:
             added += 1
             self.log(f'record: subscribed to {name} [{msgtype}], {qos.reliability.name.lower()} '
                      f'{qos.durability.name.lower()}, {len(infos)} publisher(s)')
-        for topic in self.topics:
-            topic.publishers = max(topic.publishers, self.node.count_publishers(topic.name))
         return added
 
     def spin_once(self, timeout_s: float) -> int:
