@@ -180,6 +180,13 @@ class PulseComparison:
     late_in_run: bool = False
     """The node started it (or one it merged with) late, when it received it: an instant a
     wall-clock bag does not hold, so the replay cannot start it there."""
+    input_missing: bool = False
+    """A scheduled injection whose schedule message is not in the bag (the recorder missed
+    it, counted in its table as missing)."""
+
+    @property
+    def compared(self) -> bool:
+        return not (self.late_in_run or self.input_missing)
 
     @property
     def identical(self) -> bool:
@@ -248,6 +255,16 @@ def replay_run(run: RecordedRun, params: InjectorParams) -> ReplayResult:
                                     points).batches)
     now[0] = max(now[0], run.end_ns)
     collect(server.catch_up())
+    intended: dict[str, set[int]] = {}  # per injector, the intended starts the bag asked for
+    for item in run.inputs:
+        if item.kind == SCHEDULE_TOPIC and _stamp_ns(item.message.header.stamp) > 0:
+            reference = _stamp_ns(item.message.header.stamp)
+            for index, joint in enumerate(item.message.joint_names):
+                injector = server.joint_injector(joint)
+                if injector is not None:
+                    intended.setdefault(injector.label, set()).update(
+                        reference + _stamp_ns(p.time_from_start) for p in item.message.points
+                        if index < len(p.positions) and p.positions[index] > 0.0)
     pulses = []
     for name in run.injectors:
         label = injector_prefix(run.node, name).rstrip('/')
@@ -258,11 +275,15 @@ def replay_run(run: RecordedRun, params: InjectorParams) -> ReplayResult:
         # compared where both ran: from the first input replayed to the bag's last report
         since, until = max(min(replay), min(recorded)), max(recorded)
         late = [_late_window(v) for v in recorded.values() if _number(v, 'lateness_s')]
+        asked = intended.get(label, set())
         for start in sorted(set(recorded) | set(replay)):
             if since <= start <= until:
+                values = recorded.get(start)
                 pulses.append(PulseComparison(
-                    label, start, recorded.get(start), replay.get(start),
-                    late_in_run=any(a <= start <= b for a, b in late)))
+                    label, start, values, replay.get(start),
+                    late_in_run=any(a <= start <= b for a, b in late),
+                    input_missing=values is not None and start not in replay
+                    and _intended_ns(values) is not None and _intended_ns(values) not in asked))
     ids = {v.get('params_id') for r in run.reports.values() for v in r} - {None}
     return ReplayResult(run.node, params_id(params), ids, run.sim_time,
                         sum(i.t_ns > 0 for i in run.inputs), pulses)
@@ -281,6 +302,13 @@ def _late_window(values: dict[str, str]) -> tuple[int, int]:
     start = _start(values)
     return (start - round(_number(values, 'lateness_s') * NS),
             start + round(_number(values, 'width_s') * NS))
+
+
+def _intended_ns(values: dict[str, str]) -> int | None:
+    """A scheduled pulse's intended start (its start less its lateness); None for a command."""
+    if values.get('lateness_s') in (None, 'n/a'):
+        return None
+    return _start(values) - round(_number(values, 'lateness_s') * NS)
 
 
 def _start(values: dict[str, str]) -> int:
@@ -302,8 +330,10 @@ def summary_dict(result: ReplayResult) -> dict:
             'sim_time': result.sim_time, 'inputs': result.inputs,
             'pulses': len(result.pulses), 'identical': result.identical,
             'late_in_run': sum(p.late_in_run for p in result.pulses),
+            'input_missing': sum(p.input_missing for p in result.pulses),
             'comparisons': [{'injector': p.injector, 'start_stamp_ns': p.start_ns,
-                             'identical': p.identical, 'late_in_run': p.late_in_run,
+                             'identical': p.identical, 'compared': p.compared,
+                             'late_in_run': p.late_in_run, 'input_missing': p.input_missing,
                              'recorded': p.recorded, 'replayed': p.replayed}
                             for p in result.pulses]}
 
@@ -320,7 +350,8 @@ def describe(result: ReplayResult) -> str:
     replayed - recorded of the timings [us] and the injected mass [%]; the pulses that differ
     one per line (at most 20)."""
     late = sum(p.late_in_run for p in result.pulses)
-    pulses = [p for p in result.pulses if not p.late_in_run]
+    missing = sum(p.input_missing and not p.late_in_run for p in result.pulses)
+    pulses = [p for p in result.pulses if p.compared]
     both = [p for p in pulses if p.recorded is not None and p.replayed is not None]
     lines = [f'replay {result.node}: {result.inputs} inputs, {len(pulses)} pulses, '
              f'{result.identical} identical to the recorded reports, '
@@ -330,6 +361,9 @@ def describe(result: ReplayResult) -> str:
     if late:
         lines.append(f'  {late} more pulses the node started late (it received them after '
                      'their start, an instant the bag does not hold): not compared')
+    if missing:
+        lines.append(f'  {missing} more pulses whose schedule message the bag lacks (missing '
+                     "in the recorder's table): not compared")
     if result.recorded_params_ids and result.params_id not in result.recorded_params_ids:
         lines.append(f'  parameters {result.params_id}; the recorded run had '
                      f'{", ".join(sorted(result.recorded_params_ids))}')

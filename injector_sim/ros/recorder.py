@@ -127,9 +127,10 @@ class _Topic:
         self.count += len(seqs)
 
     @property
-    def restarts(self) -> int:
-        """How often a new publisher took over the topic while it was recorded."""
-        return max(0, len(self.streams) - 1)
+    def restarts(self) -> int | None:
+        """How often a new publisher took over the topic while it was recorded (None with
+        publishers sending at once)."""
+        return None if self.concurrent else max(0, len(self.streams) - 1)
 
     @property
     def seq_gaps(self) -> int:
@@ -327,7 +328,7 @@ class Recorder:
             rows.append((topic.name, topic.msgtype, str(topic.count),
                          '?' if sent is None else str(sent),
                          '?' if sent is None else str(sent - topic.count),
-                         str(topic.restarts)))
+                         '?' if topic.restarts is None else str(topic.restarts)))
         widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
         lines = [f'record: {total} messages on {len(self.topics)} topics in {elapsed_s:.1f} s '
                  f'({total / max(elapsed_s, 1e-9):.0f} msg/s) to {self.writer.path}, '
@@ -340,14 +341,16 @@ class Recorder:
 
 def parse_summary(text: str) -> dict[str, dict]:
     """The table of :meth:`Recorder.summary` in ``text`` (a recorder's output): topic ->
-    {type, recorded, sent (None where unknown), restarts (0 in tables before the column)}."""
+    {type, recorded, sent and restarts (None where unknown; restarts 0 in tables before the
+    column)}."""
     rows = {}
     for line in text.splitlines():
         parts = line.split()
         if len(parts) in (5, 6) and parts[0].startswith('/') and parts[2].isdigit():
             rows[parts[0]] = {'type': parts[1], 'recorded': int(parts[2]),
                               'sent': None if parts[3] == '?' else int(parts[3]),
-                              'restarts': int(parts[5]) if len(parts) == 6 else 0}
+                              'restarts': (int(parts[5]) if parts[5] != '?' else None)
+                              if len(parts) == 6 else 0}
     return rows
 
 

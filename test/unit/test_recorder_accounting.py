@@ -35,7 +35,7 @@ def test_restarted_publisher_is_counted_not_unknown():
 def test_two_publishers_at_once_are_unknown():
     t = topic(range(500, 510))
     t.account([20, 510, 21], now_s=0.5)
-    assert t.sent() is None
+    assert t.sent() is None and t.restarts is None
 
 
 def test_tail_losses_count():
@@ -46,8 +46,10 @@ def test_tail_losses_count():
 
 def test_summary_table_parses_with_and_without_restarts():
     text = ('/injector/current  std_msgs/msg/Float64  10  12  2  1\n'
-            '/injector/lift     std_msgs/msg/Float64  10  ?   ?\n')
+            '/injector/lift     std_msgs/msg/Float64  10  ?   ?\n'
+            '/diagnostics  diagnostic_msgs/msg/DiagnosticArray  10  ?  ?  ?\n')
     rows = parse_summary(text)
     assert rows['/injector/current'] == {'type': 'std_msgs/msg/Float64', 'recorded': 10,
                                          'sent': 12, 'restarts': 1}
     assert rows['/injector/lift']['sent'] is None and rows['/injector/lift']['restarts'] == 0
+    assert rows['/diagnostics']['restarts'] is None
