@@ -199,18 +199,21 @@ def test_lift_matches_joint_state(ros_process, rclpy_node, wait_for, tmp_path):
         joint = [(t, m.position[0]) for _, _, t, m in
                  bag.read_messages(path, [f'/injector/{name}/joint_states'])]
         lift_a, joint_a = np.array(lift), np.array(joint)
-        index = bag._match_samples(lift_a[:, 0], joint_a[:, 0])
-        ok = (index >= 0) & (index < len(joint_a))
-        # matched by arrival (Float64 has no stamp): how many pair up is machine load, what is
-        # paired must be the same sample, as long as both runs are whole (a message DDS did
-        # not deliver, counted missing, shifts the pairing after it)
-        assert ok.any(), (name, len(lift_a), missing)
-        if missing == 0:
-            np.testing.assert_array_equal(lift_a[ok, 1], joint_a[index[ok], 1])
-        else:
+        assert lift_a[:, 1].max() > 0.0 and joint_a[:, 1].max() > 0.0
+        if missing:
             print(f'{name}: {missing} lift/joint_states messages missing (machine load): '
-                  'pairing not checked')
-        assert lift_a[:, 1].max() > 0.0
+                  'not compared')
+            continue
+        # Both whole runs of the node's samples, started at different samples (subscriptions
+        # match one by one): the lift values are the joint_states positions from some offset on.
+        # (Pairing by arrival time, bag._match_samples, is what plot does; under heavy machine
+        # load arrivals bunch up, so the test looks for the offset by value.)
+        x, y = lift_a[:, 1], joint_a[:, 1]
+        offsets = [k for k in range(-min(len(x) - 1, 2000), min(len(y) - 1, 2000) + 1)
+                   if min(len(x), len(y) - k) - max(0, -k) >= min(len(x), len(y)) // 2
+                   and np.array_equal(x[max(0, -k):min(len(x), len(y) - k)],
+                                      y[max(0, -k) + k:min(len(x), len(y) - k) + k])]
+        assert offsets, (name, len(x), len(y))
 
 
 def test_sigkill_mid_run_leaves_a_bag_reindex_finishes(ros_process, rclpy_node, wait_for,
