@@ -27,11 +27,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
+from injector_sim.model import compiled_reports as cr
 from injector_sim.model import kernels
+from injector_sim.model.compiled_reports import REASONS, CompiledRun
 from injector_sim.model.drivers import (
     DriveSchedule,
     SwitchLevel,
@@ -41,137 +42,36 @@ from injector_sim.model.drivers import (
 from injector_sim.model.integrator import hermite
 from injector_sim.model.jit import jitable, kernel
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.reports import PulseReport
-from injector_sim.model.stepper import InjectorModel, Mode, Transition
+from injector_sim.model.stepper import InjectorModel, Mode
 from injector_sim.model.trajectory import step_mass_kg
 
 _SEATED, _MOVING, _OPEN = int(Mode.SEATED), int(Mode.MOVING), int(Mode.OPEN)
 _OFF = int(SwitchLevel.OFF)
 
-REASONS = (*kernels.EXIT_KINDS, 'breakaway', 'release', 'edge', 'start')
-"""Transition reasons by code; a MOVING exit's kernel code is its reason code."""
 _SEAT, _STOP = REASONS.index('seat'), REASONS.index('stop')
 _CURRENT_ZERO = REASONS.index('current_zero')
-_BREAKAWAY, _RELEASE, _EDGE = (REASONS.index('breakaway'), REASONS.index('release'),
-                               REASONS.index('edge'))
-
-REPORT_FIELDS = ('start_s', 'width_s', 'opening_delay_s', 'opening_time_s', 'full_open_s',
-                 'full_close_s', 'max_lift_m', 'peak_current_a', 'injected_mass_kg')
-"""The numeric :class:`PulseReport` fields in a report row (NaN: None), then the warnings'
-bit set."""
-
-WARNINGS = ('pulse started with the plunger off the seat',
-            'plunger seated again before the pulse ended',
-            'next pulse started before the plunger seated',
-            'pulse too short to open',
-            'plunger did not open: held on the seat beyond the full coil force',
-            'pulse too short to reach the stop')
-""":class:`ReportTracker`'s warnings by bit, in the order the tracker appends them."""
-
-# The report tracker's state array: flags, then the open report's row.
-_R_OPEN, _R_IN_PULSE, _R_LIFTED, _R_MASS_START, _R_CAN_OPEN = 0, 1, 2, 3, 4
-_ROW = 5
-_START, _WIDTH, _DELAY, _OPENING, _FULL_OPEN, _FULL_CLOSE, _MAX_LIFT, _PEAK, _MASS, _FLAGS = \
-    range(_ROW, _ROW + 10)
-_ROW_LEN = 10
-_W_OFF_SEAT, _W_SEATED_EARLY, _W_NEXT, _W_TOO_SHORT, _W_HELD, _W_NO_STOP = 1, 2, 4, 8, 16, 32
-
-# The counters array: transitions written, reports written, RHS evaluations, cache hits,
-# cache misses, status (0 ok, 1 a buffer was full, 2 a MOVING phase did not end).
-_N_TRANS, _N_REPORTS, _N_RHS, _N_HITS, _N_MISSES, _STATUS = range(6)
+_BREAKAWAY, _RELEASE = REASONS.index('breakaway'), REASONS.index('release')
 
 # The hold constants array (:meth:`CompiledAutomaton.hold_config`).
 _H_BREAKAWAY, _H_RELEASE, _H_TAU_SEAT, _H_TAU_STOP, _H_OPEN_FLOW, _H_H0, _H_COLLAPSE = range(7)
 
 MAX_KNOTS = 200000
-"""A MOVING phase longer than this many steps is an error (the stepper's limit too)."""
-
-
-@jitable
-def _flag(rs, bit):
-    rs[_FLAGS] = float(int(rs[_FLAGS]) | bit)
-
-
-@jitable
-def _finalize(rs, reports, counts, mass_kg):
-    rs[_MASS] = mass_kg - rs[_R_MASS_START]
-    if rs[_R_LIFTED] == 0.0:
-        _flag(rs, _W_TOO_SHORT if rs[_R_CAN_OPEN] != 0.0 else _W_HELD)
-    elif math.isnan(rs[_FULL_OPEN]):
-        _flag(rs, _W_NO_STOP)
-    n = counts[_N_REPORTS]
-    if n < reports.shape[0]:
-        reports[n, :] = rs[_ROW:_ROW + _ROW_LEN]
-        counts[_N_REPORTS] = n + 1
-    else:
-        counts[_STATUS] = 1
-    rs[_R_OPEN] = 0.0
-
-
-@jitable
-def _report_start(rs, reports, counts, t_s, mass_kg, lifted):
-    if rs[_R_OPEN] != 0.0:
-        _flag(rs, _W_NEXT)
-        _finalize(rs, reports, counts, mass_kg)
-    rs[_ROW:_ROW + _ROW_LEN] = math.nan
-    rs[_START] = t_s
-    rs[_MAX_LIFT] = rs[_PEAK] = rs[_MASS] = rs[_FLAGS] = 0.0
-    rs[_R_OPEN] = 1.0
-    rs[_R_MASS_START] = mass_kg
-    rs[_R_IN_PULSE] = 1.0
-    rs[_R_LIFTED] = 1.0 if lifted else 0.0
-    if lifted:
-        _flag(rs, _W_OFF_SEAT)
-
-
-@jitable
-def _report_end(rs, reports, counts, t_s, mass_kg, seated):
-    if rs[_R_OPEN] == 0.0:
-        return
-    rs[_WIDTH] = t_s - rs[_START]
-    rs[_R_IN_PULSE] = 0.0
-    if seated:
-        if rs[_R_LIFTED] != 0.0:
-            _flag(rs, _W_SEATED_EARLY)
-        _finalize(rs, reports, counts, mass_kg)
-
-
-@jitable
-def _track(rs, current_a, lift_m):
-    if rs[_R_OPEN] != 0.0:
-        if current_a > rs[_PEAK]:
-            rs[_PEAK] = current_a
-        if lift_m > rs[_MAX_LIFT]:
-            rs[_MAX_LIFT] = lift_m
+"""A phase longer than this many steps is an error (the steppers' limit too)."""
 
 
 @jitable
 def _note(rs, reports, counts, trans, t_s, previous, mode, reason, mass_kg):
     """:meth:`InjectorStepper._note_transition`: record, and tell the report tracker."""
-    if previous < 0 or (previous == mode and reason == _EDGE):
+    if not cr.record(counts, trans, t_s, previous, mode, reason):
         return
-    if previous == mode and mode != _MOVING:
-        return
-    n = counts[_N_TRANS]
-    if n < trans.shape[0]:
-        trans[n, 0], trans[n, 1], trans[n, 2], trans[n, 3] = t_s, previous, mode, reason
-        counts[_N_TRANS] = n + 1
-    else:
-        counts[_STATUS] = 1
     if previous == _SEATED and mode == _MOVING:
-        if rs[_R_OPEN] != 0.0:  # lifted off
-            rs[_R_LIFTED] = 1.0
-            if rs[_R_IN_PULSE] != 0.0 and math.isnan(rs[_DELAY]) and math.isnan(rs[_FULL_OPEN]):
-                rs[_DELAY] = t_s - rs[_START]
+        cr.lifted_off(rs, t_s)
     elif mode == _OPEN:
-        if rs[_R_OPEN] != 0.0 and math.isnan(rs[_FULL_OPEN]) and rs[_R_LIFTED] != 0.0:
-            rs[_FULL_OPEN] = t_s - rs[_START]
-            if not math.isnan(rs[_DELAY]):
-                rs[_OPENING] = rs[_FULL_OPEN] - rs[_DELAY]
+        cr.reached_stop(rs, t_s)
     elif mode == _SEATED and previous == _MOVING:
-        if rs[_R_OPEN] != 0.0 and rs[_R_IN_PULSE] == 0.0:  # seated after the pulse
-            rs[_FULL_CLOSE] = t_s - (rs[_START] + rs[_WIDTH])
-            _finalize(rs, reports, counts, mass_kg)
+        if rs[cr.R_OPEN] != 0.0 and rs[cr.R_IN_PULSE] == 0.0:  # seated after the pulse
+            rs[cr.FULL_CLOSE] = t_s - (rs[cr.START] + rs[cr.WIDTH])
+            cr.finalize(rs, reports, counts, mass_kg)
 
 
 @jitable
@@ -240,13 +140,13 @@ def _at_edge(config, level, kn, nk, tau, stroke, counts):
         if h <= 0.0:
             return i0, x0, v0
         while True:
-            counts[_N_RHS] += 6
+            counts[cr.N_RHS] += 6
             step = kernels.step(level, config, i0, x0, v0, di0, a0, h)
             if step is not None:
                 break
             h *= 0.5
             while True:  # InjectorStepper._advance_within
-                counts[_N_RHS] += 6
+                counts[cr.N_RHS] += 6
                 inner = kernels.step(level, config, i0, x0, v0, di0, a0, h)
                 if inner is not None:
                     i0, x0, v0, di0, a0, _ = inner
@@ -272,9 +172,10 @@ def run_schedule(config, hold, edge_t, edge_level, targets, cache_key, cache_kno
 
     ``config``: :func:`kernels.kernel_config`; ``hold``: :meth:`CompiledAutomaton.hold_config`;
     ``cache_*``: the trajectory memo (no rows: none); ``knots``: scratch rows (grown as needed);
-    ``trans`` (n x 4: t, from, to, reason code) and ``reports`` (n x 10, :data:`REPORT_FIELDS`
-    then the warning bits) are filled, ``rs`` (the report tracker's state) and ``counts``
-    (transitions and reports written, RHS evaluations, cache hits and misses, status) updated.
+    ``trans`` (n x 4: t, from, to, reason code) and ``reports`` (rows of
+    :mod:`~injector_sim.model.compiled_reports`) are filled, ``rs`` (the report tracker's
+    state) and ``counts`` (transitions and reports written, RHS evaluations, cache hits and
+    misses, status) updated.
     """
     p = kernels.unpack(config)[0]
     stroke = p.stroke_m
@@ -312,7 +213,7 @@ def run_schedule(config, hold, edge_t, edge_level, targets, cache_key, cache_kno
                 tau_needed = min(next_edge, target) - t0
                 while not exit_found and kn[nk - 1, 0] < tau_needed:
                     if nk >= MAX_KNOTS:
-                        counts[_STATUS] = 2
+                        counts[cr.STATUS] = cr.STATUS_COLLAPSED
                         return
                     if nk + 256 > kn.shape[0]:
                         grown = np.empty((2 * kn.shape[0], 8))
@@ -322,7 +223,7 @@ def run_schedule(config, hold, edge_t, edge_level, targets, cache_key, cache_kno
                     n, kind, tau_x, i_x, x_x, v_x, evaluations = kernels.extend_knots(
                         level, config, last[0], last[1], last[2], last[3], last[4], last[5],
                         last[6], last[7], tau_needed, kn[nk:nk + 256])
-                    counts[_N_RHS] += evaluations
+                    counts[cr.N_RHS] += evaluations
                     nk += n
                     if kind >= 0:
                         exit_found = True
@@ -338,16 +239,16 @@ def run_schedule(config, hold, edge_t, edge_level, targets, cache_key, cache_kno
             if take_exit:
                 t_new = t_exit
                 if mode == _MOVING:
-                    if rs[_R_OPEN] != 0.0:
+                    if rs[cr.R_OPEN] != 0.0:
                         peak_i, peak_x = _peaks(kn, nk, exit_tau)
-                        _track(rs, peak_i, peak_x)
+                        cr.track(rs, peak_i, peak_x)
                     mass_before = mass_before + _mass_to_kg(p, kn, nk, t_new - t0)
                     current, lift, velocity = exit_current, exit_lift, exit_velocity
                     new_mode = _SEATED if exit_kind == _SEAT else (
                         _OPEN if exit_kind == _STOP else _MOVING)
                     reason = exit_kind
                 else:
-                    _track(rs, kernels.hold_current_a(i_inf, entry_i, t_new - t0, tau_s),
+                    cr.track(rs, kernels.hold_current_a(i_inf, entry_i, t_new - t0, tau_s),
                            entry_x)
                     mass_before = mass_before + segment_flow * (t_new - t0)
                     current, lift, velocity = hold_threshold, entry_x, 0.0
@@ -359,28 +260,28 @@ def run_schedule(config, hold, edge_t, edge_level, targets, cache_key, cache_kno
                     tau = t_new - t0
                     current, lift, velocity = _at_edge(config, level, kn, nk, tau, stroke,
                                                        counts)
-                    if rs[_R_OPEN] != 0.0:
+                    if rs[cr.R_OPEN] != 0.0:
                         peak_i, peak_x = _peaks(kn, nk, tau)
-                        _track(rs, peak_i, peak_x)
-                    _track(rs, current, lift)
+                        cr.track(rs, peak_i, peak_x)
+                    cr.track(rs, current, lift)
                     mass_before = mass_before + _mass_to_kg(p, kn, nk, tau)
                 else:
                     current = kernels.hold_current_a(i_inf, entry_i, t_new - t0, tau_s)
                     lift, velocity = entry_x, 0.0
-                    _track(rs, current, lift)
+                    cr.track(rs, current, lift)
                     mass_before = mass_before + segment_flow * (t_new - t0)
                 old_level = level
                 level = int(edge_level[e])
                 e += 1
                 next_edge = edge_t[e] if e < n_edges else math.inf
                 if old_level == _OFF and level != _OFF:
-                    _report_start(rs, reports, counts, t_new, mass_before, mode != _SEATED)
+                    cr.report_start(rs, reports, counts, t_new, mass_before, mode != _SEATED)
                 elif level == _OFF and old_level != _OFF:
-                    _report_end(rs, reports, counts, t_new, mass_before, mode == _SEATED)
+                    cr.report_end(rs, reports, counts, t_new, mass_before, mode == _SEATED)
                 if level == _OFF and collapse:
                     current = 0.0
                 new_mode = mode
-                reason = _EDGE
+                reason = cr.EDGE
             if mode == _MOVING and slots > 0 and nk <= capacity and (slot < 0 or nk > stored):
                 # Keep the trajectory (InjectorModel.trajectory's cache).
                 if slot < 0:
@@ -432,7 +333,7 @@ def run_schedule(config, hold, edge_t, edge_level, targets, cache_key, cache_kno
                         slot = j
                         break
                 if slot >= 0:
-                    counts[_N_HITS] += 1
+                    counts[cr.N_HITS] += 1
                     nk = cache_n[slot]
                     if nk + 256 > kn.shape[0]:
                         kn = np.empty((2 * (nk + 256), 8))
@@ -445,8 +346,8 @@ def run_schedule(config, hold, edge_t, edge_level, targets, cache_key, cache_kno
                     stamp += 1
                     cache_stamp[slot] = stamp
                 else:
-                    counts[_N_MISSES] += 1
-                    counts[_N_RHS] += 1
+                    counts[cr.N_MISSES] += 1
+                    counts[cr.N_RHS] += 1
                     di, a = kernels.derivative(level, config, current, lift, velocity)
                     row = kn[0]
                     row[0], row[1], row[2], row[3], row[4], row[5], row[6], row[7] = \
@@ -474,19 +375,19 @@ def run_schedule(config, hold, edge_t, edge_level, targets, cache_key, cache_kno
         # The state at the target (a sample): its current and lift count towards the peaks.
         if mode == _MOVING:
             current, lift, velocity = _interpolate(kn, nk, target - t0, stroke)
-            _track(rs, current, lift)
+            cr.track(rs, current, lift)
         else:
             current = kernels.hold_current_a(i_inf, entry_i, target - t0, tau_s)
-            if rs[_R_OPEN] != 0.0 and current > rs[_PEAK]:
-                rs[_PEAK] = current
+            if rs[cr.R_OPEN] != 0.0 and current > rs[cr.PEAK]:
+                rs[cr.PEAK] = current
     # InjectorStepper.finish at the last target.
-    if rs[_R_OPEN] != 0.0:
+    if rs[cr.R_OPEN] != 0.0:
         end = targets[targets.shape[0] - 1]
         if mode == _MOVING:
             mass = mass_before + _mass_to_kg(p, kn, nk, end - t0)
         else:
             mass = mass_before + segment_flow * (end - t0)
-        _finalize(rs, reports, counts, mass)
+        cr.finalize(rs, reports, counts, mass)
 
 
 def supports(params: InjectorParams) -> bool:
@@ -523,39 +424,6 @@ def _rectangle_edges(pulses: Sequence[tuple[float, float]], t_end_s: float
     levels[0::2], levels[1::2] = int(SwitchLevel.ON), _OFF
     keep = times <= t_end_s
     return times[keep], levels[keep]
-
-
-@dataclass
-class CompiledRun:
-    """What :meth:`CompiledAutomaton.run` returns: arrays, turned into the stepper's objects
-    on demand."""
-
-    transition_rows: np.ndarray
-    """n x 4: t in s, from mode, to mode, reason code (:data:`REASONS`)."""
-    report_rows: np.ndarray
-    """n x 10: :data:`REPORT_FIELDS` (NaN: None), then the warning bits (:data:`WARNINGS`)."""
-    rhs_evaluations: int
-    cache_hits: int
-    cache_misses: int
-
-    @property
-    def transitions(self) -> list[Transition]:
-        return [Transition(float(t), Mode(int(a)), Mode(int(b)), REASONS[int(r)])
-                for t, a, b, r in self.transition_rows]
-
-    @property
-    def reports(self) -> list[PulseReport]:
-        out = []
-        for row in self.report_rows:
-            values = [None if math.isnan(v) else float(v) for v in row[:len(REPORT_FIELDS)]]
-            fields = dict(zip(REPORT_FIELDS, values, strict=True))
-            fields['max_lift_m'] = float(row[6])
-            fields['peak_current_a'] = float(row[7])
-            fields['injected_mass_kg'] = float(row[8])
-            bits = int(row[len(REPORT_FIELDS)])
-            out.append(PulseReport(**fields, warnings=[w for k, w in enumerate(WARNINGS)
-                                                       if bits & (1 << k)]))
-        return out
 
 
 class CompiledAutomaton:
@@ -620,17 +488,17 @@ class CompiledAutomaton:
         transitions, reports = 16 * len(edge_t) + 64, len(edge_t) + 2
         while True:
             trans = np.empty((transitions, 4))
-            rows = np.empty((reports, _ROW_LEN))
-            rs = np.zeros(_ROW + _ROW_LEN)
-            rs[_R_CAN_OPEN] = 1.0 if self.model.can_open else 0.0
-            counts = np.zeros(6, dtype=np.int64)
+            rows = np.empty((reports, cr.ROW_LEN))
+            rs = np.zeros(cr.STATE_LEN)
+            rs[cr.R_CAN_OPEN] = 1.0 if self.model.can_open else 0.0
+            counts = np.zeros(cr.COUNTS_LEN, dtype=np.int64)
             run_schedule(self.config, self.hold, edge_t, edge_level, targets, self._cache_key,
                          self._cache_knots, self._cache_n, self._cache_exit, self._cache_stamp,
                          self._knots, trans, rows, rs, counts)
-            if counts[_STATUS] == 2:
+            if counts[cr.STATUS] == cr.STATUS_COLLAPSED:
                 raise RuntimeError('MOVING phase did not end: step size collapsed')
-            if counts[_STATUS] == 0:
+            if counts[cr.STATUS] == 0:
                 break
             transitions, reports = 4 * transitions, 4 * reports
-        return CompiledRun(trans[:counts[_N_TRANS]], rows[:counts[_N_REPORTS]],
-                           int(counts[_N_RHS]), int(counts[_N_HITS]), int(counts[_N_MISSES]))
+        return CompiledRun(trans[:counts[cr.N_TRANS]], rows[:counts[cr.N_REPORTS]],
+                           int(counts[cr.N_RHS]), int(counts[cr.N_HITS]), int(counts[cr.N_MISSES]))

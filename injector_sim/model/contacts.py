@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from injector_sim.model.jit import jitable
 from injector_sim.model.params import InjectorParams
 
 SEAT, STOP = 'seat', 'stop'
@@ -24,6 +25,35 @@ SEAT, STOP = 'seat', 'stop'
 MAX_BOUNCES_PER_CONTACT = 100
 """A bounce sequence longer than this is captured regardless (and should be reported): it can
 only happen with e close to 1 and a capture height close to 0."""
+CAPTURED_WARNING = f'bounce sequence captured after {MAX_BOUNCES_PER_CONTACT} rebounds'
+"""The pulse report's warning when :data:`MAX_BOUNCES_PER_CONTACT` forced a capture."""
+
+
+@jitable
+def rebound_captured(rebound_speed_m_per_s: float, into_contact_m_per_s2: float,
+                     capture_height_m: float) -> bool:
+    """:meth:`Contact.captures` on plain numbers."""
+    if rebound_speed_m_per_s == 0.0:
+        return True
+    if into_contact_m_per_s2 <= 0.0:
+        return False
+    return (rebound_speed_m_per_s * rebound_speed_m_per_s
+            < 2.0 * into_contact_m_per_s2 * capture_height_m)
+
+
+@jitable
+def impact_outcome(enabled: bool, restitution_coefficient: float, capture_height_m: float,
+                   at_seat: bool, velocity_m_per_s: float, into_contact_m_per_s2: float,
+                   mass_kg: float) -> tuple[float, bool, float]:
+    """:meth:`Contacts.impact` on plain numbers: (velocity after, captured, energy lost)."""
+    if not enabled:
+        return 0.0, True, 0.5 * mass_kg * velocity_m_per_s * velocity_m_per_s
+    speed = abs(velocity_m_per_s)
+    rebound = restitution_coefficient * speed
+    dissipated = 0.5 * mass_kg * (speed * speed - rebound * rebound)
+    if rebound_captured(rebound, into_contact_m_per_s2, capture_height_m):
+        return 0.0, True, 0.5 * mass_kg * speed * speed
+    return (rebound if at_seat else -rebound), False, dissipated
 
 
 @dataclass(frozen=True)
@@ -46,12 +76,8 @@ class Contact:
         pulled away from the contact always leaves; otherwise the rebound rests when its height
         v+^2 / (2 a) stays below the capture height.
         """
-        if rebound_speed_m_per_s == 0.0:
-            return True
-        if into_contact_m_per_s2 <= 0.0:
-            return False
-        return (rebound_speed_m_per_s * rebound_speed_m_per_s
-                < 2.0 * into_contact_m_per_s2 * self.capture_height_m)
+        return rebound_captured(rebound_speed_m_per_s, into_contact_m_per_s2,
+                                self.capture_height_m)
 
 
 @dataclass(frozen=True)
@@ -87,12 +113,7 @@ class Contacts:
                mass_kg: float) -> ImpactOutcome:
         """Outcome of hitting ``where`` (SEAT or STOP) at lift rate ``velocity_m_per_s``
         (negative at the seat, positive at the stop)."""
-        if not self.enabled:
-            return inelastic_impact(velocity_m_per_s, mass_kg)
         contact = self.seat if where == SEAT else self.stop
-        speed = abs(velocity_m_per_s)
-        rebound = contact.rebound_speed_m_per_s(speed)
-        dissipated = 0.5 * mass_kg * (speed * speed - rebound * rebound)
-        if contact.captures(rebound, into_contact_m_per_s2):
-            return ImpactOutcome(0.0, True, 0.5 * mass_kg * speed * speed)
-        return ImpactOutcome(rebound if where == SEAT else -rebound, False, dissipated)
+        return ImpactOutcome(*impact_outcome(
+            self.enabled, contact.restitution_coefficient, contact.capture_height_m,
+            where == SEAT, velocity_m_per_s, into_contact_m_per_s2, mass_kg))

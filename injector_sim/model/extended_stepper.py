@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from injector_sim.model import extended_kernels, flow, kernels, physics
-from injector_sim.model.contacts import MAX_BOUNCES_PER_CONTACT, SEAT, STOP
+from injector_sim.model.contacts import CAPTURED_WARNING, MAX_BOUNCES_PER_CONTACT, SEAT, STOP
 from injector_sim.model.drivers import DrainClampCircuit, DriveSchedule, PwmHold, SwitchLevel
 from injector_sim.model.electrical import Electrical
 from injector_sim.model.extensions import Extensions
@@ -398,8 +398,7 @@ class ExtendedStepper(SteppedAutomaton):
             outcome = model.ext.contacts.impact(where, y[n + 1], into, p.plunger_mass_kg)
             captured = outcome.captured or self._bounces >= MAX_BOUNCES_PER_CONTACT
             if captured and not outcome.captured and self._reports.report is not None:
-                self._reports.report.warnings.append(
-                    f'bounce sequence captured after {MAX_BOUNCES_PER_CONTACT} rebounds')
+                self._reports.report.warnings.append(CAPTURED_WARNING)
             self.impacts.append((t, where, y[n + 1], captured))
             self.energy_events['impacts'] += outcome.dissipated_j if captured == \
                 outcome.captured else 0.5 * p.plunger_mass_kg * y[n + 1] ** 2  # forced

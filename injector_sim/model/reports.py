@@ -8,7 +8,7 @@ or the next pulse starts. It knows nothing of the model: times and masses are ha
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 
 @dataclass
@@ -30,6 +30,12 @@ class PulseReport:
     """Rebounds off the stop (extended model with restitution; 0 in the paper's model)."""
     seat_bounces: int = 0
     """Rebounds off the seat after the pulse; their flow is in ``injected_mass_kg``."""
+
+
+REPORT_FIELDS = tuple(f.name for f in fields(PulseReport))
+"""Every report field, in the dataclass's order (the wire form's and the compiled rows')."""
+REPORT_NUMBER_FIELDS = tuple(name for name in REPORT_FIELDS if name != 'warnings')
+"""The numeric fields: a compiled report row holds these in this order."""
 
 
 class ReportTracker:

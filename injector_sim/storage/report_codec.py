@@ -7,9 +7,13 @@ One home for the node (encodes), bags written offline (encode), the pytest plugi
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import asdict, fields
+from dataclasses import asdict
 
-from injector_sim.model.reports import PulseReport
+from injector_sim.model.reports import (  # the field lists' home, re-exported for readers
+    REPORT_FIELDS,  # noqa: F401
+    REPORT_NUMBER_FIELDS,
+    PulseReport,
+)
 
 NOT_AVAILABLE = 'n/a'
 WARNING_SEPARATOR = '; '
@@ -18,8 +22,6 @@ STATUS_SUFFIX = ': status'
 OK, WARN = 0, 1
 """``DiagnosticStatus`` levels used."""
 
-REPORT_FIELDS = tuple(f.name for f in fields(PulseReport))
-REPORT_NUMBER_FIELDS = tuple(name for name in REPORT_FIELDS if name != 'warnings')
 SERVED_NUMBER_FIELDS = ('lateness_s', 'supply_voltage_v')
 """Numbers the node adds to a report (not the model's): how late a scheduled injection started,
 the supply voltage the pulse ran with. Missing (older bags, ``simulate``) decode as None."""

@@ -18,7 +18,8 @@ from injector_sim.analysis.characterize import sweep
 from injector_sim.analysis.reference import solve_reference
 from injector_sim.analysis.simulate import pulse_train, simulate
 from injector_sim.model import jit, kernels
-from injector_sim.model.compiled_automaton import REPORT_FIELDS, CompiledAutomaton, supports
+from injector_sim.model.compiled_automaton import CompiledAutomaton, supports
+from injector_sim.model.reports import REPORT_NUMBER_FIELDS as REPORT_FIELDS
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.stepper import InjectorModel, InjectorStepper
 
