@@ -19,10 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from injector_sim.model import compiled_automaton
 from injector_sim.model.compiled_automaton import CompiledAutomaton
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import InjectorModel, InjectorStepper
 
 DEFAULT_WIDTHS_S = tuple(np.round(np.concatenate([
     np.arange(0.5e-3, 6e-3, 0.25e-3), np.arange(6e-3, 20.1e-3, 1e-3)]), 9))
@@ -65,22 +63,14 @@ SETTLE_S = 0.03
 def _operating_point(base: InjectorParams, voltage_v: float, pressure_pa: float,
                      widths_s: Sequence[float], cache_size: int | None = None) -> list[PulseRow]:
     """One pulse from rest per width at one supply voltage and rail pressure: events only,
-    through the compiled automaton for the paper's model (its trajectory memo shared by the
-    widths), else through the stepper; the same reports either way."""
+    through the compiled automaton (the paper's model's trajectory memo shared by the
+    widths); the stepper's reports."""
     params = base.replace(supply_voltage_v=voltage_v, inlet_pressure_pa=pressure_pa)
     options = {} if cache_size is None else {'cache_size': cache_size}
-    automaton = CompiledAutomaton(params, **options) \
-        if compiled_automaton.supports(params) else None
-    model = None if automaton is not None else InjectorModel(params, **options)
+    automaton = CompiledAutomaton(params, **options)
     rows = []
     for width in widths_s:
-        if automaton is not None:
-            (report,) = automaton.run([(0.0, float(width))], [float(width) + SETTLE_S]).reports
-        else:
-            stepper = InjectorStepper(model)
-            stepper.command_pulse(0.0, float(width))
-            stepper.advance_to(float(width) + SETTLE_S)
-            (report,) = stepper.finish()
+        (report,) = automaton.run([(0.0, float(width))], [float(width) + SETTLE_S]).reports
         rows.append(PulseRow(voltage_v, pressure_pa, float(width), report.injected_mass_kg,
                              report.opening_delay_s, report.full_open_s, report.full_close_s))
     return rows

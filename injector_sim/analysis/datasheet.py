@@ -38,8 +38,8 @@ from injector_sim.analysis.units import (
     to_si,
     unit_factor,
 )
+from injector_sim.model.compiled_automaton import pulse_report
 from injector_sim.model.params import InjectorParams, ParameterError
-from injector_sim.model.stepper import InjectorStepper
 
 REPORT_QUANTITIES = {'opening_delay_s': 's', 'opening_time_s': 's', 'full_open_s': 's',
                      'full_close_s': 's', 'max_lift_m': 'm', 'peak_current_a': 'A',
@@ -356,10 +356,7 @@ class PulseCache:
         if found is not None:
             self._reports.move_to_end(key)
             return found
-        stepper = InjectorStepper(params)
-        stepper.command_pulse(0.0, width_s)
-        stepper.advance_to(width_s + SETTLE_S)
-        (report,) = stepper.finish()
+        report = pulse_report(params, width_s, width_s + SETTLE_S)
         self.simulations += 1
         self._reports[key] = report
         if len(self._reports) > self.size:

@@ -38,8 +38,8 @@ import numpy as np
 from scipy.optimize import brentq, least_squares
 
 from injector_sim.model import physics
+from injector_sim.model.compiled_automaton import pulse_report
 from injector_sim.model.params import InjectorParams, ParameterError
-from injector_sim.model.stepper import InjectorStepper
 
 PAPER_OPENING_DELAY_S = 2.17e-3
 """Sec. 5, t_ro."""
@@ -78,10 +78,8 @@ def inductance_for_delay(p: InjectorParams, delay_s: float) -> float:
 
 
 def pulse_times(p: InjectorParams, width_s: float = PAPER_PULSE_WIDTH_S):
-    stepper = InjectorStepper(p)
-    stepper.command_pulse(0.0, width_s)
-    stepper.advance_to(width_s + 0.02)
-    return stepper.finish()[0]
+    """The report of one pulse from rest (the compiled automaton's, the stepper's numbers)."""
+    return pulse_report(p, width_s, width_s + 0.02)
 
 
 def identify(base: InjectorParams | None = None, delay_s: float = PAPER_OPENING_DELAY_S,

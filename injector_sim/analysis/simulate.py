@@ -8,7 +8,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from injector_sim.model import compiled_automaton
 from injector_sim.model.compiled_automaton import CompiledAutomaton
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.reports import PulseReport
@@ -70,12 +69,12 @@ def simulate(params: InjectorParams, pulses: Sequence[tuple[float, float]], *,
     way (samples are read off the dense output and never change the integration), but for the
     peak current, which the samples can raise in its last digits.
 
-    Events only, the paper's model runs in the compiled automaton
+    Events only, every model runs in the compiled automaton
     (:mod:`~injector_sim.model.compiled_automaton`, unless ``progress`` is asked for): it
     advances to the same 100 instants as the stepper here, with the same reports."""
     if t_end_s is None:
         t_end_s = max(start + width for start, width in pulses) + 15e-3
-    if sample_period_s is None and progress is None and compiled_automaton.supports(params):
+    if sample_period_s is None and progress is None:
         run = CompiledAutomaton(params, cache_size=0).run(
             pulses, [t_end_s * k / 100 for k in range(1, 101)])
         return SimulationResult(params, list(pulses), {}, run.reports)

@@ -1,4 +1,6 @@
-"""The paper's hybrid automaton, events only, as one compiled function over a whole schedule.
+"""The hybrid automaton, events only, as one compiled function over a whole schedule:
+:class:`CompiledAutomaton` for every configuration; the paper's kernel here, the extended
+model's in :mod:`~injector_sim.model.compiled_extended`.
 
 :class:`~injector_sim.model.stepper.InjectorStepper` is the reference implementation: it is
 driven call by call (pulses commanded on arrival, any instant sampled) and spends ~90 us of
@@ -14,8 +16,8 @@ ReportTracker`, restated over arrays. test/solver/test_compiled_automaton.py hol
 stepper: same transitions, every instant and report quantity to the bit.
 
 Every driver is supported (collapse, freewheel, flyback; peak_hold with its PWM edges listed in
-Python from :class:`~injector_sim.model.drivers.DriveSchedule`). Not supported: the extended
-model, gate (open-ended) inputs, commands merged on arrival, a supply voltage that changes.
+Python from :class:`~injector_sim.model.drivers.DriveSchedule`). Not supported: gate
+(open-ended) inputs, commands merged on arrival, a supply voltage that changes.
 
 "With the cache": MOVING trajectories are memoised by their entry (switch level, I, x, v), as
 in :class:`~injector_sim.model.trajectory.TrajectoryCache`, in arrays that persist across runs
@@ -30,6 +32,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from injector_sim.model import compiled_extended as ce
 from injector_sim.model import compiled_reports as cr
 from injector_sim.model import kernels
 from injector_sim.model.compiled_reports import REASONS, CompiledRun
@@ -39,9 +42,11 @@ from injector_sim.model.drivers import (
     blocks_at_zero,
     coil_voltage_v,
 )
+from injector_sim.model.extended_stepper import ExtendedModel, serves_extended
 from injector_sim.model.integrator import hermite
 from injector_sim.model.jit import jitable, kernel
 from injector_sim.model.params import InjectorParams
+from injector_sim.model.reports import PulseReport
 from injector_sim.model.stepper import InjectorModel, Mode
 from injector_sim.model.trajectory import step_mass_kg
 
@@ -390,14 +395,6 @@ def run_schedule(config, hold, edge_t, edge_level, targets, cache_key, cache_kno
         cr.finalize(rs, reports, counts, mass)
 
 
-def supports(params: InjectorParams) -> bool:
-    """Whether :class:`CompiledAutomaton` runs ``params``: the paper's model (not the extended
-    one), any of its drivers."""
-    from injector_sim.model.extended_stepper import serves_extended
-
-    return not serves_extended(params)
-
-
 def drive_edges(schedule: DriveSchedule, t_end_s: float) -> tuple[np.ndarray, np.ndarray]:
     """The drive edges the stepper takes up to ``t_end_s`` from rest at t = 0, with the level
     after each (the stepper's ``_next_edge_s`` sequence over ``schedule``)."""
@@ -427,19 +424,23 @@ def _rectangle_edges(pulses: Sequence[tuple[float, float]], t_end_s: float
 
 
 class CompiledAutomaton:
-    """The paper's automaton for one parameter set, run over whole schedules by
-    :func:`run_schedule`; ``cache_size`` MOVING trajectories (of up to ``cache_knots`` steps)
-    are memoised across runs (0: none). One run at a time: the memo and the scratch rows are
-    the object's own (use one per thread or process)."""
+    """The automaton of one parameter set, run over whole schedules in one compiled call: the
+    paper's model by :func:`run_schedule` (``cache_size`` MOVING trajectories of up to
+    ``cache_knots`` steps memoised across runs; 0: none), the extended model (``model:
+    extended`` with any extension on) by :func:`~injector_sim.model.compiled_extended.
+    run_extended_schedule` (no memo). One run at a time: the memo and the scratch rows are the
+    object's own (use one per thread or process)."""
 
     def __init__(self, params: InjectorParams, *, cache_size: int = 64,
                  cache_knots: int = 1024, tolerance: float = 1e-8,
                  max_step_s: float = 1e-4) -> None:
-        if not supports(params):
-            raise ValueError("the compiled automaton runs the paper's model only "
-                             '(model: paper, or extended with every extension off)')
-        model = InjectorModel(params, tolerance=tolerance, max_step_s=max_step_s, cache_size=0)
         self.params = params
+        self.extended = serves_extended(params)
+        """Whether the extended model's kernel runs (else the paper's)."""
+        if self.extended:
+            self._init_extended(params, tolerance, max_step_s)
+            return
+        model = InjectorModel(params, tolerance=tolerance, max_step_s=max_step_s, cache_size=0)
         self.model = model
         self.config = model._kernel_config
         self.hold = np.array([model.breakaway_current_a, model.release_current_a,
@@ -454,6 +455,24 @@ class CompiledAutomaton:
         self._cache_exit = np.zeros((cache_size, 6))
         self._cache_stamp = np.zeros(cache_size, dtype=np.int64)
         self._knots = np.empty((4096, 8))
+
+    def _init_extended(self, params: InjectorParams, tolerance: float, max_step_s: float
+                       ) -> None:
+        model = ExtendedModel(params, tolerance=tolerance, max_step_s=max_step_s)
+        self.model = model
+        self.config = model.config
+        contacts = model.ext.contacts
+        aux = np.zeros(ce.AUX_LEN)
+        aux[ce.A_COLLAPSE] = 1.0 if model.drive.current_after_edge_a(SwitchLevel.OFF, 1.0) \
+            == 0.0 else 0.0
+        aux[ce.A_CONTACTS] = 1.0 if contacts.enabled else 0.0
+        aux[ce.A_SEAT_E] = contacts.seat.restitution_coefficient
+        aux[ce.A_STOP_E] = contacts.stop.restitution_coefficient
+        aux[ce.A_CAPTURE] = contacts.seat.capture_height_m
+        aux[ce.A_H0] = min(1e-6, max_step_s)
+        self.hold = aux
+        """The contacts' and the drive edges' constants (:mod:`compiled_extended`)."""
+        self._knots = np.empty((4096, 2 + 2 * (model.size + 9)))
 
     def edges(self, pulses: Sequence[tuple[float, float]], t_end_s: float
               ) -> tuple[np.ndarray, np.ndarray]:
@@ -492,9 +511,19 @@ class CompiledAutomaton:
             rs = np.zeros(cr.STATE_LEN)
             rs[cr.R_CAN_OPEN] = 1.0 if self.model.can_open else 0.0
             counts = np.zeros(cr.COUNTS_LEN, dtype=np.int64)
-            run_schedule(self.config, self.hold, edge_t, edge_level, targets, self._cache_key,
-                         self._cache_knots, self._cache_n, self._cache_exit, self._cache_stamp,
-                         self._knots, trans, rows, rs, counts)
+            if self.extended:
+                stopped_at = np.zeros(1)
+                ce.run_extended_schedule(self.config, self.hold, edge_t, edge_level, targets,
+                                         self._knots, trans, rows, rs, counts, stopped_at)
+                if counts[cr.STATUS] == cr.STATUS_RECONDUCT:
+                    raise NotImplementedError(
+                        f'at t = {stopped_at[0]!r} s the eddy-current decay would make the '
+                        'clamp conduct again (not modelled)')
+            else:
+                run_schedule(self.config, self.hold, edge_t, edge_level, targets,
+                             self._cache_key, self._cache_knots, self._cache_n,
+                             self._cache_exit, self._cache_stamp, self._knots, trans, rows, rs,
+                             counts)
             if counts[cr.STATUS] == cr.STATUS_COLLAPSED:
                 raise RuntimeError('MOVING phase did not end: step size collapsed')
             if counts[cr.STATUS] == 0:
@@ -502,3 +531,10 @@ class CompiledAutomaton:
             transitions, reports = 4 * transitions, 4 * reports
         return CompiledRun(trans[:counts[cr.N_TRANS]], rows[:counts[cr.N_REPORTS]],
                            int(counts[cr.N_RHS]), int(counts[cr.N_HITS]), int(counts[cr.N_MISSES]))
+
+
+def pulse_report(params: InjectorParams, width_s: float, t_end_s: float) -> PulseReport:
+    """The report of one pulse of ``width_s`` from rest at t = 0, run to ``t_end_s``: what an
+    :class:`InjectorStepper` commanded so, advanced to ``t_end_s`` and finished reports."""
+    (report,) = CompiledAutomaton(params, cache_size=0).run([(0.0, width_s)], [t_end_s]).reports
+    return report

@@ -18,9 +18,10 @@ from injector_sim.analysis.characterize import sweep
 from injector_sim.analysis.reference import solve_reference
 from injector_sim.analysis.simulate import pulse_train, simulate
 from injector_sim.model import jit, kernels
-from injector_sim.model.compiled_automaton import CompiledAutomaton, supports
-from injector_sim.model.reports import REPORT_NUMBER_FIELDS as REPORT_FIELDS
+from injector_sim.model.compiled_automaton import CompiledAutomaton
+from injector_sim.model.extensions import EXTENSION_SWITCHES
 from injector_sim.model.params import InjectorParams
+from injector_sim.model.reports import REPORT_NUMBER_FIELDS as REPORT_FIELDS
 from injector_sim.model.stepper import InjectorModel, InjectorStepper
 
 DRIVERS = ('collapse', 'freewheel', 'flyback', 'peak_hold')
@@ -154,12 +155,14 @@ def test_event_error_against_the_scipy_reference(driver, pulses, bound_s):
     assert error == pytest.approx(stepper_error, abs=INSTANT_TOLERANCE_S)
 
 
-def test_extended_model_is_not_supported():
-    params = InjectorParams(model='extended', contact_model='restitution')
-    assert not supports(params)
-    with pytest.raises(ValueError):
-        CompiledAutomaton(params)
-    assert supports(InjectorParams())
+def test_every_extension_off_runs_the_papers_kernel():
+    """``model: extended`` with every extension off is the paper's model (its kernel, its
+    memo); any extension on runs the extended kernel (test_compiled_extended.py)."""
+    every_off = InjectorParams(model='extended', **dict.fromkeys(EXTENSION_SWITCHES.values(),
+                                                                 'paper'))
+    assert not CompiledAutomaton(every_off).extended
+    assert not CompiledAutomaton(InjectorParams()).extended
+    assert CompiledAutomaton(every_off.replace(contact_model='restitution')).extended
 
 
 SCRIPT = r"""
@@ -167,6 +170,7 @@ import json
 from injector_sim.model import jit, kernels
 from injector_sim.model import stepper as stepper_module
 from injector_sim.model.compiled_automaton import CompiledAutomaton
+from injector_sim.model.extensions import EXTENSION_SWITCHES
 from injector_sim.model.params import InjectorParams
 out = {'jit': jit.ENABLED, 'runs': []}
 for driver in ('flyback', 'collapse'):

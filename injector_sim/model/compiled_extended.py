@@ -1,0 +1,304 @@
+"""The extended model's hybrid automaton, events only, as one compiled function over a whole
+schedule: :class:`~injector_sim.model.extended_stepper.ExtendedStepper` restated over arrays.
+
+The stepper is the reference implementation; this kernel runs the same automaton (segments
+integrated by :func:`~injector_sim.model.extended_kernels.extend_with` with its guards, entered
+and left as :meth:`ExtendedStepper._start`, :meth:`~ExtendedStepper._take_exit` and
+:meth:`~ExtendedStepper._take_edge` do: breakaway and release thresholds, bounces with the
+contacts' restitution and capture, the current cut at a collapse edge, the switch blocking at
+current zero, the open coil's flux decay) for a schedule known up front, in one numba call,
+with the report bookkeeping of :mod:`~injector_sim.model.compiled_reports`. Every element
+combination of the extended kernels runs (the config array carries them). Same segments in the
+same order, same floating-point operations: test/solver/test_compiled_extended.py holds it to
+the stepper bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from injector_sim.model import compiled_reports as cr
+from injector_sim.model import extended_kernels as ek
+from injector_sim.model import physics
+from injector_sim.model.contacts import MAX_BOUNCES_PER_CONTACT, impact_outcome
+from injector_sim.model.drivers import blocks_at_zero
+from injector_sim.model.electrical import electrical_current, electrical_force
+from injector_sim.model.jit import jitable, kernel
+from injector_sim.model.stepper import Mode
+
+_SEATED, _MOVING, _OPEN = int(Mode.SEATED), int(Mode.MOVING), int(Mode.OPEN)
+_OFF = 0
+
+_REASON_OF_EXIT = tuple(cr.REASONS.index(kind) for kind in ek.EXIT_KINDS)
+""":data:`compiled_reports.REASONS` code of each extended exit code."""
+_BREAKAWAY, _RELEASE, _BOUNCE = (cr.REASONS.index(k) for k in ('breakaway', 'release',
+                                                               'bounce'))
+_X_BREAKAWAY, _X_CURRENT_ZERO, _X_RECONDUCT, _X_RELEASE, _X_REVERSE, _X_SEAT, _X_STOP = (
+    ek.EXIT_KINDS.index(k) for k in ('breakaway', 'current_zero', 'reconduct', 'release',
+                                     'reverse', 'seat', 'stop'))
+
+# The contact and edge constants array (:class:`~compiled_automaton.CompiledAutomaton`).
+A_COLLAPSE, A_CONTACTS, A_SEAT_E, A_STOP_E, A_CAPTURE, A_H0 = range(6)
+AUX_LEN = 6
+
+MAX_KNOTS = 200000
+"""A segment longer than this many steps is an error (the stepper's limit too)."""
+_CHUNK = 257
+"""Rows per :func:`extend_with` call: 256 knots and the exit row."""
+
+
+@jitable
+def _knot_before(kn, lo, nk, t_s):
+    """``bisect.bisect_right`` of ``t_s`` in the knot times ``kn[lo:nk, 0]``."""
+    hi = nk
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if t_s < kn[mid, 0]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@jitable
+def _extend(c, kn, nk, t_needed, t_edge, mode, level, open_coil, exit_row, counts):
+    """:meth:`ExtendedStepper._extend`: knots until the last reaches ``t_needed`` or a guard
+    is crossed. Returns (knots, count, exit code, -1 none, -2 too many steps); an exit's
+    (time, 0, state) row is copied to ``exit_row``."""
+    size = (kn.shape[1] - 2) // 2
+    start = np.empty(4 + 2 * size)
+    while kn[nk - 1, 0] < t_needed:
+        if nk > MAX_KNOTS:
+            counts[cr.STATUS] = cr.STATUS_COLLAPSED
+            return kn, nk, -2
+        if nk + _CHUNK > kn.shape[0]:
+            grown = np.empty((2 * kn.shape[0] + _CHUNK, kn.shape[1]))
+            grown[:nk] = kn[:nk]
+            kn = grown
+        last = kn[nk - 1]
+        start[0], start[1], start[2], start[3] = last[0], last[1], t_edge, t_needed
+        start[4:] = last[2:]
+        rows, code, evaluations = ek.extend_with(ek.table_pressure_force_n, c, start, mode,
+                                                 level, open_coil, kn[nk:nk + _CHUNK])
+        counts[cr.N_RHS] += evaluations
+        nk += rows
+        if code >= 0:
+            exit_row[:] = kn[nk]
+            return kn, nk, code
+    return kn, nk, -1
+
+
+@jitable
+def _state_at(kn, nk, t_s, size):
+    """:meth:`ExtendedStepper.state_at` on knots that reach ``t_s``."""
+    k = _knot_before(kn, 0, nk, t_s) - 1
+    if k < 0:
+        k = 0
+    if k + 1 >= nk:
+        return kn[k, 2:2 + size].copy()
+    t0, t1 = kn[k, 0], kn[k + 1, 0]
+    return ek.hermite_state(kn[k, 2:2 + size], kn[k, 2 + size:], kn[k + 1, 2:2 + size],
+                            kn[k + 1, 2 + size:], t1 - t0, (t_s - t0) / (t1 - t0))
+
+
+@jitable
+def _track_until(rs, kn, tracked, nk, t_s, code, n, circuit):
+    """:meth:`ExtendedStepper._track_until`: peaks over the knots passed; the new mark."""
+    if rs[cr.R_OPEN] == 0.0:
+        return nk
+    end = _knot_before(kn, tracked, nk, t_s)
+    if end > tracked:
+        peak = electrical_current(code, kn[tracked, 2], kn[tracked, 2 + n], circuit)
+        lift = kn[tracked, 2 + n]
+        for k in range(tracked + 1, end):
+            peak = max(peak, electrical_current(code, kn[k, 2], kn[k, 2 + n], circuit))
+            lift = max(lift, kn[k, 2 + n])
+        cr.track(rs, peak, lift)
+        return end
+    return tracked
+
+
+@jitable
+def _note(counts, trans, rs, t_s, previous, mode, reason):
+    """:meth:`ExtendedStepper._note`."""
+    if cr.record(counts, trans, t_s, previous, mode, reason) and previous == _SEATED \
+            and mode == _MOVING:
+        cr.lifted_off(rs, t_s)
+
+
+@jitable
+def _start(c, kn, y, t_s, mode, previous, reason, level, open_coil, h0, counts, trans, rs):
+    """:meth:`ExtendedStepper._start`: the segment's entry knot as ``kn[0]``. Returns (mode,
+    open coil, whether the bounce count restarts)."""
+    p, circuit = ek._moving(c), ek._circuit(c)
+    code, n = int(c[ek._KIND]), ek._size(c)
+    size = len(y)
+    restart = False
+    if mode == _SEATED and electrical_force(code, y[0], y[n - 1], 0.0, p, circuit) \
+            - c[ek._SEAT_LOAD] > 0.0:
+        _note(counts, trans, rs, t_s, previous, mode, reason)
+        previous, mode, reason = mode, _MOVING, _BREAKAWAY
+        y[n + 1] = 0.0
+        restart = True
+    elif mode == _OPEN and c[ek._STOP_PULL] > 0.0 and c[ek._STOP_PULL] - electrical_force(
+            code, y[0], y[n - 1], p.stroke_m, p, circuit) > 0.0:
+        _note(counts, trans, rs, t_s, previous, mode, reason)
+        previous, mode, reason = mode, _MOVING, _RELEASE
+        y[n + 1] = 0.0
+        restart = True
+    _note(counts, trans, rs, t_s, previous, mode, reason)
+    if not open_coil and blocks_at_zero(level, p.clamps_off) and \
+            electrical_current(code, y[0], y[n], circuit) <= 0.0:
+        open_coil = True
+    row = kn[0]
+    row[0], row[1] = t_s, h0
+    row[2:2 + size] = y
+    ek.derivative_into(ek.table_pressure_force_n, c, y, mode, level, open_coil,
+                       row[2 + size:])
+    counts[cr.N_RHS] += 1
+    return mode, open_coil, restart
+
+
+@kernel
+def run_extended_schedule(c, aux, edge_t, edge_level, targets, knots, trans, reports, rs,
+                          counts, stopped_at):
+    """Run the extended automaton from rest (SEATED, no current, switch OFF) at t = 0 through
+    the drive edges (``edge_t``, ``edge_level``), advancing to each of ``targets`` in turn as
+    :meth:`ExtendedStepper.advance_to` does (the state there counts towards the report's
+    peaks, like a sample), then closing the open report at the last target as
+    :meth:`~ExtendedStepper.finish` does.
+
+    ``c``: :func:`extended_kernels.extended_config`; ``aux``: the ``A_*`` constants;
+    ``knots``: scratch rows (t, h, y, dy/dt; grown as needed); ``trans``, ``reports``, ``rs``
+    and ``counts`` as :func:`~injector_sim.model.compiled_automaton.run_schedule`'s. A
+    reconduction (not modelled) stops the run: ``counts[STATUS]`` is ``STATUS_RECONDUCT``,
+    its instant ``stopped_at[0]``."""
+    p, circuit = ek._moving(c), ek._circuit(c)
+    code, n = int(c[ek._KIND]), ek._size(c)
+    size = n + 9
+    stroke, mass = p.stroke_m, p.plunger_mass_kg
+    collapse = aux[A_COLLAPSE] != 0.0
+    contacts = aux[A_CONTACTS] != 0.0
+    h0 = aux[A_H0]
+    n_edges = edge_t.shape[0]
+    kn = knots
+    exit_row = np.empty(kn.shape[1])
+    y = np.zeros(size)
+    level = _OFF
+    mode, open_coil, _ = _start(c, kn, y, 0.0, _SEATED, -1, 0, level, False, h0, counts,
+                                trans, rs)
+    nk = 1
+    tracked = 0
+    bounces = 0
+    first_seat_s = math.nan
+    exit_code = -1
+    e = 0
+    next_edge = edge_t[0] if n_edges > 0 else math.inf
+    for target in targets:
+        while True:
+            if exit_code < 0:
+                kn, nk, exit_code = _extend(c, kn, nk, min(target, next_edge), next_edge,
+                                            mode, level, open_coil, exit_row, counts)
+                if exit_code == -2:
+                    return
+            t_exit = exit_row[0] if exit_code >= 0 else math.inf
+            if t_exit <= target and t_exit <= next_edge:
+                y = exit_row[2:2 + size].copy()
+                tracked = _track_until(rs, kn, tracked, nk, t_exit, code, n, circuit)
+                cr.track(rs, electrical_current(code, y[0], y[n], circuit), y[n])
+                new_mode, reason = mode, _REASON_OF_EXIT[exit_code]
+                if exit_code == _X_SEAT or exit_code == _X_STOP:
+                    at_seat = exit_code == _X_SEAT
+                    x_contact = 0.0 if at_seat else stroke
+                    y[n] = x_contact
+                    pressure = c[ek._SEATED_FORCE] if at_seat \
+                        else ek.table_pressure_force_n(c, x_contact)
+                    driving = electrical_force(code, y[0], y[n - 1], x_contact, p, circuit) \
+                        - physics.spring_force_n(x_contact, p) - pressure
+                    into = (-driving if at_seat else driving) / mass
+                    velocity, rests, _ = impact_outcome(
+                        contacts, aux[A_SEAT_E] if at_seat else aux[A_STOP_E], aux[A_CAPTURE],
+                        at_seat, y[n + 1], into, mass)
+                    captured = rests or bounces >= MAX_BOUNCES_PER_CONTACT
+                    if captured and not rests and rs[cr.R_OPEN] != 0.0:
+                        cr.flag(rs, cr.W_CAPTURED)
+                    y[n + 1] = 0.0 if captured else velocity
+                    if not at_seat:  # ExtendedStepper._contact
+                        cr.reached_stop(rs, t_exit)
+                        if rs[cr.R_OPEN] != 0.0 and not captured:
+                            rs[cr.STOP_BOUNCES] += 1.0
+                    elif rs[cr.R_OPEN] != 0.0 and rs[cr.R_IN_PULSE] == 0.0:
+                        if math.isnan(first_seat_s):
+                            first_seat_s = t_exit
+                        if not captured:
+                            rs[cr.SEAT_BOUNCES] += 1.0
+                    if captured:
+                        new_mode = _SEATED if at_seat else _OPEN
+                        bounces = 0
+                    else:
+                        bounces += 1
+                        new_mode, reason = _MOVING, _BOUNCE
+                elif exit_code == _X_REVERSE:
+                    y[n + 1] = 0.0
+                elif exit_code == _X_RECONDUCT:
+                    counts[cr.STATUS] = cr.STATUS_RECONDUCT
+                    stopped_at[0] = t_exit
+                    return
+                elif exit_code == _X_BREAKAWAY or exit_code == _X_RELEASE:
+                    new_mode = _MOVING
+                    y[n + 1] = 0.0
+                    bounces = 0
+                else:  # current zero: the switch blocks (Electrical.cut)
+                    y[0] = 0.0
+                    open_coil = True
+                if new_mode == _SEATED and mode == _MOVING:  # ExtendedStepper._seated
+                    first, first_seat_s = first_seat_s, math.nan
+                    if rs[cr.R_OPEN] != 0.0 and rs[cr.R_IN_PULSE] == 0.0:
+                        rs[cr.FULL_CLOSE] = (t_exit if math.isnan(first) else first) \
+                            - (rs[cr.START] + rs[cr.WIDTH])
+                        cr.finalize(rs, reports, counts, y[n + 2])
+                t_new, previous = t_exit, mode
+            elif next_edge <= target:
+                t_new, previous, new_mode, reason = next_edge, mode, mode, cr.EDGE
+                if kn[nk - 1, 0] == t_new:
+                    y = kn[nk - 1, 2:2 + size].copy()
+                else:
+                    y = _state_at(kn, nk, t_new, size)
+                tracked = _track_until(rs, kn, tracked, nk, t_new, code, n, circuit)
+                current = electrical_current(code, y[0], y[n], circuit)
+                cr.track(rs, current, y[n])
+                old_level = level
+                level = int(edge_level[e])
+                e += 1
+                next_edge = edge_t[e] if e < n_edges else math.inf
+                if old_level == _OFF and level != _OFF:
+                    cr.report_start(rs, reports, counts, t_new, y[n + 2], mode != _SEATED)
+                    first_seat_s = math.nan
+                elif level == _OFF and old_level != _OFF:
+                    cr.report_end(rs, reports, counts, t_new, y[n + 2], mode == _SEATED)
+                if level != _OFF:
+                    open_coil = False
+                if level == _OFF and current != 0.0 and collapse:
+                    y[0] = 0.0  # Electrical.cut: the coil current, not the eddy flux
+                    open_coil = True
+            else:
+                break
+            mode, open_coil, restart = _start(c, kn, y, t_new, new_mode, previous, reason,
+                                              level, open_coil, h0, counts, trans, rs)
+            if restart:
+                bounces = 0
+            nk, tracked, exit_code = 1, 0, -1
+        # The state at the target (a sample): its current and clamped lift count.
+        tracked = _track_until(rs, kn, tracked, nk, target, code, n, circuit)
+        if exit_code < 0 and kn[nk - 1, 0] < target:
+            kn, nk, exit_code = _extend(c, kn, nk, target, next_edge, mode, level, open_coil,
+                                        exit_row, counts)
+            if exit_code == -2:
+                return
+        y = _state_at(kn, nk, target, size)
+        lift = min(max(y[n], 0.0), stroke)
+        cr.track(rs, electrical_current(code, y[0], lift, circuit), lift)
+    if rs[cr.R_OPEN] != 0.0:
+        cr.finalize(rs, reports, counts, y[n + 2])
