@@ -91,6 +91,31 @@ def run_compiled(params: InjectorParams, seconds: float, *, cache: bool) -> dict
             'transitions': run.transitions}
 
 
+SIMULATE_PERIOD_S = 0.02
+
+
+def measure_simulate_cli(params_file: Path | None, pulses: int = 1001) -> dict:
+    """``simulate --pulses N --period 0.02 --json`` as its own process, measured from outside:
+    the process CPU (user + system) of the N-pulse run minus that of a one-pulse run (start-up,
+    imports, compiled code loaded), against the N - 1 periods that adds."""
+    def cpu_of(count: int) -> float:
+        command = [sys.executable, '-m', 'injector_sim', 'simulate', '--pulses', str(count),
+                   '--period', str(SIMULATE_PERIOD_S), '--json']
+        if params_file is not None:
+            command += ['--params', str(params_file)]
+        before = os.times()
+        subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
+        after = os.times()
+        return (after.children_user - before.children_user) \
+            + (after.children_system - before.children_system)
+
+    cpu_of(1)  # numba's disk cache filled, if this is the first run after an install
+    one, many = cpu_of(1), cpu_of(pulses)
+    simulated = (pulses - 1) * SIMULATE_PERIOD_S
+    return {'pulses': pulses, 'cpu_s': many, 'one_pulse_cpu_s': one,
+            'real_time_factor': simulated / max(many - one, 1e-9)}
+
+
 def run_reference(params: InjectorParams, seconds: float, method: str) -> dict:
     pulses = train(seconds)
     started = time.process_time()

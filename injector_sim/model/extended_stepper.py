@@ -263,7 +263,7 @@ class ExtendedStepper(SteppedAutomaton):
         self._tracked = 0
         self._start(Mode.OPEN if start_open else Mode.SEATED, t0_s, y, 'start', None)
 
-    # Inputs (command_pulse, set_switch: SteppedAutomaton).
+    # Inputs (command_pulse, set_gate: SteppedAutomaton).
     def set_supply_voltage(self, t_s: float, volts: float) -> None:
         """As :meth:`InjectorStepper.set_supply_voltage`: taken like a drive edge (a step
         ends exactly there), the segment re-entered with the new supply."""
@@ -517,7 +517,7 @@ class ExtendedStepper(SteppedAutomaton):
                 -holding if driving < -holding else driving)
         voltage = 0.0 if seg.open_coil else model.drive.coil_voltage_v(self._level, current)
         flow_now = model.mass_flow_kg_per_s(x) if mode != Mode.SEATED else 0.0
-        return Sample(t_s, int(mode), voltage, current, x, v, e_force, spring, pressure,
+        return Sample(t_s, mode, voltage, current, x, v, e_force, spring, pressure,
                       friction, physics.viscous_friction_n(v, p),
                       physics.aerodynamic_drag_n(v, p), flow_now)
 

@@ -25,6 +25,7 @@ knot loop that runs them (compiled by numba from the same source) in
 from __future__ import annotations
 
 import math
+import warnings
 from collections import OrderedDict
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -56,8 +57,6 @@ class Mode(IntEnum):
 
 
 _MODES = tuple(Mode)
-_MOVING = int(Mode.MOVING)
-"""``Sample.mode`` of a MOVING sample."""
 
 LEGAL_TRANSITIONS = frozenset({
     (Mode.SEATED, Mode.MOVING), (Mode.MOVING, Mode.SEATED), (Mode.MOVING, Mode.OPEN),
@@ -71,7 +70,7 @@ class Sample(NamedTuple):
     A named tuple: built on every published sample, so it must be cheap to make."""
 
     t_s: float
-    mode: int
+    mode: Mode
     voltage_v: float
     current_a: float
     lift_m: float
@@ -336,12 +335,19 @@ class SteppedAutomaton:
         self._schedule_changed()
         return merged
 
-    def set_switch(self, t_s: float, on: bool) -> None:
-        """Gate input (the ECU pin level) from ``t_s`` on."""
+    def set_gate(self, t_s: float, on: bool) -> None:
+        """Gate input (the ECU pin level) from ``t_s`` on: the name the serving and ROS layers
+        use for it."""
         if not math.isfinite(t_s) or t_s < self.t_s:
-            raise ValueError(f'switch time {t_s!r} s is before the model time {self.t_s!r} s')
+            raise ValueError(f'gate time {t_s!r} s is before the model time {self.t_s!r} s')
         self.schedule.gate(t_s, on)
         self._schedule_changed()
+
+    def set_switch(self, t_s: float, on: bool) -> None:
+        """Deprecated name of :meth:`set_gate`."""
+        warnings.warn('set_switch is deprecated: use set_gate', DeprecationWarning,
+                      stacklevel=2)
+        self.set_gate(t_s, on)
 
     def _schedule_changed(self) -> None:
         self._next_edge_s = min(self.schedule.next_edge_after(self.t_s), self._supply.next_s) \
@@ -388,7 +394,7 @@ class SteppedAutomaton:
 class InjectorStepper(SteppedAutomaton):
     """Real-time stepper: advance the hybrid model to any later instant and sample it there.
 
-    Pulses and gate levels are scheduled with :meth:`command_pulse` and :meth:`set_switch`;
+    Pulses and gate levels are scheduled with :meth:`command_pulse` and :meth:`set_gate`;
     :meth:`advance_to` and :meth:`sample` evaluate the state at the instants asked for, exactly
     (the trajectory does not depend on which instants are sampled).
     """
@@ -428,7 +434,7 @@ class InjectorStepper(SteppedAutomaton):
         else:
             self._enter(Mode.SEATED, t0_s, 0.0, 0.0, 0.0, 'start')
 
-    # Inputs (command_pulse, set_switch: SteppedAutomaton).
+    # Inputs (command_pulse, set_gate: SteppedAutomaton).
     def set_supply_voltage(self, t_s: float, volts: float) -> None:
         """Supply voltage input: the coil sees ``volts`` from ``t_s`` (>= the model time) on,
         until a later change; a later call for the same instant replaces it.
@@ -627,7 +633,7 @@ class InjectorStepper(SteppedAutomaton):
         s_force = physics.spring_force_n(lift, p)
         friction = physics.coulomb_friction_n(velocity, e_force - s_force, p)
         self._track(current, lift)
-        return Sample(t_s, _MOVING, self.model.drive.coil_voltage_v(self._level, current),
+        return Sample(t_s, Mode.MOVING, self.model.drive.coil_voltage_v(self._level, current),
                       current, lift, velocity, e_force, s_force, 0.0, friction,
                       physics.viscous_friction_n(velocity, p),
                       physics.aerodynamic_drag_n(velocity, p), self.model.flow.at(lift))

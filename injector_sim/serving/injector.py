@@ -278,7 +278,7 @@ class ServedInjector:
         gate level."""
         self.stepper = self._stepper(self._adopt_latest(), t0_s)
         if self.gate:
-            self.stepper.set_switch(t0_s, True)
+            self.stepper.set_gate(t0_s, True)
 
     def reset(self) -> None:
         """Start over at model time 0 (new clock origin), seated."""
@@ -320,7 +320,7 @@ class ServedInjector:
         for a, b in running:
             start = max(a, t0_s)
             if b == math.inf:
-                stepper.set_switch(start, True)
+                stepper.set_gate(start, True)
             elif b > start:
                 stepper.command_pulse(start, b - start)
         self.stepper = stepper

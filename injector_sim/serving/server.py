@@ -370,7 +370,7 @@ class InjectorServer:
         injector.counters['gate_edges'] += 1
         t_s = self.model_time_s(t_ns)
         level_before = injector.stepper.schedule.level_at(t_s)
-        injector.stepper.set_switch(t_s, on)
+        injector.stepper.set_gate(t_s, on)
         self._input_sample(injector, t_ns, level_before, batch)
         batch.reports = injector.take_reports()
         return InputOutcome(InputStatus.ACCEPTED, t_ns, [batch])

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from injector_sim.analysis import bench, workloads
 from injector_sim.model.params import InjectorParams
+from injector_sim.resources import example_path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,6 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              '(default 0.2; 0 skips it)')
     parser.add_argument('--workload-models', default=','.join(workloads.MODELS), metavar='M,M',
                         help=f'models of the workloads (default {",".join(workloads.MODELS)})')
+    parser.add_argument('--simulate-pulses', type=int, default=1001, metavar='N',
+                        help='pulses of the `simulate --period 0.02 --json` process run on each '
+                             'preset, measured from outside (default 1001; 0 skips it)')
     parser.add_argument('--node-seconds', type=float, default=30.0, metavar='S',
                         help='measurement window per node run (default 30; 0 skips the node)')
     parser.add_argument('--node-injectors', default='1,4', metavar='N,N',
@@ -86,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
     for label, cache in (('compiled, events only', True), ('compiled, events only, no cache',
                                                            False)):
         rows[label] = bench.run_compiled(params, args.seconds, cache=cache)
+    rows['extended compiled, events only, no cache'] = bench.run_compiled(
+        workloads.model_params('extended'), args.seconds, cache=False)
     _say(f'reference: {args.reference_seconds:g} s')
     ours_ref = bench.run_stepper(params, args.reference_seconds, cache=True, sample_rate_hz=0.0,
                                  record_transitions=True)
@@ -111,6 +117,12 @@ def run(args: argparse.Namespace) -> int:
         results['workloads'] = workloads.run_workloads(
             args.workload_seconds, args.workload_reference_seconds, models=models,
             progress=lambda text: _say(f'workloads: {text}'))
+    if args.simulate_pulses > 1:
+        _say(f'simulate --pulses {args.simulate_pulses} --json as a process, both presets')
+        results['simulate_cli'] = {
+            model: bench.measure_simulate_cli(
+                None if model == 'paper' else example_path('valtek_type30_extended.yaml'),
+                args.simulate_pulses) for model in workloads.MODELS}
     if args.profile:
         results['profile_uncached'] = bench.profile_cold_stepper(params)
     if args.node_seconds > 0:
@@ -195,6 +207,10 @@ def _table(results: dict) -> str:
         lines.append(f"{label:38} {row['real_time_factor']:12.1f} "
                      f"{row['vs_fastest_reference']:9.1f} {row['rhs_evaluations']:10d} "
                      f"{'' if err is None else f'{err:.1e} s':>10}")
+    for model, row in results.get('simulate_cli', {}).items():
+        lines.append(f"{'simulate --json process, ' + model:38} {row['real_time_factor']:12.1f}"
+                     f"   ({row['pulses']} pulses: {row['cpu_s']:.2f} s CPU, one pulse "
+                     f"{row['one_pulse_cpu_s']:.2f} s)")
     if results.get('workloads'):
         lines += ['', 'stepper workloads (CPU/injector: share of one core for one injector '
                   'in real time):', *workloads.format_rows(results['workloads'])]

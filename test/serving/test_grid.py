@@ -265,7 +265,7 @@ def test_forward_jump_is_fast_forwarded_onto_the_exact_trajectory(feed):
     tail = [(t, s) for t, s in f.samples[''] if t > jump_ns - 250 * MS]
     assert [t for t, _ in tail] == list(range(jump_ns - 249 * MS, jump_ns + 6 * MS, MS))
     exact = InjectorStepper(InjectorParams(driver='peak_hold'), t0_s=0.0)
-    exact.set_switch((t_gate_ns - T0_NS) / 1e9, True)
+    exact.set_gate((t_gate_ns - T0_NS) / 1e9, True)
     for t_ns, sample in tail:
         want = exact.advance_to((t_ns - T0_NS) / 1e9)
         assert sample.lift_m == pytest.approx(want.lift_m, abs=1e-12)

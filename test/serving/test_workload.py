@@ -16,11 +16,11 @@ def test_schedule_stays_bounded_with_gate_and_commands():
             t = k * 0.005
             stepper.advance_to(t)
             if k % 4 == 0:
-                stepper.set_switch(t, True)
+                stepper.set_gate(t, True)
             elif k % 4 == 1:
                 stepper.command_pulse(t, 0.003)  # merges with the gate
             elif k % 4 == 2:
-                stepper.set_switch(t, False)
+                stepper.set_gate(t, False)
             else:
                 stepper.command_pulse(t, 0.001)
                 stepper.command_pulse(t, 0.002)

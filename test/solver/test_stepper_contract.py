@@ -95,14 +95,35 @@ def test_overlapping_command_merges_and_is_reported():
 
 def test_gate_drives_the_switch():
     stepper = InjectorStepper(InjectorParams())
-    stepper.set_switch(0.0, True)
+    stepper.set_gate(0.0, True)
     assert stepper.advance_to(4e-3).mode == Mode.OPEN
-    stepper.set_switch(6e-3, False)
+    stepper.set_gate(6e-3, False)
     assert stepper.advance_to(5.9e-3).voltage_v == 12.0
     assert stepper.advance_to(6e-3).voltage_v == 0.0
     assert stepper.advance_to(12e-3).mode == Mode.SEATED
     (report,) = stepper.pop_reports()
     assert report.width_s == pytest.approx(6e-3)
+
+
+@pytest.mark.parametrize('params', [InjectorParams(), InjectorParams(model='extended')],
+                         ids=['paper', 'extended'])
+def test_set_switch_is_a_deprecated_alias_of_set_gate(params):
+    gated, switched = InjectorStepper(params), InjectorStepper(params)
+    gated.set_gate(1e-3, True)
+    with pytest.warns(DeprecationWarning, match='set_gate'):
+        switched.set_switch(1e-3, True)
+    assert gated.advance_to(8e-3) == switched.advance_to(8e-3)
+    assert gated.advance_to(8e-3).mode == Mode.OPEN
+
+
+def test_samples_carry_a_mode():
+    """``Sample.mode`` is a :class:`Mode` in every mode, on both models."""
+    for params in (InjectorParams(), InjectorParams(model='extended')):
+        stepper = InjectorStepper(params)
+        stepper.command_pulse(1e-3, 5e-3)
+        modes = {stepper.advance_to(k * 1e-4).mode for k in range(1, 150)}
+        assert modes == set(Mode)
+        assert all(type(mode) is Mode for mode in modes)
 
 
 @pytest.mark.parametrize(('start', 'width'), [(0.0, math.nan), (0.0, 0.0), (0.0, -1e-3),
