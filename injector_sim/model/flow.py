@@ -8,6 +8,7 @@ one of the identified seat area (docs/model.md), so force and flow use one seat.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
@@ -220,8 +221,11 @@ class SeriesFlow:
 
     def mass_flow_kg_per_s(self, x_m: float) -> float:
         """Mass flow through both restrictions (zero on the seat)."""
+        return self.mass_flow_at_kg_per_s(x_m, self.intermediate_pressure_pa(x_m))
+
+    def mass_flow_at_kg_per_s(self, x_m: float, pm: float) -> float:
+        """:meth:`mass_flow_kg_per_s` given p_m at ``x_m`` (solved once by the caller)."""
         p1, p2 = self.inlet_pressure_pa, self.outlet_pressure_pa
-        pm = self.intermediate_pressure_pa(x_m)
         if pm <= p2 or p1 <= p2:
             return 0.0
         g = self.heat_capacity_ratio
@@ -287,6 +291,13 @@ class SeriesFlowCurve:
     @classmethod
     def build(cls, series: SeriesFlow, stroke_m: float, intervals: int = 128
               ) -> SeriesFlowCurve:
+        """The table of ``series`` over the stroke (~5 ms of root finding): built once per
+        (series, stroke, intervals) in a process, then shared, since a curve is immutable (a
+        model, its seat force and its supply variants, and the sweeps' repeated points)."""
+        return _built_curve(cls, series, stroke_m, intervals)
+
+    @classmethod
+    def _build(cls, series: SeriesFlow, stroke_m: float, intervals: int) -> SeriesFlowCurve:
         lifts = {stroke_m * k / intervals for k in range(intervals + 1)}
         lifts.update(x for x in _choking_lifts_m(series) if 0.0 < x < stroke_m)
         lifts = sorted(lifts)
@@ -314,6 +325,11 @@ class SeriesFlowCurve:
 
     def mass_flow_kg_per_s(self, x_m: float) -> float:
         return tabulated_mass_flow_kg_per_s(self.table, 0, len(self.lifts_m), x_m)
+
+
+@functools.lru_cache(maxsize=64)
+def _built_curve(cls, series: SeriesFlow, stroke_m: float, intervals: int) -> SeriesFlowCurve:
+    return cls._build(series, stroke_m, intervals)
 
 
 @jitable
@@ -370,7 +386,7 @@ def _series_point(series: SeriesFlow, x_m: float) -> tuple[float, float, float, 
     root_rt = math.sqrt(s.gas_constant_j_per_kg_k * s.temperature_k)
     per_lift = s.seat_discharge_coefficient * math.pi * s.seat_diameter_m
     pm = s.intermediate_pressure_pa(x_m)
-    flow = s.mass_flow_kg_per_s(x_m)
+    flow = s.mass_flow_at_kg_per_s(x_m, pm)
     if x_m <= 0.0 or p1 <= p2:
         # p_m - p2 grows as x^2 at lift-off; the flow is the choked (or subsonic) curtain's.
         return pm, 0.0, flow, per_lift * p1 * flow_function(p2 / p1, g) / root_rt
