@@ -80,7 +80,7 @@ def _extend(c, kn, nk, t_needed, t_edge, mode, level, open_coil, exit_row, count
         last = kn[nk - 1]
         start[0], start[1], start[2], start[3] = last[0], last[1], t_edge, t_needed
         start[4:] = last[2:]
-        rows, code, evaluations = ek.extend_with(ek.table_pressure_force_n, c, start, mode,
+        rows, code, evaluations = ek.extend_with(None, c, start, mode,
                                                  level, open_coil, kn[nk:nk + _CHUNK])
         counts[cr.N_RHS] += evaluations
         nk += rows
@@ -155,7 +155,7 @@ def _start(c, kn, y, t_s, mode, previous, reason, level, open_coil, h0, counts, 
     row = kn[0]
     row[0], row[1] = t_s, h0
     row[2:2 + size] = y
-    ek.derivative_into(ek.table_pressure_force_n, c, y, mode, level, open_coil,
+    ek.derivative_into(None, c, y, mode, level, open_coil,
                        row[2 + size:])
     counts[cr.N_RHS] += 1
     return mode, open_coil, restart

@@ -9,10 +9,10 @@ the supply voltage is its entry :data:`SUPPLY_VOLTAGE`, read at every evaluation
 changes it by writing that entry (nothing is compiled in).
 
 The state is :mod:`~injector_sim.model.extended_stepper`'s vector ``(q..., x, v, m, E...)``.
-The pressure force F_p(x) is a function argument of the RHS: the kernels pass the tabulated
-seat force; a Python override (``ExtendedModel(seat_force=...)``) runs the same loop
-uncompiled with the override in its place. ``INJECTOR_SIM_JIT=0`` runs the same source in
-Python, bit for bit.
+The pressure force F_p(x) is a function argument of the RHS: None for the tabulated seat
+force (what the kernels pass; it is then called directly), or a Python override
+(``ExtendedModel(seat_force=...)``) that runs the same loop uncompiled in its place.
+``INJECTOR_SIM_JIT=0`` runs the same source in Python, bit for bit.
 
 Squares in the error norm are ``r ** c[_TWO]`` (2.0 read from the config): CPython evaluates
 ``r ** 2`` as ``pow(r, 2.0)``, which differs from ``r * r`` in the last bit for about one
@@ -183,7 +183,8 @@ def mass_flow_kg_per_s(c, x_m: float) -> float:
 @jitable
 def derivative_with(pressure, c, y, mode: int, level: int, open_coil: bool):
     """dy/dt in ``mode`` at switch ``level`` (``open_coil``: switch blocked, I = 0), with
-    ``pressure(c, x)`` the pressure force F_p while MOVING."""
+    ``pressure(c, x)`` the pressure force F_p while MOVING (None: :func:`table_pressure_force_n`,
+    called directly: a function passed as an argument costs a compiled RHS ~200 ns)."""
     out = np.empty(len(y))
     derivative_into(pressure, c, y, mode, level, open_coil, out)
     return out
@@ -211,7 +212,7 @@ def derivative_into(pressure, c, y, mode: int, level: int, open_coil: bool, out)
     d0, d1 = electrical_derivative(kind, q0, q1, u, x, v if moving else 0.0, open_coil,
                                    c[_RESISTANCE], p, circuit)
     if moving:
-        f_p = pressure(c, x)
+        f_p = table_pressure_force_n(c, x) if pressure is None else pressure(c, x)
         driving = electrical_force(kind, q0, y[n - 1], x, p, circuit) \
             - physics.spring_force_n(x, p) - f_p
         resisting = (physics.coulomb_friction_n(v, driving, p)
@@ -447,20 +448,19 @@ def extend_with(pressure, c, start, mode: int, level: int, open_coil: bool, out
 @kernel
 def derivative(c, y, mode, level, open_coil):
     """:func:`derivative_with` the tabulated pressure force."""
-    return derivative_with(table_pressure_force_n, c, y, mode, level, open_coil)
+    return derivative_with(None, c, y, mode, level, open_coil)
 
 
 @kernel
 def try_step(c, y0, k0, h, mode, level, open_coil, work):
     """:func:`try_step_with` the tabulated pressure force."""
-    return try_step_with(table_pressure_force_n, c, y0, k0, h, mode, level,
-                         open_coil, work)
+    return try_step_with(None, c, y0, k0, h, mode, level, open_coil, work)
 
 
 @kernel
 def extend(c, start, mode, level, open_coil, out):
     """:func:`extend_with` the tabulated pressure force."""
-    return extend_with(table_pressure_force_n, c, start, mode, level, open_coil, out)
+    return extend_with(None, c, start, mode, level, open_coil, out)
 
 
 def knot_buffer(state_size: int, rows: int = 257) -> np.ndarray:

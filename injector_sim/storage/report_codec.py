@@ -7,13 +7,8 @@ One home for the node (encodes), bags written offline (encode), the pytest plugi
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import asdict
 
-from injector_sim.model.reports import (  # the field lists' home, re-exported for readers
-    REPORT_FIELDS,  # noqa: F401
-    REPORT_NUMBER_FIELDS,
-    PulseReport,
-)
+from injector_sim.model.reports import REPORT_FIELDS, REPORT_NUMBER_FIELDS, PulseReport
 
 NOT_AVAILABLE = 'n/a'
 WARNING_SEPARATOR = '; '
@@ -53,8 +48,11 @@ def parse_stamp(text: str | None) -> int | None:
 
 
 def report_dict(report: PulseReport) -> dict:
-    """The report as JSON-ready values (``simulate --json``)."""
-    return asdict(report)
+    """The report as JSON-ready values (``simulate --json``): ``dataclasses.asdict``'s dict
+    (the warnings list copied), ~10x cheaper for a train's thousand reports."""
+    values = {name: getattr(report, name) for name in REPORT_FIELDS}
+    values['warnings'] = list(report.warnings)
+    return values
 
 
 def report_values(report: PulseReport, origin_ns: int = 0,

@@ -94,3 +94,18 @@ def test_finalize_takes_the_mass_given():
     [report] = tracker.pop_completed()
     assert report.injected_mass_kg == pytest.approx(0.75)
     assert report.warnings == ['pulse too short to open']
+
+
+def test_report_dict_is_asdict():
+    """``simulate --json``'s report dict is ``dataclasses.asdict``'s, key order included, with
+    its own copy of the warnings."""
+    import dataclasses
+
+    from injector_sim.storage.report_codec import report_dict
+
+    report = PulseReport(start_s=1e-3, width_s=5e-3, full_open_s=3.4e-3, stop_bounces=2,
+                         warnings=['pulse too short to reach the stop'])
+    values = report_dict(report)
+    assert list(values.items()) == list(dataclasses.asdict(report).items())
+    values['warnings'].append('x')
+    assert report.warnings == ['pulse too short to reach the stop']
