@@ -22,11 +22,11 @@ import numpy as np
 from injector_sim.model import compiled_reports as cr
 from injector_sim.model import extended_kernels as ek
 from injector_sim.model import physics
+from injector_sim.model.automaton import Mode
 from injector_sim.model.contacts import MAX_BOUNCES_PER_CONTACT, impact_outcome
 from injector_sim.model.drivers import blocks_at_zero
 from injector_sim.model.electrical import electrical_current, electrical_force
 from injector_sim.model.jit import jitable, kernel
-from injector_sim.model.stepper import Mode
 
 _SEATED, _MOVING, _OPEN = int(Mode.SEATED), int(Mode.MOVING), int(Mode.OPEN)
 _OFF = 0

@@ -16,10 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from injector_sim.model import kernels
+from injector_sim.model.automaton import Mode, Transition
 from injector_sim.model.contacts import CAPTURED_WARNING
 from injector_sim.model.jit import jitable
 from injector_sim.model.reports import REPORT_NUMBER_FIELDS, PulseReport
-from injector_sim.model.stepper import Mode, Transition
 
 _MOVING, _OPEN, _SEATED = int(Mode.MOVING), int(Mode.OPEN), int(Mode.SEATED)
 

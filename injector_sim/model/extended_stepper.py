@@ -35,20 +35,11 @@ import dataclasses
 import math
 from collections import OrderedDict
 from collections.abc import Callable, Collection
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from injector_sim.model import extended_kernels, flow, kernels, physics
-from injector_sim.model.contacts import CAPTURED_WARNING, MAX_BOUNCES_PER_CONTACT, SEAT, STOP
-from injector_sim.model.drivers import DrainClampCircuit, DriveSchedule, PwmHold, SwitchLevel
-from injector_sim.model.electrical import Electrical
-from injector_sim.model.extensions import Extensions
-from injector_sim.model.integrator import hermite
-from injector_sim.model.params import InjectorParams
-from injector_sim.model.reports import ReportTracker
-from injector_sim.model.seat_force import SeatForce
-from injector_sim.model.stepper import (
+from injector_sim.model.automaton import (
     EXIT_REVERSE,
     EXIT_SEAT,
     EXIT_STOP,
@@ -60,9 +51,14 @@ from injector_sim.model.stepper import (
     check_supply_voltage,
     supply_variant,
 )
-
-if TYPE_CHECKING:
-    pass
+from injector_sim.model.contacts import CAPTURED_WARNING, MAX_BOUNCES_PER_CONTACT, SEAT, STOP
+from injector_sim.model.drivers import DrainClampCircuit, DriveSchedule, PwmHold, SwitchLevel
+from injector_sim.model.electrical import Electrical
+from injector_sim.model.extensions import Extensions
+from injector_sim.model.integrator import hermite
+from injector_sim.model.params import InjectorParams
+from injector_sim.model.reports import ReportTracker
+from injector_sim.model.seat_force import SeatForce
 
 ENERGY_TERMS = ('supply', 'copper', 'eddy', 'friction', 'pressure', 'clamp')
 """Integrated energy terms, in the order of the state vector."""
