@@ -458,7 +458,8 @@ class CompiledAutomaton:
 
     def _init_extended(self, params: InjectorParams, tolerance: float, max_step_s: float
                        ) -> None:
-        model = ExtendedModel(params, tolerance=tolerance, max_step_s=max_step_s)
+        model = ExtendedModel(params, tolerance=tolerance, max_step_s=max_step_s,
+                              warm_up=False)
         self.model = model
         self.config = model.config
         contacts = model.ext.contacts

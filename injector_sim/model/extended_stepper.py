@@ -70,9 +70,11 @@ class ExtendedModel:
     def __init__(self, params: InjectorParams, *, tolerance: float = 1e-8,
                  max_step_s: float = 1e-4, cache_size: int = 0,
                  seat_force: Callable[[float], float] | None = None,
-                 enable: bool | Collection[str] | None = None) -> None:
+                 enable: bool | Collection[str] | None = None, warm_up: bool = True) -> None:
         """``seat_force`` overrides F_p(x) (conditioning studies); ``enable`` the extensions
-        in effect (:func:`~injector_sim.model.extensions.enabled_extensions`)."""
+        in effect (:func:`~injector_sim.model.extensions.enabled_extensions`); ``warm_up``:
+        compile or load the stepper's kernels now (not for the compiled automaton, whose
+        kernel has its own copy of the loop)."""
         del cache_size  # no trajectory cache on the extended path
         self.params = p = params
         self.ext = ext = Extensions.from_params(params, enable)
@@ -107,7 +109,7 @@ class ExtendedModel:
         if el.kind != 'paper':
             self.atol = (*self.atol[:n - 1], tolerance * 1e-5, *self.atol[n:])
         self.rhs_evaluations = 0
-        self._kernel_setup(tabulated, seat_force)
+        self._kernel_setup(tabulated, seat_force, warm_up)
         self.base: ExtendedModel = self
         """The model at the parameters' own supply voltage (itself, or the one this is a
         variant of)."""
@@ -142,8 +144,8 @@ class ExtendedModel:
     cache_hits = cache_misses = 0
     """No trajectory cache (the paper model's counters, for the benchmarks)."""
 
-    def _kernel_setup(self, tabulated: SeatForce, seat_force: Callable[[float], float] | None
-                      ) -> None:
+    def _kernel_setup(self, tabulated: SeatForce, seat_force: Callable[[float], float] | None,
+                      warm_up: bool) -> None:
         """The compiled RHS's config array (:mod:`~injector_sim.model.extended_kernels`;
         ``config[extended_kernels.SUPPLY_VOLTAGE]`` is the supply voltage it reads) and, for a
         Python ``seat_force`` override, the pressure function the uncompiled loop calls."""
@@ -162,7 +164,8 @@ class ExtendedModel:
             seat_load_n=self.seat_load_n, stop_pull_n=self.stop_pull_n, circuit=el.circuit,
             curve=curve)
         self._pressure = None if seat_force is None else (lambda c, x: seat_force(x))
-        extended_kernels.warm_up(self.config)
+        if warm_up:
+            extended_kernels.warm_up(self.config)
 
     def derivative(self, y: list[float], mode: int, level: int, open_coil: bool) -> list[float]:
         """dy/dt in ``mode`` at switch ``level`` (``open_coil``: switch blocked, I = 0)."""
