@@ -94,11 +94,13 @@ def run_compiled(params: InjectorParams, seconds: float, *, cache: bool) -> dict
 SIMULATE_PERIOD_S = 0.02
 
 
-def measure_simulate_cli(params_file: Path | None, pulses: int = 1001) -> dict:
+def measure_simulate_cli(params_file: Path | None, pulses: int = 1001, repeats: int = 3
+                         ) -> dict:
     """``simulate --pulses N --period 0.02 --json`` as its own process, measured from outside:
     the process CPU (user + system, in clock ticks) of the N-pulse run minus that of a
     one-pulse run (start-up, imports, compiled code loaded), against the N - 1 periods that
-    adds."""
+    adds; the least of ``repeats`` runs each (start-up varies by more than a short train
+    costs)."""
     def cpu_of(count: int) -> float:
         command = [sys.executable, '-m', 'injector_sim', 'simulate', '--pulses', str(count),
                    '--period', str(SIMULATE_PERIOD_S), '--json']
@@ -111,8 +113,8 @@ def measure_simulate_cli(params_file: Path | None, pulses: int = 1001) -> dict:
             + (after.children_system - before.children_system)
 
     cpu_of(1)  # numba's disk cache filled, if this is the first run after an install
-    # The least of three runs each: start-up varies by more than a short train costs.
-    one, many = min(cpu_of(1) for _ in range(3)), min(cpu_of(pulses) for _ in range(3))
+    one = min(cpu_of(1) for _ in range(repeats))
+    many = min(cpu_of(pulses) for _ in range(repeats))
     simulated = (pulses - 1) * SIMULATE_PERIOD_S
     return {'pulses': pulses, 'cpu_s': many, 'one_pulse_cpu_s': one,
             'real_time_factor': simulated / max(many - one, 1e-9)}

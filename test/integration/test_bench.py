@@ -24,6 +24,7 @@ def test_bench_verb_measures_the_installed_node(installed_ws, ros_env, tmp_path,
          '--reference-seconds', '0.02', '--workload-seconds', '0.05',
          '--workload-reference-seconds', '0.02', '--node-seconds', '1', '--node-injectors', '2',
          '--node-listen-all', '--node-arg', '-p batch_rate_hz:=200.0', '--no-startup',
+         '--simulate-pulses', '0',
          '--install',
          str(installed_ws), '--node-log-dir', str(tmp_path), '--json'],
         cwd=repo_root, env=env, capture_output=True, text=True, timeout=180, check=False)
@@ -48,7 +49,7 @@ def test_bench_scaling_table_measures_node_and_floor(installed_ws, ros_env, tmp_
     proc = subprocess.run(
         [sys.executable, '-m', 'injector_sim', 'bench', '--seconds', '0.05',
          '--reference-seconds', '0.02', '--workload-seconds', '0', '--node-seconds', '0',
-         '--scaling',
+         '--simulate-pulses', '0', '--scaling',
          '--scaling-injectors', '1', '--scaling-subscriptions', 'lazy,signals',
          '--scaling-seconds', '1', '--install', str(installed_ws), '--node-log-dir',
          str(tmp_path), '--json'],
