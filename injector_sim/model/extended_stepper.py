@@ -35,20 +35,11 @@ import dataclasses
 import math
 from collections import OrderedDict
 from collections.abc import Callable, Collection
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from injector_sim.model import extended_kernels, flow, kernels, physics
-from injector_sim.model.contacts import MAX_BOUNCES_PER_CONTACT, SEAT, STOP
-from injector_sim.model.drivers import DrainClampCircuit, DriveSchedule, PwmHold, SwitchLevel
-from injector_sim.model.electrical import Electrical
-from injector_sim.model.extensions import Extensions
-from injector_sim.model.integrator import hermite
-from injector_sim.model.params import InjectorParams
-from injector_sim.model.reports import ReportTracker
-from injector_sim.model.seat_force import SeatForce
-from injector_sim.model.stepper import (
+from injector_sim.model.automaton import (
     EXIT_REVERSE,
     EXIT_SEAT,
     EXIT_STOP,
@@ -60,9 +51,14 @@ from injector_sim.model.stepper import (
     check_supply_voltage,
     supply_variant,
 )
-
-if TYPE_CHECKING:
-    pass
+from injector_sim.model.contacts import CAPTURED_WARNING, MAX_BOUNCES_PER_CONTACT, SEAT, STOP
+from injector_sim.model.drivers import DrainClampCircuit, DriveSchedule, PwmHold, SwitchLevel
+from injector_sim.model.electrical import Electrical
+from injector_sim.model.extensions import Extensions
+from injector_sim.model.integrator import hermite
+from injector_sim.model.params import InjectorParams
+from injector_sim.model.reports import ReportTracker
+from injector_sim.model.seat_force import SeatForce
 
 ENERGY_TERMS = ('supply', 'copper', 'eddy', 'friction', 'pressure', 'clamp')
 """Integrated energy terms, in the order of the state vector."""
@@ -74,9 +70,11 @@ class ExtendedModel:
     def __init__(self, params: InjectorParams, *, tolerance: float = 1e-8,
                  max_step_s: float = 1e-4, cache_size: int = 0,
                  seat_force: Callable[[float], float] | None = None,
-                 enable: bool | Collection[str] | None = None) -> None:
+                 enable: bool | Collection[str] | None = None, warm_up: bool = True) -> None:
         """``seat_force`` overrides F_p(x) (conditioning studies); ``enable`` the extensions
-        in effect (:func:`~injector_sim.model.extensions.enabled_extensions`)."""
+        in effect (:func:`~injector_sim.model.extensions.enabled_extensions`); ``warm_up``:
+        compile or load the stepper's kernels now (not for the compiled automaton, whose
+        kernel has its own copy of the loop)."""
         del cache_size  # no trajectory cache on the extended path
         self.params = p = params
         self.ext = ext = Extensions.from_params(params, enable)
@@ -111,7 +109,7 @@ class ExtendedModel:
         if el.kind != 'paper':
             self.atol = (*self.atol[:n - 1], tolerance * 1e-5, *self.atol[n:])
         self.rhs_evaluations = 0
-        self._kernel_setup(tabulated, seat_force)
+        self._kernel_setup(tabulated, seat_force, warm_up)
         self.base: ExtendedModel = self
         """The model at the parameters' own supply voltage (itself, or the one this is a
         variant of)."""
@@ -146,8 +144,8 @@ class ExtendedModel:
     cache_hits = cache_misses = 0
     """No trajectory cache (the paper model's counters, for the benchmarks)."""
 
-    def _kernel_setup(self, tabulated: SeatForce, seat_force: Callable[[float], float] | None
-                      ) -> None:
+    def _kernel_setup(self, tabulated: SeatForce, seat_force: Callable[[float], float] | None,
+                      warm_up: bool) -> None:
         """The compiled RHS's config array (:mod:`~injector_sim.model.extended_kernels`;
         ``config[extended_kernels.SUPPLY_VOLTAGE]`` is the supply voltage it reads) and, for a
         Python ``seat_force`` override, the pressure function the uncompiled loop calls."""
@@ -166,7 +164,8 @@ class ExtendedModel:
             seat_load_n=self.seat_load_n, stop_pull_n=self.stop_pull_n, circuit=el.circuit,
             curve=curve)
         self._pressure = None if seat_force is None else (lambda c, x: seat_force(x))
-        extended_kernels.warm_up(self.config)
+        if warm_up:
+            extended_kernels.warm_up(self.config)
 
     def derivative(self, y: list[float], mode: int, level: int, open_coil: bool) -> list[float]:
         """dy/dt in ``mode`` at switch ``level`` (``open_coil``: switch blocked, I = 0)."""
@@ -263,7 +262,7 @@ class ExtendedStepper(SteppedAutomaton):
         self._tracked = 0
         self._start(Mode.OPEN if start_open else Mode.SEATED, t0_s, y, 'start', None)
 
-    # Inputs (command_pulse, set_switch: SteppedAutomaton).
+    # Inputs (command_pulse, set_gate: SteppedAutomaton).
     def set_supply_voltage(self, t_s: float, volts: float) -> None:
         """As :meth:`InjectorStepper.set_supply_voltage`: taken like a drive edge (a step
         ends exactly there), the segment re-entered with the new supply."""
@@ -398,8 +397,7 @@ class ExtendedStepper(SteppedAutomaton):
             outcome = model.ext.contacts.impact(where, y[n + 1], into, p.plunger_mass_kg)
             captured = outcome.captured or self._bounces >= MAX_BOUNCES_PER_CONTACT
             if captured and not outcome.captured and self._reports.report is not None:
-                self._reports.report.warnings.append(
-                    f'bounce sequence captured after {MAX_BOUNCES_PER_CONTACT} rebounds')
+                self._reports.report.warnings.append(CAPTURED_WARNING)
             self.impacts.append((t, where, y[n + 1], captured))
             self.energy_events['impacts'] += outcome.dissipated_j if captured == \
                 outcome.captured else 0.5 * p.plunger_mass_kg * y[n + 1] ** 2  # forced
@@ -518,7 +516,7 @@ class ExtendedStepper(SteppedAutomaton):
                 -holding if driving < -holding else driving)
         voltage = 0.0 if seg.open_coil else model.drive.coil_voltage_v(self._level, current)
         flow_now = model.mass_flow_kg_per_s(x) if mode != Mode.SEATED else 0.0
-        return Sample(t_s, int(mode), voltage, current, x, v, e_force, spring, pressure,
+        return Sample(t_s, mode, voltage, current, x, v, e_force, spring, pressure,
                       friction, physics.viscous_friction_n(v, p),
                       physics.aerodynamic_drag_n(v, p), flow_now)
 
