@@ -4,9 +4,13 @@ The injector node serving ``cylinders`` injectors, the ECU demo commanding them 
 ``output_dir``, the recorder writing a bag there. Which processes and parameters is
 ``injector_sim.ros.bringup``'s (``python -m injector_sim bringup`` starts the same without
 ros2 launch). Every name is relative: included under ``PushROSNamespace('engine1')`` the bench
-runs as ``/engine1/injector``, ``/engine1/ecu_demo``. Discovery stays on this machine unless
-``discovery_range`` says otherwise. ``emulate_tty:=true`` for colours on a terminal.
+runs as ``/engine1/injector``, ``/engine1/ecu_demo``. ``emulate_tty:=true`` for colours on a
+terminal. Discovery stays on this machine unless the user opted in to their own network with
+the project's one switch, ``INJECTOR_SIM_DISCOVERY_RANGE=SUBNET`` (docs/multi_machine.md): the
+launch file sets the range that switch names and nothing else, so it never overrides it.
 """
+
+import os
 
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
@@ -14,6 +18,7 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from injector_sim.ros.bringup import bench_processes
+from injector_sim.ros.network import RANGE_VARIABLE, discovery_range
 
 
 def _nodes(context):
@@ -37,12 +42,9 @@ def generate_launch_description() -> LaunchDescription:
                               description='record a bag into this new directory ("": none)'),
         DeclareLaunchArgument('params_file', default_value='',
                               description='ROS params file for the injector node'),
-        DeclareLaunchArgument('discovery_range', default_value='LOCALHOST',
-                              description='ROS_AUTOMATIC_DISCOVERY_RANGE of the processes'),
         DeclareLaunchArgument('emulate_tty', default_value='false',
                               description='give the processes a terminal (colours; escape '
                                           'codes in a redirected log)'),
-        SetEnvironmentVariable('ROS_AUTOMATIC_DISCOVERY_RANGE',
-                               LaunchConfiguration('discovery_range')),
+        SetEnvironmentVariable(RANGE_VARIABLE, discovery_range(os.environ)),
         OpaqueFunction(function=_nodes),
     ])

@@ -6,6 +6,10 @@
 #    file so concurrent runs on one machine never share a domain. Scripts started from a script
 #    that already claimed one keep it. To talk to the node from several terminals, export the
 #    same INJECTOR_SIM_ROS_DOMAIN_ID (0..101) in each before sourcing.
+#  * Your own network (several machines): export INJECTOR_SIM_DISCOVERY_RANGE=SUBNET and the
+#    same INJECTOR_SIM_ROS_DOMAIN_ID on every machine before sourcing (docs/multi_machine.md).
+#  * DDS settings: FASTRTPS_DEFAULT_PROFILES_FILE names config/fastdds_profile.xml (socket
+#    buffers) unless you named a profile of your own.
 #  * Workspace: the colcon install in .build/install (built by scripts/bootstrap.sh) with the
 #    repo's .venv as its underlay. This is what `source .build/install/local_setup.bash` would
 #    set (AMENT_PREFIX_PATH, PYTHONPATH), plus the venv, which has no setup script of its own.

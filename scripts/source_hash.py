@@ -18,6 +18,7 @@ PATTERNS = (
     'setup.cfg',
     'resource/*',
     'config/*.yaml',
+    'config/*.xml',
     'launch/*.launch.py',
     'config/examples/*',
     'docs/*.md',

@@ -2,7 +2,9 @@
 exit codes) and the worker thread each runs beside the executor.
 
 SIGINT and SIGTERM end the spin loop (exit 0, no traceback); invalid parameters or ROS
-arguments end the process with exit 1 and one line on stderr.
+arguments (or an invalid network switch) end the process with exit 1 and one line on stderr.
+Discovery follows the project's one network switch (``injector_sim.ros.network``): this machine
+only unless the user opted in to their own network.
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+
+from injector_sim.ros.network import SwitchError, apply_discovery_switch
 
 SWITCH_INTERVAL_S = 0.0005
 """Python's GIL switch interval in our ROS processes (default 5 ms). Each runs a worker thread
@@ -56,6 +60,20 @@ def make_executor():
     return SingleThreadedExecutor()
 
 
+def apply_network_switch(label: str) -> bool:
+    """Before ``rclpy.init``: the discovery range the network switch asks for and the project's
+    DDS profile, in os.environ (``network.apply_discovery_switch``; a replaced range noted on
+    stderr); False, with one line on stderr, for an invalid switch."""
+    try:
+        note = apply_discovery_switch()
+    except SwitchError as error:
+        print(f'{label}: {error}', file=sys.stderr)
+        return False
+    if note:
+        print(f'{label}: {note}', file=sys.stderr)
+    return True
+
+
 def run_until_signal(make_node: Callable[[], Node], label: str, args: list[str] | None,
                      config_errors: tuple[type[BaseException], ...] = (),
                      on_stop: Callable[[Node], None] | None = None,
@@ -73,6 +91,8 @@ def run_until_signal(make_node: Callable[[], Node], label: str, args: list[str] 
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, request_stop)
     sys.setswitchinterval(SWITCH_INTERVAL_S)
+    if not apply_network_switch(label):
+        return 1
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except RuntimeError as error:  # _rclpy.RCLError: e.g. an unreadable params file

@@ -4,6 +4,17 @@
 ``ROS_STATIC_PEERS`` are dropped) and each run gets a ROS domain of its own, claimed with a lock
 file in ``$TMPDIR/injector_sim_ros_domains`` so concurrent runs on one machine never share one.
 
+The user's own network is one switch away: ``INJECTOR_SIM_DISCOVERY_RANGE=SUBNET``
+(:data:`DISCOVERY_SWITCH`; unset or ``LOCALHOST``: this machine only) makes the scripts
+(ros_env.sh, the ``bringup`` verb), the executables (:func:`apply_discovery_switch`, before
+``rclpy.init``) and the launch file discover on the local subnet, keeping the user's
+``ROS_STATIC_PEERS``. A subnet has no lock files shared by its machines, so there the domain is
+the user's: ``INJECTOR_SIM_ROS_DOMAIN_ID``, the same on every machine. Test runs ignore the
+switch (:func:`localhost_discovery`, :func:`child_env`); only a test's own network namespaces
+use SUBNET. The executables also load the project's Fast DDS profile
+(``config/fastdds_profile.xml``: socket buffers, :func:`apply_dds_profile`) unless the user
+names one.
+
 Ranges: scripts and benchmarks 20-59, test runs 60-99. ``INJECTOR_SIM_ROS_DOMAIN_ID`` picks the
 domain explicitly (to talk to the node from several terminals), and a domain claimed by a
 project script up the process tree (``_INJECTOR_SIM_DOMAIN_OWNER`` equal to ``ROS_DOMAIN_ID``)
@@ -54,16 +65,28 @@ TEST_RANGE_VARIABLE = 'INJECTOR_SIM_TEST_DOMAIN_RANGE'
 VALID_DOMAINS = range(0, 102)
 """ROS_DOMAIN_IDs this project accepts: 0-101, the ones ROS 2 documents as safe on Linux (higher
 ones collide with the ephemeral port range)."""
-RULE = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
-"""Variables the rule sets."""
+RANGE_VARIABLE = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
+LOCALHOST = 'LOCALHOST'
+SUBNET = 'SUBNET'
 DROPPED = ('ROS_LOCALHOST_ONLY', 'ROS_STATIC_PEERS')
 """Variables the rule removes (the deprecated localhost switch, peers off this machine)."""
+DISCOVERY_SWITCH = 'INJECTOR_SIM_DISCOVERY_RANGE'
+"""The user's opt-in to their own network: ``SUBNET``; unset or ``LOCALHOST``: this machine."""
+DISCOVERY_RANGES = (LOCALHOST, SUBNET)
+DDS_PROFILE_VARIABLE = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+"""Where Fast DDS (ROS 2 Jazzy's default RMW) reads its default XML profile from."""
+DDS_PROFILE_NAME = 'fastdds_profile.xml'
+"""The project's Fast DDS profile in ``config/`` (socket buffers; docs/multi_machine.md)."""
 _locks: dict[int, object] = {}
 """Domains this process holds: domain -> its open lock file (closing it releases the lock)."""
 
 
 class DomainError(ValueError):
     """A domain (or range) given in the environment that cannot be used; says which and why."""
+
+
+class SwitchError(DomainError):
+    """:data:`DISCOVERY_SWITCH` set to something else than :data:`DISCOVERY_RANGES`."""
 
 
 def parse_domain(text: str, source: str) -> int:
@@ -91,22 +114,84 @@ def parse_range(text: str, source: str) -> range:
 
 
 # --- the environment ---------------------------------------------------------------------------
-def apply_rule(env: MutableMapping[str, str]) -> MutableMapping[str, str]:
-    """Localhost discovery in ``env`` (a dict or os.environ); returns it."""
-    env.update(RULE)
-    for name in DROPPED:
+def discovery_range(env: MutableMapping[str, str]) -> str:
+    """The discovery range :data:`DISCOVERY_SWITCH` in ``env`` asks for (default LOCALHOST)."""
+    text = env.get(DISCOVERY_SWITCH, '').strip()
+    if not text:
+        return LOCALHOST
+    if text.upper() not in DISCOVERY_RANGES:
+        raise SwitchError(f'{DISCOVERY_SWITCH}={text!r}: expected {" or ".join(DISCOVERY_RANGES)}'
+                          ' (unset: LOCALHOST, this machine only)')
+    return text.upper()
+
+
+def apply_rule(env: MutableMapping[str, str], discovery: str = LOCALHOST
+               ) -> MutableMapping[str, str]:
+    """``discovery`` (default localhost) in ``env`` (a dict or os.environ); returns it. The
+    user's ROS_STATIC_PEERS are kept on a subnet, dropped on localhost."""
+    env[RANGE_VARIABLE] = discovery
+    for name in dropped_variables(discovery):
         env.pop(name, None)
     return env
 
 
+def dropped_variables(discovery: str) -> tuple[str, ...]:
+    """The variables :data:`DROPPED` that ``discovery`` removes (a subnet keeps the peers)."""
+    return tuple(n for n in DROPPED if discovery == LOCALHOST or n != 'ROS_STATIC_PEERS')
+
+
 def localhost_discovery() -> None:
-    """The discovery part of the rule in ``os.environ``."""
+    """The discovery part of the rule in ``os.environ``, whatever the switch says (tests)."""
+    os.environ.pop(DISCOVERY_SWITCH, None)
     apply_rule(os.environ)
 
 
+def apply_discovery_switch(env: MutableMapping[str, str] | None = None) -> str | None:
+    """What an executable applies before ``rclpy.init``: the switch's discovery range and the
+    project's DDS profile in ``env`` (default os.environ). Returns a note for stderr when it
+    replaced a different ROS_AUTOMATIC_DISCOVERY_RANGE the user had set, else None. Raises
+    :class:`SwitchError` for a bad switch."""
+    env = os.environ if env is None else env
+    discovery = discovery_range(env)
+    before = env.get(RANGE_VARIABLE, '').strip().upper()
+    apply_rule(env, discovery)
+    apply_dds_profile(env)
+    if not before or before == discovery:
+        return None
+    why = (f'{DISCOVERY_SWITCH}={SUBNET}' if discovery == SUBNET else
+           f'injector_sim stays on this machine unless {DISCOVERY_SWITCH}={SUBNET}')
+    return f'{RANGE_VARIABLE}={before} replaced by {discovery}: {why} (docs/multi_machine.md)'
+
+
+
+def dds_profile_path() -> Path | None:
+    """The project's Fast DDS profile: the installed or source tree copy (run as a plain script:
+    the source tree's), None if there is none."""
+    try:
+        from injector_sim.resources import config_path
+    except ImportError:
+        path = Path(__file__).resolve().parents[2] / 'config' / DDS_PROFILE_NAME
+        return path if path.is_file() else None
+    try:
+        return config_path(DDS_PROFILE_NAME)
+    except FileNotFoundError:
+        return None
+
+
+def apply_dds_profile(env: MutableMapping[str, str]) -> MutableMapping[str, str]:
+    """The project's Fast DDS profile in ``env`` unless it names one already; returns it."""
+    if not env.get(DDS_PROFILE_VARIABLE):
+        path = dds_profile_path()
+        if path is not None:
+            env[DDS_PROFILE_VARIABLE] = str(path)
+    return env
+
+
 def child_env(base: dict[str, str], domain: int) -> dict[str, str]:
-    """A copy of ``base`` for a child process under the rule on ``domain``, unbuffered output."""
+    """A copy of ``base`` for a child process under the rule on ``domain``, unbuffered output;
+    localhost whatever the switch said (the switch is dropped: the test's processes)."""
     env = apply_rule(dict(base))
+    env.pop(DISCOVERY_SWITCH, None)
     env['ROS_DOMAIN_ID'] = str(domain)
     env['PYTHONUNBUFFERED'] = '1'
     return env
@@ -244,11 +329,20 @@ def free_domain(domains: range, start: int) -> int | None:
     return None
 
 
+def subnet_domain_error() -> DomainError:
+    return DomainError(f'{DISCOVERY_SWITCH}={SUBNET} needs the same ROS domain on every machine: '
+                       f'export {EXPLICIT_VARIABLE} (0-101) too')
+
+
 def enforce_network_rule(domains: range = SCRIPT_DOMAIN_RANGE,
                          explicit_variable: str = EXPLICIT_VARIABLE) -> int:
-    """Apply the rule to ``os.environ`` (so to every child process too); return the domain."""
-    localhost_discovery()
+    """Apply the rule (or the switch's subnet) to ``os.environ`` (so to every child process too);
+    return the domain: on a subnet the explicit one (else a :class:`DomainError`)."""
+    discovery = discovery_range(os.environ)
+    apply_rule(os.environ, discovery)
     domain = kept_domain(os.environ, explicit_variable)
+    if domain is None and discovery == SUBNET:
+        raise subnet_domain_error()
     if domain is None:
         domain = claim_domain(domains)
         os.environ[OWNER_VARIABLE] = str(domain)
@@ -261,11 +355,17 @@ def shell_lines(env: MutableMapping[str, str], pid: int, hold_fd: int | None,
                 domains: range = SCRIPT_DOMAIN_RANGE) -> list[str]:
     """Bash for ros_env.sh to ``eval``: the rule, and either ROS_DOMAIN_ID or the next step of
     the claim (see :func:`shell_main`)."""
-    lines = [f'export {k}={shlex.quote(v)}' for k, v in RULE.items()]
-    lines.append('unset ' + ' '.join(DROPPED))
+    discovery = discovery_range(env)
+    lines = [f'export {RANGE_VARIABLE}={discovery}']
+    lines.append('unset ' + ' '.join(dropped_variables(discovery)))
+    profile = None if env.get(DDS_PROFILE_VARIABLE) else dds_profile_path()
+    if profile is not None:
+        lines.append(f'export {DDS_PROFILE_VARIABLE}={shlex.quote(str(profile))}')
     domain = kept_domain(env)
     if domain is not None:
         return [*lines, f'export ROS_DOMAIN_ID={domain}', '_injsim_claim=']
+    if discovery == SUBNET:
+        raise subnet_domain_error()
     if hold_fd is not None:
         held = _domain_of_fd(hold_fd, domains)
         if held is not None and try_lock(hold_fd):

@@ -421,6 +421,8 @@ def record(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
+    from injector_sim.ros.main import apply_network_switch
+
     if args.duration is not None and not args.duration > 0.0:
         raise ValueError(f'--duration {args.duration!r}: expected > 0 s')
     if not args.poll_period > 0.0:
@@ -436,6 +438,8 @@ def record(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
     def request_stop(signum, _frame) -> None:
         stop.append(signum)
 
+    if not apply_network_switch('record'):
+        return 1
     previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     context = rclpy.Context()
     rclpy.init(args=ros_args, context=context, signal_handler_options=SignalHandlerOptions.NO)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -45,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from injector_sim.ros.network import enforce_network_rule
+    from injector_sim.ros.network import RANGE_VARIABLE, enforce_network_rule
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f'--duration {args.duration!r}: expected a finite time > 0 s')
@@ -61,6 +62,6 @@ def run(args: argparse.Namespace) -> int:
     else:
         processes = bench_processes(args.cylinders, args.out, args.params)
     domain = enforce_network_rule()
-    print(f'bringup: ROS_DOMAIN_ID={domain}, discovery LOCALHOST; logs in {args.logs}',
-          file=sys.stderr)
+    print(f'bringup: ROS_DOMAIN_ID={domain}, discovery {os.environ[RANGE_VARIABLE]}; logs in '
+          f'{args.logs}', file=sys.stderr)
     return run_bench(processes, Path(args.logs), args.duration, namespace=args.namespace)
