@@ -19,6 +19,8 @@ VERBS = {
     'bench': ('injector_sim.verbs.bench', 'benchmarks: stepper vs scipy, node CPU and latency'),
     'bringup': ('injector_sim.verbs.bringup',
                 'start the bench: node, ECU demo and recorder (the launch file without launch)'),
+    'two-hosts': ('injector_sim.verbs.two_hosts',
+                  'the bench on two hosts (network namespaces) over a lossy link: what arrives'),
     'identify': ('injector_sim.verbs.identify',
                  'fit the model to a datasheet or a measured current trace'),
 }

@@ -27,6 +27,23 @@ touch "${BUILD}/COLCON_IGNORE"  # a `colcon build` in the repo must not crawl in
 exec {lock_fd}>"${BUILD}/bootstrap.lock"
 flock "${lock_fd}" 2>/dev/null || true
 
+# --- 0. system tools of the two-host test --------------------------------------------------------
+# test/integration/test_two_hosts.py makes network namespaces (ip, iproute2) and puts loss on
+# their link (nft, nftables). A fresh CI machine (root, apt) gets them here; elsewhere the test
+# skips with the reason. Not fatal: nothing else needs them.
+if ! command -v nft >/dev/null 2>&1 || ! command -v ip >/dev/null 2>&1; then
+  if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null 2>&1; then
+    say 'installing nftables and iproute2 (the two-host test) with apt-get'
+    if ! { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+      nftables iproute2; } >"${BUILD}/apt_install.log" 2>&1; then
+      say 'warning: apt-get install nftables iproute2 failed (.build/apt_install.log):' \
+        'the two-host test will skip'
+    fi
+  else
+    say 'note: nft or ip missing and no root apt-get: the two-host test will skip'
+  fi
+fi
+
 # --- 1. virtual environment ---------------------------------------------------------------------
 find_python() {
   local cand

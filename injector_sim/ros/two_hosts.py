@@ -59,10 +59,10 @@ START_TIMEOUT_S = 90.0
 """How long the ECU may take to find the injectors across the link (discovery under loss)."""
 DRAIN_TIMEOUT_S = 12.0
 """How long the quiet ECU waits for the reports of what it sent (retransmissions under loss)."""
-DRAIN_STALL_S = 4.0
-"""The wait ends earlier once the ECU's counts stood still this long (longer than Fast DDS's
-default 3 s heartbeat, which paces the repair of the last lost messages)."""
-STATUS_WAIT_S = 2.5
+DRAIN_STALL_S = 2.0
+"""The wait ends earlier once the ECU's counts stood still this long (20 of the profile's
+heartbeat periods, which pace the repair of the last lost messages)."""
+STATUS_WAIT_S = 2.0
 """After the ECU stopped: time for the node's next statuses (period 1 s) to reach the bag."""
 STOP_TIMEOUT_S = 20.0
 LOSS_RESOLUTION = 10_000
