@@ -283,12 +283,20 @@ class TwoHostRun:
         return {k: sum(int(c.get(k) or 0) for c in self.cylinders)
                 for k in (*ECU_COUNTERS, *NODE_COUNTERS)}
 
+    def node_counts_final(self) -> bool:
+        """Whether every injector's node status in the bag is from after the ECU's final one
+        (else the recorder missed the node's last word and its counts are old)."""
+        return bool(self.cylinders) and all(
+            c['node_status_ns'] is not None and c['ecu_status_ns'] is not None
+            and c['node_status_ns'] > c['ecu_status_ns'] for c in self.cylinders)
+
     def accounting(self) -> dict[str, int]:
         """The totals as the fate of each injection the ECU sent (:func:`injection_fates`)."""
         return injection_fates(self.totals())
 
     def as_dict(self) -> dict:
-        return {**asdict(self), 'totals': self.totals(), 'accounting': self.accounting()}
+        return {**asdict(self), 'totals': self.totals(), 'accounting': self.accounting(),
+                'node_counts_final': self.node_counts_final()}
 
 
 def injection_fates(counts: Mapping[str, int]) -> dict[str, int]:

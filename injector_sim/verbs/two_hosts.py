@@ -97,12 +97,14 @@ def table(runs: list, args: argparse.Namespace) -> str:
         late_max = max((c['max_lateness_s'] or 0.0) for c in r.cylinders)
         rec = r.recorder
         missing = '?' if rec.get('missing') is None else str(rec['missing'])
+        stale = '' if r.node_counts_final() else (
+            "  (node's last status missed by the recorder: executed, merged, lost are old)")
         lines.append(
             f"{r.loss_percent:4g}% {f['sent']:6d} {f['executed']:8d} {f['merged']:6d} "
             f"{f['late']:5d} {100 * f['late'] / max(f['sent'], 1):4.1f} % "
             f"{f['never_reached']:5d} {f['missing']:10d} {late_max:7.3f}s "
             f"{rec.get('recorded', 0):8d} {missing:>8} "
-            f"{r.udp[1].get('RcvbufErrors', 0) if len(r.udp) > 1 else '?':>10}")
+            f"{r.udp[1].get('RcvbufErrors', 0) if len(r.udp) > 1 else '?':>10}{stale}")
     lines.append('sent: by the ECU; executed: pulses the node ran, merged: into another pulse; '
                  'late: started on receipt; lost: never reached the node; ECU missed: commands '
                  'no report matched; samples/missing: the recorder across the link; rcvbuf '
