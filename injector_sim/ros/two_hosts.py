@@ -62,8 +62,10 @@ DRAIN_TIMEOUT_S = 12.0
 DRAIN_STALL_S = 2.0
 """The wait ends earlier once the ECU's counts stood still this long (20 of the profile's
 heartbeat periods, which pace the repair of the last lost messages)."""
-STATUS_WAIT_S = 2.0
-"""After the ECU stopped: time for the node's next statuses (period 1 s) to reach the bag."""
+STATUS_WAIT_S = 10.0
+"""After the ECU stopped: how long the helper waits for the node's next statuses (period 1 s)."""
+RECORDER_MARGIN_S = 0.5
+"""Between the helper seeing the node's statuses and the recorder's stop."""
 STOP_TIMEOUT_S = 20.0
 LOSS_RESOLUTION = 10_000
 """``numgen random mod`` this: loss in steps of 0.01 %."""
@@ -241,10 +243,10 @@ def host_env(base: Mapping[str, str], domain: int) -> dict[str, str]:
 
 
 def start(hosts: Hosts, host: int, name: str, argv: Sequence[str], env: Mapping[str, str],
-          log_dir: Path) -> Started:
+          log_dir: Path, stdin: int = subprocess.DEVNULL) -> Started:
     log = log_dir / f'{name}.log'
     handle = open(log, 'wb')
-    popen = subprocess.Popen(hosts.exec_argv(host, argv), env=dict(env), stdin=subprocess.DEVNULL,
+    popen = subprocess.Popen(hosts.exec_argv(host, argv), env=dict(env), stdin=stdin,
                              stdout=handle, stderr=subprocess.STDOUT, start_new_session=True)
     return Started(name, popen, log, handle)
 
@@ -420,15 +422,9 @@ def run_two_hosts(install: Path, out_dir: Path, base_env: Mapping[str, str], dom
             run.started = _wait_for_line(ecu_process, STARTED_LINE, START_TIMEOUT_S)
             if run.started:
                 time.sleep(seconds)
-                drain = start(hosts, ECU_HOST, 'drain',
-                              [python, '-m', 'injector_sim.ros.two_hosts', 'drain',
-                               '--ecu', f'/{ECU_NAME}', '--cylinders', str(cylinders),
-                               '--timeout', str(DRAIN_TIMEOUT_S)], env, out_dir)
-                drain.popen.wait(timeout=DRAIN_TIMEOUT_S + 30.0)
-                drain.stop()
-                run.drain = _last_json(drain.output())
+                run.drain = _drain(hosts, env, out_dir, python, cylinders, topics, ecu_process)
             run.exit_codes[ECU_NAME] = ecu_process.stop()
-            time.sleep(STATUS_WAIT_S)
+            time.sleep(RECORDER_MARGIN_S)
             run.exit_codes[recorder.name] = recorder.stop()
             run.recorder = recorder_totals(recorder.output())
         finally:
@@ -440,6 +436,33 @@ def run_two_hosts(install: Path, out_dir: Path, base_env: Mapping[str, str], dom
     if run.started and bag.exists():
         run.cylinders = read_bag_diagnostics(bag, topics)
     return run
+
+
+def _drain(hosts: Hosts, env: Mapping[str, str], out_dir: Path, python: str, cylinders: int,
+           topics: Sequence[str], ecu_process: Started) -> dict:
+    """The helper on host B quiets the ECU and waits for its answers; once it says so the ECU
+    is stopped (its final status published) and the helper waits for the node's next status
+    of every injector, so the recorder beside it has the node's word after the ECU's."""
+    helper = start(hosts, ECU_HOST, 'drain',
+                   [python, '-m', 'injector_sim.ros.two_hosts', 'drain', '--ecu', f'/{ECU_NAME}',
+                    '--cylinders', str(cylinders), '--timeout', str(DRAIN_TIMEOUT_S),
+                    '--injectors', *topics], env, out_dir, stdin=subprocess.PIPE)
+    result: dict = {}
+    try:
+        deadline = time.monotonic() + DRAIN_TIMEOUT_S + 30.0
+        while not result and helper.popen.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+            result = _last_json(helper.output())
+        ecu_process.stop()
+        if helper.popen.poll() is None:
+            helper.popen.stdin.write(b'ecu stopped\n')
+            helper.popen.stdin.flush()
+            helper.popen.wait(timeout=STATUS_WAIT_S + 30.0)
+    except (OSError, subprocess.TimeoutExpired):
+        pass
+    finally:
+        helper.stop()
+    return {**result, **_last_json(helper.output())}
 
 
 def _last_json(text: str) -> dict:
@@ -472,6 +495,9 @@ def drain_main(argv: list[str] | None = None) -> int:
     parser.add_argument('--cylinders', type=int, required=True)
     parser.add_argument('--timeout', type=float, default=DRAIN_TIMEOUT_S)
     parser.add_argument('--stall', type=float, default=DRAIN_STALL_S)
+    parser.add_argument('--injectors', nargs='*', default=[],
+                        help="topic prefixes whose node status to wait for after 'ecu stopped' "
+                             'on stdin')
     args = parser.parse_args(argv)
 
     from injector_sim.ros.main import apply_network_switch
@@ -490,13 +516,19 @@ def drain_main(argv: list[str] | None = None) -> int:
     statuses: dict[str, dict[str, str]] = {}
     after_disable: set[str] = set()
     disabled = [False]
+    ecu_stamp_ns = [0]
+    node_stamps_ns: dict[str, int] = {}
 
     def on_diagnostics(message) -> None:
+        stamp_ns = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
         for status in message.status:
             if status.name.startswith(f'{ECU_NAME}: cylinder'):
                 statuses[status.name] = _status_values(status)
+                ecu_stamp_ns[0] = max(ecu_stamp_ns[0], stamp_ns)
                 if disabled[0]:
                     after_disable.add(status.name)
+            elif status.name.endswith(STATUS_SUFFIX):
+                node_stamps_ns[status.hardware_id] = stamp_ns
 
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, DIAGNOSTICS_QOS)
     client = AsyncParameterClient(node, args.ecu)
@@ -523,10 +555,20 @@ def drain_main(argv: list[str] | None = None) -> int:
                 break  # nothing more arrives: what is still pending was lost
         result['pending'] = {n: _pending(v) for n, v in sorted(statuses.items())}
         result['seconds'] = round(time.monotonic() - began, 3)
+        print(json.dumps(result), flush=True)
+        if args.injectors and sys.stdin.readline():  # the ECU stopped: its final status is out
+            for _ in range(5):
+                rclpy.spin_once(node, timeout_sec=0.05)
+            final_ns, began = ecu_stamp_ns[0], time.monotonic()
+            while time.monotonic() - began < STATUS_WAIT_S and not all(
+                    node_stamps_ns.get(t, 0) > final_ns for t in args.injectors):
+                rclpy.spin_once(node, timeout_sec=0.1)
+            print(json.dumps({'node_status_after_ecu': all(
+                node_stamps_ns.get(t, 0) > final_ns for t in args.injectors),
+                'node_status_wait_s': round(time.monotonic() - began, 3)}), flush=True)
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-    print(json.dumps(result), flush=True)
     return 0
 
 
