@@ -4,19 +4,19 @@ veth pair, with random packet loss on the link.
 Host A runs the node serving the injectors, host B the ECU demo and the recorder (the
 processes and parameters of :mod:`injector_sim.ros.bringup`). Each namespace has its loopback
 and one end of the veth, addressed in 192.0.2.0/24 (TEST-NET-1, RFC 5737) and nothing else: no
-other interface, no other route, so DDS runs over UDP on the veth (the two sides have different
-addresses, so Fast DDS sees two hosts and no shared memory between them) and nothing reaches
-any other address. Inside them, and only there, discovery is SUBNET (the project's switch,
-:data:`injector_sim.ros.network.DISCOVERY_SWITCH`). Loss: an nftables rule in each namespace
-drops that share of the datagrams leaving through the veth (``numgen random``), so both
-directions lose it, and counts what it dropped.
+other interface, no other route, no IPv6. So DDS runs over UDP on the veth (the two sides have
+different addresses: Fast DDS sees two hosts, no shared memory between them) and nothing
+reaches any other address. Inside them, and only there, discovery is SUBNET (the project's
+switch, :data:`injector_sim.ros.network.DISCOVERY_SWITCH`). Loss: an nftables rule in each
+namespace drops that share of the datagrams leaving through the veth (``numgen random``), so
+both directions lose it, and counts what it dropped.
 
 What a run tells comes from the far side of the link, read after it: the recorder's bag (the
-ECU's final status per cylinder, the node's pulse reports and its status after the ECU went
-quiet) and the recorder's own table. No ROS import here but for :func:`drain_main`, the helper
-run inside host B that quiets the ECU. Used by test/integration/test_two_hosts.py and
-``python -m injector_sim two-hosts``; needs root and ``ip`` (iproute2), and ``nft`` (nftables)
-for loss.
+ECU's final status per cylinder, the node's status after it) and the recorder's own table. No
+ROS import here but for :func:`drain_main`, the helper run inside host B that quiets the ECU
+and waits for the answers. Used by test/integration/test_two_hosts.py and
+``python -m injector_sim two-hosts``; needs root and ``ip`` (iproute2), and ``nft``
+(nftables) for loss.
 """
 
 from __future__ import annotations
@@ -129,6 +129,9 @@ class Hosts:
             for name in self.names:
                 _run(['ip', 'netns', 'add', name])
                 self._made.append(name)
+                for key in ('all', 'default'):  # no IPv6 link-local addresses either
+                    _run(['ip', 'netns', 'exec', name, 'sysctl', '-q', '-w',
+                          f'net.ipv6.conf.{key}.disable_ipv6=1'])
             _run(['ip', 'link', 'add', self.links[0], 'netns', self.names[0], 'type', 'veth',
                   'peer', 'name', self.links[1], 'netns', self.names[1]])
             for name, link, address in zip(self.names, self.links, ADDRESSES, strict=True):
