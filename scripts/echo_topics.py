@@ -20,10 +20,11 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from injector_sim.ros.network import localhost_discovery  # noqa: E402
+from injector_sim.ros.network import apply_discovery_switch  # noqa: E402
 
-# Network rule, before rclpy is imported: discovery stays on this machine.
-localhost_discovery()
+# Network rule, before rclpy is imported: discovery stays on this machine unless the user's
+# switch says otherwise, as for the node it listens to (docs/multi_machine.md).
+apply_discovery_switch()
 
 
 def _msg_class(type_name: str):
