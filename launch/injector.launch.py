@@ -5,9 +5,13 @@ The injector node alone, for your own ECU: ``namespace`` (relative: inside any
 one unnamed injector), ``use_sim_time``, ``managed`` (a lifecycle node) with ``autostart``
 (configure, then activate once configured), ``log_level``. Which process and parameters is
 ``injector_sim.ros.bringup.node_process``'s (``python -m injector_sim bringup --node-only``
-starts the same without ros2 launch). Discovery stays on this machine unless
-``discovery_range`` says otherwise. ``emulate_tty:=true`` for colours on a terminal.
+starts the same without ros2 launch). ``emulate_tty:=true`` for colours on a terminal. Discovery
+stays on this machine unless the user opted in to their own network with the project's one
+switch, ``INJECTOR_SIM_DISCOVERY_RANGE=SUBNET`` (docs/multi_machine.md): the launch file sets the
+range that switch names and nothing else, so it never overrides it.
 """
+
+import os
 
 from launch import LaunchDescription
 from launch.actions import (
@@ -26,6 +30,7 @@ from lifecycle_msgs.msg import Transition
 
 from injector_sim.interface import NODE_NAME
 from injector_sim.ros.bringup import LOG_LEVELS, node_process
+from injector_sim.ros.network import RANGE_VARIABLE, discovery_range
 
 
 def _flag(text: str) -> bool:
@@ -83,12 +88,9 @@ def generate_launch_description() -> LaunchDescription:
                               description='managed: configure and activate it at once'),
         DeclareLaunchArgument('log_level', default_value='info', choices=list(LOG_LEVELS),
                               description='log level of the node'),
-        DeclareLaunchArgument('discovery_range', default_value='LOCALHOST',
-                              description='ROS_AUTOMATIC_DISCOVERY_RANGE of the node'),
         DeclareLaunchArgument('emulate_tty', default_value='false',
                               description='give the node a terminal (colours; escape codes '
                                           'in a redirected log)'),
-        SetEnvironmentVariable('ROS_AUTOMATIC_DISCOVERY_RANGE',
-                               LaunchConfiguration('discovery_range')),
+        SetEnvironmentVariable(RANGE_VARIABLE, discovery_range(os.environ)),
         OpaqueFunction(function=_node),
     ])

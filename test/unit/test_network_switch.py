@@ -159,43 +159,54 @@ class _Action:
         self.args, self.kwargs = args, kwargs
 
 
-def _launch_description(monkeypatch, env: dict[str, str]) -> list:
-    """The launch file's actions, with the launch packages (not on PyPI) stubbed as recorders
-    of what they are given: only what the file hands them is under test."""
-    stubs = {'launch': types.ModuleType('launch'), 'launch.actions': types.ModuleType('a'),
-             'launch.substitutions': types.ModuleType('s'), 'launch_ros': types.ModuleType('r'),
-             'launch_ros.actions': types.ModuleType('ra')}
-    stubs['launch'].LaunchDescription = lambda actions: actions
-    for name in ('DeclareLaunchArgument', 'OpaqueFunction', 'SetEnvironmentVariable'):
-        setattr(stubs['launch.actions'], name, type(name, (_Action,), {}))
-    stubs['launch.substitutions'].LaunchConfiguration = _Action
-    stubs['launch_ros.actions'].Node = _Action
-    for name, module in stubs.items():
-        monkeypatch.setitem(sys.modules, name, module)
+class _StubModule(types.ModuleType):
+    """A launch package (not on PyPI): every name in it a recorder of what it is given."""
+
+    def __getattr__(self, name: str):
+        if name.startswith('__'):
+            raise AttributeError(name)
+        return type(name, (_Action,), {})
+
+
+LAUNCH_MODULES = ('launch', 'launch.actions', 'launch.events', 'launch.substitutions',
+                  'launch_ros', 'launch_ros.actions', 'launch_ros.event_handlers',
+                  'launch_ros.events', 'launch_ros.events.lifecycle', 'lifecycle_msgs',
+                  'lifecycle_msgs.msg')
+LAUNCH_FILES = sorted((REPO_ROOT / 'launch').glob('*.launch.py'))
+
+
+def _launch_description(monkeypatch, path: Path, env: dict[str, str]) -> list:
+    """The launch file's actions, the launch packages stubbed: only what the file hands them is
+    under test."""
+    for name in LAUNCH_MODULES:
+        monkeypatch.setitem(sys.modules, name, _StubModule(name))
+    sys.modules['launch'].LaunchDescription = lambda actions: actions
     for key in (network.DISCOVERY_SWITCH, 'ROS_AUTOMATIC_DISCOVERY_RANGE'):
         monkeypatch.delenv(key, raising=False)
     for key, value in env.items():
         monkeypatch.setenv(key, value)
-    source = (REPO_ROOT / 'launch' / 'injector_bench.launch.py').read_text()
-    namespace: dict = {'__name__': 'injector_bench_launch'}
-    exec(compile(source, 'injector_bench.launch.py', 'exec'), namespace)
+    namespace: dict = {'__name__': path.stem.replace('.', '_')}
+    exec(compile(path.read_text(), path.name, 'exec'), namespace)
     return namespace['generate_launch_description']()
 
 
+@pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
 @pytest.mark.parametrize(('env', 'expected'), [
     ({}, 'LOCALHOST'), ({'ROS_AUTOMATIC_DISCOVERY_RANGE': WIDE}, 'LOCALHOST'),
     ({network.DISCOVERY_SWITCH: WIDE}, WIDE)])
-def test_the_launch_file_sets_the_switchs_range_and_nothing_else(monkeypatch, env, expected):
-    actions = _launch_description(monkeypatch, env)
+def test_the_launch_files_set_the_switchs_range_and_nothing_else(monkeypatch, path, env,
+                                                                 expected):
+    actions = _launch_description(monkeypatch, path, env)
     ranges = [a.args for a in actions if type(a).__name__ == 'SetEnvironmentVariable']
     assert ranges == [('ROS_AUTOMATIC_DISCOVERY_RANGE', expected)]
     declared = [a.args[0] for a in actions if type(a).__name__ == 'DeclareLaunchArgument']
     assert not [name for name in declared if 'discovery' in name]  # no second switch
 
 
-def test_the_launch_file_refuses_a_bad_switch(monkeypatch):
+@pytest.mark.parametrize('path', LAUNCH_FILES, ids=lambda p: p.name)
+def test_the_launch_files_refuse_a_bad_switch(monkeypatch, path):
     with pytest.raises(network.SwitchError):
-        _launch_description(monkeypatch, {network.DISCOVERY_SWITCH: 'LAN'})
+        _launch_description(monkeypatch, path, {network.DISCOVERY_SWITCH: 'LAN'})
 
 
 def test_nothing_in_test_or_scripts_uses_a_subnet_outside_its_own_namespaces():
