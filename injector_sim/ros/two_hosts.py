@@ -404,7 +404,8 @@ def run_two_hosts(install: Path, out_dir: Path, base_env: Mapping[str, str], dom
                                                       'publish_rate_hz': float(publish_rate_hz)})
     ecu = processes['ecu_demo']
     ecu = replace(ecu, parameters={**ecu.parameters, 'rpm': float(rpm)})
-    topics = list(ecu.parameters['injector_topics'])
+    # the bench's names are relative; in the root namespace, as here, under /
+    topics = ['/' + t.lstrip('/') for t in ecu.parameters['injector_topics']]
     run = TwoHostRun(loss_percent, seconds, rpm, started=False, logs=str(out_dir))
     with Hosts() as hosts:
         run.routes = [hosts.routes(h) for h in (NODE_HOST, ECU_HOST)]
