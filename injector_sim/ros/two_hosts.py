@@ -43,16 +43,13 @@ from injector_sim.ros.network import (
 )
 from injector_sim.ros.recorder import parse_summary
 from injector_sim.storage.bag import read_messages
-from injector_sim.storage.report_codec import (
-    STATUS_SUFFIX,
-)
+from injector_sim.storage.report_codec import STATUS_SUFFIX
 
 ADDRESSES = ('192.0.2.101', '192.0.2.102')
 """Host A's and host B's address on the veth (TEST-NET-1)."""
 PREFIX_LENGTH = 24
 NODE_HOST, ECU_HOST = 0, 1
 ECU_NAME = 'ecu_demo'
-ENGINE_STATUS = f'{ECU_NAME}: engine'
 STARTED_LINE = 'all injectors connected: starting injection'
 """What the ECU logs once every injector listens (ros/ecu_node.py)."""
 START_TIMEOUT_S = 90.0
