@@ -210,12 +210,13 @@ def test_the_launch_files_refuse_a_bad_switch(monkeypatch, path):
 
 
 def test_nothing_in_test_or_scripts_uses_a_subnet_outside_its_own_namespaces():
-    """The network rule's hook: a file of test/ or scripts/ that names the subnet range (or
-    another range than LOCALHOST) makes its own network namespaces, through the two-host rig;
-    this file, which only reads the switch's environment, is the one exception."""
+    """The network rule's hook: a file of test/ or scripts/ (or benchmarks/, .ci/) that names
+    the subnet range (or another range than LOCALHOST) makes its own network namespaces,
+    through the two-host rig; this file, which only reads the switch's environment, is the
+    one exception."""
     pattern = re.compile(r'\b(SUBNET|SYSTEM_DEFAULT)\b|ROS_STATIC_PEERS=')
     offenders = []
-    for folder in ('test', 'scripts'):
+    for folder in ('test', 'scripts', 'benchmarks', '.ci'):
         for path in sorted((REPO_ROOT / folder).rglob('*')):
             if not path.is_file() or path.suffix not in ('.py', '.sh', '.bash', '') \
                     or '__pycache__' in path.parts or path == Path(__file__):
