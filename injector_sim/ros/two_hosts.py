@@ -89,8 +89,8 @@ def _run(argv: Sequence[str], timeout_s: float = 30.0) -> str:
 
 
 def unavailable_reason() -> str | None:
-    """Why this machine cannot make the two hosts (not root, no ``ip``, no namespaces), or
-    None when it can (tried: a namespace made and removed)."""
+    """Why this machine cannot make the two hosts (not root, no ``ip``, no namespaces or veth
+    pairs), or None when it can (tried: a namespace with a veth pair made and removed)."""
     if os.geteuid() != 0:
         return 'network namespaces need root (ip netns add)'
     if shutil.which('ip') is None:
@@ -100,7 +100,13 @@ def unavailable_reason() -> str | None:
         _run(['ip', 'netns', 'add', probe])
     except (HostsError, OSError) as error:
         return f'cannot make a network namespace: {error}'
-    _run(['ip', 'netns', 'del', probe])
+    try:
+        _run(['ip', '-n', probe, 'link', 'add', 'probe0', 'type', 'veth', 'peer', 'name',
+              'probe1'])
+    except (HostsError, OSError) as error:
+        return f'cannot make a veth pair: {error}'
+    finally:
+        _run(['ip', 'netns', 'del', probe])
     return None
 
 
