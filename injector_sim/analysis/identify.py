@@ -261,8 +261,8 @@ def parse_bounds(text: str, base: InjectorParams) -> dict[str, tuple[float, floa
 class Problem(Protocol):
     """What the engine fits: weighted residuals (residual / tolerance or / noise) of a
     parameter set. ``scale_mode`` is ``'always'`` (noise estimated from the data: scale the
-    covariance by the residual variance) or ``'inflate'`` (tolerances given: scale only when
-    the residuals exceed them)."""
+    covariance by the residual variance), ``'inflate'`` (tolerances given: scale only when
+    the residuals exceed them) or ``'none'`` (see :func:`analyse`)."""
 
     scale_mode: str
 
@@ -466,7 +466,8 @@ def analyse(result: FitResult, scale_mode: str = 'always',
     cov_z = s^2 (J^T J)^-1 with J the Jacobian of the weighted residuals in z, computed from
     the SVD J = U S V^T (so directions with S ~ 0 are infinite, not numerical noise); s^2 is
     the residual variance chi^2 / (m - p) (``scale_mode='always'``) or max(1, that)
-    (``'inflate'``: tolerances are one standard deviation, and only a worse fit widens them).
+    (``'inflate'``: tolerances are one standard deviation, and only a worse fit widens them) or
+    1 (``'none'``: the residuals are already weighted by what is known of them, e.g. priors).
     ``nuisance`` = (J_e, sigma_e): quantities held fixed in the fit but known only to sigma_e
     (e.g. drive-edge instants), with J_e the Jacobian of the residuals with respect to them;
     their uncertainty is propagated: cov_z += A diag(sigma_e^2) A^T, A = J^+ J_e.
@@ -477,6 +478,8 @@ def analyse(result: FitResult, scale_mode: str = 'always',
     variance = float(r @ r) / dof if dof > 0 else 1.0
     if scale_mode == 'inflate':
         variance = max(variance, 1.0)
+    elif scale_mode == 'none':
+        variance = 1.0
     elif scale_mode != 'always':
         raise ValueError(f'scale_mode {scale_mode!r}')
     _, s, vt = np.linalg.svd(jac, full_matrices=False)

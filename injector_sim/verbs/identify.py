@@ -17,19 +17,25 @@ from injector_sim.verbs import comma_floats
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument('--datasheet', metavar='FILE.yaml',
-                        help='datasheet targets with units and tolerances')
-    source.add_argument('--trace', metavar='FILE.csv', action='append',
+    parser.add_argument('--datasheet', metavar='FILE.yaml',
+                        help='datasheet targets with units and tolerances (with --trace: '
+                             'fitted together, with priors)')
+    parser.add_argument('--trace', metavar='FILE.csv', action='append',
                         help='measured trace: time, coil voltage, coil current [, lift] '
                              '(repeat for several files, fitted together)')
-    source.add_argument('--magnetics', action='store_true',
+    parser.add_argument('--magnetics', action='store_true',
                         help='fit the reluctance network (coil turns, gap at the stop, leakage '
                              'inductance) to L(0) and Eq. 9 of --params over its stroke; writes '
                              'params.yaml with the fitted values and their source')
-    source.add_argument('--detection-table', action='store_true',
+    parser.add_argument('--detection-table', action='store_true',
                         help='print the opening-detection error over voltage x pressure '
                              '(model traces with noise and a 12-bit ADC)')
+    parser.add_argument('--priors', action='store_true',
+                        help='fit with the documented priors (docs/identification.md): the '
+                             'MAP, the free set chosen by the data unless --free, predictions '
+                             'with intervals; implied by --trace with --datasheet')
+    parser.add_argument('--max-free', type=int, default=None, metavar='N',
+                        help='with priors: free at most N parameters (default 8)')
     parser.add_argument('--params', metavar='FILE',
                         help='start parameters, a ROS params file (default: the packaged one)')
     parser.add_argument('--driver', choices=DRIVER_KINDS,
@@ -42,9 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--bounds', metavar='NAME=LO:HI,...',
                         help='bounds of free parameters, SI or with units (inductance_at_seat_h'
                              '=5mH:30mH); default start/4 to start*4')
-    parser.add_argument('--starts', type=int, default=4, metavar='N',
+    parser.add_argument('--starts', type=int, default=None, metavar='N',
                         help='least-squares starts: the start values, then seeded random points '
-                             '(default 4)')
+                             '(default 4; with priors 1, the prior)')
     parser.add_argument('--seed', type=int, default=0, help='seed of the random starts')
     parser.add_argument('--max-evaluations', type=int, default=40, metavar='N',
                         help='least-squares iterations per start (default 40)')
@@ -75,6 +81,10 @@ def _base(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
+    data = bool(args.datasheet or args.trace)
+    if sum((data, bool(args.detection_table), bool(args.magnetics))) != 1:
+        raise ValueError('give one of --datasheet/--trace (either or both), --detection-table, '
+                         '--magnetics; they are not allowed together')
     if args.detection_table:
         return _detection_table(args)
     if args.magnetics:
@@ -86,6 +96,9 @@ def run(args: argparse.Namespace) -> int:
         output_files,
     )
 
+    joint = bool(args.priors or (args.datasheet and args.trace))
+    if args.starts is None:
+        args.starts = 1 if joint else 4
     if args.starts < 1:
         raise ValueError(f'--starts {args.starts}: expected at least 1')
     base = _base(args)
@@ -100,27 +113,57 @@ def run(args: argparse.Namespace) -> int:
 
     common = dict(free=free, bounds=bounds, starts=args.starts, seed=args.seed,
                   max_nfev=args.max_evaluations, progress=progress)
+    overrides = _overrides(args)
+    if joint:
+        return _joint(args, base, free, bounds, overrides, progress)
     if args.datasheet:
         outcome = identify_datasheet(args.datasheet, base, **common)
-        stem = Path(args.datasheet).stem
     else:
-        overrides = {}
-        for name, value in (('inlet_pressure_pa', args.inlet_pressure),
-                            ('manifold_pressure_pa', args.manifold_pressure)):
-            if value is not None:
-                try:
-                    check_plausible(value, 'Pa', f'--{name[:-3].replace("_", "-")}')
-                except UnitError as error:
-                    raise ValueError(str(error)) from None
-                overrides[name] = value
         outcome = identify_traces(args.trace, base, overrides=overrides, **common)
-        stem = Path(args.trace[0]).stem + (f'+{len(args.trace) - 1}' if len(args.trace) > 1
-                                           else '')
-    out_dir = Path(args.out) if args.out else Path('out') / 'identify' / stem
+    out_dir = _out_dir(args)
     texts, figures, report = output_files(outcome, out_dir, plot=not args.no_plot,
                                           command=_command_line(args))
     write_outputs_atomically(out_dir, texts, figures)
     print(format_report(report))
+    return 0
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, float]:
+    overrides = {}
+    for name, value in (('inlet_pressure_pa', args.inlet_pressure),
+                        ('manifold_pressure_pa', args.manifold_pressure)):
+        if value is not None:
+            try:
+                check_plausible(value, 'Pa', f'--{name[:-3].replace("_", "-")}')
+            except UnitError as error:
+                raise ValueError(str(error)) from None
+            overrides[name] = value
+    return overrides
+
+
+def _out_dir(args: argparse.Namespace) -> Path:
+    if args.out:
+        return Path(args.out)
+    stems = [Path(p).stem for p in (args.trace or [])] + (
+        [Path(args.datasheet).stem] if args.datasheet else [])
+    return Path('out') / 'identify' / (stems[0] + (f'+{len(stems) - 1}' if len(stems) > 1
+                                                   else ''))
+
+
+def _joint(args, base, free, bounds, overrides, progress) -> int:
+    from injector_sim.analysis.joint_fit import MAX_AUTO_FREE, identify_joint
+    from injector_sim.analysis.joint_report import format_joint_report, joint_output_files
+
+    outcome = identify_joint(base, traces=args.trace or (), datasheet=args.datasheet,
+                             free=free, bounds=bounds, overrides=overrides,
+                             starts=args.starts, seed=args.seed,
+                             max_nfev=args.max_evaluations,
+                             max_free=args.max_free or MAX_AUTO_FREE, progress=progress)
+    out_dir = _out_dir(args)
+    texts, figures, report = joint_output_files(outcome, out_dir, plot=not args.no_plot,
+                                                command=_command_line(args))
+    write_outputs_atomically(out_dir, texts, figures)
+    print(format_joint_report(report))
     return 0
 
 
@@ -139,6 +182,8 @@ def _command_line(args: argparse.Namespace) -> str:
                           ('--manifold-pressure', args.manifold_pressure)):
         if value is not None:
             parts.append(f'{option} {shlex.quote(str(value))}')
+    if args.priors:
+        parts.append('--priors')
     parts.append(f'--starts {args.starts} --seed {args.seed}')
     return ' '.join(parts)
 

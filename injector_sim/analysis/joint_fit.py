@@ -1,0 +1,341 @@
+"""One fit over everything a user has: traces, datasheet and flow-bench targets, and priors.
+
+:class:`JointProblem` stacks the weighted residuals of any number of per-source problems (a
+:class:`~injector_sim.analysis.trace_fit.TraceProblem` over all traces, each pulse with its own
+conditions; a :class:`~injector_sim.analysis.datasheet.DatasheetProblem` of targets with their
+tolerances) and one prior residual per free parameter (:mod:`injector_sim.analysis.priors`), so
+the engine's least squares (:func:`~injector_sim.analysis.identify.fit_problem`) finds the
+maximum a posteriori estimate.
+
+Without an explicit free set the data choose it (:func:`choose_by_information`): from the
+Jacobian of the data at the prior, in prior-scaled coordinates, the parameters are freed greedily
+by how much they would shrink the posterior (Bayesian D-optimal), while one still halves its
+prior variance given those already chosen; the rest stay at their priors.
+
+After the fit each source's weights are corrected by its own residual variance (a trace's noise
+is estimated, so chi^2 / m; a datasheet's tolerances are one sigma, so max(1, chi^2 / m)), the
+drive-edge timing of traces is propagated, and the covariance is that of the posterior: the
+prior rows are part of the Jacobian, so a parameter the data do not touch keeps its prior spread.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from injector_sim.analysis.identify import (
+    Analysis,
+    FitResult,
+    FreeParameter,
+    IdentificationError,
+    Problem,
+    analyse,
+    fit_problem,
+    free_parameters,
+    numeric_fields,
+    resolve_field,
+)
+from injector_sim.analysis.priors import Prior, priors_of
+from injector_sim.model.params import InjectorParams, ParameterError
+
+INFORMATION_THRESHOLD = 1.0
+"""A parameter is freed when the data's information on it, in prior units and given the ones
+already freed, is at least this: its posterior variance is then at most half its prior's."""
+HELD_INFORMATION = 1e-3
+"""A held parameter whose information (prior units) is at least this has its prior spread
+propagated into the estimate's covariance (a nuisance): the estimate compensates its error."""
+WIDENED = 1.5
+"""An interval this many times the conditional one (held parameters exact) is reported as
+widened by the held parameters' priors."""
+MAX_AUTO_FREE = 8
+"""At most this many parameters are freed by the data's choice (each costs an evaluation per
+Jacobian)."""
+SENSITIVITY_STEP = 1e-3
+"""Finite-difference step in the engine's z (0.1 % relative) for the Jacobian at the prior."""
+DATA_DETERMINED = 0.5
+"""Posterior / prior sigma below this: the data determined the parameter."""
+PRIOR_DETERMINED = 0.9
+"""... above this: only the prior did (between: data and prior together)."""
+
+
+class JointProblem:
+    """Residuals of every source, then (model - prior) / sigma_prior of every free parameter."""
+
+    scale_mode = 'none'
+    kind = 'joint'
+
+    def __init__(self, parts: Sequence[Problem], priors: Mapping[str, Prior],
+                 free: Sequence[str] = ()) -> None:
+        if not parts:
+            raise IdentificationError('no data: give at least one --trace or --datasheet')
+        self.parts = list(parts)
+        self.priors = dict(priors)
+        self.free = list(free)
+        self.weights = [1.0] * len(self.parts)
+        """Per source, 1 / sqrt(its residual variance) once the fit has set it."""
+
+    def data_residuals(self, params: InjectorParams) -> list[np.ndarray]:
+        return [np.asarray(p.residuals(params), dtype=float) for p in self.parts]
+
+    def prior_residuals(self, params: InjectorParams) -> np.ndarray:
+        return np.array([self.priors[n].residual(float(getattr(params, n))) for n in self.free])
+
+    def residuals(self, params: InjectorParams) -> np.ndarray:
+        parts = [w * r for w, r in zip(self.weights, self.data_residuals(params), strict=True)]
+        return np.concatenate([*parts, self.prior_residuals(params)])
+
+    def part_slices(self, params: InjectorParams) -> list[slice]:
+        slices, start = [], 0
+        for r in self.data_residuals(params):
+            slices.append(slice(start, start + r.size))
+            start += r.size
+        return slices
+
+
+def _data_jacobian(problem: JointProblem, base: InjectorParams,
+                   free: Sequence[FreeParameter]) -> tuple[np.ndarray, list[str]]:
+    """Forward-difference Jacobian of the data residuals in z at ``base``; a step the schema
+    refuses gives a zero column (named in the second value)."""
+    r0 = np.concatenate(problem.data_residuals(base))
+    columns, refused = [], []
+    for f in free:
+        z0 = f.to_z(float(getattr(base, f.name)))
+        step = SENSITIVITY_STEP if z0 + SENSITIVITY_STEP <= f.z_bounds[1] else -SENSITIVITY_STEP
+        try:
+            moved = base.replace(**{f.name: f.from_z(z0 + step)})
+            r = np.concatenate(problem.data_residuals(moved))
+        except ParameterError:
+            refused.append(f.name)
+            columns.append(np.zeros(r0.size))
+            continue
+        column = (r - r0) / step
+        columns.append(np.where(np.isfinite(column), column, 0.0))
+    return np.column_stack(columns), refused
+
+
+@dataclass
+class Choice:
+    free: list[str]
+    information: dict[str, float]
+    """Per candidate: the data's information on it, in prior units, given those freed before it
+    (when it was freed, or at the end for those left at their priors)."""
+
+
+def choose_by_information(jacobian: np.ndarray, names: Sequence[str], prior_sigma_z: np.ndarray,
+                          *, threshold: float = INFORMATION_THRESHOLD,
+                          max_free: int = MAX_AUTO_FREE) -> Choice:
+    """Greedy Bayesian D-optimal choice: scaled A = J diag(sigma_prior); repeatedly free the
+    candidate j with the largest a_j^T (I + A_S A_S^T)^-1 a_j (the factor by which it would
+    multiply det of the posterior precision, minus 1), while that is at least ``threshold``."""
+    scaled = jacobian * prior_sigma_z
+    chosen: list[int] = []
+    information = {}
+    while True:
+        if chosen:
+            a_s = scaled[:, chosen]
+            inner = np.linalg.inv(np.eye(len(chosen)) + a_s.T @ a_s)
+            projected = scaled - a_s @ (inner @ (a_s.T @ scaled))
+        else:
+            projected = scaled
+        gains = np.einsum('ij,ij->j', scaled, projected)
+        for j, name in enumerate(names):
+            if j not in chosen:
+                information[name] = float(gains[j])
+        candidates = [j for j in range(len(names)) if j not in chosen]
+        if not candidates or len(chosen) >= max_free:
+            break
+        best = max(candidates, key=lambda j: gains[j])
+        if gains[best] < threshold:
+            break
+        chosen.append(best)
+    return Choice([names[j] for j in chosen], information)
+
+
+@dataclass
+class JointOutcome:
+    inputs: list[str]
+    problem: JointProblem
+    fit: FitResult
+    analysis: Analysis
+    priors: dict[str, Prior]
+    """Of every fittable parameter (the free ones and those held at their priors)."""
+    information: dict[str, float]
+    """The data's information per candidate at the prior (prior units, see :class:`Choice`)."""
+    chosen_by: str
+    """'data' (the free set chosen by :func:`choose_by_information`) or 'user'."""
+    notes: list[str] = field(default_factory=list)
+    coupled: list[str] = field(default_factory=list)
+    """Held parameters the data see, whose prior spread is propagated (a nuisance)."""
+    coupling: np.ndarray | None = None
+    """A with d z_free = -A d z_coupled: how the estimate follows a coupled parameter."""
+    coupled_factor: np.ndarray | None = None
+    """du/dz of each coupled parameter (1 for log-normal priors, else its z scale)."""
+    conditional: Analysis | None = None
+    """The analysis with the held parameters taken as exact: what the data and the priors of the
+    free parameters alone determine."""
+
+    @property
+    def held(self) -> list[str]:
+        """Parameters held at their priors (not free)."""
+        free = {f.name for f in self.fit.free}
+        return [n for n in self.priors if n not in free]
+
+    def determined_by(self) -> dict[str, tuple[float, str]]:
+        """Per free parameter: (posterior / prior sigma, 'data', 'data and prior' or 'prior'),
+        from the posterior with the held parameters exact; ', widened by held parameters' when
+        their priors make its interval more than 1.5 times as wide."""
+        out = {}
+        conditional = self.conditional or self.analysis
+        for f, e, c in zip(self.fit.free, self.analysis.estimates, conditional.estimates,
+                           strict=True):
+            ratio = c.sigma_rel / self.priors[f.name].sigma_z(f)
+            label = ('data' if ratio < DATA_DETERMINED else 'prior' if ratio > PRIOR_DETERMINED
+                     else 'data and prior')
+            if e.sigma_rel > WIDENED * c.sigma_rel:
+                label += ', widened by held parameters'
+            out[f.name] = (ratio, label)
+        return out
+
+    def covariance_u(self) -> tuple[list[str], np.ndarray]:
+        """Posterior covariance over every fittable parameter in the priors' own coordinates
+        (ln value for log-normal priors, value otherwise): the fitted block from the analysis,
+        the held parameters at their prior variance, and the cross terms of those the estimate
+        compensates: cov(z_free, z_held) = -A Sigma_held."""
+        names = list(self.priors)
+        index = {n: k for k, n in enumerate(names)}
+        cov = np.diag([self.priors[n].sigma_abs ** 2 for n in names])
+        est = self.analysis
+        sigma = np.array([e.sigma_rel for e in est.estimates])
+        corr = np.nan_to_num(est.correlation, nan=0.0)
+        cov_z = corr * np.outer(sigma, sigma)
+        factor = np.array([1.0 if f.log else f.scale for f in self.fit.free])
+        cov_free = cov_z * np.outer(factor, factor)
+        picks = [index[f.name] for f in self.fit.free]
+        cov[np.ix_(picks, picks)] = cov_free
+        if self.coupled:
+            # d u_free = -D_f A D_h^-1 d u_held, D = du/dz (1, or the scale of a linear one).
+            held = [index[n] for n in self.coupled]
+            sigma_u = np.array([self.priors[n].sigma_abs for n in self.coupled])
+            cross = -(factor[:, None] * self.coupling / self.coupled_factor) * sigma_u ** 2
+            cov[np.ix_(picks, held)] = cross
+            cov[np.ix_(held, picks)] = cross.T
+        return names, cov
+
+
+def identify_joint(base: InjectorParams, *, traces: Sequence[Any] = (),
+                   datasheet: Any = None, free: Sequence[str] | None = None,
+                   bounds: Mapping[str, tuple[float, float]] | None = None,
+                   overrides: Mapping[str, Any] | None = None, starts: int = 1,
+                   seed: int = 0, max_nfev: int = 40, max_free: int = MAX_AUTO_FREE,
+                   progress: Callable[[int, int, float], None] | None = None) -> JointOutcome:
+    """Fit ``traces`` (paths or :class:`~injector_sim.analysis.trace_fit.Trace`) and a
+    ``datasheet`` (path or :class:`~injector_sim.analysis.datasheet.Datasheet`) together with
+    the priors of ``base``; ``free`` names the free parameters, else the data choose them."""
+    from injector_sim.analysis.datasheet import Datasheet, DatasheetProblem, load_datasheet
+    from injector_sim.analysis.trace_fit import Trace, TraceProblem, read_trace_csv
+
+    parts: list[Problem] = []
+    inputs: list[str] = []
+    notes: list[str] = []
+    loaded = [t if isinstance(t, Trace) else read_trace_csv(t, base=base) for t in traces]
+    if loaded:
+        parts.append(TraceProblem(loaded, base, overrides))
+        inputs += [str(t.path) if t.path else t.name for t in loaded]
+        notes += [f'{t.name}: {n}' for t in loaded for n in t.notes]
+    if datasheet is not None:
+        sheet = datasheet if isinstance(datasheet, Datasheet) else load_datasheet(
+            datasheet, base=base)
+        parts.append(DatasheetProblem(sheet))
+        inputs.append(str(sheet.path) if sheet.path else sheet.name)
+    priors = priors_of(base)
+    problem = JointProblem(parts, priors)
+    fields = numeric_fields(base)
+    if free is not None:
+        names = [resolve_field(n, fields, '--free') for n in free]
+        without = [n for n in names if n not in priors]
+        if without:
+            raise IdentificationError(f'--free: {", ".join(without)} has no prior (an operating '
+                                      'condition, a constant or zero): it cannot be fitted')
+    else:
+        names = list(priors)
+    candidates = free_parameters(base, names, {k: v for k, v in (bounds or {}).items()})
+    jacobian, refused = _data_jacobian(problem, base, candidates)
+    sigma_z = np.array([priors[f.name].sigma_z(f) for f in candidates])
+    if free is not None:
+        choice = choose_by_information(jacobian, names, sigma_z, threshold=math.inf)
+        chosen_by = 'user'
+        chosen = candidates
+    else:
+        choice = choose_by_information(jacobian, names, sigma_z, max_free=max_free)
+        chosen_by = 'data'
+        if not choice.free:
+            raise IdentificationError(
+                'the data cannot determine anything better than the priors: no parameter '
+                'would halve its prior variance. Add data (a trace, a datasheet)')
+        chosen = [f for f in candidates if f.name in choice.free]
+        chosen.sort(key=lambda f: choice.free.index(f.name))
+    notes += [f'{n}: a step of 0.1 % is not allowed by the schema here: taken as not '
+              'seen by the data' for n in refused]
+    problem.free = [f.name for f in chosen]
+    result = fit_problem(problem, base, chosen, starts=starts, seed=seed, max_nfev=max_nfev,
+                         progress=progress)
+    result, edges = _reweighted(problem, result)
+    nuisance = edges
+    held = [f for f in candidates if f.name not in problem.free
+            and choice.information.get(f.name, 0.0) >= HELD_INFORMATION]
+    jac_held = np.zeros((result.residuals.size, len(held)))
+    sigma_held = np.array([priors[f.name].sigma_z(f) for f in held])
+    if held:
+        rows = slice(0, result.residuals.size - len(problem.free))
+        weights = np.concatenate([np.full(r.size, w) for w, r in zip(
+            problem.weights, problem.data_residuals(result.params), strict=True)])
+        jac_held[rows] = _data_jacobian(problem, result.params, held)[0] * weights[:, None]
+        nuisance = (jac_held, sigma_held) if nuisance is None else (
+            np.hstack([nuisance[0], jac_held]), np.concatenate([nuisance[1], sigma_held]))
+    conditional = analyse(result, 'none', nuisance=edges)
+    analysis = analyse(result, 'none', nuisance=nuisance)
+    # How the estimate follows a held parameter's error: dz = -A dtheta (least squares).
+    coupling = np.linalg.lstsq(result.jacobian, jac_held, rcond=None)[0] if held else \
+        np.zeros((len(chosen), 0))
+    return JointOutcome(inputs, problem, result, analysis, priors, choice.information,
+                        chosen_by, notes, [f.name for f in held], coupling,
+                        np.array([1.0 if f.log else f.scale for f in held]), conditional)
+
+
+def _reweighted(problem: JointProblem, result: FitResult
+                ) -> tuple[FitResult, tuple[np.ndarray, np.ndarray] | None]:
+    """Each source's rows of the residuals and Jacobian weighted by 1 / its residual scale
+    (the weights also stay on the problem, for its tables), and the traces' drive-edge nuisance
+    Jacobian on the same rows."""
+    slices = problem.part_slices(result.params)
+    total = result.residuals.size
+    weights = np.ones(total)
+    for k, (part, rows) in enumerate(zip(problem.parts, slices, strict=True)):
+        r = result.residuals[rows]
+        variance = float(r @ r) / max(r.size, 1)
+        if part.scale_mode == 'inflate':
+            variance = max(variance, 1.0)
+        scale = 1.0 / math.sqrt(variance) if variance > 0 else 1.0
+        weights[rows] = scale
+        problem.weights[k] = scale
+    scaled = dataclasses.replace(result, residuals=result.residuals * weights,
+                                 jacobian=result.jacobian * weights[:, None])
+    scaled.cost = float(scaled.residuals @ scaled.residuals)
+    columns, sigmas = [], []
+    for part, rows in zip(problem.parts, slices, strict=True):
+        nuisance = getattr(part, 'nuisance', None)
+        if nuisance is None:
+            continue
+        jac_e, sigma_e = nuisance(result.params)
+        block = np.zeros((total, jac_e.shape[1]))
+        block[rows] = jac_e * weights[rows][:, None]
+        columns.append(block)
+        sigmas.append(sigma_e)
+    if not columns:
+        return scaled, None
+    return scaled, (np.hstack(columns), np.concatenate(sigmas))
