@@ -1,0 +1,144 @@
+"""Joint identification with priors: priors from sources, a parameter the data do not see stays
+at its prior, a flat direction stays at the prior, and round trips on injectors whose truth the
+fit never sees, judged on predictions at conditions the fit did not see."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from injector_sim.analysis.datasheet import parse_datasheet
+from injector_sim.analysis.joint_fit import identify_joint
+from injector_sim.analysis.joint_predict import NEED_REL, predict_with_intervals
+from injector_sim.analysis.joint_report import format_joint_report, joint_output_files
+from injector_sim.analysis.joint_study import (
+    ROUND_TRIPS,
+    UNSEEN,
+    capture,
+    flow_sheet,
+    judge,
+)
+from injector_sim.analysis.priors import (
+    ASSUMED_SPREAD,
+    CITED_SPREAD,
+    IDENTIFIED_SPREAD,
+    STANDARD_SPREAD,
+    priors_of,
+)
+from injector_sim.model.params import InjectorParams, load_params_file
+
+SHIPPED = InjectorParams()
+
+
+def test_every_prior_follows_its_source():
+    priors = priors_of(SHIPPED.replace(model='extended'))
+    assert priors['discharge_coefficient'].spread == ASSUMED_SPREAD
+    assert priors['drain_clamp_voltage_v'].spread == ASSUMED_SPREAD
+    assert priors['seat_area_m2'].spread == IDENTIFIED_SPREAD
+    assert priors['plunger_mass_kg'].spread == CITED_SPREAD
+    assert priors['coil_temperature_coefficient_per_k'].spread == STANDARD_SPREAD
+    assert priors['inductance_gradient_curvature_h_per_m3'].log is False
+    for condition in ('supply_voltage_v', 'inlet_pressure_pa', 'gravity_m_per_s2'):
+        assert condition not in priors
+    assert priors['seat_area_m2'].value == SHIPPED.seat_area_m2
+
+
+def _sheet(targets):
+    return parse_datasheet({'conditions': {'supply_voltage': '12 V', 'inlet_pressure': '2 bar',
+                                           'manifold_pressure': '1 bar'},
+                            'targets': targets}, base=SHIPPED)
+
+
+def test_a_parameter_no_datum_depends_on_stays_at_its_prior_with_its_spread():
+    sheet = _sheet([{'quantity': 'coil_resistance', 'value': '3.3 ohm',
+                     'tolerance': '0.01 ohm'}])
+    outcome = identify_joint(SHIPPED, datasheet=sheet,
+                             free=['coil_resistance', 'discharge_coefficient'])
+    estimates = {e.name: e for e in outcome.analysis.estimates}
+    prior = outcome.priors['discharge_coefficient']
+    cd = estimates['discharge_coefficient']
+    assert cd.value == pytest.approx(prior.value, rel=1e-9)
+    assert cd.ci95[0] == pytest.approx(prior.ci95()[0], rel=1e-6)
+    assert cd.ci95[1] == pytest.approx(prior.ci95()[1], rel=1e-6)
+    determined = outcome.determined_by()
+    assert determined['discharge_coefficient'][1] == 'prior'
+    assert determined['coil_resistance_ohm'][1] == 'data'
+    assert estimates['coil_resistance_ohm'].value == pytest.approx(3.3, rel=1e-3)
+
+
+def test_along_a_flat_direction_the_estimate_stays_at_the_prior():
+    # One opening delay for two parameters: only one combination is determined.
+    sheet = _sheet([{'quantity': 'opening_delay', 'value': '2.4 ms', 'tolerance': '0.01 ms'}])
+    outcome = identify_joint(SHIPPED, datasheet=sheet,
+                             free=['inductance_at_seat_h', 'seat_area_m2'])
+    sigma = np.array([outcome.priors[f.name].spread for f in outcome.fit.free])
+    moved = outcome.fit.z / sigma        # log priors at the start: z_prior = 0
+    gradient = outcome.fit.jacobian[0] * sigma
+    flat = np.array([-gradient[1], gradient[0]]) / np.linalg.norm(gradient)
+    assert abs(flat @ moved) < 1e-3 * np.linalg.norm(moved)
+    assert np.linalg.norm(moved) > 0.05                    # the data did move it
+    names, cov = outcome.covariance_u()
+    picks = [names.index(f.name) for f in outcome.fit.free]
+    cov_scaled = cov[np.ix_(picks, picks)] / np.outer(sigma, sigma)
+    assert flat @ cov_scaled @ flat == pytest.approx(1.0, rel=1e-3)
+
+
+def test_a_wide_bound_does_not_crash():
+    sheet = _sheet([{'quantity': 'opening_delay', 'value': '2.4 ms', 'tolerance': '0.01 ms'}])
+    outcome = identify_joint(SHIPPED, datasheet=sheet,
+                             free=['inductance_at_seat_h', 'discharge_coefficient'],
+                             bounds={'discharge_coefficient': (1e-300, 1.0)})
+    assert outcome.determined_by()['discharge_coefficient'][1] == 'prior'
+
+
+NEED = NEED_REL
+"""A prediction not flagged as wider than the need must hold within it."""
+
+
+@pytest.fixture(scope='module', params=sorted(ROUND_TRIPS))
+def round_trip(request, tmp_path_factory):
+    name = request.param
+    truth = SHIPPED.replace(**ROUND_TRIPS[name])
+    seed = sorted(ROUND_TRIPS).index(name) + 1
+    folder = tmp_path_factory.mktemp(name)
+    path = capture(truth, folder / 'trace.csv', seed)
+    both = identify_joint(SHIPPED, traces=[path], datasheet=flow_sheet(truth, seed))
+    alone = identify_joint(SHIPPED, traces=[path])
+    return name, truth, both, alone, folder
+
+
+def test_predictions_at_unseen_conditions_hold_within_their_intervals(round_trip):
+    name, truth, both, _, _ = round_trip
+    rows = judge(both, truth)
+    judged = [r for r in rows if r['inside'] is not None]
+    for r in rows:
+        if r['inside'] is None:      # the event does not happen in the model nor in the truth
+            assert r['predicted'] in (None, 0.0) and not r['true'], (name, r)
+        elif not r['flag']:
+            assert abs(r['error']) <= NEED, (name, r)
+    assert len(judged) >= 12
+    assert sum(r['inside'] for r in judged) >= math.ceil(0.9 * len(judged)), (name, rows)
+
+
+def test_with_a_trace_alone_the_mass_is_not_determined(round_trip):
+    name, _, _, alone, _ = round_trip
+    masses = [p for p in predict_with_intervals(alone, UNSEEN[:2])
+              if p.quantity == 'injected_mass_kg']
+    assert masses and all(p.flag == 'not determined' for p in masses), (name, masses)
+    assert 'discharge_coefficient' in alone.held
+
+
+def test_the_report_and_params_file_say_what_determined_what(round_trip):
+    name, _, both, _, folder = round_trip
+    texts, _, report = joint_output_files(both, folder / 'out', plot=False,
+                                          conditions=UNSEEN[:1])
+    labels = {p['name']: p['determined_by'] for p in report['parameters']}
+    assert labels['coil_resistance_ohm'] == 'data'
+    assert any(h['would_determine_it'] for h in report['held_at_prior']), name
+    assert 'determined by' in format_joint_report(report)
+    params_path = folder / 'params.yaml'
+    params_path.write_text(texts['params.yaml'])
+    assert load_params_file(params_path) == both.fit.params
+    assert '# Predictions' in texts['params.yaml']
