@@ -4,11 +4,14 @@ fit never sees, judged on predictions at conditions the fit did not see."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
 import pytest
+import yaml
 
+from injector_sim.__main__ import main
 from injector_sim.analysis.datasheet import parse_datasheet
 from injector_sim.analysis.joint_fit import identify_joint
 from injector_sim.analysis.joint_predict import NEED_REL, predict_with_intervals
@@ -28,6 +31,7 @@ from injector_sim.analysis.priors import (
     priors_of,
 )
 from injector_sim.model.params import InjectorParams, load_params_file
+from injector_sim.resources import example_path
 
 SHIPPED = InjectorParams()
 
@@ -142,3 +146,26 @@ def test_the_report_and_params_file_say_what_determined_what(round_trip):
     params_path.write_text(texts['params.yaml'])
     assert load_params_file(params_path) == both.fit.params
     assert '# Predictions' in texts['params.yaml']
+
+
+def test_cli_fits_a_trace_and_a_flow_sheet_together(tmp_path, capsys):
+    sheet = tmp_path / 'flow.yaml'
+    sheet.write_text(yaml.safe_dump({'conditions': {
+        'supply_voltage': '12 V', 'inlet_pressure': '2 bar', 'manifold_pressure': '1 bar'},
+        'targets': [{'quantity': 'static_flow', 'value': '1.71 g/s', 'tolerance': '2 %'}]}))
+    out = tmp_path / 'out'
+    rc = main(['identify', '--trace', str(example_path('example_trace.csv')), '--datasheet',
+               str(sheet), '--out', str(out), '--quiet', '--no-plot'])
+    assert rc == 0
+    report = json.loads((out / 'identify.json').read_text())
+    assert report['kind'] == 'joint' and report['free_chosen_by'] == 'data'
+    assert [s['kind'] for s in report['sources']] == ['trace', 'datasheet']
+    assert 'discharge_coefficient' in report['free']      # only the flow sheet sees it
+    assert report['predictions'] and 'determined by' in capsys.readouterr().out
+    assert load_params_file(out / 'params.yaml').model == 'paper'
+
+
+def test_cli_refuses_the_detection_table_with_data(capsys):
+    assert main(['identify', '--detection-table', '--trace', 'x.csv', '--quiet']) == 2
+    assert 'not allowed' in capsys.readouterr().err
+    assert main(['identify', '--quiet']) == 2
