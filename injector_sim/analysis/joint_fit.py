@@ -255,21 +255,26 @@ def identify_joint(base: InjectorParams, *, traces: Sequence[Any] = (),
     priors = priors_of(base)
     problem = JointProblem(parts, priors)
     fields = numeric_fields(base)
+    names = list(priors)
     if free is not None:
-        names = [resolve_field(n, fields, '--free') for n in free]
-        without = [n for n in names if n not in priors]
+        wanted = [resolve_field(n, fields, '--free') for n in free]
+        without = [n for n in wanted if n not in priors]
         if without:
             raise IdentificationError(f'--free: {", ".join(without)} has no prior (an operating '
                                       'condition, a constant or zero): it cannot be fitted')
-    else:
-        names = list(priors)
+        for key in bounds or {}:
+            if resolve_field(key, fields, '--bounds') not in wanted:
+                raise IdentificationError(f'--bounds: {key} is not a free parameter (--free)')
+    # Every fittable parameter is a candidate: with --free, the others are held, and those the
+    # data see are propagated.
     candidates = free_parameters(base, names, {k: v for k, v in (bounds or {}).items()})
     jacobian, refused = _data_jacobian(problem, base, candidates)
     sigma_z = np.array([priors[f.name].sigma_z(f) for f in candidates])
     if free is not None:
         choice = choose_by_information(jacobian, names, sigma_z, threshold=math.inf)
         chosen_by = 'user'
-        chosen = candidates
+        by_name = {f.name: f for f in candidates}
+        chosen = [by_name[n] for n in wanted]
     else:
         choice = choose_by_information(jacobian, names, sigma_z, max_free=max_free)
         chosen_by = 'data'
