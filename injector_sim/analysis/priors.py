@@ -17,7 +17,8 @@ source (the ``source`` of its schema metadata, which every params file repeats a
 
 Positive parameters get a log-normal prior (spread relative, in ln(value)), signed ones a normal
 prior (spread relative to |value|). Operating conditions (:data:`OPERATING_CONDITIONS`) are set
-by each measurement and physical constants (:data:`CONSTANTS`) are known: neither is fitted.
+by each measurement, and constants and definitions (:data:`CONSTANTS`) are known: neither is
+fitted.
 """
 
 from __future__ import annotations
@@ -40,8 +41,9 @@ OPERATING_CONDITIONS = frozenset({
     'supply_voltage_v', 'inlet_pressure_pa', 'manifold_pressure_pa', 'gas_temperature_k',
     'coil_temperature_k', 'lpg_propane_fraction'})
 """Fields a measurement sets (its conditions), never fitted."""
-CONSTANTS = frozenset({'gravity_m_per_s2'})
-"""Fields that are physical constants, never fitted."""
+CONSTANTS = frozenset({'gravity_m_per_s2', 'coil_reference_temperature_k'})
+"""Fields that are physical constants or definitions (the temperature the coil resistance is
+quoted at), never fitted."""
 
 
 @dataclass(frozen=True)
