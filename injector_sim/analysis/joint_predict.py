@@ -105,20 +105,58 @@ def default_conditions(base: InjectorParams) -> list[dict[str, float]]:
     return out
 
 
+CONDITION_UNITS = {'V': 'supply_voltage_v', 'Pa': 'inlet_pressure_pa', 's': 'pulse_width_s'}
+"""What a value of ``--predict`` sets, by its unit's kind."""
+
+
+def parse_conditions(text: str, base: InjectorParams) -> list[dict[str, float]]:
+    """``'9V/2bar,14V/3bar/3ms'``: per comma-separated point, a supply voltage, an absolute
+    rail pressure and a pulse width, each optional (default: ``base``'s, 5 ms)."""
+    from injector_sim.analysis.units import UnitError, to_si
+
+    points = []
+    for item in (part.strip() for part in text.split(',')):
+        if not item:
+            continue
+        point: dict[str, float] = {'supply_voltage_v': base.supply_voltage_v,
+                                   'inlet_pressure_pa': base.inlet_pressure_pa}
+        for token in (t.strip() for t in item.split('/')):
+            for unit, name in CONDITION_UNITS.items():
+                try:
+                    point[name] = to_si(token, unit, f'--predict {item}')
+                    break
+                except UnitError:
+                    continue
+            else:
+                raise ValueError(f'--predict {item}: {token!r} is not a voltage, a pressure or a '
+                                 "pulse width (e.g. '9V/2.5bar/3ms')")
+        try:
+            base.replace(**{k: v for k, v in point.items() if k != 'pulse_width_s'})
+        except ParameterError as error:
+            raise ValueError(f'--predict {item}: {error}') from None
+        points.append(point)
+    if not points:
+        raise ValueError(f'--predict {text!r}: no condition given')
+    return points
+
+
 def predict_with_intervals(outcome: JointOutcome, conditions: Sequence[Mapping[str, float]],
                            width_s: float = DEFAULT_PULSE_WIDTH_S, need_rel: float = NEED_REL
                            ) -> list[Prediction]:
-    """Every :data:`PREDICTED` quantity at each of ``conditions``, with its 95 % interval."""
+    """Every :data:`PREDICTED` quantity at each of ``conditions`` (a ``pulse_width_s`` entry
+    overrides ``width_s``), with its 95 % interval."""
     names, cov = outcome.covariance_u()
     params = outcome.fit.params
-    targets = [report_target(q, c, width_s) for c in conditions for q in PREDICTED]
+    targets = [report_target(q, {k: v for k, v in c.items() if k != 'pulse_width_s'},
+                             c.get('pulse_width_s', width_s))
+               for c in conditions for q in PREDICTED]
     values, grad = gradients(params, names, outcome.priors, targets)
     out = []
     for target, value, g in zip(targets, values, grad, strict=True):
         conditions_dict = dict(target.conditions)
         if not math.isfinite(value):
-            out.append(Prediction(target.quantity, target.unit, conditions_dict, width_s, None,
-                                  None, None, 'does not happen'))
+            out.append(Prediction(target.quantity, target.unit, conditions_dict,
+                                  target.pulse_width_s, None, None, None, 'does not happen'))
             continue
         usable = np.isfinite(g)
         sigma = math.sqrt(max(float(g[usable] @ cov[np.ix_(usable, usable)] @ g[usable]), 0.0))
@@ -126,14 +164,16 @@ def predict_with_intervals(outcome: JointOutcome, conditions: Sequence[Mapping[s
             sigma = math.inf
         half = CI_Z * sigma
         if value == 0.0:
-            out.append(Prediction(target.quantity, target.unit, conditions_dict, width_s, 0.0,
-                                  sigma, (-half, half), 'does not happen'))
+            out.append(Prediction(target.quantity, target.unit, conditions_dict,
+                                  target.pulse_width_s, 0.0, sigma, (-half, half),
+                                  'does not happen'))
             continue
         rel = half / abs(value)
         flag = ('not determined' if rel > UNDETERMINED_REL else 'wider than the need'
                 if rel > need_rel else '')
-        out.append(Prediction(target.quantity, target.unit, conditions_dict, width_s,
-                              float(value), sigma, (value - half, value + half), flag))
+        out.append(Prediction(target.quantity, target.unit, conditions_dict,
+                              target.pulse_width_s, float(value), sigma,
+                              (value - half, value + half), flag))
     return out
 
 

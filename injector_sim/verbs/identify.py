@@ -36,6 +36,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'with intervals; implied by --trace with --datasheet')
     parser.add_argument('--max-free', type=int, default=None, metavar='N',
                         help='with priors: free at most N parameters (default 8)')
+    parser.add_argument('--predict', metavar='U/P1[/WIDTH],...',
+                        help="with priors: conditions to predict at, e.g. '9V/2bar,14V/3bar/3ms' "
+                             '(absolute rail pressure; default 9, 12, 16 V at the start rail '
+                             'pressure and 1 bar more, 5 ms)')
     parser.add_argument('--params', metavar='FILE',
                         help='start parameters, a ROS params file (default: the packaged one)')
     parser.add_argument('--driver', choices=DRIVER_KINDS,
@@ -152,8 +156,10 @@ def _out_dir(args: argparse.Namespace) -> Path:
 
 def _joint(args, base, free, bounds, overrides, progress) -> int:
     from injector_sim.analysis.joint_fit import MAX_AUTO_FREE, identify_joint
+    from injector_sim.analysis.joint_predict import parse_conditions
     from injector_sim.analysis.joint_report import format_joint_report, joint_output_files
 
+    conditions = parse_conditions(args.predict, base) if args.predict else None
     outcome = identify_joint(base, traces=args.trace or (), datasheet=args.datasheet,
                              free=free, bounds=bounds, overrides=overrides,
                              starts=args.starts, seed=args.seed,
@@ -161,7 +167,8 @@ def _joint(args, base, free, bounds, overrides, progress) -> int:
                              max_free=args.max_free or MAX_AUTO_FREE, progress=progress)
     out_dir = _out_dir(args)
     texts, figures, report = joint_output_files(outcome, out_dir, plot=not args.no_plot,
-                                                command=_command_line(args))
+                                                command=_command_line(args),
+                                                conditions=conditions)
     write_outputs_atomically(out_dir, texts, figures)
     print(format_joint_report(report))
     return 0
@@ -184,6 +191,8 @@ def _command_line(args: argparse.Namespace) -> str:
             parts.append(f'{option} {shlex.quote(str(value))}')
     if args.priors:
         parts.append('--priors')
+    if args.predict:
+        parts.append(f'--predict {shlex.quote(args.predict)}')
     parts.append(f'--starts {args.starts} --seed {args.seed}')
     return ' '.join(parts)
 

@@ -14,7 +14,11 @@ import yaml
 from injector_sim.__main__ import main
 from injector_sim.analysis.datasheet import parse_datasheet
 from injector_sim.analysis.joint_fit import identify_joint
-from injector_sim.analysis.joint_predict import NEED_REL, predict_with_intervals
+from injector_sim.analysis.joint_predict import (
+    NEED_REL,
+    parse_conditions,
+    predict_with_intervals,
+)
 from injector_sim.analysis.joint_report import format_joint_report, joint_output_files
 from injector_sim.analysis.joint_study import (
     ROUND_TRIPS,
@@ -155,13 +159,15 @@ def test_cli_fits_a_trace_and_a_flow_sheet_together(tmp_path, capsys):
         'targets': [{'quantity': 'static_flow', 'value': '1.71 g/s', 'tolerance': '2 %'}]}))
     out = tmp_path / 'out'
     rc = main(['identify', '--trace', str(example_path('example_trace.csv')), '--datasheet',
-               str(sheet), '--out', str(out), '--quiet', '--no-plot'])
+               str(sheet), '--out', str(out), '--quiet', '--no-plot', '--predict', '10V/4ms'])
     assert rc == 0
     report = json.loads((out / 'identify.json').read_text())
     assert report['kind'] == 'joint' and report['free_chosen_by'] == 'data'
     assert [s['kind'] for s in report['sources']] == ['trace', 'datasheet']
     assert 'discharge_coefficient' in report['free']      # only the flow sheet sees it
-    assert report['predictions'] and 'determined by' in capsys.readouterr().out
+    assert {(p['conditions']['supply_voltage_v'], p['pulse_width_s'])
+            for p in report['predictions']} == {(10.0, pytest.approx(4e-3))}
+    assert 'determined by' in capsys.readouterr().out
     assert load_params_file(out / 'params.yaml').model == 'paper'
 
 
@@ -169,3 +175,14 @@ def test_cli_refuses_the_detection_table_with_data(capsys):
     assert main(['identify', '--detection-table', '--trace', 'x.csv', '--quiet']) == 2
     assert 'not allowed' in capsys.readouterr().err
     assert main(['identify', '--quiet']) == 2
+
+
+def test_prediction_conditions_are_read_with_units():
+    points = parse_conditions('9V/2.5bar, 14 V/3ms', SHIPPED)
+    assert points == [{'supply_voltage_v': 9.0, 'inlet_pressure_pa': 2.5e5},
+                      {'supply_voltage_v': 14.0, 'inlet_pressure_pa': SHIPPED.inlet_pressure_pa,
+                       'pulse_width_s': pytest.approx(3e-3)}]
+    with pytest.raises(ValueError, match='not a voltage, a pressure or a pulse width'):
+        parse_conditions('9A', SHIPPED)
+    with pytest.raises(ValueError, match='not allowed'):
+        parse_conditions('9V/9bar', SHIPPED)
