@@ -165,8 +165,10 @@ def test_cli_fits_a_trace_and_a_flow_sheet_together(tmp_path, capsys):
     assert report['kind'] == 'joint' and report['free_chosen_by'] == 'data'
     assert [s['kind'] for s in report['sources']] == ['trace', 'datasheet']
     assert 'discharge_coefficient' in report['free']      # only the flow sheet sees it
-    assert {(p['conditions']['supply_voltage_v'], p['pulse_width_s'])
-            for p in report['predictions']} == {(10.0, pytest.approx(4e-3))}
+    assert len(report['predictions']) == 4
+    for prediction in report['predictions']:
+        assert prediction['conditions']['supply_voltage_v'] == 10.0
+        assert prediction['pulse_width_s'] == pytest.approx(4e-3)
     assert 'determined by' in capsys.readouterr().out
     assert load_params_file(out / 'params.yaml').model == 'paper'
 
