@@ -55,8 +55,11 @@ widened by the held parameters' priors."""
 MAX_AUTO_FREE = 8
 """At most this many parameters are freed by the data's choice (each costs an evaluation per
 Jacobian)."""
-SENSITIVITY_STEP = 1e-3
-"""Finite-difference step in the engine's z (0.1 % relative) for the Jacobian at the prior."""
+SENSITIVITY_STEP = 1e-2
+"""Finite-difference step in the engine's z (1 % relative) of the Jacobians: at the prior (what
+the data see) and at the estimate (the covariance). Smaller steps see the breakaway and stop
+events of the model's pulses move by less than their resolution: at 0.01 % the seat area's
+column came out 4 times too small (its interval 4 times too wide)."""
 DATA_DETERMINED = 0.5
 """Posterior / prior sigma below this: the data determined the parameter."""
 PRIOR_DETERMINED = 0.9
@@ -284,11 +287,11 @@ def identify_joint(base: InjectorParams, *, traces: Sequence[Any] = (),
                 'would halve its prior variance. Add data (a trace, a datasheet)')
         chosen = [f for f in candidates if f.name in choice.free]
         chosen.sort(key=lambda f: choice.free.index(f.name))
-    notes += [f'{n}: a step of 0.1 % is not allowed by the schema here: taken as not '
+    notes += [f'{n}: a step of 1 % is not allowed by the schema here: taken as not '
               'seen by the data' for n in refused]
     problem.free = [f.name for f in chosen]
     result = fit_problem(problem, base, chosen, starts=starts, seed=seed, max_nfev=max_nfev,
-                         progress=progress)
+                         jacobian_step=SENSITIVITY_STEP, progress=progress)
     result, edges = _reweighted(problem, result)
     nuisance = edges
     held = [f for f in candidates if f.name not in problem.free
