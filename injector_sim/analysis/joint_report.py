@@ -11,6 +11,7 @@ from typing import Any
 
 from injector_sim.analysis.joint_fit import JointOutcome
 from injector_sim.analysis.joint_predict import (
+    NEED_REL,
     Prediction,
     default_conditions,
     predict_with_intervals,
@@ -161,7 +162,8 @@ def joint_params_text(outcome: JointOutcome, report: Mapping[str, Any], command:
 
 
 def joint_output_files(outcome: JointOutcome, out_dir: Path, *, plot: bool = True,
-                       command: str = '', conditions: Sequence[Mapping[str, float]] | None = None
+                       command: str = '', conditions: Sequence[Mapping[str, float]] | None = None,
+                       need_rel: float = NEED_REL
                        ) -> tuple[dict[str, str], dict[str, Callable[[Path], object]], dict]:
     """(texts, figures, report) to write into ``out_dir``: params.yaml, identify.json and
     fit.png (the trace fit when there are traces, else the datasheet's)."""
@@ -172,7 +174,8 @@ def joint_output_files(outcome: JointOutcome, out_dir: Path, *, plot: bool = Tru
     if plot:
         files['plot'] = str(out_dir / 'fit.png')
     predictions = predict_with_intervals(
-        outcome, conditions if conditions is not None else default_conditions(outcome.fit.base))
+        outcome, conditions if conditions is not None else default_conditions(outcome.fit.base),
+        need_rel=need_rel)
     report = joint_report(outcome, predictions, files)
     texts = {'params.yaml': joint_params_text(outcome, report, command),
              'identify.json': json.dumps(report, indent=2, default=_json_default) + '\n'}

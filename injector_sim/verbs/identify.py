@@ -40,6 +40,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="with priors: conditions to predict at, e.g. '9V/2bar,14V/3bar/3ms' "
                              '(absolute rail pressure; default 9, 12, 16 V at the start rail '
                              'pressure and 1 bar more, 5 ms)')
+    parser.add_argument('--need', type=float, default=None, metavar='PERCENT',
+                        help='with priors: predictions whose 95 %% half-width exceeds this are '
+                             'flagged (default 3)')
     parser.add_argument('--params', metavar='FILE',
                         help='start parameters, a ROS params file (default: the packaged one)')
     parser.add_argument('--driver', choices=DRIVER_KINDS,
@@ -156,10 +159,13 @@ def _out_dir(args: argparse.Namespace) -> Path:
 
 def _joint(args, base, free, bounds, overrides, progress) -> int:
     from injector_sim.analysis.joint_fit import MAX_AUTO_FREE, identify_joint
-    from injector_sim.analysis.joint_predict import parse_conditions
+    from injector_sim.analysis.joint_predict import NEED_REL, parse_conditions
     from injector_sim.analysis.joint_report import format_joint_report, joint_output_files
 
     conditions = parse_conditions(args.predict, base) if args.predict else None
+    if args.need is not None and not args.need > 0.0:
+        raise ValueError(f'--need {args.need}: expected a positive percentage')
+    need_rel = NEED_REL if args.need is None else args.need / 100.0
     outcome = identify_joint(base, traces=args.trace or (), datasheet=args.datasheet,
                              free=free, bounds=bounds, overrides=overrides,
                              starts=args.starts, seed=args.seed,
@@ -168,7 +174,7 @@ def _joint(args, base, free, bounds, overrides, progress) -> int:
     out_dir = _out_dir(args)
     texts, figures, report = joint_output_files(outcome, out_dir, plot=not args.no_plot,
                                                 command=_command_line(args),
-                                                conditions=conditions)
+                                                conditions=conditions, need_rel=need_rel)
     write_outputs_atomically(out_dir, texts, figures)
     print(format_joint_report(report))
     return 0
@@ -193,6 +199,8 @@ def _command_line(args: argparse.Namespace) -> str:
         parts.append('--priors')
     if args.predict:
         parts.append(f'--predict {shlex.quote(args.predict)}')
+    if args.need is not None:
+        parts.append(f'--need {args.need:g}')
     parts.append(f'--starts {args.starts} --seed {args.seed}')
     return ' '.join(parts)
 

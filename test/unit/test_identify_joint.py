@@ -159,7 +159,8 @@ def test_cli_fits_a_trace_and_a_flow_sheet_together(tmp_path, capsys):
         'targets': [{'quantity': 'static_flow', 'value': '1.71 g/s', 'tolerance': '2 %'}]}))
     out = tmp_path / 'out'
     rc = main(['identify', '--trace', str(example_path('example_trace.csv')), '--datasheet',
-               str(sheet), '--out', str(out), '--quiet', '--no-plot', '--predict', '10V/4ms'])
+               str(sheet), '--out', str(out), '--quiet', '--no-plot', '--predict', '10V/4ms',
+               '--need', '50'])
     assert rc == 0
     report = json.loads((out / 'identify.json').read_text())
     assert report['kind'] == 'joint' and report['free_chosen_by'] == 'data'
@@ -169,6 +170,7 @@ def test_cli_fits_a_trace_and_a_flow_sheet_together(tmp_path, capsys):
     for prediction in report['predictions']:
         assert prediction['conditions']['supply_voltage_v'] == 10.0
         assert prediction['pulse_width_s'] == pytest.approx(4e-3)
+        assert prediction['flag'] in ('', 'does not happen', 'not determined')
     assert 'determined by' in capsys.readouterr().out
     assert load_params_file(out / 'params.yaml').model == 'paper'
 
