@@ -7,6 +7,7 @@ injector only knows the node-clock instant of its model time 0, to stamp its rep
 
 from __future__ import annotations
 
+import enum
 import hashlib
 import heapq
 import math
@@ -30,7 +31,8 @@ SETTLED_CURRENT_A = 1e-6
 
 COUNTERS = ('commands', 'merged_commands', 'rejected_commands', 'scheduled_commands',
             'late_commands', 'beyond_horizon_commands', 'schedule_overflows',
-            'dropped_scheduled', 'supply_voltage_changes', 'rejected_supply_voltages',
+            'dropped_scheduled', 'duplicate_scheduled', 'revised_scheduled', 'late_revisions',
+            'supply_voltage_changes', 'rejected_supply_voltages',
             'gate_edges', 'samples',
             'input_samples', 'coalesced_input_samples', 'overruns', 'skipped_samples',
             'fast_forwards', 'pulses', 'warned_pulses', 'parameter_changes', 'clock_resets',
@@ -43,9 +45,26 @@ REPORT_COUNTERS = ('commands', 'merged_commands', 'rejected_commands', 'overruns
 
 PROBLEM_COUNTERS = ('rejected_commands', 'merged_commands', 'late_commands',
                     'beyond_horizon_commands', 'schedule_overflows', 'dropped_scheduled',
+                    'late_revisions',
                     'rejected_supply_voltages',
                     'overruns', 'clock_resets', 'fast_forwards')
 """Counters whose rise since the last summary makes the status a warning."""
+
+STARTED_MEMORY = 4096
+"""Intended starts of scheduled injections an injector remembers after handing them to the
+stepper (about 20 s at 200 injections a second), so that a repeated copy arriving after the
+start never injects twice."""
+
+
+class Repeat(enum.Enum):
+    """What a scheduled injection whose intended start the injector already knows is."""
+
+    DUPLICATE = 'duplicate'
+    """Same width: ignored (``duplicate_scheduled``)."""
+    REVISED = 'revised'
+    """Another width, still waiting: the new width replaces the old (``revised_scheduled``)."""
+    TOO_LATE = 'too_late'
+    """Another width, already started: ignored (``late_revisions``, a problem)."""
 
 
 @lru_cache(maxsize=64)
@@ -136,10 +155,14 @@ class ServedInjector:
         self.counters = dict.fromkeys(COUNTERS, 0)
         self._counters_at_summary = dict(self.counters)
         self._issued: list[ServedReport] = []
-        self.scheduled: list[tuple[int, int, float]] = []
-        """Scheduled injections not yet handed to the stepper: a heap of (start on the node
-        clock [ns], sequence, width [s])."""
-        self._sequence = 0
+        self.scheduled: list[int] = []
+        """Intended starts (node clock [ns]) of the scheduled injections not yet handed to the
+        stepper, a heap; each start once (a repeated copy is recognised by it)."""
+        self.scheduled_widths: dict[int, float] = {}
+        """Width [s] of each waiting scheduled injection, by its intended start."""
+        self.started_widths: dict[int, float] = {}
+        """Width [s] of the last :data:`STARTED_MEMORY` scheduled injections handed to the
+        stepper, by intended start, oldest first."""
         self.lateness_by_start: dict[int, float] = {}
         """Lateness [s] of the scheduled injections handed to the stepper, by their start on
         the node clock [ns], until their report is issued."""
@@ -218,9 +241,38 @@ class ServedInjector:
 
     # Schedule.
     def push_scheduled(self, start_ns: int, width_s: float) -> None:
-        """Keep an injection for its start (handed to the stepper by :meth:`feed_scheduled`)."""
-        self._sequence += 1
-        heapq.heappush(self.scheduled, (start_ns, self._sequence, width_s))
+        """Keep a new injection for its start (handed to the stepper by
+        :meth:`feed_scheduled`)."""
+        heapq.heappush(self.scheduled, start_ns)
+        self.scheduled_widths[start_ns] = width_s
+
+    def repeat_of(self, start_ns: int, width_s: float) -> Repeat | None:
+        """What an injection at an intended start already known (waiting, or among the last
+        :data:`STARTED_MEMORY` started) is, counted; None for a new one. A rolling horizon
+        sends each injection several times: only the first copy injects."""
+        counters = self.counters
+        waiting_s = self.scheduled_widths.get(start_ns)
+        known_s = waiting_s if waiting_s is not None else self.started_widths.get(start_ns)
+        if known_s is None:
+            return None
+        if known_s == width_s:
+            counters['duplicate_scheduled'] += 1
+            return Repeat.DUPLICATE
+        if waiting_s is not None:
+            self.scheduled_widths[start_ns] = width_s
+            counters['revised_scheduled'] += 1
+            return Repeat.REVISED
+        counters['late_revisions'] += 1
+        return Repeat.TOO_LATE
+
+    def start_scheduled(self, start_ns: int, at_ns: int, width_s: float) -> None:
+        """Hand the scheduled injection intended at ``start_ns`` to the stepper, starting at
+        ``at_ns`` (>= the model time; later than ``start_ns`` when late), and remember it."""
+        started = self.started_widths
+        started[start_ns] = width_s
+        if len(started) > STARTED_MEMORY:
+            del started[next(iter(started))]
+        self.start_pulse(at_ns, width_s, max(0, at_ns - start_ns) / NS)
 
     def start_pulse(self, start_ns: int, width_s: float, lateness_s: float | None) -> bool:
         """Hand one injection starting at ``start_ns`` (node clock, >= the model time) to the
@@ -239,15 +291,18 @@ class ServedInjector:
         before it advances past them: each starts exactly at its instant."""
         heap = self.scheduled
         model_ns = self.origin_ns + round(self.stepper.t_s * NS)
-        while heap and heap[0][0] <= up_to_ns:
-            start_ns, _, width_s = heapq.heappop(heap)
-            lateness_s = max(0, model_ns - start_ns) / NS
-            self.start_pulse(max(start_ns, model_ns), width_s, lateness_s)
+        while heap and heap[0] <= up_to_ns:
+            start_ns = heapq.heappop(heap)
+            self.start_scheduled(start_ns, max(start_ns, model_ns),
+                                 self.scheduled_widths.pop(start_ns))
 
     def drop_scheduled(self) -> None:
-        """Forget the scheduled injections (the clock jumped back), counted."""
+        """Forget the scheduled injections, waiting and started (the clock jumped back: the
+        instants mean another time now), counted."""
         self.counters['dropped_scheduled'] += len(self.scheduled)
         self.scheduled.clear()
+        self.scheduled_widths.clear()
+        self.started_widths.clear()
         self.lateness_by_start.clear()
 
     # Steppers.
@@ -289,9 +344,11 @@ class ServedInjector:
 
     def clear(self) -> None:
         """Seated from now on, nothing scheduled, gate off, counters and totals cleared; the
-        report in progress is cut (issued first, with the counters as they were)."""
+        report in progress is cut (issued first, with the counters as they were). The started
+        injections stay remembered: a late copy of one still never injects twice."""
         self.cut_reports('report cut by a reset')
         self.scheduled.clear()
+        self.scheduled_widths.clear()
         self.lateness_by_start.clear()
         self.gate = False
         self._restart(self.stepper.t_s)

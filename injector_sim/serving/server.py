@@ -47,6 +47,7 @@ from injector_sim.serving.injector import (
     NS,
     InjectorSummary,
     ModelCache,
+    Repeat,
     ServedInjector,
     ServedReport,
 )
@@ -106,6 +107,12 @@ class ScheduleOutcome:
     """Bad widths (not finite, < 0 or > max_pulse_width_s) and unknown joints."""
     beyond_horizon: int = 0
     overflowed: int = 0
+    duplicates: int = 0
+    """Copies of an injection already known by its intended start: ignored."""
+    revised: int = 0
+    """Known and still waiting, with another width: the new width replaced the old."""
+    revised_too_late: int = 0
+    """Known and already started, with another width: ignored."""
     batches: list[Batch] = field(default_factory=list)
 
 
@@ -282,7 +289,10 @@ class InjectorServer:
         Per injection: a start more than ``max_schedule_horizon_s`` ahead of now is rejected
         (``beyond_horizon_commands``); one beyond ``max_scheduled`` waiting is rejected
         (``schedule_overflows``); a start already passed starts at once (``late_commands``,
-        with its lateness); the others start exactly at their instant."""
+        with its lateness); the others start exactly at their instant. An intended start the
+        injector already knows (waiting or started) is a repeated copy: the same width is a
+        duplicate, ignored; another width replaces a waiting one's and is ignored for one that
+        started (:meth:`ServedInjector.repeat_of`)."""
         outcome = ScheduleOutcome(InputStatus.ACCEPTED)
         for index, joint in enumerate(joints):
             entries = [(offset_ns, widths[index]) for offset_ns, widths in points
@@ -323,6 +333,10 @@ class InjectorServer:
                 f'width > 0 and <= max_pulse_width_s={self.max_pulse_width_s:g} s '
                 f'({counters["rejected_commands"]} rejected so far)'))
             return
+        repeat = injector.repeat_of(start_ns, width_s)
+        if repeat is not None:
+            self._count_repeat(injector, repeat, start_ns, width_s, outcome)
+            return
         if start_ns - t_ns > self.max_schedule_horizon_ns:
             counters['beyond_horizon_commands'] += 1
             outcome.beyond_horizon += 1
@@ -354,7 +368,21 @@ class InjectorServer:
             self.log.throttled(label + ':late', lambda: (
                 f'{label}: a scheduled injection arrived {lateness_s * 1e3:.3f} ms after its '
                 f'start: started at once ({counters["late_commands"]} late so far)'))
-        injector.start_pulse(t_ns, width_s, lateness_s)
+        injector.start_scheduled(start_ns, t_ns, width_s)
+
+    def _count_repeat(self, injector: ServedInjector, repeat: Repeat, start_ns: int,
+                      width_s: float, outcome: ScheduleOutcome) -> None:
+        if repeat is Repeat.DUPLICATE:
+            outcome.duplicates += 1
+        elif repeat is Repeat.REVISED:
+            outcome.revised += 1
+        else:
+            outcome.revised_too_late += 1
+            counters = injector.counters
+            self.log.throttled(injector.label + ':late_revision', lambda: (
+                f'{injector.label}: an injection intended at {start_ns / NS:.9f} s came again '
+                f'with another width ({width_s:g} s) after it had started: ignored '
+                f'({counters["late_revisions"]} so far)'))
 
     def gate(self, name: str, on: bool) -> InputOutcome:
         """The switch level from now on (an ECU's output pin); a repeated level is ignored."""

@@ -148,3 +148,70 @@ def test_scheduled_injections_survive_a_fault_change(feed):
     f.reconfigure(faults=[''])
     f.run_to(T0_NS + 60 * MS)
     assert [r.start_ns for r in f.reports['']] == [T0_NS + 20 * MS]
+
+
+def test_a_rolling_horizon_injects_each_injection_once_whenever_its_copies_arrive(feed):
+    """Every message repeats the upcoming injections (an ECU's rolling horizon): copies before
+    the start, and after it (a delayed message), are duplicates; each injection starts once,
+    exactly at its instant."""
+    f = feed(max_scheduled=2)
+    f.at(T0_NS)
+    starts_ns = [T0_NS + 20 * MS, T0_NS + 35 * MS]
+    copies = 0
+    while f.clock.t_ns < T0_NS + 60 * MS:
+        points = [(s - T0_NS, [0.002]) for s in starts_ns if s > f.clock.t_ns - 10 * MS]
+        outcome = schedule(f, T0_NS, points)
+        copies += len(points)
+        assert outcome.overflowed == 0 and outcome.late == 0, 'a copy is not a new injection'
+        f.run_to(f.clock.t_ns + 3 * MS)
+    f.run_to(T0_NS + 100 * MS)
+    assert [r.start_ns for r in f.reports['']] == starts_ns
+    assert all(r.lateness_s == 0.0 for r in f.reports[''])
+    c = f.injector().counters
+    assert (c['commands'], c['scheduled_commands'], c['pulses']) == (2, 2, 2)
+    assert c['duplicate_scheduled'] == copies - 2 and c['merged_commands'] == 0
+
+
+def test_a_changed_width_replaces_a_waiting_injection_and_is_ignored_once_started(feed):
+    f = feed()
+    f.at(T0_NS)
+    assert schedule(f, T0_NS, [(20 * MS, [0.002])]).accepted == 1
+    outcome = schedule(f, T0_NS, [(20 * MS, [0.003])])
+    assert (outcome.accepted, outcome.revised) == (0, 1)
+    f.run_to(T0_NS + 25 * MS)
+    outcome = schedule(f, T0_NS, [(20 * MS, [0.004])])
+    assert (outcome.accepted, outcome.late, outcome.revised_too_late) == (0, 0, 1)
+    f.run_to(T0_NS + 60 * MS)
+    (served,) = f.reports['']
+    assert served.start_ns == T0_NS + 20 * MS
+    assert served.report.width_s == pytest.approx(0.003, abs=1e-12)
+    c = f.injector().counters
+    assert (c['commands'], c['revised_scheduled'], c['late_revisions']) == (1, 1, 1)
+    assert f.server.summary()[0].rises.get('late_revisions') == 1
+    assert any('after it had started: ignored' in text for _, text in f.logs)
+
+
+def test_a_late_injection_is_remembered_by_its_intended_start(feed):
+    f = feed()
+    f.at(T0_NS)
+    f.run_to(T0_NS + 5 * MS)
+    assert schedule(f, T0_NS, [(MS, [0.002])]).late == 1
+    f.run_to(T0_NS + 7 * MS)
+    assert schedule(f, T0_NS, [(MS, [0.002])]).duplicates == 1, 'its copy, later still'
+    f.run_to(T0_NS + 40 * MS)
+    assert len(f.reports['']) == 1 and f.injector().counters['late_commands'] == 1
+
+
+def test_the_memory_of_started_injections_is_bounded_and_a_clock_jump_back_clears_it(feed):
+    from injector_sim.serving.injector import STARTED_MEMORY
+
+    f = feed()
+    f.at(T0_NS)
+    injector = f.injector()
+    for k in range(STARTED_MEMORY + 10):
+        injector.start_scheduled(T0_NS + k, T0_NS + k, 1e-6)
+    assert len(injector.started_widths) == STARTED_MEMORY
+    assert T0_NS not in injector.started_widths and T0_NS + 10 in injector.started_widths
+    f.run_to(T0_NS + 10 * MS)
+    f.at(T0_NS + 5 * MS)
+    assert injector.started_widths == {} and injector.scheduled_widths == {}
