@@ -20,8 +20,9 @@ this of the command's."""
 WIDTH_MATCH_S = 1e-7
 """A report whose width differs from its command's by more was merged with another pulse (or
 cut by a fault or a reset)."""
-MAX_PENDING = 50
-"""Commands kept waiting for their report; older ones count as missing (reports stopped)."""
+MAX_PENDING = 200
+"""Commands kept waiting for their report (1 s at 12000 rpm); older ones count as missing
+(reports stopped)."""
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,9 @@ class CommandLedger:
     pending: deque = field(default_factory=deque)
     commands: int = 0
     reports: int = 0
+    matched: int = 0
+    """Reports matched to their command: ``commands == matched + missing_reports +
+    len(pending)`` always (nothing sent is unaccounted)."""
     in_time: int = 0
     late: int = 0
     missing_reports: int = 0
@@ -75,6 +79,16 @@ class CommandLedger:
             self.missing_reports += 1
         return pending.popleft()
 
+    def overdue(self, now_ns: int, timeout_ns: int) -> int:
+        """Commands still without a report ``timeout_ns`` after their pulse should have ended
+        (unconfirmed: the injection or its report lost, or late; a report may still come)."""
+        count = 0
+        for sent in self.pending:
+            if sent.intended_ns + timeout_ns >= now_ns:
+                break
+            count += sent.intended_ns + round(sent.width_s * NS_PER_S) + timeout_ns < now_ns
+        return count
+
     def report(self, start_ns: int | None, width_s: float | None,
                lateness_s: float | None) -> Sent | None:
         """Account one pulse report; returns its command when it is that command's own pulse
@@ -84,6 +98,7 @@ class CommandLedger:
         if sent is None:
             self.unmatched_reports += 1
             return None
+        self.matched += 1
         if lateness_s is not None and lateness_s > 0.0:
             self.late += 1
             self.lateness_s.append(lateness_s)

@@ -7,17 +7,22 @@ The node wraps the ROS-free core :mod:`injector_sim.ecu.controller` and
 - injectors: ``injector_topics``, or (default) every injector that the node ``injector_node``
   serves (its ``injector_names``), one cylinder each;
 - timing: one injection per cylinder per four-stroke cycle, in the firing order, equally
-  spaced by cycle / N on the node's clock, each sent ``schedule_lead_s`` ahead on the node's
-  ``~/schedule`` with its intended start, so the node starts it exactly there. A plain thread
-  with absolute deadlines sends them (like the injector node's sampler): an rclpy timer at the
-  injection spacing would add the executor's wake-up jitter and drift;
+  spaced by cycle / N on the node's clock, each planned ``schedule_lead_s`` ahead and from
+  then on carried in every message on the node's ``~/schedule`` with its intended start until
+  it starts (a rolling horizon, :mod:`injector_sim.ecu.link`, best effort: a lost message
+  costs nothing, the node deduplicates by intended start), so the node starts it exactly
+  there. A plain thread with absolute deadlines sends them (like the injector node's
+  sampler): an rclpy timer would add the executor's wake-up jitter and drift;
 - pulse width from the per-injector characteristic (dead time + mass / flow), learned from the
   injectors' own pulse reports on /diagnostics (only pulses in the linear region), matched to
   their commands by intended start (:mod:`injector_sim.ecu.accounting`);
 - diagnostics: :class:`injector_sim.ecu.controller.FaultDetector` per injector on those reports; a
   confirmed fault is published at once on /diagnostics at level ERROR, and in the periodic
   status per cylinder (target, delivered mass, error, learned dead time and flow, fault,
-  injections in time and late).
+  injections in time and late);
+- awareness: an injection without its pulse report ``report_timeout_s`` after its end is
+  unconfirmed (warned, status WARN), a serving node that owes reports and says nothing is
+  silent (warned, engine status ERROR) until it speaks again; late starts are warned.
 """
 
 from __future__ import annotations
@@ -27,16 +32,15 @@ import sys
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from rclpy.qos import ReliabilityPolicy
+from trajectory_msgs.msg import JointTrajectory
 
-from injector_sim.ecu.accounting import CommandLedger
 from injector_sim.ecu.controller import (
     FAULT_MESSAGES,
     EngineConfig,
@@ -47,6 +51,8 @@ from injector_sim.ecu.controller import (
     is_linear_region,
     target_gas_mass_kg,
 )
+from injector_sim.ecu.cylinder import Cylinder, percentile
+from injector_sim.ecu.link import NodeWatch, PlannedInjection, RollingHorizon
 from injector_sim.interface import (
     COMMAND_TOPIC,
     DIAGNOSTICS_TOPIC,
@@ -58,9 +64,14 @@ from injector_sim.model.params import ParameterError
 from injector_sim.ros.diagnostics import DIAGNOSTICS_QOS, diagnostic_array, key_values
 from injector_sim.ros.main import WorkerThread, run_until_signal
 from injector_sim.ros.parameters import declare_settings
+from injector_sim.ros.schedule import Injection, horizon_message, schedule_qos
 from injector_sim.serving.settings import injector_names
 from injector_sim.settings import Setting
-from injector_sim.storage.report_codec import PULSE_STATUS_SUFFIX, decode_report_values
+from injector_sim.storage.report_codec import (
+    PULSE_STATUS_SUFFIX,
+    STATUS_SUFFIX,
+    decode_report_values,
+)
 
 NODE_NAME = 'ecu_demo'
 DEFAULT_INJECTOR_NODE = '/' + INJECTOR_NODE_NAME
@@ -71,9 +82,8 @@ CLOSE_GUARD_S = 3e-3
 (the plunger closes ~2.1 ms after the pulse end): two injections must not merge."""
 WARN_AFTER_S = 5.0
 """How long the ECU waits for its injectors before it says what it is waiting for."""
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+WATCH_PERIOD_S = 0.02
+"""How often the scheduler thread looks for unconfirmed injections and silent nodes."""
 STATUS_DIGITS = 6
 """Significant digits of the ECU's status values."""
 
@@ -85,25 +95,6 @@ class ConfigError(ValueError):
 def parse_report(status: DiagnosticStatus) -> dict:
     """A pulse report's key/values as Python values (storage.report_codec)."""
     return decode_report_values({kv.key: kv.value for kv in status.values})
-
-
-@dataclass
-class Cylinder:
-    number: int
-    topic: str  # injector topic prefix, also its hardware_id on /diagnostics
-    characteristic: InjectorCharacteristic
-    detector: FaultDetector
-    ledger: CommandLedger = field(default_factory=CommandLedger)
-    schedule_topic: str | None = None  # the serving node's ~/schedule, once it is known
-    joint: str = ''  # the injector's name on that node ('' for a node's single one)
-    openings: int = 0
-    delayed_commands: int = 0
-    busy_until_ns: int = 0
-    last_width_s: float | None = None
-    last_target_kg: float | None = None
-    last_mass_kg: float | None = None
-    last_error: float | None = None
-    errors: deque = field(default_factory=lambda: deque(maxlen=20))
 
 
 SETTINGS: dict[str, Setting] = {
@@ -123,9 +114,18 @@ SETTINGS: dict[str, Setting] = {
     'injector_node': Setting(DEFAULT_INJECTOR_NODE, 'the injector node whose injectors (its '
                              'injector_names) are the cylinders when injector_topics is empty',
                              read_only=True),
-    'schedule_lead_s': Setting(0.1, 'how long before its intended start an injection is sent '
-                               "[s] (well inside the node's max_schedule_horizon_s, 1 s)",
+    'schedule_lead_s': Setting(0.1, 'how long before its intended start an injection is '
+                               "planned and first sent [s] (well inside the node's "
+                               'max_schedule_horizon_s, 1 s)',
                                minimum=0.0, maximum=0.9, exclusive_minimum=True),
+    'schedule_repeat_period_s': Setting(
+        0.02, 'the planned injections are sent again at least this often until they start [s] '
+        '(a rolling horizon: each travels in about schedule_lead_s / min(injection spacing, '
+        'this) messages)', minimum=0.001, maximum=1.0),
+    'report_timeout_s': Setting(
+        0.25, 'an injection whose pulse report has not come this long after its end is '
+        'unconfirmed (warned); a serving node owing reports and silent this long is silent '
+        '(warned, status ERROR) [s]', minimum=0.01, maximum=10.0),
     'max_duty': Setting(0.8, 'longest pulse as a fraction of the cycle [-]', minimum=0.05,
                         maximum=0.95),
     'enabled': Setting(True, 'send injections (false: fuel cut, the schedule keeps running)'),
@@ -145,13 +145,6 @@ SETTINGS: dict[str, Setting] = {
     'diagnostics_period_s': Setting(1.0, 'period of the ECU status on /diagnostics [s]',
                                     read_only=True, minimum=0.01, maximum=3600.0),
 }
-
-
-def _percentile(values, q: float) -> float | None:
-    if not values:
-        return None
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
 
 
 class EcuDemo(Node):
@@ -184,11 +177,19 @@ class EcuDemo(Node):
         self.enabled = bool(p['enabled'])
         self.error_tolerance = float(p['error_tolerance'])
         self.schedule_lead_s = float(p['schedule_lead_s'])
+        self.schedule_repeat_period_s = float(p['schedule_repeat_period_s'])
+        self.report_timeout_s = float(p['report_timeout_s'])
         self._initial = (float(p['initial_dead_time_s']), float(p['initial_flow_kg_per_s']),
                          int(p['fault_confirm']))
         self.cylinders: list[Cylinder] = []
         self._by_topic: dict[str, Cylinder] = {}
         self._schedule_pubs: dict[str, object] = {}
+        self._horizons: dict[str, RollingHorizon] = {}
+        """Per schedule topic (serving node): its planned injections."""
+        self._watches: dict[str, NodeWatch] = {}
+        """Per schedule topic: whether its node still answers."""
+        self._joints: dict[str, list[str]] = {}
+        self._watched_ns = 0
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self.on_diagnostics,
                                  DIAGNOSTICS_QOS)
@@ -289,7 +290,9 @@ class EcuDemo(Node):
     def _injector_connected(self, cylinder: Cylinder) -> bool:
         """The node serving the injector is known, the graph shows its own subscription of its
         ``~/schedule`` (not only someone else's, a recorder's), and our publisher matches every
-        known subscription of that topic, so no injection is lost to discovery."""
+        known best-effort subscription of that topic (a reliable one cannot take a best-effort
+        publisher: an older node is named in the warning), so no injection is lost to
+        discovery."""
         if cylinder.schedule_topic is None:
             node = self._serving_node(cylinder)
             if node is None:
@@ -298,8 +301,9 @@ class EcuDemo(Node):
             cylinder.schedule_topic = f'{node}/{SCHEDULE_TOPIC}'
             if cylinder.schedule_topic not in self._schedule_pubs:
                 self._schedule_pubs[cylinder.schedule_topic] = self.create_publisher(
-                    JointTrajectory, cylinder.schedule_topic, COMMAND_QOS)
-        infos = self.get_subscriptions_info_by_topic(cylinder.schedule_topic)
+                    JointTrajectory, cylinder.schedule_topic, schedule_qos())
+        infos = [i for i in self.get_subscriptions_info_by_topic(cylinder.schedule_topic)
+                 if i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT]
         serving = cylinder.schedule_topic[:-len(SCHEDULE_TOPIC) - 1]
         listening = any(f"{i.node_namespace.rstrip('/')}/{i.node_name}" == serving
                         for i in infos)
@@ -314,14 +318,28 @@ class EcuDemo(Node):
         while not self._stop.is_set():
             missing = [c.topic for c in self.cylinders if not self._injector_connected(c)]
             if not missing:
+                self._start_links()
                 self.get_logger().info('all injectors connected: starting injection')
                 return True
             if not warned and time.monotonic() - started > WARN_AFTER_S:
                 warned = True
-                self.get_logger().warning(f'waiting for injectors {missing} (no node serves '
-                                          'them yet)')
+                self.get_logger().warning(
+                    f'waiting for injectors {missing} (no node serves them yet, or its '
+                    '~/schedule subscription is reliable: the ECU sends best effort)')
             self._stop.wait(0.05)
         return False
+
+    def _start_links(self) -> None:
+        """A rolling horizon and a watch per serving node, from now."""
+        now_ns = self._now_ns()
+        with self.lock:
+            for c in self.cylinders:
+                topic = c.schedule_topic
+                if topic not in self._horizons:
+                    self._horizons[topic] = RollingHorizon()
+                    self._watches[topic] = NodeWatch(topic[:-len(SCHEDULE_TOPIC) - 1], now_ns)
+                    self._joints[topic] = []
+                self._joints[topic].append(c.joint)
 
     # Timing.
     def _now_ns(self) -> int:
@@ -350,7 +368,9 @@ class EcuDemo(Node):
         k = 0
         while not self._stop.is_set():
             lead_ns = round(self.schedule_lead_s * _NS)
-            remaining_s = (next_ns - lead_ns - self._now_ns()) / _NS
+            now_ns = self._now_ns()
+            self._tend_links(now_ns)
+            remaining_s = (next_ns - lead_ns - now_ns) / _NS
             if remaining_s > 0.0:
                 # capped: a sim clock may run at another rate; 5 ms keeps rpm changes prompt
                 self._stop.wait(min(remaining_s, 0.005))
@@ -387,25 +407,74 @@ class EcuDemo(Node):
         if intended_ns < cylinder.busy_until_ns:  # the previous pulse is not over: no merge
             cylinder.delayed_commands += 1
             intended_ns = cylinder.busy_until_ns
-        msg = JointTrajectory(joint_names=[cylinder.joint])
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(intended_ns, _NS)
-        msg.points.append(JointTrajectoryPoint(positions=[width]))
-        self._schedule_pubs[cylinder.schedule_topic].publish(msg)
-        self.send_delays_s.append((self._now_ns() - due_ns) / _NS)
+        self._horizons[cylinder.schedule_topic].plan(
+            PlannedInjection(intended_ns, cylinder.joint, width))
+        now_ns = self._now_ns()
+        self._send(cylinder.schedule_topic, now_ns, force=True)
+        self.send_delays_s.append((now_ns - due_ns) / _NS)
         cylinder.busy_until_ns = intended_ns + round((width + CLOSE_GUARD_S) * _NS)
         self.injections += 1
         cylinder.last_width_s = width
         cylinder.ledger.sent(intended_ns, width, target)
 
+    def _send(self, topic: str, now_ns: int, force: bool = False) -> None:
+        """The node's planned injections, when a message is due (hold ``lock``)."""
+        planned = self._horizons[topic].to_send(
+            now_ns, round(self.schedule_repeat_period_s * _NS), force)
+        if planned:
+            self._schedule_pubs[topic].publish(horizon_message(
+                self._joints[topic], [Injection(p.joint, p.intended_ns, p.width_s)
+                                      for p in planned]))
+
+    # Awareness.
+    def _tend_links(self, now_ns: int) -> None:
+        """Send the horizons that are due; every :data:`WATCH_PERIOD_S` look for unconfirmed
+        injections, late ones and silent nodes, and warn."""
+        with self.lock:
+            for topic in self._horizons:
+                self._send(topic, now_ns)
+            if now_ns - self._watched_ns < WATCH_PERIOD_S * _NS:
+                return
+            self._watched_ns = now_ns
+            timeout_ns = round(self.report_timeout_s * _NS)
+            owing = set()
+            for c in self.cylinders:
+                c.unconfirmed = c.ledger.overdue(now_ns, timeout_ns)
+                if c.unconfirmed:
+                    owing.add(c.schedule_topic)
+                warning = c.lost_late_warning(now_ns / _NS, self.report_timeout_s)
+                if warning:
+                    self.get_logger().warning(warning)
+            for topic, watch in self._watches.items():
+                watch.timeout_ns = timeout_ns
+                if watch.check(now_ns, topic in owing):
+                    owed = sum(c.unconfirmed for c in self.cylinders
+                               if c.schedule_topic == topic)
+                    self.get_logger().warning(
+                        f'injector node {watch.name} silent for '
+                        f'{(now_ns - watch.last_heard_ns) / _NS:.3f} s (dead?): {owed} '
+                        'injection(s) without their pulse report; still sending')
+
     # Reports.
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            if not status.name.endswith(PULSE_STATUS_SUFFIX):
-                continue
             with self.lock:
                 cylinder = self._by_topic.get(status.hardware_id)
-                if cylinder is not None:
+                if cylinder is None or status.name not in (
+                        cylinder.topic + PULSE_STATUS_SUFFIX, cylinder.topic + STATUS_SUFFIX):
+                    continue  # not the serving node's (the ECU's own statuses share the id)
+                self._heard(cylinder)
+                if status.name.endswith(PULSE_STATUS_SUFFIX):
                     self._on_report(cylinder, parse_report(status))
+
+    def _heard(self, cylinder: Cylinder) -> None:
+        watch = self._watches.get(cylinder.schedule_topic)
+        if watch is None:
+            return
+        silent_ns = watch.heard(self._now_ns())
+        if silent_ns is not None:
+            self.get_logger().info(f'injector node {watch.name} answers again after '
+                                   f'{silent_ns / _NS:.3f} s')
 
     def _on_report(self, cylinder: Cylinder, report: dict) -> None:
         if (report.get('max_lift_m') or 0.0) > 0.0:
@@ -435,29 +504,12 @@ class EcuDemo(Node):
 
     def _cylinder_status(self, c: Cylinder) -> DiagnosticStatus:
         fault = c.detector.fault
-        recent = [abs(e) for e in c.errors]
-        ledger = c.ledger
-        starts = ledger.start_errors_s
-        values = {
-            'injector': c.topic, 'target_mass_kg': c.last_target_kg,
-            'last_mass_kg': c.last_mass_kg, 'error': c.last_error,
-            'max_abs_error_last_20': max(recent) if recent else None,
-            'last_width_s': c.last_width_s,
-            'dead_time_s': c.characteristic.dead_time_s,
-            'flow_kg_per_s': c.characteristic.flow_kg_per_s,
-            'adaptation_updates': c.characteristic.updates,
-            'fault': fault or 'none', 'commands': ledger.commands, 'reports': ledger.reports,
-            'in_time': ledger.in_time, 'late': ledger.late,
-            'openings': c.openings, 'missing_reports': ledger.missing_reports,
-            'unmatched_reports': ledger.unmatched_reports,
-            'merged_reports': ledger.merged_reports, 'delayed_commands': c.delayed_commands,
-            'start_error_median_s': statistics.median(starts) if starts else None,
-            'start_error_p99_s': _percentile(starts, 0.99),
-            'start_error_max_s': max(starts) if starts else None,
-            'lateness_max_s': max(ledger.lateness_s) if ledger.lateness_s else None,
-        }
+        values = c.status_values()
+        link = c.link_problems()
         if fault is not None:
             level, message = DiagnosticStatus.ERROR, FAULT_MESSAGES[fault]
+        elif link:
+            level, message = DiagnosticStatus.WARN, link
         elif c.last_error is not None and abs(c.last_error) > self.error_tolerance:
             level, message = DiagnosticStatus.WARN, (
                 f'mass error {100 * c.last_error:+.1f} % (adapting)')
@@ -466,6 +518,10 @@ class EcuDemo(Node):
         return DiagnosticStatus(
             level=level, name=f'{self.get_name()}: cylinder {c.number}', message=message,
             hardware_id=c.topic, values=key_values(values, STATUS_DIGITS))
+
+    def _silent_nodes(self, now_ns: int) -> list[str]:
+        return [f'{w.name} silent for {w.silent_for_ns(now_ns) / _NS:.3f} s'
+                for w in self._watches.values() if w.silent_since_ns is not None]
 
     def _engine_status(self) -> DiagnosticStatus:
         delays = list(self.send_delays_s)
@@ -478,13 +534,28 @@ class EcuDemo(Node):
             'in_time': sum(c.ledger.in_time for c in self.cylinders),
             'late': sum(c.ledger.late for c in self.cylinders), 'fuel_cuts': self.fuel_cuts,
             'resyncs': self.resyncs,
+            'unconfirmed': sum(c.unconfirmed for c in self.cylinders),
+            'missing_reports': sum(c.ledger.missing_reports for c in self.cylinders),
+            'schedule_messages': sum(h.messages for h in self._horizons.values()),
+            'schedule_copies': sum(h.copies for h in self._horizons.values()),
+            'silent_nodes': sum(w.silent_since_ns is not None for w in self._watches.values()),
+            'node_silences': sum(w.silences for w in self._watches.values()),
             'send_delay_median_s': statistics.median(delays) if delays else None,
-            'send_delay_p99_s': _percentile(delays, 0.99),
+            'send_delay_p99_s': percentile(delays, 0.99),
             'send_delay_max_s': max(delays) if delays else None,
         }
-        if faults:
+        silent = self._silent_nodes(self._now_ns())
+        troubled = [c.number for c in self.cylinders if c.link_problems()]
+        if silent:
+            level = DiagnosticStatus.ERROR
+            message = 'injector node ' + ', '.join(silent) + ' (dead?)'
+        elif faults:
             level = DiagnosticStatus.ERROR
             message = 'faulty injector(s) on cylinder(s) ' + ', '.join(map(str, faults))
+        elif troubled:
+            level = DiagnosticStatus.WARN
+            message = ('lost, unconfirmed or late injections on cylinder(s) '
+                       + ', '.join(map(str, troubled)))
         elif not self.cylinders:
             level, message = DiagnosticStatus.WARN, 'waiting for injectors'
         else:
@@ -497,20 +568,15 @@ class EcuDemo(Node):
         with self.lock:
             statuses = [self._engine_status()] + [self._cylinder_status(c)
                                                   for c in self.cylinders]
+            for c in self.cylinders:
+                c.mark_status()
             self._status_count += 1
             if self._status_count % 5 == 1:
                 self.get_logger().info(self._summary())
         self.pub_diagnostics.publish(self._array(statuses))
 
     def _summary(self) -> str:
-        parts = []
-        for c in self.cylinders:
-            error = 'n/a' if c.last_error is None else f'{100 * c.last_error:+.2f} %'
-            parts.append(f'cyl {c.number}: error {error}, dead time '
-                         f'{c.characteristic.dead_time_s * 1e3:.3f} ms, flow '
-                         f'{c.characteristic.flow_kg_per_s * 1e3:.3f} mg/ms, '
-                         f'{c.ledger.in_time} in time, {c.ledger.late} late'
-                         + (f', FAULT {c.detector.fault}' if c.detector.fault else ''))
+        parts = [c.summary_text() for c in self.cylinders]
         return (f'{self.rpm:g} rpm, load {self.load:g}, target '
                 f'{target_gas_mass_kg(self.engine, self.load) * 1e6:.3f} mg, {self.injections} '
                 'injections; ' + ('; '.join(parts) or 'waiting for injectors'))

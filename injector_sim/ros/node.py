@@ -74,6 +74,7 @@ from injector_sim.ros.parameters import (
     install_type_coercion,
     reject_undeclared_overrides,
 )
+from injector_sim.ros.schedule import schedule_qos
 from injector_sim.serving import (
     SERVING_SETTINGS,
     Batch,
@@ -289,11 +290,11 @@ class InjectorNode(Node):
                     message_class(INPUT_TOPICS[topic]), prefix + topic,
                     partial(callback, injector.name), INPUT_QOS,
                     event_callbacks=self.qos_events(prefix + topic)))
-        for msg_class, topic, callback in (
-                (JointTrajectory, SCHEDULE_TOPIC, self._on_schedule),
-                (Float64, SUPPLY_VOLTAGE_TOPIC, self._on_supply_voltage)):
+        for msg_class, topic, callback, input_qos in (
+                (JointTrajectory, SCHEDULE_TOPIC, self._on_schedule, schedule_qos()),
+                (Float64, SUPPLY_VOLTAGE_TOPIC, self._on_supply_voltage, INPUT_QOS)):
             entities.append(self.create_subscription(
-                msg_class, '~/' + topic, callback, INPUT_QOS,
+                msg_class, '~/' + topic, callback, input_qos,
                 event_callbacks=self.qos_events('~/' + topic)))
         entities.append(self.create_service(Trigger, '~/' + RESET_SERVICE, self._on_reset))
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,

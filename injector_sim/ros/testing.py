@@ -68,10 +68,10 @@ from injector_sim.interface import (
     NODE_INPUT_TOPICS,
     OUTPUTS_BY_NAME,
     SCHEDULE_TOPIC,
-    SINGLE_INJECTOR_JOINT,
 )
 from injector_sim.resources import executable_command, installed_executable
 from injector_sim.ros.network import DomainError, child_env, choose_domain, localhost_discovery
+from injector_sim.ros.schedule import Injection, ScheduleRecording, schedule_qos
 from injector_sim.ros.waiting import wait_for
 from injector_sim.storage.report_codec import REPORT_NUMBER_FIELDS, decode_report_values
 
@@ -322,49 +322,6 @@ class Recording:
             self.stamps_ns.append(stamp.sec * _NS + stamp.nanosec)
 
 
-@dataclass(frozen=True)
-class Injection:
-    """One injection of a ``~/schedule`` message as received: its injector, intended start on
-    the node's clock (None for a message stamped 0: "on receipt"), width."""
-
-    injector: str
-    intended_ns: int | None
-    width_s: float
-
-
-class ScheduleRecording:
-    """The injections sent on the node's ``~/schedule`` (by your ECU, or anyone), as received."""
-
-    def __init__(self) -> None:
-        self.injections: list[Injection] = []
-        self.subscription = None
-        self._lock = threading.Lock()
-
-    def publishers(self) -> int:
-        """Publishers matched with this recording's subscription."""
-        return self.subscription.get_publisher_count()
-
-    def of(self, name: str) -> list[Injection]:
-        """The injections of injector ``name`` ('' for a node's single unnamed one)."""
-        with self._lock:
-            return [i for i in self.injections if i.injector == name]
-
-    def _add(self, msg) -> None:
-        import math
-
-        stamp_ns = msg.header.stamp.sec * _NS + msg.header.stamp.nanosec
-        joints = ['' if j == SINGLE_INJECTOR_JOINT else j for j in msg.joint_names]
-        found = []
-        for point in msg.points:
-            offset_ns = point.time_from_start.sec * _NS + point.time_from_start.nanosec
-            for joint, width in zip(joints, point.positions, strict=False):
-                if math.isfinite(width) and width > 0.0:
-                    found.append(Injection(joint, stamp_ns + offset_ns if stamp_ns else None,
-                                           float(width)))
-        with self._lock:
-            self.injections.extend(found)
-
-
 # --- the handle --------------------------------------------------------------------------------
 class VirtualInjectors:
     """The injector node as its own process plus a probe node in the test process.
@@ -513,7 +470,7 @@ class VirtualInjectors:
 
         if self._schedule_pub is None:
             self._schedule_pub = self.node.create_publisher(
-                JointTrajectory, self.node_fqn + '/schedule', self._qos)
+                JointTrajectory, f'{self.node_fqn}/{SCHEDULE_TOPIC}', schedule_qos())
             self.wait_for(lambda: self._schedule_pub.get_subscription_count() > 0, 10.0)
         msg = JointTrajectory(joint_names=list(joints if joints is not None else self._keys()))
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(reference_ns), 10**9)
@@ -717,7 +674,8 @@ class VirtualInjectors:
 
             recording = ScheduleRecording()
             recording.subscription = self.node.create_subscription(
-                JointTrajectory, f'{self.node_fqn}/{SCHEDULE_TOPIC}', recording._add, self._qos)
+                JointTrajectory, f'{self.node_fqn}/{SCHEDULE_TOPIC}', recording.add,
+                schedule_qos())
             self._schedule_recording = recording
         return self._schedule_recording
 

@@ -1,0 +1,95 @@
+"""The ECU's side of its link to one serving node (ROS-free): what it still has to send (a
+rolling horizon) and whether the node still answers (a watch on its messages).
+
+Rolling horizon: an injection is planned once, ``schedule_lead_s`` before its intended start,
+and from then on travels in every schedule message to its node until it starts: a message
+goes out at each planning and at least every ``repeat_period`` while anything is planned.
+On a lossy link each injection so travels in about lead / min(spacing, period) copies; the
+node keeps the first and counts the others as duplicates (docs/ecu.md "Rolling horizon").
+
+Watch: an injector node that owes pulse reports (unconfirmed injections) and has said nothing
+for ``timeout`` is silent; with nothing owed, after ``idle_timeout`` (its own status comes
+every second by default). Any message of the node ends the silence.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+NS = 1_000_000_000
+IDLE_SILENCE_NS = 3 * NS
+"""A serving node owed no report is silent after this without a message (its status comes
+every ``diagnostics_period_s``, 1 s by default)."""
+
+
+class PlannedInjection(NamedTuple):
+    intended_ns: int
+    joint: str
+    width_s: float
+
+
+@dataclass
+class RollingHorizon:
+    """The planned injections of one node not started yet, and when they were last sent."""
+
+    planned: list[PlannedInjection] = field(default_factory=list)
+    last_sent_ns: int | None = None
+    messages: int = 0
+    copies: int = 0
+    """Injections sent, every copy counted."""
+
+    def plan(self, injection: PlannedInjection) -> None:
+        self.planned.append(injection)
+
+    def to_send(self, now_ns: int, repeat_period_ns: int,
+                force: bool = False) -> list[PlannedInjection]:
+        """The injections to send now (every planned one that has not started; empty when no
+        message is due: sent less than ``repeat_period_ns`` ago), counted as sent;
+        ``force``: due whatever the period (a new one was planned)."""
+        self.planned = [p for p in self.planned if p.intended_ns > now_ns]
+        due = force or self.last_sent_ns is None or (
+            now_ns - self.last_sent_ns >= repeat_period_ns)
+        if not (due and self.planned):
+            return []
+        self.last_sent_ns = now_ns
+        self.messages += 1
+        self.copies += len(self.planned)
+        return list(self.planned)
+
+
+@dataclass
+class NodeWatch:
+    """When a serving node was last heard of, and whether it is silent now."""
+
+    name: str
+    last_heard_ns: int
+    """Its last message's receipt (the watch's creation before the first)."""
+    timeout_ns: int = NS // 4
+    """Silent after this without a message while it owes reports."""
+    idle_timeout_ns: int = IDLE_SILENCE_NS
+    silent_since_ns: int | None = None
+    """Its last message's receipt when it fell silent; None while it answers."""
+    silences: int = 0
+
+    def heard(self, now_ns: int) -> int | None:
+        """A message of the node arrived; returns how long it had been silent [ns] when this
+        ends a silence, else None."""
+        ended = None if self.silent_since_ns is None else now_ns - self.silent_since_ns
+        self.last_heard_ns = max(self.last_heard_ns, now_ns)
+        self.silent_since_ns = None
+        return ended
+
+    def check(self, now_ns: int, owes_reports: bool) -> bool:
+        """Whether the node fell silent just now (silent from then on until :meth:`heard`)."""
+        if self.silent_since_ns is not None:
+            return False
+        quiet_ns = now_ns - self.last_heard_ns
+        if quiet_ns > self.idle_timeout_ns or (owes_reports and quiet_ns > self.timeout_ns):
+            self.silent_since_ns = self.last_heard_ns
+            self.silences += 1
+            return True
+        return False
+
+    def silent_for_ns(self, now_ns: int) -> int:
+        return 0 if self.silent_since_ns is None else now_ns - self.silent_since_ns

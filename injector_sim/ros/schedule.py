@@ -1,0 +1,125 @@
+"""The ``~/schedule`` topic on the wire: its QoS, a rolling horizon as one JointTrajectory, and
+a recording of what arrives (each injection once, however many copies carried it).
+
+The format is :data:`injector_sim.interface.SCHEDULE_TOPIC`'s; the node knows an injection by
+its intended start (:meth:`injector_sim.serving.injector.ServedInjector.repeat_of`), so a
+sender may repeat every upcoming injection in each message (docs/node.md "Rolling horizon").
+rclpy and the message types are imported where used: the pytest plugin imports this module
+before it has applied the network rule.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from injector_sim.interface import SINGLE_INJECTOR_JOINT
+
+if TYPE_CHECKING:
+    from rclpy.qos import QoSProfile
+    from trajectory_msgs.msg import JointTrajectory
+
+NS = 1_000_000_000
+SCHEDULE_DEPTH = 100
+"""Messages a ``~/schedule`` reader queues (a burst while its executor is busy)."""
+
+
+def schedule_qos() -> QoSProfile:
+    """The ``~/schedule`` QoS of the node's subscription and the ECU's publisher: best effort,
+    :data:`SCHEDULE_DEPTH` deep, volatile. Redundancy instead of retransmission: a reliable
+    reader holds every message behind a lost one until its repair (hundreds of ms on a lossy
+    link, and the injections behind it start late), while a rolling horizon repeats each
+    injection in the next messages, so one lost message costs nothing. A best-effort
+    subscription takes a reliable publisher's messages too (a one-off sender's default)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SCHEDULE_DEPTH,
+                      reliability=ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+@dataclass(frozen=True, slots=True)
+class Injection:
+    """One injection of a ``~/schedule`` message: its injector (joint name, '' for a node's
+    single unnamed one), intended start on the node's clock (None for a message stamped 0:
+    "on receipt"), width [s]."""
+
+    injector: str
+    intended_ns: int | None
+    width_s: float
+
+
+def horizon_message(joints: Sequence[str], injections: Sequence[Injection]) -> JointTrajectory:
+    """One message with every injection of ``injections`` (intended starts > 0; their
+    ``injector`` among ``joints``): ``header.stamp`` the earliest intended start, a point per
+    injection at its offset with its width in its joint's column (0 in the others)."""
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+    msg = JointTrajectory(joint_names=list(joints))
+    if not injections:
+        return msg
+    column = {joint: k for k, joint in enumerate(joints)}
+    reference_ns = min(i.intended_ns for i in injections)
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(reference_ns, NS)
+    for injection in injections:
+        positions = [0.0] * len(joints)
+        positions[column[injection.injector]] = injection.width_s
+        point = JointTrajectoryPoint(positions=positions)
+        point.time_from_start.sec, point.time_from_start.nanosec = divmod(
+            injection.intended_ns - reference_ns, NS)
+        msg.points.append(point)
+    return msg
+
+
+def message_injections(msg: JointTrajectory) -> list[Injection]:
+    """The injections of a ``~/schedule`` message (widths 0 or not finite: none)."""
+    stamp_ns = msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+    joints = ['' if j == SINGLE_INJECTOR_JOINT else j for j in msg.joint_names]
+    found = []
+    for point in msg.points:
+        offset_ns = point.time_from_start.sec * NS + point.time_from_start.nanosec
+        for joint, width in zip(joints, point.positions, strict=False):
+            if math.isfinite(width) and width > 0.0:
+                found.append(Injection(joint, stamp_ns + offset_ns if stamp_ns else None,
+                                       float(width)))
+    return found
+
+
+class ScheduleRecording:
+    """The injections sent on a node's ``~/schedule`` (by your ECU, or anyone), as received:
+    each once (by injector and intended start, as the node dedups them), in order of arrival;
+    ``copies`` counts every copy received, the first included."""
+
+    def __init__(self) -> None:
+        self.injections: list[Injection] = []
+        self.copies = 0
+        self.messages = 0
+        self.subscription = None
+        self._seen: set[tuple[str, int]] = set()
+        self._lock = threading.Lock()
+
+    def publishers(self) -> int:
+        """Publishers matched with this recording's subscription."""
+        return self.subscription.get_publisher_count()
+
+    def of(self, name: str) -> list[Injection]:
+        """The injections of injector ``name`` ('' for a node's single unnamed one)."""
+        with self._lock:
+            return [i for i in self.injections if i.injector == name]
+
+    def add(self, msg: JointTrajectory) -> None:
+        found = message_injections(msg)
+        with self._lock:
+            self.messages += 1
+            self.copies += len(found)
+            for injection in found:
+                if injection.intended_ns is None:
+                    self.injections.append(injection)
+                    continue
+                key = (injection.injector, injection.intended_ns)
+                if key not in self._seen:
+                    self._seen.add(key)
+                    self.injections.append(injection)
