@@ -34,28 +34,33 @@ class RollingHorizon:
     """The planned injections of one node not started yet, and when they were last sent."""
 
     planned: list[PlannedInjection] = field(default_factory=list)
+    """Sent at least once, not started yet."""
+    fresh: list[PlannedInjection] = field(default_factory=list)
+    """Planned, not sent yet: sent once even when already due (late, counted by the node)."""
     last_sent_ns: int | None = None
     messages: int = 0
     copies: int = 0
     """Injections sent, every copy counted."""
 
     def plan(self, injection: PlannedInjection) -> None:
-        self.planned.append(injection)
+        self.fresh.append(injection)
 
-    def to_send(self, now_ns: int, repeat_period_ns: int,
-                force: bool = False) -> list[PlannedInjection]:
-        """The injections to send now (every planned one that has not started; empty when no
-        message is due: sent less than ``repeat_period_ns`` ago), counted as sent;
-        ``force``: due whatever the period (a new one was planned)."""
+    def to_send(self, now_ns: int, repeat_period_ns: int) -> list[PlannedInjection]:
+        """The injections to send now: every planned one that has not started and the fresh
+        ones; empty when no message is due (nothing fresh and the last one less than
+        ``repeat_period_ns`` ago). Counted as sent."""
         self.planned = [p for p in self.planned if p.intended_ns > now_ns]
-        due = force or self.last_sent_ns is None or (
+        fresh, self.fresh = self.fresh, []
+        due = bool(fresh) or self.last_sent_ns is None or (
             now_ns - self.last_sent_ns >= repeat_period_ns)
-        if not (due and self.planned):
+        sending = self.planned + fresh
+        if not (due and sending):
             return []
+        self.planned += [p for p in fresh if p.intended_ns > now_ns]
         self.last_sent_ns = now_ns
         self.messages += 1
-        self.copies += len(self.planned)
-        return list(self.planned)
+        self.copies += len(sending)
+        return sending
 
 
 @dataclass

@@ -410,17 +410,17 @@ class EcuDemo(Node):
         self._horizons[cylinder.schedule_topic].plan(
             PlannedInjection(intended_ns, cylinder.joint, width))
         now_ns = self._now_ns()
-        self._send(cylinder.schedule_topic, now_ns, force=True)
+        self._send(cylinder.schedule_topic, now_ns)
         self.send_delays_s.append((now_ns - due_ns) / _NS)
         cylinder.busy_until_ns = intended_ns + round((width + CLOSE_GUARD_S) * _NS)
         self.injections += 1
         cylinder.last_width_s = width
         cylinder.ledger.sent(intended_ns, width, target)
 
-    def _send(self, topic: str, now_ns: int, force: bool = False) -> None:
+    def _send(self, topic: str, now_ns: int) -> None:
         """The node's planned injections, when a message is due (hold ``lock``)."""
         planned = self._horizons[topic].to_send(
-            now_ns, round(self.schedule_repeat_period_s * _NS), force)
+            now_ns, round(self.schedule_repeat_period_s * _NS))
         if planned:
             self._schedule_pubs[topic].publish(horizon_message(
                 self._joints[topic], [Injection(p.joint, p.intended_ns, p.width_s)

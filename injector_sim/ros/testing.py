@@ -152,6 +152,8 @@ class Process:
                                      stdout=self._log, stderr=subprocess.STDOUT,
                                      start_new_session=True)
         self.returncode: int | None = None
+        self.killed = False
+        """Killed with SIGKILL (by :meth:`kill` while it ran): any exit code is expected."""
 
     @property
     def pid(self) -> int:
@@ -214,7 +216,9 @@ class Process:
         return self.returncode
 
     def kill(self) -> None:
+        """SIGKILL (no cleanup, no goodbye on DDS: a crash, a power loss)."""
         if self.proc.poll() is None:
+            self.killed = True
             self.proc.kill()
             self.proc.wait()
         if not self._log.closed:
@@ -372,6 +376,8 @@ class VirtualInjectors:
         for key, value in (params or {}).items():
             argv += ['-p', f'{key}:={_param_text(value)}']
         self._env = network_env(env)
+        self._node_argv = argv
+        self._last_heard: float | None = None
         self.node_process = self.start_process(argv, name='injector_node')
 
         self._context = rclpy.Context()
@@ -447,6 +453,9 @@ class VirtualInjectors:
                     self._reports[name].append(_parse_report(name, d))
                 elif s.name.endswith(': status'):
                     self._statuses[name].append(d)
+                else:
+                    continue  # an ECU's status about this injector
+                self._last_heard = now
 
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float,
                  step_s: float = 0.02) -> bool:
@@ -712,6 +721,41 @@ class VirtualInjectors:
     def clear_faults(self) -> None:
         self.set_faults('none')
 
+    # The node's life: what your ECU has to notice.
+    def last_heard_s(self) -> float | None:
+        """Seconds since the node's last pulse report or status; None before the first."""
+        heard = self._last_heard
+        return None if heard is None else time.monotonic() - heard
+
+    def node_alive(self, within_s: float = 2.0) -> bool:
+        """The node's process runs and it spoke within ``within_s`` (its status comes every
+        ``diagnostics_period_s``, 1 s by default)."""
+        heard = self.last_heard_s()
+        return self.node_process.alive() and heard is not None and heard <= within_s
+
+    def kill_node(self) -> None:
+        """SIGKILL the node: no cleanup, no goodbye on DDS (a crash, a power loss)."""
+        self.node_process.kill()
+
+    def restart_node(self, timeout_s: float = 60.0) -> Process:
+        """Start the node again, the same command line; returns once each injector's status
+        came from it (its counters start from 0)."""
+        started = time.monotonic()
+        self.node_process = self.start_process(self._node_argv, name='injector_node')
+        assert self.wait_for(lambda: all(any(d.t > started for d in self.statuses(n))
+                                         for n in self._keys()), timeout_s), (
+            f'the restarted node did not come up within {timeout_s} s{self._node_state()}')
+        return self.node_process
+
+    def unexecuted(self, name: str, injections: Sequence[Injection]) -> list[Injection]:
+        """Of ``injections`` (:meth:`record_schedule`'s: each once), those of injector
+        ``name`` with no pulse report starting at their intended instant (or intended +
+        lateness): lost on the way, or their reports were."""
+        started = {r.start_stamp_ns - round(r.lateness_s * _NS) for r in self.reports(name)
+                   if r.start_stamp_ns is not None and r.lateness_s is not None}
+        return [i for i in injections if i.injector == name and i.intended_ns is not None
+                and not any(abs(i.intended_ns - t) <= START_TOLERANCE_NS for t in started)]
+
     # Assertions.
     def assert_every_command_opened(self, name: str, commands: int | None = None,
                                     timeout_s: float = 10.0, *,
@@ -817,7 +861,7 @@ class VirtualInjectors:
         errors = []
         for process in reversed(self.processes):
             try:
-                process.stop(expected_rc=0 if check else None)
+                process.stop(expected_rc=0 if check and not process.killed else None)
             except AssertionError as error:
                 errors.append(str(error))
             finally:

@@ -192,6 +192,7 @@ def test_bare_node_and_bare_ecu_demo_meet(ros_process, rclpy_node, wait_for):
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from trajectory_msgs.msg import JointTrajectory
 
+    from injector_sim.ros.schedule import message_injections, schedule_qos
     from injector_sim.storage.report_codec import decode_report_values
 
     qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
@@ -209,10 +210,11 @@ def test_bare_node_and_bare_ecu_demo_meet(ros_process, rclpy_node, wait_for):
 
     def on_schedule(msg) -> None:
         assert list(msg.joint_names) == ['']  # the node's single unnamed injector
-        intended.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+        intended.extend(i.intended_ns for i in message_injections(msg))
 
     rclpy_node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, qos)
-    rclpy_node.create_subscription(JointTrajectory, '/injector/schedule', on_schedule, qos)
+    rclpy_node.create_subscription(JointTrajectory, '/injector/schedule', on_schedule,
+                                   schedule_qos())
     node = ros_process('node')
     ecu = ros_process('ecu_demo')
     assert wait_for(lambda: (len(reports) >= 10 and len(intended) >= 5)

@@ -37,14 +37,17 @@ def test_the_rolling_horizon_repeats_each_injection_until_it_starts():
     horizon = RollingHorizon()
     period_ns = 20 * MS
     horizon.plan(PlannedInjection(100 * MS, 'inj1', 0.004))
-    assert [p.intended_ns for p in horizon.to_send(0, period_ns, force=True)] == [100 * MS]
+    assert [p.intended_ns for p in horizon.to_send(0, period_ns)] == [100 * MS]
     assert horizon.to_send(10 * MS, period_ns) == [], 'sent 10 ms ago'
     horizon.plan(PlannedInjection(115 * MS, 'inj2', 0.004))
-    assert len(horizon.to_send(15 * MS, period_ns, force=True)) == 2, 'a new one: at once'
+    assert len(horizon.to_send(15 * MS, period_ns)) == 2, 'a new one: at once'
     assert len(horizon.to_send(35 * MS, period_ns)) == 2, 'again after the period'
     assert [p.joint for p in horizon.to_send(100 * MS, period_ns)] == ['inj2'], 'started'
     assert horizon.to_send(200 * MS, period_ns) == [] and horizon.planned == []
-    assert (horizon.messages, horizon.copies) == (4, 6)
+    horizon.plan(PlannedInjection(199 * MS, 'inj1', 0.004))
+    assert len(horizon.to_send(200 * MS, period_ns)) == 1, 'planned too late: sent once'
+    assert horizon.to_send(300 * MS, period_ns) == [] and horizon.planned == []
+    assert (horizon.messages, horizon.copies) == (5, 7)
 
 
 def test_a_node_owing_reports_is_silent_after_the_timeout_and_answers_again():
