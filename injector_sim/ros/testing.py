@@ -361,7 +361,6 @@ class VirtualInjectors:
         self._statuses: dict[str, list[Diagnostic]] = {n: [] for n in self._keys()}
         self._recordings: dict[tuple[str, str], Recording] = {}
         self._param_clients: dict = {}
-        self._schedule_pub = None
         self._schedule_recording: ScheduleRecording | None = None
         self._float64, self._bool = Float64, Bool
         # deep reader histories: the probe's Python executor may fall behind for a while
@@ -390,6 +389,12 @@ class VirtualInjectors:
                                                             10) for n in self._keys()}
         self._gate_pubs = {n: self.node.create_publisher(Bool, self.prefix(n) + '/gate', 10)
                            for n in self._keys()}
+        from trajectory_msgs.msg import JointTrajectory
+
+        # made now and matched while the node comes up: best effort takes nothing from a
+        # publisher its reader has not matched yet, so a first message sent at once may vanish
+        self._schedule_pub = self.node.create_publisher(
+            JointTrajectory, f'{self.node_fqn}/{SCHEDULE_TOPIC}', schedule_qos())
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self.node)
         self._stop = threading.Event()
@@ -399,6 +404,7 @@ class VirtualInjectors:
         connected = self.wait_for(
             lambda: not self.node_process.alive() or (
                 all(p.get_subscription_count() > 0 for p in self._command_pubs.values())
+                and self._schedule_pub.get_subscription_count() > 0
                 and all(self._statuses[n] for n in self._keys())), connect_timeout_s)
         if not (connected and self.node_process.alive()):
             if self.node_process.alive():
@@ -471,16 +477,14 @@ class VirtualInjectors:
         self._gate_pubs[name].publish(self._bool(data=bool(on)))
 
     def schedule(self, reference_ns: int, points: Sequence[tuple[int, Sequence[float]]],
-                 joints: Sequence[str] | None = None) -> None:
+                 joints: Sequence[str] | None = None, copies: int = 1) -> None:
         """Injections at intended instants on the node's clock (``~/schedule``, a
         trajectory_msgs/JointTrajectory): ``points`` of (start offset from ``reference_ns``
-        [ns], width [s] per joint); ``joints`` the injector names (default: all, in order)."""
+        [ns], width [s] per joint); ``joints`` the injector names (default: all, in order).
+        Best effort, as the node takes it: ``copies`` > 1 sends the message that often (the
+        node ignores the copies by intended start; with ``reference_ns`` 0 each is new)."""
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-        if self._schedule_pub is None:
-            self._schedule_pub = self.node.create_publisher(
-                JointTrajectory, f'{self.node_fqn}/{SCHEDULE_TOPIC}', schedule_qos())
-            self.wait_for(lambda: self._schedule_pub.get_subscription_count() > 0, 10.0)
         msg = JointTrajectory(joint_names=list(joints if joints is not None else self._keys()))
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(reference_ns), 10**9)
         for offset_ns, widths in points:
@@ -488,7 +492,8 @@ class VirtualInjectors:
             point.time_from_start.sec, point.time_from_start.nanosec = divmod(int(offset_ns),
                                                                               10**9)
             msg.points.append(point)
-        self._schedule_pub.publish(msg)
+        for _ in range(copies):
+            self._schedule_pub.publish(msg)
 
     # Outputs.
     def reports(self, name: str | None = None, since: float | None = None, *,
