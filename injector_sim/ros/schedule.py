@@ -27,16 +27,17 @@ SCHEDULE_DEPTH = 100
 """Messages a ``~/schedule`` reader queues (a burst while its executor is busy)."""
 
 
-def schedule_qos() -> QoSProfile:
+def schedule_qos(depth: int = SCHEDULE_DEPTH) -> QoSProfile:
     """The ``~/schedule`` QoS of the node's subscription and the ECU's publisher: best effort,
-    :data:`SCHEDULE_DEPTH` deep, volatile. Redundancy instead of retransmission: a reliable
-    reader holds every message behind a lost one until its repair (hundreds of ms on a lossy
-    link, and the injections behind it start late), while a rolling horizon repeats each
-    injection in the next messages, so one lost message costs nothing. A best-effort
-    subscription takes a reliable publisher's messages too (a one-off sender's default)."""
+    ``depth`` deep (a reader in a busy process may want more), volatile. Redundancy instead
+    of retransmission: a reliable reader holds every message behind a lost one until its
+    repair (hundreds of ms on a lossy link, and the injections behind it start late), while a
+    rolling horizon repeats each injection in the next messages, so one lost message costs
+    nothing. A best-effort subscription takes a reliable publisher's messages too (a one-off
+    sender's default)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SCHEDULE_DEPTH,
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.BEST_EFFORT,
                       durability=DurabilityPolicy.VOLATILE)
 

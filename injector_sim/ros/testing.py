@@ -689,7 +689,7 @@ class VirtualInjectors:
             recording = ScheduleRecording()
             recording.subscription = self.node.create_subscription(
                 JointTrajectory, f'{self.node_fqn}/{SCHEDULE_TOPIC}', recording.add,
-                schedule_qos())
+                schedule_qos(self._qos.depth))
             self._schedule_recording = recording
         return self._schedule_recording
 
