@@ -87,7 +87,9 @@ SCHEDULE_TOPIC = 'schedule'
 injections at intended instants. ``header.stamp`` the reference instant on the node clock (0:
 the receipt instant); ``joint_names`` the injector names ('' or ``plunger`` for a single
 unnamed injector); per point ``time_from_start`` one injection's start offset and
-``positions[k]`` its width [s] for joint k (0 or NaN: none)."""
+``positions[k]`` its width [s] for joint k (0 or NaN: none). An injection is known by its
+injector and intended start: a repeated copy (a rolling horizon) never injects twice; taken
+best effort (``ros/schedule.py``)."""
 SUPPLY_VOLTAGE_TOPIC = 'supply_voltage'
 """std_msgs/Float64 on ``~/supply_voltage`` (one per node: the battery): the supply voltage
 [V] from receipt on, as ``supply_voltage_v`` applied when each injector is next seated."""

@@ -96,7 +96,11 @@ def test_the_ecu_warns_of_a_killed_node_and_recovers_on_its_return(
     rig.restart_node()
     restarted = time.monotonic()
     assert rig.wait_for(lambda: log_lines(ecu, 'answers again'), 20.0), ecu.tail()
-    rig.wait_reports(40, since=restarted, timeout_s=30.0)
+    first_ns = min(r.start_stamp_ns for r in rig.wait_reports(40, since=restarted,
+                                                              timeout_s=30.0))
+    serving = re.search(r'\[INFO\] \[(\d+\.\d+)\] \[injector\]: serving',
+                        rig.node_process.output())
+    resumed_after_s = first_ns / 1e9 - float(serving.group(1)) if serving else float('nan')
     resumed = time.monotonic()
     assert rig.wait_for(lambda: any(
         d.values['silent_nodes'] == '0' and d.level < 2
@@ -113,7 +117,8 @@ def test_the_ecu_warns_of_a_killed_node_and_recovers_on_its_return(
     ecu.stop(expected_rc=0)
     print(f'\nkilled node: ECU warned {warned_after_s * 1e3:.0f} ms after SIGKILL; '
           f'{lost} injections accounted lost (or awaiting) over a '
-          f'{restarted - killed:.1f} s outage')
+          f'{restarted - killed:.1f} s outage; the first pulse of the restarted node started '
+          f'{resumed_after_s * 1e3:.0f} ms after it logged "serving"')
 
 
 class LossyPublisher:
