@@ -2,8 +2,9 @@
 rolling horizon) and whether the node still answers (a watch on its messages).
 
 Rolling horizon: an injection is planned once, ``schedule_lead_s`` before its intended start,
-and from then on travels in every schedule message to its node until it starts: a message
-goes out at each planning and at least every ``repeat_period`` while anything is planned.
+and from then on travels in every schedule message to its node until it starts (and in at
+least :data:`MIN_COPIES`): a message goes out at each planning and at least every
+``repeat_period`` while anything is planned.
 On a lossy link each injection so travels in about lead / min(spacing, period) copies; the
 node keeps the first and counts the others as duplicates (docs/ecu.md "Rolling horizon").
 
@@ -18,6 +19,8 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 NS = 1_000_000_000
+MIN_COPIES = 3
+"""Messages each injection travels in at least (the horizon gives more: lead / spacing)."""
 IDLE_SILENCE_NS = 3 * NS
 """A serving node owed no report is silent after this without a message (its status comes
 every ``diagnostics_period_s``, 1 s by default)."""
@@ -31,36 +34,39 @@ class PlannedInjection(NamedTuple):
 
 @dataclass
 class RollingHorizon:
-    """The planned injections of one node not started yet, and when they were last sent."""
+    """The planned injections of one node still to be sent, and when a message last went."""
 
-    planned: list[PlannedInjection] = field(default_factory=list)
-    """Sent at least once, not started yet."""
-    fresh: list[PlannedInjection] = field(default_factory=list)
-    """Planned, not sent yet: sent once even when already due (late, counted by the node)."""
+    planned: dict[PlannedInjection, int] = field(default_factory=dict)
+    """Each planned injection still to be sent, with how often it was sent: until it starts,
+    and at least :data:`MIN_COPIES` times (one planned late, or just before its start, still
+    travels in several messages)."""
     last_sent_ns: int | None = None
     messages: int = 0
     copies: int = 0
     """Injections sent, every copy counted."""
 
     def plan(self, injection: PlannedInjection) -> None:
-        self.fresh.append(injection)
+        self.planned[injection] = 0
 
     def to_send(self, now_ns: int, repeat_period_ns: int) -> list[PlannedInjection]:
-        """The injections to send now: every planned one that has not started and the fresh
-        ones; empty when no message is due (nothing fresh and the last one less than
-        ``repeat_period_ns`` ago). Counted as sent."""
-        self.planned = [p for p in self.planned if p.intended_ns > now_ns]
-        fresh, self.fresh = self.fresh, []
-        due = bool(fresh) or self.last_sent_ns is None or (
+        """The injections to send now, in planning order: every planned one that has not
+        started or not yet been sent :data:`MIN_COPIES` times; empty when no message is due
+        (nothing new, and the last message less than ``repeat_period_ns`` ago). Counted."""
+        planned = self.planned
+        for injection, sent in list(planned.items()):
+            if injection.intended_ns <= now_ns and sent >= MIN_COPIES:
+                del planned[injection]
+        fresh = any(sent == 0 for sent in planned.values())
+        due = fresh or self.last_sent_ns is None or (
             now_ns - self.last_sent_ns >= repeat_period_ns)
-        sending = self.planned + fresh
-        if not (due and sending):
+        if not (due and planned):
             return []
-        self.planned += [p for p in fresh if p.intended_ns > now_ns]
+        for injection in planned:
+            planned[injection] += 1
         self.last_sent_ns = now_ns
         self.messages += 1
-        self.copies += len(sending)
-        return sending
+        self.copies += len(planned)
+        return list(planned)
 
 
 @dataclass

@@ -250,20 +250,27 @@ class ServedInjector:
         """What an injection at an intended start already known (waiting, or among the last
         :data:`STARTED_MEMORY` started) is, counted; None for a new one. A rolling horizon
         sends each injection several times: only the first copy injects."""
+        if self.is_duplicate(start_ns, width_s):
+            return Repeat.DUPLICATE
         counters = self.counters
         waiting_s = self.scheduled_widths.get(start_ns)
-        known_s = waiting_s if waiting_s is not None else self.started_widths.get(start_ns)
-        if known_s is None:
+        if waiting_s is None and start_ns not in self.started_widths:
             return None
-        if known_s == width_s:
-            counters['duplicate_scheduled'] += 1
-            return Repeat.DUPLICATE
         if waiting_s is not None:
             self.scheduled_widths[start_ns] = width_s
             counters['revised_scheduled'] += 1
             return Repeat.REVISED
         counters['late_revisions'] += 1
         return Repeat.TOO_LATE
+
+    def is_duplicate(self, start_ns: int, width_s: float) -> bool:
+        """Whether an injection with this intended start and width is known (waiting or
+        started), counted as ``duplicate_scheduled``: the same, whatever happened since."""
+        known_s = self.scheduled_widths.get(start_ns, self.started_widths.get(start_ns))
+        if known_s is None or known_s != width_s:
+            return False
+        self.counters['duplicate_scheduled'] += 1
+        return True
 
     def start_scheduled(self, start_ns: int, at_ns: int, width_s: float) -> None:
         """Hand the scheduled injection intended at ``start_ns`` to the stepper, starting at

@@ -305,6 +305,11 @@ class InjectorServer:
                     f'schedule: no injector named {joint!r} (joint names: '
                     f'{sorted(self._by_joint)}): its injections are ignored'))
                 continue
+            if reference_ns > 0 and self.origin_ns is not None:  # copies cost no input work
+                fresh = [(offset_ns, width_s) for offset_ns, width_s in entries
+                         if not injector.is_duplicate(reference_ns + offset_ns, width_s)]
+                outcome.duplicates += len(entries) - len(fresh)
+                entries = fresh
             if not entries:
                 continue
             batch = Batch(injector)

@@ -4,7 +4,13 @@ watch on a serving node, the lost and late warnings and status problems of a cyl
 from injector_sim.ecu.accounting import CommandLedger
 from injector_sim.ecu.controller import FaultDetector, InjectorCharacteristic
 from injector_sim.ecu.cylinder import Cylinder
-from injector_sim.ecu.link import IDLE_SILENCE_NS, NodeWatch, PlannedInjection, RollingHorizon
+from injector_sim.ecu.link import (
+    IDLE_SILENCE_NS,
+    MIN_COPIES,
+    NodeWatch,
+    PlannedInjection,
+    RollingHorizon,
+)
 
 MS = 1_000_000
 
@@ -33,7 +39,7 @@ def test_an_injection_without_its_report_is_unconfirmed_after_the_timeout_until_
     assert accounted(ledger) and ledger.matched == 2
 
 
-def test_the_rolling_horizon_repeats_each_injection_until_it_starts():
+def test_the_rolling_horizon_repeats_each_injection_until_it_starts_and_at_least_thrice():
     horizon = RollingHorizon()
     period_ns = 20 * MS
     horizon.plan(PlannedInjection(100 * MS, 'inj1', 0.004))
@@ -43,11 +49,12 @@ def test_the_rolling_horizon_repeats_each_injection_until_it_starts():
     assert len(horizon.to_send(15 * MS, period_ns)) == 2, 'a new one: at once'
     assert len(horizon.to_send(35 * MS, period_ns)) == 2, 'again after the period'
     assert [p.joint for p in horizon.to_send(100 * MS, period_ns)] == ['inj2'], 'started'
-    assert horizon.to_send(200 * MS, period_ns) == [] and horizon.planned == []
-    horizon.plan(PlannedInjection(199 * MS, 'inj1', 0.004))
-    assert len(horizon.to_send(200 * MS, period_ns)) == 1, 'planned too late: sent once'
-    assert horizon.to_send(300 * MS, period_ns) == [] and horizon.planned == []
-    assert (horizon.messages, horizon.copies) == (5, 7)
+    assert horizon.to_send(200 * MS, period_ns) == [] and not horizon.planned
+    late = PlannedInjection(199 * MS, 'inj1', 0.004)
+    horizon.plan(late)  # planned too late: still sent in MIN_COPIES messages, then dropped
+    sends = [horizon.to_send(t * MS, period_ns) for t in range(200, 300, 10)]
+    assert sum(late in sent for sent in sends) == MIN_COPIES and not horizon.planned
+    assert (horizon.messages, horizon.copies) == (4 + MIN_COPIES, 6 + MIN_COPIES)
 
 
 def test_a_node_owing_reports_is_silent_after_the_timeout_and_answers_again():
