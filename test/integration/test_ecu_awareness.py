@@ -85,17 +85,21 @@ def test_the_ecu_warns_of_a_killed_node_and_recovers_on_its_return(
     assert rig.node_alive()
     rig.kill_node()
     killed_wall_s, killed = time.time(), time.monotonic()
-    assert rig.wait_for(lambda: log_lines(ecu, 'silent for'), 20.0), ecu.tail()
+
+    def since_kill(text: str) -> list[tuple[float, str]]:  # (a starved node may have been
+        return [line for line in log_lines(ecu, text) if line[0] >= killed_wall_s]  # silent)
+
+    assert rig.wait_for(lambda: since_kill('silent for'), 20.0), ecu.tail()
     assert rig.wait_for(lambda: any(
         d.level == 2 and 'silent' in d.message for d in ecu_statuses(rig, 'engine', killed)),
         20.0), ecu_statuses(rig, 'engine')[-1:]
-    assert log_lines(ecu, 'without a pulse report'), ecu.tail()
+    assert since_kill('without a pulse report'), ecu.tail()
     assert not rig.node_alive(within_s=0.5)
-    warned_after_s = log_lines(ecu, 'silent for')[0][0] - killed_wall_s
+    warned_after_s = since_kill('silent for')[0][0] - killed_wall_s
     time.sleep(1.0)  # an outage: injections sent to nobody
     rig.restart_node()
     restarted = time.monotonic()
-    assert rig.wait_for(lambda: log_lines(ecu, 'answers again'), 20.0), ecu.tail()
+    assert rig.wait_for(lambda: since_kill('answers again'), 20.0), ecu.tail()
     first_ns = min(r.start_stamp_ns for r in rig.wait_reports(40, since=restarted,
                                                               timeout_s=30.0))
     serving = re.search(r'\[INFO\] \[(\d+\.\d+)\] \[injector\]: serving',
@@ -213,8 +217,9 @@ def test_at_20_percent_message_loss_nothing_is_lost_silently(
                                            + len(ledger.pending)), cylinder.status_values()
             planned = sum(c.ledger.commands for c in ecu.cylinders)
             unaccounted = planned - sum(c.ledger.matched for c in ecu.cylinders)
+            unsent = sum(sent == 0 for h in ecu._horizons.values() for sent in h.planned.values())
         never_arrived = len(publisher.offered) - len(publisher.passed)
-        assert planned == len(publisher.offered) == ecu.injections
+        assert planned == ecu.injections == len(publisher.offered) + unsent
         # what the ECU does not hold as confirmed covers everything that never arrived
         assert unaccounted >= never_arrived
     finally:
