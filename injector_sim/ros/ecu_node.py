@@ -119,7 +119,7 @@ SETTINGS: dict[str, Setting] = {
                                'max_schedule_horizon_s, 1 s)',
                                minimum=0.0, maximum=0.9, exclusive_minimum=True),
     'schedule_repeat_period_s': Setting(
-        0.02, 'period of the schedule messages while injections are planned [s]: each carries '
+        0.01, 'period of the schedule messages while injections are planned [s]: each carries '
         'every planned one not started yet (a rolling horizon: each travels in about '
         'schedule_lead_s / this messages, at least 3)', minimum=0.001, maximum=1.0),
     'report_timeout_s': Setting(
