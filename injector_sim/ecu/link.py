@@ -24,6 +24,8 @@ MIN_COPIES = 3
 URGENT_PERIODS = 2
 """A new injection due within this many repeat periods is sent at once, not with the next
 message."""
+WATCH_PERIOD_S = 0.02
+"""How often the ECU looks for unconfirmed injections and silent nodes."""
 IDLE_SILENCE_NS = 3 * NS
 """A serving node owed no report is silent after this without a message (its status comes
 every ``diagnostics_period_s``, 1 s by default)."""
@@ -33,6 +35,8 @@ class PlannedInjection(NamedTuple):
     intended_ns: int
     joint: str
     width_s: float
+    target_kg: float = 0.0
+    """The dose it was planned for (the ECU's ledger keeps it)."""
 
 
 @dataclass
@@ -44,6 +48,8 @@ class RollingHorizon:
     and at least :data:`MIN_COPIES` times (one planned late, or just before its start, still
     travels in several messages)."""
     last_sent_ns: int | None = None
+    first_sent: list[PlannedInjection] = field(default_factory=list)
+    """The injections the last :meth:`to_send` sent for the first time."""
     messages: int = 0
     copies: int = 0
     """Injections sent, every copy counted."""
@@ -65,8 +71,10 @@ class RollingHorizon:
                      for i, sent in planned.items())
         due = urgent or self.last_sent_ns is None or (
             now_ns - self.last_sent_ns >= repeat_period_ns)
+        self.first_sent = []
         if not (due and planned):
             return []
+        self.first_sent = [i for i, sent in planned.items() if sent == 0]
         for injection in planned:
             planned[injection] += 1
         self.last_sent_ns = now_ns

@@ -52,7 +52,7 @@ from injector_sim.ecu.controller import (
     target_gas_mass_kg,
 )
 from injector_sim.ecu.cylinder import Cylinder, percentile
-from injector_sim.ecu.link import NodeWatch, PlannedInjection, RollingHorizon
+from injector_sim.ecu.link import WATCH_PERIOD_S, NodeWatch, PlannedInjection, RollingHorizon
 from injector_sim.interface import (
     COMMAND_TOPIC,
     DIAGNOSTICS_TOPIC,
@@ -82,8 +82,6 @@ CLOSE_GUARD_S = 3e-3
 (the plunger closes ~2.1 ms after the pulse end): two injections must not merge."""
 WARN_AFTER_S = 5.0
 """How long the ECU waits for its injectors before it says what it is waiting for."""
-WATCH_PERIOD_S = 0.02
-"""How often the scheduler thread looks for unconfirmed injections and silent nodes."""
 STATUS_DIGITS = 6
 """Significant digits of the ECU's status values."""
 
@@ -189,6 +187,7 @@ class EcuDemo(Node):
         self._watches: dict[str, NodeWatch] = {}
         """Per schedule topic: whether its node still answers."""
         self._joints: dict[str, list[str]] = {}
+        self._by_joint: dict[tuple[str, str], Cylinder] = {}
         self._watched_ns = 0
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self.on_diagnostics,
@@ -340,6 +339,7 @@ class EcuDemo(Node):
                     self._watches[topic] = NodeWatch(topic[:-len(SCHEDULE_TOPIC) - 1], now_ns)
                     self._joints[topic] = []
                 self._joints[topic].append(c.joint)
+                self._by_joint[topic, c.joint] = c
 
     # Timing.
     def _now_ns(self) -> int:
@@ -408,23 +408,24 @@ class EcuDemo(Node):
             cylinder.delayed_commands += 1
             intended_ns = cylinder.busy_until_ns
         self._horizons[cylinder.schedule_topic].plan(
-            PlannedInjection(intended_ns, cylinder.joint, width))
+            PlannedInjection(intended_ns, cylinder.joint, width, target))
         now_ns = self._now_ns()
         self._send(cylinder.schedule_topic, now_ns)
         self.send_delays_s.append((now_ns - due_ns) / _NS)
         cylinder.busy_until_ns = intended_ns + round((width + CLOSE_GUARD_S) * _NS)
         self.injections += 1
         cylinder.last_width_s = width
-        cylinder.ledger.sent(intended_ns, width, target)
 
     def _send(self, topic: str, now_ns: int) -> None:
-        """The node's planned injections, when a message is due (hold ``lock``)."""
-        planned = self._horizons[topic].to_send(
-            now_ns, round(self.schedule_repeat_period_s * _NS))
+        """The node's planned injections when a message is due (hold ``lock``); one sent the
+        first time enters its cylinder's ledger (``commands``: what was sent)."""
+        horizon, period_ns = self._horizons[topic], round(self.schedule_repeat_period_s * _NS)
+        planned = horizon.to_send(now_ns, period_ns)
+        for p in horizon.first_sent:
+            self._by_joint[topic, p.joint].ledger.sent(p.intended_ns, p.width_s, p.target_kg)
         if planned:
-            self._schedule_pubs[topic].publish(horizon_message(
-                self._joints[topic], [Injection(p.joint, p.intended_ns, p.width_s)
-                                      for p in planned]))
+            self._schedule_pubs[topic].publish(horizon_message(self._joints[topic], [
+                Injection(p.joint, p.intended_ns, p.width_s) for p in planned]))
 
     # Awareness.
     def _tend_links(self, now_ns: int) -> None:

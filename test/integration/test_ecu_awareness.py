@@ -219,7 +219,7 @@ def test_at_20_percent_message_loss_nothing_is_lost_silently(
             unaccounted = planned - sum(c.ledger.matched for c in ecu.cylinders)
             unsent = sum(sent == 0 for h in ecu._horizons.values() for sent in h.planned.values())
         never_arrived = len(publisher.offered) - len(publisher.passed)
-        assert planned == ecu.injections == len(publisher.offered) + unsent
+        assert planned == len(publisher.offered) == ecu.injections - unsent
         # what the ECU does not hold as confirmed covers everything that never arrived
         assert unaccounted >= never_arrived
     finally:

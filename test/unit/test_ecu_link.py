@@ -46,7 +46,9 @@ def test_the_rolling_horizon_repeats_each_injection_until_it_starts_and_at_least
     assert [p.intended_ns for p in horizon.to_send(0, period_ns)] == [100 * MS], 'the first'
     horizon.plan(PlannedInjection(115 * MS, 'inj2', 0.004))
     assert horizon.to_send(15 * MS, period_ns) == [], 'not due: waits for the next message'
+    assert horizon.first_sent == []
     assert len(horizon.to_send(20 * MS, period_ns)) == 2
+    assert [p.joint for p in horizon.first_sent] == ['inj2']
     assert len(horizon.to_send(40 * MS, period_ns)) == 2
     horizon.plan(PlannedInjection(70 * MS, 'inj3', 0.004))
     assert len(horizon.to_send(45 * MS, period_ns)) == 3, 'due within two periods: at once'
