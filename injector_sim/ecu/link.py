@@ -3,9 +3,9 @@ rolling horizon) and whether the node still answers (a watch on its messages).
 
 Rolling horizon: an injection is planned once, ``schedule_lead_s`` before its intended start,
 and from then on travels in every schedule message to its node until it starts (and in at
-least :data:`MIN_COPIES`): a message goes out every ``repeat_period`` while anything is
-planned, and at once for a new injection due soon.
-On a lossy link each injection so travels in about lead / period copies; the
+least :data:`MIN_COPIES`): a message goes out at each planning and, while anything is
+planned, at least every ``repeat_period``.
+On a lossy link each injection so travels in about lead / min(spacing, period) copies; the
 node keeps the first and counts the others as duplicates (docs/ecu.md "Rolling horizon").
 
 Watch: an injector node that owes pulse reports (unconfirmed injections) and has said nothing
@@ -21,9 +21,6 @@ from typing import NamedTuple
 NS = 1_000_000_000
 MIN_COPIES = 3
 """Messages each injection travels in at least (the horizon gives more: lead / spacing)."""
-URGENT_PERIODS = 2
-"""A new injection due within this many repeat periods is sent at once, not with the next
-message."""
 WATCH_PERIOD_S = 0.02
 """How often the ECU looks for unconfirmed injections and silent nodes."""
 IDLE_SILENCE_NS = 3 * NS
@@ -60,16 +57,15 @@ class RollingHorizon:
     def to_send(self, now_ns: int, repeat_period_ns: int) -> list[PlannedInjection]:
         """The injections to send now, in planning order: every planned one that has not
         started or not yet been sent :data:`MIN_COPIES` times; empty when no message is due:
-        the last one less than ``repeat_period_ns`` ago and no new injection due within
-        :data:`URGENT_PERIODS` periods (with the usual lead a new one waits for the next
-        message: one message per period carries them all, however high the rpm). Counted."""
+        nothing new since the last one, less than ``repeat_period_ns`` ago (one message per
+        planning, as many as injections: a receiver wakes no more often than for one message
+        per injection; the period only fills the gaps at low rpm). Counted."""
         planned = self.planned
         for injection, sent in list(planned.items()):
             if injection.intended_ns <= now_ns and sent >= MIN_COPIES:
                 del planned[injection]
-        urgent = any(sent == 0 and i.intended_ns - now_ns < URGENT_PERIODS * repeat_period_ns
-                     for i, sent in planned.items())
-        due = urgent or self.last_sent_ns is None or (
+        fresh = any(sent == 0 for sent in planned.values())
+        due = fresh or self.last_sent_ns is None or (
             now_ns - self.last_sent_ns >= repeat_period_ns)
         self.first_sent = []
         if not (due and planned):

@@ -117,9 +117,10 @@ SETTINGS: dict[str, Setting] = {
                                'max_schedule_horizon_s, 1 s)',
                                minimum=0.0, maximum=0.9, exclusive_minimum=True),
     'schedule_repeat_period_s': Setting(
-        0.01, 'period of the schedule messages while injections are planned [s]: each carries '
-        'every planned one not started yet (a rolling horizon: each travels in about '
-        'schedule_lead_s / this messages, at least 3)', minimum=0.001, maximum=1.0),
+        0.02, 'a schedule message goes out at each planning and at least this often while '
+        'injections are planned [s]; each carries every planned one not started yet (a '
+        'rolling horizon: each travels in about schedule_lead_s / min(spacing, this) '
+        'messages, at least 3)', minimum=0.001, maximum=1.0),
     'report_timeout_s': Setting(
         0.25, 'an injection whose pulse report has not come this long after its end is '
         'unconfirmed (warned); a serving node owing reports and silent this long is silent '

@@ -43,24 +43,20 @@ def test_the_rolling_horizon_repeats_each_injection_until_it_starts_and_at_least
     horizon = RollingHorizon()
     period_ns = 20 * MS
     horizon.plan(PlannedInjection(100 * MS, 'inj1', 0.004))
-    assert [p.intended_ns for p in horizon.to_send(0, period_ns)] == [100 * MS], 'the first'
+    assert [p.intended_ns for p in horizon.to_send(0, period_ns)] == [100 * MS]
+    assert horizon.to_send(10 * MS, period_ns) == [], 'sent 10 ms ago'
     horizon.plan(PlannedInjection(115 * MS, 'inj2', 0.004))
-    assert horizon.to_send(15 * MS, period_ns) == [], 'not due: waits for the next message'
-    assert horizon.first_sent == []
-    assert len(horizon.to_send(20 * MS, period_ns)) == 2
+    assert len(horizon.to_send(15 * MS, period_ns)) == 2, 'a new one: at once'
     assert [p.joint for p in horizon.first_sent] == ['inj2']
-    assert len(horizon.to_send(40 * MS, period_ns)) == 2
-    horizon.plan(PlannedInjection(70 * MS, 'inj3', 0.004))
-    assert len(horizon.to_send(45 * MS, period_ns)) == 3, 'due within two periods: at once'
-    # inj1 started (and went 4 times); inj3 started too, but went only twice so far
-    assert [p.joint for p in horizon.to_send(100 * MS, period_ns)] == ['inj2', 'inj3']
-    assert [p.joint for p in horizon.to_send(200 * MS, period_ns)] == ['inj3']
-    assert horizon.to_send(300 * MS, period_ns) == [] and not horizon.planned
-    late = PlannedInjection(399 * MS, 'inj1', 0.004)
+    assert len(horizon.to_send(35 * MS, period_ns)) == 2, 'again after the period'
+    assert horizon.first_sent == []
+    assert [p.joint for p in horizon.to_send(100 * MS, period_ns)] == ['inj2'], 'started'
+    assert horizon.to_send(200 * MS, period_ns) == [] and not horizon.planned
+    late = PlannedInjection(299 * MS, 'inj1', 0.004)
     horizon.plan(late)  # planned too late: still sent in MIN_COPIES messages, then dropped
-    sends = [horizon.to_send(t * MS, period_ns) for t in range(400, 500, 10)]
+    sends = [horizon.to_send(t * MS, period_ns) for t in range(300, 400, 10)]
     assert sum(late in sent for sent in sends) == MIN_COPIES and not horizon.planned
-    assert (horizon.messages, horizon.copies) == (6 + MIN_COPIES, 11 + MIN_COPIES)
+    assert (horizon.messages, horizon.copies) == (4 + MIN_COPIES, 6 + MIN_COPIES)
 
 
 def test_a_node_owing_reports_is_silent_after_the_timeout_and_answers_again():
