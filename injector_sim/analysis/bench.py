@@ -41,6 +41,7 @@ from injector_sim.model.compiled_automaton import CompiledAutomaton
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.stepper import InjectorModel, InjectorStepper
 from injector_sim.resources import executable_command, installed_env
+from injector_sim.stamps import NS_PER_S, set_stamp, stamp_ns
 
 PERIOD_S = 0.02
 WIDTH_S = 0.005
@@ -219,7 +220,7 @@ def measure_node(injectors: int, seconds: float, install: Path | None, *, pulses
         (time.monotonic_ns(), info['source_timestamp'])), qos)
     node.create_subscription(
         JointState, prefix[probe] + JOINT_STATE_TOPIC, lambda m: joints.append(
-            (time.monotonic_ns(), m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)),
+            (time.monotonic_ns(), stamp_ns(m.header.stamp))),
         qos)
     if listen_all:
         for name in names:
@@ -374,7 +375,7 @@ def cdr_stamp_ns(data: bytes) -> int:
     then ``header.stamp`` as int32 sec, uint32 nanosec in the byte order the header states),
     read without deserialising the message."""
     sec, nanosec = struct.unpack_from('<iI' if data[1] & 1 else '>iI', data, 4)
-    return sec * 1_000_000_000 + nanosec
+    return sec * NS_PER_S + nanosec
 
 
 def measure_scaling(injectors: int, subscription: str, seconds: float, install: Path | None, *,
@@ -451,7 +452,7 @@ def measure_scaling(injectors: int, subscription: str, seconds: float, install: 
         if status_marker not in data:  # pulse reports: not decoded
             return
         msg = deserialize_message(data, DiagnosticArray)
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp = stamp_ns(msg.header.stamp)
         for status in msg.status:
             if status.name.endswith(STATUS_SUFFIX):
                 values = {kv.key: kv.value for kv in status.values}
@@ -525,7 +526,7 @@ def measure_scaling(injectors: int, subscription: str, seconds: float, install: 
         after = [v for v in values if v[0] >= wall1_ns]
         if before and after:
             (t0, n0, s0), (t1, n1, s1) = before[-1], after[0]
-            samples_per_s += (n1 - n0) / ((t1 - t0) / 1e9)
+            samples_per_s += (n1 - n0) / ((t1 - t0) / NS_PER_S)
             skipped += s1 - s0
         else:
             counted = False
@@ -534,7 +535,7 @@ def measure_scaling(injectors: int, subscription: str, seconds: float, install: 
         skipped, counted_by = None, 'probe'
         samples_per_s = sum(
             len(names) * len({stamp for _, stamp, k in lags if k == first and
-                              wall0_ns <= stamp <= wall1_ns}) / (window_ns / 1e9)
+                              wall0_ns <= stamp <= wall1_ns}) / (window_ns / NS_PER_S)
             for first, names in enumerate(layout)) if SIGNALS_TOPIC in topics else NAN
     lag_ms = [(rx - stamp) / 1e6 for rx, stamp, _ in lags if wall0_ns <= stamp <= wall1_ns]
     window_s = wall1 - wall0
@@ -592,7 +593,7 @@ def floor_main(argv: Sequence[str]) -> int:
     from injector_sim.storage.report_codec import STATUS_SUFFIX
 
     node_name, names = argv[0], [n for n in argv[1].split(',') if n]
-    period_ns = round(1e9 / SERVING_SETTINGS['publish_rate_hz'].default)
+    period_ns = round(NS_PER_S / SERVING_SETTINGS['publish_rate_hz'].default)
     batch_s = 1.0 / SERVING_SETTINGS['batch_rate_hz'].default
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # SIGINT: see the end
     node = rclpy.create_node(node_name)
@@ -636,7 +637,7 @@ def floor_main(argv: Sequence[str]) -> int:
                         if what == 'float':
                             msg.data = value
                         else:
-                            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t_ns, 10**9)
+                            set_stamp(msg.header.stamp, t_ns)
                             if what == 'joint':
                                 msg.position, msg.velocity, msg.effort = [value], [value], [value]
                             else:

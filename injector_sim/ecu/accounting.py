@@ -13,7 +13,8 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
-NS_PER_S = 1_000_000_000
+from injector_sim.stamps import NS_PER_S
+
 MATCH_TOLERANCE_NS = 1_000
 """A late report's intended start (start - lateness, the lateness a 9-digit decimal) is within
 this of the command's."""

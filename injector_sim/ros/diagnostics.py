@@ -9,6 +9,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from injector_sim.serving.injector import InjectorSummary, ServedReport
+from injector_sim.stamps import set_stamp
 from injector_sim.storage.report_codec import (
     PULSE_STATUS_SUFFIX,
     STATUS_SUFFIX,
@@ -16,8 +17,6 @@ from injector_sim.storage.report_codec import (
     report_values,
     value_text,
 )
-
-NS = 1_000_000_000
 
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                              reliability=ReliabilityPolicy.RELIABLE,
@@ -34,7 +33,7 @@ def key_values(values: Mapping[str, object], digits: int = 9) -> list[KeyValue]:
 def diagnostic_array(t_ns: int, statuses: Iterable[DiagnosticStatus]) -> DiagnosticArray:
     """An array of ``statuses`` stamped ``t_ns`` (node clock)."""
     array = DiagnosticArray()
-    array.header.stamp.sec, array.header.stamp.nanosec = divmod(t_ns, NS)
+    set_stamp(array.header.stamp, t_ns)
     array.status = list(statuses)
     return array
 

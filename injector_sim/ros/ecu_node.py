@@ -67,6 +67,7 @@ from injector_sim.ros.parameters import declare_settings
 from injector_sim.ros.schedule import Injection, horizon_message, schedule_qos
 from injector_sim.serving.settings import injector_names
 from injector_sim.settings import Setting
+from injector_sim.stamps import NS_PER_S, seconds_to_ns
 from injector_sim.storage.report_codec import (
     PULSE_STATUS_SUFFIX,
     STATUS_SUFFIX,
@@ -76,7 +77,6 @@ from injector_sim.storage.report_codec import (
 NODE_NAME = 'ecu_demo'
 DEFAULT_INJECTOR_NODE = '/' + INJECTOR_NODE_NAME
 """The node whose injectors the ECU discovers by default: ``ros2 run injector_sim node``."""
-_NS = 1_000_000_000
 CLOSE_GUARD_S = 3e-3
 """An injection is not scheduled before the previous pulse of its injector ended plus this
 (the plunger closes ~2.1 ms after the pulse end): two injections must not merge."""
@@ -365,20 +365,20 @@ class EcuDemo(Node):
             return
         order = self.engine.firing_order
         n = len(order)
-        next_ns = self._now_ns() + round(self.schedule_lead_s * _NS) + 10_000_000
+        next_ns = self._now_ns() + seconds_to_ns(self.schedule_lead_s) + 10_000_000
         k = 0
         while not self._stop.is_set():
-            lead_ns = round(self.schedule_lead_s * _NS)
+            lead_ns = round(self.schedule_lead_s * NS_PER_S)
             now_ns = self._now_ns()
             self._tend_links(now_ns)
-            remaining_s = (next_ns - lead_ns - now_ns) / _NS
+            remaining_s = (next_ns - lead_ns - now_ns) / NS_PER_S
             if remaining_s > 0.0:
                 # capped: a sim clock may run at another rate; 5 ms keeps rpm changes prompt
                 self._stop.wait(min(remaining_s, 0.005))
                 continue
             try:
                 with self.lock:
-                    cycle_ns = round(cycle_period_s(self.rpm) * _NS)
+                    cycle_ns = seconds_to_ns(cycle_period_s(self.rpm))
                     self._inject(self.cylinders[order[k % n] - 1], next_ns, next_ns - lead_ns,
                                  cycle_ns)
             except Exception as error:  # keep the engine running; a dead context ends it
@@ -400,7 +400,7 @@ class EcuDemo(Node):
         """Schedule one injection of ``cylinder`` at ``intended_ns`` (sent now, due at
         ``due_ns``)."""
         target = target_gas_mass_kg(self.engine, self.load)
-        width = cylinder.characteristic.width_for(target, self.max_duty * cycle_ns / _NS)
+        width = cylinder.characteristic.width_for(target, self.max_duty * cycle_ns / NS_PER_S)
         cylinder.last_target_kg = target
         if not self.enabled or width <= 0.0:
             self.fuel_cuts += 1
@@ -412,15 +412,15 @@ class EcuDemo(Node):
             PlannedInjection(intended_ns, cylinder.joint, width, target))
         now_ns = self._now_ns()
         self._send(cylinder.schedule_topic, now_ns)
-        self.send_delays_s.append((now_ns - due_ns) / _NS)
-        cylinder.busy_until_ns = intended_ns + round((width + CLOSE_GUARD_S) * _NS)
+        self.send_delays_s.append((now_ns - due_ns) / NS_PER_S)
+        cylinder.busy_until_ns = intended_ns + round((width + CLOSE_GUARD_S) * NS_PER_S)
         self.injections += 1
         cylinder.last_width_s = width
 
     def _send(self, topic: str, now_ns: int) -> None:
         """The node's planned injections when a message is due (hold ``lock``); one sent the
         first time enters its cylinder's ledger (``commands``: what was sent)."""
-        horizon, period_ns = self._horizons[topic], round(self.schedule_repeat_period_s * _NS)
+        horizon, period_ns = self._horizons[topic], round(self.schedule_repeat_period_s * NS_PER_S)
         planned = horizon.to_send(now_ns, period_ns)
         for p in horizon.first_sent:
             self._by_joint[topic, p.joint].ledger.sent(p.intended_ns, p.width_s, p.target_kg)
@@ -435,16 +435,16 @@ class EcuDemo(Node):
         with self.lock:
             for topic in self._horizons:
                 self._send(topic, now_ns)
-            if now_ns - self._watched_ns < WATCH_PERIOD_S * _NS:
+            if now_ns - self._watched_ns < WATCH_PERIOD_S * NS_PER_S:
                 return
             self._watched_ns = now_ns
-            timeout_ns = round(self.report_timeout_s * _NS)
+            timeout_ns = round(self.report_timeout_s * NS_PER_S)
             owing = set()
             for c in self.cylinders:
                 c.unconfirmed = c.ledger.overdue(now_ns, timeout_ns)
                 if c.unconfirmed:
                     owing.add(c.schedule_topic)
-                warning = c.lost_late_warning(now_ns / _NS, self.report_timeout_s)
+                warning = c.lost_late_warning(now_ns / NS_PER_S, self.report_timeout_s)
                 if warning:
                     self.get_logger().warning(warning)
             for topic, watch in self._watches.items():
@@ -454,7 +454,7 @@ class EcuDemo(Node):
                                if c.schedule_topic == topic)
                     self.get_logger().warning(
                         f'injector node {watch.name} silent for '
-                        f'{(now_ns - watch.last_heard_ns) / _NS:.3f} s (dead?): {owed} '
+                        f'{(now_ns - watch.last_heard_ns) / NS_PER_S:.3f} s (dead?): {owed} '
                         'injection(s) without their pulse report; still sending')
 
     # Reports.
@@ -476,7 +476,7 @@ class EcuDemo(Node):
         silent_ns = watch.heard(self._now_ns())
         if silent_ns is not None:
             self.get_logger().info(f'injector node {watch.name} answers again after '
-                                   f'{silent_ns / _NS:.3f} s')
+                                   f'{silent_ns / NS_PER_S:.3f} s')
 
     def _on_report(self, cylinder: Cylinder, report: dict) -> None:
         if (report.get('max_lift_m') or 0.0) > 0.0:
@@ -522,7 +522,7 @@ class EcuDemo(Node):
             hardware_id=c.topic, values=key_values(values, STATUS_DIGITS))
 
     def _silent_nodes(self, now_ns: int) -> list[str]:
-        return [f'{w.name} silent for {w.silent_for_ns(now_ns) / _NS:.3f} s'
+        return [f'{w.name} silent for {w.silent_for_ns(now_ns) / NS_PER_S:.3f} s'
                 for w in self._watches.values() if w.silent_since_ns is not None]
 
     def _engine_status(self) -> DiagnosticStatus:

@@ -83,8 +83,7 @@ from injector_sim.serving import (
 )
 from injector_sim.serving.injector import ServedReport
 from injector_sim.serving.settings import resolve_settings
-
-_NS = 1_000_000_000
+from injector_sim.stamps import NS_PER_S, sec_nanosec, stamp_ns
 
 
 def output_qos(depth: int = 100) -> QoSProfile:
@@ -158,7 +157,7 @@ class _Wire:
         buf = self.template
         if self.stamp is not None:
             packer, offset = self.stamp
-            packer.pack_into(buf, offset, t_ns // _NS, t_ns % _NS)
+            packer.pack_into(buf, offset, *sec_nanosec(t_ns))
         for packer, offset, first, n in self.runs:
             packer.pack_into(buf, offset, *values[first:first + n])
         return bytes(buf)
@@ -305,7 +304,7 @@ class InjectorNode(Node):
         params = self.server.params
         self.get_logger().info(
             f'serving {len(self.server.injectors)} injector(s) '
-            f'{[i.label for i in self.server.injectors]} at {1e9 / self.server.period_ns:g} '
+            f'{[i.label for i in self.server.injectors]} at {NS_PER_S / self.server.period_ns:g} '
             f'Hz, driver {params.driver}, {params.supply_voltage_v:g} V')
 
     def destroy_interface(self) -> None:
@@ -424,12 +423,12 @@ class InjectorNode(Node):
         if self._inactive('schedule'):
             return
         stamp = msg.header.stamp
-        points = [(p.time_from_start.sec * _NS + p.time_from_start.nanosec, p.positions)
+        points = [(stamp_ns(p.time_from_start), p.positions)
                   for p in msg.points]
         if self.sampler_waiting:
             time.sleep(0)
         with self.lock:
-            self._publish(self.server.schedule(stamp.sec * _NS + stamp.nanosec,
+            self._publish(self.server.schedule(stamp_ns(stamp),
                                                list(msg.joint_names), points).batches)
 
     def _on_supply_voltage(self, msg: Float64) -> None:

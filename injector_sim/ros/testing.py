@@ -73,6 +73,7 @@ from injector_sim.resources import executable_command, installed_executable
 from injector_sim.ros.network import DomainError, child_env, choose_domain, localhost_discovery
 from injector_sim.ros.schedule import Injection, ScheduleRecording, schedule_qos
 from injector_sim.ros.waiting import wait_for
+from injector_sim.stamps import seconds_to_ns, set_stamp, stamp_ns
 from injector_sim.storage.report_codec import REPORT_NUMBER_FIELDS, decode_report_values
 
 __all__ = ['PACKAGE', 'RECORDABLE_TOPICS', 'START_TOLERANCE_NS', 'STROKE_M', 'Diagnostic',
@@ -226,7 +227,6 @@ class Process:
 
 
 # --- records -----------------------------------------------------------------------------------
-_NS = 1_000_000_000
 @dataclass
 class Diagnostic:
     """One DiagnosticStatus as received: ``values`` as strings, ``t`` the receipt time
@@ -323,7 +323,7 @@ class Recording:
         self.values.append(value)
         self.times.append(time.monotonic())
         if stamp is not None:
-            self.stamps_ns.append(stamp.sec * _NS + stamp.nanosec)
+            self.stamps_ns.append(stamp_ns(stamp))
 
 
 # --- the handle --------------------------------------------------------------------------------
@@ -486,11 +486,10 @@ class VirtualInjectors:
         from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
         msg = JointTrajectory(joint_names=list(joints if joints is not None else self._keys()))
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(reference_ns), 10**9)
+        set_stamp(msg.header.stamp, reference_ns)
         for offset_ns, widths in points:
             point = JointTrajectoryPoint(positions=[float(w) for w in widths])
-            point.time_from_start.sec, point.time_from_start.nanosec = divmod(int(offset_ns),
-                                                                              10**9)
+            set_stamp(point.time_from_start, offset_ns)
             msg.points.append(point)
         for _ in range(copies):
             self._schedule_pub.publish(msg)
@@ -756,7 +755,7 @@ class VirtualInjectors:
         """Of ``injections`` (:meth:`record_schedule`'s: each once), those of injector
         ``name`` with no pulse report starting at their intended instant (or intended +
         lateness): lost on the way, or their reports were."""
-        started = {r.start_stamp_ns - round(r.lateness_s * _NS) for r in self.reports(name)
+        started = {r.start_stamp_ns - seconds_to_ns(r.lateness_s) for r in self.reports(name)
                    if r.start_stamp_ns is not None and r.lateness_s is not None}
         return [i for i in injections if i.injector == name and i.intended_ns is not None
                 and not any(abs(i.intended_ns - t) <= START_TOLERANCE_NS for t in started)]
@@ -822,7 +821,7 @@ class VirtualInjectors:
         reported_late = 0
         for r in reports:
             assert r.lateness_s is not None and r.lateness_s >= 0.0, ('not scheduled', r)
-            start_ns = r.start_stamp_ns - round(r.lateness_s * _NS)
+            start_ns = r.start_stamp_ns - seconds_to_ns(r.lateness_s)
             reported_late += r.lateness_s > 0.0
             if injections is not None:
                 near = min(intended, key=lambda t, s=start_ns: abs(t - s), default=None)

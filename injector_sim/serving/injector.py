@@ -20,8 +20,7 @@ from injector_sim.model.faults import FAULTS, apply_fault
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.reports import PulseReport
 from injector_sim.model.stepper import InjectorModel, InjectorStepper, Mode
-
-NS = 1_000_000_000
+from injector_sim.stamps import NS_PER_S
 
 SUPPLY_HISTORY = 256
 """Supply voltage changes an injector remembers, to give each report its pulse-start value."""
@@ -100,7 +99,7 @@ class ServedReport(NamedTuple):
     @property
     def start_ns(self) -> int:
         """The pulse start on the node clock."""
-        return self.origin_ns + round(self.report.start_s * NS)
+        return self.origin_ns + round(self.report.start_s * NS_PER_S)
 
 
 class InjectorSummary(NamedTuple):
@@ -194,7 +193,7 @@ class ServedInjector:
             if report.warnings:
                 counters['warned_pulses'] += 1
             lateness_s = self.lateness_by_start.pop(
-                self.origin_ns + round(report.start_s * NS), None)
+                self.origin_ns + round(report.start_s * NS_PER_S), None)
             self._issued.append(ServedReport(
                 report, self.origin_ns, {k: counters[k] for k in REPORT_COUNTERS}, lateness_s,
                 self.supply_voltage_at(report.start_s), identifier))
@@ -279,12 +278,12 @@ class ServedInjector:
         started[start_ns] = width_s
         if len(started) > STARTED_MEMORY:
             del started[next(iter(started))]
-        self.start_pulse(at_ns, width_s, max(0, at_ns - start_ns) / NS)
+        self.start_pulse(at_ns, width_s, max(0, at_ns - start_ns) / NS_PER_S)
 
     def start_pulse(self, start_ns: int, width_s: float, lateness_s: float | None) -> bool:
         """Hand one injection starting at ``start_ns`` (node clock, >= the model time) to the
         stepper; returns whether it merged with an active or scheduled one."""
-        merged = self.stepper.command_pulse((start_ns - self.origin_ns) / NS, width_s)
+        merged = self.stepper.command_pulse((start_ns - self.origin_ns) / NS_PER_S, width_s)
         if lateness_s is not None:
             if len(self.lateness_by_start) >= 4096:  # reports cut or merged: never looked up
                 self.lateness_by_start.clear()
@@ -297,7 +296,7 @@ class ServedInjector:
         """Hand the scheduled injections starting at or before ``up_to_ns`` to the stepper,
         before it advances past them: each starts exactly at its instant."""
         heap = self.scheduled
-        model_ns = self.origin_ns + round(self.stepper.t_s * NS)
+        model_ns = self.origin_ns + round(self.stepper.t_s * NS_PER_S)
         while heap and heap[0] <= up_to_ns:
             start_ns = heapq.heappop(heap)
             self.start_scheduled(start_ns, max(start_ns, model_ns),

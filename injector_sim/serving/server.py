@@ -44,7 +44,6 @@ from injector_sim.model.params import (
 )
 from injector_sim.model.stepper import Sample
 from injector_sim.serving.injector import (
-    NS,
     InjectorSummary,
     ModelCache,
     Repeat,
@@ -58,6 +57,7 @@ from injector_sim.serving.settings import (
     parse_faults,
     resolve_settings,
 )
+from injector_sim.stamps import NS_PER_S
 
 
 @dataclass(slots=True)
@@ -129,7 +129,7 @@ class InjectorServer:
         self.params = params if params is not None else InjectorParams()
         self.clock = clock
         self.log = log or RateLimitedLog()
-        self.period_ns = max(1, round(NS / float(self.settings['publish_rate_hz'])))
+        self.period_ns = max(1, round(NS_PER_S / float(self.settings['publish_rate_hz'])))
         self._take_limits()
         self.models = ModelCache()
         self.models.get(self.params)
@@ -157,7 +157,7 @@ class InjectorServer:
         self.max_backlog_s = float(s['max_backlog_s'])
         self.max_catch_up_s = float(s['max_catch_up_s'])
         self.publish_command_sample = bool(s['publish_command_sample'])
-        self.max_schedule_horizon_ns = round(float(s['max_schedule_horizon_s']) * NS)
+        self.max_schedule_horizon_ns = round(float(s['max_schedule_horizon_s']) * NS_PER_S)
         self.max_scheduled = int(s['max_scheduled'])
         self.supply_voltage_deadband_v = float(s['supply_voltage_deadband_v'])
 
@@ -171,10 +171,10 @@ class InjectorServer:
         self._now_ns = now_ns
         origin = self.origin_ns
         if origin is None or now_ns < origin + max(
-                round(i.stepper.t_s * NS) for i in self.injectors):
+                round(i.stepper.t_s * NS_PER_S) for i in self.injectors):
             if origin is not None:
-                self.log('warning', f'clock jumped back to {now_ns / NS:.9f} s: restarting the '
-                         'model seated')
+                self.log('warning', f'clock jumped back to {now_ns / NS_PER_S:.9f} s: '
+                         'restarting the model seated')
                 for injector in self.injectors:
                     injector.cut_reports('report cut by the clock jumping back')
                     injector.counters['clock_resets'] += 1
@@ -186,7 +186,7 @@ class InjectorServer:
         return True
 
     def model_time_s(self, t_ns: int) -> float:
-        return (t_ns - self.origin_ns) / NS
+        return (t_ns - self.origin_ns) / NS_PER_S
 
     # Grid.
     def catch_up(self) -> list[Batch]:
@@ -216,7 +216,7 @@ class InjectorServer:
             injector.feed_scheduled(self.origin_ns + k_last * self.period_ns)
         stepper = injector.stepper
         period_ns = self.period_ns
-        max_samples = max(1, int(self.max_backlog_s * NS // period_ns))
+        max_samples = max(1, int(self.max_backlog_s * NS_PER_S // period_ns))
         if k_last - k0 + 1 > max_samples:
             skip_to = k_last - max_samples
             counters = injector.counters
@@ -225,7 +225,7 @@ class InjectorServer:
             self.log.throttled(injector.label + ':overrun', lambda: (
                 f'{injector.label}: fell behind by {(k_last - k0 + 1) * period_ns / 1e6:.1f} ms: '
                 f'skipping {skip_to - k0 + 1} samples ({counters["overruns"]} overruns so far)'))
-            t_skip_s = skip_to * period_ns / NS
+            t_skip_s = skip_to * period_ns / NS_PER_S
             if t_skip_s - stepper.t_s > self.max_catch_up_s:
                 self.log.throttled(injector.label + ':fast_forward', lambda: (
                     f'{injector.label}: clock jumped {t_skip_s - stepper.t_s:.3f} s ahead: '
@@ -235,7 +235,7 @@ class InjectorServer:
             stepper.advance_to(t_skip_s)
             k0 = skip_to + 1
         ks = range(k0, k_last + 1)
-        samples = stepper.sample([k * period_ns / NS for k in ks])
+        samples = stepper.sample([k * period_ns / NS_PER_S for k in ks])
         origin_ns = self.origin_ns
         batch.samples += samples
         batch.stamps_ns += [origin_ns + k * period_ns for k in ks]
@@ -346,8 +346,8 @@ class InjectorServer:
             counters['beyond_horizon_commands'] += 1
             outcome.beyond_horizon += 1
             self.log.throttled(label + ':horizon', lambda: (
-                f'{label}: rejected an injection {(start_ns - t_ns) / NS:.6f} s ahead: beyond '
-                f'max_schedule_horizon_s={self.max_schedule_horizon_ns / NS:g} s '
+                f'{label}: rejected an injection {(start_ns - t_ns) / NS_PER_S:.6f} s ahead: '
+                f'beyond max_schedule_horizon_s={self.max_schedule_horizon_ns / NS_PER_S:g} s '
                 f'({counters["beyond_horizon_commands"]} so far)'))
             return
         if start_ns > t_ns and len(injector.scheduled) >= self.max_scheduled:
@@ -363,7 +363,7 @@ class InjectorServer:
         if start_ns > t_ns:
             injector.push_scheduled(start_ns, width_s)
             return
-        lateness_s = (t_ns - start_ns) / NS
+        lateness_s = (t_ns - start_ns) / NS_PER_S
         if lateness_s > 0.0:
             counters['late_commands'] += 1
             outcome.late += 1
@@ -385,7 +385,7 @@ class InjectorServer:
             outcome.revised_too_late += 1
             counters = injector.counters
             self.log.throttled(injector.label + ':late_revision', lambda: (
-                f'{injector.label}: an injection intended at {start_ns / NS:.9f} s came again '
+                f'{injector.label}: an injection intended at {start_ns / NS_PER_S:.9f} s came again '
                 f'with another width ({width_s:g} s) after it had started: ignored '
                 f'({counters["late_revisions"]} so far)'))
 
@@ -420,7 +420,7 @@ class InjectorServer:
             return None
         now_ns = self._now_ns
         self._sample_grid(injector, (now_ns - self.origin_ns) // self.period_ns, batch)
-        t_ns = max(now_ns, self.origin_ns + round(injector.stepper.t_s * NS))
+        t_ns = max(now_ns, self.origin_ns + round(injector.stepper.t_s * NS_PER_S))
         if injector.scheduled:
             injector.feed_scheduled(t_ns)
         injector.try_apply_params()

@@ -36,6 +36,7 @@ from injector_sim.interface import (
     split_input_topic,
     split_output_topic,
 )
+from injector_sim.stamps import NS_PER_S, sec_nanosec, stamp_ns
 from injector_sim.storage.bag_writer import (
     INFINITE_NS,
     BagError,
@@ -77,8 +78,7 @@ def is_recorded(topic: str, msgtype: str) -> bool:
 def qos_time(ns: int):
     from rosbags.interfaces import QosTime
 
-    ns = int(ns)
-    return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
+    return QosTime(*sec_nanosec(ns))
 
 
 def make_qos(*, history: int = 1, depth: int = 10, reliability: int = 1, durability: int = 2,
@@ -99,7 +99,8 @@ def make_qos(*, history: int = 1, depth: int = 10, reliability: int = 1, durabil
 # --- offline bags -----------------------------------------------------------------------------
 def _stamp(t_ns: int):
     time_cls = typestore().types['builtin_interfaces/msg/Time']
-    return time_cls(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+    sec, nanosec = sec_nanosec(t_ns)
+    return time_cls(sec=sec, nanosec=nanosec)
 
 
 def float64_message(value: float):
@@ -173,7 +174,7 @@ def write_simulation_bag(result, path: str | Path, *, rate_hz: float = DEFAULT_R
     t_end = float(t_src[-1])
     count = int(math.floor(t_end * rate_hz + 1e-9)) + 1
     t_grid = np.arange(count, dtype=float) / rate_hz
-    t_ns = start_ns + np.rint(t_grid * 1e9).astype(np.int64)
+    t_ns = start_ns + np.rint(t_grid * NS_PER_S).astype(np.int64)
 
     on_grid = len(t_src) == count and np.allclose(t_src, t_grid, rtol=0.0, atol=1e-12)
 
@@ -407,7 +408,7 @@ def read_traces(path: str | Path) -> dict[str, dict[str, np.ndarray]]:
                 i = 0
             else:
                 continue
-            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            stamp = stamp_ns(msg.header.stamp)
 
             def pick(values, i=i):
                 return float(values[i]) if len(values) > i else math.nan

@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from injector_sim.model.reports import REPORT_FIELDS, REPORT_NUMBER_FIELDS, PulseReport
+from injector_sim.stamps import NS_PER_S, sec_nanosec, seconds_to_ns
 
 NOT_AVAILABLE = 'n/a'
 WARNING_SEPARATOR = '; '
@@ -22,7 +23,6 @@ SERVED_NUMBER_FIELDS = ('lateness_s', 'supply_voltage_v')
 the supply voltage the pulse ran with. Missing (older bags, ``simulate``) decode as None."""
 SERVED_TEXT_FIELDS = ('params_id',)
 """Text the node adds: the identifier of the parameter set in force. Missing: None."""
-_NS = 1_000_000_000
 
 
 def value_text(value: object, digits: int = 9) -> str:
@@ -37,14 +37,15 @@ def value_text(value: object, digits: int = 9) -> str:
 
 def stamp_text(t_ns: int) -> str:
     """``sec.nanosec`` of a clock instant, exact."""
-    return f'{t_ns // _NS}.{t_ns % _NS:09d}'
+    sec, nanosec = sec_nanosec(t_ns)
+    return f'{sec}.{nanosec:09d}'
 
 
 def parse_stamp(text: str | None) -> int | None:
     if not text or text == NOT_AVAILABLE:
         return None
     sec, _, nsec = text.partition('.')
-    return int(sec) * _NS + int(nsec.ljust(9, '0')[:9] if nsec else 0)
+    return int(sec) * NS_PER_S + int(nsec.ljust(9, '0')[:9] if nsec else 0)
 
 
 def report_dict(report: PulseReport) -> dict:
@@ -61,7 +62,7 @@ def report_values(report: PulseReport, origin_ns: int = 0,
     ``origin_ns``), every report field, warnings joined, then the ``served`` fields
     (:data:`SERVED_NUMBER_FIELDS`, :data:`SERVED_TEXT_FIELDS`) that are not None."""
     values: dict[str, object] = {
-        'start_stamp': stamp_text(origin_ns + round(report.start_s * _NS))}
+        'start_stamp': stamp_text(origin_ns + seconds_to_ns(report.start_s))}
     values.update({name: getattr(report, name) for name in REPORT_NUMBER_FIELDS})
     values['warnings'] = WARNING_SEPARATOR.join(report.warnings)
     for name, value in (served or {}).items():
