@@ -181,11 +181,11 @@ def measure_node(injectors: int, seconds: float, install: Path | None, *, pulses
     ``<log_dir>/node_<injectors>.log``."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
 
     from injector_sim.interface import JOINT_STATE, JOINT_STATE_TOPIC
+    from injector_sim.ros.qos import output_qos
     from injector_sim.ros.waiting import wait_for
 
     names = [f'inj{i + 1}' for i in range(injectors)] if injectors > 1 else ['']
@@ -208,7 +208,7 @@ def measure_node(injectors: int, seconds: float, install: Path | None, *, pulses
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node('bench_probe', context=context)
-    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    qos = output_qos()
     probe = names[0]
     prefix = {n: '/bench_injector/' + (f'{n}/' if n else '') for n in names}
     voltages: list[tuple[int, float, int]] = []  # (arrival, value, source timestamp)
@@ -404,7 +404,6 @@ def measure_scaling(injectors: int, subscription: str, seconds: float, install: 
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
@@ -415,7 +414,7 @@ def measure_scaling(injectors: int, subscription: str, seconds: float, install: 
         JOINT_STATE,
         OUTPUTS_BY_NAME,
     )
-    from injector_sim.ros.diagnostics import DIAGNOSTICS_QOS
+    from injector_sim.ros.qos import DIAGNOSTICS_QOS, output_qos
     from injector_sim.ros.waiting import wait_for
     from injector_sim.storage.report_codec import STATUS_SUFFIX
 
@@ -443,7 +442,7 @@ def measure_scaling(injectors: int, subscription: str, seconds: float, install: 
     rclpy.init(context=context)
     probe = rclpy.create_node('bench_scaling_probe', context=context)
     sinks = rclpy.create_node('bench_scaling_sinks', context=context)  # never spun
-    reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    reliable = output_qos()
     status_marker = STATUS_SUFFIX.encode()
     statuses: dict[str, list[tuple[int, int, int]]] = {}  # name: (stamp, samples, skipped)
     lags: list[tuple[int, int, int]] = []  # (reception ns, stamp ns, process) of lag samples
@@ -587,8 +586,7 @@ def floor_main(argv: Sequence[str]) -> int:
     from std_msgs.msg import Float64, Header
 
     from injector_sim.interface import DIAGNOSTICS_TOPIC, JOINT_STATE, SIGNAL_NAMES, joint_name
-    from injector_sim.ros.diagnostics import DIAGNOSTICS_QOS
-    from injector_sim.ros.node import output_qos
+    from injector_sim.ros.qos import DIAGNOSTICS_QOS, output_qos
     from injector_sim.serving import SERVING_SETTINGS
     from injector_sim.storage.report_codec import STATUS_SUFFIX
 
@@ -597,7 +595,7 @@ def floor_main(argv: Sequence[str]) -> int:
     batch_s = 1.0 / SERVING_SETTINGS['batch_rate_hz'].default
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)  # SIGINT: see the end
     node = rclpy.create_node(node_name)
-    qos = output_qos(int(SERVING_SETTINGS['qos_depth'].default))
+    qos = output_qos()
     outputs = []  # per injector: [(publisher, message, kind)]
     for name in names:
         topics = []

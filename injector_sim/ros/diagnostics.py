@@ -6,7 +6,6 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from injector_sim.serving.injector import InjectorSummary, ServedReport
 from injector_sim.stamps import set_stamp
@@ -17,12 +16,6 @@ from injector_sim.storage.report_codec import (
     report_values,
     value_text,
 )
-
-DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
-"""Reliable, 100 arrays deep: at 4 injectors x 50 Hz 0.5 s of slack (with 10 a briefly starved
-ECU lost 1-2 % of its reports); the ECU subscribes with it too (200 reports/s at 6000 rpm)."""
 
 
 def key_values(values: Mapping[str, object], digits: int = 9) -> list[KeyValue]:

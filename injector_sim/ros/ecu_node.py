@@ -61,9 +61,10 @@ from injector_sim.interface import (
 )
 from injector_sim.interface import NODE_NAME as INJECTOR_NODE_NAME
 from injector_sim.model.params import ParameterError
-from injector_sim.ros.diagnostics import DIAGNOSTICS_QOS, diagnostic_array, key_values
+from injector_sim.ros.diagnostics import diagnostic_array, key_values
 from injector_sim.ros.main import WorkerThread, run_until_signal
 from injector_sim.ros.parameters import declare_settings
+from injector_sim.ros.qos import DIAGNOSTICS_QOS
 from injector_sim.ros.schedule import Injection, horizon_message, schedule_qos
 from injector_sim.serving.settings import injector_names
 from injector_sim.settings import Setting

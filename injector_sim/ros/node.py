@@ -28,13 +28,7 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.publisher import Publisher
-from rclpy.qos import (
-    DurabilityPolicy,
-    HistoryPolicy,
-    QoSPolicyKind,
-    QoSProfile,
-    ReliabilityPolicy,
-)
+from rclpy.qos import QoSPolicyKind, QoSProfile
 from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.service import Service
 from rclpy.subscription import Subscription
@@ -62,7 +56,6 @@ from injector_sim.model.params import PARAMETER_NAMES, ParameterError, params_fr
 from injector_sim.model.stepper import Sample
 from injector_sim.resources import doc_path
 from injector_sim.ros.diagnostics import (
-    DIAGNOSTICS_QOS,
     diagnostic_array,
     injector_status,
     pulse_status,
@@ -74,6 +67,7 @@ from injector_sim.ros.parameters import (
     install_type_coercion,
     reject_undeclared_overrides,
 )
+from injector_sim.ros.qos import DIAGNOSTICS_QOS, INPUT_QOS, output_qos
 from injector_sim.ros.schedule import schedule_qos
 from injector_sim.serving import (
     SERVING_SETTINGS,
@@ -84,21 +78,6 @@ from injector_sim.serving import (
 from injector_sim.serving.injector import ServedReport
 from injector_sim.serving.settings import resolve_settings
 from injector_sim.stamps import NS_PER_S, sec_nanosec, stamp_ns
-
-
-def output_qos(depth: int = 100) -> QoSProfile:
-    """Samples: reliable (a recorder must lose nothing), volatile, keep last ``depth``."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
-
-
-INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
-"""Commands and gate: reliable, a lost message is a lost injection. Depth 100: a burst (the
-executor busy for a few ms, a command storm) is queued, not dropped; deeper would only let a
-flood beyond what the node can take delay every command (an input takes effect on receipt)."""
 
 QOS_POLICY_NAMES = {kind.value: kind.name for kind in QoSPolicyKind}
 

@@ -345,8 +345,9 @@ class VirtualInjectors:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
         from std_msgs.msg import Bool, Float64
+
+        from injector_sim.ros.qos import output_qos
 
         self.names = [n for n in names if n]
         ns = namespace.rstrip('/')
@@ -364,9 +365,7 @@ class VirtualInjectors:
         self._schedule_recording: ScheduleRecording | None = None
         self._float64, self._bool = Float64, Bool
         # deep reader histories: the probe's Python executor may fall behind for a while
-        self._qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                               reliability=ReliabilityPolicy.RELIABLE,
-                               durability=DurabilityPolicy.VOLATILE)
+        self._qos = output_qos()
         argv = list(command or find_executable('node'))
         argv += ['--ros-args', '-r', f'__node:={node_name}']
         if ns:
