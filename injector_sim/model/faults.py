@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from injector_sim.model.params import InjectorParams
+from injector_sim.model.params import InjectorParams, ParameterError
 
 STUCK_FRICTION_COEFFICIENT = 1e6
 """Static friction that no coil or spring force can overcome (a seized plunger)."""
@@ -50,9 +50,16 @@ FAULTS: dict[str, Fault] = {
 }
 
 
+def check_fault(fault: str, what: str = 'fault') -> None:
+    """Raise :class:`ParameterError` (a ValueError) unless ``fault`` names a fault of
+    :data:`FAULTS`; ``what`` says where the name came from. The one check of a fault name."""
+    if fault not in FAULTS:
+        raise ParameterError(f'{what} names unknown fault {fault!r}; expected one of '
+                             + ', '.join(FAULTS))
+
+
 def apply_fault(params: InjectorParams, fault: str) -> InjectorParams:
     """``params`` as the injector with ``fault``; ValueError for an unknown fault name."""
-    if fault not in FAULTS:
-        raise ValueError(f'unknown fault {fault!r}: expected one of ' + ', '.join(FAULTS))
+    check_fault(fault)
     changes = FAULTS[fault].change(params)
     return params.replace(**changes) if changes else params

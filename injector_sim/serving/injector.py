@@ -16,7 +16,7 @@ from functools import lru_cache
 from typing import NamedTuple
 
 from injector_sim.model.drivers import SwitchLevel
-from injector_sim.model.faults import FAULTS, apply_fault
+from injector_sim.model.faults import FAULTS, apply_fault, check_fault
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.reports import PulseReport
 from injector_sim.model.stepper import InjectorModel, InjectorStepper, Mode
@@ -394,8 +394,7 @@ class ServedInjector:
         report in progress is closed). Returns whether it changed."""
         if fault == self.fault:
             return False
-        if fault not in FAULTS:
-            raise ValueError(f'unknown fault {fault!r}: expected one of ' + ', '.join(FAULTS))
+        check_fault(fault, self.label)
         self.issue(self.stepper.finish())
         self.fault = fault
         self._restart(self.stepper.t_s)

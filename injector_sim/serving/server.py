@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from injector_sim.interface import SINGLE_INJECTOR_JOINT
-from injector_sim.model.faults import FAULTS
+from injector_sim.model.faults import FAULTS, check_fault
 from injector_sim.model.params import (
     PARAMETER_FIELDS,
     InjectorParams,
@@ -563,8 +563,7 @@ class InjectorServer:
         if unknown:
             raise ParameterError(f'faults: no injector named {unknown[0]!r}')
         for name, fault in faults.items():
-            if fault not in FAULTS:
-                raise ParameterError(f'faults: unknown fault {fault!r} for {name!r}')
+            check_fault(fault, f'faults: {name!r}')
         for injector in self.injectors:
             fault = faults.get(injector.name, 'none')
             if injector.set_fault(fault):

@@ -10,7 +10,7 @@ import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from injector_sim.model.faults import FAULTS
+from injector_sim.model.faults import FAULTS, check_fault
 from injector_sim.model.params import ParameterError
 from injector_sim.settings import Setting
 
@@ -43,9 +43,7 @@ def parse_faults(entries: Sequence[str], names: Sequence[str] | None) -> dict[st
         if entry == '':
             continue
         name, _, fault = entry.rpartition('=')
-        if fault not in FAULTS:
-            raise ParameterError(f'faults: {entry!r} names unknown fault {fault!r}; expected '
-                                 'one of ' + ', '.join(FAULTS))
+        check_fault(fault, f'faults: {entry!r}')
         if '=' in entry and name not in faults:
             if not check_names:
                 continue
