@@ -72,7 +72,11 @@ SIGNAL_NAMES = ('voltage_v', 'current_a', 'lift_m', 'velocity_m_per_s',
                 'electromagnetic_force_n', 'spring_force_n', 'pressure_force_n',
                 'friction_force_n', 'viscous_force_n', 'drag_force_n', 'mass_flow_kg_per_s',
                 'net_force_n')
-"""The signals of ``~/signals``, in order: the fields (and ``net_force_n``) of a model sample."""
+"""The signals of ``~/signals``, in order: the fields of a model sample after ``t_s`` and
+``mode``, then its ``net_force_n``; also the columns of a ``simulate`` trace after those two.
+The one list of the sample's signals outside the model (held to
+:class:`~injector_sim.model.stepper.Sample` by a test: importing the model here would load the
+compiler into every reader of the topic table)."""
 
 OUTPUTS_BY_NAME = {topic.name: topic for topic in OUTPUT_TOPICS}
 FLOAT_OUTPUTS = tuple(topic for topic in OUTPUT_TOPICS if topic.msg_type == FLOAT64)

@@ -8,17 +8,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from injector_sim.interface import SIGNAL_NAMES
 from injector_sim.model.compiled_automaton import CompiledAutomaton
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.reports import PulseReport
 from injector_sim.model.stepper import InjectorStepper, Sample
 from injector_sim.storage.report_codec import REPORT_NUMBER_FIELDS, report_dict
 
-TRACE_COLUMNS = ('t_s', 'mode', 'voltage_v', 'current_a', 'lift_m', 'velocity_m_per_s',
-                 'electromagnetic_force_n', 'spring_force_n', 'pressure_force_n',
-                 'friction_force_n', 'viscous_force_n', 'drag_force_n', 'net_force_n',
-                 'mass_flow_kg_per_s')
-"""Columns of a trace, in CSV order; forces in N (resisting forces positive when resisting)."""
+TRACE_COLUMNS = ('t_s', 'mode', *SIGNAL_NAMES)
+"""Columns of a trace, in CSV order: the instant, the mode and the signals of ``~/signals``;
+forces in N (resisting forces positive when resisting)."""
 
 SUMMARY_KEYS = tuple(k for k in REPORT_NUMBER_FIELDS if k not in ('start_s', 'width_s'))
 """Report fields the JSON summary lifts to its top level (the first pulse's)."""
