@@ -6,6 +6,7 @@ import argparse
 import importlib
 import sys
 
+from injector_sim.errors import InputError
 from injector_sim.model.params import ParameterError
 
 VERBS = {
@@ -44,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.run(args)
-    except (ParameterError, ValueError, FileNotFoundError) as error:
+    except (InputError, ParameterError, FileNotFoundError) as error:
         print(f'error: {error}', file=sys.stderr)
         return 2
 

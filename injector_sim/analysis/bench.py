@@ -36,6 +36,7 @@ import numpy as np
 
 from injector_sim.analysis import procstat
 from injector_sim.analysis.reference import solve_reference
+from injector_sim.errors import InputError
 from injector_sim.interface import OUTPUT_TOPICS, SIGNALS_TOPIC
 from injector_sim.model.compiled_automaton import CompiledAutomaton
 from injector_sim.model.params import InjectorParams
@@ -357,7 +358,7 @@ FLOOR = 'rclpy floor'
 def subscribed_topics(subscription: str) -> tuple[str, ...]:
     """The output topics of each injector that ``subscription`` (:data:`SUBSCRIPTIONS`) reads."""
     if subscription not in SUBSCRIPTIONS:
-        raise ValueError(f'unknown subscription {subscription!r}; '
+        raise InputError(f'unknown subscription {subscription!r}; '
                          f'one of {", ".join(SUBSCRIPTIONS)}')
     return {'lazy': (), 'all': tuple(t.name for t in OUTPUT_TOPICS),
             'signals': (SIGNALS_TOPIC,)}[subscription]

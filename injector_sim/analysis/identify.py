@@ -37,6 +37,7 @@ from typing import Protocol
 import numpy as np
 from scipy.optimize import brentq, least_squares
 
+from injector_sim.errors import InputError
 from injector_sim.model import physics
 from injector_sim.model.compiled_automaton import pulse_report
 from injector_sim.model.params import InjectorParams, ParameterError
@@ -129,7 +130,7 @@ _PENALTY = 1e3
 """Residual of a parameter set the schema refuses (a start or step outside what is allowed)."""
 
 
-class IdentificationError(ValueError):
+class IdentificationError(InputError):
     """Data that cannot be identified from, or a free set the data cannot determine."""
 
 

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from injector_sim.errors import InputError
+
 FORCE_CURVES = (('electromagnetic_force_n', 'F_e'), ('spring_force_n', 'F_s'),
                 ('pressure_force_n', 'F_p'), ('friction_force_n', 'F_f (static/kinetic)'),
                 ('viscous_force_n', 'F_v'), ('drag_force_n', 'F_df'))
@@ -30,7 +32,7 @@ def plot_traces(traces: Mapping[str, Mapping[str, np.ndarray]], out_path: str | 
     import matplotlib.pyplot as plt
 
     if not traces:
-        raise ValueError('nothing to plot: no traces')
+        raise InputError('nothing to plot: no traces')
     fig, axes = plt.subplots(len(traces), 2, figsize=(13, 4.2 * len(traces)), squeeze=False)
     for row, (name, trace) in zip(axes, traces.items(), strict=True):
         t_ms = np.asarray(trace['t_s']) * 1e3

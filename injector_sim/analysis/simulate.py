@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from injector_sim.errors import InputError
 from injector_sim.interface import SIGNAL_NAMES
 from injector_sim.model.compiled_automaton import CompiledAutomaton
 from injector_sim.model.params import InjectorParams
@@ -45,16 +46,16 @@ def pulse_train(pulse_width_s: float, pulses: int = 1, period_s: float | None = 
                 start_s: float = 1e-3) -> list[tuple[float, float]]:
     """``pulses`` pulses of ``pulse_width_s`` every ``period_s`` from ``start_s``."""
     if not math.isfinite(pulse_width_s) or pulse_width_s <= 0.0:
-        raise ValueError(f'--pulse-width {pulse_width_s!r}: expected a finite width > 0 s')
+        raise InputError(f'--pulse-width {pulse_width_s!r}: expected a finite width > 0 s')
     if pulses < 1:
-        raise ValueError(f'--pulses {pulses!r}: expected at least 1')
+        raise InputError(f'--pulses {pulses!r}: expected at least 1')
     if pulses > 1:
         if period_s is None:
-            raise ValueError('--period is required with --pulses > 1')
+            raise InputError('--period is required with --pulses > 1')
         if not math.isfinite(period_s) or period_s <= 0.0:
-            raise ValueError(f'--period {period_s!r}: expected a finite period > 0 s')
+            raise InputError(f'--period {period_s!r}: expected a finite period > 0 s')
         if period_s < pulse_width_s:
-            raise ValueError(f'--period {period_s!r} s is shorter than --pulse-width '
+            raise InputError(f'--period {period_s!r} s is shorter than --pulse-width '
                              f'{pulse_width_s!r} s: pulses would merge')
     return [(start_s + k * (period_s or 0.0), pulse_width_s) for k in range(pulses)]
 

@@ -13,6 +13,8 @@ import math
 import re
 from typing import Any
 
+from injector_sim.errors import InputError
+
 # SI unit -> {accepted spelling: factor to SI}. Spellings are matched case-sensitively first
 # (mA vs MA), then case-insensitively when unambiguous.
 UNITS: dict[str, dict[str, float]] = {
@@ -63,7 +65,7 @@ given in the wrong unit (milli-/kilo- prefixes, bar vs Pa)."""
 _NUMBER = re.compile(r'^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*$')
 
 
-class UnitError(ValueError):
+class UnitError(InputError):
     """A value whose unit is missing, unknown, of the wrong kind, or implausible."""
 
 

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from injector_sim.errors import InputError
 from injector_sim.interface import (
     CLOCK_TOPIC,
     CLOCK_TYPE,
@@ -168,7 +169,7 @@ def write_simulation_bag(result, path: str | Path, *, rate_hz: float = DEFAULT_R
     node's topics under ``/<name>``, resampled at ``rate_hz`` (the node's publish rate), log
     times and stamps = ``start_ns`` + simulated time. Returns messages per topic."""
     if not (math.isfinite(rate_hz) and rate_hz > 0.0):
-        raise ValueError(f'--bag-rate {rate_hz!r}: expected a finite rate > 0 Hz')
+        raise InputError(f'--bag-rate {rate_hz!r}: expected a finite rate > 0 Hz')
     trace = result.trace
     t_src = np.asarray(trace['t_s'], dtype=float)
     t_end = float(t_src[-1])

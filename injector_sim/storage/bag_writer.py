@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from functools import lru_cache
 from pathlib import Path
 
+from injector_sim.errors import InputError
 from injector_sim.storage.bag_metadata import (
     ROS_DISTRO,
     TYPESTORE_NAME,
@@ -44,7 +45,7 @@ _ROSBAGS_CHUNK_BYTES = 2**20
 """rosbags closes a chunk once it holds more than this."""
 
 
-class BagError(ValueError):
+class BagError(InputError):
     """A bag that cannot be written or read (missing, not a bag, corrupt)."""
 
 

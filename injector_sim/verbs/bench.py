@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
 from injector_sim.analysis import bench, workloads
+from injector_sim.errors import InputError
 from injector_sim.model.params import InjectorParams
 from injector_sim.resources import example_path
 
@@ -74,9 +76,37 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--json', action='store_true', help='print the results as JSON')
 
 
+POSITIVE_OPTIONS = ('seconds', 'reference_seconds', 'node_width', 'scaling_seconds')
+"""Options that must be a finite number > 0 (each is a stretch of time a rate is taken over)."""
+NON_NEGATIVE_OPTIONS = ('workload_seconds', 'workload_reference_seconds', 'node_seconds',
+                        'node_pulse_hz')
+"""Options that must be a finite number >= 0 (0 skips that part, or sends no commands)."""
+
+
+def check_arguments(args: argparse.Namespace) -> None:
+    """Raise :class:`InputError` naming the first option whose value is not allowed."""
+    for name in POSITIVE_OPTIONS + NON_NEGATIVE_OPTIONS:
+        value = getattr(args, name)
+        positive = name in POSITIVE_OPTIONS
+        if not math.isfinite(value) or value < 0 or (positive and value == 0):
+            raise InputError(f'--{name.replace("_", "-")} {value!r}: expected a finite number '
+                             + ('> 0' if positive else '>= 0'))
+    _workload_models(args)
+
+
+def _workload_models(args: argparse.Namespace) -> tuple[str, ...]:
+    models = tuple(m.strip() for m in args.workload_models.split(',') if m.strip())
+    unknown = sorted(set(models) - set(workloads.MODELS))
+    if unknown:
+        raise InputError(f'--workload-models: unknown {unknown}; known: '
+                         f'{", ".join(workloads.MODELS)}')
+    return models
+
+
 def run(args: argparse.Namespace) -> int:
     from injector_sim.ros.network import enforce_network_rule
 
+    check_arguments(args)
     params = InjectorParams()
     rc = 0
     results: dict = {'machine': bench.machine()}
@@ -109,11 +139,7 @@ def run(args: argparse.Namespace) -> int:
         row['vs_fastest_reference'] = row['real_time_factor'] / fastest_reference
     results['stepper'] = rows
     if args.workload_seconds > 0:
-        models = tuple(m.strip() for m in args.workload_models.split(',') if m.strip())
-        unknown = sorted(set(models) - set(workloads.MODELS))
-        if unknown:
-            raise SystemExit(f'bench: unknown --workload-models {unknown}; known: '
-                             f'{", ".join(workloads.MODELS)}')
+        models = _workload_models(args)
         results['workloads'] = workloads.run_workloads(
             args.workload_seconds, args.workload_reference_seconds, models=models,
             progress=lambda text: _say(f'workloads: {text}'))

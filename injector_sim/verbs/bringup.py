@@ -13,6 +13,7 @@ import os
 import sys
 from pathlib import Path
 
+from injector_sim.errors import InputError
 from injector_sim.ros.bringup import (
     LOG_LEVELS,
     MAX_CYLINDERS,
@@ -49,11 +50,11 @@ def run(args: argparse.Namespace) -> int:
     from injector_sim.ros.network import RANGE_VARIABLE, enforce_network_rule
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise ValueError(f'--duration {args.duration!r}: expected a finite time > 0 s')
+        raise InputError(f'--duration {args.duration!r}: expected a finite time > 0 s')
     if args.out and Path(args.out).exists():
-        raise ValueError(f'--out {args.out}: exists already (the recorder makes a new bag)')
+        raise InputError(f'--out {args.out}: exists already (the recorder makes a new bag)')
     if args.node_only and args.out:
-        raise ValueError('--out: --node-only starts no recorder')
+        raise InputError('--out: --node-only starts no recorder')
     if args.node_only:
         names = [n for n in args.injector_names.split(',') if n]
         processes = [node_process(params_file=args.params, names=names,

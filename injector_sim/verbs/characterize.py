@@ -16,6 +16,7 @@ from injector_sim.analysis.characterize import (
     sweep,
     write_outputs,
 )
+from injector_sim.errors import InputError
 from injector_sim.verbs import comma_floats
 from injector_sim.verbs.simulate import params_from_args
 
@@ -45,14 +46,14 @@ def run(args: argparse.Namespace) -> int:
     base = params_from_args(args)
     for width in args.widths:
         if not width > 0.0:
-            raise ValueError(f'--widths: {width!r} is not a pulse width > 0 s')
+            raise InputError(f'--widths: {width!r} is not a pulse width > 0 s')
     for pressure in args.inlet_pressures:
         base.replace(inlet_pressure_pa=pressure)
     for voltage in args.voltages:
         base.replace(supply_voltage_v=voltage)
 
     if args.jobs is not None and args.jobs < 1:
-        raise ValueError(f'--jobs {args.jobs}: expected at least 1')
+        raise InputError(f'--jobs {args.jobs}: expected at least 1')
     started = time.monotonic()
 
     def progress(done: int, total: int) -> None:

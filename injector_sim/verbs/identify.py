@@ -10,7 +10,8 @@ import time
 from pathlib import Path
 
 from injector_sim.analysis.identify import parse_bounds, write_outputs_atomically
-from injector_sim.analysis.units import UnitError, check_plausible
+from injector_sim.analysis.units import check_plausible
+from injector_sim.errors import InputError
 from injector_sim.model.params import DRIVER_KINDS, load_params_file, render_params_file
 from injector_sim.resources import default_params_path
 from injector_sim.verbs import comma_floats
@@ -90,7 +91,7 @@ def _base(args: argparse.Namespace):
 def run(args: argparse.Namespace) -> int:
     data = bool(args.datasheet or args.trace)
     if sum((data, bool(args.detection_table), bool(args.magnetics))) != 1:
-        raise ValueError('give one of --datasheet/--trace (either or both), --detection-table, '
+        raise InputError('give one of --datasheet/--trace (either or both), --detection-table, '
                          '--magnetics; they are not allowed together')
     if args.detection_table:
         return _detection_table(args)
@@ -107,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     if args.starts is None:
         args.starts = 1 if joint else 4
     if args.starts < 1:
-        raise ValueError(f'--starts {args.starts}: expected at least 1')
+        raise InputError(f'--starts {args.starts}: expected at least 1')
     base = _base(args)
     free = [v.strip() for v in args.free.split(',') if v.strip()] if args.free else None
     bounds = parse_bounds(args.bounds, base) if args.bounds else None
@@ -140,10 +141,7 @@ def _overrides(args: argparse.Namespace) -> dict[str, float]:
     for name, value in (('inlet_pressure_pa', args.inlet_pressure),
                         ('manifold_pressure_pa', args.manifold_pressure)):
         if value is not None:
-            try:
-                check_plausible(value, 'Pa', f'--{name[:-3].replace("_", "-")}')
-            except UnitError as error:
-                raise ValueError(str(error)) from None
+            check_plausible(value, 'Pa', f'--{name[:-3].replace("_", "-")}')
             overrides[name] = value
     return overrides
 
@@ -164,7 +162,7 @@ def _joint(args, base, free, bounds, overrides, progress) -> int:
 
     conditions = parse_conditions(args.predict, base) if args.predict else None
     if args.need is not None and not args.need > 0.0:
-        raise ValueError(f'--need {args.need}: expected a positive percentage')
+        raise InputError(f'--need {args.need}: expected a positive percentage')
     need_rel = NEED_REL if args.need is None else args.need / 100.0
     outcome = identify_joint(base, traces=args.trace or (), datasheet=args.datasheet,
                              free=free, bounds=bounds, overrides=overrides,

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from injector_sim.errors import InputError
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('bag', metavar='BAG', help='rosbag2 bag directory (or its .mcap file)')
@@ -33,9 +35,9 @@ def run(args: argparse.Namespace) -> int:
     from injector_sim.storage.bag import BagError, read_traces
 
     if not (math.isfinite(args.start) and args.start >= 0.0):
-        raise ValueError(f'--start {args.start!r}: expected a finite time >= 0 s')
+        raise InputError(f'--start {args.start!r}: expected a finite time >= 0 s')
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise ValueError(f'--duration {args.duration!r}: expected a finite time > 0 s')
+        raise InputError(f'--duration {args.duration!r}: expected a finite time > 0 s')
     bag = Path(args.bag)
     traces = read_traces(bag)
     if not traces:
@@ -43,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
                        'joint_states) in the bag')
     traces = {name: window(trace, args.start, args.duration) for name, trace in traces.items()}
     if not any(len(trace['t_s']) for trace in traces.values()):
-        raise ValueError(f'--start {args.start:g} s: no samples in that window')
+        raise InputError(f'--start {args.start:g} s: no samples in that window')
     out = Path(args.out) if args.out else bag.with_name(bag.name + '.png')
     counts = ', '.join(f'{name}: {len(trace["t_s"])} samples' for name, trace in traces.items())
     plot_traces(traces, out, title=f'{bag.name} ({counts})', force_curves=BAG_FORCE_CURVES)

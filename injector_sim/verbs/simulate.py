@@ -8,6 +8,7 @@ import math
 import sys
 
 from injector_sim.analysis.simulate import pulse_train, simulate, write_trace_csv
+from injector_sim.errors import InputError
 from injector_sim.model.params import DRIVER_KINDS, GAS_KINDS, InjectorParams, load_params_file
 from injector_sim.resources import default_params_path
 
@@ -69,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         return replay(args.replay, params, as_json=args.json)
     pulses = pulse_train(args.pulse_width, args.pulses, args.period)
     if not args.sample_period > 0.0:
-        raise ValueError(f'--sample-period {args.sample_period!r}: expected > 0 s')
+        raise InputError(f'--sample-period {args.sample_period!r}: expected > 0 s')
     # Each output samples at its own rate, and only when asked for: the JSON alone costs the
     # events only.
     sampled = None
@@ -79,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
         from injector_sim.storage.bag import write_simulation_bag
 
         if not (math.isfinite(args.bag_rate) and args.bag_rate > 0.0):
-            raise ValueError(f'--bag-rate {args.bag_rate!r}: expected a finite rate > 0 Hz')
+            raise InputError(f'--bag-rate {args.bag_rate!r}: expected a finite rate > 0 Hz')
         at_bag_rate = simulate(params, pulses, sample_period_s=1.0 / args.bag_rate)
         counts = write_simulation_bag(at_bag_rate, args.bag, rate_hz=args.bag_rate)
         print(f'bag: {args.bag} ({sum(counts.values())} messages)', file=sys.stderr)
@@ -90,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         from injector_sim.analysis.detection import detect_train
 
         if not (math.isfinite(args.sense_noise) and args.sense_noise >= 0.0):
-            raise ValueError(f'--sense-noise {args.sense_noise!r}: expected a finite rms >= 0 A')
+            raise InputError(f'--sense-noise {args.sense_noise!r}: expected a finite rms >= 0 A')
         detections = detect_train(params, pulses, noise_a=args.sense_noise)
         for pulse, found in zip(summary['pulses'], detections, strict=True):
             pulse['detected_full_open_s'] = found.full_open_s if found else None
