@@ -74,7 +74,11 @@ from injector_sim.ros.network import DomainError, child_env, choose_domain, loca
 from injector_sim.ros.schedule import Injection, ScheduleRecording, schedule_qos
 from injector_sim.ros.waiting import wait_for
 from injector_sim.stamps import seconds_to_ns, set_stamp, stamp_ns
-from injector_sim.storage.report_codec import REPORT_NUMBER_FIELDS, decode_report_values
+from injector_sim.storage.report_codec import (
+    REPORT_COUNTERS,
+    REPORT_NUMBER_FIELDS,
+    decode_report_values,
+)
 
 __all__ = ['PACKAGE', 'RECORDABLE_TOPICS', 'START_TOLERANCE_NS', 'STROKE_M', 'Diagnostic',
            'Injection', 'Process', 'PulseReport', 'Recording', 'ScheduleRecording',
@@ -287,8 +291,7 @@ class PulseReport:
 
 def _parse_report(injector: str, status: Diagnostic) -> PulseReport:
     v = decode_report_values(status.values)
-    counters = {k: int(v[k]) for k in ('commands', 'merged_commands', 'rejected_commands',
-                                       'overruns', 'skipped_samples') if k in v}
+    counters = {k: v[k] for k in REPORT_COUNTERS if k in v}
     return PulseReport(injector=injector, start_stamp_ns=v['start_stamp_ns'],
                        warnings=v['warnings'], level=status.level, counters=counters,
                        t=status.t, numbers={k: v[k] for k in REPORT_NUMBER_FIELDS},

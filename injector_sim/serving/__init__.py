@@ -9,7 +9,6 @@ topics and parameters into calls here and the returned batches into messages.
 
 from injector_sim.serving.injector import (
     COUNTERS,
-    REPORT_COUNTERS,
     InjectorSummary,
     ServedInjector,
     ServedReport,
@@ -17,6 +16,7 @@ from injector_sim.serving.injector import (
 from injector_sim.serving.log import RateLimitedLog
 from injector_sim.serving.server import Batch, InjectorServer, InputOutcome, InputStatus
 from injector_sim.serving.settings import SERVING_SETTINGS, parse_faults, resolve_settings
+from injector_sim.storage.report_codec import REPORT_COUNTERS
 
 __all__ = ['COUNTERS', 'REPORT_COUNTERS', 'SERVING_SETTINGS', 'Batch', 'InjectorServer',
            'InjectorSummary', 'InputOutcome', 'InputStatus', 'RateLimitedLog', 'ServedInjector',

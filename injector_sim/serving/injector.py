@@ -21,6 +21,7 @@ from injector_sim.model.params import InjectorParams
 from injector_sim.model.reports import PulseReport
 from injector_sim.model.stepper import InjectorModel, InjectorStepper, Mode
 from injector_sim.stamps import NS_PER_S
+from injector_sim.storage.report_codec import REPORT_COUNTERS
 
 SUPPLY_HISTORY = 256
 """Supply voltage changes an injector remembers, to give each report its pulse-start value."""
@@ -37,10 +38,6 @@ COUNTERS = ('commands', 'merged_commands', 'rejected_commands', 'scheduled_comma
             'fast_forwards', 'pulses', 'warned_pulses', 'parameter_changes', 'clock_resets',
             'fault_changes')
 """Every counter of an injector, in the order of its status."""
-
-REPORT_COUNTERS = ('commands', 'merged_commands', 'rejected_commands', 'overruns',
-                   'skipped_samples', 'fast_forwards', 'clock_resets')
-"""The counters a pulse report carries, as of when it was issued."""
 
 PROBLEM_COUNTERS = ('rejected_commands', 'merged_commands', 'late_commands',
                     'beyond_horizon_commands', 'schedule_overflows', 'dropped_scheduled',

@@ -23,6 +23,10 @@ SERVED_NUMBER_FIELDS = ('lateness_s', 'supply_voltage_v')
 the supply voltage the pulse ran with. Missing (older bags, ``simulate``) decode as None."""
 SERVED_TEXT_FIELDS = ('params_id',)
 """Text the node adds: the identifier of the parameter set in force. Missing: None."""
+REPORT_COUNTERS = ('commands', 'merged_commands', 'rejected_commands', 'overruns',
+                   'skipped_samples', 'fast_forwards', 'clock_resets')
+"""The injector's counters a pulse report carries, as of when it was issued (integers; those
+missing, in older bags, are left out when decoded)."""
 
 
 def value_text(value: object, digits: int = 9) -> str:
@@ -83,7 +87,7 @@ def report_level_message(report: PulseReport) -> tuple[int, str]:
 def decode_report_values(values: Mapping[str, str]) -> dict[str, object]:
     """Key/value strings of a pulse status as Python values: report numbers as float (None
     for n/a or missing), ``start_stamp_ns`` as int, warnings as the joined string; other keys
-    (the node's counters) as they are; the served fields as numbers or text (None if
+    as they are, but :data:`REPORT_COUNTERS` as int; the served fields as numbers or text (None if
     missing)."""
     decoded: dict[str, object] = dict(values)
     for name in REPORT_NUMBER_FIELDS:
@@ -94,6 +98,9 @@ def decode_report_values(values: Mapping[str, str]) -> dict[str, object]:
         decoded[name] = None if text == NOT_AVAILABLE else float(text)
     for name in SERVED_TEXT_FIELDS:
         decoded[name] = values.get(name)
+    for name in REPORT_COUNTERS:
+        if name in values:
+            decoded[name] = int(values[name])
     decoded['warnings'] = values.get('warnings', '')
     decoded['start_stamp_ns'] = parse_stamp(values.get('start_stamp'))
     return decoded

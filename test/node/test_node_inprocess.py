@@ -212,7 +212,7 @@ def test_a_command_becomes_messages_with_the_stepper_states(harness):
     v = decode_report_values(values(report))
     assert v['start_stamp_ns'] == t_cmd
     assert v['full_close_s'] == pytest.approx(2.137e-3, abs=2e-6)
-    assert v['commands'] == '1'
+    assert v['commands'] == 1
 
 
 def test_gate_and_bad_commands_through_topics(harness):
