@@ -15,6 +15,10 @@ JOINT_STATE = 'sensor_msgs/msg/JointState'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
 JOINT_TRAJECTORY = 'trajectory_msgs/msg/JointTrajectory'
 
+SAMPLE_RATE_HZ = 1000.0
+"""The node's sample rate by default (its ``publish_rate_hz``), and so that of a bag written
+offline (``simulate --bag``) and the rate a bag's sample stamps are checked against."""
+
 DIAGNOSTICS_TOPIC = '/diagnostics'
 CLOCK_TOPIC = '/clock'
 CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'

@@ -34,10 +34,10 @@ from pathlib import Path
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
-PACKAGE = 'injector_sim'
 
 # --- network rule (before anything imports rclpy) ---------------------------------------------
 sys.path.insert(0, str(REPO_ROOT))
+from injector_sim.resources import PACKAGE  # noqa: E402
 from injector_sim.ros.network import (  # noqa: E402
     DomainError,
     child_env,

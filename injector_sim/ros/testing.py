@@ -69,7 +69,7 @@ from injector_sim.interface import (
     OUTPUTS_BY_NAME,
     SCHEDULE_TOPIC,
 )
-from injector_sim.resources import executable_command, installed_executable
+from injector_sim.resources import PACKAGE, executable_command, installed_executable
 from injector_sim.ros.network import DomainError, child_env, choose_domain, localhost_discovery
 from injector_sim.ros.schedule import Injection, ScheduleRecording, schedule_qos
 from injector_sim.ros.waiting import wait_for
@@ -85,7 +85,6 @@ __all__ = ['PACKAGE', 'RECORDABLE_TOPICS', 'START_TOLERANCE_NS', 'STROKE_M', 'Di
            'VirtualInjectors', 'apply_network_rule', 'executable', 'find_executable',
            'network_env', 'pytest_configure', 'pytest_runtest_makereport', 'virtual_injectors']
 
-PACKAGE = 'injector_sim'
 STROKE_M = 0.4e-3
 """Nominal stroke of the paper's injector."""
 RECORDABLE_TOPICS = (*OUTPUTS_BY_NAME, *INPUT_TOPICS)

@@ -10,6 +10,7 @@ import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from injector_sim.interface import SAMPLE_RATE_HZ
 from injector_sim.model.faults import FAULTS, check_fault
 from injector_sim.model.params import ParameterError
 from injector_sim.settings import Setting
@@ -60,7 +61,8 @@ def _check_fault_names(name: str, entries: Sequence[str]) -> None:
 
 SERVING_SETTINGS: dict[str, Setting] = {
     'publish_rate_hz': Setting(
-        1000.0, 'sample rate of the outputs [Hz]; the period is rounded to whole nanoseconds',
+        SAMPLE_RATE_HZ,
+        'sample rate of the outputs [Hz]; the period is rounded to whole nanoseconds',
         read_only=True, minimum=1.0, maximum=100000.0),
     'batch_rate_hz': Setting(
         200.0, 'rate at which the sampler thread publishes the due samples in a batch [Hz]',

@@ -30,6 +30,7 @@ from injector_sim.interface import (
     JOINT_STATE,
     JOINT_STATE_TOPIC,
     OUTPUT_TOPICS,
+    SAMPLE_RATE_HZ,
     SIGNAL_NAMES,
     SIGNALS_TOPIC,
     is_plunger_joint,
@@ -61,7 +62,6 @@ from injector_sim.storage.report_codec import (
 FLOAT_COLUMNS = {topic.name: topic.sample_field for topic in FLOAT_OUTPUTS}
 """Float64 topic basename -> trace column (``injector_sim.analysis.simulate.TRACE_COLUMNS``)."""
 
-DEFAULT_RATE_HZ = 1000.0
 
 
 def is_recorded(topic: str, msgtype: str) -> bool:
@@ -163,7 +163,7 @@ def report_time_s(report, t_end_s: float) -> float:
     return t_end_s
 
 
-def write_simulation_bag(result, path: str | Path, *, rate_hz: float = DEFAULT_RATE_HZ,
+def write_simulation_bag(result, path: str | Path, *, rate_hz: float = SAMPLE_RATE_HZ,
                          name: str = 'injector', start_ns: int = 0) -> dict[str, int]:
     """Write an offline run (``injector_sim.analysis.simulate.SimulationResult``) as a bag with the
     node's topics under ``/<name>``, resampled at ``rate_hz`` (the node's publish rate), log
@@ -479,7 +479,7 @@ def _match_samples(x_log: np.ndarray, ref_log: np.ndarray, max_offset: int = 100
     return np.arange(n) + best
 
 
-def sample_period_check(stamps_ns: np.ndarray, rate_hz: float = DEFAULT_RATE_HZ) -> int:
+def sample_period_check(stamps_ns: np.ndarray, rate_hz: float = SAMPLE_RATE_HZ) -> int:
     """Number of missing samples in a sorted series of stamps taken every 1/rate_hz."""
     if len(stamps_ns) < 2:
         return 0

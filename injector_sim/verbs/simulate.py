@@ -9,6 +9,7 @@ import sys
 
 from injector_sim.analysis.simulate import pulse_train, simulate, write_trace_csv
 from injector_sim.errors import InputError
+from injector_sim.interface import SAMPLE_RATE_HZ
 from injector_sim.model.params import DRIVER_KINDS, GAS_KINDS, InjectorParams, load_params_file
 from injector_sim.resources import default_params_path
 
@@ -44,8 +45,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--plot', metavar='FILE.png', help='plot Fig. 5 and Fig. 6 panels')
     parser.add_argument('--bag', metavar='DIR',
                         help="write the node's topics as a rosbag2 bag (MCAP), simulated time")
-    parser.add_argument('--bag-rate', type=float, default=1000.0, metavar='HZ',
-                        help='sample rate of the --bag topics [Hz] (default: 1000, the node)')
+    parser.add_argument('--bag-rate', type=float, default=SAMPLE_RATE_HZ, metavar='HZ',
+                        help=f'sample rate of the --bag topics [Hz] (default: {SAMPLE_RATE_HZ:g}, '
+                             "the node's publish_rate_hz)")
     parser.add_argument('--replay', metavar='BAG',
                         help="re-run a recorded run's inputs (commands, schedule, gate, supply "
                              'voltage) with --params and compare its pulse reports with the '
