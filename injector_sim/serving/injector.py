@@ -11,7 +11,7 @@ import enum
 import hashlib
 import heapq
 import math
-from dataclasses import astuple
+from dataclasses import astuple, dataclass
 from functools import lru_cache
 from typing import NamedTuple
 
@@ -32,7 +32,7 @@ SETTLED_CURRENT_A = 1e-6
 COUNTERS = ('commands', 'merged_commands', 'rejected_commands', 'scheduled_commands',
             'late_commands', 'beyond_horizon_commands', 'schedule_overflows',
             'dropped_scheduled', 'duplicate_scheduled', 'revised_scheduled', 'late_revisions',
-            'supply_voltage_changes', 'rejected_supply_voltages',
+            'supply_voltage_changes', 'rejected_supply_voltages', 'failed_supply_models',
             'gate_edges', 'samples',
             'input_samples', 'coalesced_input_samples', 'overruns', 'skipped_samples',
             'fast_forwards', 'pulses', 'warned_pulses', 'parameter_changes', 'clock_resets',
@@ -42,7 +42,7 @@ COUNTERS = ('commands', 'merged_commands', 'rejected_commands', 'scheduled_comma
 PROBLEM_COUNTERS = ('rejected_commands', 'merged_commands', 'late_commands',
                     'beyond_horizon_commands', 'schedule_overflows', 'dropped_scheduled',
                     'late_revisions',
-                    'rejected_supply_voltages',
+                    'rejected_supply_voltages', 'failed_supply_models',
                     'overruns', 'clock_resets', 'fast_forwards')
 """Counters whose rise since the last summary makes the status a warning."""
 
@@ -126,11 +126,20 @@ class ModelCache:
         return model
 
 
+@dataclass
+class SupplyInput:
+    """The node's ``~/supply_voltage`` input, one object for all its injectors (they share
+    the battery): its one owner. Every stepper of every injector follows it, restarts too."""
+
+    volts: float | None = None
+    """The latest accepted input [V]; None: none since the parameter was set."""
+
+
 class ServedInjector:
     """One injector of a server. All methods expect the caller to serialise access."""
 
     def __init__(self, name: str, label: str, params: InjectorParams,
-                 models: ModelCache) -> None:
+                 models: ModelCache, supply: SupplyInput | None = None) -> None:
         self.name = name
         """'' for a node's single unnamed injector."""
         self.label = label
@@ -166,9 +175,8 @@ class ServedInjector:
         self.max_lateness_s = 0.0
         self.injected_mass_total_kg = 0.0
         """Sum of the injected mass of every pulse reported so far."""
-        self.supply_input_v: float | None = None
-        """The latest ``~/supply_voltage`` input (None: none since the parameter was set);
-        every new stepper starts with it."""
+        self.supply = supply if supply is not None else SupplyInput()
+        """The supply voltage input, shared with the server and its other injectors."""
         self._supply_history: list[tuple[float, float]] = []
         """(model time [s], volts) of the supply changes, ascending, the latest kept."""
         self.stepper = self._stepper(params, 0.0)
@@ -198,9 +206,9 @@ class ServedInjector:
     # Supply voltage.
     def set_supply_voltage(self, t_s: float, volts: float) -> None:
         """The supply from model time ``t_s`` (>= the model time) on: the stepper follows it
-        at once, whatever it is doing; so does every later stepper (restarts, resets)."""
+        at once, whatever it is doing; every later stepper (restarts, resets) starts with the
+        :attr:`supply` input, which the server sets."""
         self.stepper.set_supply_voltage(t_s, volts)
-        self.supply_input_v = volts
         self._note_supply(t_s, volts)
 
     def supply_voltage_at(self, t_s: float) -> float:
@@ -312,14 +320,12 @@ class ServedInjector:
     def _stepper(self, params: InjectorParams, t0_s: float) -> InjectorStepper:
         """A fresh stepper for ``params`` with this injector's fault, from ``t0_s`` (seated, or
         at the stop when stuck open), without inputs but the supply voltage input, if any
-        (dropped if the new parameters cannot take it, e.g. a lower drain clamp)."""
+        (valid whatever the parameters: no other parameter's validity depends on the supply,
+        :meth:`InjectorParams.with_supply_voltage`)."""
         stepper = InjectorStepper(self.models.get(apply_fault(params, self.fault)), t0_s=t0_s,
                                   start_open=FAULTS[self.fault].starts_open)
-        if self.supply_input_v is not None:
-            try:
-                stepper.set_supply_voltage(t0_s, self.supply_input_v)
-            except ValueError:
-                self.supply_input_v = None
+        if self.supply.volts is not None:
+            stepper.set_supply_voltage(t0_s, self.supply.volts)
         self._note_supply(t0_s, stepper.supply_voltage_v)
         return stepper
 

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import enum
 import math
+import traceback
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -49,6 +50,7 @@ from injector_sim.serving.injector import (
     Repeat,
     ServedInjector,
     ServedReport,
+    SupplyInput,
 )
 from injector_sim.serving.log import RateLimitedLog
 from injector_sim.serving.settings import (
@@ -81,6 +83,9 @@ class InputStatus(enum.Enum):
     """A gate level equal to the current one."""
     NO_CLOCK = 'no_clock'
     """The clock has not started (sim time without /clock yet): ignored."""
+    FAILED = 'failed'
+    """A valid input that could not be taken: building the model at that supply voltage
+    failed (a bug: logged with its traceback, counted as ``failed_supply_models``)."""
 
 
 @dataclass(slots=True)
@@ -133,15 +138,15 @@ class InjectorServer:
         self._take_limits()
         self.models = ModelCache()
         self.models.get(self.params)
+        self.supply = SupplyInput()
+        """The ``~/supply_voltage`` input, shared by every injector (its one owner)."""
         names = injector_names(self.settings['injector_names'])
         self.injectors = [ServedInjector(n, label + (f'/{n}' if n else ''), self.params,
-                                         self.models) for n in (names or [''])]
+                                         self.models, self.supply) for n in (names or [''])]
         self._by_name = {injector.name: injector for injector in self.injectors}
         self._by_joint = dict(self._by_name)
         if names == []:
             self._by_joint[SINGLE_INJECTOR_JOINT] = self.injectors[0]
-        self.supply_input_v: float | None = None
-        """The latest accepted ``~/supply_voltage`` (None: none since the parameter was set)."""
         self.origin_ns: int | None = None
         """Node-clock instant of model time 0; None until the clock has started."""
         self._now_ns = 0
@@ -451,10 +456,15 @@ class InjectorServer:
         counters['samples'] += 1
 
     @property
+    def supply_input_v(self) -> float | None:
+        """The latest accepted ``~/supply_voltage`` (None: none since the parameter was set)."""
+        return self.supply.volts
+
+    @property
     def supply_voltage_v(self) -> float:
         """The supply in force: the latest input, else the parameter."""
-        return self.supply_input_v if self.supply_input_v is not None \
-            else self.params.supply_voltage_v
+        volts = self.supply.volts
+        return volts if volts is not None else self.params.supply_voltage_v
 
     def supply_voltage(self, volts: float) -> InputOutcome:
         """The supply voltage (the battery) from now on, for every injector at once.
@@ -464,24 +474,33 @@ class InjectorServer:
         its dead time lifts off later after a dip); nothing waits. The parameter
         ``supply_voltage_v`` does not change. A value the parameter could not take (outside
         its range, not above the drain clamp) is rejected (counted); one within
-        ``supply_voltage_deadband_v`` of the supply in force is UNCHANGED."""
+        ``supply_voltage_deadband_v`` of the supply in force is UNCHANGED. A failure to build
+        the models at a valid value is a bug, not the value's: FAILED, logged with its
+        traceback and counted as ``failed_supply_models``."""
         volts = float(volts)
         try:
             params_from_mapping({'supply_voltage_v': volts}, base=self.params)
-            if abs(volts - self.supply_voltage_v) <= self.supply_voltage_deadband_v:
-                return InputOutcome(InputStatus.UNCHANGED, None, [])
-            for injector in self.injectors:  # the models at that voltage (built once)
-                injector.stepper.model.at_supply_voltage(volts)
-        except (ParameterError, ValueError) as error:
+        except ParameterError as error:
             reason = str(error)
             for injector in self.injectors:
                 injector.counters['rejected_supply_voltages'] += 1
             self.log.throttled('supply_voltage:rejected', lambda: (
                 f'supply_voltage {volts!r} V rejected: {reason}'))
             return InputOutcome(InputStatus.REJECTED, None, [])
+        if abs(volts - self.supply_voltage_v) <= self.supply_voltage_deadband_v:
+            return InputOutcome(InputStatus.UNCHANGED, None, [])
+        try:
+            for injector in self.injectors:  # the models at that voltage (built once)
+                injector.stepper.model.at_supply_voltage(volts)
+        except Exception:  # a bug, not the value: logged with its traceback and counted
+            for injector in self.injectors:
+                injector.counters['failed_supply_models'] += 1
+            self.log('error', f'supply_voltage {volts!r} V not taken: building the model at '
+                     f'that supply failed:\n{traceback.format_exc()}')
+            return InputOutcome(InputStatus.FAILED, None, [])
         if not self._started():
             return InputOutcome(InputStatus.NO_CLOCK, None, [])
-        self.supply_input_v = volts
+        self.supply.volts = volts
         batches = []
         t_ns = self._now_ns
         for injector in self.injectors:
@@ -534,17 +553,15 @@ class InjectorServer:
         settings = resolve_settings(setting_changes, base=self.settings)
         params = params_from_mapping(model_changes, base=self.params) if model_changes \
             else self.params
+        supply_from_parameter = 'supply_voltage_v' in model_changes \
+            and self.supply.volts is not None
         self.settings = settings
         self._take_limits()
         if 'faults' in setting_changes:
             self.set_faults(parse_faults(settings['faults'],
                                          injector_names(settings['injector_names'])))
-        supply_from_parameter = 'supply_voltage_v' in model_changes and any(
-            injector.supply_input_v is not None for injector in self.injectors)
         if supply_from_parameter:  # set again: the parameter is the supply once applied
-            self.supply_input_v = None
-            for injector in self.injectors:
-                injector.supply_input_v = None
+            self.supply.volts = None
         if params != self.params or supply_from_parameter:
             self.set_params(params)
         return self._issued_batches()

@@ -143,6 +143,43 @@ def test_supply_voltage_deadband_and_range(feed):
     assert f.injector().stepper.supply_voltage_v == 12.0
 
 
+def test_the_supply_input_has_one_owner_every_injector_follows(feed):
+    f = feed(injector_names=['a', 'b'])
+    f.at(T0_NS)
+    assert all(i.supply is f.server.supply for i in f.server.injectors)
+    f.take(f.server.supply_voltage(10.0).batches)
+    f.reconfigure(faults=['a=stuck_closed'])  # restarts a's stepper, not b's
+    f.take(f.server.reset())
+    f.run_to(T0_NS + 5 * MS)
+    assert [i.stepper.supply_voltage_v for i in f.server.injectors] == [10.0, 10.0]
+    assert f.server.supply_voltage_v == 10.0
+    f.reconfigure(supply_voltage_v=14.0)
+    f.run_to(T0_NS + 10 * MS)
+    assert f.server.supply_input_v is None
+    assert [i.stepper.supply_voltage_v for i in f.server.injectors] == [14.0, 14.0]
+
+
+def test_a_failure_to_build_the_model_is_a_bug_not_a_rejected_value(feed, monkeypatch):
+    from injector_sim.model.stepper import InjectorModel
+    from injector_sim.serving import InputStatus
+
+    def broken(model, volts):
+        raise RuntimeError('model building broke')
+
+    f = feed()
+    f.at(T0_NS)
+    monkeypatch.setattr(InjectorModel, '_build_at_supply', broken)
+    assert f.server.supply_voltage(9.0).status == InputStatus.FAILED
+    c = f.counters()
+    assert c['failed_supply_models'] == 1 and c['rejected_supply_voltages'] == 0
+    ((level, text),) = f.logs
+    assert level == 'error' and 'RuntimeError: model building broke' in text
+    assert 'Traceback' in text
+    assert f.server.supply_input_v is None
+    assert f.server.supply_voltage_v == f.injector().stepper.supply_voltage_v
+    assert 'failed_supply_models' in f.server.summary()[0].rises
+
+
 # --- reset ------------------------------------------------------------------------------------
 def test_reset_seats_the_model_and_clears_counters(feed):
     from injector_sim.model.stepper import Mode
