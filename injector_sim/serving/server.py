@@ -59,7 +59,7 @@ from injector_sim.serving.settings import (
     parse_faults,
     resolve_settings,
 )
-from injector_sim.stamps import NS_PER_S
+from injector_sim.stamps import NS_PER_S, seconds_to_ns
 
 
 @dataclass(slots=True)
@@ -135,7 +135,6 @@ class InjectorServer:
         self.clock = clock
         self.log = log or RateLimitedLog()
         self.period_ns = max(1, round(NS_PER_S / float(self.settings['publish_rate_hz'])))
-        self._take_limits()
         self.models = ModelCache()
         self.models.get(self.params)
         self.supply = SupplyInput()
@@ -155,16 +154,6 @@ class InjectorServer:
 
     def injector(self, name: str = '') -> ServedInjector:
         return self._by_name[name]
-
-    def _take_limits(self) -> None:
-        s = self.settings
-        self.max_pulse_width_s = float(s['max_pulse_width_s'])
-        self.max_backlog_s = float(s['max_backlog_s'])
-        self.max_catch_up_s = float(s['max_catch_up_s'])
-        self.publish_command_sample = bool(s['publish_command_sample'])
-        self.max_schedule_horizon_ns = round(float(s['max_schedule_horizon_s']) * NS_PER_S)
-        self.max_scheduled = int(s['max_scheduled'])
-        self.supply_voltage_deadband_v = float(s['supply_voltage_deadband_v'])
 
     # Clock.
     def _started(self) -> bool:
@@ -221,7 +210,7 @@ class InjectorServer:
             injector.feed_scheduled(self.origin_ns + k_last * self.period_ns)
         stepper = injector.stepper
         period_ns = self.period_ns
-        max_samples = max(1, int(self.max_backlog_s * NS_PER_S // period_ns))
+        max_samples = max(1, int(self.settings['max_backlog_s'] * NS_PER_S // period_ns))
         if k_last - k0 + 1 > max_samples:
             skip_to = k_last - max_samples
             counters = injector.counters
@@ -231,11 +220,12 @@ class InjectorServer:
                 f'{injector.label}: fell behind by {(k_last - k0 + 1) * period_ns / 1e6:.1f} ms: '
                 f'skipping {skip_to - k0 + 1} samples ({counters["overruns"]} overruns so far)'))
             t_skip_s = skip_to * period_ns / NS_PER_S
-            if t_skip_s - stepper.t_s > self.max_catch_up_s:
+            max_catch_up_s = self.settings['max_catch_up_s']
+            if t_skip_s - stepper.t_s > max_catch_up_s:
                 self.log.throttled(injector.label + ':fast_forward', lambda: (
                     f'{injector.label}: clock jumped {t_skip_s - stepper.t_s:.3f} s ahead: '
-                    f'fast-forwarding the model (exact over the last {self.max_catch_up_s:g} s)'))
-                injector.fast_forward(t_skip_s - self.max_catch_up_s)
+                    f'fast-forwarding the model (exact over the last {max_catch_up_s:g} s)'))
+                injector.fast_forward(t_skip_s - max_catch_up_s)
                 stepper = injector.stepper
             stepper.advance_to(t_skip_s)
             k0 = skip_to + 1
@@ -253,11 +243,12 @@ class InjectorServer:
         """One injection of ``width_s`` from now (the receipt instant)."""
         injector = self._by_name[name]
         counters = injector.counters
-        if not math.isfinite(width_s) or width_s <= 0.0 or width_s > self.max_pulse_width_s:
+        max_width_s = self.settings['max_pulse_width_s']
+        if not math.isfinite(width_s) or width_s <= 0.0 or width_s > max_width_s:
             counters['rejected_commands'] += 1
             self.log.throttled(injector.label + ':rejected', lambda: (
                 f'{injector.label}: rejected command {width_s!r} s: expected a finite pulse width '
-                f'> 0 and <= max_pulse_width_s={self.max_pulse_width_s:g} s '
+                f'> 0 and <= max_pulse_width_s={max_width_s:g} s '
                 f'({counters["rejected_commands"]} rejected so far)'))
             return InputOutcome(InputStatus.REJECTED, None, [])
         batch = Batch(injector)
@@ -335,31 +326,35 @@ class InjectorServer:
                       t_ns: int, outcome: ScheduleOutcome) -> None:
         counters = injector.counters
         label = injector.label
-        if not math.isfinite(width_s) or width_s <= 0.0 or width_s > self.max_pulse_width_s:
+        settings = self.settings
+        max_width_s = settings['max_pulse_width_s']
+        if not math.isfinite(width_s) or width_s <= 0.0 or width_s > max_width_s:
             counters['rejected_commands'] += 1
             outcome.rejected += 1
             self.log.throttled(label + ':rejected', lambda: (
                 f'{label}: rejected scheduled injection {width_s!r} s: expected a finite pulse '
-                f'width > 0 and <= max_pulse_width_s={self.max_pulse_width_s:g} s '
+                f'width > 0 and <= max_pulse_width_s={max_width_s:g} s '
                 f'({counters["rejected_commands"]} rejected so far)'))
             return
         repeat = injector.repeat_of(start_ns, width_s)
         if repeat is not None:
             self._count_repeat(injector, repeat, start_ns, width_s, outcome)
             return
-        if start_ns - t_ns > self.max_schedule_horizon_ns:
+        horizon_s = settings['max_schedule_horizon_s']
+        if start_ns - t_ns > seconds_to_ns(horizon_s):
             counters['beyond_horizon_commands'] += 1
             outcome.beyond_horizon += 1
             self.log.throttled(label + ':horizon', lambda: (
                 f'{label}: rejected an injection {(start_ns - t_ns) / NS_PER_S:.6f} s ahead: '
-                f'beyond max_schedule_horizon_s={self.max_schedule_horizon_ns / NS_PER_S:g} s '
+                f'beyond max_schedule_horizon_s={horizon_s:g} s '
                 f'({counters["beyond_horizon_commands"]} so far)'))
             return
-        if start_ns > t_ns and len(injector.scheduled) >= self.max_scheduled:
+        max_scheduled = settings['max_scheduled']
+        if start_ns > t_ns and len(injector.scheduled) >= max_scheduled:
             counters['schedule_overflows'] += 1
             outcome.overflowed += 1
             self.log.throttled(label + ':overflow', lambda: (
-                f'{label}: rejected a scheduled injection: max_scheduled={self.max_scheduled} '
+                f'{label}: rejected a scheduled injection: max_scheduled={max_scheduled} '
                 f'already waiting ({counters["schedule_overflows"]} so far)'))
             return
         counters['commands'] += 1
@@ -390,8 +385,8 @@ class InjectorServer:
             outcome.revised_too_late += 1
             counters = injector.counters
             self.log.throttled(injector.label + ':late_revision', lambda: (
-                f'{injector.label}: an injection intended at {start_ns / NS_PER_S:.9f} s came again '
-                f'with another width ({width_s:g} s) after it had started: ignored '
+                f'{injector.label}: an injection intended at {start_ns / NS_PER_S:.9f} s came '
+                f'again with another width ({width_s:g} s) after it had started: ignored '
                 f'({counters["late_revisions"]} so far)'))
 
     def gate(self, name: str, on: bool) -> InputOutcome:
@@ -439,7 +434,7 @@ class InjectorServer:
         Only when the input changed the switch level there (a merged command changes nothing
         at that instant), and at most one per grid period, so a command storm cannot multiply
         the output rate; the others are counted as ``coalesced_input_samples``."""
-        if not self.publish_command_sample:
+        if not self.settings['publish_command_sample']:
             return
         t_s = self.model_time_s(t_ns)
         stepper = injector.stepper
@@ -487,7 +482,7 @@ class InjectorServer:
             self.log.throttled('supply_voltage:rejected', lambda: (
                 f'supply_voltage {volts!r} V rejected: {reason}'))
             return InputOutcome(InputStatus.REJECTED, None, [])
-        if abs(volts - self.supply_voltage_v) <= self.supply_voltage_deadband_v:
+        if abs(volts - self.supply_voltage_v) <= self.settings['supply_voltage_deadband_v']:
             return InputOutcome(InputStatus.UNCHANGED, None, [])
         try:
             for injector in self.injectors:  # the models at that voltage (built once)
@@ -556,7 +551,6 @@ class InjectorServer:
         supply_from_parameter = 'supply_voltage_v' in model_changes \
             and self.supply.volts is not None
         self.settings = settings
-        self._take_limits()
         if 'faults' in setting_changes:
             self.set_faults(parse_faults(settings['faults'],
                                          injector_names(settings['injector_names'])))

@@ -305,13 +305,13 @@ def test_set_parameters_go_to_the_core(harness):
                       Parameter('qos_depth', value=5)):
         assert not node.set_parameters([read_only])[0].successful
     assert node.get_parameter('max_backlog_s').value == 0.25
-    assert node.server.max_backlog_s == 0.25
+    assert node.server.settings['max_backlog_s'] == 0.25
     h.command(0.005)
     h.run_to(T0_NS + 2 * MS)
     assert node.set_parameters([Parameter('supply_voltage_v', value=24),
                                 Parameter('max_backlog_s', value=0.5)])[0].successful
     injector = node.server.injector()
-    assert node.server.max_backlog_s == 0.5
+    assert node.server.settings['max_backlog_s'] == 0.5
     assert injector.pending_params.supply_voltage_v == 24.0, 'int accepted for a double'
     h.run_to(T0_NS + 30 * MS)
     assert injector.stepper.params.supply_voltage_v == 24.0

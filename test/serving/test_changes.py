@@ -100,8 +100,7 @@ def test_invalid_changes_are_rejected_and_change_nothing(feed):
 
         def state(server=server, injector=injector):
             s = injector.stepper
-            return (server.params, dict(server.settings), server.max_pulse_width_s,
-                    server.max_backlog_s, server.max_catch_up_s, server.publish_command_sample,
+            return (server.params, dict(server.settings),
                     injector.pending_params, injector.fault, id(s), s.t_s, s.mode,
                     s.schedule.intervals, dict(injector.counters))
 
