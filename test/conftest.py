@@ -24,6 +24,7 @@ Fixtures:
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import shutil
 import subprocess
@@ -232,3 +233,43 @@ def rclpy_node(request) -> Iterator:
 @pytest.fixture(name='wait_for', scope='session')
 def _wait_for_fixture() -> Callable[..., bool]:
     return wait_for
+
+
+# --- numba ------------------------------------------------------------------------------------
+NOT_COMPILING = ('numba does not compile in this process (INJECTOR_SIM_JIT=0, NUMBA_DISABLE_JIT=1 '
+                 'or numba missing): compiled against Python would compare Python with Python')
+
+
+def numba_compiles() -> bool:
+    """Whether the kernels are compiled here: the one place the tests decide it."""
+    from injector_sim.model import jit
+
+    return jit.ENABLED and not jit.numba.config.DISABLE_JIT
+
+
+@pytest.fixture
+def requires_numba() -> None:
+    """Skip, saying why, where the kernels run as Python."""
+    if not numba_compiles():
+        pytest.skip(NOT_COMPILING)
+
+
+@pytest.fixture
+def compiled_and_python(requires_numba) -> Callable[..., tuple[dict, dict]]:
+    """``run(script, timeout_s=600) -> (compiled, python)``: the JSON ``script`` prints, run in
+    a process with the kernels compiled and in one with ``INJECTOR_SIM_JIT=0``. The script
+    reports ``jit.ENABLED`` as ``'jit'``; each run is checked to be what it claims."""
+
+    def run(script: str, timeout_s: float = 600.0) -> tuple[dict, dict]:
+        outs = []
+        for jit_on in ('1', '0'):
+            env = dict(os.environ, INJECTOR_SIM_JIT=jit_on)
+            env['PYTHONPATH'] = os.pathsep.join([str(REPO_ROOT), env.get('PYTHONPATH', '')])
+            done = subprocess.run([sys.executable, '-c', script], env=env, capture_output=True,
+                                  text=True, check=True, timeout=timeout_s)
+            outs.append(json.loads(done.stdout))
+        compiled, python = outs
+        assert compiled['jit'] is True and python['jit'] is False
+        return compiled, python
+
+    return run

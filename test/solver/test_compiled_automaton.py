@@ -6,10 +6,7 @@ voltages and pressures; with and without its trajectory memo; and against scipy.
 import itertools
 import json
 import math
-import os
 import random
-import subprocess
-import sys
 
 import pytest
 
@@ -17,7 +14,7 @@ from injector_sim.analysis.bench import worst_event_error_s
 from injector_sim.analysis.characterize import sweep
 from injector_sim.analysis.reference import solve_reference
 from injector_sim.analysis.simulate import pulse_train, simulate
-from injector_sim.model import jit, kernels
+from injector_sim.model import kernels
 from injector_sim.model.compiled_automaton import CompiledAutomaton
 from injector_sim.model.extensions import EXTENSION_SWITCHES
 from injector_sim.model.params import InjectorParams
@@ -184,18 +181,9 @@ print(json.dumps(out))
 """
 
 
-def _subprocess_run(jit_on: str) -> dict:
-    env = dict(os.environ, INJECTOR_SIM_JIT=jit_on)
-    done = subprocess.run([sys.executable, '-c', SCRIPT], env=env, capture_output=True,
-                          text=True, check=True, timeout=600)
-    return json.loads(done.stdout)
-
-
-def test_compiled_and_python_runs_agree_bit_for_bit():
+def test_compiled_and_python_runs_agree_bit_for_bit(compiled_and_python):
     """``INJECTOR_SIM_JIT=0`` runs the same source as Python: the same numbers."""
-    compiled, python = _subprocess_run('1'), _subprocess_run('0')
-    assert compiled['jit'] == jit.ENABLED
-    assert not python['jit']
+    compiled, python = compiled_and_python(SCRIPT)
     assert compiled['runs'] == python['runs']
     assert all(math.isfinite(float.fromhex(v)) or v == 'nan'
                for run in compiled['runs'] for row in run for v in row)

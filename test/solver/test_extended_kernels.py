@@ -113,7 +113,7 @@ def _train(model: ExtendedModel, pulses: int = 3):
 
 @pytest.mark.parametrize('changes', [{}, {'iron_characteristic': 'linear',
                                           'eddy_current_model': 'none', 'driver': 'peak_hold'}])
-def test_compiled_loop_equals_the_same_loop_in_python(changes):
+def test_compiled_loop_equals_the_same_loop_in_python(changes, requires_numba):
     """The override path runs :func:`extended_kernels.extend_with` as Python; with the
     tabulated seat force as the override it computes what the compiled loop does."""
     p = dataclasses.replace(EXTENDED, **changes)
@@ -124,7 +124,7 @@ def test_compiled_loop_equals_the_same_loop_in_python(changes):
     assert compiled == python
 
 
-def test_compiled_run_equals_the_pure_python_process():
+def test_compiled_run_equals_the_pure_python_process(requires_numba):
     here = os.path.dirname(os.path.abspath(__file__))
     root = os.path.dirname(os.path.dirname(here))
     script = ('import json, sys; from test_extended_kernels import _train, EXTENDED; '

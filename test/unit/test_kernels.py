@@ -1,11 +1,6 @@
 """The compiled MOVING hot path against the same source run as Python: bit for bit."""
 
-import json
-import os
-import subprocess
-import sys
-
-from injector_sim.model import jit, kernels, stepper
+from injector_sim.model import kernels, stepper
 
 SCRIPT = r"""
 import json
@@ -26,18 +21,10 @@ print(json.dumps(out))
 """
 
 
-def _run(jit_on: str) -> dict:
-    env = dict(os.environ, INJECTOR_SIM_JIT=jit_on)
-    done = subprocess.run([sys.executable, '-c', SCRIPT], env=env, capture_output=True,
-                          text=True, check=True, timeout=300)
-    return json.loads(done.stdout)
-
-
-def test_compiled_and_python_kernels_agree_bit_for_bit():
-    compiled, python = _run('1'), _run('0')
-    assert compiled['jit'] == jit.ENABLED
-    assert not python['jit']
+def test_compiled_and_python_kernels_agree_bit_for_bit(compiled_and_python):
+    compiled, python = compiled_and_python(SCRIPT, timeout_s=300)
     assert compiled['runs'] == python['runs']
+    assert all(run['samples'] and run['transitions'] for run in compiled['runs'])
 
 
 def test_kernel_exit_codes_name_the_stepper_exits_in_name_order():
