@@ -2,7 +2,7 @@
 
 import pytest
 
-from injector_sim.analysis.bench import command_latencies
+from injector_sim.analysis.bench import LATENCIES, command_latencies
 
 MS = 1_000_000
 
@@ -29,7 +29,7 @@ def test_a_probe_that_lags_still_pairs_each_command_with_its_pulse():
 
 def test_a_command_without_a_pulse_is_left_out():
     out = command_latencies([(0, 0)], [(MS, 0.0, MS)], [], [])
-    assert out == {k: [] for k in out}
+    assert LATENCIES and out == {k: [] for k in LATENCIES}
 
 
 def test_simulate_process_measurement_subtracts_the_one_pulse_run():

@@ -20,8 +20,11 @@ def test_reads_this_process():
 def test_a_process_that_is_gone_reads_as_nan():
     proc = subprocess.run([sys.executable, '-c', 'import os; print(os.getpid())'],
                           capture_output=True, text=True, check=True)
-    pid = int(proc.stdout)  # exited and reaped: /proc/<pid> is gone (or a new process: skip)
-    if os.path.exists(f'/proc/{pid}'):
-        return
-    assert math.isnan(procstat.cpu_seconds(pid))
-    assert math.isnan(procstat.rss_kib(pid))
+    exited = int(proc.stdout)  # exited and reaped; Linux hands out pids in increasing order,
+    # so it is not reused before the pid counter wraps around
+    with open('/proc/sys/kernel/pid_max') as f:
+        never = int(f.read()) + 1  # above the largest pid: no such process can exist
+    for pid in (exited, never):
+        assert not os.path.exists(f'/proc/{pid}'), pid
+        assert math.isnan(procstat.cpu_seconds(pid))
+        assert math.isnan(procstat.rss_kib(pid))
