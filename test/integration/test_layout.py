@@ -31,14 +31,6 @@ def _venv_python(repo_root: Path) -> Path:
     return venv if venv.exists() else Path(sys.executable)
 
 
-def test_package_xml_parses_with_catkin_pkg(fresh_ws):
-    from catkin_pkg.package import parse_package
-
-    pkg = parse_package(str(fresh_ws['src'] / 'package.xml'))
-    assert pkg.name == PACKAGE
-    assert pkg.get_build_type() == 'ament_python'
-
-
 def test_colcon_lists_ament_python(fresh_ws, make_ros_env, repo_root):
     proc = subprocess.run(
         [str(_venv_python(repo_root)), '-m', 'colcon', '--log-base', os.devnull, 'list',

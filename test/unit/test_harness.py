@@ -4,8 +4,6 @@ import os
 import subprocess
 import sys
 
-import pytest
-
 
 def test_network_rule_is_enforced():
     assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
@@ -19,26 +17,6 @@ def test_subprocess_env_keeps_the_rule(make_ros_env):
     assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     assert env['ROS_DOMAIN_ID'] == os.environ['ROS_DOMAIN_ID']
     assert 'ROS_LOCALHOST_ONLY' not in env
-
-
-def test_package_xml_parses(repo_root):
-    catkin_pkg = pytest.importorskip('catkin_pkg.package')
-    pkg = catkin_pkg.parse_package(str(repo_root / 'package.xml'))
-    assert pkg.name == 'injector_sim'
-    assert pkg.package_format == 3
-    assert pkg.get_build_type() == 'ament_python'
-    assert [m.email for m in pkg.maintainers] == ['injector-sim@example.com']
-    exec_deps = {d.name for d in pkg.exec_depends}
-    assert {'rclpy', 'std_msgs', 'sensor_msgs', 'diagnostic_msgs'} <= exec_deps
-
-
-def test_version_matches_package_xml(repo_root):
-    import xml.etree.ElementTree as ET
-
-    import injector_sim
-
-    version = ET.parse(repo_root / 'package.xml').getroot().findtext('version')
-    assert injector_sim.__version__ == version
 
 
 def test_pip_wheel_is_refused(repo_root, tmp_path):

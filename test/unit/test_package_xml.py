@@ -1,6 +1,7 @@
-"""package.xml declares what the installed package imports, and nothing it does not: a user
-with a real ROS install gets every dependency from ``rosdep install`` (or the README's pip
-step where rosdep has no key)."""
+"""package.xml: an ament_python package of format 3 with the package's version, declaring what
+the installed package imports and nothing it does not (a user with a real ROS install gets
+every dependency from ``rosdep install``, or the README's pip step where rosdep has no key).
+The one test file that parses it."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ import sys
 from pathlib import Path
 
 import catkin_pkg.package
+
+from injector_sim.resources import PACKAGE
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -54,9 +57,24 @@ def imported_top_level_modules(root: Path) -> dict[str, set[str]]:
     return found
 
 
+def parsed() -> catkin_pkg.package.Package:
+    return catkin_pkg.package.parse_package(str(REPO / 'package.xml'))
+
+
 def declared() -> tuple[set[str], set[str]]:
-    package = catkin_pkg.package.parse_package(str(REPO / 'package.xml'))
+    package = parsed()
     return ({d.name for d in package.exec_depends}, {d.name for d in package.test_depends})
+
+
+def test_package_xml_is_the_ament_python_package_of_this_version():
+    import injector_sim
+
+    package = parsed()
+    assert package.name == PACKAGE
+    assert package.package_format == 3
+    assert package.get_build_type() == 'ament_python'
+    assert [m.email for m in package.maintainers] == ['injector-sim@example.com']
+    assert package.version == injector_sim.__version__
 
 
 def test_every_import_of_the_package_is_declared():
