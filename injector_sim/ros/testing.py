@@ -399,6 +399,9 @@ class VirtualInjectors:
         self._executor = SingleThreadedExecutor(context=self._context)
         self._executor.add_node(self.node)
         self._stop = threading.Event()
+        self.spin_error: BaseException | None = None
+        """What a callback of the probe raised (the spinner stops): raised again by
+        :meth:`wait_for` and :meth:`close`, so a callback's bug is not a later timeout."""
         self._spinner = threading.Thread(target=self._spin, name='virtual_injectors_spin',
                                          daemon=True)
         self._spinner.start()
@@ -441,8 +444,15 @@ class VirtualInjectors:
         try:
             while not self._stop.is_set():  # set by close(), before the executor shuts down
                 self._executor.spin_once(timeout_sec=0.1)
-        except (ExternalShutdownException, Exception):  # shut down under our feet: done
+        except ExternalShutdownException:  # the context shut down under our feet: done
             pass
+        except Exception as error:  # a callback's bug: raised in the test's thread
+            self.spin_error = error
+
+    def _raise_spin_error(self) -> None:
+        if self.spin_error is not None:
+            raise RuntimeError('a callback of the VirtualInjectors probe raised: '
+                               f'{self.spin_error!r}') from self.spin_error
 
     def _on_diagnostics(self, msg) -> None:
         now = time.monotonic()
@@ -466,8 +476,13 @@ class VirtualInjectors:
 
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float,
                  step_s: float = 0.02) -> bool:
-        """Poll ``predicate`` (the executor spins in the background) until true or timeout."""
-        return wait_for(predicate, timeout_s, step_s=step_s)
+        """Poll ``predicate`` (the executor spins in the background) until true or timeout;
+        raises what a probe callback raised instead of waiting on."""
+        self._raise_spin_error()
+        met = wait_for(lambda: self.spin_error is not None or predicate(), timeout_s,
+                       step_s=step_s)
+        self._raise_spin_error()
+        return met
 
     # Inputs.
     def command(self, name: str, width_s: float) -> None:
@@ -883,6 +898,7 @@ class VirtualInjectors:
             rclpy.shutdown(context=context)
         if errors:
             raise AssertionError('\n'.join(errors))
+        self._raise_spin_error()
 
     def __enter__(self) -> VirtualInjectors:
         return self

@@ -42,6 +42,20 @@ def test_close_ends_the_spinner_and_never_spins_a_shut_down_executor(installed_w
     assert calls == {'spins_after_shutdown': 0, 'shut_down': True}
 
 
+def test_a_callback_that_raises_is_raised_in_the_test_not_a_timeout(installed_ws,
+                                                                    make_ros_env, tmp_path):
+    with _rig(installed_ws, make_ros_env, tmp_path) as rig:
+        def broken(msg):
+            raise KeyError('a bug in a probe callback')
+
+        rig.node.create_subscription(type(rig._float64()), rig.prefix('inj1') + '/lift', broken,
+                                     rig._qos)
+        with pytest.raises(RuntimeError, match='a bug in a probe callback') as failure:
+            rig.wait_for(lambda: False, 30.0)
+        assert isinstance(failure.value.__cause__, KeyError)
+        rig.spin_error = None  # reported: close normally
+
+
 def test_a_node_that_exits_early_is_reported_with_its_code_and_log(installed_ws, make_ros_env,
                                                                    tmp_path):
     with pytest.raises(AssertionError) as failure:
