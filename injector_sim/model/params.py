@@ -26,10 +26,8 @@ MODEL_KINDS = ('paper', 'extended')
 (docs/physics_extensions.md). Every ``*_model`` set to ``paper`` is the paper bit for bit."""
 
 EXTENDED_MODEL_SERVED = True
-"""The extended model's elements exist (injector_sim.model.{magnetics,contacts,seat_force,coil},
-flow.SeriesFlow, drivers.DrainClampCircuit) but the stepper does not use them yet, so
-``model='extended'`` is refused rather than silently served as the paper's model. The
-integration (docs/physics_integration_notes.md) sets this to True."""
+"""The extended model is served (its own automaton, ``ExtendedStepper``); False would refuse
+``model='extended'`` rather than silently serve the paper's model."""
 
 MAGNETIC_NETWORK_SOURCE = (
     'identified: the reluctance network fitted to L(0) and Eq. 9 over the 0.4 mm stroke '
@@ -399,7 +397,9 @@ def params_from_mapping(values: Mapping[str, Any], *, base: InjectorParams | Non
 
 
 def read_ros_params_file(path: str | Path) -> dict[str, Any]:
-    """The ``ros__parameters`` mapping of a ROS 2 params file (first node entry)."""
+    """The ``ros__parameters`` mapping of a ROS 2 params file with one node entry (``/**:``
+    or a node name). A file with several is refused: which of them a node applies depends on
+    its name and namespace, which a file read on its own does not have."""
     import yaml
 
     path = Path(path)
@@ -412,6 +412,9 @@ def read_ros_params_file(path: str | Path) -> dict[str, Any]:
     if not isinstance(document, dict) or not document:
         raise ParameterError(f'params file {path}: expected a mapping of node name to '
                              "{'ros__parameters': {...}}")
+    if len(document) > 1:
+        raise ParameterError(f'params file {path}: {len(document)} node entries '
+                             f'({", ".join(map(repr, document))}); expected one (e.g. /**:)')
     node_name, entry = next(iter(document.items()))
     if not isinstance(entry, dict) or not isinstance(entry.get('ros__parameters'), dict):
         raise ParameterError(f'params file {path}: entry {node_name!r} has no '

@@ -110,6 +110,10 @@ def test_broken_files_give_clear_errors(tmp_path):
         load_params_file(_write(tmp_path, 'a: [1, 2\n'))
     with pytest.raises(ParameterError, match="no 'ros__parameters'"):
         load_params_file(_write(tmp_path, 'injector: {stroke_m: 1}\n'))
+    two = ("'/**': {ros__parameters: {stroke_m: 0.0004}}\n"
+           'injector: {ros__parameters: {stroke_m: 0.0003}}\n')
+    with pytest.raises(ParameterError, match=r"2 node entries \('/\*\*', 'injector'\)"):
+        load_params_file(_write(tmp_path, two))
 
 
 def test_replace_validates_and_refuses_unknown_names():
