@@ -98,21 +98,33 @@ def default_params_path() -> Path:
     return config_path(DEFAULT_PARAMS_FILE)
 
 
-def installed_executable(name: str, package: str = PACKAGE) -> Path:
-    """``<prefix>/lib/<package>/<name>`` of the first prefix on AMENT_PREFIX_PATH (the ament
-    index) that installs ``package``: what ``ros2 run package name`` starts, ros2cli or not."""
-    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
-        if not prefix:
-            continue
-        marker = Path(prefix) / 'share' / 'ament_index' / 'resource_index' / 'packages' / package
-        if marker.is_file():
-            exe = Path(prefix) / 'lib' / package / name
-            if exe.is_file() and os.access(exe, os.X_OK):
-                return exe
-            available = sorted(p.name for p in (Path(prefix) / 'lib' / package).glob('*'))
+def find_executable(name: str, package: str = PACKAGE,
+                    prefixes: Iterable[Path | str] | None = None) -> list[str]:
+    """The command line of executable ``name`` of ``package``, the one way to find one:
+    ``<prefix>/lib/<package>/<name>`` of the first of ``prefixes`` that has it (default: the
+    ament index, the AMENT_PREFIX_PATH entries that install ``package``: what ``ros2 run
+    package name`` starts, ros2cli or not); else, for injector_sim's own executables
+    (:data:`EXECUTABLES`), ``python -m <module>`` of this interpreter. FileNotFoundError says
+    what is missing (the package, or which executables it has)."""
+    searched = prefixes is not None
+    if prefixes is None:
+        prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)
+                    if p and (Path(p) / 'share' / 'ament_index' / 'resource_index' / 'packages'
+                              / package).is_file()]
+    prefixes = [Path(p) for p in prefixes if str(p)]
+    for prefix in prefixes:
+        exe = prefix / 'lib' / package / name
+        if exe.is_file() and os.access(exe, os.X_OK):
+            return [str(exe)]
+    if package == PACKAGE and name in EXECUTABLES:
+        return [sys.executable, '-m', EXECUTABLES[name]]
+    for prefix in prefixes:
+        if (prefix / 'lib' / package).is_dir():
+            available = sorted(p.name for p in (prefix / 'lib' / package).glob('*'))
             raise FileNotFoundError(f'package {package} (in {prefix}) has no executable '
                                     f'{name!r}; it has {available}')
-    raise FileNotFoundError(f'package {package!r} is not on AMENT_PREFIX_PATH (source the '
+    where = 'in the given prefixes' if searched else 'on AMENT_PREFIX_PATH'
+    raise FileNotFoundError(f'package {package!r} is not {where} (source the '
                             "workspace's install/setup.bash, or scripts/ros_env.sh)")
 
 
@@ -130,17 +142,6 @@ def installed_env(prefix: Path | str, base: Mapping[str, str] | None = None) -> 
         parts = [p for p in env.get(var, '').split(os.pathsep) if p and p != str(path)]
         env[var] = os.pathsep.join([str(path), *parts])
     return env
-
-
-def executable_command(name: str, prefixes: Iterable[Path | str] = ()) -> list[str]:
-    """Command line of executable ``name``: ``<prefix>/lib/injector_sim/<name>`` of the first
-    of ``prefixes`` (install prefixes) that has it, else ``python -m <module>`` of this
-    interpreter."""
-    for prefix in prefixes:
-        exe = Path(prefix) / 'lib' / PACKAGE / name
-        if str(prefix) and exe.is_file() and os.access(exe, os.X_OK):
-            return [str(exe)]
-    return [sys.executable, '-m', EXECUTABLES[name]]
 
 
 def _ament_share_dir() -> Path | None:

@@ -41,7 +41,7 @@ from injector_sim.interface import OUTPUT_TOPICS, SIGNALS_TOPIC
 from injector_sim.model.compiled_automaton import CompiledAutomaton
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.stepper import InjectorModel, InjectorStepper
-from injector_sim.resources import executable_command, installed_env
+from injector_sim.resources import find_executable, installed_env
 from injector_sim.stamps import NS_PER_S, set_stamp, stamp_ns
 
 PERIOD_S = 0.02
@@ -153,7 +153,7 @@ def profile_cold_stepper(params: InjectorParams, seconds: float = 1.0, top: int 
 def node_command(install: Path | None) -> list[str]:
     """The installed executable (what `ros2 run injector_sim node` starts) if built, else the
     module from this interpreter."""
-    return executable_command('node', [install] if install is not None else [])
+    return find_executable('node', prefixes=[install] if install is not None else None)
 
 
 LATENCIES = {

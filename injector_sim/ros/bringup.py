@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from injector_sim.interface import NODE_NAME
-from injector_sim.resources import installed_executable
+from injector_sim.resources import find_executable
 
 MAX_CYLINDERS = 16
 FIRING_ORDERS = {1: [1], 2: [1, 2], 3: [1, 3, 2], 4: [1, 3, 4, 2], 5: [1, 2, 4, 5, 3],
@@ -135,8 +135,7 @@ def run_bench(processes: Sequence[BenchProcess], log_dir: Path, duration_s: floa
     try:
         for process in processes:
             log = open(log_dir / f'{process.name}.log', 'wb')
-            argv = [str(installed_executable(process.executable)),
-                    *ros_arguments(process, namespace)]
+            argv = [*find_executable(process.executable), *ros_arguments(process, namespace)]
             print(f'bringup: {" ".join(argv)}', file=sys.stderr)
             started.append((process, subprocess.Popen(
                 argv, env=dict(env or os.environ), stdin=subprocess.DEVNULL, stdout=log,

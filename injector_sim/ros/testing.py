@@ -58,6 +58,7 @@ from pathlib import Path
 
 import pytest
 
+from injector_sim import resources
 from injector_sim.interface import (
     COMMAND_TOPIC,
     GATE_TOPIC,
@@ -68,8 +69,9 @@ from injector_sim.interface import (
     NODE_INPUT_TOPICS,
     OUTPUTS_BY_NAME,
     SCHEDULE_TOPIC,
+    SIGNALS_TOPIC,
 )
-from injector_sim.resources import PACKAGE, executable_command, installed_executable
+from injector_sim.resources import PACKAGE
 from injector_sim.ros.network import DomainError, child_env, choose_domain, localhost_discovery
 from injector_sim.ros.schedule import Injection, ScheduleRecording, schedule_qos
 from injector_sim.ros.waiting import wait_for
@@ -81,7 +83,7 @@ from injector_sim.storage.report_codec import (
 )
 
 __all__ = ['PACKAGE', 'RECORDABLE_TOPICS', 'START_TOLERANCE_NS', 'STROKE_M', 'Diagnostic',
-           'Injection', 'Process', 'PulseReport', 'Recording', 'ScheduleRecording',
+           'Injection', 'Process', 'ReceivedReport', 'Recording', 'ScheduleRecording',
            'VirtualInjectors', 'apply_network_rule', 'executable', 'find_executable',
            'network_env', 'pytest_configure', 'pytest_runtest_makereport', 'virtual_injectors']
 
@@ -123,22 +125,29 @@ def pytest_configure(config) -> None:
         raise pytest.UsageError(f'injector_sim.testing: {error}') from None
 
 
-def executable(package: str, name: str) -> str:
-    """Path of executable ``name`` of the installed ``package``: what ``ros2 run package name``
-    starts, found through the ament index (AMENT_PREFIX_PATH), with or without ros2cli.
+def find_executable(name: str = 'node', package: str = PACKAGE) -> list[str]:
+    """The command line of executable ``name`` of the installed ``package`` (what ``ros2 run
+    package name`` starts, found through the ament index: :func:`injector_sim.resources.
+    find_executable`); ``$INJECTOR_SIM_NODE`` for injector_sim's ``node`` if set.
     FileNotFoundError says what is missing (the package, or which executables it has)."""
-    return str(installed_executable(name, package))
-
-
-def find_executable(name: str = 'node') -> list[str]:
-    """Command line of an installed injector_sim executable: ``$INJECTOR_SIM_NODE`` (for
-    ``node``), else ``<prefix>/lib/injector_sim/<name>`` of the first AMENT_PREFIX_PATH entry
-    that has the package, else ``python -m <its module>`` of this interpreter
-    (``resources.EXECUTABLES``)."""
-    if name == 'node' and os.environ.get('INJECTOR_SIM_NODE'):
+    if package == PACKAGE and name == 'node' and os.environ.get('INJECTOR_SIM_NODE'):
         return [os.environ['INJECTOR_SIM_NODE']]
-    prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
-    return executable_command(name, prefixes)
+    return resources.find_executable(name, package)
+
+
+def executable(package: str, name: str) -> str:
+    """Deprecated: ``find_executable(name, package)``, a command line. The path of an
+    installed executable (FileNotFoundError if only ``python -m`` would run it)."""
+    import warnings
+
+    warnings.warn('injector_sim.testing.executable(package, name) is deprecated: use '
+                  'find_executable(name, package), a command line', DeprecationWarning,
+                  stacklevel=2)
+    argv = find_executable(name, package)
+    if len(argv) != 1:
+        raise FileNotFoundError(f'{package} {name} is not installed (it would run as '
+                                f'{" ".join(argv)})')
+    return argv[0]
 
 
 # --- processes ---------------------------------------------------------------------------------
@@ -244,8 +253,10 @@ class Diagnostic:
 
 
 @dataclass
-class PulseReport:
-    """A pulse report of one injector as received. Every report field
+class ReceivedReport:
+    """A pulse report of one injector as received (the model's own report is
+    :class:`injector_sim.model.reports.PulseReport`; this is its wire form with the node's
+    additions). Every report field
     (``storage.report_codec.REPORT_NUMBER_FIELDS``: ``start_s``, ``width_s``,
     ``opening_delay_s``, ..., ``injected_mass_kg``) reads as an attribute, ``None`` where the
     node says n/a; ``t`` is the receipt time in the test process (time.monotonic(): what
@@ -288,10 +299,21 @@ class PulseReport:
         return {**self.numbers, 'warnings': self.warnings}
 
 
-def _parse_report(injector: str, status: Diagnostic) -> PulseReport:
+def __getattr__(name: str):
+    if name == 'PulseReport':  # the former name, easily taken for the model's
+        import warnings
+
+        warnings.warn("injector_sim.testing.PulseReport is now ReceivedReport (the model's "
+                      'report is injector_sim.model.reports.PulseReport)', DeprecationWarning,
+                      stacklevel=2)
+        return ReceivedReport
+    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+
+
+def _parse_report(injector: str, status: Diagnostic) -> ReceivedReport:
     v = decode_report_values(status.values)
     counters = {k: v[k] for k in REPORT_COUNTERS if k in v}
-    return PulseReport(injector=injector, start_stamp_ns=v['start_stamp_ns'],
+    return ReceivedReport(injector=injector, start_stamp_ns=v['start_stamp_ns'],
                        warnings=v['warnings'], level=status.level, counters=counters,
                        t=status.t, numbers={k: v[k] for k in REPORT_NUMBER_FIELDS},
                        lateness_s=v['lateness_s'], supply_voltage_v=v['supply_voltage_v'],
@@ -299,10 +321,14 @@ def _parse_report(injector: str, status: Diagnostic) -> PulseReport:
 
 
 class Recording:
-    """Values of one output topic of one injector, as received (JointState: the lift)."""
+    """Values of one output topic of one injector, as received: ``values`` the topic's value
+    (joint_states: the lift; signals: its first signal, the voltage), ``signals`` every signal
+    of ``~/signals`` by name (:data:`~injector_sim.interface.SIGNAL_NAMES`; empty for the other
+    topics)."""
 
     def __init__(self) -> None:
         self.values: list[float] = []
+        self.signals: dict[str, list[float]] = {}
         self.times: list[float] = []  # time.monotonic() at receipt
         self.stamps_ns: list[int] = []
         """The sample instants on the node's clock (stamped topics: joint_states, signals;
@@ -321,6 +347,11 @@ class Recording:
     def since(self, mark: int) -> list[float]:
         return self.values[mark:]
 
+    def _add_signals(self, msg) -> None:
+        for name, value in zip(msg.name, msg.position, strict=True):
+            self.signals.setdefault(name, []).append(value)
+        self._add(msg.position[0], msg.header.stamp)
+
     def _add(self, value: float, stamp=None) -> None:
         self.values.append(value)
         self.times.append(time.monotonic())
@@ -332,13 +363,14 @@ class Recording:
 class VirtualInjectors:
     """The injector node as its own process plus a probe node in the test process.
 
-    ``names``: injector_names of the node (``[]``: one injector, topics directly under the
-    node); ``params``: node parameters (-p); ``node_name``/``namespace``: remaps;
-    ``command``: the node's command line (default :func:`find_executable`); ``env``: base
-    environment of the process (the network rule is applied on top).
+    ``names``: injector_names of the node (default ``[]``, as the node's: one injector,
+    topics directly under the node); ``params``: node parameters (-p);
+    ``node_name``/``namespace``: remaps; ``command``: the node's command line (default
+    :func:`find_executable`); ``env``: base environment of the process (the network rule is
+    applied on top).
     """
 
-    def __init__(self, names: Sequence[str] = ('inj1', 'inj2', 'inj3', 'inj4'),
+    def __init__(self, names: Sequence[str] = (),
                  params: Mapping[str, object] | None = None, *, node_name: str = 'injector',
                  namespace: str = '', command: Sequence[str] | None = None,
                  env: Mapping[str, str] | None = None, log_dir: Path | None = None,
@@ -360,7 +392,7 @@ class VirtualInjectors:
         self.processes: list[Process] = []
         self._lock = threading.Lock()
         self._diagnostics: list[Diagnostic] = []
-        self._reports: dict[str, list[PulseReport]] = {n: [] for n in self._keys()}
+        self._reports: dict[str, list[ReceivedReport]] = {n: [] for n in self._keys()}
         self._statuses: dict[str, list[Diagnostic]] = {n: [] for n in self._keys()}
         self._recordings: dict[tuple[str, str], Recording] = {}
         self._param_clients: dict = {}
@@ -427,6 +459,13 @@ class VirtualInjectors:
     # Topics.
     def _keys(self) -> list[str]:
         return self.names or ['']
+
+    def _key(self, name: str) -> str:
+        """``name`` if this node serves it, else a KeyError naming the ones it does."""
+        if name not in self._keys():
+            raise KeyError(f'{name!r} is not an injector of {self.node_fqn}: '
+                           f'{self._keys()} (None: every one)')
+        return name
 
     def prefix(self, name: str = '') -> str:
         """Topic prefix of injector ``name`` ('/injector/inj1'); also its hardware_id."""
@@ -512,7 +551,7 @@ class VirtualInjectors:
 
     # Outputs.
     def reports(self, name: str | None = None, since: float | None = None, *,
-                since_stamp_ns: int | None = None) -> list[PulseReport]:
+                since_stamp_ns: int | None = None) -> list[ReceivedReport]:
         """Pulse reports received (of ``name``, or all, in receipt order).
 
         ``since``: only those *received* after it, a ``time.monotonic()`` of the test process
@@ -532,7 +571,7 @@ class VirtualInjectors:
 
     def wait_reports(self, count: int, name: str | None = None, timeout_s: float = 10.0,
                      since: float | None = None, *,
-                     since_stamp_ns: int | None = None) -> list[PulseReport]:
+                     since_stamp_ns: int | None = None) -> list[ReceivedReport]:
         """Wait until ``count`` reports (of ``name``; ``since``, ``since_stamp_ns`` as in
         :meth:`reports`) arrived; returns them (asserts)."""
         ok = self.wait_for(lambda: len(self.reports(name, since, since_stamp_ns=since_stamp_ns))
@@ -554,19 +593,30 @@ class VirtualInjectors:
             return ''
         return f'; the node has ended: {self.node_process.describe()}'
 
-    def statuses(self, name: str = '') -> list[Diagnostic]:
-        """The node's periodic statuses of injector ``name`` (mode, fault, counters)."""
+    def statuses(self, name: str | None = None) -> list[Diagnostic]:
+        """The node's periodic statuses (mode, fault, counters) of injector ``name`` (None:
+        of every injector, in receipt order; '' is a single unnamed injector's name)."""
         with self._lock:
-            return list(self._statuses[name])
+            if name is not None:
+                return list(self._statuses[self._key(name)])
+            found = [d for n in self._keys() for d in self._statuses[n]]
+        return sorted(found, key=lambda d: d.t)
 
-    def counters(self, name: str = '', fresh_after: float | None = None,
+    def counters(self, name: str | None = None, fresh_after: float | None = None,
                  timeout_s: float = 5.0) -> dict[str, int]:
-        """The node's counters of injector ``name`` from its latest status (one received after
-        ``fresh_after`` (time.monotonic()) if given: waits for it)."""
+        """The node's counters of injector ``name`` from its latest status (None: summed over
+        every injector's latest, a single injector's own; one received after ``fresh_after``
+        (time.monotonic()) if given: waits for it)."""
+        keys = [self._key(name)] if name is not None else self._keys()
         if fresh_after is not None:
-            assert self.wait_for(lambda: any(s.t > fresh_after for s in self.statuses(name)),
-                                 timeout_s), f'no status of {name!r} within {timeout_s} s'
-        return _int_values(self.statuses(name)[-1].values)
+            assert self.wait_for(lambda: all(any(s.t > fresh_after for s in self.statuses(n))
+                                             for n in keys), timeout_s), (
+                f'no status of {keys} within {timeout_s} s')
+        total: dict[str, int] = {}
+        for n in keys:
+            for counter, value in _int_values(self.statuses(n)[-1].values).items():
+                total[counter] = total.get(counter, 0) + value
+        return total
 
     def wait_commands(self, count: int, name: str | None = None,
                       timeout_s: float = 10.0) -> dict[str, dict[str, int]]:
@@ -655,8 +705,8 @@ class VirtualInjectors:
 
     def record(self, name: str, topic: str, timeout_s: float = 10.0) -> Recording:
         """Start receiving ``~/<name>/<topic>`` (:data:`RECORDABLE_TOPICS`: current, lift,
-        voltage, force, mass_flow, joint_state (the lift), signals (the voltage, its first signal);
-        the inputs command, gate); returns its
+        voltage, force, mass_flow, joint_states (the lift), signals (every signal, in
+        :attr:`Recording.signals`); the inputs command, gate); returns its
         Recording once the first sample is in (inputs: at once; ``publishers()`` tells when
         your ECU's publisher is matched *with this recording*, not with the node: use
         :meth:`wait_connected`). An unknown injector or topic is a ValueError at once. Each
@@ -678,9 +728,10 @@ class VirtualInjectors:
                 JOINT_STATE:
             from sensor_msgs.msg import JointState
 
-            recording.subscription = self.node.create_subscription(
-                JointState, full, lambda m: recording._add(m.position[0], m.header.stamp),
-                self._qos)
+            add = recording._add_signals if topic == SIGNALS_TOPIC else (
+                lambda m: recording._add(m.position[0], m.header.stamp))
+            recording.subscription = self.node.create_subscription(JointState, full, add,
+                                                                   self._qos)
         else:
             kind = self._bool if topic == GATE_TOPIC else self._float64
             recording.subscription = self.node.create_subscription(
@@ -866,9 +917,9 @@ class VirtualInjectors:
                          remaps: Mapping[str, str] | None = None, name: str | None = None,
                          env: Mapping[str, str] | None = None) -> Process:
         """Start ``executable_name`` of the installed ``package`` (what ``ros2 run package
-        executable_name args`` would, found by :func:`executable`), with ``params`` as
+        executable_name args`` would, found by :func:`find_executable`), with ``params`` as
         ``-p key:=value`` and ``remaps`` as ``-r from:=to``; as :meth:`start_process`."""
-        argv = [executable(package, executable_name), *args]
+        argv = [*find_executable(executable_name, package), *args]
         ros_args = [a for k, v in (remaps or {}).items() for a in ('-r', f'{k}:={v}')]
         ros_args += [a for k, v in (params or {}).items()
                      for a in ('-p', f'{k}:={_param_text(v)}')]

@@ -11,7 +11,8 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from injector_sim.testing import VirtualInjectors, executable  # noqa: E402
+from injector_sim.interface import SIGNAL_NAMES  # noqa: E402
+from injector_sim.testing import VirtualInjectors, executable, find_executable  # noqa: E402
 
 pytestmark = pytest.mark.integration
 
@@ -75,6 +76,26 @@ def test_recording_a_topic_that_does_not_exist_names_the_ones_that_do(installed_
         with pytest.raises(ValueError, match=r"injectors \['inj1'\]"):
             rig.record('inj9', 'lift')
         assert rig.record('inj1', 'lift').values  # a real one still works
+        assert rig.wait_for(lambda: rig.statuses(), 10.0), 'None: every injector, named too'
+        assert {d.hardware_id for d in rig.statuses()} == {'/injector/inj1'}
+        assert 'commands' in rig.counters()
+        with pytest.raises(KeyError, match=r"'' is not an injector of /injector: \['inj1'\]"):
+            rig.statuses('')
+
+
+def test_the_default_rig_is_the_nodes_default_and_records_every_signal(installed_ws,
+                                                                        make_ros_env, tmp_path):
+    with VirtualInjectors(command=[str(installed_ws / 'lib/injector_sim/node')],
+                          env=make_ros_env(installed_ws), log_dir=tmp_path) as rig:
+        assert rig.topics == ['/injector'], 'one unnamed injector, as the node serves'
+        signals = rig.record('', 'signals')
+        assert rig.wait_for(lambda: len(signals.values) >= 5, 10.0)
+        n = len(signals.values)
+        assert set(signals.signals) == set(SIGNAL_NAMES)
+        assert all(len(values) >= n for values in signals.signals.values())
+        assert signals.signals['voltage_v'][:n] == signals.values[:n]
+        assert rig.wait_for(lambda: rig.statuses(), 10.0)
+        assert rig.statuses() == rig.statuses('')
 
 
 def test_an_ecu_that_never_connects_is_named_with_what_is_missing(installed_ws, make_ros_env,
@@ -94,12 +115,14 @@ def test_an_ecu_that_never_connects_is_named_with_what_is_missing(installed_ws, 
 def test_executable_is_found_through_the_ament_index(installed_ws, make_ros_env, monkeypatch):
     env = make_ros_env(installed_ws)
     monkeypatch.setenv('AMENT_PREFIX_PATH', env['AMENT_PREFIX_PATH'])
-    assert executable('injector_sim', 'ecu_demo') == str(installed_ws /
-                                                         'lib/injector_sim/ecu_demo')
+    installed = str(installed_ws / 'lib/injector_sim/ecu_demo')
+    assert find_executable('ecu_demo') == [installed]
     with pytest.raises(FileNotFoundError, match=r"no executable 'ecu'; it has \[.*'node'"):
-        executable('injector_sim', 'ecu')
+        find_executable('ecu', 'injector_sim')
     with pytest.raises(FileNotFoundError, match=r"'my_ecu' is not on AMENT_PREFIX_PATH"):
-        executable('my_ecu', 'ecu')
+        find_executable('ecu', 'my_ecu')
+    with pytest.deprecated_call():
+        assert executable('injector_sim', 'ecu_demo') == installed
 
 
 FAILING_TEST = """

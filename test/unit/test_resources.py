@@ -2,6 +2,8 @@
 
 from pathlib import Path
 
+import pytest
+
 from injector_sim import resources
 
 
@@ -31,13 +33,17 @@ def test_executables_are_the_console_scripts(repo_root):
     assert scripts == resources.EXECUTABLES
 
 
-def test_executable_command_prefers_an_install(tmp_path):
+def test_find_executable_prefers_an_install_and_says_what_is_missing(tmp_path):
     import sys
 
-    assert resources.executable_command('record', [tmp_path]) == [
+    assert resources.find_executable('record', prefixes=[tmp_path]) == [
         sys.executable, '-m', 'injector_sim.ros.recorder']
     exe = tmp_path / 'lib' / 'injector_sim' / 'record'
     exe.parent.mkdir(parents=True)
     exe.write_text('#!/bin/sh\n')
     exe.chmod(0o755)
-    assert resources.executable_command('record', ['', tmp_path]) == [str(exe)]
+    assert resources.find_executable('record', prefixes=['', tmp_path]) == [str(exe)]
+    with pytest.raises(FileNotFoundError, match=r"no executable 'ecu'; it has \['record'\]"):
+        resources.find_executable('ecu', prefixes=[tmp_path])
+    with pytest.raises(FileNotFoundError, match="'my_ecu' is not in the given prefixes"):
+        resources.find_executable('ecu', 'my_ecu', prefixes=[tmp_path / 'none'])
