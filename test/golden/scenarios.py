@@ -83,12 +83,12 @@ def run_node(overrides: dict[str, object], script: list[tuple]) -> dict:
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Bool, Float64
 
     from injector_sim.ros.node import InjectorNode
+    from injector_sim.ros.qos import reliable_qos
     from injector_sim.ros.waiting import wait_for
 
     context = rclpy.Context()
@@ -100,7 +100,7 @@ def run_node(overrides: dict[str, object], script: list[tuple]) -> dict:
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
     executor.add_node(driver)
-    qos = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE)
+    qos = reliable_qos(10000)
     joints: list = []
     currents: list = []
     reports: list = []

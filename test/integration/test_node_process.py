@@ -9,14 +9,14 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
 from injector_sim.analysis.procstat import cpu_seconds, rss_kib  # noqa: E402
+from injector_sim.ros.qos import output_qos  # noqa: E402
 
 pytestmark = pytest.mark.integration
 
-QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+QOS = output_qos()
 """The probe's readers keep 1 s, like the node's writers: with 100 a probe starved by the flood
 for more than 100 ms lost samples from its own reader history (seen once in CI: 289 ms)."""
 STROKE_M = 0.4e-3

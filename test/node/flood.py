@@ -37,15 +37,14 @@ def main(argv: list[str] | None = None) -> int:
     rate_hz = min(args.rate, 20000.0)
 
     import rclpy
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64
 
+    from injector_sim.ros.qos import reliable_qos
     from injector_sim.ros.waiting import wait_for
 
     rclpy.init()
     node = rclpy.create_node(f'flood_{os.getpid()}')
-    pub = node.create_publisher(Float64, args.topic,
-                                QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    pub = node.create_publisher(Float64, args.topic, reliable_qos(100))
     if not wait_for(pub.get_subscription_count, 30.0):
         print(f'flood: nobody subscribes {args.topic}', file=sys.stderr)
         return 1

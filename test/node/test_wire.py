@@ -63,8 +63,7 @@ def test_wire_is_what_a_publish_of_the_message_sends():
     """Through DDS: a reader receives the node's wire form of a message and the message
     published by rclpy with the same length and contents, and the strict CDR reader of the bags
     (rosbags, the recorder's) reads both."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-
+    from injector_sim.ros.qos import reliable_qos
     from injector_sim.ros.waiting import wait_for
     from injector_sim.storage.bag import typestore
 
@@ -72,7 +71,7 @@ def test_wire_is_what_a_publish_of_the_message_sends():
     rclpy.init(context=context)
     try:
         node = rclpy.create_node('test_wire', context=context)
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        qos = reliable_qos(10)
         received: list[bytes] = []
         node.create_subscription(JointState, '/test_wire', received.append, qos, raw=True)
         publisher = node.create_publisher(JointState, '/test_wire', qos)
