@@ -46,7 +46,7 @@ LAG_WARNINGS = ('fell behind', 'clock jumped')
 def _statuses(rclpy_node, statuses: list) -> None:
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from injector_sim.ros.diagnostics import DIAGNOSTICS_QOS
+    from injector_sim.ros.qos import DIAGNOSTICS_QOS
 
     rclpy_node.create_subscription(
         DiagnosticArray, '/diagnostics', lambda m: statuses.extend(

@@ -31,8 +31,9 @@ from injector_sim.model.params import (  # noqa: E402
 from injector_sim.model.reports import PulseReport  # noqa: E402
 from injector_sim.model.stepper import InjectorStepper  # noqa: E402
 from injector_sim.ros.diagnostics import injector_status, pulse_status  # noqa: E402
-from injector_sim.ros.node import InjectorNode, output_qos  # noqa: E402
+from injector_sim.ros.node import InjectorNode  # noqa: E402
 from injector_sim.ros.parameters import setting_descriptor  # noqa: E402
+from injector_sim.ros.qos import output_qos  # noqa: E402
 from injector_sim.ros.waiting import wait_for  # noqa: E402
 from injector_sim.serving import (  # noqa: E402
     REPORT_COUNTERS,
