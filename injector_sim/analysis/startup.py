@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from injector_sim.analysis import procstat
-from injector_sim.resources import executable_command, installed_env
+from injector_sim.resources import find_executable, installed_env
 
 RUNS = {'cold': 'empty numba cache (a fresh install without the warm-up)',
         'installed_first': 'the installed cache, first start',
@@ -36,9 +36,9 @@ def measure_first_sample(install: Path | None, *, numba_cache_dir: Path | None =
     ``command``: what starts the node (default: the installed executable of ``install``),
     e.g. ``['bash', 'scripts/run.sh', 'node']``."""
     import rclpy
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64
 
+    from injector_sim.ros.qos import reliable_qos
     from injector_sim.ros.waiting import wait_for
 
     env = installed_env(install) if install is not None else dict(os.environ)
@@ -51,9 +51,9 @@ def measure_first_sample(install: Path | None, *, numba_cache_dir: Path | None =
     node.create_subscription(
         Float64, f'/{NODE_NAME}/current',
         lambda _m, info: stamps.append(info['source_timestamp']),
-        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-    command = list(command or executable_command(
-        'node', [install] if install is not None else [])) + [
+        reliable_qos(10))
+    command = list(command or find_executable(
+        'node', prefixes=[install] if install is not None else None)) + [
         '--ros-args', '-r', f'__node:={NODE_NAME}', *node_args]
     log = tempfile.TemporaryFile()
     started_ns = time.time_ns()
