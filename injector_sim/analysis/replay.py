@@ -36,7 +36,8 @@ from injector_sim.interface import (
 )
 from injector_sim.model.params import InjectorParams
 from injector_sim.serving import InjectorServer, RateLimitedLog
-from injector_sim.serving.injector import NS, params_id
+from injector_sim.serving.injector import params_id
+from injector_sim.stamps import NS_PER_S, stamp_ns
 from injector_sim.storage.bag import read_sent_messages
 from injector_sim.storage.report_codec import (
     PULSE_STATUS_SUFFIX,
@@ -85,12 +86,9 @@ class RecordedRun:
             for values in reports:
                 stamp, start_s = parse_stamp(values.get('start_stamp')), values.get('start_s')
                 if stamp is not None and start_s not in (None, 'n/a'):
-                    return round((stamp - float(start_s) * NS) / self.period_ns) * self.period_ns
+                    period_ns = self.period_ns
+                    return round((stamp - float(start_s) * NS_PER_S) / period_ns) * period_ns
         return None
-
-
-def _stamp_ns(stamp) -> int:
-    return stamp.sec * NS + stamp.nanosec
 
 
 def _grid_period_ns(stamps: list[int]) -> int | None:
@@ -124,7 +122,7 @@ def read_run(path: str | Path) -> list[RecordedRun]:
     for topic, msgtype, log_ns, t_ns, msg in read_sent_messages(path):
         end_ns = max(end_ns, log_ns)
         if topic == CLOCK_TOPIC and msgtype == CLOCK_TYPE:
-            clock.append((t_ns, _stamp_ns(msg.clock)))
+            clock.append((t_ns, stamp_ns(msg.clock)))
         elif topic == DIAGNOSTICS_TOPIC:
             for status in msg.status:
                 if status.name.endswith(PULSE_STATUS_SUFFIX):
@@ -138,7 +136,7 @@ def read_run(path: str | Path) -> list[RecordedRun]:
                 joints.setdefault(namespace, msg.name[0] if len(msg.name) == 1 else '')
                 series = stamps.setdefault(namespace, [])
                 if len(series) < 4000:
-                    series.append(_stamp_ns(msg.header.stamp))
+                    series.append(stamp_ns(msg.header.stamp))
     injector_namespaces = set(stamps) | {ns for _, ns, kind, _ in inputs
                                          if kind in (COMMAND_TOPIC, GATE_TOPIC)}
     owners = _node_of(sorted(injector_namespaces), joints)
@@ -167,7 +165,7 @@ def read_run(path: str | Path) -> list[RecordedRun]:
         run.inputs.append(RecordedInput(t_ns, name, kind, msg))
     for run in runs.values():
         run.sim_time = bool(clock)
-        run.end_ns = (clock[-1][1] if clock else end_ns) + round(TAIL_S * NS)
+        run.end_ns = (clock[-1][1] if clock else end_ns) + round(TAIL_S * NS_PER_S)
     return list(runs.values())
 
 
@@ -221,7 +219,7 @@ def replay_run(run: RecordedRun, params: InjectorParams) -> ReplayResult:
     reports by pulse start."""
     now = [0]
     server = InjectorServer(params, {'injector_names': [n for n in run.injectors if n],
-                                     'publish_rate_hz': NS / run.period_ns},
+                                     'publish_rate_hz': NS_PER_S / run.period_ns},
                             clock=lambda: now[0], label=run.node.rstrip('/') or '/',
                             log=RateLimitedLog(lambda _level, _text: None))
     origin = run.origin_ns()
@@ -250,20 +248,20 @@ def replay_run(run: RecordedRun, params: InjectorParams) -> ReplayResult:
         elif item.kind == SUPPLY_VOLTAGE_TOPIC:
             collect(server.supply_voltage(msg.data).batches)
         elif item.kind == SCHEDULE_TOPIC:
-            points = [(_stamp_ns(p.time_from_start), list(p.positions)) for p in msg.points]
-            collect(server.schedule(_stamp_ns(msg.header.stamp), list(msg.joint_names),
+            points = [(stamp_ns(p.time_from_start), list(p.positions)) for p in msg.points]
+            collect(server.schedule(stamp_ns(msg.header.stamp), list(msg.joint_names),
                                     points).batches)
     now[0] = max(now[0], run.end_ns)
     collect(server.catch_up())
     intended: dict[str, set[int]] = {}  # per injector, the intended starts the bag asked for
     for item in run.inputs:
-        if item.kind == SCHEDULE_TOPIC and _stamp_ns(item.message.header.stamp) > 0:
-            reference = _stamp_ns(item.message.header.stamp)
+        if item.kind == SCHEDULE_TOPIC and stamp_ns(item.message.header.stamp) > 0:
+            reference = stamp_ns(item.message.header.stamp)
             for index, joint in enumerate(item.message.joint_names):
                 injector = server.joint_injector(joint)
                 if injector is not None:
                     intended.setdefault(injector.label, set()).update(
-                        reference + _stamp_ns(p.time_from_start) for p in item.message.points
+                        reference + stamp_ns(p.time_from_start) for p in item.message.points
                         if index < len(p.positions) and p.positions[index] > 0.0)
     pulses = []
     for name in run.injectors:
@@ -300,15 +298,15 @@ def _late_window(values: dict[str, str]) -> tuple[int, int]:
     """From the intended start of a late pulse to its end: the injections the node received
     late and started (or merged) there."""
     start = _start(values)
-    return (start - round(_number(values, 'lateness_s') * NS),
-            start + round(_number(values, 'width_s') * NS))
+    return (start - round(_number(values, 'lateness_s') * NS_PER_S),
+            start + round(_number(values, 'width_s') * NS_PER_S))
 
 
 def _intended_ns(values: dict[str, str]) -> int | None:
     """A scheduled pulse's intended start (its start less its lateness); None for a command."""
     if values.get('lateness_s') in (None, 'n/a'):
         return None
-    return _start(values) - round(_number(values, 'lateness_s') * NS)
+    return _start(values) - round(_number(values, 'lateness_s') * NS_PER_S)
 
 
 def _start(values: dict[str, str]) -> int:
@@ -389,6 +387,6 @@ def describe(result: ReplayResult) -> str:
     for p in differing:
         fields = [f'{name} {p.recorded.get(name)} -> {p.replayed.get(name)}'
                   for name in COMPARED_FIELDS if p.recorded.get(name) != p.replayed.get(name)]
-        lines.append(f'  {p.injector} at +{(p.start_ns - origin) / NS:.6f} s: '
+        lines.append(f'  {p.injector} at +{(p.start_ns - origin) / NS_PER_S:.6f} s: '
                      + ', '.join(fields))
     return '\n'.join(lines)
