@@ -2,7 +2,7 @@
 # Quick start 2: set up (scripts/bootstrap.sh), lint with ruff, run the whole pytest suite in the
 # project's ROS environment (installed workspace on PATH/PYTHONPATH/AMENT_PREFIX_PATH; the test
 # harness test/conftest.py claims its own ROS_DOMAIN_ID). Extra arguments go to pytest, e.g.
-#   bash scripts/test.sh -m 'not integration'      bash scripts/test.sh test/unit -x
+#   bash scripts/test.sh -m 'not integration'      bash scripts/test.sh test/model -x
 set -uo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"

@@ -12,7 +12,7 @@ order, same floating-point operations: the MOVING phase is the kernels'
 :func:`~injector_sim.model.kernels.derivative`), the guards :func:`kernels.locate_event`, the
 holds :func:`kernels.hold_current_a` and :func:`kernels.exp_crossing_s`; what is here is the
 automaton's control flow and the report bookkeeping of :class:`~injector_sim.model.reports.
-ReportTracker`, restated over arrays. test/solver/test_compiled_automaton.py holds it to the
+ReportTracker`, restated over arrays. test/model/test_compiled_automaton.py holds it to the
 stepper: same transitions, every instant and report quantity to the bit.
 
 Every driver is supported (collapse, freewheel, flyback; peak_hold with its PWM edges listed in

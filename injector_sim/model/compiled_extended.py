@@ -9,7 +9,7 @@ contacts' restitution and capture, the current cut at a collapse edge, the switc
 current zero, the open coil's flux decay) for a schedule known up front, in one numba call,
 with the report bookkeeping of :mod:`~injector_sim.model.compiled_reports`. Every element
 combination of the extended kernels runs (the config array carries them). Same segments in the
-same order, same floating-point operations: test/solver/test_compiled_extended.py holds it to
+same order, same floating-point operations: test/model/test_compiled_extended.py holds it to
 the stepper bit for bit.
 """
 

@@ -24,7 +24,7 @@ when it is sampled. No trajectory cache: every segment is integrated once, as it
 (docs/physics_integration_notes.md Sec. 2 describes the cache key if pulse trains need it).
 
 :func:`~injector_sim.analysis.extended_reference.solve_extended` is the scipy reference that
-this stepper is checked against (test/solver/test_extended_stepper.py).
+this stepper is checked against (test/model/test_extended_stepper.py).
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ and the constructor's ``parameter_overrides`` that ``declare_parameter`` will ap
 reads them to name an unknown parameter (rclpy ignores it silently) and to coerce a loosely
 typed value before rclpy refuses it (:mod:`injector_sim.ros.parameters`). Should rclpy rename
 or reshape the attribute, :func:`parameter_overrides` raises :class:`RclpyInternalsError`
-at node start instead of those checks switching off unnoticed; test/node/test_parameters_yaml.py
+at node start instead of those checks switching off unnoticed; test/ros/test_parameters_yaml.py
 holds the installed rclpy to what is read here.
 """
 

@@ -188,7 +188,7 @@ def test_command_flood_keeps_rate_grid_and_memory(ros_process, rclpy_node, wait_
     rss = {'before': rss_kib(process.pid)}
     cpu_before = cpu_seconds(process.pid)
     flood = subprocess.Popen(
-        [sys.executable, str(repo_root / 'test/node/flood.py'), '--rate', '10000',
+        [sys.executable, str(repo_root / 'test/ros/flood.py'), '--rate', '10000',
          '--duration', str(flood_s)], env=ros_env, stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True)
     try:

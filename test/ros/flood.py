@@ -2,7 +2,7 @@
 seconds on TOPIC (std_msgs/Float64, reliable), cycling through valid widths and garbage (NaN,
 +-inf, negative, zero, above max_pulse_width_s). Localhost only, bounded in count and time.
 
-    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=96 python test/node/flood.py \\
+    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST ROS_DOMAIN_ID=96 python test/ros/flood.py \\
         --rate 10000 --duration 10
 
 Prints one JSON line: {"sent": N, "seconds": S, "rate_hz": N / S}.
