@@ -7,10 +7,7 @@ analysis entry points that run it (``simulate`` events only, ``characterize``, `
 pulse times)."""
 
 import json
-import os
 import random
-import subprocess
-import sys
 
 import pytest
 
@@ -18,7 +15,6 @@ from injector_sim.analysis.characterize import sweep
 from injector_sim.analysis.identify import pulse_times
 from injector_sim.analysis.simulate import pulse_train, simulate
 from injector_sim.analysis.workloads import model_params
-from injector_sim.model import jit
 from injector_sim.model.compiled_automaton import CompiledAutomaton
 from injector_sim.model.extended_stepper import ExtendedModel, ExtendedStepper
 
@@ -138,18 +134,9 @@ print(json.dumps(out))
 """
 
 
-def _subprocess_run(jit_on: str) -> dict:
-    env = dict(os.environ, INJECTOR_SIM_JIT=jit_on)
-    done = subprocess.run([sys.executable, '-c', SCRIPT], env=env, capture_output=True,
-                          text=True, check=True, timeout=900)
-    return json.loads(done.stdout)
-
-
-def test_compiled_and_python_runs_agree_bit_for_bit():
+def test_compiled_and_python_runs_agree_bit_for_bit(compiled_and_python):
     """``INJECTOR_SIM_JIT=0`` runs the same source as Python: the same numbers."""
-    compiled, python = _subprocess_run('1'), _subprocess_run('0')
-    assert compiled['jit'] == jit.ENABLED
-    assert not python['jit']
+    compiled, python = compiled_and_python(SCRIPT, timeout_s=900)
     assert compiled['runs'] == python['runs']
     assert compiled['runs'] and all(compiled['runs'])
 
