@@ -33,6 +33,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+from injector_sim import stamps
 from injector_sim.ros.bringup import BenchProcess, bench_processes, ros_arguments
 from injector_sim.ros.network import (
     DDS_PROFILE_VARIABLE,
@@ -348,7 +349,7 @@ def read_bag_diagnostics(bag: Path, topics: Sequence[str]) -> list[dict]:
     ecu: dict[str, tuple[int, dict]] = {}
     node: dict[str, tuple[int, dict]] = {}
     for _topic, _type, _t_ns, message in read_messages(bag, ['/diagnostics']):
-        stamp_ns = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+        stamp_ns = stamps.stamp_ns(message.header.stamp)
         for status in message.status:
             if status.name.startswith(f'{ECU_NAME}: cylinder'):
                 ecu[status.hardware_id] = (stamp_ns, _status_values(status))
@@ -516,7 +517,7 @@ def drain_main(argv: list[str] | None = None) -> int:
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
 
-    from injector_sim.ros.diagnostics import DIAGNOSTICS_QOS
+    from injector_sim.ros.qos import DIAGNOSTICS_QOS
 
     rclpy.init()
     node = rclpy.create_node('two_hosts_drain')
@@ -527,7 +528,7 @@ def drain_main(argv: list[str] | None = None) -> int:
     node_stamps_ns: dict[str, int] = {}
 
     def on_diagnostics(message) -> None:
-        stamp_ns = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+        stamp_ns = stamps.stamp_ns(message.header.stamp)
         for status in message.status:
             if status.name.startswith(f'{ECU_NAME}: cylinder'):
                 statuses[status.name] = _status_values(status)

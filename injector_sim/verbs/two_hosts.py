@@ -14,6 +14,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from injector_sim.errors import InputError
+
 EMPTY_PROFILE = ('<?xml version="1.0" encoding="UTF-8" ?>\n'
                  '<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"><profiles>'
                  '<participant profile_name="fast_dds_defaults" is_default_profile="true">'
@@ -43,7 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from injector_sim.resources import installed_executable
+    from injector_sim.resources import find_executable
     from injector_sim.ros import two_hosts
     from injector_sim.ros.network import enforce_network_rule
 
@@ -54,8 +56,11 @@ def run(args: argparse.Namespace) -> int:
     if reason is not None:
         print(f'two-hosts: {reason}', file=sys.stderr)
         return 1
-    install = (Path(args.install) if args.install
-               else installed_executable('node').parent.parent.parent)
+    node = find_executable('node')
+    if not args.install and len(node) != 1:
+        raise InputError('two-hosts starts the installed node: build it (scripts/bootstrap.sh) '
+                         'or give --install')
+    install = Path(args.install) if args.install else Path(node[0]).parent.parent.parent
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix='injector_sim_two_hosts_'))
     out.mkdir(parents=True, exist_ok=True)
     profile = None
