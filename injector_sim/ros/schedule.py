@@ -16,13 +16,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from injector_sim import stamps
 from injector_sim.interface import SINGLE_INJECTOR_JOINT
 
 if TYPE_CHECKING:
     from rclpy.qos import QoSProfile
     from trajectory_msgs.msg import JointTrajectory
 
-NS = 1_000_000_000
 SCHEDULE_DEPTH = 100
 """Messages a ``~/schedule`` reader queues (a burst while its executor is busy)."""
 
@@ -64,24 +64,23 @@ def horizon_message(joints: Sequence[str], injections: Sequence[Injection]) -> J
         return msg
     column = {joint: k for k, joint in enumerate(joints)}
     reference_ns = min(i.intended_ns for i in injections)
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(reference_ns, NS)
+    stamps.set_stamp(msg.header.stamp, reference_ns)
     for injection in injections:
         positions = [0.0] * len(joints)
         positions[column[injection.injector]] = injection.width_s
         point = JointTrajectoryPoint(positions=positions)
-        point.time_from_start.sec, point.time_from_start.nanosec = divmod(
-            injection.intended_ns - reference_ns, NS)
+        stamps.set_stamp(point.time_from_start, injection.intended_ns - reference_ns)
         msg.points.append(point)
     return msg
 
 
 def message_injections(msg: JointTrajectory) -> list[Injection]:
     """The injections of a ``~/schedule`` message (widths 0 or not finite: none)."""
-    stamp_ns = msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+    stamp_ns = stamps.stamp_ns(msg.header.stamp)
     joints = ['' if j == SINGLE_INJECTOR_JOINT else j for j in msg.joint_names]
     found = []
     for point in msg.points:
-        offset_ns = point.time_from_start.sec * NS + point.time_from_start.nanosec
+        offset_ns = stamps.stamp_ns(point.time_from_start)
         for joint, width in zip(joints, point.positions, strict=False):
             if math.isfinite(width) and width > 0.0:
                 found.append(Injection(joint, stamp_ns + offset_ns if stamp_ns else None,
