@@ -31,6 +31,7 @@ class Cylinder:
     ledger: CommandLedger = field(default_factory=CommandLedger)
     schedule_topic: str | None = None  # the serving node's ~/schedule, once it is known
     joint: str = ''  # the injector's name on that node ('' for a node's single one)
+    node_schedule_publishers: int = 0  # matched by that node's ~/schedule, as it last said
     openings: int = 0
     unconfirmed: int = 0
     """Injections without their report ``report_timeout_s`` after their end, as last watched."""

@@ -41,11 +41,11 @@ def pulse_status(label: str, served: ServedReport) -> DiagnosticStatus:
                             message=message, hardware_id=label, values=key_values(values))
 
 
-def injector_status(summary: InjectorSummary,
-                    lifecycle_state: str | None = None) -> DiagnosticStatus:
+def injector_status(summary: InjectorSummary, lifecycle_state: str | None = None,
+                    extra: Mapping[str, object] | None = None) -> DiagnosticStatus:
     """An injector's periodic status: WARN while a fault is injected (naming it) or when
     problem counters rose (naming them). ``lifecycle_state`` (a managed node's: 'inactive',
-    'active') is a value too, and leads the message unless active."""
+    'active') is a value too, and leads the message unless active; ``extra``: more values."""
     fault = summary.values.get('fault', 'none')
     rises = summary.rises
     parts = [f'fault {fault} injected'] if fault != 'none' else []
@@ -53,7 +53,7 @@ def injector_status(summary: InjectorSummary,
         parts.append('since the last status: ' + ', '.join(f'{k} +{n}' for k, n in rises.items()))
     if lifecycle_state not in (None, 'active'):
         parts.insert(0, lifecycle_state)
-    values = dict(summary.values)
+    values = {**summary.values, **(extra or {})}
     if lifecycle_state is not None:
         values['lifecycle_state'] = lifecycle_state
     return DiagnosticStatus(

@@ -65,7 +65,7 @@ from injector_sim.ros.diagnostics import diagnostic_array, key_values
 from injector_sim.ros.main import WorkerThread, run_until_signal
 from injector_sim.ros.parameters import declare_settings
 from injector_sim.ros.qos import DIAGNOSTICS_QOS
-from injector_sim.ros.schedule import Injection, horizon_message, schedule_qos
+from injector_sim.ros.schedule import Injection, horizon_message, matched_publishers, schedule_qos
 from injector_sim.serving.settings import injector_names
 from injector_sim.settings import Setting
 from injector_sim.stamps import NS_PER_S, seconds_to_ns
@@ -89,11 +89,6 @@ STATUS_DIGITS = 6
 
 class ConfigError(ValueError):
     """Invalid startup parameters (exit code 1, no traceback)."""
-
-
-def parse_report(status: DiagnosticStatus) -> dict:
-    """A pulse report's key/values as Python values (storage.report_codec)."""
-    return decode_report_values({kv.key: kv.value for kv in status.values})
 
 
 SETTINGS: dict[str, Setting] = {
@@ -290,10 +285,10 @@ class EcuDemo(Node):
 
     def _injector_connected(self, cylinder: Cylinder) -> bool:
         """The node serving the injector is known, the graph shows its own subscription of its
-        ``~/schedule`` (not only someone else's, a recorder's), and our publisher matches every
-        known best-effort subscription of that topic (a reliable one cannot take a best-effort
-        publisher: an older node is named in the warning), so no injection is lost to
-        discovery."""
+        ``~/schedule`` (not a recorder's), our publisher matches every known best-effort one
+        of that topic (a reliable one cannot take best effort: named in the warning), and the
+        node's status counts every publisher we know of (ours too) as matched by it: a
+        best-effort reader drops what comes before its side matched (seconds under loss)."""
         if cylinder.schedule_topic is None:
             node = self._serving_node(cylinder)
             if node is None:
@@ -308,8 +303,9 @@ class EcuDemo(Node):
         serving = cylinder.schedule_topic[:-len(SCHEDULE_TOPIC) - 1]
         listening = any(f"{i.node_namespace.rstrip('/')}/{i.node_name}" == serving
                         for i in infos)
-        return listening and (self._schedule_pubs[cylinder.schedule_topic]
-                              .get_subscription_count() >= len(infos))
+        topic = cylinder.schedule_topic
+        return (listening and self._schedule_pubs[topic].get_subscription_count() >= len(infos)
+                and cylinder.node_schedule_publishers >= self.count_publishers(topic))
 
     def _wait_for_injectors(self) -> bool:
         """Start the engine once every injector listens (an injection published before that
@@ -325,8 +321,8 @@ class EcuDemo(Node):
             if not warned and time.monotonic() - started > WARN_AFTER_S:
                 warned = True
                 self.get_logger().warning(
-                    f'waiting for injectors {missing} (no node serves them yet, or its '
-                    '~/schedule subscription is reliable: the ECU sends best effort)')
+                    f'waiting for injectors {missing} (no node serves them, its ~/schedule '
+                    'subscription is reliable, or its status has not yet counted our publisher)')
             self._stop.wait(0.05)
         return False
 
@@ -468,7 +464,10 @@ class EcuDemo(Node):
                     continue  # not the serving node's (the ECU's own statuses share the id)
                 self._heard(cylinder)
                 if status.name.endswith(PULSE_STATUS_SUFFIX):
-                    self._on_report(cylinder, parse_report(status))
+                    values = {kv.key: kv.value for kv in status.values}
+                    self._on_report(cylinder, decode_report_values(values))
+                else:
+                    cylinder.node_schedule_publishers = matched_publishers(status.values)
 
     def _heard(self, cylinder: Cylinder) -> None:
         watch = self._watches.get(cylinder.schedule_topic)
@@ -536,8 +535,7 @@ class EcuDemo(Node):
             'schedule_lead_s': self.schedule_lead_s, 'injections': self.injections,
             'in_time': sum(c.ledger.in_time for c in self.cylinders),
             'late': sum(c.ledger.late for c in self.cylinders), 'fuel_cuts': self.fuel_cuts,
-            'resyncs': self.resyncs,
-            'unconfirmed': sum(c.unconfirmed for c in self.cylinders),
+            'resyncs': self.resyncs, 'unconfirmed': sum(c.unconfirmed for c in self.cylinders),
             'missing_reports': sum(c.ledger.missing_reports for c in self.cylinders),
             'schedule_messages': sum(h.messages for h in self._horizons.values()),
             'schedule_copies': sum(h.copies for h in self._horizons.values()),

@@ -68,7 +68,7 @@ from injector_sim.ros.parameters import (
     reject_undeclared_overrides,
 )
 from injector_sim.ros.qos import DIAGNOSTICS_QOS, INPUT_QOS, output_qos
-from injector_sim.ros.schedule import schedule_qos
+from injector_sim.ros.schedule import MATCHED_PUBLISHERS_KEY, schedule_qos
 from injector_sim.serving import (
     SERVING_SETTINGS,
     Batch,
@@ -274,6 +274,7 @@ class InjectorNode(Node):
             entities.append(self.create_subscription(
                 msg_class, '~/' + topic, callback, input_qos,
                 event_callbacks=self.qos_events('~/' + topic)))
+        self._schedule_subscription = entities[-2]
         entities.append(self.create_service(Trigger, '~/' + RESET_SERVICE, self._on_reset))
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                      DIAGNOSTICS_QOS)
@@ -463,12 +464,15 @@ class InjectorNode(Node):
 
     def publish_summary(self) -> None:
         """Periodic status per injector: counters; WARN if a fault is injected or a problem
-        counter rose since; a managed node's lifecycle state."""
+        counter rose since; a managed node's lifecycle state; the publishers its schedule
+        subscription matched."""
         with self.lock:
             summaries = self.server.summary()
             if summaries and self.pub_diagnostics is not None:
+                matched = {MATCHED_PUBLISHERS_KEY:
+                           self._schedule_subscription.get_publisher_count()}
                 self.pub_diagnostics.publish(diagnostic_array(self._now_ns(), [
-                    injector_status(s, self.lifecycle_state) for s in summaries]))
+                    injector_status(s, self.lifecycle_state, matched) for s in summaries]))
 
 
 class ManagedInjectorNode(LifecycleNodeMixin, InjectorNode):

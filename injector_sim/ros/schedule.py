@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -20,11 +20,16 @@ from injector_sim import stamps
 from injector_sim.interface import SINGLE_INJECTOR_JOINT
 
 if TYPE_CHECKING:
+    from diagnostic_msgs.msg import KeyValue
     from rclpy.qos import QoSProfile
     from trajectory_msgs.msg import JointTrajectory
 
 SCHEDULE_DEPTH = 100
 """Messages a ``~/schedule`` reader queues (a burst while its executor is busy)."""
+MATCHED_PUBLISHERS_KEY = 'schedule_publishers'
+"""The node's status value: publishers its ``~/schedule`` subscription has matched. A
+best-effort reader drops what a writer sends before the reader matched it, and the two sides
+match apart (on a lossy link seconds apart): the ECU starts once this counts its publisher."""
 
 
 def schedule_qos(depth: int = SCHEDULE_DEPTH) -> QoSProfile:
@@ -40,6 +45,12 @@ def schedule_qos(depth: int = SCHEDULE_DEPTH) -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.BEST_EFFORT,
                       durability=DurabilityPolicy.VOLATILE)
+
+
+def matched_publishers(values: Iterable[KeyValue]) -> int:
+    """The :data:`MATCHED_PUBLISHERS_KEY` of a node's status values (0 without it)."""
+    found = [kv.value for kv in values if kv.key == MATCHED_PUBLISHERS_KEY]
+    return int(found[0]) if found else 0
 
 
 @dataclass(frozen=True, slots=True)

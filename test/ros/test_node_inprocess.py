@@ -20,6 +20,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Bool, Float64  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from injector_sim.interface import INPUT_TOPICS, OUTPUT_TOPICS  # noqa: E402
 from injector_sim.model.params import (  # noqa: E402
@@ -34,6 +35,7 @@ from injector_sim.ros.diagnostics import injector_status, pulse_status  # noqa: 
 from injector_sim.ros.node import InjectorNode  # noqa: E402
 from injector_sim.ros.parameters import setting_descriptor  # noqa: E402
 from injector_sim.ros.qos import output_qos  # noqa: E402
+from injector_sim.ros.schedule import matched_publishers, schedule_qos  # noqa: E402
 from injector_sim.ros.waiting import wait_for  # noqa: E402
 from injector_sim.serving import (  # noqa: E402
     REPORT_COUNTERS,
@@ -373,6 +375,8 @@ def test_injector_status_encoding():
     inactive = injector_status(summary, lifecycle_state='inactive')
     assert (inactive.level, inactive.message) == (DiagnosticStatus.OK, 'inactive')
     assert values(inactive)['lifecycle_state'] == 'inactive'
+    assert values(injector_status(summary, extra={'schedule_publishers': 2})) == {
+        **values(status), 'schedule_publishers': '2'}
 
 
 def test_summary_is_published_per_injector(harness):
@@ -389,6 +393,21 @@ def test_summary_is_published_per_injector(harness):
     assert (a.name, a.level) == ('/injector/a: status', DiagnosticStatus.OK)
     assert (b.name, b.level) == ('/injector/b: status', DiagnosticStatus.WARN)
     assert values(b)['rejected_commands'] == '1' and values(b)['fault'] == 'none'
+
+
+def test_the_status_counts_the_schedule_publishers_the_node_matched(harness):
+    """What the ECU waits for before its first injection (a best-effort reader drops what
+    comes before it matched the writer): the count of the node's own subscription."""
+    h = harness(overrides=[Parameter('diagnostics_period_s', value=3600.0)])
+    h.set_clock(T0_NS)
+    h.node.publish_summary()
+    assert h.wait(lambda: len(h.statuses(': status')) == 1)
+    assert matched_publishers(h.statuses(': status')[-1].values) == 0
+    publisher = h.driver.create_publisher(JointTrajectory, '/injector/schedule', schedule_qos())
+    assert h.wait(lambda: publisher.get_subscription_count() == 1)
+    h.node.publish_summary()
+    assert h.wait(lambda: len(h.statuses(': status')) == 2)
+    assert matched_publishers(h.statuses(': status')[-1].values) == 1
 
 
 def test_an_injected_fault_shows_in_that_injectors_status(harness):
