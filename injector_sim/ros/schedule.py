@@ -24,8 +24,11 @@ if TYPE_CHECKING:
     from rclpy.qos import QoSProfile
     from trajectory_msgs.msg import JointTrajectory
 
-SCHEDULE_DEPTH = 100
-"""Messages a ``~/schedule`` reader queues (a burst while its executor is busy)."""
+SCHEDULE_DEPTH = 1000
+"""Messages a ``~/schedule`` reader queues while its executor is busy: the ECU sends one per
+injection (67 Hz at 2000 rpm and 4 cylinders), so 100 held 1.5 s, and a node starved longer
+(late by up to 1.7 s on a loaded machine) lost the oldest messages, with them every copy of
+the injections that had started meanwhile; 1000 hold 15 s (5 s at 6000 rpm)."""
 MATCHED_PUBLISHERS_KEY = 'schedule_publishers'
 """The node's status value: publishers its ``~/schedule`` subscription has matched. A
 best-effort reader drops what a writer sends before the reader matched it, and the two sides

@@ -28,13 +28,6 @@ PUBLISH_RATE_HZ = 200.0
 LINK = ipaddress.ip_network('192.0.2.0/24')
 
 
-NOT_YET = ("the ECU's schedule (reliable, keep-last 10 for all cylinders) loses injections "
-           'before the node gets them when a message is lost on the link or the node is starved '
-           'of CPU (33 of 852 at 0 % loss on a loaded machine): its QoS and a rolling horizon '
-           'are being reworked (ECU side, not the link)')
-"""Why no-loss cannot hold yet; measured in docs/multi_machine.md."""
-
-
 @pytest.fixture(scope='module')
 def namespaces_possible() -> None:
     reason = two_hosts.unavailable_reason()
@@ -116,12 +109,12 @@ def test_both_sides_of_a_lossy_link_count_every_injection(runs, loss_percent):
         assert fate['matched'] <= fate['executed'] + fate['merged'], (fate, row)
 
 
-@pytest.mark.xfail(reason=NOT_YET, strict=False)
 @pytest.mark.parametrize('loss_percent', LOSSES_PERCENT, ids=_loss_ids)
 def test_no_injection_sent_across_a_lossy_link_is_lost(runs, loss_percent):
     """Every injection the ECU sent reached the node and is executed or accounted for: each
     report matched by the ECU to its intended start, and what the ECU missed the node merged
-    or rejected (counted)."""
+    or rejected (counted). The ECU starts only once the node said it matched the ECU's
+    schedule publisher, and each injection travels in several best-effort messages."""
     run = runs(loss_percent)
     assert run.started and run.cylinders, _log_tails(run)
     for row in run.cylinders:
