@@ -1,7 +1,7 @@
-"""Two hosts made by the test itself (injector_sim.ros.two_hosts): two network namespaces joined
-by a veth pair, addressed in 192.0.2.0/24 only, SUBNET discovery inside them only. The node
-serving 4 injectors on host A; the ECU demo and the recorder on host B; random loss on the veth
-each way (nftables ``numgen random``) of 0, 5 and 20 %.
+"""Two hosts made by the test itself (injector_sim.ros.two_hosts): two network namespaces
+(``ip netns``) joined by a veth pair, addressed in 192.0.2.0/24 only, SUBNET discovery inside
+them only. The node serving 4 injectors on host A; the ECU demo and the recorder on host B;
+random loss on the veth each way (nftables ``numgen random``) of 0, 5 and 20 %.
 
 What load cannot break is asserted: every injection the ECU sent is accounted for on both sides
 of the link, as read back from the recorder's bag. The node's outputs run at 200 Hz here (the

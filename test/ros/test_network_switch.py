@@ -6,7 +6,7 @@ scripts/ uses SUBNET discovery outside network namespaces it makes itself.
 No ROS participant starts here with a subnet range: the switch's effect is read from the
 environment it produces (and an executable given a bad switch exits before ``rclpy.init``).
 The two-host test (test/integration/test_two_hosts.py) runs the executables with it, inside
-its own namespaces.
+its own network namespaces (``ip netns``, made by injector_sim.ros.two_hosts).
 """
 
 from __future__ import annotations
