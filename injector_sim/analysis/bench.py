@@ -41,6 +41,7 @@ from injector_sim.interface import OUTPUT_TOPICS, SIGNALS_TOPIC
 from injector_sim.model.compiled_automaton import CompiledAutomaton
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.stepper import InjectorModel, InjectorStepper
+from injector_sim.processes import interrupt
 from injector_sim.resources import find_executable, installed_env
 from injector_sim.stamps import NS_PER_S, set_stamp, stamp_ns
 
@@ -257,12 +258,7 @@ def measure_node(injectors: int, seconds: float, install: Path | None, *, pulses
         cpu1, wall1 = procstat.cpu_seconds(process.pid), time.monotonic()
         time.sleep(0.5)
     finally:
-        process.send_signal(signal.SIGINT)
-        try:
-            returncode = process.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            returncode = process.wait()
+        returncode = _stop(process)
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=context)
@@ -561,14 +557,9 @@ def _cpu(processes: Sequence[subprocess.Popen]) -> float:
 
 
 def _stop(process: subprocess.Popen) -> int:
-    """SIGINT, then the exit code (killed after 20 s)."""
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-    try:
-        return process.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        return process.wait()
+    """SIGINT, then the exit code (killed after :data:`~injector_sim.processes.STOP_TIMEOUT_S`)."""
+    interrupt(process)
+    return process.returncode
 
 
 def floor_main(argv: Sequence[str]) -> int:

@@ -11,7 +11,6 @@ process was started (both CLOCK_REALTIME on this machine), and the node's CPU se
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import tempfile
 import time
@@ -19,6 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from injector_sim.analysis import procstat
+from injector_sim.processes import interrupt
 from injector_sim.resources import find_executable, installed_env
 
 RUNS = {'cold': 'empty numba cache (a fresh install without the warm-up)',
@@ -66,12 +66,8 @@ def measure_first_sample(install: Path | None, *, numba_cache_dir: Path | None =
         if stamps:
             cpu_at_first_s = procstat.cpu_seconds(process.pid)
     finally:
-        process.send_signal(signal.SIGINT)
-        try:
-            returncode = process.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            returncode = process.wait()
+        interrupt(process)
+        returncode = process.returncode
         node.destroy_node()
         rclpy.shutdown(context=context)
     log.seek(0)

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from injector_sim.interface import NODE_NAME
+from injector_sim.processes import interrupt
 from injector_sim.resources import find_executable
 
 MAX_CYLINDERS = 16
@@ -152,14 +153,8 @@ def run_bench(processes: Sequence[BenchProcess], log_dir: Path, duration_s: floa
     finally:
         codes = []
         for process, popen, log in reversed(started):
-            if popen.poll() is None:
-                popen.send_signal(signal.SIGINT)
-                try:
-                    popen.wait(timeout=15.0)
-                except subprocess.TimeoutExpired:
-                    popen.kill()
-                    popen.wait()
-                    print(f'bringup: {process.name} ignored SIGINT, killed', file=sys.stderr)
+            if interrupt(popen, timeout_s=15.0):
+                print(f'bringup: {process.name} ignored SIGINT, killed', file=sys.stderr)
             log.close()
             codes.append(popen.returncode)
         for s, handler in previous.items():

@@ -34,6 +34,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from injector_sim import stamps
+from injector_sim.processes import STOP_TIMEOUT_S, interrupt
 from injector_sim.ros.bringup import BenchProcess, bench_processes, ros_arguments
 from injector_sim.ros.network import (
     DDS_PROFILE_VARIABLE,
@@ -64,7 +65,6 @@ STATUS_WAIT_S = 10.0
 """After the ECU stopped: how long the helper waits for the node's next statuses (period 1 s)."""
 RECORDER_MARGIN_S = 0.5
 """Between the helper seeing the node's statuses and the recorder's stop."""
-STOP_TIMEOUT_S = 20.0
 LOSS_RESOLUTION = 10_000
 """``numgen random mod`` this: loss in steps of 0.01 %."""
 ECU_COUNTERS = ('commands', 'reports', 'in_time', 'late', 'missing_reports',
@@ -226,13 +226,7 @@ class Started:
 
     def stop(self, timeout_s: float = STOP_TIMEOUT_S) -> int:
         """SIGINT, wait, SIGKILL if it ignored it; the exit code."""
-        if self.popen.poll() is None:
-            self.popen.send_signal(signal.SIGINT)
-            try:
-                self.popen.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                self.popen.kill()
-                self.popen.wait()
+        interrupt(self.popen, timeout_s)
         if self.handle is not None:
             self.handle.close()
             self.handle = None
