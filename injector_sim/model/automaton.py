@@ -15,6 +15,7 @@ from enum import IntEnum
 from typing import TYPE_CHECKING, NamedTuple
 
 if TYPE_CHECKING:
+    from injector_sim.model.params import InjectorParams
     from injector_sim.model.reports import PulseReport
 
 class Mode(IntEnum):
@@ -149,6 +150,12 @@ class SteppedAutomaton:
     and the extended model's stepper alike. Each keeps ``t_s``, ``model``, ``schedule`` (a
     :class:`DriveSchedule`), ``_level``, ``_supply`` (a :class:`SupplySchedule`),
     ``_next_edge_s`` (its next input instant) and ``_reports`` (a :class:`ReportTracker`)."""
+
+    @property
+    def params(self) -> InjectorParams:
+        """The parameters in effect: the model's, so after a supply voltage change they carry
+        the new supply (the model is the one owner; nothing copies them)."""
+        return self.model.params
 
     # Inputs: the drive schedule and the supply, the same for both automata.
     def command_pulse(self, start_s: float, width_s: float) -> bool:

@@ -235,7 +235,7 @@ class ExtendedStepper(SteppedAutomaton):
                  t0_s: float = 0.0, record_transitions: bool = False,
                  start_open: bool = False) -> None:
         self.model = params if isinstance(params, ExtendedModel) else ExtendedModel(params)
-        self.params = p = self.model.params
+        p = self.model.params
         self.schedule = DriveSchedule(self.model.pwm)
         self.record_transitions = record_transitions
         self.transitions: list[Transition] = []

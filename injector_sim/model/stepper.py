@@ -226,7 +226,6 @@ class InjectorStepper(SteppedAutomaton):
             self.model = params
         else:
             self.model = InjectorModel(params if params is not None else InjectorParams())
-        self.params = self.model.params
         self.schedule = DriveSchedule(self.model.pwm)
         self.record_transitions = record_transitions
         self.transitions: list[Transition] = []

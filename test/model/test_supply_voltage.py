@@ -92,3 +92,13 @@ def test_with_supply_voltage_equals_the_validated_replace_and_checks_the_range()
     for bad in (0.0, -1.0, float('nan'), 1e6):
         with pytest.raises(ParameterError):
             base.with_supply_voltage(bad)
+
+
+@pytest.mark.parametrize('params', [InjectorParams(), EXTENDED])
+def test_the_steppers_params_follow_a_supply_change(params):
+    """Regression: ``stepper.params`` kept the old supply after a change swapped the model."""
+    stepper = InjectorStepper(params)
+    stepper.set_supply_voltage(2e-3, 9.0)
+    stepper.advance_to(3e-3)
+    assert stepper.params.supply_voltage_v == 9.0 == stepper.supply_voltage_v
+    assert stepper.params == params.with_supply_voltage(9.0)
