@@ -7,6 +7,8 @@ from glob import glob
 from setuptools import find_packages, setup
 
 PACKAGE = 'injector_sim'
+# Written here as well as in injector_sim/resources.py (the runtime's home): a build script must
+# not import the package it builds (its dependencies need not be installed yet).
 
 # A wheel (``pip install .`` / ``pip install -e .``) would put console scripts called ``node``,
 # ``record``, ... on PATH, shadowing Node.js. The documented builds use colcon, which installs
