@@ -14,7 +14,7 @@ import time
 
 START_S = time.perf_counter()
 
-from injector_sim.model.extended_stepper import ExtendedModel, ExtendedStepper  # noqa: E402
+from injector_sim.model.automaton.extended_stepper import ExtendedModel, ExtendedStepper  # noqa: E402
 from injector_sim.model.params import InjectorParams  # noqa: E402
 
 PULSES, PERIOD_S, WIDTH_S = 50, 0.02, 0.005

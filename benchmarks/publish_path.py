@@ -63,8 +63,8 @@ def main() -> int:
     import rclpy
 
     from injector_sim.interface import OUTPUT_TOPICS
+    from injector_sim.model.automaton.stepper import InjectorStepper
     from injector_sim.model.params import InjectorParams
-    from injector_sim.model.stepper import InjectorStepper
 
     versions = {'this': load(ROOT / 'injector_sim' / 'ros' / 'node.py', 'node_this')}
     if args.compare:

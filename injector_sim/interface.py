@@ -48,7 +48,8 @@ class OutputTopic(NamedTuple):
     name: str
     msg_type: str
     sample_field: str | None
-    """The :class:`~injector_sim.model.stepper.Sample` field a Float64 topic carries; None for
+    """The :class:`~injector_sim.model.automaton.stepper.Sample` field a Float64 topic carries;
+    None for
     the JointStates: ``joint_states`` (position lift, velocity, effort net force, stamped) and
     ``signals`` (every signal, :data:`SIGNAL_NAMES`)."""
 
@@ -79,7 +80,8 @@ SIGNAL_NAMES = ('voltage_v', 'current_a', 'lift_m', 'velocity_m_per_s',
 """The signals of ``~/signals``, in order: the fields of a model sample after ``t_s`` and
 ``mode``, then its ``net_force_n``; also the columns of a ``simulate`` trace after those two.
 The one list of the sample's signals outside the model (held to
-:class:`~injector_sim.model.stepper.Sample` by a test: importing the model here would load the
+:class:`~injector_sim.model.automaton.stepper.Sample` by a test: importing the model here would
+load the
 compiler into every reader of the topic table)."""
 
 OUTPUTS_BY_NAME = {topic.name: topic for topic in OUTPUT_TOPICS}

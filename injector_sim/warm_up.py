@@ -18,8 +18,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from injector_sim.analysis.simulate import pulse_train, simulate
-from injector_sim.model import jit
 from injector_sim.model.params import load_params_file
+from injector_sim.model.solver import jit
 from injector_sim.resources import default_params_path, example_path
 
 EXTENDED_PRESET = 'valtek_type30_extended.yaml'

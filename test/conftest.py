@@ -242,7 +242,7 @@ NOT_COMPILING = ('numba does not compile in this process (INJECTOR_SIM_JIT=0, NU
 
 def numba_compiles() -> bool:
     """Whether the kernels are compiled here: the one place the tests decide it."""
-    from injector_sim.model import jit
+    from injector_sim.model.solver import jit
 
     return jit.ENABLED and not jit.numba.config.DISABLE_JIT
 

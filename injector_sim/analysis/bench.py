@@ -38,9 +38,9 @@ from injector_sim.analysis import procstat
 from injector_sim.analysis.reference import solve_reference
 from injector_sim.errors import InputError
 from injector_sim.interface import OUTPUT_TOPICS, SIGNALS_TOPIC
-from injector_sim.model.compiled_automaton import CompiledAutomaton
+from injector_sim.model.automaton.compiled_automaton import CompiledAutomaton
+from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import InjectorModel, InjectorStepper
 from injector_sim.processes import interrupt
 from injector_sim.resources import find_executable, installed_env
 from injector_sim.stamps import NS_PER_S, set_stamp, stamp_ns

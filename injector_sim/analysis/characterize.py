@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from injector_sim.model.compiled_automaton import CompiledAutomaton
+from injector_sim.model.automaton.compiled_automaton import CompiledAutomaton
 from injector_sim.model.params import InjectorParams
 
 DEFAULT_WIDTHS_S = tuple(np.round(np.concatenate([

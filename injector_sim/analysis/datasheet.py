@@ -38,7 +38,7 @@ from injector_sim.analysis.units import (
     to_si,
     unit_factor,
 )
-from injector_sim.model.compiled_automaton import pulse_report
+from injector_sim.model.automaton.compiled_automaton import pulse_report
 from injector_sim.model.params import InjectorParams, ParameterError
 
 REPORT_QUANTITIES = {'opening_delay_s': 's', 'opening_time_s': 's', 'full_open_s': 's',

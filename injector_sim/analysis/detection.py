@@ -247,7 +247,7 @@ def detection_error_table(base: InjectorParams | None = None,
     sampled at ``sample_rate_hz`` with Gaussian noise ``noise_a`` and a ``bits`` ADC over
     0..``current_full_scale_a`` (``realisations`` seeded draws; noise_a = 0: one clean run),
     against the pulse report's opening delay and full open."""
-    from injector_sim.model.stepper import InjectorStepper
+    from injector_sim.model.automaton.stepper import InjectorStepper
 
     base = base or InjectorParams()
     rng = np.random.default_rng(seed)

@@ -25,8 +25,8 @@ import numpy as np
 
 from injector_sim.analysis.datasheet import PulseCache, parse_datasheet, predict
 from injector_sim.analysis.detection import quantize
+from injector_sim.model.automaton.stepper import InjectorStepper
 from injector_sim.model.params import InjectorParams, render_params_file
-from injector_sim.model.stepper import InjectorStepper
 
 EXAMPLE_CHANGES: dict[str, float] = {
     'coil_resistance_ohm': 3.4,

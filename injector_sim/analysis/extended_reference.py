@@ -22,10 +22,15 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from injector_sim.analysis.reference import first_event, supply_steps
-from injector_sim.model import physics
-from injector_sim.model.contacts import MAX_BOUNCES_PER_CONTACT, SEAT, STOP
-from injector_sim.model.drivers import DrainClampCircuit, DriveSchedule, PwmHold, SwitchLevel
-from injector_sim.model.electrical import Electrical as _Electrical
+from injector_sim.model.elements import physics
+from injector_sim.model.elements.contacts import MAX_BOUNCES_PER_CONTACT, SEAT, STOP
+from injector_sim.model.elements.drivers import (
+    DrainClampCircuit,
+    DriveSchedule,
+    PwmHold,
+    SwitchLevel,
+)
+from injector_sim.model.elements.electrical import Electrical as _Electrical
 from injector_sim.model.extensions import Extensions
 from injector_sim.model.params import InjectorParams
 

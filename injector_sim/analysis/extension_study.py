@@ -13,10 +13,10 @@ import sys
 
 from injector_sim.analysis.extended_reference import pulse_events, solve_extended
 from injector_sim.analysis.magnetic_fit import inductance_match
+from injector_sim.model.elements.magnetics import MagneticCircuit
+from injector_sim.model.elements.seat_force import SeatForce
 from injector_sim.model.extensions import EXTENSION_NAMES
-from injector_sim.model.magnetics import MagneticCircuit
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.seat_force import SeatForce
 
 P = InjectorParams()
 WIDTH_S = 5e-3
@@ -175,7 +175,7 @@ def small_pulse_plot(path: str, voltages_v=(9.0, 12.0, 16.0)) -> None:
 def validation() -> list[str]:
     """Sensitivities on what was not fitted, paper against extended, from the real-time
     steppers: one 5 ms pulse per variant, and the PWM hold drop-out duty."""
-    from injector_sim.model.stepper import InjectorStepper
+    from injector_sim.model.automaton.stepper import InjectorStepper
 
     extended = P.replace(model='extended')
 

@@ -38,8 +38,8 @@ import numpy as np
 from scipy.optimize import brentq, least_squares
 
 from injector_sim.errors import InputError
-from injector_sim.model import physics
-from injector_sim.model.compiled_automaton import pulse_report
+from injector_sim.model.automaton.compiled_automaton import pulse_report
+from injector_sim.model.elements import physics
 from injector_sim.model.params import InjectorParams, ParameterError
 
 PAPER_OPENING_DELAY_S = 2.17e-3

@@ -1,6 +1,6 @@
 """Identification of the reluctance network on a measured small-signal inductance L(x).
 
-The network (:class:`~injector_sim.model.magnetics.MagneticCircuit`) is geometry: its coil
+The network (:class:`~injector_sim.model.elements.magnetics.MagneticCircuit`) is geometry: its coil
 turns, leakage inductance and the gap at the stop are parameters of the injector, so a change
 of stroke, seat area, spring or mass changes only that part of the same injector. Fitting them
 to a measured L(x) (the paper's L(0) and Eq. 9, Fig. 3) is this explicit step:
@@ -21,8 +21,13 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from injector_sim.model import physics
-from injector_sim.model.magnetics import MU_0_H_PER_M, IronPath, MagneticCircuit, magnetics_for
+from injector_sim.model.elements import physics
+from injector_sim.model.elements.magnetics import (
+    MU_0_H_PER_M,
+    IronPath,
+    MagneticCircuit,
+    magnetics_for,
+)
 from injector_sim.model.params import InjectorParams, ParameterError
 
 FITTED_FIELDS = ('coil_turns', 'constant_gap_m', 'leakage_inductance_h')

@@ -2,7 +2,8 @@
 
 Independent of the stepper's closed forms and its integrator: every mode is integrated
 numerically (Eq. 7 with fixed lift while SEATED or OPEN), and every guard is an event function
-located by scipy. It shares only the equations (:mod:`injector_sim.model.physics`) and the drive
+located by scipy. It shares only the equations (:mod:`injector_sim.model.elements.physics`) and
+the drive
 schedule (the input), and it is slow: it is used to validate the stepper, not to serve.
 """
 
@@ -16,10 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from injector_sim.model import physics
-from injector_sim.model.drivers import DriveCircuit, DriveSchedule, PwmHold, SwitchLevel
-from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import (
+from injector_sim.model.automaton.stepper import (
     EXIT_CURRENT_ZERO,
     EXIT_REVERSE,
     EXIT_SEAT,
@@ -27,6 +25,9 @@ from injector_sim.model.stepper import (
     Mode,
     Transition,
 )
+from injector_sim.model.elements import physics
+from injector_sim.model.elements.drivers import DriveCircuit, DriveSchedule, PwmHold, SwitchLevel
+from injector_sim.model.params import InjectorParams
 
 
 @dataclass

@@ -10,10 +10,10 @@ import numpy as np
 
 from injector_sim.errors import InputError
 from injector_sim.interface import SIGNAL_NAMES
-from injector_sim.model.compiled_automaton import CompiledAutomaton
+from injector_sim.model.automaton.compiled_automaton import CompiledAutomaton
+from injector_sim.model.automaton.reports import PulseReport
+from injector_sim.model.automaton.stepper import InjectorStepper, Sample
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.reports import PulseReport
-from injector_sim.model.stepper import InjectorStepper, Sample
 from injector_sim.storage.report_codec import REPORT_NUMBER_FIELDS, report_dict
 
 TRACE_COLUMNS = ('t_s', 'mode', *SIGNAL_NAMES)
@@ -70,7 +70,7 @@ def simulate(params: InjectorParams, pulses: Sequence[tuple[float, float]], *,
     peak current, which the samples can raise in its last digits.
 
     Events only, every model runs in the compiled automaton
-    (:mod:`~injector_sim.model.compiled_automaton`, unless ``progress`` is asked for): it
+    (:mod:`~injector_sim.model.automaton.compiled_automaton`, unless ``progress`` is asked for): it
     advances to the same 100 instants as the stepper here, with the same reports."""
     if t_end_s is None:
         t_end_s = max(start + width for start, width in pulses) + 15e-3

@@ -38,8 +38,8 @@ from injector_sim.analysis.units import (
     to_si,
     unit_factor,
 )
+from injector_sim.model.automaton.stepper import InjectorStepper
 from injector_sim.model.params import InjectorParams, ParameterError
-from injector_sim.model.stepper import InjectorStepper
 
 ROLES: dict[str, tuple[str, tuple[str, ...]]] = {
     'time': ('s', ('time', 't')),

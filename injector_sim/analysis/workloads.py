@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 
 from injector_sim.analysis import characterize
 from injector_sim.ecu.controller import InjectorCharacteristic, is_linear_region
+from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper, Mode
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import InjectorModel, InjectorStepper, Mode
 
 VOLTAGE_UPDATE_PERIOD_S = 1e-3
 """How often the closed-loop workload's battery voltage is updated (an ECU's ADC rate)."""

@@ -12,13 +12,13 @@ from __future__ import annotations
 from collections.abc import Collection
 from dataclasses import dataclass
 
-from injector_sim.model.coil import CoilResistance
-from injector_sim.model.contacts import Contacts
-from injector_sim.model.drivers import DrainClampCircuit, DriveCircuit, drive_circuit_for
-from injector_sim.model.flow import SeriesFlow, flow_curve
-from injector_sim.model.magnetics import MagneticCircuit, PaperMagnetics, magnetics_for
+from injector_sim.model.elements.coil import CoilResistance
+from injector_sim.model.elements.contacts import Contacts
+from injector_sim.model.elements.drivers import DrainClampCircuit, DriveCircuit, drive_circuit_for
+from injector_sim.model.elements.flow import SeriesFlow, flow_curve
+from injector_sim.model.elements.magnetics import MagneticCircuit, PaperMagnetics, magnetics_for
+from injector_sim.model.elements.seat_force import SeatForce
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.seat_force import SeatForce
 
 EXTENSION_NAMES = ('seat_force', 'contacts', 'magnetics', 'coil_resistance', 'switch_off',
                    'series_flow')

@@ -16,10 +16,10 @@ from pathlib import Path
 from typing import Any
 
 DRIVER_KINDS = ('collapse', 'freewheel', 'flyback', 'peak_hold')
-"""Drive circuits, see :mod:`injector_sim.model.drivers`."""
+"""Drive circuits, see :mod:`injector_sim.model.elements.drivers`."""
 
 GAS_KINDS = ('propane', 'butane', 'lpg', 'methane')
-"""Gases of the flow model, see :mod:`injector_sim.model.flow`."""
+"""Gases of the flow model, see :mod:`injector_sim.model.elements.flow`."""
 
 MODEL_KINDS = ('paper', 'extended')
 """``paper``: Szpica & Kusznier (2020) as published; ``extended``: the ``*_model`` choices below

@@ -52,8 +52,8 @@ from injector_sim.interface import (
     SUPPLY_VOLTAGE_TOPIC,
     joint_name,
 )
+from injector_sim.model.automaton.stepper import Sample
 from injector_sim.model.params import PARAMETER_NAMES, ParameterError, params_from_mapping
-from injector_sim.model.stepper import Sample
 from injector_sim.resources import doc_path
 from injector_sim.ros.diagnostics import (
     diagnostic_array,

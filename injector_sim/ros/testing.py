@@ -255,7 +255,8 @@ class Diagnostic:
 @dataclass
 class ReceivedReport:
     """A pulse report of one injector as received (the model's own report is
-    :class:`injector_sim.model.reports.PulseReport`; this is its wire form with the node's
+    :class:`injector_sim.model.automaton.reports.PulseReport`; this is its wire form with the
+    node's
     additions). Every report field
     (``storage.report_codec.REPORT_NUMBER_FIELDS``: ``start_s``, ``width_s``,
     ``opening_delay_s``, ..., ``injected_mass_kg``) reads as an attribute, ``None`` where the
@@ -304,8 +305,8 @@ def __getattr__(name: str):
         import warnings
 
         warnings.warn("injector_sim.testing.PulseReport is now ReceivedReport (the model's "
-                      'report is injector_sim.model.reports.PulseReport)', DeprecationWarning,
-                      stacklevel=2)
+                      'report is injector_sim.model.automaton.reports.PulseReport)',
+                      DeprecationWarning, stacklevel=2)
         return ReceivedReport
     raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
 

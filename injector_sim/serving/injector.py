@@ -15,11 +15,11 @@ from dataclasses import astuple, dataclass
 from functools import lru_cache
 from typing import NamedTuple
 
-from injector_sim.model.drivers import SwitchLevel
-from injector_sim.model.faults import FAULTS, apply_fault, check_fault
+from injector_sim.model.automaton.reports import PulseReport
+from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper, Mode
+from injector_sim.model.elements.drivers import SwitchLevel
+from injector_sim.model.elements.faults import FAULTS, apply_fault, check_fault
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.reports import PulseReport
-from injector_sim.model.stepper import InjectorModel, InjectorStepper, Mode
 from injector_sim.stamps import NS_PER_S
 from injector_sim.storage.report_codec import REPORT_COUNTERS
 

@@ -36,14 +36,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from injector_sim.interface import SINGLE_INJECTOR_JOINT
-from injector_sim.model.faults import FAULTS, check_fault
+from injector_sim.model.automaton.stepper import Sample
+from injector_sim.model.elements.faults import FAULTS, check_fault
 from injector_sim.model.params import (
     PARAMETER_FIELDS,
     InjectorParams,
     ParameterError,
     params_from_mapping,
 )
-from injector_sim.model.stepper import Sample
 from injector_sim.serving.injector import (
     InjectorSummary,
     ModelCache,

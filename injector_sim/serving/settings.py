@@ -11,7 +11,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from injector_sim.interface import SAMPLE_RATE_HZ
-from injector_sim.model.faults import FAULTS, check_fault
+from injector_sim.model.elements.faults import FAULTS, check_fault
 from injector_sim.model.params import ParameterError
 from injector_sim.settings import Setting
 

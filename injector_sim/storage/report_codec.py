@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from injector_sim.model.reports import REPORT_FIELDS, REPORT_NUMBER_FIELDS, PulseReport
+from injector_sim.model.automaton.reports import REPORT_FIELDS, REPORT_NUMBER_FIELDS, PulseReport
 from injector_sim.stamps import NS_PER_S, sec_nanosec, seconds_to_ns
 
 NOT_AVAILABLE = 'n/a'

@@ -226,7 +226,7 @@ def _magnetics(args: argparse.Namespace) -> int:
         fitted_sources,
         inductance_match,
     )
-    from injector_sim.model.magnetics import MagneticCircuit
+    from injector_sim.model.elements.magnetics import MagneticCircuit
 
     base = _base(args)
     fitted = fit_magnetic_network(base)

@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from injector_sim.analysis.characterize import fit_lines, rusefi_battery_lag_table, sweep
-from injector_sim.model import flow
+from injector_sim.model.elements import flow
 from injector_sim.model.params import InjectorParams
 from injector_sim.resources import source_root
 

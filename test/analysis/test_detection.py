@@ -12,8 +12,8 @@ from injector_sim.analysis.detection import (
     pulse_edges,
     quantize,
 )
+from injector_sim.model.automaton.stepper import InjectorStepper
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import InjectorStepper
 
 VOLTAGES = (9.0, 12.0, 16.0)
 PRESSURES = (1.5e5, 3e5)

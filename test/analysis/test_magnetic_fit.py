@@ -12,15 +12,15 @@ from injector_sim.analysis.magnetic_fit import (
     fit_magnetic_network,
     inductance_match,
 )
-from injector_sim.model import physics
-from injector_sim.model.magnetics import MagneticCircuit
+from injector_sim.model.automaton.stepper import InjectorStepper
+from injector_sim.model.elements import physics
+from injector_sim.model.elements.magnetics import MagneticCircuit
 from injector_sim.model.params import (
     InjectorParams,
     ParameterError,
     load_params_file,
     render_params_file,
 )
-from injector_sim.model.stepper import InjectorStepper
 from injector_sim.resources import example_path
 
 P = InjectorParams()

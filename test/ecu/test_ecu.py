@@ -15,9 +15,9 @@ from injector_sim.ecu.controller import (
     is_linear_region,
     target_gas_mass_kg,
 )
-from injector_sim.model.faults import FAULTS, apply_fault
+from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper
+from injector_sim.model.elements.faults import FAULTS, apply_fault
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import InjectorModel, InjectorStepper
 
 
 def test_cycle_and_demand():

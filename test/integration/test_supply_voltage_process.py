@@ -15,8 +15,8 @@ pytest.importorskip('rclpy')
 
 from std_msgs.msg import Float64  # noqa: E402
 
+from injector_sim.model.automaton.stepper import InjectorStepper  # noqa: E402
 from injector_sim.model.params import InjectorParams  # noqa: E402
-from injector_sim.model.stepper import InjectorStepper  # noqa: E402
 from injector_sim.testing import virtual_injectors  # noqa: E402, F401  (the fixture)
 
 pytestmark = pytest.mark.integration

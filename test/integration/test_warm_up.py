@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from injector_sim.model import jit
+from injector_sim.model.solver import jit
 
 CACHE_STATS = """
 import json, sys

@@ -4,8 +4,8 @@ import math
 
 import pytest
 
+from injector_sim.model.automaton.stepper import InjectorStepper, Mode
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import InjectorStepper, Mode
 
 
 def test_rl_current_while_seated_matches_the_closed_form():
@@ -48,7 +48,7 @@ def test_breakaway_instant_is_the_closed_form_rl_crossing():
     stepper.advance_to(0.01)
     breakaway = stepper.transitions[0]
     assert breakaway.reason == 'breakaway'
-    from injector_sim.model import physics
+    from injector_sim.model.elements import physics
 
     final = p.supply_voltage_v / p.coil_resistance_ohm
     tau = p.inductance_at_seat_h / p.coil_resistance_ohm

@@ -4,7 +4,7 @@ import dataclasses
 
 import pytest
 
-from injector_sim.model.coil import CoilResistance, copper_resistance_ohm
+from injector_sim.model.elements.coil import CoilResistance, copper_resistance_ohm
 from injector_sim.model.params import InjectorParams
 
 P = InjectorParams()

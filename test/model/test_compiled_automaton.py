@@ -14,12 +14,12 @@ from injector_sim.analysis.bench import worst_event_error_s
 from injector_sim.analysis.characterize import sweep
 from injector_sim.analysis.reference import solve_reference
 from injector_sim.analysis.simulate import pulse_train, simulate
-from injector_sim.model import kernels
-from injector_sim.model.compiled_automaton import CompiledAutomaton
+from injector_sim.model.automaton.compiled_automaton import CompiledAutomaton
+from injector_sim.model.automaton.reports import REPORT_NUMBER_FIELDS as REPORT_FIELDS
+from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper
 from injector_sim.model.extensions import EXTENSION_SWITCHES
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.reports import REPORT_NUMBER_FIELDS as REPORT_FIELDS
-from injector_sim.model.stepper import InjectorModel, InjectorStepper
+from injector_sim.model.solver import kernels
 
 DRIVERS = ('collapse', 'freewheel', 'flyback', 'peak_hold')
 INSTANT_TOLERANCE_S = 1e-12
@@ -164,9 +164,10 @@ def test_every_extension_off_runs_the_papers_kernel():
 
 SCRIPT = r"""
 import json
-from injector_sim.model import jit, kernels
-from injector_sim.model import stepper as stepper_module
-from injector_sim.model.compiled_automaton import CompiledAutomaton
+from injector_sim.model.solver import jit
+from injector_sim.model.solver import kernels
+from injector_sim.model.automaton import stepper as stepper_module
+from injector_sim.model.automaton.compiled_automaton import CompiledAutomaton
 from injector_sim.model.extensions import EXTENSION_SWITCHES
 from injector_sim.model.params import InjectorParams
 out = {'jit': jit.ENABLED, 'runs': []}

@@ -15,8 +15,8 @@ from injector_sim.analysis.characterize import sweep
 from injector_sim.analysis.identify import pulse_times
 from injector_sim.analysis.simulate import pulse_train, simulate
 from injector_sim.analysis.workloads import model_params
-from injector_sim.model.compiled_automaton import CompiledAutomaton
-from injector_sim.model.extended_stepper import ExtendedModel, ExtendedStepper
+from injector_sim.model.automaton.compiled_automaton import CompiledAutomaton
+from injector_sim.model.automaton.extended_stepper import ExtendedModel, ExtendedStepper
 
 PRESET = model_params('extended')
 """config/examples/valtek_type30_extended.yaml: every extension on."""
@@ -122,8 +122,8 @@ def test_pulses_too_short_to_open_and_a_run_ending_inside_a_pulse():
 SCRIPT = r"""
 import json
 from injector_sim.analysis.workloads import model_params
-from injector_sim.model import jit
-from injector_sim.model.compiled_automaton import CompiledAutomaton
+from injector_sim.model.solver import jit
+from injector_sim.model.automaton.compiled_automaton import CompiledAutomaton
 out = {'jit': jit.ENABLED, 'runs': []}
 for driver in ('collapse', 'flyback'):
     automaton = CompiledAutomaton(model_params('extended').replace(driver=driver))
@@ -174,7 +174,7 @@ def test_identify_pulse_times_are_the_steppers(params):
 
 
 def _paper_report(params):
-    from injector_sim.model.stepper import InjectorStepper
+    from injector_sim.model.automaton.stepper import InjectorStepper
 
     stepper = InjectorStepper(params)
     stepper.command_pulse(0.0, 5e-3)

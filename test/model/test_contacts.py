@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from injector_sim.model.contacts import (
+from injector_sim.model.elements.contacts import (
     SEAT,
     STOP,
     Contact,

@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from injector_sim.model.drivers import (
+from injector_sim.model.elements.drivers import (
     DrainClampCircuit,
     DriveCircuit,
     SwitchLevel,

@@ -4,10 +4,10 @@ import math
 
 import pytest
 
-from injector_sim.model import physics
-from injector_sim.model.drivers import DriveSchedule, PwmHold, SwitchLevel
+from injector_sim.model.automaton.stepper import InjectorStepper, Mode
+from injector_sim.model.elements import physics
+from injector_sim.model.elements.drivers import DriveSchedule, PwmHold, SwitchLevel
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import InjectorStepper, Mode
 
 
 def _stepper(**changes):

@@ -16,14 +16,15 @@ import sys
 
 import pytest
 
-from injector_sim.model import extended_kernels, physics
-from injector_sim.model.drivers import DrainClampCircuit
-from injector_sim.model.extended_stepper import ExtendedModel, ExtendedStepper
+from injector_sim.model.automaton.extended_stepper import ExtendedModel, ExtendedStepper
+from injector_sim.model.automaton.stepper import Mode
+from injector_sim.model.elements import physics
+from injector_sim.model.elements.drivers import DrainClampCircuit
+from injector_sim.model.elements.flow import SeriesFlow, SeriesFlowCurve, _piece
+from injector_sim.model.elements.seat_force import SeatForce
 from injector_sim.model.extensions import EXTENSION_NAMES
-from injector_sim.model.flow import SeriesFlow, SeriesFlowCurve, _piece
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.seat_force import SeatForce
-from injector_sim.model.stepper import Mode
+from injector_sim.model.solver import extended_kernels
 
 EXTENDED = InjectorParams(model='extended')
 SUBSETS = [frozenset(c) for r in range(len(EXTENSION_NAMES) + 1)
@@ -128,7 +129,7 @@ def test_compiled_run_equals_the_pure_python_process(requires_numba):
     here = os.path.dirname(os.path.abspath(__file__))
     root = os.path.dirname(os.path.dirname(here))
     script = ('import json, sys; from test_extended_kernels import _train, EXTENDED; '
-              'from injector_sim.model.extended_stepper import ExtendedModel; '
+              'from injector_sim.model.automaton.extended_stepper import ExtendedModel; '
               'json.dump(_train(ExtendedModel(EXTENDED), 2), sys.stdout)')
     env = {**os.environ, 'INJECTOR_SIM_JIT': '0',
            'PYTHONPATH': os.pathsep.join([root, here, os.environ.get('PYTHONPATH', '')])}

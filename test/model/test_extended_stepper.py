@@ -7,11 +7,11 @@ import dataclasses
 import pytest
 
 from injector_sim.analysis.extended_reference import pulse_events, solve_extended
-from injector_sim.model.extended_stepper import ExtendedModel, ExtendedStepper
+from injector_sim.model.automaton.extended_stepper import ExtendedModel, ExtendedStepper
+from injector_sim.model.automaton.stepper import InjectorStepper, Mode
+from injector_sim.model.elements.seat_force import SeatForce
 from injector_sim.model.extensions import EXTENSION_SWITCHES
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.seat_force import SeatForce
-from injector_sim.model.stepper import InjectorStepper, Mode
 
 P = InjectorParams()
 EXTENDED = InjectorParams(model='extended')

@@ -2,11 +2,11 @@
 
 import pytest
 
-from injector_sim.model import flow, physics
-from injector_sim.model.contacts import SEAT, STOP, inelastic_impact
-from injector_sim.model.drivers import DriveCircuit
+from injector_sim.model.elements import flow, physics
+from injector_sim.model.elements.contacts import SEAT, STOP, inelastic_impact
+from injector_sim.model.elements.drivers import DriveCircuit
+from injector_sim.model.elements.magnetics import MagneticCircuit, PaperMagnetics
 from injector_sim.model.extensions import EXTENSION_NAMES, Extensions, enabled_extensions
-from injector_sim.model.magnetics import MagneticCircuit, PaperMagnetics
 from injector_sim.model.params import InjectorParams
 
 P = InjectorParams()

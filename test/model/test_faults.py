@@ -3,9 +3,9 @@
 import pytest
 
 from injector_sim.analysis.simulate import simulate
-from injector_sim.model.faults import FAULTS, apply_fault
+from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper
+from injector_sim.model.elements.faults import FAULTS, apply_fault
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import InjectorModel, InjectorStepper
 
 
 def _run(fault, width_s=5e-3):

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from injector_sim.analysis.simulate import simulate
-from injector_sim.model import flow
+from injector_sim.model.automaton.stepper import InjectorStepper
+from injector_sim.model.elements import flow
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import InjectorStepper
 
 
 def test_choked_flow_matches_the_closed_form():

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from injector_sim.model.integrator import hermite, hermite_integral, hermite_root, try_step
+from injector_sim.model.solver.integrator import hermite, hermite_integral, hermite_root, try_step
 
 TAU_S = 2e-3
 OMEGA_RAD_PER_S = 2 * math.pi * 300.0

@@ -1,12 +1,13 @@
 """The compiled MOVING hot path against the same source run as Python: bit for bit."""
 
-from injector_sim.model import kernels, stepper
+from injector_sim.model.automaton import stepper
+from injector_sim.model.solver import kernels
 
 SCRIPT = r"""
 import json
-from injector_sim.model import jit
+from injector_sim.model.solver import jit
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import InjectorModel, InjectorStepper
+from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper
 out = {'jit': jit.ENABLED, 'runs': []}
 for driver in ('flyback', 'peak_hold', 'collapse'):
     model = InjectorModel(InjectorParams(driver=driver), cache_size=0)

@@ -11,8 +11,8 @@ import pytest
 
 from injector_sim.analysis.extended_reference import SEAT, STOP, solve_extended
 from injector_sim.analysis.reference import solve_reference
+from injector_sim.model.automaton.stepper import InjectorStepper
 from injector_sim.model.params import DRIVER_KINDS, InjectorParams
-from injector_sim.model.stepper import InjectorStepper
 
 EVENT_TOLERANCE_S = 1e-6
 LIFT_TOLERANCE = 0.005  # of the stroke

@@ -7,8 +7,8 @@ import math
 import pytest
 from scipy.integrate import quad
 
-from injector_sim.model import magnetics as mg
-from injector_sim.model import physics
+from injector_sim.model.elements import magnetics as mg
+from injector_sim.model.elements import physics
 from injector_sim.model.params import InjectorParams
 
 P = InjectorParams()

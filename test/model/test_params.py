@@ -146,9 +146,9 @@ def test_packaged_yaml_is_generated_from_the_schema():
 def test_extended_model_is_served_by_the_extended_stepper():
     """No silent paper-model fallback: model=extended gets the extended automaton, unless
     every extension is switched to paper (then the paper's stepper is the same model)."""
-    from injector_sim.model.extended_stepper import ExtendedModel, ExtendedStepper
+    from injector_sim.model.automaton.extended_stepper import ExtendedModel, ExtendedStepper
+    from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper
     from injector_sim.model.extensions import EXTENSION_SWITCHES
-    from injector_sim.model.stepper import InjectorModel, InjectorStepper
 
     extended = InjectorParams(model='extended')
     assert isinstance(InjectorModel(extended), ExtendedModel)

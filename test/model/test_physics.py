@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from injector_sim.model import physics
+from injector_sim.model.elements import physics
 from injector_sim.model.params import InjectorParams
 
 P = InjectorParams()

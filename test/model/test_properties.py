@@ -24,9 +24,9 @@ import numpy as np
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from injector_sim.model import physics
+from injector_sim.model.automaton.stepper import InjectorStepper, Mode
+from injector_sim.model.elements import physics
 from injector_sim.model.params import InjectorParams, ParameterError
-from injector_sim.model.stepper import InjectorStepper, Mode
 
 ENERGY_TOLERANCE = 1e-3
 """Allowed relative residual of the energy balance (measured: < 1e-5, see test_energy_balance)."""

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from injector_sim.analysis.reference import solve_reference
+from injector_sim.model.automaton.stepper import LEGAL_TRANSITIONS, InjectorStepper, Mode
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import LEGAL_TRANSITIONS, InjectorStepper, Mode
 
 EVENT_TOLERANCE_S = 1e-6
 LIFT_TOLERANCE = 0.005  # of the stroke

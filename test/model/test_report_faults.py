@@ -1,9 +1,9 @@
 """Two reporting faults of the paper's model, pinned: a plunger reaching the stop after the
 pulse end, and a seized plunger reported as a too short pulse."""
 
-from injector_sim.model.faults import apply_fault
+from injector_sim.model.automaton.stepper import InjectorStepper
+from injector_sim.model.elements.faults import apply_fault
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import InjectorStepper
 
 
 def _report(params, width_s):

@@ -2,7 +2,7 @@
 
 import pytest
 
-from injector_sim.model.reports import PulseReport, ReportTracker
+from injector_sim.model.automaton.reports import PulseReport, ReportTracker
 
 
 def test_a_full_pulse_gives_its_timings_peaks_and_mass():

@@ -4,8 +4,8 @@ import dataclasses
 
 import pytest
 
+from injector_sim.model.elements.seat_force import SeatForce, paper_seat_pressure_force_n
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.seat_force import SeatForce, paper_seat_pressure_force_n
 
 P = InjectorParams()
 OFF = SeatForce.from_params(P)

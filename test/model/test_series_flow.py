@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from injector_sim.model import flow
+from injector_sim.model.elements import flow
 from injector_sim.model.params import InjectorParams
 
 P = InjectorParams()

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
+from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper, Mode
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import InjectorModel, InjectorStepper, Mode
 
 PULSES = [(1e-3 + k * 6e-3, w) for k, w in enumerate((5e-3, 5e-3, 2.5e-3, 5e-3, 5e-3, 0.7e-3))]
 

@@ -5,8 +5,8 @@ import math
 
 import pytest
 
+from injector_sim.model.automaton.stepper import SUPPLY_MODELS, InjectorModel, InjectorStepper
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import SUPPLY_MODELS, InjectorModel, InjectorStepper
 
 EXTENDED = InjectorParams(model='extended')
 

@@ -4,11 +4,11 @@ import random
 
 import pytest
 
-from injector_sim.model.flow import FlowCurve
-from injector_sim.model.integrator import hermite_integral
+from injector_sim.model.automaton.stepper import InjectorModel
+from injector_sim.model.elements.flow import FlowCurve
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import InjectorModel
-from injector_sim.model.trajectory import (
+from injector_sim.model.solver.integrator import hermite_integral
+from injector_sim.model.solver.trajectory import (
     Knot,
     Trajectory,
     TrajectoryCache,

@@ -1,7 +1,7 @@
 """The topic table's sample signals are the model sample's, in the sample's order."""
 
 from injector_sim.interface import SIGNAL_NAMES
-from injector_sim.model.stepper import Sample
+from injector_sim.model.automaton.stepper import Sample
 
 
 def test_signal_names_are_the_sample_fields_in_order():

@@ -23,14 +23,14 @@ from std_msgs.msg import Bool, Float64  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
 from injector_sim.interface import INPUT_TOPICS, OUTPUT_TOPICS  # noqa: E402
+from injector_sim.model.automaton.reports import PulseReport  # noqa: E402
+from injector_sim.model.automaton.stepper import InjectorStepper  # noqa: E402
 from injector_sim.model.params import (  # noqa: E402
     PARAMETER_FIELDS,
     PARAMETER_NAMES,
     InjectorParams,
     ParameterError,
 )
-from injector_sim.model.reports import PulseReport  # noqa: E402
-from injector_sim.model.stepper import InjectorStepper  # noqa: E402
 from injector_sim.ros.diagnostics import injector_status, pulse_status  # noqa: E402
 from injector_sim.ros.node import InjectorNode  # noqa: E402
 from injector_sim.ros.parameters import setting_descriptor  # noqa: E402

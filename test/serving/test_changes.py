@@ -6,8 +6,8 @@ import math
 
 import pytest
 
+from injector_sim.model.automaton.stepper import InjectorStepper, Mode
 from injector_sim.model.params import InjectorParams, ParameterError
-from injector_sim.model.stepper import InjectorStepper, Mode
 from injector_sim.serving import COUNTERS, SERVING_SETTINGS, RateLimitedLog, resolve_settings
 from injector_sim.serving.injector import SETTLED_CURRENT_A
 from injector_sim.serving.settings import DEFAULT_SETTINGS

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from injector_sim.model.automaton.stepper import InjectorStepper, Mode
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import InjectorStepper, Mode
 from injector_sim.serving import InputStatus
 
 REPO = Path(__file__).resolve().parents[2]

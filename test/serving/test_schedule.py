@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from injector_sim.model.stepper import InjectorStepper
+from injector_sim.model.automaton.stepper import InjectorStepper
 from injector_sim.serving import InputStatus
 
 MS = 1_000_000

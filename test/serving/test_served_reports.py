@@ -160,7 +160,7 @@ def test_the_supply_input_has_one_owner_every_injector_follows(feed):
 
 
 def test_a_failure_to_build_the_model_is_a_bug_not_a_rejected_value(feed, monkeypatch):
-    from injector_sim.model.stepper import InjectorModel
+    from injector_sim.model.automaton.stepper import InjectorModel
     from injector_sim.serving import InputStatus
 
     def broken(model, volts):
@@ -182,7 +182,7 @@ def test_a_failure_to_build_the_model_is_a_bug_not_a_rejected_value(feed, monkey
 
 # --- reset ------------------------------------------------------------------------------------
 def test_reset_seats_the_model_and_clears_counters(feed):
-    from injector_sim.model.stepper import Mode
+    from injector_sim.model.automaton.stepper import Mode
 
     f = feed()
     f.at(T0_NS)

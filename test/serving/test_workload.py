@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from injector_sim.model.automaton.stepper import InjectorStepper
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import InjectorStepper
 
 
 def test_schedule_stays_bounded_with_gate_and_commands():

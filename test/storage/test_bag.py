@@ -13,8 +13,8 @@ import yaml
 from injector_sim.__main__ import main as cli
 from injector_sim.analysis.simulate import pulse_train, simulate
 from injector_sim.interface import split_output_topic
+from injector_sim.model.automaton.stepper import InjectorStepper
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.stepper import InjectorStepper
 from injector_sim.storage import bag
 from injector_sim.storage.bag_writer import ThreadedBagWriter
 from injector_sim.storage.report_codec import REPORT_FIELDS, decode_report_values

@@ -4,7 +4,7 @@ import random
 
 import pytest
 
-from injector_sim.model.reports import PulseReport
+from injector_sim.model.automaton.reports import PulseReport
 from injector_sim.stamps import NS_PER_S
 from injector_sim.storage.report_codec import (
     NOT_AVAILABLE,

@@ -1,10 +1,13 @@
-"""The compiled automata's transitions and pulse reports: :class:`~injector_sim.model.reports.
+"""The compiled automata's transitions and pulse reports:
+:class:`~injector_sim.model.automaton.reports.
 ReportTracker`'s bookkeeping restated over arrays, shared by the paper's events-only kernel
-(:mod:`~injector_sim.model.compiled_automaton`) and the extended model's
-(:mod:`~injector_sim.model.compiled_extended`), and :class:`CompiledRun`, the arrays turned
+(:mod:`~injector_sim.model.automaton.compiled_automaton`) and the extended model's
+(:mod:`~injector_sim.model.automaton.compiled_extended`), and :class:`CompiledRun`, the arrays
+turned
 back into the steppers' objects.
 
-A report row holds :data:`~injector_sim.model.reports.REPORT_NUMBER_FIELDS` in that order (NaN:
+A report row holds :data:`~injector_sim.model.automaton.reports.REPORT_NUMBER_FIELDS` in that
+order (NaN:
 None), then the warnings' bit set (:data:`WARNINGS`).
 """
 
@@ -15,11 +18,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from injector_sim.model import kernels
-from injector_sim.model.automaton import Mode, Transition
-from injector_sim.model.contacts import CAPTURED_WARNING
-from injector_sim.model.jit import jitable
-from injector_sim.model.reports import REPORT_NUMBER_FIELDS, PulseReport
+from injector_sim.model.automaton.base import Mode, Transition
+from injector_sim.model.automaton.reports import REPORT_NUMBER_FIELDS, PulseReport
+from injector_sim.model.elements.contacts import CAPTURED_WARNING
+from injector_sim.model.solver import kernels
+from injector_sim.model.solver.jit import jitable
 
 _MOVING, _OPEN, _SEATED = int(Mode.MOVING), int(Mode.OPEN), int(Mode.SEATED)
 

@@ -20,9 +20,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from injector_sim.model.flow import SeriesFlow, SeriesFlowCurve
-from injector_sim.model.jit import jitable
+from injector_sim.model.elements.flow import SeriesFlow, SeriesFlowCurve
 from injector_sim.model.params import InjectorParams
+from injector_sim.model.solver.jit import jitable
 
 
 def paper_seat_pressure_force_n(x_m: float, seated_force_n: float) -> float:

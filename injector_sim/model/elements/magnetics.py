@@ -33,9 +33,9 @@ from dataclasses import dataclass
 from functools import cached_property
 from typing import NamedTuple, Protocol
 
-from injector_sim.model import physics
-from injector_sim.model.jit import jitable
+from injector_sim.model.elements import physics
 from injector_sim.model.params import InjectorParams
+from injector_sim.model.solver.jit import jitable
 
 MU_0_H_PER_M = 1.25663706212e-6
 """Vacuum permeability, CODATA 2018."""

@@ -2,18 +2,17 @@
 electrical state ``q``: (I,) with the paper's magnetics, (Phi,) with the reluctance network
 without eddy currents (I = V_m(Phi, x) / N), (I, Phi) with eddy currents.
 
-Shared by the extended stepper (:mod:`injector_sim.model.extended_stepper`) and the scipy
+Shared by the extended stepper (:mod:`injector_sim.model.automaton.extended_stepper`) and the scipy
 reference (:mod:`injector_sim.analysis.extended_reference`). The equations are the
-:func:`~injector_sim.model.jit.jitable` functions below, on the kind code and plain numbers, so
-the compiled extended model (:mod:`~injector_sim.model.extended_kernels`) runs them too.
+:func:`~injector_sim.model.solver.jit.jitable` functions below, on the kind code and plain
+numbers, so
+the compiled extended model (:mod:`~injector_sim.model.solver.extended_kernels`) runs them too.
 """
 
 from __future__ import annotations
 
-from injector_sim.model import physics
-from injector_sim.model.extensions import Extensions
-from injector_sim.model.jit import jitable
-from injector_sim.model.magnetics import (
+from injector_sim.model.elements import physics
+from injector_sim.model.elements.magnetics import (
     CircuitParams,
     MagneticCircuit,
     PaperMagnetics,
@@ -24,7 +23,9 @@ from injector_sim.model.magnetics import (
     circuit_mmf_a,
     circuit_static_derivatives,
 )
+from injector_sim.model.extensions import Extensions
 from injector_sim.model.params import InjectorParams
+from injector_sim.model.solver.jit import jitable
 
 PAPER, STATIC, EDDY = 0, 1, 2
 """Kind codes: the paper's magnetics (q = (I,)), the network without (q = (Phi,)) and with

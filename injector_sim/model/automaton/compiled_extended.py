@@ -1,13 +1,15 @@
 """The extended model's hybrid automaton, events only, as one compiled function over a whole
-schedule: :class:`~injector_sim.model.extended_stepper.ExtendedStepper` restated over arrays.
+schedule: :class:`~injector_sim.model.automaton.extended_stepper.ExtendedStepper` restated over
+arrays.
 
 The stepper is the reference implementation; this kernel runs the same automaton (segments
-integrated by :func:`~injector_sim.model.extended_kernels.extend_with` with its guards, entered
+integrated by :func:`~injector_sim.model.solver.extended_kernels.extend_with` with its guards,
+entered
 and left as :meth:`ExtendedStepper._start`, :meth:`~ExtendedStepper._take_exit` and
 :meth:`~ExtendedStepper._take_edge` do: breakaway and release thresholds, bounces with the
 contacts' restitution and capture, the current cut at a collapse edge, the switch blocking at
 current zero, the open coil's flux decay) for a schedule known up front, in one numba call,
-with the report bookkeeping of :mod:`~injector_sim.model.compiled_reports`. Every element
+with the report bookkeeping of :mod:`~injector_sim.model.automaton.compiled_reports`. Every element
 combination of the extended kernels runs (the config array carries them). Same segments in the
 same order, same floating-point operations: test/model/test_compiled_extended.py holds it to
 the stepper bit for bit.
@@ -19,14 +21,14 @@ import math
 
 import numpy as np
 
-from injector_sim.model import compiled_reports as cr
-from injector_sim.model import extended_kernels as ek
-from injector_sim.model import physics
-from injector_sim.model.automaton import Mode
-from injector_sim.model.contacts import MAX_BOUNCES_PER_CONTACT, impact_outcome
-from injector_sim.model.drivers import blocks_at_zero
-from injector_sim.model.electrical import electrical_current, electrical_force
-from injector_sim.model.jit import jitable, kernel
+from injector_sim.model.automaton import compiled_reports as cr
+from injector_sim.model.automaton.base import Mode
+from injector_sim.model.elements import physics
+from injector_sim.model.elements.contacts import MAX_BOUNCES_PER_CONTACT, impact_outcome
+from injector_sim.model.elements.drivers import blocks_at_zero
+from injector_sim.model.elements.electrical import electrical_current, electrical_force
+from injector_sim.model.solver import extended_kernels as ek
+from injector_sim.model.solver.jit import jitable, kernel
 
 _SEATED, _MOVING, _OPEN = int(Mode.SEATED), int(Mode.MOVING), int(Mode.OPEN)
 _OFF = 0
@@ -172,7 +174,7 @@ def run_extended_schedule(c, aux, edge_t, edge_level, targets, knots, trans, rep
 
     ``c``: :func:`extended_kernels.extended_config`; ``aux``: the ``A_*`` constants;
     ``knots``: scratch rows (t, h, y, dy/dt; grown as needed); ``trans``, ``reports``, ``rs``
-    and ``counts`` as :func:`~injector_sim.model.compiled_automaton.run_schedule`'s. A
+    and ``counts`` as :func:`~injector_sim.model.automaton.compiled_automaton.run_schedule`'s. A
     reconduction (not modelled) stops the run: ``counts[STATUS]`` is ``STATUS_RECONDUCT``,
     its instant ``stopped_at[0]``."""
     p, circuit = ek._moving(c), ek._circuit(c)

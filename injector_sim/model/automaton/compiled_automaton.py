@@ -1,26 +1,31 @@
 """The hybrid automaton, events only, as one compiled function over a whole schedule:
 :class:`CompiledAutomaton` for every configuration; the paper's kernel here, the extended
-model's in :mod:`~injector_sim.model.compiled_extended`.
+model's in :mod:`~injector_sim.model.automaton.compiled_extended`.
 
-:class:`~injector_sim.model.stepper.InjectorStepper` is the reference implementation: it is
+:class:`~injector_sim.model.automaton.stepper.InjectorStepper` is the reference implementation: it
+is
 driven call by call (pulses commanded on arrival, any instant sampled) and spends ~90 us of
 Python per pulse on its segments. :func:`run_schedule` runs the same automaton for a schedule
 known up front (pulses on a fixed supply voltage, from rest at t = 0) to the end, in one numba
 call, and returns the transitions and the pulse reports as arrays. Same segments in the same
 order, same floating-point operations: the MOVING phase is the kernels'
-(:func:`~injector_sim.model.kernels.extend_knots`, :func:`~injector_sim.model.kernels.step`,
-:func:`~injector_sim.model.kernels.derivative`), the guards :func:`kernels.locate_event`, the
+(:func:`~injector_sim.model.solver.kernels.extend_knots`,
+:func:`~injector_sim.model.solver.kernels.step`,
+:func:`~injector_sim.model.solver.kernels.derivative`), the guards :func:`kernels.locate_event`,
+the
 holds :func:`kernels.hold_current_a` and :func:`kernels.exp_crossing_s`; what is here is the
-automaton's control flow and the report bookkeeping of :class:`~injector_sim.model.reports.
+automaton's control flow and the report bookkeeping of
+:class:`~injector_sim.model.automaton.reports.
 ReportTracker`, restated over arrays. test/model/test_compiled_automaton.py holds it to the
 stepper: same transitions, every instant and report quantity to the bit.
 
 Every driver is supported (collapse, freewheel, flyback; peak_hold with its PWM edges listed in
-Python from :class:`~injector_sim.model.drivers.DriveSchedule`). Not supported: gate
+Python from :class:`~injector_sim.model.elements.drivers.DriveSchedule`). Not supported: gate
 (open-ended) inputs, commands merged on arrival, a supply voltage that changes.
 
 "With the cache": MOVING trajectories are memoised by their entry (switch level, I, x, v), as
-in :class:`~injector_sim.model.trajectory.TrajectoryCache`, in arrays that persist across runs
+in :class:`~injector_sim.model.solver.trajectory.TrajectoryCache`, in arrays that persist across
+runs
 of one :class:`CompiledAutomaton`; a trajectory depends only on its entry, so replaying it gives
 the very numbers integrating it does.
 """
@@ -32,23 +37,23 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from injector_sim.model import compiled_extended as ce
-from injector_sim.model import compiled_reports as cr
-from injector_sim.model import kernels
-from injector_sim.model.compiled_reports import REASONS, CompiledRun
-from injector_sim.model.drivers import (
+from injector_sim.model.automaton import compiled_extended as ce
+from injector_sim.model.automaton import compiled_reports as cr
+from injector_sim.model.automaton.compiled_reports import REASONS, CompiledRun
+from injector_sim.model.automaton.extended_stepper import ExtendedModel, serves_extended
+from injector_sim.model.automaton.reports import PulseReport
+from injector_sim.model.automaton.stepper import InjectorModel, Mode
+from injector_sim.model.elements.drivers import (
     DriveSchedule,
     SwitchLevel,
     blocks_at_zero,
     coil_voltage_v,
 )
-from injector_sim.model.extended_stepper import ExtendedModel, serves_extended
-from injector_sim.model.integrator import hermite
-from injector_sim.model.jit import jitable, kernel
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.reports import PulseReport
-from injector_sim.model.stepper import InjectorModel, Mode
-from injector_sim.model.trajectory import step_mass_kg
+from injector_sim.model.solver import kernels
+from injector_sim.model.solver.integrator import hermite
+from injector_sim.model.solver.jit import jitable, kernel
+from injector_sim.model.solver.trajectory import step_mass_kg
 
 _SEATED, _MOVING, _OPEN = int(Mode.SEATED), int(Mode.MOVING), int(Mode.OPEN)
 _OFF = int(SwitchLevel.OFF)
@@ -81,7 +86,7 @@ def _note(rs, reports, counts, trans, t_s, previous, mode, reason, mass_kg):
 
 @jitable
 def _knot_index(kn, nk, tau):
-    """:func:`~injector_sim.model.trajectory.knot_index` on the first ``nk`` rows."""
+    """:func:`~injector_sim.model.solver.trajectory.knot_index` on the first ``nk`` rows."""
     lo, hi = 0, nk
     while lo < hi:
         mid = (lo + hi) // 2
@@ -178,7 +183,7 @@ def run_schedule(config, hold, edge_t, edge_level, targets, cache_key, cache_kno
     ``config``: :func:`kernels.kernel_config`; ``hold``: :meth:`CompiledAutomaton.hold_config`;
     ``cache_*``: the trajectory memo (no rows: none); ``knots``: scratch rows (grown as needed);
     ``trans`` (n x 4: t, from, to, reason code) and ``reports`` (rows of
-    :mod:`~injector_sim.model.compiled_reports`) are filled, ``rs`` (the report tracker's
+    :mod:`~injector_sim.model.automaton.compiled_reports`) are filled, ``rs`` (the report tracker's
     state) and ``counts`` (transitions and reports written, RHS evaluations, cache hits and
     misses, status) updated.
     """
@@ -427,7 +432,7 @@ class CompiledAutomaton:
     """The automaton of one parameter set, run over whole schedules in one compiled call: the
     paper's model by :func:`run_schedule` (``cache_size`` MOVING trajectories of up to
     ``cache_knots`` steps memoised across runs; 0: none), the extended model (``model:
-    extended`` with any extension on) by :func:`~injector_sim.model.compiled_extended.
+    extended`` with any extension on) by :func:`~injector_sim.model.automaton.compiled_extended.
     run_extended_schedule` (no memo). One run at a time: the memo and the scratch rows are the
     object's own (use one per thread or process)."""
 

@@ -13,8 +13,8 @@ import math
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
-from injector_sim.model.jit import jitable
 from injector_sim.model.params import InjectorParams
+from injector_sim.model.solver.jit import jitable
 
 UNIVERSAL_GAS_CONSTANT_J_PER_MOL_K = 8.314462618
 """CODATA 2018."""

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from injector_sim.model.jit import jitable
 from injector_sim.model.params import InjectorParams
+from injector_sim.model.solver.jit import jitable
 
 SEAT, STOP = 'seat', 'stop'
 

@@ -15,11 +15,11 @@ trajectory depends only on its entry state and switch level, and is memoised: th
 segments of a pulse train (breakaway from the seat, release from the stop) are computed once and
 replayed. The same code path runs with and without a cache hit, so results are bit-identical.
 
-The integrator and its dense output are in :mod:`~injector_sim.model.integrator`, the MOVING
+The integrator and its dense output are in :mod:`~injector_sim.model.solver.integrator`, the MOVING
 knot loop that runs them (compiled by numba from the same source) in
-:mod:`~injector_sim.model.kernels`, the stored trajectories and their cache in
-:mod:`~injector_sim.model.trajectory`, and the pulse reports in
-:mod:`~injector_sim.model.reports`; this module is the automaton that uses them.
+:mod:`~injector_sim.model.solver.kernels`, the stored trajectories and their cache in
+:mod:`~injector_sim.model.solver.trajectory`, and the pulse reports in
+:mod:`~injector_sim.model.automaton.reports`; this module is the automaton that uses them.
 """
 
 from __future__ import annotations
@@ -27,8 +27,7 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 
-from injector_sim.model import flow, kernels, physics
-from injector_sim.model.automaton import (
+from injector_sim.model.automaton.base import (
     EXIT_CURRENT_ZERO,
     EXIT_REVERSE,
     EXIT_SEAT,
@@ -44,11 +43,13 @@ from injector_sim.model.automaton import (
     check_supply_voltage,
     supply_variant,
 )
-from injector_sim.model.drivers import DriveCircuit, DriveSchedule, PwmHold, SwitchLevel
-from injector_sim.model.integrator import Step, hermite
+from injector_sim.model.automaton.reports import ReportTracker
+from injector_sim.model.elements import flow, physics
+from injector_sim.model.elements.drivers import DriveCircuit, DriveSchedule, PwmHold, SwitchLevel
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.reports import ReportTracker
-from injector_sim.model.trajectory import (
+from injector_sim.model.solver import kernels
+from injector_sim.model.solver.integrator import Step, hermite
+from injector_sim.model.solver.trajectory import (
     Knot,
     Trajectory,
     TrajectoryCache,
@@ -61,7 +62,7 @@ __all__ = ('EXIT_CURRENT_ZERO', 'EXIT_REVERSE', 'EXIT_SEAT', 'EXIT_STOP', 'LEGAL
            'SUPPLY_MODELS', 'InjectorModel', 'InjectorStepper', 'Mode', 'Sample',
            'SteppedAutomaton', 'SupplySchedule', 'Transition', 'check_supply_voltage',
            'supply_variant')
-"""The shared names (:mod:`~injector_sim.model.automaton`) stay importable from here."""
+"""The shared names (:mod:`~injector_sim.model.automaton.base`) stay importable from here."""
 
 
 class InjectorModel:
@@ -74,7 +75,7 @@ class InjectorModel:
 
     def __new__(cls, params: InjectorParams | None = None, *args, **kwargs):
         """``model: extended`` with any extension on: the extended model instead."""
-        from injector_sim.model import extended_stepper
+        from injector_sim.model.automaton import extended_stepper
         if cls is InjectorModel and extended_stepper.serves_extended(params):
             return extended_stepper.ExtendedModel(params, *args, **kwargs)
         return super().__new__(cls)
@@ -213,7 +214,7 @@ class InjectorStepper(SteppedAutomaton):
 
     def __new__(cls, params: InjectorParams | InjectorModel | None = None, *args, **kwargs):
         """``model: extended`` with any extension on (or its model): the extended stepper."""
-        from injector_sim.model import extended_stepper
+        from injector_sim.model.automaton import extended_stepper
         if cls is InjectorStepper and (isinstance(params, extended_stepper.ExtendedModel)
                                        or extended_stepper.serves_extended(params)):
             return extended_stepper.ExtendedStepper(params, *args, **kwargs)

@@ -1,11 +1,11 @@
 """The MOVING phase's hot path: the right-hand side, guard location and the knot extension
-loop, as functions of plain numbers that :func:`~injector_sim.model.jit.kernel` compiles.
+loop, as functions of plain numbers that :func:`~injector_sim.model.solver.jit.kernel` compiles.
 
 Everything here calls the one implementation of the equations (:mod:`physics`, the drive
 voltage, the flow curve) and of the integrator (:mod:`integrator`); nothing is restated. The
-stepper (:class:`~injector_sim.model.stepper.InjectorModel`) calls only the three kernels
+stepper (:class:`~injector_sim.model.automaton.stepper.InjectorModel`) calls only the three kernels
 :func:`extend_knots`, :func:`step` and :func:`derivative`; the compiled automaton
-(:mod:`~injector_sim.model.compiled_automaton`) calls them too, and the hold formulas
+(:mod:`~injector_sim.model.automaton.compiled_automaton`) calls them too, and the hold formulas
 :func:`hold_current_a` and :func:`exp_crossing_s`.
 """
 
@@ -16,12 +16,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from injector_sim.model import physics
-from injector_sim.model.drivers import blocks_at_zero, coil_voltage_v
-from injector_sim.model.integrator import hermite, hermite_root, try_step
-from injector_sim.model.jit import jitable, kernel
+from injector_sim.model.elements import physics
+from injector_sim.model.elements.drivers import blocks_at_zero, coil_voltage_v
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.trajectory import step_mass_kg
+from injector_sim.model.solver.integrator import hermite, hermite_root, try_step
+from injector_sim.model.solver.jit import jitable, kernel
+from injector_sim.model.solver.trajectory import step_mass_kg
 
 
 class MovingParams(NamedTuple):

@@ -1,6 +1,7 @@
 """The extended model's hot path: right-hand side, Dormand-Prince step and the knot extension
-loop with its guards, as functions of plain numbers that :func:`~injector_sim.model.jit.kernel`
-compiles (as :mod:`~injector_sim.model.kernels` does for the paper's MOVING phase).
+loop with its guards, as functions of plain numbers that
+:func:`~injector_sim.model.solver.jit.kernel`
+compiles (as :mod:`~injector_sim.model.solver.kernels` does for the paper's MOVING phase).
 
 Every equation is the elements' own jitable function (:mod:`electrical`, :mod:`magnetics`,
 :mod:`flow`, :mod:`seat_force`, :mod:`physics`, :mod:`drivers`); nothing is restated. The
@@ -8,7 +9,8 @@ parameters are one float array (:func:`extended_config`, layout in the ``_*`` in
 the supply voltage is its entry :data:`SUPPLY_VOLTAGE`, read at every evaluation, so a stepper
 changes it by writing that entry (nothing is compiled in).
 
-The state is :mod:`~injector_sim.model.extended_stepper`'s vector ``(q..., x, v, m, E...)``.
+The state is :mod:`~injector_sim.model.automaton.extended_stepper`'s vector ``(q..., x, v, m,
+E...)``.
 The pressure force F_p(x) is a function argument of the RHS: None for the tabulated seat
 force (what the kernels pass; it is then called directly), or a Python override
 (``ExtendedModel(seat_force=...)``) that runs the same loop uncompiled in its place.
@@ -25,21 +27,23 @@ import math
 
 import numpy as np
 
-from injector_sim.model import physics
-from injector_sim.model.drivers import blocks_at_zero, coil_voltage_v
-from injector_sim.model.electrical import (
+from injector_sim.model.elements import physics
+from injector_sim.model.elements.drivers import blocks_at_zero, coil_voltage_v
+from injector_sim.model.elements.electrical import (
     EDDY,
     electrical_current,
     electrical_derivative,
     electrical_eddy_power_w,
     electrical_force,
 )
-from injector_sim.model.flow import (
+from injector_sim.model.elements.flow import (
     flow_at,
     tabulated_face_pressure_pa,
     tabulated_mass_flow_kg_per_s,
 )
-from injector_sim.model.integrator import (
+from injector_sim.model.elements.magnetics import CircuitParams, MaterialParams
+from injector_sim.model.elements.seat_force import face_force_n
+from injector_sim.model.solver.integrator import (
     _A21,
     _A31,
     _A32,
@@ -69,15 +73,13 @@ from injector_sim.model.integrator import (
     hermite,
     hermite_root,
 )
-from injector_sim.model.jit import jitable, kernel
-from injector_sim.model.kernels import MovingParams
-from injector_sim.model.magnetics import CircuitParams, MaterialParams
-from injector_sim.model.seat_force import face_force_n
+from injector_sim.model.solver.jit import jitable, kernel
+from injector_sim.model.solver.kernels import MovingParams
 
 _SEATED, _MOVING, _OPEN = 0, 1, 2
-"""Mode codes (:class:`~injector_sim.model.stepper.Mode`)."""
+"""Mode codes (:class:`~injector_sim.model.automaton.stepper.Mode`)."""
 _OFF, _ON = 0, 1
-"""Switch level codes (:class:`~injector_sim.model.drivers.SwitchLevel`)."""
+"""Switch level codes (:class:`~injector_sim.model.elements.drivers.SwitchLevel`)."""
 
 EXIT_KINDS = ('breakaway', 'current_zero', 'reconduct', 'release', 'reverse', 'seat', 'stop')
 """Exit names by code, in name order: ties between guards break as ``min`` over (s, name)."""
@@ -100,7 +102,8 @@ _STROKE = MovingParams._fields.index('stroke_m')
 _N_CIRCUIT = 14
 _TABLE_SIZE = _CIRCUIT + _N_CIRCUIT
 _TABLES = _TABLE_SIZE + 1
-"""Then :attr:`~injector_sim.model.flow.SeriesFlowCurve.table` (``c[_TABLE_SIZE]`` knots)."""
+"""Then :attr:`~injector_sim.model.elements.flow.SeriesFlowCurve.table` (``c[_TABLE_SIZE]``
+knots)."""
 
 
 def extended_config(*, moving: MovingParams, kind: int, drain_clamp: bool,

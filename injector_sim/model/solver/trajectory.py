@@ -4,7 +4,8 @@ A trajectory is integrated in time ``tau`` relative to its entry and without reg
 schedule, so it depends only on its switch level and entry state (I, x, v). That makes it
 memoisable: :class:`TrajectoryCache` keeps the recent ones, and the steady-state segments of a
 pulse train are integrated once and replayed. Integration itself is the model's job
-(:meth:`injector_sim.model.stepper.InjectorModel.extend`); this module only stores and reads.
+(:meth:`injector_sim.model.automaton.stepper.InjectorModel.extend`); this module only stores and
+reads.
 """
 
 from __future__ import annotations
@@ -15,9 +16,9 @@ from collections import OrderedDict
 from operator import itemgetter
 from typing import NamedTuple
 
-from injector_sim.model.flow import FlowCurve, flow_at
-from injector_sim.model.integrator import hermite, hermite_integral
-from injector_sim.model.jit import jitable
+from injector_sim.model.elements.flow import FlowCurve, flow_at
+from injector_sim.model.solver.integrator import hermite, hermite_integral
+from injector_sim.model.solver.jit import jitable
 
 
 class Knot(NamedTuple):

@@ -1,8 +1,9 @@
 """What both steppers of the model share: the modes, the sample and transition records, the
 supply voltage schedule and its model variants, and :class:`SteppedAutomaton`, the inputs
 (pulses, gate, supply voltage) and the ``advance_to`` loop over segment exits and input
-instants. :mod:`~injector_sim.model.stepper` (the paper's automaton) and
-:mod:`~injector_sim.model.extended_stepper` (the extended model's) each supply the segments.
+instants. :mod:`~injector_sim.model.automaton.stepper` (the paper's automaton) and
+:mod:`~injector_sim.model.automaton.extended_stepper` (the extended model's) each supply the
+segments.
 """
 
 from __future__ import annotations
@@ -15,8 +16,8 @@ from enum import IntEnum
 from typing import TYPE_CHECKING, NamedTuple
 
 if TYPE_CHECKING:
+    from injector_sim.model.automaton.reports import PulseReport
     from injector_sim.model.params import InjectorParams
-    from injector_sim.model.reports import PulseReport
 
 class Mode(IntEnum):
     SEATED = 0

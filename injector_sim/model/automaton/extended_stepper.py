@@ -1,13 +1,15 @@
 """The extended model's automaton and real-time stepper (``model: extended``).
 
-The paper's stepper (:mod:`injector_sim.model.stepper`) solves the holds in closed form and
+The paper's stepper (:mod:`injector_sim.model.automaton.stepper`) solves the holds in closed form
+and
 integrates MOVING alone. With saturation or eddy currents the holds are no longer exponentials,
 so here every mode is integrated by the same Dormand-Prince 5(4) step, with the lift and
 velocity frozen in the holds. The state is
 
     y = (q..., x, v, m, E_supply, E_copper, E_eddy, E_friction, E_pressure, E_clamp)
 
-with ``q`` the electrical state of :class:`~injector_sim.model.electrical.Electrical` (I, Phi
+with ``q`` the electrical state of :class:`~injector_sim.model.elements.electrical.Electrical` (I,
+Phi
 or (I, Phi)); the mass and the energy integrals ride along outside the error norm (they do not
 feed back), so their Hermite interpolants give them at any instant. Guards are located on each
 step's cubic Hermite interpolant: seat and stop contacts (with restitution: a bounce is a
@@ -16,7 +18,7 @@ reversal, current zero behind a blocking driver, breakaway and release as force 
 the state, and the open coil's reconduction (raised: not modelled).
 
 The RHS, the step and each segment's knot loop with its guards run compiled
-(:mod:`~injector_sim.model.extended_kernels`, from the elements' own jitable functions); the
+(:mod:`~injector_sim.model.solver.extended_kernels`, from the elements' own jitable functions); the
 automaton here enters and leaves segments and appends the knots.
 
 Steps are clipped to the drive edges, never to sample instants, so a run does not depend on
@@ -38,8 +40,7 @@ from collections.abc import Callable, Collection
 
 import numpy as np
 
-from injector_sim.model import extended_kernels, flow, kernels, physics
-from injector_sim.model.automaton import (
+from injector_sim.model.automaton.base import (
     EXIT_REVERSE,
     EXIT_SEAT,
     EXIT_STOP,
@@ -51,14 +52,26 @@ from injector_sim.model.automaton import (
     check_supply_voltage,
     supply_variant,
 )
-from injector_sim.model.contacts import CAPTURED_WARNING, MAX_BOUNCES_PER_CONTACT, SEAT, STOP
-from injector_sim.model.drivers import DrainClampCircuit, DriveSchedule, PwmHold, SwitchLevel
-from injector_sim.model.electrical import Electrical
+from injector_sim.model.automaton.reports import ReportTracker
+from injector_sim.model.elements import flow, physics
+from injector_sim.model.elements.contacts import (
+    CAPTURED_WARNING,
+    MAX_BOUNCES_PER_CONTACT,
+    SEAT,
+    STOP,
+)
+from injector_sim.model.elements.drivers import (
+    DrainClampCircuit,
+    DriveSchedule,
+    PwmHold,
+    SwitchLevel,
+)
+from injector_sim.model.elements.electrical import Electrical
+from injector_sim.model.elements.seat_force import SeatForce
 from injector_sim.model.extensions import Extensions
-from injector_sim.model.integrator import hermite
 from injector_sim.model.params import InjectorParams
-from injector_sim.model.reports import ReportTracker
-from injector_sim.model.seat_force import SeatForce
+from injector_sim.model.solver import extended_kernels, kernels
+from injector_sim.model.solver.integrator import hermite
 
 ENERGY_TERMS = ('supply', 'copper', 'eddy', 'friction', 'pressure', 'clamp')
 """Integrated energy terms, in the order of the state vector."""
@@ -146,7 +159,7 @@ class ExtendedModel:
 
     def _kernel_setup(self, tabulated: SeatForce, seat_force: Callable[[float], float] | None,
                       warm_up: bool) -> None:
-        """The compiled RHS's config array (:mod:`~injector_sim.model.extended_kernels`;
+        """The compiled RHS's config array (:mod:`~injector_sim.model.solver.extended_kernels`;
         ``config[extended_kernels.SUPPLY_VOLTAGE]`` is the supply voltage it reads) and, for a
         Python ``seat_force`` override, the pressure function the uncompiled loop calls."""
         p, el, ext, drive = self.params, self.el, self.ext, self.drive
@@ -229,7 +242,8 @@ def _hermite_state(seg: _Segment, k: int, s: float) -> list[float]:
 
 
 class ExtendedStepper(SteppedAutomaton):
-    """:class:`~injector_sim.model.stepper.InjectorStepper`'s interface on the extended model."""
+    """:class:`~injector_sim.model.automaton.stepper.InjectorStepper`'s interface on the extended
+    model."""
 
     def __init__(self, params: InjectorParams | ExtendedModel | None = None, *,
                  t0_s: float = 0.0, record_transitions: bool = False,

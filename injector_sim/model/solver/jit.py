@@ -1,13 +1,16 @@
 """Optional numba compilation of the MOVING hot path, from the one Python source.
 
-The equations (:mod:`~injector_sim.model.physics`), the Dormand-Prince step and the Hermite
-dense output (:mod:`~injector_sim.model.integrator`) are plain Python functions marked
+The equations (:mod:`~injector_sim.model.elements.physics`), the Dormand-Prince step and the
+Hermite
+dense output (:mod:`~injector_sim.model.solver.integrator`) are plain Python functions marked
 :func:`jitable`: Python callers call them as they are (``register_jitable`` returns the function
 itself), and :func:`kernel` functions that call them get them compiled in. Every
 :func:`kernel` is compiled: the knot extension loops of a MOVING trajectory
-(:mod:`~injector_sim.model.kernels`, :mod:`~injector_sim.model.extended_kernels`), so one call
+(:mod:`~injector_sim.model.solver.kernels`, :mod:`~injector_sim.model.solver.extended_kernels`),
+so one call
 integrates many steps without returning to the interpreter, and
-:func:`~injector_sim.model.compiled_automaton.run_schedule`, a whole run of the automaton.
+:func:`~injector_sim.model.automaton.compiled_automaton.run_schedule`, a whole run of the
+automaton.
 
 ``INJECTOR_SIM_JIT=0`` (or numba missing) runs the very same kernels as Python functions.
 ``NUMBA_DISABLE_JIT=1`` has the same effect through numba itself. Compiled code is cached on

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import math
 
-from injector_sim.model.jit import jitable
 from injector_sim.model.params import InjectorParams
+from injector_sim.model.solver.jit import jitable
 
 
 @jitable

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from injector_sim.model.jit import jitable
+from injector_sim.model.solver.jit import jitable
 
 Derivative = Callable[[int, float, float, float], tuple[float, float]]
 """``f(level, current_a, lift_m, velocity_m_per_s) -> (dI/dt, dv/dt)``; ``level`` is passed

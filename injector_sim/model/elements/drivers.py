@@ -23,8 +23,8 @@ import math
 from dataclasses import dataclass
 from enum import IntEnum
 
-from injector_sim.model.jit import jitable
 from injector_sim.model.params import InjectorParams
+from injector_sim.model.solver.jit import jitable
 
 EDGE_RESOLUTION_S = 1e-12
 """PWM edges are computed by arithmetic on the pulse start; instants this close to an edge count
