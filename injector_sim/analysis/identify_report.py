@@ -37,14 +37,13 @@ from injector_sim.analysis.identify import (
     resolve_field,
 )
 from injector_sim.analysis.magnetic_fit import free_for_magnetics, seated_inductance_field
+from injector_sim.analysis.trace_csv import Trace, read_trace_csv
 from injector_sim.analysis.trace_fit import (
     DEFAULT_FREE as TRACE_FREE,
 )
 from injector_sim.analysis.trace_fit import (
-    Trace,
     TraceProblem,
     plot_trace_fit,
-    read_trace_csv,
 )
 from injector_sim.analysis.units import UNITS, format_si
 from injector_sim.model.params import InjectorParams, render_params_file

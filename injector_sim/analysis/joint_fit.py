@@ -236,11 +236,12 @@ def identify_joint(base: InjectorParams, *, traces: Sequence[Any] = (),
                    overrides: Mapping[str, Any] | None = None, starts: int = 1,
                    seed: int = 0, max_nfev: int = 40, max_free: int = MAX_AUTO_FREE,
                    progress: Callable[[int, int, float], None] | None = None) -> JointOutcome:
-    """Fit ``traces`` (paths or :class:`~injector_sim.analysis.trace_fit.Trace`) and a
+    """Fit ``traces`` (paths or :class:`~injector_sim.analysis.trace_csv.Trace`) and a
     ``datasheet`` (path or :class:`~injector_sim.analysis.datasheet.Datasheet`) together with
     the priors of ``base``; ``free`` names the free parameters, else the data choose them."""
     from injector_sim.analysis.datasheet import Datasheet, DatasheetProblem, load_datasheet
-    from injector_sim.analysis.trace_fit import Trace, TraceProblem, read_trace_csv
+    from injector_sim.analysis.trace_csv import Trace, read_trace_csv
+    from injector_sim.analysis.trace_fit import TraceProblem
 
     parts: list[Problem] = []
     inputs: list[str] = []

@@ -9,7 +9,7 @@ import math
 import sys
 from pathlib import Path
 
-from injector_sim.analysis import bench, workloads
+from injector_sim.analysis import bench, bench_node, bench_scaling, workloads
 from injector_sim.errors import InputError
 from injector_sim.model.params import InjectorParams
 from injector_sim.resources import example_path
@@ -54,10 +54,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'next to the rclpy floor and the multi-process layout')
     parser.add_argument('--scaling-injectors', default='1,2,4,8,16', metavar='N,N',
                         help='injector counts of the scaling table (default 1,2,4,8,16)')
-    parser.add_argument('--scaling-subscriptions', default=','.join(bench.SUBSCRIPTIONS),
+    parser.add_argument('--scaling-subscriptions', default=','.join(bench_scaling.SUBSCRIPTIONS),
                         metavar='S,S', help='what the probe subscribes, of: ' + '; '.join(
-                            f'{k}: {v}' for k, v in bench.SUBSCRIPTIONS.items())
-                        + f' (default {",".join(bench.SUBSCRIPTIONS)})')
+                            f'{k}: {v}' for k, v in bench_scaling.SUBSCRIPTIONS.items())
+                        + f' (default {",".join(bench_scaling.SUBSCRIPTIONS)})')
     parser.add_argument('--scaling-seconds', type=float, default=5.0, metavar='S',
                         help='measurement window per scaling run (default 5)')
     parser.add_argument('--scaling-split', type=int, default=8, metavar='N',
@@ -153,11 +153,11 @@ def run(args: argparse.Namespace) -> int:
         results['profile_uncached'] = bench.profile_cold_stepper(params)
     if args.node_seconds > 0:
         domain = enforce_network_rule()
-        install = Path(args.install) if args.install else bench.default_install()
+        install = Path(args.install) if args.install else bench_node.default_install()
         results['node'] = []
         for count in [int(n) for n in args.node_injectors.split(',') if n.strip()]:
             _say(f'node: {count} injector(s), {args.node_seconds:g} s (ROS_DOMAIN_ID={domain})')
-            row = bench.measure_node(count, args.node_seconds, install,
+            row = bench_node.measure_node(count, args.node_seconds, install,
                                      pulses_hz=args.node_pulse_hz, width_s=args.node_width,
                                      listen_all=args.node_listen_all, node_args=args.node_arg,
                                      log_dir=args.node_log_dir and Path(args.node_log_dir))
@@ -171,21 +171,21 @@ def run(args: argparse.Namespace) -> int:
 
         domain = enforce_network_rule()
         _say(f'start-up: the node to its first sample, cold and warm (ROS_DOMAIN_ID={domain})')
-        install = Path(args.install) if args.install else bench.default_install()
+        install = Path(args.install) if args.install else bench_node.default_install()
         results['startup'] = measure_startup(install)
         if any(run['first_sample_s'] is None for run in results['startup'].values()):
             rc = 1
     if args.scaling:
         domain = enforce_network_rule()
-        install = Path(args.install) if args.install else bench.default_install()
+        install = Path(args.install) if args.install else bench_node.default_install()
         results['scaling'] = []
         for spec in _scaling_runs(args):
             _say(f"scaling: {spec['layout']}, {spec['injectors']} injector(s) in "
                  f"{spec['processes']} process(es), {spec['subscription']}, "
                  f'{args.scaling_seconds:g} s (ROS_DOMAIN_ID={domain})')
-            row = bench.measure_scaling(
+            row = bench_scaling.measure_scaling(
                 spec['injectors'], spec['subscription'], args.scaling_seconds, install,
-                per_process=spec['per_process'], floor=spec['layout'] == bench.FLOOR,
+                per_process=spec['per_process'], floor=spec['layout'] == bench_scaling.FLOOR,
                 pulses_hz=args.node_pulse_hz, width_s=args.node_width,
                 log_dir=args.node_log_dir and Path(args.node_log_dir))
             results['scaling'].append(row)
@@ -206,15 +206,15 @@ def _scaling_runs(args: argparse.Namespace) -> list[dict]:
     counts = [int(n) for n in args.scaling_injectors.split(',') if n.strip()]
     subscriptions = [s.strip() for s in args.scaling_subscriptions.split(',') if s.strip()]
     for subscription in subscriptions:
-        bench.subscribed_topics(subscription)  # an unknown one fails before any run
+        bench_scaling.subscribed_topics(subscription)  # an unknown one fails before any run
     split = args.scaling_split
     runs = [dict(layout='node', injectors=n, subscription=s, per_process=None, processes=1)
             for n in counts for s in subscriptions]
     runs += [dict(layout='node', injectors=n, subscription=s, per_process=split,
-                  processes=len(bench.process_layout(n, split)))
+                  processes=len(bench_scaling.process_layout(n, split)))
              for n in counts if 0 < split < n for s in subscriptions]
     if args.scaling_floor:
-        runs += [dict(layout=bench.FLOOR, injectors=n, subscription=s, per_process=None,
+        runs += [dict(layout=bench_scaling.FLOOR, injectors=n, subscription=s, per_process=None,
                       processes=1) for n in counts for s in subscriptions if s != 'lazy']
     return runs
 
@@ -282,7 +282,7 @@ def _scaling_table(rows: list[dict]) -> str:
         layout = row['layout'] if row['processes'] == 1 else \
             f"node {row['processes']} procs"
         lag = row['lag_ms']
-        skipped = '-' if row['layout'] == bench.FLOOR else \
+        skipped = '-' if row['layout'] == bench_scaling.FLOOR else \
             '?' if row['skipped_samples'] is None else str(row['skipped_samples'])
         messages = row['messages_per_s']
         lines.append(

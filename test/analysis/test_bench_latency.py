@@ -1,8 +1,8 @@
-"""bench.command_latencies: commands paired with their own pulse by the node's clock."""
+"""bench_node.command_latencies: commands paired with their own pulse by the node's clock."""
 
 import pytest
 
-from injector_sim.analysis.bench import LATENCIES, command_latencies
+from injector_sim.analysis.bench_node import LATENCIES, command_latencies
 
 MS = 1_000_000
 

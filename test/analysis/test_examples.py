@@ -8,7 +8,7 @@ import pytest
 
 from injector_sim.analysis.datasheet import load_datasheet
 from injector_sim.analysis.examples import EXAMPLE_CHANGES, example_files
-from injector_sim.analysis.trace_fit import read_trace_csv
+from injector_sim.analysis.trace_csv import read_trace_csv
 from injector_sim.model.params import InjectorParams, load_params_file
 from injector_sim.resources import example_path
 

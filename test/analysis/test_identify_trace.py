@@ -14,7 +14,8 @@ from injector_sim.analysis.examples import (
 )
 from injector_sim.analysis.identify import write_outputs_atomically
 from injector_sim.analysis.identify_report import identify_traces, output_files
-from injector_sim.analysis.trace_fit import TraceError, TraceProblem, read_trace_csv
+from injector_sim.analysis.trace_csv import TraceError, read_trace_csv
+from injector_sim.analysis.trace_fit import TraceProblem
 from injector_sim.model.params import InjectorParams, load_params_file
 from injector_sim.resources import example_path
 

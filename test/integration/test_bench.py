@@ -75,17 +75,17 @@ def test_bench_scaling_table_measures_node_and_floor(installed_ws, ros_env, tmp_
 
 
 def test_scaling_runs_split_the_large_counts_into_processes():
-    from injector_sim.analysis import bench
+    from injector_sim.analysis import bench_scaling
     from injector_sim.verbs.bench import _scaling_runs
 
-    assert bench.process_layout(5, 2) == [['inj1', 'inj2'], ['inj3', 'inj4'], ['inj5']]
-    assert bench.process_layout(3) == [['inj1', 'inj2', 'inj3']]
+    assert bench_scaling.process_layout(5, 2) == [['inj1', 'inj2'], ['inj3', 'inj4'], ['inj5']]
+    assert bench_scaling.process_layout(3) == [['inj1', 'inj2', 'inj3']]
     args = argparse.Namespace(scaling_injectors='8,16', scaling_subscriptions='lazy,all',
                               scaling_split=8, scaling_floor=True)
     runs = [(r['layout'], r['injectors'], r['subscription'], r['processes'])
             for r in _scaling_runs(args)]
     assert runs == [('node', 8, 'lazy', 1), ('node', 8, 'all', 1), ('node', 16, 'lazy', 1),
                     ('node', 16, 'all', 1), ('node', 16, 'lazy', 2), ('node', 16, 'all', 2),
-                    (bench.FLOOR, 8, 'all', 1), (bench.FLOOR, 16, 'all', 1)]
+                    (bench_scaling.FLOOR, 8, 'all', 1), (bench_scaling.FLOOR, 16, 'all', 1)]
     with pytest.raises(ValueError, match='unknown subscription'):
         _scaling_runs(argparse.Namespace(**{**vars(args), 'scaling_subscriptions': 'every'}))
