@@ -188,7 +188,6 @@ def _first(items: Sequence, start: int, predicate):
     return None
 
 
-
 def percentile_summary(values: Sequence[float]) -> dict:
     """Count, median, 99th percentile and maximum of ``values`` (NaN for none)."""
     data = np.array(values) if len(values) else np.array([np.nan])
