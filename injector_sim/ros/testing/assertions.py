@@ -1,7 +1,7 @@
 """The assertions of :class:`~injector_sim.ros.testing.handle.VirtualInjectors` about what the
 node did with your ECU's commands and scheduled injections, by the node's own counters and
-reports. A mixin of the handle, over its :class:`~injector_sim.ros.testing.outputs.
-ReceivedOutputs`.
+reports. A mixin of the handle, over what its
+:class:`~injector_sim.ros.testing.outputs.ReceivedOutputs` read.
 """
 
 from __future__ import annotations

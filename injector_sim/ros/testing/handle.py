@@ -1,8 +1,8 @@
 """The handle of a test's virtual injectors: the injector node as its own process, a probe
 node in the test process whose executor spins in a background thread, its inputs, parameters,
 faults and life (kill, restart), and the processes of your ECU. What it reads of the node is
-:mod:`~injector_sim.ros.testing.outputs`, its assertions :mod:`~injector_sim.ros.testing.
-assertions`.
+its mixin :class:`~injector_sim.ros.testing.outputs.ReceivedOutputs`, its assertions the mixin
+:class:`~injector_sim.ros.testing.assertions.InjectorAssertions`.
 """
 
 from __future__ import annotations
