@@ -198,6 +198,36 @@ def synthesize_datasheet(params: InjectorParams, spec: DatasheetSpec | None = No
 
 _CACHE = PulseCache()
 
+FLOW_SHEET = ({'quantity': 'static_flow', 'tolerance': '2 %', 'unit': 'g/s'},
+              {'quantity': 'injected_mass', 'tolerance': '2 %', 'unit': 'mg',
+               'at': {'pulse_width': '4 ms'}},
+              {'quantity': 'injected_mass', 'tolerance': '2 %', 'unit': 'mg',
+               'at': {'pulse_width': '6 ms'}})
+"""A flow-bench sheet: static flow and the mass of a 4 ms and a 6 ms pulse, 2 %, at
+:data:`FLOW_SHEET_CONDITIONS`."""
+FLOW_SHEET_CONDITIONS = {'supply_voltage': '12 V', 'inlet_pressure': '2 bar',
+                         'manifold_pressure': '1 bar'}
+FLOW_SHEET_NOISE_FRACTION = 0.3
+"""Noise of each flow-sheet value, as a fraction of its tolerance."""
+
+
+def flow_sheet_document(truth: InjectorParams, seed: int, name: str = '') -> dict[str, Any]:
+    """:data:`FLOW_SHEET` with the values of ``truth``, noisy (seeded), 4 digits: a datasheet
+    document (what load_datasheet reads)."""
+    rng = np.random.default_rng(seed)
+    factors = {'g/s': 1e-3, 'mg': 1e-6}
+    targets = []
+    for item in FLOW_SHEET:
+        probe = {k: v for k, v in item.items() if k != 'unit'}
+        (target,) = parse_datasheet({'conditions': FLOW_SHEET_CONDITIONS, 'targets': [
+            {**probe, 'value': f'1 {item["unit"]}'}]}, base=truth).targets
+        value, _ = predict(truth, target, _CACHE)
+        noisy = value + FLOW_SHEET_NOISE_FRACTION * target.tolerance * rng.normal()
+        targets.append({**probe, 'value': f'{noisy / factors[item["unit"]]:.4g} '
+                                          f'{item["unit"]}'})
+    document: dict[str, Any] = {'injector': name} if name else {}
+    return {**document, 'conditions': FLOW_SHEET_CONDITIONS, 'targets': targets}
+
 
 def datasheet_yaml_text(document: Mapping[str, Any], comments: Sequence[str] = ()) -> str:
     import yaml
@@ -245,11 +275,20 @@ def example_files(base: InjectorParams | None = None) -> dict[str, str]:
         f'Regenerate: python -m injector_sim.analysis.examples (seed {EXAMPLE_SEED}).',
         'Format: docs/identification.md. Pressures are absolute.',
     ]
+    flow_comments = [
+        'Synthetic flow-bench sheet of the example injector (not the shipped Valtek parameters):',
+        f'InjectorParams defaults with {changes};',
+        'values with noise of 0.3 tolerance (rms), rounded to 4 digits.',
+        f'Regenerate: python -m injector_sim.analysis.examples (seed {EXAMPLE_SEED}).',
+        'Fitted with example_trace.csv: docs/identification.md, "The workflow".',
+    ]
+    flow = flow_sheet_document(truth, EXAMPLE_SEED, 'example LPG injector (synthetic)')
     truth_text = render_params_file(truth)
     truth_text = ('# The TRUE parameters of the synthetic example injector (what identify should '
                   'find).\n' + truth_text)
     return {
         'example_datasheet.yaml': datasheet_yaml_text(datasheet, datasheet_comments),
+        'example_flow_sheet.yaml': datasheet_yaml_text(flow, flow_comments),
         'example_trace.csv': trace_csv_text(trace, trace_comments),
         'example_true_params.yaml': truth_text,
     }

@@ -23,6 +23,7 @@ import numpy as np
 from injector_sim.analysis.datasheet import DEFAULT_PULSE_WIDTH_S, PulseCache, Target, predict
 from injector_sim.analysis.identify import CI_Z
 from injector_sim.analysis.joint_fit import JointOutcome
+from injector_sim.analysis.posterior import Posterior, posterior_of
 from injector_sim.analysis.priors import Prior
 from injector_sim.model.params import InjectorParams, ParameterError
 
@@ -140,17 +141,34 @@ def parse_conditions(text: str, base: InjectorParams) -> list[dict[str, float]]:
     return points
 
 
-def predict_with_intervals(outcome: JointOutcome, conditions: Sequence[Mapping[str, float]],
+def flag_of(value: float, half_width: float, need_rel: float = NEED_REL) -> str:
+    """'' (within the need), 'wider than the need' or 'not determined' (beyond
+    :data:`UNDETERMINED_REL`) for a 95 % half-width around a non-zero value."""
+    rel = half_width / abs(value)
+    return ('not determined' if rel > UNDETERMINED_REL else 'wider than the need'
+            if rel > need_rel else '')
+
+
+def sigma_of(gradient: np.ndarray, covariance: np.ndarray) -> float:
+    """sqrt(g^T C g); infinite when a gradient entry is unknown (a refused step)."""
+    usable = np.isfinite(gradient)
+    if not usable.all():
+        return math.inf
+    return math.sqrt(max(float(gradient @ covariance @ gradient), 0.0))
+
+
+def predict_with_intervals(fitted: JointOutcome | Posterior,
+                           conditions: Sequence[Mapping[str, float]],
                            width_s: float = DEFAULT_PULSE_WIDTH_S, need_rel: float = NEED_REL
                            ) -> list[Prediction]:
     """Every :data:`PREDICTED` quantity at each of ``conditions`` (a ``pulse_width_s`` entry
-    overrides ``width_s``), with its 95 % interval."""
-    names, cov = outcome.covariance_u()
-    params = outcome.fit.params
+    overrides ``width_s``), with its 95 % interval, from a fit or a posterior read back."""
+    posterior = fitted if isinstance(fitted, Posterior) else posterior_of(fitted)
+    names, cov, params = posterior.names, posterior.covariance, posterior.params
     targets = [report_target(q, {k: v for k, v in c.items() if k != 'pulse_width_s'},
                              c.get('pulse_width_s', width_s))
                for c in conditions for q in PREDICTED]
-    values, grad = gradients(params, names, outcome.priors, targets)
+    values, grad = gradients(params, names, posterior.priors, targets)
     out = []
     for target, value, g in zip(targets, values, grad, strict=True):
         conditions_dict = dict(target.conditions)
@@ -158,22 +176,16 @@ def predict_with_intervals(outcome: JointOutcome, conditions: Sequence[Mapping[s
             out.append(Prediction(target.quantity, target.unit, conditions_dict,
                                   target.pulse_width_s, None, None, None, 'does not happen'))
             continue
-        usable = np.isfinite(g)
-        sigma = math.sqrt(max(float(g[usable] @ cov[np.ix_(usable, usable)] @ g[usable]), 0.0))
-        if not usable.all():
-            sigma = math.inf
+        sigma = sigma_of(g, cov)
         half = CI_Z * sigma
         if value == 0.0:
             out.append(Prediction(target.quantity, target.unit, conditions_dict,
                                   target.pulse_width_s, 0.0, sigma, (-half, half),
                                   'does not happen'))
             continue
-        rel = half / abs(value)
-        flag = ('not determined' if rel > UNDETERMINED_REL else 'wider than the need'
-                if rel > need_rel else '')
         out.append(Prediction(target.quantity, target.unit, conditions_dict,
                               target.pulse_width_s, float(value), sigma,
-                              (value - half, value + half), flag))
+                              (value - half, value + half), flag_of(value, half, need_rel)))
     return out
 
 

@@ -18,6 +18,13 @@ from injector_sim.analysis.joint_predict import (
     prediction_rows,
     suggest_measurements,
 )
+from injector_sim.analysis.posterior import (
+    POSTERIOR_FILE,
+    header_line,
+    posterior_of,
+    posterior_text,
+)
+from injector_sim.analysis.prediction_plot import plot_predictions, voltage_sweep
 from injector_sim.analysis.units import format_si
 from injector_sim.model.params import render_params_file
 
@@ -156,8 +163,17 @@ def joint_params_text(outcome: JointOutcome, report: Mapping[str, Any], command:
                         f'{p["pulse_width_s"] * 1e3:.3g} ms: {p["value"]:.5g} '
                         f'[{p["ci95"][0]:.5g}, {p["ci95"][1]:.5g}] {p["unit"]}'
                         + (f' ({p["flag"]})' if p['flag'] else ''))
-    head.append('# All other values are at their priors (the start parameters). The rest of '
-                'this file is render_params_file() of the result.')
+    by_prior = [p['name'] for p in report['parameters']
+                if p['determined_by'].startswith('prior')]
+    by_data = [p['name'] for p in report['parameters'] if p['name'] not in by_prior]
+    head.append('# Determined by the data: ' + (', '.join(by_data) or 'none'))
+    head.append('# Only by the prior (free, but the data did not shrink its prior): '
+                + (', '.join(by_prior) or 'none'))
+    held = [h['name'] for h in report['held_at_prior']]
+    head.append(f'# Held at their priors (the start parameters), {len(held)}: '
+                + ', '.join(held))
+    head.append(header_line(POSTERIOR_FILE))
+    head.append('# The rest of this file is render_params_file() of the result.')
     return '\n'.join(head) + '\n' + render_params_file(outcome.fit.params)
 
 
@@ -170,14 +186,17 @@ def joint_output_files(outcome: JointOutcome, out_dir: Path, *, plot: bool = Tru
     from injector_sim.analysis.datasheet import plot_datasheet_fit
     from injector_sim.analysis.trace_fit import plot_trace_fit
 
-    files = {'params': str(out_dir / 'params.yaml'), 'report': str(out_dir / 'identify.json')}
+    files = {'params': str(out_dir / 'params.yaml'), 'posterior': str(out_dir / POSTERIOR_FILE),
+             'report': str(out_dir / 'identify.json')}
     if plot:
         files['plot'] = str(out_dir / 'fit.png')
-    predictions = predict_with_intervals(
-        outcome, conditions if conditions is not None else default_conditions(outcome.fit.base),
-        need_rel=need_rel)
+        files['predictions_plot'] = str(out_dir / 'predictions.png')
+    posterior = posterior_of(outcome)
+    conditions = conditions if conditions is not None else default_conditions(outcome.fit.base)
+    predictions = predict_with_intervals(posterior, conditions, need_rel=need_rel)
     report = joint_report(outcome, predictions, files)
     texts = {'params.yaml': joint_params_text(outcome, report, command),
+             POSTERIOR_FILE: posterior_text(posterior),
              'identify.json': json.dumps(report, indent=2, default=_json_default) + '\n'}
     figures = {}
     if plot:
@@ -185,4 +204,7 @@ def joint_output_files(outcome: JointOutcome, out_dir: Path, *, plot: bool = Tru
         title = f'identify: {", ".join(Path(i).name for i in outcome.inputs)}'
         draw = plot_trace_fit if part.kind == 'trace' else plot_datasheet_fit
         figures['fit.png'] = lambda path: draw(part, outcome.fit.params, path, title)
+        curves = predict_with_intervals(posterior, voltage_sweep(conditions), need_rel=need_rel)
+        figures['predictions.png'] = lambda path: plot_predictions(
+            curves, path, f'predictions with 95 % intervals, {title}', predictions, need_rel)
     return texts, figures, report

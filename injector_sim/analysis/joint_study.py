@@ -16,10 +16,13 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from injector_sim.analysis.datasheet import Datasheet, PulseCache, parse_datasheet, predict
-from injector_sim.analysis.examples import BenchPulse, synthesize_trace, trace_csv_text
+from injector_sim.analysis.examples import (
+    BenchPulse,
+    flow_sheet_document,
+    synthesize_trace,
+    trace_csv_text,
+)
 from injector_sim.analysis.joint_fit import JointOutcome, identify_joint
 from injector_sim.analysis.joint_predict import (
     Prediction,
@@ -40,37 +43,15 @@ ROUND_TRIPS: dict[str, dict[str, float]] = {
 """name -> changes of the truth from the start values; the fit never sees them."""
 MEASURED = BenchPulse(1.0137e-3, 8e-3, {'supply_voltage_v': 12.0, 'inlet_pressure_pa': 2e5})
 """The scope capture: one 8 ms pulse at 12 V, 2 bar rail, 1 bar manifold, 200 kHz."""
-FLOW_SHEET = ({'quantity': 'static_flow', 'tolerance': '2 %', 'unit': 'g/s'},
-              {'quantity': 'injected_mass', 'tolerance': '2 %', 'unit': 'mg',
-               'at': {'pulse_width': '4 ms'}},
-              {'quantity': 'injected_mass', 'tolerance': '2 %', 'unit': 'mg',
-               'at': {'pulse_width': '6 ms'}})
-"""The flow sheet's targets at the capture's conditions."""
-NOMINAL = {'supply_voltage': '12 V', 'inlet_pressure': '2 bar', 'manifold_pressure': '1 bar'}
 UNSEEN = ({'supply_voltage_v': 9.5, 'inlet_pressure_pa': 2e5},
           {'supply_voltage_v': 14.0, 'inlet_pressure_pa': 2e5},
           {'supply_voltage_v': 12.0, 'inlet_pressure_pa': 2.6e5},
           {'supply_voltage_v': 14.0, 'inlet_pressure_pa': 3e5})
 """Conditions the fit did not see."""
-NOISE_FRACTION = 0.3
-"""Noise of each flow-sheet value, as a fraction of its tolerance."""
-
-
 def flow_sheet(truth: InjectorParams, seed: int) -> Datasheet:
-    """:data:`FLOW_SHEET` with the truth's values, noisy (seeded), 4 digits."""
-    rng = np.random.default_rng(seed)
-    cache = PulseCache()
-    factors = {'g/s': 1e-3, 'mg': 1e-6}
-    targets = []
-    for item in FLOW_SHEET:
-        probe = {k: v for k, v in item.items() if k != 'unit'}
-        (target,) = parse_datasheet({'conditions': NOMINAL, 'targets': [
-            {**probe, 'value': f'1 {item["unit"]}'}]}, base=truth).targets
-        value, _ = predict(truth, target, cache)
-        noisy = value + NOISE_FRACTION * target.tolerance * rng.normal()
-        targets.append({**probe, 'value': f'{noisy / factors[item["unit"]]:.4g} '
-                                          f'{item["unit"]}'})
-    return parse_datasheet({'conditions': NOMINAL, 'targets': targets}, base=truth)
+    """The flow sheet (:func:`~injector_sim.analysis.examples.flow_sheet_document`) of
+    ``truth``, parsed."""
+    return parse_datasheet(flow_sheet_document(truth, seed), base=truth)
 
 
 def capture(truth: InjectorParams, path: Path, seed: int) -> Path:

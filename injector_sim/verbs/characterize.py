@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 import time
@@ -38,6 +39,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--detect-opening', action='store_true',
                         help='also the error of opening detection from the coil current over '
                              'voltage x pressure (opening_detection.csv)')
+    parser.add_argument('--need', type=float, default=None, metavar='PERCENT',
+                        help='with a fitted --params file (one whose header names its '
+                             'posterior): values whose 95 %% half-width exceeds this are '
+                             'flagged (default 3)')
+    parser.add_argument('--no-intervals', action='store_true',
+                        help='no intervals, even when the params file carries a posterior')
     parser.add_argument('--quiet', action='store_true', help='no progress on stderr')
 
 
@@ -72,9 +79,57 @@ def run(args: argparse.Namespace) -> int:
         else args.inlet_pressures[0]
     for path in write_outputs(rows, fits, Path(args.out), nominal):
         print(path)
+    if args.params and not args.no_intervals:
+        _intervals(args, base, nominal)
+    elif args.need is not None:
+        raise InputError('--need: only with a fitted --params file (it flags intervals)')
     if args.detect_opening:
         print(write_detection_table(base, args.voltages, args.inlet_pressures, Path(args.out)))
     return 0
+
+
+def _intervals(args: argparse.Namespace, base, nominal_pressure_pa: float) -> None:
+    """The dead-time and small-pulse tables with the intervals of the params file's posterior
+    (nothing when its header names none)."""
+    from injector_sim.analysis.characterize_intervals import (
+        characterize_with_intervals,
+        format_interval_tables,
+        plot_interval_tables,
+        write_interval_tables,
+    )
+    from injector_sim.analysis.joint_predict import NEED_REL
+    from injector_sim.analysis.posterior import read_posterior
+
+    posterior = read_posterior(args.params)
+    if posterior is None:
+        if args.need is not None:
+            raise InputError(f'--need: {args.params} carries no posterior (its header names '
+                             'none): fit it with identify --trace/--datasheet --priors')
+        return
+    if args.need is not None and not args.need > 0.0:
+        raise InputError(f'--need {args.need}: expected a positive percentage')
+    if args.driver:
+        posterior = dataclasses.replace(posterior, params=base)
+    need_rel = NEED_REL if args.need is None else args.need / 100.0
+    started = time.monotonic()
+
+    def progress(done: int, total: int) -> None:
+        if not args.quiet:
+            print(f'\rcharacterize: intervals, {done}/{total} parameters, '
+                  f'{time.monotonic() - started:.0f} s ', end='', file=sys.stderr, flush=True)
+
+    tables = characterize_with_intervals(posterior, args.widths, args.voltages,
+                                         args.inlet_pressures, need_rel=need_rel,
+                                         jobs=args.jobs, progress=progress)
+    if not args.quiet:
+        print(file=sys.stderr)
+    out = Path(args.out)
+    for path in write_interval_tables(tables, out):
+        print(path)
+    print(plot_interval_tables(tables, out / 'intervals.png', nominal_pressure_pa,
+                               f'characterize --params {args.params}: 95 % intervals'))
+    voltage = min(args.voltages, key=lambda v: abs(v - base.supply_voltage_v))
+    print(format_interval_tables(tables, nominal_pressure_pa, voltage))
 
 
 def write_detection_table(base, voltages_v, inlet_pressures_pa, out_dir: Path) -> Path:
