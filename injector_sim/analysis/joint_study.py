@@ -90,40 +90,104 @@ def judge(outcome: JointOutcome, truth: InjectorParams,
     return rows
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('--params', help='start parameters (default: the shipped ones)')
-    parser.add_argument('--out', default='out/joint_study', help='folder for the captures')
-    args = parser.parse_args(argv)
-    base = load_params_file(args.params) if args.params else InjectorParams()
-    out = Path(args.out)
+def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Of judged rows (:func:`judge`): how many intervals hold the truth, the worst |error| per
+    quantity, and the worst |error| of the predictions not flagged as wider than the need."""
+    judged = [r for r in rows if r['inside'] is not None]
+    within = [r for r in judged if not r['flag']]
+    worst = {}
+    for r in judged:
+        worst[r['quantity']] = max(worst.get(r['quantity'], 0.0), abs(r['error']))
+    return {'judged': len(judged), 'inside': sum(bool(r['inside']) for r in judged),
+            'worst_error': worst, 'within_need': len(within),
+            'worst_within_need': max((abs(r['error']) for r in within), default=0.0)}
+
+
+def run_study(base: InjectorParams, out: Path, label: str = '',
+              print_rows: bool = True) -> dict[str, list[dict[str, Any]]]:
+    """Every :data:`ROUND_TRIPS` truth on ``base``, fitted on the capture with and without the
+    flow sheet; judged rows per '<truth>, <data>' (printed as they come)."""
     out.mkdir(parents=True, exist_ok=True)
+    results = {}
     for seed, (name, changes) in enumerate(sorted(ROUND_TRIPS.items()), start=1):
         truth = base.replace(**changes)
         path = capture(truth, out / f'{name}.csv', seed)
-        for label, sheet in (('trace + flow sheet', flow_sheet(truth, seed)),
-                             ('trace alone', None)):
+        for data, sheet in (('trace + flow sheet', flow_sheet(truth, seed)),
+                            ('trace alone', None)):
             started = time.perf_counter()
             outcome = identify_joint(base, traces=[path], datasheet=sheet)
             rows = judge(outcome, truth)
             seconds = time.perf_counter() - started
-            judged = [r for r in rows if r['inside'] is not None]
-            print(f'{name}, {label}: free {", ".join(f.name for f in outcome.fit.free)}; '
-                  f'{sum(r["inside"] for r in judged)} of {len(judged)} intervals hold the '
-                  f'truth; {seconds:.1f} s')
-            print(f'  {"quantity":18s} {"U":>5s} {"p1":>5s} {"predicted":>11s} {"true":>11s} '
-                  f'{"error":>7s} {"+-95%":>7s} inside flag')
-            for r in rows:
-                c = r['conditions']
-                if r['error'] is None:
-                    print(f'  {r["quantity"]:18s} {c["supply_voltage_v"]:5.3g} '
-                          f'{c["inlet_pressure_pa"] / 1e5:5.3g}  {r["flag"] or "n/a"}')
-                    continue
-                print(f'  {r["quantity"]:18s} {c["supply_voltage_v"]:5.3g} '
-                      f'{c["inlet_pressure_pa"] / 1e5:5.3g} {r["predicted"]:11.5g} '
-                      f'{r["true"]:11.5g} {100 * r["error"]:+6.2f}% '
-                      f'{100 * r["half_width"]:6.2f}% {"yes" if r["inside"] else "NO":>6s} '
-                      f'{r["flag"]}')
+            summary = summarise(rows)
+            results[f'{name}, {data}'] = rows
+            print(f'{label}{name}, {data}: free {", ".join(f.name for f in outcome.fit.free)};'
+                  f' {summary["inside"]} of {summary["judged"]} intervals hold the truth; '
+                  f'{seconds:.1f} s', flush=True)
+            if print_rows:
+                _print_rows(rows)
+    return results
+
+
+def _print_rows(rows: Sequence[Mapping[str, Any]]) -> None:
+    print(f'  {"quantity":18s} {"U":>5s} {"p1":>5s} {"predicted":>11s} {"true":>11s} '
+          f'{"error":>7s} {"+-95%":>7s} inside flag')
+    for r in rows:
+        c = r['conditions']
+        where = f'{c["supply_voltage_v"]:5.3g} {c["inlet_pressure_pa"] / 1e5:5.3g}'
+        if r['error'] is None:
+            print(f'  {r["quantity"]:18s} {where}  {r["flag"] or "n/a"}')
+            continue
+        print(f'  {r["quantity"]:18s} {where} {r["predicted"]:11.5g} {r["true"]:11.5g} '
+              f'{100 * r["error"]:+6.2f}% {100 * r["half_width"]:6.2f}% '
+              f'{"yes" if r["inside"] else "NO":>6s} {r["flag"]}')
+
+
+def format_summary(results: Mapping[str, Mapping[str, Sequence[Mapping[str, Any]]]]) -> str:
+    """One row per preset and data: intervals holding the truth, worst |error| per quantity,
+    and how many predictions were within the need, with their worst |error|."""
+    lines = [f'{"preset":10s} {"data":19s} {"inside":>9s} {"delay":>6s} {"open":>6s} '
+             f'{"close":>6s} {"mass":>6s} {"not flagged":>12s} {"worst":>6s}']
+    for preset, per_case in results.items():
+        for data in ('trace + flow sheet', 'trace alone'):
+            rows = [r for case, case_rows in per_case.items() if case.endswith(data)
+                    for r in case_rows]
+            s = summarise(rows)
+            worst = [100 * s['worst_error'].get(q, 0.0) for q in (
+                'opening_delay_s', 'full_open_s', 'full_close_s', 'injected_mass_kg')]
+            lines.append(f'{preset:10s} {data:19s} {s["inside"]:>4d} / {s["judged"]:<3d} '
+                         + ' '.join(f'{w:5.2f}%' for w in worst)
+                         + f' {s["within_need"]:>12d} {100 * s["worst_within_need"]:5.2f}%')
+    lines.append('(worst |error| per quantity over every unseen condition and truth; "not '
+                 'flagged": predictions whose 95 % half-width is within the 3 % need)')
+    return '\n'.join(lines)
+
+
+PRESETS = {'paper': None, 'extended': 'valtek_type30_extended.yaml'}
+"""The presets of the study: the shipped parameters, and the extended example."""
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from injector_sim.resources import example_path
+
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--params', action='append', metavar='FILE',
+                        help='start parameters (repeatable; default: the paper preset and the '
+                             'extended example, config/examples/valtek_type30_extended.yaml)')
+    parser.add_argument('--out', default='out/joint_study', help='folder for the captures')
+    parser.add_argument('--summary-only', action='store_true',
+                        help='no per-prediction rows, the summary table only')
+    args = parser.parse_args(argv)
+    if args.params:
+        bases = {Path(p).stem: load_params_file(p) for p in args.params}
+    else:
+        bases = {name: load_params_file(example_path(file)) if file else InjectorParams()
+                 for name, file in PRESETS.items()}
+    started = time.perf_counter()
+    results = {name: run_study(base, Path(args.out) / name, f'{name}: ',
+                               not args.summary_only) for name, base in bases.items()}
+    print()
+    print(format_summary(results))
+    print(f'{time.perf_counter() - started:.0f} s')
     return 0
 
 

@@ -12,8 +12,8 @@ from injector_sim.analysis.trace_csv import read_trace_csv
 from injector_sim.model.params import InjectorParams, load_params_file
 from injector_sim.resources import example_path
 
-NAMES = ('example_datasheet.yaml', 'example_trace.csv', 'example_true_params.yaml',
-         'paper_table3.yaml')
+NAMES = ('example_datasheet.yaml', 'example_flow_sheet.yaml', 'example_trace.csv',
+         'example_true_params.yaml', 'paper_table3.yaml')
 
 
 def test_examples_are_found_in_the_source_tree(repo_root):
@@ -23,7 +23,7 @@ def test_examples_are_found_in_the_source_tree(repo_root):
 
 def test_examples_are_what_the_generator_makes():
     generated = example_files()
-    for name in ('example_datasheet.yaml', 'example_true_params.yaml'):
+    for name in ('example_datasheet.yaml', 'example_flow_sheet.yaml', 'example_true_params.yaml'):
         assert example_path(name).read_text() == generated[name], name
     # The trace compares by value: a last-digit difference of libm on another machine may flip
     # one ADC step.
@@ -42,6 +42,9 @@ def test_examples_load_and_are_not_the_shipped_injector():
         assert abs(value / getattr(InjectorParams(), name) - 1.0) > 0.05, name
     sheet = load_datasheet(example_path('example_datasheet.yaml'))
     assert len(sheet.targets) == 16
+    flow = load_datasheet(example_path('example_flow_sheet.yaml'))
+    assert [t.quantity for t in flow.targets] == ['static_flow_kg_per_s', 'injected_mass_kg',
+                                                  'injected_mass_kg']
     trace = read_trace_csv(example_path('example_trace.csv'))
     assert 1.0 / trace.sample_interval_s == pytest.approx(200e3)
     assert set(trace.condition_columns) == {'inlet_pressure_pa'}

@@ -9,9 +9,9 @@ import math
 
 import numpy as np
 import pytest
-import yaml
 
 from injector_sim.__main__ import main
+from injector_sim.analysis.characterize import fit_lines, sweep
 from injector_sim.analysis.datasheet import parse_datasheet
 from injector_sim.analysis.joint_fit import identify_joint
 from injector_sim.analysis.joint_predict import (
@@ -26,6 +26,7 @@ from injector_sim.analysis.joint_study import (
     capture,
     flow_sheet,
     judge,
+    summarise,
 )
 from injector_sim.analysis.priors import (
     ASSUMED_SPREAD,
@@ -152,15 +153,36 @@ def test_the_report_and_params_file_say_what_determined_what(round_trip):
     assert '# Predictions' in texts['params.yaml']
 
 
-def test_cli_fits_a_trace_and_a_flow_sheet_together(tmp_path, capsys):
-    sheet = tmp_path / 'flow.yaml'
-    sheet.write_text(yaml.safe_dump({'conditions': {
-        'supply_voltage': '12 V', 'inlet_pressure': '2 bar', 'manifold_pressure': '1 bar'},
-        'targets': [{'quantity': 'static_flow', 'value': '1.71 g/s', 'tolerance': '2 %'}]}))
+@pytest.mark.slow
+def test_an_extended_preset_round_trip_holds_its_intervals(tmp_path):
+    """Data of an extended-model injector (rarely freed parameters moved: dL/dx(0), stroke,
+    seat area, Cd, nozzle), fitted on the extended preset: about a minute."""
+    base = load_params_file(example_path('valtek_type30_extended.yaml'))
+    name = 'rarely_freed_moved'
+    truth = base.replace(**ROUND_TRIPS[name])
+    seed = sorted(ROUND_TRIPS).index(name) + 1
+    path = capture(truth, tmp_path / 'trace.csv', seed)
+    outcome = identify_joint(base, traces=[path], datasheet=flow_sheet(truth, seed))
+    assert outcome.fit.params.model == 'extended'
+    rows = judge(outcome, truth)
+    summary = summarise(rows)
+    assert summary['judged'] >= 12
+    assert summary['inside'] >= math.ceil(0.95 * summary['judged']), rows
+    for r in rows:
+        if r['inside'] is not None and not r['flag']:
+            assert abs(r['error']) <= NEED, r
+    # The flow sheet at 12 V carries the mass to 14 V: wide, but determined.
+    masses = [r for r in rows if r['quantity'] == 'injected_mass_kg'
+              and r['conditions']['supply_voltage_v'] == 14.0]
+    assert masses and all(r['flag'] != 'not determined' for r in masses), masses
+
+
+def test_cli_fits_the_shipped_trace_and_flow_sheet_and_characterizes_with_intervals(
+        tmp_path, capsys):
     out = tmp_path / 'out'
     rc = main(['identify', '--trace', str(example_path('example_trace.csv')), '--datasheet',
-               str(sheet), '--out', str(out), '--quiet', '--no-plot', '--predict', '10V/4ms',
-               '--need', '50'])
+               str(example_path('example_flow_sheet.yaml')), '--out', str(out), '--quiet',
+               '--no-plot', '--predict', '10V/4ms', '--need', '50'])
     assert rc == 0
     report = json.loads((out / 'identify.json').read_text())
     assert report['kind'] == 'joint' and report['free_chosen_by'] == 'data'
@@ -173,6 +195,17 @@ def test_cli_fits_a_trace_and_a_flow_sheet_together(tmp_path, capsys):
         assert prediction['flag'] in ('', 'does not happen', 'not determined')
     assert 'determined by' in capsys.readouterr().out
     assert load_params_file(out / 'params.yaml').model == 'paper'
+    # The README's workflow: the identified file, with its posterior, into characterize.
+    rc = main(['characterize', '--params', str(out / 'params.yaml'), '--widths',
+               '0.003,0.004,0.008,0.012', '--voltages', '12', '--inlet-pressures', '200000',
+               '--out', str(tmp_path / 'char'), '--quiet', '--jobs', '1'])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    row = next(line.split() for line in printed.splitlines() if line.startswith('    12 '))
+    truth = load_params_file(example_path('example_true_params.yaml'))
+    lines = fit_lines(sweep(truth, [8e-3, 12e-3], [12.0], [2e5], jobs=1))
+    low, high = (float(v.strip('[],')) for v in row[2:4])
+    assert low < lines[0].dead_time_s * 1e3 < high, (row, lines)
 
 
 def test_cli_refuses_the_detection_table_with_data(capsys):
