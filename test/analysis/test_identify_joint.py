@@ -13,6 +13,7 @@ import pytest
 from injector_sim.__main__ import main
 from injector_sim.analysis.characterize import fit_lines, sweep
 from injector_sim.analysis.datasheet import parse_datasheet
+from injector_sim.analysis.identify import write_outputs_atomically
 from injector_sim.analysis.joint_fit import identify_joint
 from injector_sim.analysis.joint_predict import (
     NEED_REL,
@@ -28,6 +29,7 @@ from injector_sim.analysis.joint_study import (
     judge,
     summarise,
 )
+from injector_sim.analysis.posterior import read_posterior
 from injector_sim.analysis.priors import (
     ASSUMED_SPREAD,
     CITED_SPREAD,
@@ -94,12 +96,19 @@ def test_along_a_flat_direction_the_estimate_stays_at_the_prior():
     assert flat @ cov_scaled @ flat == pytest.approx(1.0, rel=1e-3)
 
 
-def test_a_wide_bound_does_not_crash():
+def test_a_wide_bound_does_not_crash(tmp_path):
     sheet = _sheet([{'quantity': 'opening_delay', 'value': '2.4 ms', 'tolerance': '0.01 ms'}])
     outcome = identify_joint(SHIPPED, datasheet=sheet,
                              free=['inductance_at_seat_h', 'discharge_coefficient'],
                              bounds={'discharge_coefficient': (1e-300, 1.0)})
     assert outcome.determined_by()['discharge_coefficient'][1] == 'prior'
+    # ... nor do its predictions, its posterior file and reading that back.
+    texts, _, report = joint_output_files(outcome, tmp_path, plot=False,
+                                          conditions=UNSEEN[:1])
+    write_outputs_atomically(tmp_path, texts)
+    posterior = read_posterior(tmp_path / 'params.yaml')
+    assert posterior.params == outcome.fit.params
+    assert len(report['predictions']) == 4
 
 
 NEED = NEED_REL
@@ -128,7 +137,7 @@ def test_predictions_at_unseen_conditions_hold_within_their_intervals(round_trip
         elif not r['flag']:
             assert abs(r['error']) <= NEED, (name, r)
     assert len(judged) >= 12
-    assert sum(r['inside'] for r in judged) >= math.ceil(0.9 * len(judged)), (name, rows)
+    assert sum(r['inside'] for r in judged) >= math.ceil(0.95 * len(judged)), (name, rows)
 
 
 def test_with_a_trace_alone_the_mass_is_not_determined(round_trip):
