@@ -105,6 +105,9 @@ def _intervals(args: argparse.Namespace, base, nominal_pressure_pa: float) -> No
         if args.need is not None:
             raise InputError(f'--need: {args.params} carries no posterior (its header names '
                              'none): fit it with identify --trace/--datasheet --priors')
+        if not args.quiet:
+            print(f'characterize: no intervals: {args.params} names no posterior in its header '
+                  '(identify with priors writes one)', file=sys.stderr)
         return
     if args.need is not None and not args.need > 0.0:
         raise InputError(f'--need {args.need}: expected a positive percentage')
