@@ -163,12 +163,12 @@ def joint_params_text(outcome: JointOutcome, report: Mapping[str, Any], command:
                         f'{p["pulse_width_s"] * 1e3:.3g} ms: {p["value"]:.5g} '
                         f'[{p["ci95"][0]:.5g}, {p["ci95"][1]:.5g}] {p["unit"]}'
                         + (f' ({p["flag"]})' if p['flag'] else ''))
-    by_prior = [p['name'] for p in report['parameters']
-                if p['determined_by'].startswith('prior')]
-    by_data = [p['name'] for p in report['parameters'] if p['name'] not in by_prior]
-    head.append('# Determined by the data: ' + (', '.join(by_data) or 'none'))
-    head.append('# Only by the prior (free, but the data did not shrink its prior): '
-                + (', '.join(by_prior) or 'none'))
+    for label, text in (('data', 'Determined by the data'),
+                        ('data and prior', 'By the data and the prior together'),
+                        ('prior', 'Only by the prior (free, but the data did not shrink it)')):
+        names = [p['name'] for p in report['parameters']
+                 if p['determined_by'].split(',')[0] == label]
+        head.append(f'# {text}: ' + (', '.join(names) or 'none'))
     held = [h['name'] for h in report['held_at_prior']]
     head.append(f'# Held at their priors (the start parameters), {len(held)}: '
                 + ', '.join(held))
