@@ -14,12 +14,17 @@ instants are read off a sampled current:
   ~20 A/s of noise against a jump of 100-600 A/s for this injector). Nothing is reported when
   the jump is below 5 times the noise of D (estimated where the plunger is surely seated).
 * **motion start** (~ the opening delay): where the current departs from the seated RL
-  exponential. I(t) = a - b exp(-t / tau) is fitted to the early rise (first 35 % of the time to
-  the stop, then iterated up to the detected start), and its deficit model(t) - I(t) is fitted
-  with beta (t - t_b)_+^2 + gamma (t - t_b)_+^3 (beta, gamma >= 0; a scan over t_b) up to where
-  the deficit clearly exceeds the noise. The deficit starts quadratically and small (the
-  plunger starts slowly), so under noise the estimate is late by up to a few hundred us at low
-  rail pressure: see :func:`detection_error_table` and docs/identification.md.
+  exponential. I(t) = a - b exp(-t / tau) is fitted to the early rise (from 5 % to 35 % of the
+  time to the stop: the eddy-current transient of the extended model's core is over by 5 %;
+  then iterated up to the detected start), and its deficit model(t) - I(t) is fitted with
+  beta (t - t_b)_+^2 + gamma (t - t_b)_+^3 + delta (t - t_b)_+^4 (all >= 0; a scan over t_b) up
+  to where the deficit clearly exceeds the noise. The powers are those of a back-EMF whose
+  plunger starts under a force step (the paper's seat force, released at lift-off: ^2), a force
+  ramp (the face-pressure seat force, continuous in lift: ^3) and a ramp seen through the
+  core's eddy-current lag (^4). The deficit starts small (the plunger starts slowly), so under
+  noise the estimate is late: by up to a few hundred us on the paper's model at low rail
+  pressure, by 0.2-0.8 ms on the extended one, whose deficit stays below 5 mA for the first
+  ~0.9 ms of the motion (see :func:`detection_error_table` and docs/identification.md).
 
 The "local maximum before the dip" rule often quoted for injectors does not work here: above
 ~9 V this injector's current never dips, only its slope falls (docs/identification.md).
@@ -41,6 +46,12 @@ MIN_WINDOW_SAMPLES = 40
 MAX_WINDOW_S = 300e-6
 SEATED_FRACTION = 0.35
 """Share of the pulse start to full open time first taken as surely seated."""
+SEATED_START_FRACTION = 0.05
+"""Share of the pulse start to full open time skipped by the seated fit: the eddy-current
+transient of a solid core (~75 us on the extended preset) is not an RL exponential."""
+ONSET_POWERS = (2.0, 3.0, 4.0)
+"""Powers of (t - t_b) in the deficit a starting plunger leaves: a force step, a force ramp,
+a force ramp behind an eddy-current lag."""
 
 
 @dataclass(frozen=True)
@@ -116,10 +127,11 @@ def _seated_fit(t_rel: np.ndarray, current: np.ndarray) -> tuple[float, float, f
 
 def _motion_start(t_rel: np.ndarray, current: np.ndarray, stop_rel: float) -> float | None:
     guard = 20e-6
+    seated_start = max(guard, SEATED_START_FRACTION * stop_rel)
     seated_end = SEATED_FRACTION * stop_rel
     estimate = None
     for _ in range(3):
-        sel = (t_rel > guard) & (t_rel < seated_end)
+        sel = (t_rel > seated_start) & (t_rel < seated_end)
         if np.count_nonzero(sel) < 8:
             return estimate
         a, b, tau = _seated_fit(t_rel[sel], current[sel])
@@ -137,9 +149,9 @@ def _motion_start(t_rel: np.ndarray, current: np.ndarray, stop_rel: float) -> fl
         if ts.size < 8:
             return estimate
         best = None
-        for candidate in np.linspace(guard, upper, 200):
+        for candidate in np.linspace(seated_start, upper, 200):
             h = np.clip(ts - candidate, 0.0, None)
-            _, norm = nnls(np.column_stack([h * h, h ** 3]), ds)
+            _, norm = nnls(np.column_stack([h ** p for p in ONSET_POWERS]), ds)
             if best is None or norm < best[0]:
                 best = (norm, candidate)
         estimate = float(best[1])
@@ -218,6 +230,7 @@ def detect_opening(t_s: Sequence[float], current_a: Sequence[float],
 class DetectionRow:
     supply_voltage_v: float
     inlet_pressure_pa: float
+    pulse_width_s: float
     true_opening_delay_s: float | None
     true_full_open_s: float | None
     detected_motion_start_s: float | None
@@ -227,6 +240,16 @@ class DetectionRow:
     full_open_error_s: float | None
     full_open_error_spread_s: float | None
     """Largest |detected - true| over the realisations."""
+    true_full_close_s: float | None = None
+    """From the pulse end (the report's)."""
+    current_at_full_close_a: float | None = None
+    """The clean coil current when the plunger seats: zero, and the current cannot show the
+    full close (the drive has cut or clamped it to zero before)."""
+
+
+CLOSE_RECORD_S = 6e-3
+"""Record kept after the pulse end: past both presets' full close (2.1-3.6 ms after the
+pulse end at 9-16 V, 5-10 ms)."""
 
 
 def quantize(values: np.ndarray, full_scale: float, bits: int = 12,
@@ -242,8 +265,8 @@ def detection_error_table(base: InjectorParams | None = None,
                           sample_rate_hz: float = 1e6, noise_a: float = 5e-3,
                           current_full_scale_a: float = 5.0, bits: int = 12,
                           realisations: int = 3, seed: int = 0,
-                          pulse_width_s: float = 10e-3) -> list[DetectionRow]:
-    """Detect the opening of one pulse per (voltage, rail pressure) in the model's current,
+                          pulse_widths_s: Sequence[float] = (10e-3,)) -> list[DetectionRow]:
+    """Detect the opening of one pulse per (width, voltage, rail pressure) in the model's current,
     sampled at ``sample_rate_hz`` with Gaussian noise ``noise_a`` and a ``bits`` ADC over
     0..``current_full_scale_a`` (``realisations`` seeded draws; noise_a = 0: one clean run),
     against the pulse report's opening delay and full open."""
@@ -253,28 +276,35 @@ def detection_error_table(base: InjectorParams | None = None,
     rng = np.random.default_rng(seed)
     rows = []
     start = 1e-3
-    for pressure in inlet_pressures_pa:
-        for voltage in voltages_v:
-            params = base.replace(supply_voltage_v=float(voltage),
-                                  inlet_pressure_pa=float(pressure))
-            t = np.arange(0.0, start + pulse_width_s + 1e-3, 1.0 / sample_rate_hz)
-            stepper = InjectorStepper(params)
-            stepper.command_pulse(start, pulse_width_s)
-            clean = np.array([s.current_a for s in stepper.sample(t)])
-            (report,) = stepper.finish()
-            motions, opens = [], []
-            draws = realisations if noise_a > 0 else 1
-            for _ in range(draws):
-                noisy = clean + (rng.normal(0.0, noise_a, clean.size) if noise_a > 0 else 0.0)
-                measured = quantize(noisy, current_full_scale_a, bits)
-                found = detect_opening(t, measured, pulse=(start, start + pulse_width_s))
-                motions.append(found.motion_start_s if found else None)
-                opens.append(found.full_open_s if found else None)
-            rows.append(_row(voltage, pressure, report, motions, opens))
+    conditions = [(width, pressure, voltage) for width in pulse_widths_s
+                  for pressure in inlet_pressures_pa for voltage in voltages_v]
+    for pulse_width_s, pressure, voltage in conditions:
+        params = base.replace(supply_voltage_v=float(voltage),
+                              inlet_pressure_pa=float(pressure))
+        t = np.arange(0.0, start + pulse_width_s + CLOSE_RECORD_S, 1.0 / sample_rate_hz)
+        stepper = InjectorStepper(params)
+        stepper.command_pulse(start, pulse_width_s)
+        clean = np.array([s.current_a for s in stepper.sample(t)])
+        (report,) = stepper.finish()
+        close_current = None
+        if report.full_close_s is not None:
+            seated_s = start + pulse_width_s + report.full_close_s
+            if seated_s <= t[-1]:
+                close_current = float(np.interp(seated_s, t, clean))
+        motions, opens = [], []
+        draws = realisations if noise_a > 0 else 1
+        for _ in range(draws):
+            noisy = clean + (rng.normal(0.0, noise_a, clean.size) if noise_a > 0 else 0.0)
+            measured = quantize(noisy, current_full_scale_a, bits)
+            found = detect_opening(t, measured, pulse=(start, start + pulse_width_s))
+            motions.append(found.motion_start_s if found else None)
+            opens.append(found.full_open_s if found else None)
+        rows.append(_row(voltage, pressure, pulse_width_s, report, motions, opens,
+                         close_current))
     return rows
 
 
-def _row(voltage, pressure, report, motions, opens) -> DetectionRow:
+def _row(voltage, pressure, width, report, motions, opens, close_current) -> DetectionRow:
     true_delay, true_open = report.opening_delay_s, report.full_open_s
     motion_err = open_err = spread = None
     detected_motion = detected_open = None
@@ -286,12 +316,14 @@ def _row(voltage, pressure, report, motions, opens) -> DetectionRow:
     if true_delay is not None and all(v is not None for v in motions) and motions:
         motion_err = float(np.mean([v - true_delay for v in motions]))
         detected_motion = float(np.mean(motions))
-    return DetectionRow(float(voltage), float(pressure), true_delay, true_open, detected_motion,
-                        detected_open, motion_err, open_err, spread)
+    return DetectionRow(float(voltage), float(pressure), float(width), true_delay, true_open,
+                        detected_motion, detected_open, motion_err, open_err, spread,
+                        report.full_close_s, close_current)
 
 
 def format_detection_table(rows: Sequence[DetectionRow]) -> str:
-    """Markdown table of :func:`detection_error_table` rows (times in ms, errors in us)."""
+    """Markdown table of :func:`detection_error_table` rows (times in ms, errors in us, the
+    current when the plunger seats in mA)."""
 
     def ms(v):
         return '' if v is None else f'{v * 1e3:.3f}'
@@ -299,25 +331,28 @@ def format_detection_table(rows: Sequence[DetectionRow]) -> str:
     def us(v):
         return '' if v is None else f'{v * 1e6:+.1f}'
 
-    lines = ['| U [V] | p1 [bar abs] | true delay [ms] | detected motion start [ms] | error [us] '
-             '| true full open [ms] | detected full open [ms] | error [us] | worst [us] |',
-             '|---|---|---|---|---|---|---|---|---|']
+    def ma(v):
+        return '' if v is None else f'{v * 1e3:.1f}'
+
+    lines = ['| width [ms] | U [V] | p1 [bar abs] | true delay [ms] | detected motion start [ms] '
+             '| error [us] | true full open [ms] | detected full open [ms] | error [us] '
+             '| worst [us] | true full close [ms] | current then [mA] |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|']
     for r in rows:
+        head = (f'| {r.pulse_width_s * 1e3:g} | {r.supply_voltage_v:g} | '
+                f'{r.inlet_pressure_pa / 1e5:g} | ')
+        close = f' | {ms(r.true_full_close_s)} | {ma(r.current_at_full_close_a)} |'
         if r.true_full_open_s is None:
-            cells = (['does not open', '', ''] if r.true_opening_delay_s is None else
-                     [ms(r.true_opening_delay_s), '', '']) + ['stop not reached', '', '', '']
-            if r.true_opening_delay_s is None:
-                cells[3] = ''
-            lines.append(f'| {r.supply_voltage_v:g} | {r.inlet_pressure_pa / 1e5:g} | '
-                         + ' | '.join(cells) + ' |')
+            delay = 'does not open' if r.true_opening_delay_s is None else ms(
+                r.true_opening_delay_s)
+            lines.append(head + f'{delay} |  |  | stop not reached |  |  |  | ' + close[3:])
             continue
         worst = r.full_open_error_spread_s
         lines.append(
-            f'| {r.supply_voltage_v:g} | {r.inlet_pressure_pa / 1e5:g} | '
-            f'{ms(r.true_opening_delay_s)} | {ms(r.detected_motion_start_s)} | '
+            head + f'{ms(r.true_opening_delay_s)} | {ms(r.detected_motion_start_s)} | '
             f'{us(r.motion_error_s)} | {ms(r.true_full_open_s)} | '
             f'{ms(r.detected_full_open_s)} | {us(r.full_open_error_s)} | '
-            f'{"" if worst is None else f"{worst * 1e6:.1f}"} |')
+            f'{"" if worst is None else f"{worst * 1e6:.1f}"}' + close)
     return '\n'.join(lines)
 
 

@@ -81,6 +81,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help='current noise rms before the ADC (default 0.005 A)')
     table.add_argument('--realisations', type=int, default=3, metavar='N',
                        help='noise draws per point (default 3)')
+    table.add_argument('--widths', type=comma_floats, default=[10e-3], metavar='S,S,...',
+                       help='pulse widths [s] (default 0.01)')
 
 
 def _base(args: argparse.Namespace):
@@ -210,7 +212,8 @@ def _detection_table(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     rows = detection_error_table(base, args.voltages, args.inlet_pressures,
                                  sample_rate_hz=args.sample_rate, noise_a=args.noise,
-                                 realisations=args.realisations, seed=args.seed)
+                                 realisations=args.realisations, seed=args.seed,
+                                 pulse_widths_s=args.widths)
     print(format_detection_table(rows))
     if not args.quiet:
         print(f'detection table: {len(rows)} points in {time.perf_counter() - started:.1f} s',

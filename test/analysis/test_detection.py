@@ -13,7 +13,8 @@ from injector_sim.analysis.detection import (
     quantize,
 )
 from injector_sim.model.automaton.stepper import InjectorStepper
-from injector_sim.model.params import InjectorParams
+from injector_sim.model.params import InjectorParams, load_params_file
+from injector_sim.resources import example_path
 
 VOLTAGES = (9.0, 12.0, 16.0)
 PRESSURES = (1.5e5, 3e5)
@@ -34,9 +35,10 @@ def test_full_open_detected_within_40_us_over_voltage_and_pressure(noisy_rows):
         assert row.full_open_error_spread_s <= 40e-6, row
 
 
-def test_motion_start_is_found_late_by_at_most_half_a_millisecond(noisy_rows):
+def test_motion_start_within_a_quarter_millisecond_early_to_half_late(noisy_rows):
+    """Measured over the 4 x 3 grid with 6 draws: single draws -226 to +428 us, rms 111 us."""
     for row in noisy_rows:
-        assert -100e-6 <= row.motion_error_s <= 400e-6, row
+        assert -250e-6 <= row.motion_error_s <= 450e-6, row
 
 
 def test_clean_100_khz_current(noisy_rows):
@@ -82,3 +84,29 @@ def test_no_opening_no_detection():
     found = detect_opening(t, current, voltage)
     assert found.full_open_s is None and found.motion_start_s is None
     assert detect_opening(t, np.zeros_like(t)) is None
+
+
+@pytest.fixture(scope='module')
+def extended_rows():
+    """The extended preset (eddy currents, bounce, face-pressure seat force), 5 ms pulses."""
+    return detection_error_table(load_params_file(example_path('valtek_type30_extended.yaml')),
+                                 (12.0, 16.0), (2e5,), realisations=2, seed=3,
+                                 pulse_widths_s=(5e-3,))
+
+
+def test_extended_preset_opening_detected(extended_rows):
+    """Measured over 9-16 V x 1.5-4 bar x 5/10 ms, 3 draws (docs/identification.md): full
+    open +32 to +62 us late on average (the core's eddy current spreads the slope jump), worst
+    73 us; motion start +330 to +770 us late (its deficit stays under the noise ~0.9 ms)."""
+    for row in extended_rows:
+        assert row.true_full_open_s is not None
+        assert abs(row.full_open_error_s) <= 80e-6, row
+        assert row.full_open_error_spread_s <= 100e-6, row
+        assert 0.0 <= row.motion_error_s <= 900e-6, row
+
+
+def test_the_current_cannot_show_the_full_close(noisy_rows, extended_rows):
+    """After a full opening the drive has taken the current to zero before the plunger seats."""
+    for row in noisy_rows + extended_rows:
+        assert row.true_full_close_s is not None, row
+        assert row.current_at_full_close_a == 0.0, row
