@@ -28,7 +28,7 @@ import numpy as np
 from injector_sim.analysis import procstat
 from injector_sim.analysis.reference import solve_reference
 from injector_sim.model.automaton.compiled_automaton import CompiledAutomaton
-from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper
+from injector_sim.model.automaton.factory import model_for, stepper_for
 from injector_sim.model.params import InjectorParams
 
 PERIOD_S = 0.02
@@ -42,8 +42,8 @@ def train(seconds: float) -> list[tuple[float, float]]:
 def run_stepper(params: InjectorParams, seconds: float, *, cache: bool, sample_rate_hz: float,
                 record_transitions: bool = False) -> dict:
     """Serve the train the way the node does: schedule each pulse on arrival, sample the grid."""
-    model = InjectorModel(params, cache_size=64 if cache else 0)
-    stepper = InjectorStepper(model, record_transitions=record_transitions)
+    model = model_for(params, cache_size=64 if cache else 0)
+    stepper = stepper_for(model, record_transitions=record_transitions)
     pulses = train(seconds)
     grid = np.arange(1, int(seconds * sample_rate_hz) + 1) / sample_rate_hz \
         if sample_rate_hz else np.array([seconds])

@@ -270,7 +270,7 @@ def detection_error_table(base: InjectorParams | None = None,
     sampled at ``sample_rate_hz`` with Gaussian noise ``noise_a`` and a ``bits`` ADC over
     0..``current_full_scale_a`` (``realisations`` seeded draws; noise_a = 0: one clean run),
     against the pulse report's opening delay and full open."""
-    from injector_sim.model.automaton.stepper import InjectorStepper
+    from injector_sim.model.automaton.factory import stepper_for
 
     base = base or InjectorParams()
     rng = np.random.default_rng(seed)
@@ -282,7 +282,7 @@ def detection_error_table(base: InjectorParams | None = None,
         params = base.replace(supply_voltage_v=float(voltage),
                               inlet_pressure_pa=float(pressure))
         t = np.arange(0.0, start + pulse_width_s + CLOSE_RECORD_S, 1.0 / sample_rate_hz)
-        stepper = InjectorStepper(params)
+        stepper = stepper_for(params)
         stepper.command_pulse(start, pulse_width_s)
         clean = np.array([s.current_a for s in stepper.sample(t)])
         (report,) = stepper.finish()

@@ -25,7 +25,7 @@ import numpy as np
 
 from injector_sim.analysis.datasheet import PulseCache, parse_datasheet, predict
 from injector_sim.analysis.detection import quantize
-from injector_sim.model.automaton.stepper import InjectorStepper
+from injector_sim.model.automaton.factory import stepper_for
 from injector_sim.model.params import InjectorParams, render_params_file
 
 EXAMPLE_CHANGES: dict[str, float] = {
@@ -88,7 +88,7 @@ def synthesize_trace(params: InjectorParams, pulses: Sequence[BenchPulse], *,
     for pulse, low, high in zip(pulses, edges, edges[1:], strict=False):
         sel = (t >= low) & (t < high)
         p = params.replace(**dict(pulse.conditions))
-        stepper = InjectorStepper(p, t0_s=float(t[sel][0]))
+        stepper = stepper_for(p, t0_s=float(t[sel][0]))
         stepper.command_pulse(pulse.start_s, pulse.width_s)
         samples = stepper.sample(t[sel])
         for name in channels:

@@ -175,12 +175,12 @@ def small_pulse_plot(path: str, voltages_v=(9.0, 12.0, 16.0)) -> None:
 def validation() -> list[str]:
     """Sensitivities on what was not fitted, paper against extended, from the real-time
     steppers: one 5 ms pulse per variant, and the PWM hold drop-out duty."""
-    from injector_sim.model.automaton.stepper import InjectorStepper
+    from injector_sim.model.automaton.factory import stepper_for
 
     extended = P.replace(model='extended')
 
     def pulse(p: InjectorParams):
-        stepper = InjectorStepper(p)
+        stepper = stepper_for(p)
         stepper.command_pulse(1e-3, WIDTH_S)
         stepper.advance_to(1e-3 + WIDTH_S + 0.03)
         (report,) = stepper.finish()
@@ -217,7 +217,7 @@ def validation() -> list[str]:
 
     def holds(base: InjectorParams, duty: float) -> bool:
         p = base.replace(driver='peak_hold', pwm_hold_duty=duty)
-        stepper = InjectorStepper(p)
+        stepper = stepper_for(p)
         stepper.command_pulse(1e-3, 0.02)
         lifts = [s.lift_m for s in stepper.sample([7e-3 + k * 1e-4 for k in range(140)])]
         return min(lifts) >= 0.999 * p.stroke_m

@@ -11,8 +11,9 @@ import numpy as np
 from injector_sim.errors import InputError
 from injector_sim.interface import SIGNAL_NAMES
 from injector_sim.model.automaton.compiled_automaton import CompiledAutomaton
+from injector_sim.model.automaton.factory import stepper_for
 from injector_sim.model.automaton.reports import PulseReport
-from injector_sim.model.automaton.stepper import InjectorStepper, Sample
+from injector_sim.model.automaton.stepper import Sample
 from injector_sim.model.params import InjectorParams
 from injector_sim.storage.report_codec import REPORT_NUMBER_FIELDS, report_dict
 
@@ -78,7 +79,7 @@ def simulate(params: InjectorParams, pulses: Sequence[tuple[float, float]], *,
         run = CompiledAutomaton(params, cache_size=0).run(
             pulses, [t_end_s * k / 100 for k in range(1, 101)])
         return SimulationResult(params, list(pulses), {}, run.reports)
-    stepper = InjectorStepper(params)
+    stepper = stepper_for(params)
     for start, width in pulses:
         stepper.command_pulse(start, width)
     if sample_period_s is None:

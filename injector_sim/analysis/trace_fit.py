@@ -25,7 +25,7 @@ from injector_sim.analysis.detection import detect_opening, pulse_edges
 from injector_sim.analysis.identify import numeric_fields
 from injector_sim.analysis.trace_csv import Trace, TraceError
 from injector_sim.analysis.units import format_si
-from injector_sim.model.automaton.stepper import InjectorStepper
+from injector_sim.model.automaton.factory import stepper_for
 from injector_sim.model.params import InjectorParams, ParameterError
 
 BIN_S = 10e-6
@@ -188,7 +188,7 @@ class TraceProblem:
         for seg, following in zip(self.segments, self.segments[1:], strict=False):
             if following.trace is not seg.trace:
                 continue
-            stepper = InjectorStepper(base.replace(**seg.conditions))
+            stepper = stepper_for(base.replace(**seg.conditions))
             stepper.command_pulse(0.0, seg.width_s)
             stepper.advance_to(seg.width_s + 0.05)
             (report,) = stepper.finish()
@@ -209,7 +209,7 @@ class TraceProblem:
         for seg in self.segments:
             # Without a lift channel only the bins whose current is fitted are sampled.
             wanted = seg.current_used if seg.lift_m is None else seg.current_used | seg.lift_used
-            stepper = InjectorStepper(params.replace(**seg.conditions))
+            stepper = stepper_for(params.replace(**seg.conditions))
             stepper.command_pulse(seg.start_s, seg.width_s)
             samples = stepper.sample(seg.times_s[wanted])
             stepper.advance_to(max(seg.times_s[-1], seg.start_s + seg.width_s) + 0.05)

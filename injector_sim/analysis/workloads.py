@@ -25,7 +25,8 @@ from dataclasses import dataclass, field
 
 from injector_sim.analysis import characterize
 from injector_sim.ecu.controller import InjectorCharacteristic, is_linear_region
-from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper, Mode
+from injector_sim.model.automaton.factory import Model, Stepper, model_for, stepper_for
+from injector_sim.model.automaton.stepper import Mode
 from injector_sim.model.params import InjectorParams
 
 VOLTAGE_UPDATE_PERIOD_S = 1e-3
@@ -92,15 +93,15 @@ class RunResult:
         return self.cpu_s / self.simulated_s
 
 
-def _model(params: InjectorParams, cache: bool) -> InjectorModel:
-    return InjectorModel(params, cache_size=64 if cache else 0)
+def _model(params: InjectorParams, cache: bool) -> Model:
+    return model_for(params, cache_size=64 if cache else 0)
 
 
 def _rhs_evaluations(model) -> int:
     return int(getattr(model, 'rhs_evaluations', 0))
 
 
-def _drive(stepper: InjectorStepper, script: DriveScript, sample_rate_hz: float,
+def _drive(stepper: Stepper, script: DriveScript, sample_rate_hz: float,
            on_pulse: Callable[[float], float] | None = None) -> tuple[int, int]:
     """Run ``stepper`` through ``script`` (or, with ``on_pulse``, through its pulse instants with
     the width ``on_pulse(start)`` returns, recorded into the script), sampling at
@@ -141,7 +142,7 @@ def paper_train(params: InjectorParams, seconds: float, *, cache: bool,
                 sample_rate_hz: float = 0.0) -> RunResult:
     script = DriveScript(seconds, [(k * 0.02 + 1e-4, 5e-3) for k in range(int(seconds / 0.02))])
     model = _model(params, cache)
-    stepper = InjectorStepper(model)
+    stepper = stepper_for(model)
     started = time.process_time()
     pulses, reopened = _drive(stepper, script, sample_rate_hz)
     cpu_s = time.process_time() - started
@@ -159,7 +160,7 @@ def ecu_closed_loop(params: InjectorParams, seconds: float, *, cache: bool,
         [(k * VOLTAGE_UPDATE_PERIOD_S, round(battery_voltage_v(k * VOLTAGE_UPDATE_PERIOD_S), 3))
          for k in range(1, steps)])
     model = _model(params, cache)
-    stepper = InjectorStepper(model)
+    stepper = stepper_for(model)
     characteristic = InjectorCharacteristic()
 
     def on_pulse(start_s: float) -> float:

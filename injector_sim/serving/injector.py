@@ -15,8 +15,9 @@ from dataclasses import astuple, dataclass
 from functools import lru_cache
 from typing import NamedTuple
 
+from injector_sim.model.automaton.factory import Model, Stepper, model_for, stepper_for
 from injector_sim.model.automaton.reports import PulseReport
-from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper, Mode
+from injector_sim.model.automaton.stepper import Mode
 from injector_sim.model.elements.drivers import SwitchLevel
 from injector_sim.model.elements.faults import FAULTS, apply_fault, check_fault
 from injector_sim.model.params import InjectorParams
@@ -115,14 +116,14 @@ class ModelCache:
 
     def __init__(self, size: int = 8) -> None:
         self.size = size
-        self._models: dict[InjectorParams, InjectorModel] = {}
+        self._models: dict[InjectorParams, Model] = {}
 
-    def get(self, params: InjectorParams) -> InjectorModel:
+    def get(self, params: InjectorParams) -> Model:
         model = self._models.get(params)
         if model is None:
             if len(self._models) > self.size:
                 self._models.clear()
-            model = self._models[params] = InjectorModel(params)
+            model = self._models[params] = model_for(params)
         return model
 
 
@@ -317,13 +318,13 @@ class ServedInjector:
         self.lateness_by_start.clear()
 
     # Steppers.
-    def _stepper(self, params: InjectorParams, t0_s: float) -> InjectorStepper:
+    def _stepper(self, params: InjectorParams, t0_s: float) -> Stepper:
         """A fresh stepper for ``params`` with this injector's fault, from ``t0_s`` (seated, or
         at the stop when stuck open), without inputs but the supply voltage input, if any
         (valid whatever the parameters: no other parameter's validity depends on the supply,
         :meth:`InjectorParams.with_supply_voltage`)."""
-        stepper = InjectorStepper(self.models.get(apply_fault(params, self.fault)), t0_s=t0_s,
-                                  start_open=FAULTS[self.fault].starts_open)
+        stepper = stepper_for(self.models.get(apply_fault(params, self.fault)), t0_s=t0_s,
+                              start_open=FAULTS[self.fault].starts_open)
         if self.supply.volts is not None:
             stepper.set_supply_voltage(t0_s, self.supply.volts)
         self._note_supply(t0_s, stepper.supply_voltage_v)

@@ -12,7 +12,7 @@ from injector_sim.analysis.magnetic_fit import (
     fit_magnetic_network,
     inductance_match,
 )
-from injector_sim.model.automaton.stepper import InjectorStepper
+from injector_sim.model.automaton.factory import stepper_for
 from injector_sim.model.elements import physics
 from injector_sim.model.elements.magnetics import MagneticCircuit
 from injector_sim.model.params import (
@@ -69,7 +69,7 @@ def test_a_stroke_sweep_keeps_the_coil_and_its_gaps():
         assert circuit.small_signal_inductance_h(stroke_m) == \
             pytest.approx(preset.small_signal_inductance_h(preset.stroke_m), rel=1e-12)
         seated_inductances.append(circuit.small_signal_inductance_h(0.0))
-        stepper = InjectorStepper(EXTENDED.replace(stroke_m=stroke_m))
+        stepper = stepper_for(EXTENDED.replace(stroke_m=stroke_m))
         stepper.command_pulse(1e-3, 5e-3)
         stepper.advance_to(20e-3)
         [report] = stepper.finish()

@@ -8,6 +8,7 @@ import pytest
 
 from injector_sim.analysis.extended_reference import pulse_events, solve_extended
 from injector_sim.model.automaton.extended_stepper import ExtendedModel, ExtendedStepper
+from injector_sim.model.automaton.factory import stepper_for
 from injector_sim.model.automaton.stepper import InjectorStepper, Mode
 from injector_sim.model.elements.seat_force import SeatForce
 from injector_sim.model.extensions import EXTENSION_SWITCHES
@@ -67,14 +68,14 @@ def test_every_extension_off_is_the_paper_stepper_bit_for_bit():
     all_paper = EXTENDED.replace(**dict.fromkeys(EXTENSION_SWITCHES.values(), 'paper'))
     runs = []
     for p in (P, all_paper):
-        stepper = InjectorStepper(p)
+        stepper = stepper_for(p)
         stepper.command_pulse(1e-3, 5e-3)
         runs.append((stepper.sample([k * 1e-5 for k in range(2000)]), stepper.finish()))
     assert runs[0] == runs[1]
 
 
 def test_served_extended_model_reports_bounces_and_first_contacts():
-    stepper = InjectorStepper(EXTENDED)
+    stepper = stepper_for(EXTENDED)
     assert isinstance(stepper, ExtendedStepper)
     stepper.command_pulse(1e-3, 5e-3)
     samples = stepper.sample([k * 1e-5 for k in range(2000)])
@@ -156,11 +157,11 @@ def test_live_commands_give_the_planned_run():
     """A command that arrives after the integration ran past its start cuts the step back:
     the run does not depend on when inputs arrive, only on when they take effect."""
     times = [k * 2e-5 for k in range(1000)]
-    planned = InjectorStepper(EXTENDED)
+    planned = stepper_for(EXTENDED)
     planned.command_pulse(3e-3, 4e-3)
     planned.command_pulse(12e-3, 2e-3)
     expected = planned.sample(times)
-    live = InjectorStepper(EXTENDED)
+    live = stepper_for(EXTENDED)
     got = []
     for t in times:
         if t == 3e-3 - 1e-4 or abs(t - (3e-3 - 1e-4)) < 1e-12:
@@ -180,7 +181,7 @@ def test_no_mid_stroke_hover_under_pwm_hold():
     at the stop is Eq. 9's); the network's holds it there (dL/dx at the stop 3.81 H/m)."""
     def hold_lifts(model):
         p = InjectorParams(model=model, driver='peak_hold', pwm_hold_duty=0.16)
-        stepper = InjectorStepper(p)
+        stepper = stepper_for(p)
         stepper.command_pulse(1e-3, 12e-3)
         samples = stepper.sample([k * 5e-6 for k in range(2600)])
         return [s.lift_m for s in samples if 6e-3 < s.t_s < 13e-3]

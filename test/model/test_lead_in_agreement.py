@@ -11,7 +11,7 @@ import pytest
 
 from injector_sim.analysis.extended_reference import SEAT, STOP, solve_extended
 from injector_sim.analysis.reference import solve_reference
-from injector_sim.model.automaton.stepper import InjectorStepper
+from injector_sim.model.automaton.factory import stepper_for
 from injector_sim.model.params import DRIVER_KINDS, InjectorParams
 
 EVENT_TOLERANCE_S = 1e-6
@@ -38,7 +38,7 @@ def _name(mode) -> str:
 
 
 def _stepper(params, pulses, times):
-    stepper = InjectorStepper(params, record_transitions=True)
+    stepper = stepper_for(params, record_transitions=True)
     for start_s, width_s in pulses:
         stepper.command_pulse(start_s, width_s)
     samples = stepper.sample(times)

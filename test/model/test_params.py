@@ -144,19 +144,45 @@ def test_packaged_yaml_is_generated_from_the_schema():
 
 
 def test_extended_model_is_served_by_the_extended_stepper():
-    """No silent paper-model fallback: model=extended gets the extended automaton, unless
-    every extension is switched to paper (then the paper's stepper is the same model)."""
+    """No silent paper-model fallback: the factory gives model=extended the extended
+    automaton, unless every extension is switched to paper (then the paper's stepper is the
+    same model); the paper's classes refuse an extended configuration, and each constructor
+    returns its own class."""
     from injector_sim.model.automaton.extended_stepper import ExtendedModel, ExtendedStepper
+    from injector_sim.model.automaton.factory import model_for, stepper_for
     from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper
     from injector_sim.model.extensions import EXTENSION_SWITCHES
 
     extended = InjectorParams(model='extended')
-    assert isinstance(InjectorModel(extended), ExtendedModel)
-    assert isinstance(InjectorStepper(extended), ExtendedStepper)
-    assert isinstance(InjectorStepper(InjectorModel(extended)), ExtendedStepper)
+    assert type(model_for(extended)) is ExtendedModel
+    assert type(stepper_for(extended)) is ExtendedStepper
+    assert type(stepper_for(model_for(extended))) is ExtendedStepper
+    with pytest.raises(ValueError, match='extended model'):
+        InjectorModel(extended)
+    with pytest.raises(ValueError, match='extended model'):
+        InjectorStepper(extended)
+    with pytest.raises(TypeError, match='InjectorModel'):
+        InjectorStepper(model_for(extended))
     all_paper = extended.replace(**dict.fromkeys(EXTENSION_SWITCHES.values(), 'paper'))
+    assert type(stepper_for(all_paper)) is InjectorStepper
+    assert type(model_for(all_paper)) is InjectorModel
     assert type(InjectorStepper(all_paper)) is InjectorStepper
-    assert type(InjectorModel(all_paper)) is InjectorModel
+    assert type(stepper_for()) is InjectorStepper
+
+
+def test_no_import_circle_between_the_automata():
+    """The paper's automaton does not import the extended one, nor the factory (which
+    imports both)."""
+    import ast
+    from pathlib import Path
+
+    import injector_sim.model.automaton.stepper as stepper
+
+    tree = ast.parse(Path(stepper.__file__).read_text())
+    imported = {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
+    imported |= {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import)
+                 for alias in node.names}
+    assert not {m for m in imported if m and ('extended_stepper' in m or 'factory' in m)}
 
 
 def test_every_extension_switch_offers_the_paper():

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from injector_sim.model.automaton.factory import stepper_for
 from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper, Mode
 from injector_sim.model.params import InjectorParams
 
@@ -108,7 +109,7 @@ def test_gate_drives_the_switch():
 @pytest.mark.parametrize('params', [InjectorParams(), InjectorParams(model='extended')],
                          ids=['paper', 'extended'])
 def test_set_switch_is_a_deprecated_alias_of_set_gate(params):
-    gated, switched = InjectorStepper(params), InjectorStepper(params)
+    gated, switched = stepper_for(params), stepper_for(params)
     gated.set_gate(1e-3, True)
     with pytest.warns(DeprecationWarning, match='set_gate'):
         switched.set_switch(1e-3, True)
@@ -119,7 +120,7 @@ def test_set_switch_is_a_deprecated_alias_of_set_gate(params):
 def test_samples_carry_a_mode():
     """``Sample.mode`` is a :class:`Mode` in every mode, on both models."""
     for params in (InjectorParams(), InjectorParams(model='extended')):
-        stepper = InjectorStepper(params)
+        stepper = stepper_for(params)
         stepper.command_pulse(1e-3, 5e-3)
         modes = {stepper.advance_to(k * 1e-4).mode for k in range(1, 150)}
         assert modes == set(Mode)

@@ -5,6 +5,7 @@ import math
 
 import pytest
 
+from injector_sim.model.automaton.factory import stepper_for
 from injector_sim.model.automaton.stepper import SUPPLY_MODELS, InjectorModel, InjectorStepper
 from injector_sim.model.params import InjectorParams
 
@@ -13,7 +14,7 @@ EXTENDED = InjectorParams(model='extended')
 
 @pytest.mark.parametrize('params', [InjectorParams(), EXTENDED])
 def test_invalid_inputs_raise(params):
-    stepper = InjectorStepper(params)
+    stepper = stepper_for(params)
     stepper.advance_to(1e-3)
     for t_s, volts in ((0.5e-3, 9.0), (math.nan, 9.0), (2e-3, 0.0), (2e-3, -1.0),
                        (2e-3, math.inf), (2e-3, math.nan), (2e-3, 1e3)):
@@ -24,7 +25,7 @@ def test_invalid_inputs_raise(params):
 
 @pytest.mark.parametrize('params', [InjectorParams(), EXTENDED])
 def test_piecewise_constant_and_the_later_call_for_an_instant_wins(params):
-    stepper = InjectorStepper(params)
+    stepper = stepper_for(params)
     stepper.set_supply_voltage(2e-3, 9.0)
     stepper.set_supply_voltage(4e-3, 14.0)
     stepper.set_supply_voltage(2e-3, 10.0)
@@ -97,7 +98,7 @@ def test_with_supply_voltage_equals_the_validated_replace_and_checks_the_range()
 @pytest.mark.parametrize('params', [InjectorParams(), EXTENDED])
 def test_the_steppers_params_follow_a_supply_change(params):
     """Regression: ``stepper.params`` kept the old supply after a change swapped the model."""
-    stepper = InjectorStepper(params)
+    stepper = stepper_for(params)
     stepper.set_supply_voltage(2e-3, 9.0)
     stepper.advance_to(3e-3)
     assert stepper.params.supply_voltage_v == 9.0 == stepper.supply_voltage_v

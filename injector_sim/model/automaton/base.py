@@ -15,9 +15,13 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import TYPE_CHECKING, NamedTuple
 
+from injector_sim.model.elements.drivers import SwitchLevel
+from injector_sim.model.extensions import Extensions
+from injector_sim.model.params import InjectorParams
+
 if TYPE_CHECKING:
     from injector_sim.model.automaton.reports import PulseReport
-    from injector_sim.model.params import InjectorParams
+
 
 class Mode(IntEnum):
     SEATED = 0
@@ -69,6 +73,25 @@ class Transition:
 
 
 EXIT_SEAT, EXIT_STOP, EXIT_REVERSE, EXIT_CURRENT_ZERO = 'seat', 'stop', 'reverse', 'current_zero'
+
+
+def serves_extended(params: object) -> bool:
+    """Whether ``params`` needs the extended automaton (model: extended with any extension
+    on); with every ``*_model`` at ``paper`` the paper's stepper serves it bit for bit."""
+    return isinstance(params, InjectorParams) and params.model == 'extended' and bool(
+        Extensions.from_params(params).enabled)
+
+
+def paper_only(params: InjectorParams) -> InjectorParams:
+    """``params``, or ValueError when they select an extension: the paper's model and
+    stepper run the paper's preset only, never an extended configuration silently."""
+    if serves_extended(params):
+        raise ValueError(
+            'these parameters select the extended model (model: extended with '
+            f'{", ".join(sorted(Extensions.from_params(params).enabled))} on): the paper\'s '
+            'InjectorModel/InjectorStepper do not run it; use '
+            'injector_sim.model.automaton.factory.model_for / stepper_for')
+    return params
 
 
 SUPPLY_MODELS = 8
@@ -189,6 +212,43 @@ class SteppedAutomaton:
     def _schedule_changed(self) -> None:
         self._next_edge_s = min(self.schedule.next_edge_after(self.t_s), self._supply.next_s) \
             if self.schedule.level_at(self.t_s) == self._level else self.t_s
+
+    def set_supply_voltage(self, t_s: float, volts: float) -> None:
+        """Supply voltage input: the coil sees ``volts`` from ``t_s`` (>= the model time) on,
+        until a later change; a later call for the same instant replaces it.
+
+        Taken like a drive edge: the state at ``t_s`` is exact and the segment is re-entered
+        with the new supply (on the model at that voltage, :meth:`at_supply_voltage`).
+        ValueError for a past instant or a non-finite, non-positive or out-of-range value."""
+        check_supply_voltage(self.t_s, t_s, volts)
+        self.model.at_supply_voltage(float(volts))  # validates the range; built once
+        self._supply.add(t_s, float(volts))
+        self._next_edge_s = min(self._next_edge_s, t_s)
+
+    @property
+    def level(self) -> SwitchLevel:
+        return self._level
+
+    def _take_inputs(self, t_edge: float, mass_kg: float, mode: Mode
+                     ) -> tuple[SwitchLevel, SwitchLevel]:
+        """At input instant ``t_edge`` (the state there tracked, ``mass_kg`` the run's total,
+        ``mode`` the segment's): the new drive level, the model at the supply from then on,
+        the next input instant, and a report started or ended at a drive edge. Returns the
+        (old, new) level; the automaton then re-enters its segment."""
+        old_level = self._level
+        new_level = self.schedule.level_at(t_edge)
+        self._level = new_level
+        supply = self._supply
+        if supply.changes and supply.changes[0][0] <= t_edge:
+            self.model = self.model.at_supply_voltage(supply.pop_until(t_edge))
+            self._reports.model = self.model
+        self._next_edge_s = min(self.schedule.next_edge_after(t_edge), supply.next_s)
+        if old_level == SwitchLevel.OFF and new_level != SwitchLevel.OFF:
+            self._reports.start(t_edge, mass_kg, lifted=mode != Mode.SEATED)
+        elif new_level == SwitchLevel.OFF and old_level != SwitchLevel.OFF:
+            self._reports.end(t_edge, mass_kg, seated=mode == Mode.SEATED)
+            self.schedule.forget_before(t_edge)
+        return old_level, new_level
 
     @property
     def supply_voltage_v(self) -> float:

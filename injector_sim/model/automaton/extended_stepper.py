@@ -34,6 +34,7 @@ from __future__ import annotations
 import bisect
 import copy
 import dataclasses
+import functools
 import math
 from collections import OrderedDict
 from collections.abc import Callable, Collection
@@ -49,7 +50,7 @@ from injector_sim.model.automaton.base import (
     SteppedAutomaton,
     SupplySchedule,
     Transition,
-    check_supply_voltage,
+    serves_extended,
     supply_variant,
 )
 from injector_sim.model.automaton.reports import ReportTracker
@@ -72,6 +73,8 @@ from injector_sim.model.extensions import Extensions
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.solver import extended_kernels, kernels
 from injector_sim.model.solver.integrator import hermite
+
+__all__ = ('ENERGY_TERMS', 'ExtendedModel', 'ExtendedStepper', 'serves_extended')
 
 ENERGY_TERMS = ('supply', 'copper', 'eddy', 'friction', 'pressure', 'clamp')
 """Integrated energy terms, in the order of the state vector."""
@@ -114,7 +117,6 @@ class ExtendedModel:
         self.stop_pull_n = physics.spring_force_n(p.stroke_m, p) \
             + self.pressure_force_n(p.stroke_m) - p.static_friction_n
         """F_e below which the plunger leaves the stop (none if <= 0)."""
-        self.can_open = self._can_open()
         n = el.size
         self.size = n
         self.n_error = n + 2
@@ -142,12 +144,15 @@ class ExtendedModel:
         model.drive = model.ext.drive
         model.config = self.config.copy()
         model.config[extended_kernels.SUPPLY_VOLTAGE] = volts
-        model.can_open = model._can_open()
+        model.__dict__.pop('can_open', None)  # the copy's own, computed when first asked
         model.rhs_evaluations = 0
         return model
 
-    def _can_open(self) -> bool:
-        """Whether the steady ON current lifts the plunger off the seat at all."""
+    @functools.cached_property
+    def can_open(self) -> bool:
+        """Whether the steady ON current lifts the plunger off the seat at all (solving the
+        magnetic network: computed when a report first needs it, not at every supply
+        change)."""
         el = self.el
         steady_a = self.drive.coil_voltage_v(SwitchLevel.ON, 1.0) / el.resistance_ohm
         if el.kind != 'paper':
@@ -248,6 +253,8 @@ class ExtendedStepper(SteppedAutomaton):
     def __init__(self, params: InjectorParams | ExtendedModel | None = None, *,
                  t0_s: float = 0.0, record_transitions: bool = False,
                  start_open: bool = False) -> None:
+        if params is not None and not isinstance(params, ExtendedModel | InjectorParams):
+            raise TypeError(f'ExtendedStepper runs an ExtendedModel, not {type(params).__name__}')
         self.model = params if isinstance(params, ExtendedModel) else ExtendedModel(params)
         p = self.model.params
         self.schedule = DriveSchedule(self.model.pwm)
@@ -256,7 +263,7 @@ class ExtendedStepper(SteppedAutomaton):
         self.impacts: list[tuple[float, str, float, bool]] = []
         """(t, SEAT or STOP, impact velocity, captured)."""
         self._reports = ReportTracker()
-        self._reports.can_open = self.model.can_open
+        self._reports.model = self.model
         self.t_s = t0_s
         self._level = SwitchLevel.OFF
         self._supply = SupplySchedule()
@@ -276,14 +283,8 @@ class ExtendedStepper(SteppedAutomaton):
         self._tracked = 0
         self._start(Mode.OPEN if start_open else Mode.SEATED, t0_s, y, 'start', None)
 
-    # Inputs (command_pulse, set_gate: SteppedAutomaton).
-    def set_supply_voltage(self, t_s: float, volts: float) -> None:
-        """As :meth:`InjectorStepper.set_supply_voltage`: taken like a drive edge (a step
-        ends exactly there), the segment re-entered with the new supply."""
-        check_supply_voltage(self.t_s, t_s, volts)
-        self.model.at_supply_voltage(float(volts))  # validates the range; built once
-        self._supply.add(t_s, float(volts))
-        self._schedule_changed()
+    # Inputs (command_pulse, set_gate, set_supply_voltage: SteppedAutomaton); a step ends
+    # exactly at every input instant.
 
     # Evaluation.
     def _segment_exit_s(self, t_limit_s: float) -> float:
@@ -296,10 +297,6 @@ class ExtendedStepper(SteppedAutomaton):
     @property
     def mode(self) -> Mode:
         return self._seg.mode
-
-    @property
-    def level(self) -> SwitchLevel:
-        return self._level
 
     def injected_mass_kg(self, t_s: float) -> float:
         return self.state_at(t_s)[self._n + 2]
@@ -466,20 +463,10 @@ class ExtendedStepper(SteppedAutomaton):
         self._track_until(t_edge)
         current = model.el.current(y[:n], y[n])
         self._reports.track(current, y[n])
-        old_level, new_level = self._level, self.schedule.level_at(t_edge)
-        self._level = new_level
-        supply = self._supply
-        if supply.changes and supply.changes[0][0] <= t_edge:
-            self.model = model = model.at_supply_voltage(supply.pop_until(t_edge))
-            self._reports.can_open = model.can_open
-        self._next_edge_s = min(self.schedule.next_edge_after(t_edge), supply.next_s)
-        mass = y[n + 2]
+        old_level, new_level = self._take_inputs(t_edge, y[n + 2], seg.mode)
+        model = self.model
         if old_level == SwitchLevel.OFF and new_level != SwitchLevel.OFF:
-            self._reports.start(t_edge, mass, lifted=seg.mode != Mode.SEATED)
             self._first_seat_contact_s = None
-        elif new_level == SwitchLevel.OFF and old_level != SwitchLevel.OFF:
-            self._reports.end(t_edge, mass, seated=seg.mode == Mode.SEATED)
-            self.schedule.forget_before(t_edge)
         if new_level != SwitchLevel.OFF:
             self._open_coil = False
         if new_level == SwitchLevel.OFF and current != 0.0 and \
@@ -534,9 +521,3 @@ class ExtendedStepper(SteppedAutomaton):
                       friction, physics.viscous_friction_n(v, p),
                       physics.aerodynamic_drag_n(v, p), flow_now)
 
-
-def serves_extended(params: object) -> bool:
-    """Whether ``params`` needs the extended automaton (model: extended with any extension
-    on); with every ``*_model`` at ``paper`` the paper's stepper serves it bit for bit."""
-    return isinstance(params, InjectorParams) and params.model == 'extended' and bool(
-        Extensions.from_params(params).enabled)

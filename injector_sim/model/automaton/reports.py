@@ -44,7 +44,7 @@ class ReportTracker:
     ``mass_kg`` arguments are the run's injected total at that instant; the report's mass is
     the difference between its start and its completion."""
 
-    __slots__ = ('report', 'in_pulse', 'lifted', 'mass_start_kg', 'can_open', '_completed')
+    __slots__ = ('report', 'in_pulse', 'lifted', 'mass_start_kg', 'model', '_completed')
 
     def __init__(self) -> None:
         self.report: PulseReport | None = None
@@ -54,9 +54,10 @@ class ReportTracker:
         self.lifted = False
         """Whether the plunger has been off the seat during the open report."""
         self.mass_start_kg = 0.0
-        self.can_open = True
-        """Whether the drive's steady current can lift the plunger at all (set by the stepper);
-        if not, a pulse that does not open is not "too short" but held on the seat."""
+        self.model = None
+        """The model in force (set by the stepper): its ``can_open``, whether the drive's
+        steady current can lift the plunger at all, read only when a pulse that never lifted
+        completes (if not, it was not "too short" but held on the seat)."""
         self._completed: list[PulseReport] = []
 
     def start(self, t_s: float, mass_kg: float, *, lifted: bool) -> None:
@@ -130,7 +131,8 @@ class ReportTracker:
         report = self.report
         report.injected_mass_kg = mass_kg - self.mass_start_kg
         if not self.lifted:
-            report.warnings.append('pulse too short to open' if self.can_open else
+            can_open = self.model is None or self.model.can_open
+            report.warnings.append('pulse too short to open' if can_open else
                                    'plunger did not open: held on the seat beyond the full '
                                    'coil force')
         elif report.full_open_s is None:

@@ -41,6 +41,7 @@ from injector_sim.model.automaton.base import (
     SupplySchedule,
     Transition,
     check_supply_voltage,
+    paper_only,
     supply_variant,
 )
 from injector_sim.model.automaton.reports import ReportTracker
@@ -73,16 +74,10 @@ class InjectorModel:
     supply (the same parameters otherwise), each with its own trajectory cache, since a cached
     trajectory is valid only for the voltage it was integrated with."""
 
-    def __new__(cls, params: InjectorParams | None = None, *args, **kwargs):
-        """``model: extended`` with any extension on: the extended model instead."""
-        from injector_sim.model.automaton import extended_stepper
-        if cls is InjectorModel and extended_stepper.serves_extended(params):
-            return extended_stepper.ExtendedModel(params, *args, **kwargs)
-        return super().__new__(cls)
-
     def __init__(self, params: InjectorParams, *, tolerance: float = 1e-8,
                  max_step_s: float = 1e-4, cache_size: int = 64) -> None:
-        self.params = params
+        """ValueError for parameters that select an extension (:func:`paper_only`)."""
+        self.params = paper_only(params)
         self.drive = DriveCircuit.from_params(params)
         self.pwm = PwmHold.from_params(params)
         self.tolerance = tolerance
@@ -212,26 +207,23 @@ class InjectorStepper(SteppedAutomaton):
     (the trajectory does not depend on which instants are sampled).
     """
 
-    def __new__(cls, params: InjectorParams | InjectorModel | None = None, *args, **kwargs):
-        """``model: extended`` with any extension on (or its model): the extended stepper."""
-        from injector_sim.model.automaton import extended_stepper
-        if cls is InjectorStepper and (isinstance(params, extended_stepper.ExtendedModel)
-                                       or extended_stepper.serves_extended(params)):
-            return extended_stepper.ExtendedStepper(params, *args, **kwargs)
-        return super().__new__(cls)
-
     def __init__(self, params: InjectorParams | InjectorModel | None = None, *,
                  t0_s: float = 0.0, record_transitions: bool = False,
                  start_open: bool = False) -> None:
+        """``params``: the paper's preset (ValueError for an extended configuration,
+        :func:`~injector_sim.model.automaton.factory.stepper_for` picks) or its model."""
         if isinstance(params, InjectorModel):
             self.model = params
+        elif params is not None and not isinstance(params, InjectorParams):
+            raise TypeError(f'InjectorStepper runs an InjectorModel, not {type(params).__name__}'
+                            ' (stepper_for picks the stepper of a model)')
         else:
             self.model = InjectorModel(params if params is not None else InjectorParams())
         self.schedule = DriveSchedule(self.model.pwm)
         self.record_transitions = record_transitions
         self.transitions: list[Transition] = []
         self._reports = ReportTracker()
-        self._reports.can_open = self.model.can_open
+        self._reports.model = self.model
         self._track = self._reports.track
         """Bound once: the MOVING sample path calls it without looking the tracker up."""
         self.t_s = t0_s
@@ -246,28 +238,14 @@ class InjectorStepper(SteppedAutomaton):
         else:
             self._enter(Mode.SEATED, t0_s, 0.0, 0.0, 0.0, 'start')
 
-    # Inputs (command_pulse, set_gate: SteppedAutomaton).
-    def set_supply_voltage(self, t_s: float, volts: float) -> None:
-        """Supply voltage input: the coil sees ``volts`` from ``t_s`` (>= the model time) on,
-        until a later change; a later call for the same instant replaces it.
-
-        Taken like a drive edge: the state at ``t_s`` is exact and the segment is re-entered
-        with the new supply (a hold's exponential and crossing instants recomputed, a MOVING
-        trajectory restarted on the model at that voltage). ValueError for a past instant or a
-        non-finite, non-positive or out-of-range value."""
-        check_supply_voltage(self.t_s, t_s, volts)
-        self.model.at_supply_voltage(float(volts))  # validates the range; built once
-        self._supply.add(t_s, float(volts))
-        self._next_edge_s = min(self._next_edge_s, t_s)
+    # Inputs (command_pulse, set_gate, set_supply_voltage: SteppedAutomaton); a supply
+    # change re-enters a hold (its exponential and crossings recomputed) or restarts a MOVING
+    # trajectory on the model at that voltage.
 
     # Evaluation (advance_to: SteppedAutomaton).
     @property
     def mode(self) -> Mode:
         return self._mode
-
-    @property
-    def level(self) -> SwitchLevel:
-        return self._level
 
     # Segments: a closed-form hold (SEATED, OPEN) or a MOVING trajectory.
     def _enter(self, mode: Mode, t_s: float, current_a: float, x_m: float, v_m_per_s: float,
@@ -358,21 +336,7 @@ class InjectorStepper(SteppedAutomaton):
             self._track_knots(self._traj, t_edge - self._t0)
         self._track(current, lift)
         self._mass_before_segment_kg = self.injected_mass_kg(t_edge)
-        old_level = self._level
-        new_level = self.schedule.level_at(t_edge)
-        self._level = new_level
-        supply = self._supply
-        if supply.changes and supply.changes[0][0] <= t_edge:
-            self.model = self.model.at_supply_voltage(supply.pop_until(t_edge))
-            self._reports.can_open = self.model.can_open
-        self._next_edge_s = min(self.schedule.next_edge_after(t_edge), supply.next_s)
-        if old_level == SwitchLevel.OFF and new_level != SwitchLevel.OFF:
-            self._reports.start(t_edge, self._mass_before_segment_kg,
-                                lifted=self._mode != Mode.SEATED)
-        elif new_level == SwitchLevel.OFF and old_level != SwitchLevel.OFF:
-            self._reports.end(t_edge, self._mass_before_segment_kg,
-                              seated=self._mode == Mode.SEATED)
-            self.schedule.forget_before(t_edge)
+        _, new_level = self._take_inputs(t_edge, self._mass_before_segment_kg, self._mode)
         current = self.model.drive.current_after_edge_a(new_level, current)
         self._enter(self._mode, t_edge, current, lift, velocity, 'edge')
 

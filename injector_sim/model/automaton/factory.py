@@ -1,0 +1,43 @@
+"""The one place that picks the model and the automaton for a parameter set.
+
+The paper's preset (``model: paper``, or ``model: extended`` with every extension at its paper
+variant) runs :class:`~injector_sim.model.automaton.stepper.InjectorModel` and
+:class:`~injector_sim.model.automaton.stepper.InjectorStepper` (closed-form holds, trajectory
+memo); any extension on runs :class:`~injector_sim.model.automaton.extended_stepper.ExtendedModel`
+and :class:`~injector_sim.model.automaton.extended_stepper.ExtendedStepper`. Each class serves
+only its own configurations (the paper's raises on extended parameters), so the code says which
+automaton runs: callers that take any parameters go through :func:`model_for` and
+:func:`stepper_for`.
+"""
+
+from __future__ import annotations
+
+from injector_sim.model.automaton.base import serves_extended
+from injector_sim.model.automaton.extended_stepper import ExtendedModel, ExtendedStepper
+from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper
+from injector_sim.model.params import InjectorParams
+
+Model = InjectorModel | ExtendedModel
+Stepper = InjectorStepper | ExtendedStepper
+
+
+def model_for(params: InjectorParams | None = None, *, tolerance: float = 1e-8,
+              max_step_s: float = 1e-4, cache_size: int = 64) -> Model:
+    """The model that serves ``params`` (the paper's when None); ``cache_size`` is the paper
+    model's trajectory memo (the extended model has none)."""
+    params = params if params is not None else InjectorParams()
+    if serves_extended(params):
+        return ExtendedModel(params, tolerance=tolerance, max_step_s=max_step_s)
+    return InjectorModel(params, tolerance=tolerance, max_step_s=max_step_s,
+                         cache_size=cache_size)
+
+
+def stepper_for(params_or_model: InjectorParams | Model | None = None, *, t0_s: float = 0.0,
+                record_transitions: bool = False, start_open: bool = False) -> Stepper:
+    """The real-time stepper of ``params_or_model``: parameters (the paper's when None) get
+    their model from :func:`model_for`; a model gets its own automaton."""
+    model = params_or_model if isinstance(params_or_model, InjectorModel | ExtendedModel) \
+        else model_for(params_or_model)
+    stepper_class = ExtendedStepper if isinstance(model, ExtendedModel) else InjectorStepper
+    return stepper_class(model, t0_s=t0_s, record_transitions=record_transitions,
+                         start_open=start_open)
