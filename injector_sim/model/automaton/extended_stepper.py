@@ -32,7 +32,6 @@ this stepper is checked against (test/model/test_extended_stepper.py).
 from __future__ import annotations
 
 import bisect
-import copy
 import dataclasses
 import functools
 import math
@@ -137,14 +136,22 @@ class ExtendedModel:
         return supply_variant(self.base, volts, self.base._build_at_supply)
 
     def _build_at_supply(self, volts: float) -> ExtendedModel:
-        model = copy.copy(self)  # only the drive depends on the supply: share the rest
+        """Only the drive depends on the supply: the rest is shared, copied field by field
+        (``copy.copy`` and ``dataclasses.replace`` of the whole extension set cost ~50 us,
+        and the supply input changes up to every millisecond). The drive is rebuilt through
+        its constructor, which checks the voltage against the drain clamp."""
+        model = object.__new__(ExtendedModel)
+        fields = model.__dict__
+        fields.update(self.__dict__)
+        fields.pop('can_open', None)  # the variant's own, computed when first asked
         model.params = self.params.with_supply_voltage(volts)
-        model.ext = dataclasses.replace(self.ext, drive=dataclasses.replace(
-            self.ext.drive, supply_voltage_v=volts))
-        model.drive = model.ext.drive
+        drive = dataclasses.replace(self.ext.drive, supply_voltage_v=volts)
+        ext = object.__new__(Extensions)
+        ext.__dict__.update(self.ext.__dict__)
+        ext.__dict__['drive'] = drive
+        model.ext, model.drive = ext, drive
         model.config = self.config.copy()
         model.config[extended_kernels.SUPPLY_VOLTAGE] = volts
-        model.__dict__.pop('can_open', None)  # the copy's own, computed when first asked
         model.rhs_evaluations = 0
         return model
 
