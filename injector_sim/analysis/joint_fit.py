@@ -14,8 +14,11 @@ prior variance given those already chosen; the rest stay at their priors.
 
 After the fit each source's weights are corrected by its own residual variance (a trace's noise
 is estimated, so chi^2 / m; a datasheet's tolerances are one sigma, so max(1, chi^2 / m)), the
-drive-edge timing of traces is propagated, and the covariance is that of the posterior: the
-prior rows are part of the Jacobian, so a parameter the data do not touch keeps its prior spread.
+drive-edge timing of traces is propagated, and the covariance is that of the posterior over the
+free parameters and the held ones the data see, together (a Laplace approximation: the
+Gauss-Newton Hessian of data and priors over all of them, the held ones at their prior
+precision), so a measured quantity keeps its measured spread and a parameter the data do not
+touch keeps its prior's.
 """
 
 from __future__ import annotations
@@ -46,9 +49,6 @@ from injector_sim.model.params import InjectorParams, ParameterError
 INFORMATION_THRESHOLD = 1.0
 """A parameter is freed when the data's information on it, in prior units and given the ones
 already freed, is at least this: its posterior variance is then at most half its prior's."""
-HELD_INFORMATION = 1e-3
-"""A held parameter whose information (prior units) is at least this has its prior spread
-propagated into the estimate's covariance (a nuisance): the estimate compensates its error."""
 WIDENED = 1.5
 """An interval this many times the conditional one (held parameters exact) is reported as
 widened by the held parameters' priors."""
@@ -173,11 +173,12 @@ class JointOutcome:
     """'data' (the free set chosen by :func:`choose_by_information`) or 'user'."""
     notes: list[str] = field(default_factory=list)
     coupled: list[str] = field(default_factory=list)
-    """Held parameters the data see, whose prior spread is propagated (a nuisance)."""
-    coupling: np.ndarray | None = None
-    """A with d z_free = -A d z_coupled: how the estimate follows a coupled parameter."""
-    coupled_factor: np.ndarray | None = None
-    """du/dz of each coupled parameter (1 for log-normal priors, else its z scale)."""
+    """Held parameters the data see: in the posterior with the free ones (:attr:`joint`)."""
+    joint: Analysis | None = None
+    """The posterior over the free parameters, then the coupled ones, in z (None: none coupled,
+    it is :attr:`analysis`)."""
+    joint_scale: np.ndarray | None = None
+    """du/dz of each of :attr:`joint`'s parameters (1 for log-normal priors, else its z scale)."""
     conditional: Analysis | None = None
     """The analysis with the held parameters taken as exact: what the data and the priors of the
     free parameters alone determine."""
@@ -206,27 +207,19 @@ class JointOutcome:
 
     def covariance_u(self) -> tuple[list[str], np.ndarray]:
         """Posterior covariance over every fittable parameter in the priors' own coordinates
-        (ln value for log-normal priors, value otherwise): the fitted block from the analysis,
-        the held parameters at their prior variance, and the cross terms of those the estimate
-        compensates: cov(z_free, z_held) = -A Sigma_held."""
+        (ln value for log-normal priors, value otherwise): the block of the free and coupled
+        parameters from the joint posterior (:attr:`joint`), every other held parameter at its
+        prior variance, uncorrelated."""
         names = list(self.priors)
         index = {n: k for k, n in enumerate(names)}
         cov = np.diag([self.priors[n].sigma_abs ** 2 for n in names])
-        est = self.analysis
+        est = self.joint or self.analysis
         sigma = np.array([e.sigma_rel for e in est.estimates])
         corr = np.nan_to_num(est.correlation, nan=0.0)
-        cov_z = corr * np.outer(sigma, sigma)
-        factor = np.array([1.0 if f.log else f.scale for f in self.fit.free])
-        cov_free = cov_z * np.outer(factor, factor)
-        picks = [index[f.name] for f in self.fit.free]
-        cov[np.ix_(picks, picks)] = cov_free
-        if self.coupled:
-            # d u_free = -D_f A D_h^-1 d u_held, D = du/dz (1, or the scale of a linear one).
-            held = [index[n] for n in self.coupled]
-            sigma_u = np.array([self.priors[n].sigma_abs for n in self.coupled])
-            cross = -(factor[:, None] * self.coupling / self.coupled_factor) * sigma_u ** 2
-            cov[np.ix_(picks, held)] = cross
-            cov[np.ix_(held, picks)] = cross.T
+        factor = (self.joint_scale if self.joint_scale is not None
+                  else np.array([1.0 if f.log else f.scale for f in self.fit.free]))
+        picks = [index[e.name] for e in est.estimates]
+        cov[np.ix_(picks, picks)] = corr * np.outer(sigma * factor, sigma * factor)
         return names, cov
 
 
@@ -294,26 +287,47 @@ def identify_joint(base: InjectorParams, *, traces: Sequence[Any] = (),
     result = fit_problem(problem, base, chosen, starts=starts, seed=seed, max_nfev=max_nfev,
                          jacobian_step=SENSITIVITY_STEP, progress=progress)
     result, edges = _reweighted(problem, result)
-    nuisance = edges
-    held = [f for f in candidates if f.name not in problem.free
-            and choice.information.get(f.name, 0.0) >= HELD_INFORMATION]
-    jac_held = np.zeros((result.residuals.size, len(held)))
-    sigma_held = np.array([priors[f.name].sigma_z(f) for f in held])
-    if held:
-        rows = slice(0, result.residuals.size - len(problem.free))
-        weights = np.concatenate([np.full(r.size, w) for w, r in zip(
-            problem.weights, problem.data_residuals(result.params), strict=True)])
-        jac_held[rows] = _data_jacobian(problem, result.params, held)[0] * weights[:, None]
-        nuisance = (jac_held, sigma_held) if nuisance is None else (
-            np.hstack([nuisance[0], jac_held]), np.concatenate([nuisance[1], sigma_held]))
+    held = [f for f in candidates if f.name not in problem.free]
     conditional = analyse(result, 'none', nuisance=edges)
-    analysis = analyse(result, 'none', nuisance=nuisance)
-    # How the estimate follows a held parameter's error: dz = -A dtheta (least squares).
-    coupling = np.linalg.lstsq(result.jacobian, jac_held, rcond=None)[0] if held else \
-        np.zeros((len(chosen), 0))
+    joint, coupled = _joint_posterior(problem, result, held, edges)
+    analysis = conditional if joint is None else dataclasses.replace(
+        joint, estimates=joint.estimates[:len(chosen)],
+        correlation=joint.correlation[:len(chosen), :len(chosen)])
+    scale = np.array([1.0 if f.log else f.scale for f in [*chosen, *coupled]])
     return JointOutcome(inputs, problem, result, analysis, priors, choice.information,
-                        chosen_by, notes, [f.name for f in held], coupling,
-                        np.array([1.0 if f.log else f.scale for f in held]), conditional)
+                        chosen_by, notes, [f.name for f in coupled], joint, scale, conditional)
+
+
+def _joint_posterior(problem: JointProblem, result: FitResult, held: Sequence[FreeParameter],
+                     edges: tuple[np.ndarray, np.ndarray] | None
+                     ) -> tuple[Analysis | None, list[FreeParameter]]:
+    """The Laplace approximation over the free parameters and the held ones the data see at
+    the estimate (the held ones at their priors), with those held ones: the fit's weighted
+    Jacobian (data and free priors), the held parameters' data columns at the estimate and one
+    prior row each (1 / sigma_prior in z), the drive edges propagated as in the fit. None when
+    the data see no held parameter (the fit's analysis is the posterior)."""
+    if not held:
+        return None, []
+    priors = problem.priors
+    weights = np.concatenate([np.full(r.size, w) for w, r in zip(
+        problem.weights, problem.data_residuals(result.params), strict=True)])
+    jac_all = _data_jacobian(problem, result.params, held)[0] * weights[:, None]
+    seen = np.flatnonzero(np.any(jac_all != 0.0, axis=0))
+    coupled = [held[k] for k in seen]
+    if not coupled:
+        return None, []
+    m, p, h = result.residuals.size, len(result.free), len(coupled)
+    jacobian = np.zeros((m + h, p + h))
+    jacobian[:m, :p] = result.jacobian
+    jacobian[:weights.size, p:] = jac_all[:, seen]
+    jacobian[m:, p:] = np.diag([1.0 / priors[f.name].sigma_z(f) for f in coupled])
+    z_held = [f.to_z(float(getattr(result.params, f.name))) for f in coupled]
+    stacked = dataclasses.replace(
+        result, free=[*result.free, *coupled], z=np.concatenate([result.z, z_held]),
+        residuals=np.concatenate([result.residuals, np.zeros(h)]), jacobian=jacobian)
+    nuisance = None if edges is None else (
+        np.vstack([edges[0], np.zeros((h, edges[0].shape[1]))]), edges[1])
+    return analyse(stacked, 'none', nuisance=nuisance), coupled
 
 
 def _reweighted(problem: JointProblem, result: FitResult

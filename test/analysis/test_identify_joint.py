@@ -17,6 +17,7 @@ from injector_sim.analysis.identify import write_outputs_atomically
 from injector_sim.analysis.joint_fit import identify_joint
 from injector_sim.analysis.joint_predict import (
     NEED_REL,
+    gradients,
     parse_conditions,
     predict_with_intervals,
 )
@@ -29,7 +30,7 @@ from injector_sim.analysis.joint_study import (
     judge,
     summarise,
 )
-from injector_sim.analysis.posterior import read_posterior
+from injector_sim.analysis.posterior import posterior_of, read_posterior
 from injector_sim.analysis.priors import (
     ASSUMED_SPREAD,
     CITED_SPREAD,
@@ -94,6 +95,23 @@ def test_along_a_flat_direction_the_estimate_stays_at_the_prior():
     picks = [names.index(f.name) for f in outcome.fit.free]
     cov_scaled = cov[np.ix_(picks, picks)] / np.outer(sigma, sigma)
     assert flat @ cov_scaled @ flat == pytest.approx(1.0, rel=1e-3)
+
+
+def test_a_measured_quantity_keeps_its_measured_spread_through_held_parameters():
+    # Only the coil resistance is free: the static flow is carried by held parameters (seat
+    # area, discharge coefficient ...), whose spread the measured static flow conditions.
+    sheet = _sheet([{'quantity': 'coil_resistance', 'value': '3.3 ohm', 'tolerance': '0.01 ohm'},
+                    {'quantity': 'static_flow', 'value': '1.70 g/s', 'tolerance': '2 %'}])
+    outcome = identify_joint(SHIPPED, datasheet=sheet, free=['coil_resistance'])
+    posterior = posterior_of(outcome)
+    flow = next(t for t in sheet.targets if t.quantity == 'static_flow_kg_per_s')
+    values, grad = gradients(posterior.params, posterior.names, posterior.priors, [flow])
+    relative = math.sqrt(grad[0] @ posterior.covariance @ grad[0]) / values[0]
+    weight = outcome.problem.weights[0]
+    assert relative <= 1.02 * 0.02 / weight
+    prior_only = np.diag(np.diag(posterior.covariance))
+    assert math.sqrt(grad[0] @ prior_only @ grad[0]) / values[0] > 3 * 0.02
+    assert 'discharge_coefficient' in outcome.coupled
 
 
 def test_a_wide_bound_does_not_crash(tmp_path):
