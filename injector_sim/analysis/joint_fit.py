@@ -263,7 +263,7 @@ def identify_joint(base: InjectorParams, *, traces: Sequence[Any] = (),
             if resolve_field(key, fields, '--bounds') not in wanted:
                 raise IdentificationError(f'--bounds: {key} is not a free parameter (--free)')
     # Every fittable parameter is a candidate: with --free, the others are held, and those the
-    # data see are propagated.
+    # data see at the estimate enter the posterior with the free ones.
     candidates = free_parameters(base, names, {k: v for k, v in (bounds or {}).items()})
     jacobian, refused = _data_jacobian(problem, base, candidates)
     sigma_z = np.array([priors[f.name].sigma_z(f) for f in candidates])
