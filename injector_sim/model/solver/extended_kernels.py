@@ -72,6 +72,7 @@ from injector_sim.model.solver.integrator import (
     _E7,
     hermite,
     hermite_root,
+    illinois_root,
 )
 from injector_sim.model.solver.jit import jitable, kernel
 from injector_sim.model.solver.kernels import MovingParams
@@ -317,32 +318,20 @@ def guard_value(kind: int, c, y, level: int) -> float:
 
 
 @jitable
+def _guard_at(args, s: float) -> float:
+    """The guard on the interpolated state at fraction ``s``, ``args`` = (kind, c, level,
+    y0, f0, y1, f1, h)."""
+    kind, c, level, y0, f0, y1, f1, h = args
+    return guard_value(kind, c, hermite_state(y0, f0, y1, f1, h, s), level)
+
+
+@jitable
 def guard_root(kind: int, c, level: int, y0, f0, y1, f1, h: float, g0: float,
                g1: float) -> float:
-    """Fraction in (0, 1] where the guard changes sign on the interpolant (Illinois regula
-    falsi, to ~1e-15)."""
-    lo, hi, g_lo, g_hi = 0.0, 1.0, g0, g1
-    if g_hi == 0.0:
-        return 1.0
-    side = 0
-    for _ in range(200):
-        s = hi - g_hi * (hi - lo) / (g_hi - g_lo)
-        if not lo < s < hi:
-            s = 0.5 * (lo + hi)
-        value = guard_value(kind, c, hermite_state(y0, f0, y1, f1, h, s), level)
-        if value == 0.0 or hi - lo < 1e-15:
-            return s
-        if (value > 0.0) == (g_hi > 0.0):
-            hi, g_hi = s, value
-            if side == 1:
-                g_lo *= 0.5
-            side = 1
-        else:
-            lo, g_lo = s, value
-            if side == -1:
-                g_hi *= 0.5
-            side = -1
-    return hi
+    """Fraction in (0, 1] where the guard changes sign on the interpolant
+    (:func:`~injector_sim.model.solver.integrator.illinois_root`, to ~1e-15 of the step)."""
+    return illinois_root(_guard_at, (kind, c, level, y0, f0, y1, f1, h), g0, g1, 1.0, 1e-15,
+                         200)
 
 
 @jitable

@@ -1,4 +1,4 @@
-"""Dormand-Prince 5(4) step and cubic Hermite dense output for the MOVING phase.
+"""Dormand-Prince 5(4) step, cubic Hermite dense output and the one root location.
 
 The state is (I, x, v) with dx/dt = v, so the right-hand side returns only (dI/dt, dv/dt) and
 the lift's stage derivatives are the stage velocities. Nothing here knows about modes or guards:
@@ -109,22 +109,25 @@ def hermite_integral(y0: float, f0: float, y1: float, f1: float, h: float, s: fl
 
 
 @jitable
-def hermite_root(y0: float, f0: float, y1: float, f1: float, h: float, target: float) -> float:
-    """Fraction s in (0, 1] where the interpolant crosses ``target`` (Illinois regula falsi).
+def illinois_root(value, args, g_lo: float, g_hi: float, scale: float, resolution: float,
+                  rounds: int) -> float:
+    """Fraction s in (0, 1] where ``value(args, s)`` changes sign, given its values ``g_lo``
+    at 0 and ``g_hi`` at 1 (Illinois regula falsi): the one root location of every guard,
+    on a single interpolated component (:func:`hermite_root`) or on a function of the whole
+    interpolated state (the extended model's force and current guards).
 
-    The caller guarantees a sign change of ``y - target`` between the step's ends; iteration
-    stops when the bracket is narrower than 1e-14 s or after 100 rounds."""
+    Stops at a zero, when the bracket times ``scale`` is narrower than ``resolution``, or
+    after ``rounds`` rounds (then the bracket's upper end)."""
     lo, hi = 0.0, 1.0
-    g_lo, g_hi = y0 - target, y1 - target
     if g_hi == 0.0:
         return 1.0
     side = 0
-    for _ in range(100):
+    for _ in range(rounds):
         s = hi - g_hi * (hi - lo) / (g_hi - g_lo)
         if not lo < s < hi:
             s = 0.5 * (lo + hi)
-        g = hermite(y0, f0, y1, f1, h, s) - target
-        if g == 0.0 or (hi - lo) * h < 1e-14:
+        g = value(args, s)
+        if g == 0.0 or (hi - lo) * scale < resolution:
             return s
         if (g > 0.0) == (g_hi > 0.0):
             hi, g_hi = s, g
@@ -137,3 +140,20 @@ def hermite_root(y0: float, f0: float, y1: float, f1: float, h: float, target: f
                 g_hi *= 0.5
             side = -1
     return hi
+
+
+@jitable
+def _hermite_offset(args, s: float) -> float:
+    """The interpolant minus the target, ``args`` = (y0, f0, y1, f1, h, target)."""
+    y0, f0, y1, f1, h, target = args
+    return hermite(y0, f0, y1, f1, h, s) - target
+
+
+@jitable
+def hermite_root(y0: float, f0: float, y1: float, f1: float, h: float, target: float) -> float:
+    """Fraction s in (0, 1] where the interpolant crosses ``target`` (:func:`illinois_root`).
+
+    The caller guarantees a sign change of ``y - target`` between the step's ends; iteration
+    stops when the bracket is narrower than 1e-14 s or after 100 rounds."""
+    return illinois_root(_hermite_offset, (y0, f0, y1, f1, h, target), y0 - target,
+                         y1 - target, h, 1e-14, 100)
