@@ -20,7 +20,14 @@ from injector_sim.model.automaton.extended_stepper import ExtendedModel, Extende
 from injector_sim.model.automaton.stepper import Mode
 from injector_sim.model.elements import physics
 from injector_sim.model.elements.drivers import DrainClampCircuit
-from injector_sim.model.elements.flow import SeriesFlow, SeriesFlowCurve, _piece
+from injector_sim.model.elements.flow import (
+    SeriesFlow,
+    SeriesFlowCurve,
+    _piece,
+    tabulated_face_pressure_and_flow,
+    tabulated_face_pressure_pa,
+    tabulated_mass_flow_kg_per_s,
+)
 from injector_sim.model.elements.seat_force import SeatForce
 from injector_sim.model.extensions import EXTENSION_NAMES
 from injector_sim.model.params import InjectorParams
@@ -163,3 +170,30 @@ def test_table_piece_is_bisect_right():
               -math.inf, math.inf, math.nan]:
         assert _piece(curve.table, 0, n, x)[0] == min(max(bisect.bisect_right(lifts, x) - 1, 0),
                                                      n - 2), x
+
+
+def test_one_lookup_gives_the_face_pressure_and_the_flow_of_their_own_lookups():
+    curve = SeriesFlowCurve.build(SeriesFlow.from_params(EXTENDED), EXTENDED.stroke_m)
+    table, n = curve.table, len(curve.lifts_m)
+    rng = random.Random(7)
+    for x in [*curve.lifts_m, *(rng.uniform(-1e-4, 1.1 * curve.lifts_m[-1]) for _ in range(2000)),
+              0.0, -math.inf, math.inf]:
+        assert tabulated_face_pressure_and_flow(table, 0, n, x) == (
+            tabulated_face_pressure_pa(table, 0, n, x),
+            tabulated_mass_flow_kg_per_s(table, 0, n, x)), x
+
+
+def test_a_settled_idle_hold_is_exact_and_integrates_nothing():
+    """Once the open coil's flux is gone on the seat, nothing changes until the next input:
+    advancing a second costs no RHS evaluation and leaves the state as it was."""
+    model = ExtendedModel(EXTENDED)
+    stepper = ExtendedStepper(model)
+    stepper.command_pulse(0.0, 0.005)
+    stepper.advance_to(0.015)
+    assert stepper.mode == Mode.SEATED
+    settled = stepper.state_at(0.015)
+    assert settled[:model.size] == [0.0] * model.size
+    before = model.rhs_evaluations
+    stepper.advance_to(1.015)
+    assert model.rhs_evaluations == before
+    assert stepper.state_at(1.015) == settled

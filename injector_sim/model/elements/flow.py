@@ -378,6 +378,22 @@ def tabulated_mass_flow_kg_per_s(table, start: int, n: int, x_m: float) -> float
     return _hermite_cubic(table[f + k], table[d + k], table[f + k + 1], table[d + k + 1], h, s)
 
 
+@jitable
+def tabulated_face_pressure_and_flow(table, start: int, n: int, x_m: float
+                                     ) -> tuple[float, float]:
+    """(:func:`tabulated_face_pressure_pa`, :func:`tabulated_mass_flow_kg_per_s`) at one lift
+    from one piece lookup: the same numbers, for a right-hand side that needs both."""
+    p, d = start + n, start + 2 * n
+    f, e = start + 3 * n, start + 4 * n
+    if x_m <= 0.0:
+        return table[p], 0.0
+    if x_m >= table[start + n - 1]:
+        return table[p + n - 1], table[f + n - 1]
+    k, h, s = _piece(table, start, n, x_m)
+    return (_hermite_cubic(table[p + k], table[d + k], table[p + k + 1], table[d + k + 1], h, s),
+            _hermite_cubic(table[f + k], table[e + k], table[f + k + 1], table[e + k + 1], h, s))
+
+
 def _series_point(series: SeriesFlow, x_m: float) -> tuple[float, float, float, float]:
     """(p_m, dp_m/dx, mass flow, d mass flow/dx) at ``x_m``, exactly."""
     s = series

@@ -38,6 +38,7 @@ from injector_sim.model.elements.electrical import (
 )
 from injector_sim.model.elements.flow import (
     flow_at,
+    tabulated_face_pressure_and_flow,
     tabulated_face_pressure_pa,
     tabulated_mass_flow_kg_per_s,
 )
@@ -185,6 +186,16 @@ def mass_flow_kg_per_s(c, x_m: float) -> float:
 
 
 @jitable
+def moving_pressure_force_and_flow(c, x_m: float) -> tuple[float, float]:
+    """(:func:`table_pressure_force_n`, :func:`mass_flow_kg_per_s`) while MOVING: one table
+    lookup for both when both are tabulated (the same numbers)."""
+    if c[_PRESSURE_TABLE] != 0.0 and c[_FLOW_TABLE] != 0.0 and x_m > 0.0:
+        face_pa, flow = tabulated_face_pressure_and_flow(c, _TABLES, int(c[_TABLE_SIZE]), x_m)
+        return face_force_n(c[_SEAT_AREA], c[_INLET_PRESSURE], face_pa), flow
+    return table_pressure_force_n(c, x_m), mass_flow_kg_per_s(c, x_m)
+
+
+@jitable
 def derivative_with(pressure, c, y, mode: int, level: int, open_coil: bool):
     """dy/dt in ``mode`` at switch ``level`` (``open_coil``: switch blocked, I = 0), with
     ``pressure(c, x)`` the pressure force F_p while MOVING (None: :func:`table_pressure_force_n`,
@@ -216,7 +227,10 @@ def derivative_into(pressure, c, y, mode: int, level: int, open_coil: bool, out)
     d0, d1 = electrical_derivative(kind, q0, q1, u, x, v if moving else 0.0, open_coil,
                                    c[_RESISTANCE], p, circuit)
     if moving:
-        f_p = table_pressure_force_n(c, x) if pressure is None else pressure(c, x)
+        if pressure is None:
+            f_p, flow = moving_pressure_force_and_flow(c, x)
+        else:
+            f_p, flow = pressure(c, x), mass_flow_kg_per_s(c, x)
         driving = electrical_force(kind, q0, y[n - 1], x, p, circuit) \
             - physics.spring_force_n(x, p) - f_p
         resisting = (physics.coulomb_friction_n(v, driving, p)
@@ -225,6 +239,7 @@ def derivative_into(pressure, c, y, mode: int, level: int, open_coil: bool, out)
         friction_power, pressure_power, dx = resisting * v, f_p * v, v
     else:
         accel = friction_power = pressure_power = dx = 0.0
+        flow = mass_flow_kg_per_s(c, x)
     clamp = c[_CLAMP_VOLTAGE] * current if c[_DRAIN_CLAMP] != 0.0 and level == _OFF \
         and not open_coil else 0.0
     out[0] = d0
@@ -232,7 +247,7 @@ def derivative_into(pressure, c, y, mode: int, level: int, open_coil: bool, out)
         out[1] = d1
     out[n] = dx
     out[n + 1] = accel
-    out[n + 2] = mass_flow_kg_per_s(c, x)
+    out[n + 2] = flow
     out[n + 3] = u * current + clamp
     out[n + 4] = c[_RESISTANCE] * current * current
     out[n + 5] = electrical_eddy_power_w(kind, d1, circuit)
@@ -335,12 +350,22 @@ def guard_root(kind: int, c, level: int, y0, f0, y1, f1, h: float, g0: float,
 
 
 @jitable
+def _is_static(dy) -> bool:
+    """Whether every derivative of the state is zero (then it stays as it is)."""
+    for value in dy:
+        if value != 0.0:
+            return False
+    return True
+
+
+@jitable
 def extend_with(pressure, c, start, mode: int, level: int, open_coil: bool, out
                 ) -> tuple[int, int, int]:
     """Integrate a segment from its last knot, ``start`` = (t0, proposed step h, drive edge
     t_edge, t_needed, y0..., dy/dt0...), steps clipped to t_edge, writing each knot as a row
     (t, h_next, y, dy/dt) of ``out``, until a knot reaches t_needed, a guard is crossed or
-    ``out`` is full (one row is kept free).
+    ``out`` is full (one row is kept free). A hold of an open coil whose state no longer
+    changes (every derivative zero) is one knot at t_edge (exact: no step is integrated).
 
     Returns (rows, exit code or -1, RHS evaluations); an exit's (time, 0, state) is the row
     after the knots."""
@@ -367,9 +392,24 @@ def extend_with(pressure, c, start, mode: int, level: int, open_coil: bool, out
     settle = mode != _MOVING and open_coil
     work = np.empty((8, size))
     y1, k1 = work[6], work[5]
+    before = np.empty(2)
+    for g in range(count):
+        before[g] = guard_value(guards[g], c, y0, level)
     evaluations = 0
     rows = 0
     while rows < out.shape[0] - 1:
+        if settle and _is_static(k0):
+            # Nothing changes until an input does (an open coil with no flux left, at rest):
+            # the state is exact at any instant, so one knot reaches the drive edge (or
+            # t_needed, with no edge ahead) and no guard can be crossed on the way.
+            t1 = t_edge if math.isfinite(t_edge) else max(t_needed, t0)
+            row = out[rows]
+            row[0] = t1
+            row[1] = h
+            for j in range(size):
+                row[2 + j] = y0[j]
+                row[2 + size + j] = k0[j]
+            return rows + 1, -1, evaluations
         while True:
             clipped = t0 + h >= t_edge
             if clipped:
@@ -417,7 +457,8 @@ def extend_with(pressure, c, start, mode: int, level: int, open_coil: bool, out
         span = t1 - t0
         for g in range(count):
             kind = guards[g]
-            g0, g1 = guard_value(kind, c, y0, level), guard_value(kind, c, y1, level)
+            g0, g1 = before[g], guard_value(kind, c, y1, level)
+            before[g] = g1
             if g0 < 0.0 <= g1:
                 s = guard_root(kind, c, level, y0, k0, y1, k1, span, g0, g1)
                 if best < 0 or s < best_s or (s == best_s and kind < best):
