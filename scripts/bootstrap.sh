@@ -88,6 +88,10 @@ if [ -n "${INJECTOR_SIM_FORCE_BUILD:-}" ] || [ ! -x "${INSTALL}/lib/injector_sim
   [ "$(cat "${build_stamp}" 2>/dev/null || true)" != "${src_hash}" ]; then
   say 'colcon build -> .build/install'
   rm -f "${warm_stamp}"  # the installed modules are new: their numba cache is to be refilled
+  # numba keys a cached kernel by its own file's stamp only, not by the files of the functions it
+  # inlines (an element, the integrator): a changed source makes every cached kernel suspect.
+  find "${ROOT}/injector_sim" "${INSTALL}" -path '*/__pycache__/*' \( -name '*.nbi' -o -name '*.nbc' \) \
+    -delete 2>/dev/null || true
   # PYTHONPATH from a sourced ros_env.sh would let setup.py see the old install: drop it here.
   if ! env -u PYTHONPATH -u AMENT_PREFIX_PATH "${VENV}/bin/python" -m colcon \
     --log-base "${BUILD}/log" build \
