@@ -10,8 +10,10 @@ steps between inputs, as a test harness does), else its send time, which the rec
 as MCAP publish time (within the DDS delivery time of the node's receipt). A scheduled
 injection starts at its
 intended instant either way. With the recorded run's parameters the reports are the same
-(every value as published, 9 significant digits); with others, the differences per pulse are
-what a calibration engineer looks at: timings and mass.
+(every value as published, 9 significant digits), but for the pulses the node started late (at
+receipt, an instant the bag does not hold) and the injector's next pulse after each (it began
+from the state the late one left): counted, not compared. With other parameters the
+differences per pulse are what a calibration engineer looks at: timings and mass.
 """
 
 from __future__ import annotations
@@ -181,10 +183,14 @@ class PulseComparison:
     input_missing: bool = False
     """A scheduled injection whose schedule message is not in the bag (the recorder missed
     it, counted in its table as missing)."""
+    after_late_in_run: bool = False
+    """The injector's next pulse after one the node started late: it began from the state
+    that late pulse left (plunger off the seat, coil current not settled), which a replay
+    starting the late one at its intended instant does not have."""
 
     @property
     def compared(self) -> bool:
-        return not (self.late_in_run or self.input_missing)
+        return not (self.late_in_run or self.input_missing or self.after_late_in_run)
 
     @property
     def identical(self) -> bool:
@@ -272,14 +278,15 @@ def replay_run(run: RecordedRun, params: InjectorParams) -> ReplayResult:
             continue
         # compared where both ran: from the first input replayed to the bag's last report
         since, until = max(min(replay), min(recorded)), max(recorded)
-        late = [_late_window(v) for v in recorded.values() if _number(v, 'lateness_s')]
+        late, after_late = _late_windows(recorded)
         asked = intended.get(label, set())
         for start in sorted(set(recorded) | set(replay)):
             if since <= start <= until:
                 values = recorded.get(start)
+                in_late = any(a < start <= b for a, b in late)
                 pulses.append(PulseComparison(
-                    label, start, values, replay.get(start),
-                    late_in_run=any(a <= start <= b for a, b in late),
+                    label, start, values, replay.get(start), late_in_run=in_late,
+                    after_late_in_run=not in_late and any(a <= start <= b for a, b in after_late),
                     input_missing=values is not None and start not in replay
                     and _intended_ns(values) is not None and _intended_ns(values) not in asked))
     ids = {v.get('params_id') for r in run.reports.values() for v in r} - {None}
@@ -294,12 +301,29 @@ def _number(values: dict[str, str], name: str) -> float:
         return 0.0
 
 
-def _late_window(values: dict[str, str]) -> tuple[int, int]:
-    """From the intended start of a late pulse to its end: the injections the node received
-    late and started (or merged) there."""
-    start = _start(values)
-    return (start - round(_number(values, 'lateness_s') * NS_PER_S),
-            start + round(_number(values, 'width_s') * NS_PER_S))
+def _late_windows(recorded: dict[int, dict[str, str]]
+                  ) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
+    """Per late recorded pulse of one injector (by start): the stretch of the injections the
+    node received late and started (or merged) there, from past the previous recorded pulse's
+    start (a merged one's own intended start is not in the report) to its end; and the stretch
+    of the pulse after it, from its end to the next pulse's end."""
+    starts = sorted(recorded)
+    late, after = [], []
+    for index, start in enumerate(starts):
+        values = recorded[start]
+        if not _number(values, 'lateness_s'):
+            continue
+        end = _end_ns(start, values)
+        previous = starts[index - 1] if index else _intended_ns(values) - 1
+        late.append((min(previous, _intended_ns(values) - 1), end))
+        if index + 1 < len(starts):
+            following = starts[index + 1]
+            after.append((end, _end_ns(following, recorded[following])))
+    return late, after
+
+
+def _end_ns(start: int, values: dict[str, str]) -> int:
+    return start + round(_number(values, 'width_s') * NS_PER_S)
 
 
 def _intended_ns(values: dict[str, str]) -> int | None:
@@ -329,9 +353,11 @@ def summary_dict(result: ReplayResult) -> dict:
             'pulses': len(result.pulses), 'identical': result.identical,
             'late_in_run': sum(p.late_in_run for p in result.pulses),
             'input_missing': sum(p.input_missing for p in result.pulses),
+            'after_late_in_run': sum(p.after_late_in_run for p in result.pulses),
             'comparisons': [{'injector': p.injector, 'start_stamp_ns': p.start_ns,
                              'identical': p.identical, 'compared': p.compared,
                              'late_in_run': p.late_in_run, 'input_missing': p.input_missing,
+                             'after_late_in_run': p.after_late_in_run,
                              'recorded': p.recorded, 'replayed': p.replayed}
                             for p in result.pulses]}
 
@@ -348,7 +374,9 @@ def describe(result: ReplayResult) -> str:
     replayed - recorded of the timings [us] and the injected mass [%]; the pulses that differ
     one per line (at most 20)."""
     late = sum(p.late_in_run for p in result.pulses)
-    missing = sum(p.input_missing and not p.late_in_run for p in result.pulses)
+    after_late = sum(p.after_late_in_run for p in result.pulses)
+    missing = sum(p.input_missing and not (p.late_in_run or p.after_late_in_run)
+                  for p in result.pulses)
     pulses = [p for p in result.pulses if p.compared]
     both = [p for p in pulses if p.recorded is not None and p.replayed is not None]
     lines = [f'replay {result.node}: {result.inputs} inputs, {len(pulses)} pulses, '
@@ -359,6 +387,9 @@ def describe(result: ReplayResult) -> str:
     if late:
         lines.append(f'  {late} more pulses the node started late (it received them after '
                      'their start, an instant the bag does not hold): not compared')
+    if after_late:
+        lines.append(f'  {after_late} more pulses right after one the node started late '
+                     '(they began from the state it left): not compared')
     if missing:
         lines.append(f'  {missing} more pulses whose schedule message the bag lacks (missing '
                      "in the recorder's table): not compared")

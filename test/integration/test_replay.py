@@ -84,8 +84,9 @@ def test_same_params_give_the_same_reports(ecu_bag, capsys):
     assert result['node'] == '/injector' and not result['sim_time']
     assert result['params_id'] in result['recorded_params_ids']
     # a pulse the node started late (machine load) started when it received it: an instant
-    # the bag does not hold; one whose schedule message the recorder missed (machine load,
-    # counted missing in its table) cannot be replayed: neither is compared
+    # the bag does not hold, and the injector's next pulse began from the state it left; one
+    # whose schedule message the recorder missed (machine load, counted missing in its table)
+    # cannot be replayed: none of these is compared
     pulses = [p for p in result['comparisons'] if p['compared']]
     assert pulses, result['pulses']  # how many is machine load (printed below)
     assert all(p['recorded'] is not None and p['replayed'] is not None for p in pulses), [
@@ -103,7 +104,8 @@ def test_same_params_give_the_same_reports(ecu_bag, capsys):
     for p in differing:
         assert step_ns - 50_000_000 <= p['start_stamp_ns'] < took_ns, (p, step_ns, took_ns)
     print(f'\nreplay: {len(pulses) - len(differing)} of {len(pulses)} pulses identical, '
-          f'{result["late_in_run"]} late in the run, {result["input_missing"]} inputs missing')
+          f'{result["late_in_run"]} late in the run, {result["after_late_in_run"]} right after '
+          f'one, {result["input_missing"]} inputs missing')
 
 
 def test_other_params_give_the_difference_table(ecu_bag, capsys, tmp_path):
