@@ -54,7 +54,9 @@ def ecu_bag(tmp_path_factory, installed_ws, make_ros_env):
     probe = rclpy.create_node('replay_probe', context=context)
     try:
         deadline = time.monotonic() + 90.0
-        while time.monotonic() < deadline and ecu.output().count('pulse') == 0 \
+        # the recorder finds the ECU's topic at a poll: seconds under machine load (an ECU
+        # warning meanwhile is no reason to stop waiting)
+        while time.monotonic() < deadline \
                 and 'subscribed to /injector/schedule' not in recorder.output():
             time.sleep(0.2)
         assert 'subscribed to /injector/schedule' in recorder.output(), (
