@@ -54,7 +54,9 @@ def ecu_bag(tmp_path_factory, installed_ws, make_ros_env):
     probe = rclpy.create_node('replay_probe', context=context)
     try:
         deadline = time.monotonic() + 90.0
-        while time.monotonic() < deadline and ecu.output().count('pulse') == 0 \
+        # the recorder finds the ECU's topic at a poll: seconds under machine load (an ECU
+        # warning meanwhile is no reason to stop waiting)
+        while time.monotonic() < deadline \
                 and 'subscribed to /injector/schedule' not in recorder.output():
             time.sleep(0.2)
         assert 'subscribed to /injector/schedule' in recorder.output(), (
@@ -84,8 +86,9 @@ def test_same_params_give_the_same_reports(ecu_bag, capsys):
     assert result['node'] == '/injector' and not result['sim_time']
     assert result['params_id'] in result['recorded_params_ids']
     # a pulse the node started late (machine load) started when it received it: an instant
-    # the bag does not hold; one whose schedule message the recorder missed (machine load,
-    # counted missing in its table) cannot be replayed: neither is compared
+    # the bag does not hold, and the injector's next pulse began from the state it left; one
+    # whose schedule message the recorder missed (machine load, counted missing in its table)
+    # cannot be replayed: none of these is compared
     pulses = [p for p in result['comparisons'] if p['compared']]
     assert pulses, result['pulses']  # how many is machine load (printed below)
     assert all(p['recorded'] is not None and p['replayed'] is not None for p in pulses), [
@@ -103,7 +106,8 @@ def test_same_params_give_the_same_reports(ecu_bag, capsys):
     for p in differing:
         assert step_ns - 50_000_000 <= p['start_stamp_ns'] < took_ns, (p, step_ns, took_ns)
     print(f'\nreplay: {len(pulses) - len(differing)} of {len(pulses)} pulses identical, '
-          f'{result["late_in_run"]} late in the run, {result["input_missing"]} inputs missing')
+          f'{result["late_in_run"]} late in the run, {result["after_late_in_run"]} right after '
+          f'one, {result["input_missing"]} inputs missing')
 
 
 def test_other_params_give_the_difference_table(ecu_bag, capsys, tmp_path):
