@@ -7,7 +7,9 @@ Per trial: the node (--injectors, 1 kHz) and the recorder as processes, a 5 ms p
 injector every 20 ms for --duration s, then ``kill -9`` of the recorder. Then the bag is read as
 it was left (the project's reader), finished with ``python -m injector_sim reindex`` and read by
 rosbags and the mcap library. Printed per trial: seconds recoverable (first to last message),
-seconds lost before the kill, messages, whether every reader agrees, the reindex time.
+seconds lost before the kill, messages, those the recorder's writer dropped (behind by more
+than ``bag_writer.MAX_LAG_S``, counted in metadata.yaml), whether every reader agrees, the
+reindex time.
 Network rule: LOCALHOST discovery and a ROS_DOMAIN_ID of its own (scripts/ros_env.sh's
 claim). Output under --out (default out/record_kill/<time>).
 """
@@ -29,6 +31,7 @@ from record_soak import start, stop, wait_for_lines  # noqa: E402
 
 from injector_sim.interface import OUTPUT_TOPICS  # noqa: E402
 from injector_sim.ros.network import enforce_network_rule  # noqa: E402
+from injector_sim.storage.bag_writer import DROPPED_KEY  # noqa: E402
 
 
 def trial(out: Path, env: dict, names: list[str], duration_s: float) -> dict:
@@ -70,6 +73,8 @@ def trial(out: Path, env: dict, names: list[str], duration_s: float) -> dict:
             if proc is not None and proc.poll() is None:
                 proc.kill()
     info = bag.bag_info(bag_dir)  # as left: the intact records
+    custom = bag.read_metadata(bag_dir).get('custom_data') or {}
+    dropped = int(custom.get(DROPPED_KEY, 0))  # as of the last flush
     end_ns = info.start_ns + info.duration_ns
     t = time.monotonic()
     subprocess.run([sys.executable, '-m', 'injector_sim', 'reindex', str(bag_dir)], env=env,
@@ -85,7 +90,7 @@ def trial(out: Path, env: dict, names: list[str], duration_s: float) -> dict:
     return {'recorded_s': info.duration_ns / 1e9, 'lost_before_kill_s': (killed_ns - end_ns) / 1e9,
             'messages': info.message_count, 'readers_agree':
             rosbags_count == mcap_count == info.message_count, 'reindex_s': reindex_s,
-            'bag_mb': mcap_file(bag_dir).stat().st_size / 1e6}
+            'bag_mb': mcap_file(bag_dir).stat().st_size / 1e6, 'dropped': dropped}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -106,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
         r = trial(out / str(k), env, names, args.duration)
         results.append(r)
         print(f'trial {k}: {r["recorded_s"]:.2f} s recoverable, {r["lost_before_kill_s"]:.3f} s '
-              f'lost before the kill, {r["messages"]} messages ({r["bag_mb"]:.1f} MB), readers '
+              f'lost before the kill, {r["messages"]} messages ({r["bag_mb"]:.1f} MB), '
+              f'{r["dropped"]} dropped by the writer (behind), readers '
               f'agree {r["readers_agree"]}, reindex {r["reindex_s"]:.2f} s', flush=True)
     lost = sorted(r['lost_before_kill_s'] for r in results)
     print(f'record_kill: {len(results)} trials, {args.injectors} injectors, lost before the kill '

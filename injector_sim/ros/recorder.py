@@ -9,8 +9,10 @@ of ``injector_sim.interface.OUTPUT_TOPICS`` under each injector's namespace, the
 subscribes to each with its publishers' reliability and durability and a deep history.
 Messages are taken as raw CDR (no deserialization) straight from a wait set, a whole burst per
 wake-up, and handed to a writer thread (``injector_sim.storage.bag_writer``) that stores them
-as they are, with the DDS reception time as log time and the send time as publish time, and
-flushes every 0.5 s (a killed recorder leaves a bag ``reindex`` finishes). SIGINT or SIGTERM
+as they are, with the DDS reception time as log time and the send time as publish time, hands
+them to the OS every 0.2 s and syncs every 0.5 s (a killed recorder leaves a bag ``reindex``
+finishes); a writer starved of CPU drops, and counts, what waited in its queue more than 0.5 s
+rather than queue without bound (a kill would lose the queue). SIGINT or SIGTERM
 (or ``--duration``) finishes the bag: summary and metadata.yaml written. At the end a table
 compares, per topic, the messages recorded with those the publishers sent meanwhile (from the
 DDS publication sequence numbers, per publisher stream, so across node restarts, and up to the
@@ -30,7 +32,9 @@ from pathlib import Path
 from injector_sim.storage.bag import is_recorded, make_qos
 from injector_sim.storage.bag_writer import (
     FLUSH_PERIOD_S,
+    HAND_OVER_PERIOD_S,
     INFINITE_NS,
+    MAX_LAG_S,
     BagError,
     ThreadedBagWriter,
 )
@@ -320,19 +324,24 @@ class Recorder:
         self._wait_set = None
 
     def summary(self, elapsed_s: float) -> str:
+        """The table: per topic, messages recorded (in the bag), sent and missing (the
+        writer's drops included)."""
         rows = [('topic', 'type', 'recorded', 'sent', 'missing', 'restarts')]
         total = 0
+        dropped = self.writer.dropped
         for topic in sorted(self.topics, key=lambda t: t.name):
             sent = topic.sent()
-            total += topic.count
-            rows.append((topic.name, topic.msgtype, str(topic.count),
+            recorded = topic.count - dropped[topic.key]
+            total += recorded
+            rows.append((topic.name, topic.msgtype, str(recorded),
                          '?' if sent is None else str(sent),
-                         '?' if sent is None else str(sent - topic.count),
+                         '?' if sent is None else str(sent - recorded),
                          '?' if topic.restarts is None else str(topic.restarts)))
         widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
         lines = [f'record: {total} messages on {len(self.topics)} topics in {elapsed_s:.1f} s '
                  f'({total / max(elapsed_s, 1e-9):.0f} msg/s) to {self.writer.path}, '
-                 f'max writer backlog {self.writer.max_backlog} messages']
+                 f'max writer backlog {self.writer.max_backlog} messages, '
+                 f'{dropped.total()} dropped by the writer (queued > {MAX_LAG_S:g} s)']
         lines += ['  '.join(c.ljust(w) if i < 2 else c.rjust(w)
                             for i, (c, w) in enumerate(zip(r, widths, strict=True)))
                   for r in rows]
@@ -446,7 +455,8 @@ def record(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
     node = rclpy.create_node('injector_sim_recorder', context=context,
                              start_parameter_services=False)
     log = (lambda _text: None) if args.quiet else (lambda text: print(text, flush=True))
-    writer = ThreadedBagWriter(output, flush_period_s=FLUSH_PERIOD_S)
+    writer = ThreadedBagWriter(output, flush_period_s=FLUSH_PERIOD_S,
+                               hand_over_period_s=HAND_OVER_PERIOD_S, max_lag_s=MAX_LAG_S)
     recorder = TAKE[args.take](node, writer, depth=args.depth, log=log)
     started = time.monotonic()
     deadline = None if args.duration is None else started + args.duration

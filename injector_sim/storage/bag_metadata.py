@@ -6,6 +6,7 @@ whose recorder was killed still has one) and what ``reindex`` writes for a recov
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -65,13 +66,21 @@ def metadata_dict(file_name: str, topics: Sequence[TopicEntry], start_ns: int, e
     }
 
 
-def write_metadata(bag_dir: str | Path, information: Mapping) -> None:
-    """Write ``metadata.yaml`` atomically (a reader or a crash sees the old or the new one)."""
+def write_metadata(bag_dir: str | Path, information: Mapping, *, live: bool = False) -> None:
+    """Write ``metadata.yaml`` atomically (a reader or a crash sees the old or the new one).
+
+    ``live`` (a recording's flushes): as JSON, which is YAML too (every reader parses it),
+    because PyYAML's emitter costs 130 ms for 28 topics, a quarter of a core at two flushes a
+    second, which a recorder of 28 topics at 1 kHz does not have; a finished bag gets the
+    block style rosbag2 writes."""
     path = Path(bag_dir) / METADATA_FILE
     tmp = path.with_suffix('.yaml.tmp')
+    document = {'rosbag2_bagfile_information': dict(information)}
     with tmp.open('w', encoding='utf8') as stream:
-        yaml.safe_dump({'rosbag2_bagfile_information': dict(information)}, stream,
-                       default_flow_style=False, sort_keys=False)
+        if live:
+            json.dump(document, stream, indent=1)
+        else:
+            yaml.safe_dump(document, stream, default_flow_style=False, sort_keys=False)
         stream.flush()
         os.fsync(stream.fileno())
     tmp.replace(path)

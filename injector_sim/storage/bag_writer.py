@@ -1,14 +1,17 @@
 """Writing rosbag2 bags (MCAP storage, format version 9) over rosbags, crash-safe, ROS-free.
 
 ``BagWriter`` writes one bag from one thread; ``ThreadedBagWriter`` feeds it from a queue so
-the live recorder never waits for the disk. A recording flushes every ``FLUSH_PERIOD_S``: a
-killed recorder leaves metadata.yaml and an MCAP missing only its summary
-(``injector_sim.storage.recovery``).
+the live recorder never waits for the disk. A recording hands its MCAP chunk to the OS every
+``HAND_OVER_PERIOD_S`` and syncs it every ``FLUSH_PERIOD_S``: a killed recorder leaves
+metadata.yaml and an MCAP missing only its summary (``injector_sim.storage.recovery``); a writer
+more than ``MAX_LAG_S`` behind drops (and counts) what waited longer, so a kill loses at most
+about a second whatever the load.
 """
 
 from __future__ import annotations
 
 import bisect
+import collections
 import math
 import operator
 import os
@@ -31,8 +34,17 @@ from injector_sim.storage.bag_metadata import (
 
 INFINITE_NS = 2**63 - 1  # RMW_DURATION_INFINITE
 FLUSH_PERIOD_S = 0.5
-"""How often a live recording closes its MCAP chunk, syncs it to disk and rewrites
-metadata.yaml: what a killed recorder (or a power loss) can lose (docs/recording.md)."""
+"""How often a live recording syncs its file to disk (``fsync``) and rewrites metadata.yaml:
+what a power loss can lose (docs/recording.md)."""
+HAND_OVER_PERIOD_S = 0.2
+"""How often a live recording closes its MCAP chunk and writes it to the OS, without waiting
+for the disk: what a killed recorder loses beyond its lag (a process's writes outlive it)."""
+MAX_LAG_S = 0.5
+"""A batch that waited longer than this in a recording's queue is dropped, counted
+(:attr:`ThreadedBagWriter.dropped`): a writer starved of CPU would otherwise queue without
+bound, and a kill would lose the whole queue (3-8 s measured at load 5-7)."""
+DROPPED_KEY = 'injector_sim.dropped_behind'
+"""metadata.yaml custom data: messages the writer dropped so far (a killed bag tells it too)."""
 
 
 _OP_MESSAGE = 0x05
@@ -61,10 +73,12 @@ class BagWriter:
     """A rosbag2 bag being written: MCAP storage, metadata version 9. Not thread-safe.
 
     metadata.yaml is written at once and at every :meth:`flush`; with ``flush_period_s`` the
-    writer flushes by itself that often (a recording), so a killed writer leaves a bag whose
+    writer flushes by itself that often (a recording), and with ``hand_over_period_s`` hands
+    its chunk to the OS that often (:meth:`hand_over`), so a killed writer leaves a bag whose
     MCAP lacks only its summary: ``storage.recovery`` reads it, ``reindex`` finishes it."""
 
-    def __init__(self, path: str | Path, *, flush_period_s: float | None = None):
+    def __init__(self, path: str | Path, *, flush_period_s: float | None = None,
+                 hand_over_period_s: float | None = None):
         from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 
         self.path = Path(path)
@@ -80,9 +94,10 @@ class BagWriter:
         self.closed = False
         self.file_name = self._writer.storage.path.name
         self.flush_period_s = flush_period_s
+        self.hand_over_period_s = hand_over_period_s
         self.flushes = 0
-        self._next_flush_s = math.inf if flush_period_s is None \
-            else time.monotonic() + flush_period_s
+        self._next_flush_s = self._next_hand_over_s = self._next_due_s = math.inf
+        self._schedule(flushed=True)
         self._write_metadata()
 
     def add_topic(self, topic: str, msgtype: str, *, type_hash: str | None = None,
@@ -139,8 +154,8 @@ class BagWriter:
         self.counts[connection.topic] += 1
         if bio.tell() > _ROSBAGS_CHUNK_BYTES:
             storage.close_chunk()
-        if time.monotonic() >= self._next_flush_s:
-            self.flush()
+        if time.monotonic() >= self._next_due_s:
+            self.flush_if_due()
 
     def write_message(self, key: int, t_ns: int, message) -> None:
         """Serialize a typestore message and store it."""
@@ -150,31 +165,51 @@ class BagWriter:
     def set_custom_data(self, key: str, value: str) -> None:
         self._writer.set_custom_data(key, value)
 
-    def flush(self) -> None:
-        """Close the MCAP chunk (if it holds messages), sync the file to disk, rewrite
-        metadata.yaml: everything written so far survives a kill or a power loss."""
+    def hand_over(self) -> None:
+        """Close the MCAP chunk (if it holds messages) and write it to the OS: everything
+        written so far survives a kill (not a power loss)."""
         if self.closed:
             return
         storage = self._writer.storage  # rosbags' McapWriter (pinned by test_bag.py)
         if storage.chunk.msgs:
             storage.close_chunk()
         storage.bio.flush()
-        os.fsync(storage.bio.fileno())
-        self._write_metadata()
+        self._schedule(flushed=False)
+
+    def flush(self) -> None:
+        """:meth:`hand_over`, then sync the file to disk and rewrite metadata.yaml: everything
+        written so far survives a kill or a power loss."""
+        if self.closed:
+            return
+        self.hand_over()
+        os.fsync(self._writer.storage.bio.fileno())
+        self._write_metadata(live=True)
         self.flushes += 1
-        if self.flush_period_s is not None:
-            self._next_flush_s = time.monotonic() + self.flush_period_s
+        self._schedule(flushed=True)
+
+    def _schedule(self, flushed: bool) -> None:
+        now_s = time.monotonic()
+        if flushed and self.flush_period_s is not None:
+            self._next_flush_s = now_s + self.flush_period_s
+        if self.hand_over_period_s is not None:
+            self._next_hand_over_s = now_s + self.hand_over_period_s
+        self._next_due_s = min(self._next_flush_s, self._next_hand_over_s)
 
     def flush_if_due(self) -> None:
-        if time.monotonic() >= self._next_flush_s:
+        """:meth:`flush` or :meth:`hand_over` when its period is over."""
+        now_s = time.monotonic()
+        if now_s >= self._next_flush_s:
             self.flush()
+        elif now_s >= self._next_hand_over_s:
+            self.hand_over()
 
-    def _write_metadata(self) -> None:
+    def _write_metadata(self, live: bool = False) -> None:
         writer = self._writer
         topics = [TopicEntry(c.topic, c.msgtype, c.digest, c.ext.offered_qos_profiles,
                              writer.counts[c.id]) for c in writer.connections]
         write_metadata(self.path, metadata_dict(self.file_name, topics, writer.min_timestamp,
-                                                writer.max_timestamp, writer.custom_data))
+                                                writer.max_timestamp, writer.custom_data),
+                       live=live)
 
     def close(self) -> None:
         """Write the MCAP summary and metadata.yaml. Idempotent."""
@@ -206,10 +241,13 @@ class ThreadedBagWriter:
 
     Messages are written in log-time order: a batch comes with a horizon, a time before which
     every message has been submitted (for the recorder: the instant it began taking them);
-    later ones are held back and merged with the next batch."""
+    later ones are held back and merged with the next batch. With ``max_lag_s`` a batch that
+    waited longer than that in the queue is dropped and counted (:attr:`dropped`)."""
 
-    def __init__(self, path: str | Path, *, flush_period_s: float | None = None):
-        self.bag = BagWriter(path, flush_period_s=flush_period_s)
+    def __init__(self, path: str | Path, *, flush_period_s: float | None = None,
+                 hand_over_period_s: float | None = None, max_lag_s: float | None = None):
+        self.bag = BagWriter(path, flush_period_s=flush_period_s,
+                             hand_over_period_s=hand_over_period_s)
         self.path = self.bag.path
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
         self._lock = threading.Lock()
@@ -217,6 +255,9 @@ class ThreadedBagWriter:
         self._written = 0
         self.max_backlog = 0
         """Most messages ever submitted and not yet written."""
+        self.max_lag_ns = None if max_lag_s is None else round(max_lag_s * 1e9)
+        self.dropped: collections.Counter = collections.Counter()
+        """Per topic key: messages dropped because their batch waited beyond ``max_lag_s``."""
         self.error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name='bag-writer', daemon=True)
         self._thread.start()
@@ -235,16 +276,27 @@ class ThreadedBagWriter:
             backlog = self._submitted - self._written
             if backlog > self.max_backlog:
                 self.max_backlog = backlog
-            self._queue.put((batch, horizon_ns))
+            self._queue.put((batch, horizon_ns, time.monotonic_ns()))
 
     @property
     def backlog(self) -> int:
         return self._submitted - self._written
 
+    def _drop_if_late(self, batch: list[tuple], submitted_ns: int) -> list[tuple]:
+        """``batch``, or nothing when it waited beyond ``max_lag_ns`` (counted)."""
+        if self.max_lag_ns is None or time.monotonic_ns() - submitted_ns <= self.max_lag_ns:
+            return batch
+        self.dropped.update(m[0] for m in batch)
+        with self._lock:
+            self.bag.set_custom_data(DROPPED_KEY, str(self.dropped.total()))
+        return []
+
     def _run(self) -> None:
         held: list[tuple] = []
         by_time = operator.itemgetter(1)
-        timeout_s = self.bag.flush_period_s
+        periods = [p for p in (self.bag.flush_period_s, self.bag.hand_over_period_s)
+                   if p is not None]
+        timeout_s = min(periods) if periods else None
         while True:
             try:
                 item = self._queue.get(timeout=timeout_s)
@@ -261,7 +313,10 @@ class ThreadedBagWriter:
                 held = []
                 batch.sort(key=by_time)
             else:
-                batch, horizon = item
+                batch, horizon, submitted_ns = item
+                dropped = len(batch)
+                batch = self._drop_if_late(batch, submitted_ns)
+                dropped -= len(batch)
                 if horizon is not None:
                     batch = held + batch
                     batch.sort(key=by_time)
@@ -275,7 +330,7 @@ class ThreadedBagWriter:
                             write(key, t_ns, data, *publish_ns)
                 except BaseException as error:  # reported by close()
                     self.error = error
-            self._written += len(batch)
+            self._written += len(batch) + (0 if item is None else dropped)
             if item is None:
                 return
 

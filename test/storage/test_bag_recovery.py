@@ -16,7 +16,12 @@ import yaml
 from injector_sim.__main__ import main as cli
 from injector_sim.storage import bag
 from injector_sim.storage.bag_metadata import ROS_DISTRO
-from injector_sim.storage.bag_writer import FLUSH_PERIOD_S, BagWriter
+from injector_sim.storage.bag_writer import (
+    DROPPED_KEY,
+    FLUSH_PERIOD_S,
+    BagWriter,
+    ThreadedBagWriter,
+)
 from injector_sim.storage.recovery import is_finished, mcap_file, stream_messages
 
 WRITER = textwrap.dedent("""
@@ -130,3 +135,42 @@ def test_publish_times_are_stored_and_read_back_by_mcap(tmp_path):
     assert times == [(1_000 + 10 * k, 990 + 10 * k) for k in range(count)]
     sent = [(t, p) for _, _, t, p, _ in bag.read_sent_messages(path)]
     assert sent == times
+
+
+def test_a_hand_over_makes_messages_recoverable_without_a_sync(tmp_path):
+    """What a kill leaves after a hand-over (chunk written to the OS, no fsync): the messages
+    are read back; a flush writes metadata.yaml as JSON, a YAML document."""
+    path = tmp_path / 'handed'
+    writer = BagWriter(path, flush_period_s=FLUSH_PERIOD_S, hand_over_period_s=60.0)
+    key = writer.add_topic('/injector/lift', bag.FLOAT64, qos=[bag.offline_qos()])
+    for k in range(5):
+        writer.write_message(key, k + 1, bag.float64_message(k))
+    writer.hand_over()
+    assert [t for _, t, _, _ in stream_messages(mcap_file(path))] == [1, 2, 3, 4, 5]
+    writer.flush()
+    text = (path / 'metadata.yaml').read_text()
+    assert text.lstrip().startswith('{')  # live: JSON, a YAML document
+    assert yaml.safe_load(text)['rosbag2_bagfile_information']['message_count'] == 5
+    writer.close()
+    assert not (path / 'metadata.yaml').read_text().lstrip().startswith('{')  # block style
+
+
+def test_a_writer_behind_drops_and_counts_what_waited_too_long(tmp_path):
+    """A batch that waited beyond max_lag_s in the queue (the writer held up: here by its
+    lock) is dropped and counted, in the writer and the bag's metadata; the rest is written."""
+    path = tmp_path / 'behind'
+    writer = ThreadedBagWriter(path, flush_period_s=FLUSH_PERIOD_S, max_lag_s=0.5)
+    first = writer.add_topic('/injector/lift', bag.FLOAT64)
+    second = writer.add_topic('/injector/current', bag.FLOAT64)
+    data = bag.typestore().serialize_cdr(bag.float64_message(1.0), bag.FLOAT64)
+    with writer._lock:  # the writer thread takes it to write a batch
+        writer.submit([(first, 1_000 + k, data) for k in range(10)], 2_000)
+        writer.submit([(second, 2_000 + k, data) for k in range(7)], 3_000)
+        time.sleep(1.0)  # the second batch waits at least this long
+    writer.close()
+    assert writer.dropped[second] == 7
+    assert writer.dropped[first] in (0, 10)  # only if the thread itself waited 0.5 s first
+    meta = bag.read_metadata(path)
+    kept = 17 - writer.dropped.total()
+    assert meta['message_count'] == kept == len(list(bag.read_messages(path)))
+    assert meta['custom_data'][DROPPED_KEY] == str(writer.dropped.total())
