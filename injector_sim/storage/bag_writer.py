@@ -157,6 +157,59 @@ class BagWriter:
         if time.monotonic() >= self._next_due_s:
             self.flush_if_due()
 
+    def write_batch(self, messages: Sequence[tuple]) -> None:
+        """:meth:`write` each of ``messages`` (``(key, t_ns, data)`` or ``(key, t_ns, data,
+        publish_ns)``), the same records and bookkeeping with the per-message work cut to
+        the record itself (a third of :meth:`write`'s CPU: what a recorder starved of CPU
+        keeps up with)."""
+        if not messages:
+            return
+        writer = self._writer
+        storage = writer.storage
+        ids = [c.id for c in self._connections]
+        pack = _MESSAGE_HEAD.pack
+        keys: list[int] = []
+        add_key = keys.append
+        low, high = writer.min_timestamp, writer.max_timestamp
+        index, count = 0, len(messages)
+        while index < count:
+            chunk = storage.chunk
+            bio, by_channel = chunk.bio, chunk.msgs
+            write = bio.write
+            offset = bio.tell()
+            first, last = chunk.message_start_time, chunk.message_end_time
+            while index < count and offset <= _ROSBAGS_CHUNK_BYTES:
+                message = messages[index]
+                key, t_ns, data = message[0], message[1], message[2]
+                publish_ns = message[3] if len(message) > 3 and message[3] is not None else t_ns
+                cid = ids[key]
+                by_channel[cid].append((t_ns, offset))
+                write(pack(_OP_MESSAGE, _MESSAGE_FIELDS_BYTES + len(data), cid, 0, t_ns,
+                           publish_ns))
+                write(data)
+                offset += _MESSAGE_HEAD.size + len(data)
+                if t_ns < first:
+                    first = t_ns
+                if t_ns > last:
+                    last = t_ns
+                add_key(key)
+                index += 1
+            chunk.message_start_time, chunk.message_end_time = first, last
+            low, high = min(low, first), max(high, last)
+            if offset > _ROSBAGS_CHUNK_BYTES:
+                storage.close_chunk()
+        storage.message_start_time = min(storage.message_start_time, low)
+        storage.message_end_time = max(storage.message_end_time, high)
+        writer.min_timestamp, writer.max_timestamp = low, high
+        connections = self._connections
+        for key, n in collections.Counter(keys).items():
+            cid = ids[key]
+            storage.channel_stats[cid] += n
+            writer.counts[cid] += n
+            self.counts[connections[key].topic] += n
+        if time.monotonic() >= self._next_due_s:
+            self.flush_if_due()
+
     def write_message(self, key: int, t_ns: int, message) -> None:
         """Serialize a typestore message and store it."""
         msgtype = self._connections[key].msgtype
@@ -325,9 +378,7 @@ class ThreadedBagWriter:
             if self.error is None:
                 try:
                     with self._lock:
-                        write = self.bag.write
-                        for key, t_ns, data, *publish_ns in batch:
-                            write(key, t_ns, data, *publish_ns)
+                        self.bag.write_batch(batch)
                 except BaseException as error:  # reported by close()
                     self.error = error
             self._written += len(batch) + (0 if item is None else dropped)
