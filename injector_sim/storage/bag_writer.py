@@ -379,6 +379,7 @@ class ThreadedBagWriter:
                 try:
                     with self._lock:
                         self.bag.write_batch(batch)
+                        self.bag.flush_if_due()  # also when all was dropped or held back
                 except BaseException as error:  # reported by close()
                     self.error = error
             self._written += len(batch) + (0 if item is None else dropped)
