@@ -65,7 +65,7 @@ from injector_sim.ros.diagnostics import diagnostic_array, key_values
 from injector_sim.ros.main import WorkerThread, run_until_signal
 from injector_sim.ros.parameters import declare_settings
 from injector_sim.ros.qos import DIAGNOSTICS_QOS
-from injector_sim.ros.schedule import Injection, horizon_message, matched_publishers, schedule_qos
+from injector_sim.ros.schedule import Injection, horizon_messages, matched_publishers, schedule_qos
 from injector_sim.serving.settings import injector_names
 from injector_sim.settings import Setting
 from injector_sim.stamps import NS_PER_S, seconds_to_ns
@@ -108,9 +108,10 @@ SETTINGS: dict[str, Setting] = {
     'injector_node': Setting(DEFAULT_INJECTOR_NODE, 'the injector node whose injectors (its '
                              'injector_names) are the cylinders when injector_topics is empty',
                              read_only=True),
-    'schedule_lead_s': Setting(0.1, 'how long before its intended start an injection is '
-                               "planned and first sent [s] (well inside the node's "
-                               'max_schedule_horizon_s, 1 s)',
+    'schedule_lead_s': Setting(0.2, 'how long before its intended start an injection is '
+                               "planned and first sent [s] (inside the node's "
+                               'max_schedule_horizon_s, 1 s): how long a starved node or ECU '
+                               'may hold it up without a late start',
                                minimum=0.0, maximum=0.9, exclusive_minimum=True),
     'schedule_repeat_period_s': Setting(
         0.02, 'a schedule message goes out at each planning and at least this often while '
@@ -421,9 +422,9 @@ class EcuDemo(Node):
         planned = horizon.to_send(now_ns, period_ns)
         for p in horizon.first_sent:
             self._by_joint[topic, p.joint].ledger.sent(p.intended_ns, p.width_s, p.target_kg)
-        if planned:
-            self._schedule_pubs[topic].publish(horizon_message(self._joints[topic], [
-                Injection(p.joint, p.intended_ns, p.width_s) for p in planned]))
+        for msg in horizon_messages(self._joints[topic], [
+                Injection(p.joint, p.intended_ns, p.width_s) for p in planned]):
+            self._schedule_pubs[topic].publish(msg)
 
     # Awareness.
     def _tend_links(self, now_ns: int) -> None:

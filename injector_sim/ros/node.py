@@ -68,7 +68,7 @@ from injector_sim.ros.parameters import (
     reject_undeclared_overrides,
 )
 from injector_sim.ros.qos import DIAGNOSTICS_QOS, INPUT_QOS, output_qos
-from injector_sim.ros.schedule import MATCHED_PUBLISHERS_KEY, schedule_qos
+from injector_sim.ros.schedule import MATCHED_PUBLISHERS_KEY, schedule_qos, take_pending
 from injector_sim.serving import (
     SERVING_SETTINGS,
     Batch,
@@ -400,16 +400,18 @@ class InjectorNode(Node):
             self._publish(self.server.command(name, msg.data).batches)
 
     def _on_schedule(self, msg: JointTrajectory) -> None:
+        """This message and every one waiting behind it (a backlog of rolling-horizon copies
+        after the node fell behind), in order, in one callback."""
         if self._inactive('schedule'):
             return
-        stamp = msg.header.stamp
-        points = [(stamp_ns(p.time_from_start), p.positions)
-                  for p in msg.points]
+        messages = [msg, *take_pending(self._schedule_subscription)]
         if self.sampler_waiting:
             time.sleep(0)
         with self.lock:
-            self._publish(self.server.schedule(stamp_ns(stamp),
-                                               list(msg.joint_names), points).batches)
+            for m in messages:
+                points = [(stamp_ns(p.time_from_start), p.positions) for p in m.points]
+                self._publish(self.server.schedule(stamp_ns(m.header.stamp),
+                                                   list(m.joint_names), points).batches)
 
     def _on_supply_voltage(self, msg: Float64) -> None:
         if self._inactive('supply voltage'):

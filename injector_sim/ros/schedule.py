@@ -22,6 +22,7 @@ from injector_sim.interface import SINGLE_INJECTOR_JOINT
 if TYPE_CHECKING:
     from diagnostic_msgs.msg import KeyValue
     from rclpy.qos import QoSProfile
+    from rclpy.subscription import Subscription
     from trajectory_msgs.msg import JointTrajectory
 
 SCHEDULE_DEPTH = 1000
@@ -29,6 +30,10 @@ SCHEDULE_DEPTH = 1000
 injection (67 Hz at 2000 rpm and 4 cylinders), so 100 held 1.5 s, and a node starved longer
 (late by up to 1.7 s on a loaded machine) lost the oldest messages, with them every copy of
 the injections that had started meanwhile; 1000 hold 15 s (5 s at 6000 rpm)."""
+MAX_INJECTIONS_PER_MESSAGE = 16
+"""A horizon message carries at most this many injections (more go in further messages):
+1228 bytes of CDR for 4 injectors, one UDP datagram within an Ethernet MTU of 1500 bytes;
+beyond it the datagram travels as IP fragments, and the loss of either loses it."""
 MATCHED_PUBLISHERS_KEY = 'schedule_publishers'
 """The node's status value: publishers its ``~/schedule`` subscription has matched. A
 best-effort reader drops what a writer sends before the reader matched it, and the two sides
@@ -48,6 +53,22 @@ def schedule_qos(depth: int = SCHEDULE_DEPTH) -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.BEST_EFFORT,
                       durability=DurabilityPolicy.VOLATILE)
+
+
+def take_pending(subscription: Subscription, limit: int = SCHEDULE_DEPTH) -> list:
+    """The messages waiting in ``subscription``'s history (beyond the one its callback got),
+    oldest first, taken as rclpy's executor takes them: a node starved of CPU finds a backlog
+    of rolling-horizon copies, one executor wake-up each (seconds of them on a loaded machine,
+    each injection behind them late), and handles it in one callback instead."""
+    taken = []
+    with subscription.handle:
+        take = subscription.handle.take_message
+        while len(taken) < limit:
+            got = take(subscription.msg_type, subscription.raw)
+            if got is None:
+                break
+            taken.append(got[0])
+    return taken
 
 
 def matched_publishers(values: Iterable[KeyValue]) -> int:
@@ -86,6 +107,15 @@ def horizon_message(joints: Sequence[str], injections: Sequence[Injection]) -> J
         stamps.set_stamp(point.time_from_start, injection.intended_ns - reference_ns)
         msg.points.append(point)
     return msg
+
+
+def horizon_messages(joints: Sequence[str], injections: Sequence[Injection]
+                     ) -> list[JointTrajectory]:
+    """``injections`` in :func:`horizon_message` s of at most
+    :data:`MAX_INJECTIONS_PER_MESSAGE` each, in their order."""
+    step = MAX_INJECTIONS_PER_MESSAGE
+    return [horizon_message(joints, injections[k:k + step])
+            for k in range(0, len(injections), step)]
 
 
 def message_injections(msg: JointTrajectory) -> list[Injection]:
