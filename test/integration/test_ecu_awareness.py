@@ -84,6 +84,8 @@ def test_the_ecu_warns_of_a_killed_node_and_recovers_on_its_return(
     rig.wait_reports(40, timeout_s=60.0)
     assert rig.node_alive()
     rig.kill_node()
+    matched_at_kill = sum(int(ecu_statuses(rig, f'cylinder {n}')[-1].values['matched_reports'])
+                          for n in range(1, 5))
     killed_wall_s, killed = time.time(), time.monotonic()
 
     def since_kill(text: str) -> list[tuple[float, str]]:  # (a starved node may have been
@@ -110,6 +112,18 @@ def test_the_ecu_warns_of_a_killed_node_and_recovers_on_its_return(
         d.values['silent_nodes'] == '0' and d.level < 2
         for d in ecu_statuses(rig, 'engine', resumed)), 20.0), (
         ecu_statuses(rig, 'engine')[-1:])
+
+    def matched_now() -> int:
+        return sum(int(ecu_statuses(rig, f'cylinder {n}')[-1].values['matched_reports'])
+                   for n in range(1, 5))
+
+    # the ECU itself is back: reports of injections it sent after the restart matched by
+    # intended start (not only the node's own word), the restarted node counting its publisher
+    assert rig.wait_for(lambda: matched_now() >= matched_at_kill + 20, 30.0), (
+        matched_at_kill, matched_now())
+    assert rig.wait_for(lambda: all(
+        rig.counters(name, fresh_after=restarted).get('schedule_publishers', 0) >= 1
+        for name in NAMES), 20.0)
     lost = 0
     for number in range(1, 5):
         values = {k: int(v) for k, v in ecu_statuses(rig, f'cylinder {number}')[-1]

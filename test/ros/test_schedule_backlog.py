@@ -1,4 +1,5 @@
-"""A ``~/schedule`` backlog taken in one go (``ros.schedule.take_pending``, what the node's
+"""Schedule messages on the wire: a horizon split into datagram-sized messages, and a
+``~/schedule`` backlog taken in one go (``ros.schedule.take_pending``, what the node's
 schedule callback does after falling behind), in this process over DDS: every waiting message
 once, oldest first, at most ``limit`` at a time."""
 
@@ -47,3 +48,24 @@ def test_a_backlog_is_taken_once_in_order_and_bounded(node):
     assert wait_for(lambda: batches.append(len(take_pending(sub, limit=2))) or sum(batches) >= 3,
                     20.0, step_s=0.05)
     assert max(batches) <= 2 and sum(batches) == 3
+
+
+def test_a_long_horizon_is_split_into_messages_of_one_datagram():
+    """At 6000 rpm a 0.2 s horizon holds 40 injections: in messages of at most 16, each within
+    one UDP datagram on a 1500-byte MTU, carrying every injection once, in order."""
+    from rclpy.serialization import serialize_message
+
+    from injector_sim.ros.schedule import (
+        MAX_INJECTIONS_PER_MESSAGE,
+        horizon_messages,
+        message_injections,
+    )
+
+    joints = ['inj1', 'inj2', 'inj3', 'inj4']
+    injections = [Injection(joints[k % 4], 10**18 + k * 5_000_000, 0.003 + k * 1e-6)
+                  for k in range(40)]
+    messages = horizon_messages(joints, injections)
+    assert [len(m.points) for m in messages] == [16, 16, 8]
+    assert max(len(m.points) for m in messages) <= MAX_INJECTIONS_PER_MESSAGE
+    assert [i for m in messages for i in message_injections(m)] == injections
+    assert max(len(serialize_message(m)) for m in messages) < 1500 - 28 - 200  # IP, UDP, RTPS
