@@ -298,6 +298,11 @@ class ServedInjector:
             self.counters['merged_commands'] += 1
         return merged
 
+    def input_instant_ns(self, now_ns: int) -> int:
+        """The instant an input received at ``now_ns`` takes effect: then, or at the model
+        time if the model is ahead."""
+        return max(now_ns, self.origin_ns + round(self.stepper.t_s * NS_PER_S))
+
     def feed_scheduled(self, up_to_ns: int) -> None:
         """Hand the scheduled injections starting at or before ``up_to_ns`` to the stepper,
         before it advances past them: each starts exactly at its instant."""

@@ -17,7 +17,7 @@ ROS-free: the host (the node) gives the clock reading and a log sink, and publis
   node clock: one within ``max_schedule_horizon_s`` waits (at most ``max_scheduled`` per
   injector) and is handed to the stepper before the model advances past its start, so it starts
   exactly there, between grid instants too; one whose start has passed starts at once, counted
-  with its lateness; the others are rejected and counted.
+  with its lateness; the others are rejected, counted. All ahead: no grid sampling at receipt.
 - A clock reading before the model time restarts every injector seated at a new origin (and
   drops the scheduled injections, counted).
 - Accepted parameters wait until each injector is seated and idle; faults apply at once.
@@ -309,12 +309,14 @@ class InjectorServer:
             if not entries:
                 continue
             batch = Batch(injector)
-            t_ns = self._input_instant_ns(injector, batch)
+            early = reference_ns > 0 and self._started()  # all ahead: nothing changes now
+            t_ns = injector.input_instant_ns(self._now_ns) if early else None
+            if t_ns is None or reference_ns + min(entries)[0] <= t_ns:
+                t_ns = self._input_instant_ns(injector, batch)
             if t_ns is None:
                 return ScheduleOutcome(InputStatus.NO_CLOCK)
             base_ns = reference_ns if reference_ns > 0 else t_ns
-            t_s = self.model_time_s(t_ns)
-            level_before = injector.stepper.schedule.level_at(t_s)
+            level_before = injector.stepper.schedule.level_at(self.model_time_s(t_ns))
             for offset_ns, width_s in sorted(entries):
                 self._schedule_one(injector, base_ns + offset_ns, width_s, t_ns, outcome)
             self._input_sample(injector, t_ns, level_before, batch)
@@ -420,7 +422,7 @@ class InjectorServer:
             return None
         now_ns = self._now_ns
         self._sample_grid(injector, (now_ns - self.origin_ns) // self.period_ns, batch)
-        t_ns = max(now_ns, self.origin_ns + round(injector.stepper.t_s * NS_PER_S))
+        t_ns = injector.input_instant_ns(now_ns)
         if injector.scheduled:
             injector.feed_scheduled(t_ns)
         injector.try_apply_params()

@@ -43,6 +43,24 @@ def test_an_in_time_injection_starts_exactly_at_its_instant_between_grid_instant
     assert f.injector().counters['late_commands'] == 0
 
 
+def test_injections_all_ahead_take_no_sampling_at_receipt_and_start_exactly(feed):
+    """A schedule whose injections all start later changes nothing at its receipt: no grid
+    sample is taken there (the sampler's next batch takes them all, in order), and each
+    starts exactly at its instant; one already due is sampled at receipt as before."""
+    f = feed()
+    f.at(T0_NS)
+    f.clock.t_ns = T0_NS + 6 * MS  # grid instants due, the sampler not yet run
+    outcome = schedule(f, T0_NS + 6 * MS, [(3 * MS, [0.002]), (30 * MS, [0.002])])
+    assert outcome.accepted == 2 and outcome.late == 0
+    assert all(not b.samples for b in outcome.batches)
+    f.run_to(T0_NS + 80 * MS)
+    assert [s.start_ns for s in f.reports['']] == [T0_NS + 9 * MS, T0_NS + 36 * MS]
+    assert f.stamps() == [T0_NS + k * MS for k in range(81)]  # every grid instant once
+    f.clock.t_ns += 5 * MS
+    late = schedule(f, T0_NS + 82 * MS, [(0, [0.002])])
+    assert late.late == 1 and sum(len(b.samples) for b in late.batches) >= 5
+
+
 def test_a_late_injection_starts_at_once_and_is_counted_with_its_lateness(feed):
     f = feed()
     f.at(T0_NS)
