@@ -43,6 +43,7 @@ def trial(out: Path, env: dict, names: list[str], duration_s: float) -> dict:
     from std_msgs.msg import Float64
 
     from injector_sim import stamps
+    from injector_sim.ros.schedule import take_pending
     from injector_sim.storage import bag
     from injector_sim.storage.recovery import mcap_file
 
@@ -63,14 +64,15 @@ def trial(out: Path, env: dict, names: list[str], duration_s: float) -> dict:
             raise RuntimeError((out / 'recorder.log').read_text())
         pubs = [ecu.create_publisher(Float64, f'/injector/{n}/command', 10) for n in names]
         witnessed: list[int] = []  # what the node had published: stamps of a witness's samples
-        ecu.create_subscription(JointState, f'/injector/{names[0]}/joint_states',
-                                lambda m: witnessed.append(stamps.stamp_ns(m.header.stamp)),
-                                1000)
+        witness = ecu.create_subscription(JointState, f'/injector/{names[0]}/joint_states',
+                                          lambda _m: None, 1000)
         t0 = time.monotonic()
         while time.monotonic() - t0 < duration_s:
             for pub in pubs:
                 pub.publish(Float64(data=0.005))
-            rclpy.spin_once(ecu, timeout_sec=0.02)
+            time.sleep(0.02)
+            witnessed += [stamps.stamp_ns(m.header.stamp) for m in take_pending(witness)]
+        witnessed += [stamps.stamp_ns(m.header.stamp) for m in take_pending(witness)]
         killed_ns = time.time_ns()
         recorder.send_signal(signal.SIGKILL)
         recorder.wait()
