@@ -21,6 +21,12 @@ from typing import NamedTuple
 NS = 1_000_000_000
 MIN_COPIES = 3
 """Messages each injection travels in at least (the horizon gives more: lead / spacing)."""
+MAX_INJECTIONS_PER_MESSAGE = 16
+"""A message carries at most this many injections: the newly planned ones and the nearest
+others. 1228 bytes of CDR for 4 injectors, one UDP datagram within an Ethernet MTU of 1500
+bytes (beyond it IP fragments, and the loss of either loses the datagram); and the copies stay
+bounded at high rpm (a 200 ms horizon at 6000 rpm holds 40: 8000 copies a second, a receiver
+that deserializes them, such as a test's probe, fell behind)."""
 WATCH_PERIOD_S = 0.02
 """How often the ECU looks for unconfirmed injections and silent nodes."""
 IDLE_SILENCE_NS = 3 * NS
@@ -55,8 +61,9 @@ class RollingHorizon:
         self.planned[injection] = 0
 
     def to_send(self, now_ns: int, repeat_period_ns: int) -> list[PlannedInjection]:
-        """The injections to send now, in planning order: every planned one that has not
-        started or not yet been sent :data:`MIN_COPIES` times; empty when no message is due:
+        """The injections to send now: the newly planned ones, then the others that have not
+        started or not yet been sent :data:`MIN_COPIES` times in planning order, at most
+        :data:`MAX_INJECTIONS_PER_MESSAGE` in all (the nearest); empty when no message is due:
         nothing new since the last one, less than ``repeat_period_ns`` ago (one message per
         planning, as many as injections: a receiver wakes no more often than for one message
         per injection; the period only fills the gaps at low rpm). Counted."""
@@ -71,12 +78,15 @@ class RollingHorizon:
         if not (due and planned):
             return []
         self.first_sent = [i for i, sent in planned.items() if sent == 0]
-        for injection in planned:
+        others = [i for i, sent in planned.items() if sent > 0]
+        chosen = (self.first_sent + others)[:max(MAX_INJECTIONS_PER_MESSAGE,
+                                                 len(self.first_sent))]
+        for injection in chosen:
             planned[injection] += 1
         self.last_sent_ns = now_ns
         self.messages += 1
-        self.copies += len(planned)
-        return list(planned)
+        self.copies += len(chosen)
+        return chosen
 
 
 @dataclass

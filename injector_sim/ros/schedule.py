@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from injector_sim import stamps
+from injector_sim.ecu.link import MAX_INJECTIONS_PER_MESSAGE
 from injector_sim.interface import SINGLE_INJECTOR_JOINT
 
 if TYPE_CHECKING:
@@ -30,10 +31,6 @@ SCHEDULE_DEPTH = 1000
 injection (67 Hz at 2000 rpm and 4 cylinders), so 100 held 1.5 s, and a node starved longer
 (late by up to 1.7 s on a loaded machine) lost the oldest messages, with them every copy of
 the injections that had started meanwhile; 1000 hold 15 s (5 s at 6000 rpm)."""
-MAX_INJECTIONS_PER_MESSAGE = 16
-"""A horizon message carries at most this many injections (more go in further messages):
-1228 bytes of CDR for 4 injectors, one UDP datagram within an Ethernet MTU of 1500 bytes;
-beyond it the datagram travels as IP fragments, and the loss of either loses it."""
 MATCHED_PUBLISHERS_KEY = 'schedule_publishers'
 """The node's status value: publishers its ``~/schedule`` subscription has matched. A
 best-effort reader drops what a writer sends before the reader matched it, and the two sides
@@ -112,7 +109,7 @@ def horizon_message(joints: Sequence[str], injections: Sequence[Injection]) -> J
 def horizon_messages(joints: Sequence[str], injections: Sequence[Injection]
                      ) -> list[JointTrajectory]:
     """``injections`` in :func:`horizon_message` s of at most
-    :data:`MAX_INJECTIONS_PER_MESSAGE` each, in their order."""
+    :data:`~injector_sim.ecu.link.MAX_INJECTIONS_PER_MESSAGE` each (one datagram), in order."""
     step = MAX_INJECTIONS_PER_MESSAGE
     return [horizon_message(joints, injections[k:k + step])
             for k in range(0, len(injections), step)]

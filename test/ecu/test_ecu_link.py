@@ -93,3 +93,26 @@ def test_a_cylinder_warns_of_lost_and_late_injections_rate_limited_and_in_its_st
     values = c.status_values()
     assert (values['commands'], values['matched_reports'], values['missing_reports'],
             values['awaiting_reports'], values['unconfirmed']) == (3, 1, 2, 0, 0)
+
+
+def test_a_long_horizon_sends_the_new_and_the_nearest_injections_each_in_several_copies():
+    """6000 rpm, 4 cylinders (one injection every 5 ms) planned 200 ms ahead: 40 waiting, but
+    a message carries the newly planned one and the nearest others, at most
+    MAX_INJECTIONS_PER_MESSAGE (one datagram); each still goes out at planning and in at
+    least MIN_COPIES messages, the first of them before its start."""
+    from injector_sim.ecu.link import MAX_INJECTIONS_PER_MESSAGE
+
+    horizon = RollingHorizon()
+    copies: dict[int, list[int]] = {}
+    for k in range(200):
+        now_ns = k * 5 * MS
+        injection = PlannedInjection(now_ns + 200 * MS, 'inj1', 0.003)
+        horizon.plan(injection)
+        sent = horizon.to_send(now_ns, 20 * MS)
+        assert injection in sent and len(sent) <= MAX_INJECTIONS_PER_MESSAGE
+        for p in sent:
+            copies.setdefault(p.intended_ns, []).append(now_ns)
+    for intended_ns, when in copies.items():
+        if intended_ns <= 150 * 5 * MS:  # planned and started within the run
+            assert len(when) >= MIN_COPIES, (intended_ns, when)
+            assert sum(t < intended_ns for t in when) >= MIN_COPIES, (intended_ns, when)

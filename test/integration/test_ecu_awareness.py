@@ -82,6 +82,8 @@ def test_the_ecu_warns_of_a_killed_node_and_recovers_on_its_return(
          '-p', 'rpm:=2000.0', '-p', 'diagnostics_period_s:=0.2',
          '-p', 'injector_topics:=[' + ','.join(rig.topics) + ']'], name='ecu_demo')
     rig.wait_reports(40, timeout_s=60.0)
+    assert rig.wait_for(lambda: all(ecu_statuses(rig, f'cylinder {n}') for n in range(1, 5)),
+                        20.0)
     assert rig.node_alive()
     rig.kill_node()
     matched_at_kill = sum(int(ecu_statuses(rig, f'cylinder {n}')[-1].values['matched_reports'])

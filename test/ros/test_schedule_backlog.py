@@ -55,11 +55,8 @@ def test_a_long_horizon_is_split_into_messages_of_one_datagram():
     one UDP datagram on a 1500-byte MTU, carrying every injection once, in order."""
     from rclpy.serialization import serialize_message
 
-    from injector_sim.ros.schedule import (
-        MAX_INJECTIONS_PER_MESSAGE,
-        horizon_messages,
-        message_injections,
-    )
+    from injector_sim.ecu.link import MAX_INJECTIONS_PER_MESSAGE
+    from injector_sim.ros.schedule import horizon_messages, message_injections
 
     joints = ['inj1', 'inj2', 'inj3', 'inj4']
     injections = [Injection(joints[k % 4], 10**18 + k * 5_000_000, 0.003 + k * 1e-6)
