@@ -75,8 +75,10 @@ class InjectorModel:
     trajectory is valid only for the voltage it was integrated with."""
 
     def __init__(self, params: InjectorParams, *, tolerance: float = 1e-8,
-                 max_step_s: float = 1e-4, cache_size: int = 64) -> None:
-        """ValueError for parameters that select an extension (:func:`paper_only`)."""
+                 max_step_s: float = 1e-4, cache_size: int = 64, warm_up: bool = True) -> None:
+        """ValueError for parameters that select an extension (:func:`paper_only`);
+        ``warm_up``: load the kernels now, not in the first MOVING phase (as the extended
+        model's)."""
         self.params = paper_only(params)
         self.drive = DriveCircuit.from_params(params)
         self.pwm = PwmHold.from_params(params)
@@ -107,7 +109,8 @@ class InjectorModel:
         """The parameters of the MOVING equations as the kernels take them."""
         self._kernel_config = kernels.kernel_config(self.moving, tolerance, self._atol,
                                                     max_step_s)
-        kernels.warm_up()
+        if warm_up:
+            kernels.warm_up()
         self.cache = TrajectoryCache(cache_size)
         """MOVING trajectories by entry state, shared by the steppers on this model."""
         self.rhs_evaluations = 0
