@@ -76,6 +76,7 @@ from injector_sim.serving import (
     RateLimitedLog,
 )
 from injector_sim.serving.injector import ServedReport
+from injector_sim.serving.kernels import load_kernels
 from injector_sim.serving.settings import resolve_settings
 from injector_sim.stamps import NS_PER_S, sec_nanosec, stamp_ns
 
@@ -243,6 +244,7 @@ class InjectorNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._batch_period_s = 1.0 / float(settings['batch_rate_hz'])
         self._sampler: WorkerThread | None = None
+        self._kernel_loader: WorkerThread | None = None
         self._outputs: dict[str, _Outputs] = {}
         self._interface: list = []
         """The topics, service and timer of :meth:`create_interface` (destroyed together)."""
@@ -281,11 +283,6 @@ class InjectorNode(Node):
         entities.append(self.pub_diagnostics)
         entities.append(self.create_timer(float(settings['diagnostics_period_s']),
                                           self.publish_summary))
-        params = self.server.params
-        self.get_logger().info(
-            f'serving {len(self.server.injectors)} injector(s) '
-            f'{[i.label for i in self.server.injectors]} at {NS_PER_S / self.server.period_ns:g} '
-            f'Hz, driver {params.driver}, {params.supply_voltage_v:g} V')
 
     def destroy_interface(self) -> None:
         """Destroy what :meth:`create_interface` made (a managed node's cleanup, shutdown)."""
@@ -312,6 +309,8 @@ class InjectorNode(Node):
         sampler, self._sampler = self._sampler, None
         if sampler is not None:
             sampler.stop()
+        if self._kernel_loader is not None:
+            self._kernel_loader.stop(timeout_s=60.0)  # not cut mid-load (a compile: tens of s)
 
     def _inactive(self, what: str) -> bool:
         """True (and a rate-limited warning) when an input arrives while not serving."""
@@ -356,6 +355,7 @@ class InjectorNode(Node):
         timer: an executor wake-up costs far more than the batch itself."""
         period_s = self._batch_period_s
         next_s = time.monotonic()
+        announced = False
         while not stopping.is_set():
             next_s += period_s
             delay_s = next_s - time.monotonic()
@@ -371,11 +371,28 @@ class InjectorNode(Node):
                 with self.lock:
                     self.sampler_waiting = False
                     self.serve()
+                if not announced:
+                    announced = True
+                    self._after_first_batch()
             except Exception as error:  # keep serving; a context shut down ends the loop
                 if not self.context.ok():
                     break
                 text = f'sampler: {type(error).__name__}: {error}'
                 self.log.throttled('sampler', lambda text=text: text, level='error')
+
+    def _after_first_batch(self) -> None:
+        """What start-up leaves until the first batch is out (docs/performance.md, Start-up):
+        the compiled kernels of the served configuration, loaded beside the sampler (once per
+        node: later ones are in the process already), and the start-up line (rclpy's first
+        log call of a process scans every loaded module for its caller, ~0.06 s)."""
+        params = self.server.params
+        if self._kernel_loader is None:
+            self._kernel_loader = WorkerThread(lambda: load_kernels(params), 'injector_kernels')
+            self._kernel_loader.start()
+        self.get_logger().info(
+            f'serving {len(self.server.injectors)} injector(s) '
+            f'{[i.label for i in self.server.injectors]} at {NS_PER_S / self.server.period_ns:g} '
+            f'Hz, driver {params.driver}, {params.supply_voltage_v:g} V')
 
     def serve(self) -> None:
         """Publish every grid sample that is due, for every injector (hold ``lock``)."""

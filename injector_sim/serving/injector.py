@@ -112,7 +112,8 @@ class InjectorSummary(NamedTuple):
 
 class ModelCache:
     """Models by parameters, shared by injectors and restarts (a model holds the trajectory
-    cache that makes a pulse train cheap)."""
+    cache that makes a pulse train cheap). Built without loading their kernels: the node loads
+    them after its first sample (:mod:`injector_sim.serving.kernels`), else the first call does."""
 
     def __init__(self, size: int = 8) -> None:
         self.size = size
@@ -123,7 +124,7 @@ class ModelCache:
         if model is None:
             if len(self._models) > self.size:
                 self._models.clear()
-            model = self._models[params] = model_for(params)
+            model = self._models[params] = model_for(params, warm_up=False)
         return model
 
 

@@ -22,14 +22,15 @@ Stepper = InjectorStepper | ExtendedStepper
 
 
 def model_for(params: InjectorParams | None = None, *, tolerance: float = 1e-8,
-              max_step_s: float = 1e-4, cache_size: int = 64) -> Model:
+              max_step_s: float = 1e-4, cache_size: int = 64, warm_up: bool = True) -> Model:
     """The model that serves ``params`` (the paper's when None); ``cache_size`` is the paper
-    model's trajectory memo (the extended model has none)."""
+    model's trajectory memo (the extended model has none); ``warm_up``: load its kernels now."""
     params = params if params is not None else InjectorParams()
     if serves_extended(params):
-        return ExtendedModel(params, tolerance=tolerance, max_step_s=max_step_s)
+        return ExtendedModel(params, tolerance=tolerance, max_step_s=max_step_s,
+                             warm_up=warm_up)
     return InjectorModel(params, tolerance=tolerance, max_step_s=max_step_s,
-                         cache_size=cache_size)
+                         cache_size=cache_size, warm_up=warm_up)
 
 
 def stepper_for(params_or_model: InjectorParams | Model | None = None, *, t0_s: float = 0.0,
