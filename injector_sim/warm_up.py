@@ -25,9 +25,14 @@ from injector_sim.resources import default_params_path, example_path
 EXTENDED_PRESET = 'valtek_type30_extended.yaml'
 
 
+def preset_names() -> dict[str, Path]:
+    """The packaged params files by preset: the paper's (the node's default), the extended."""
+    return {'paper': default_params_path(), 'extended': example_path(EXTENDED_PRESET)}
+
+
 def preset_paths() -> list[Path]:
     """The packaged params files: the paper's preset (the node's default), the extended one."""
-    return [default_params_path(), example_path(EXTENDED_PRESET)]
+    return list(preset_names().values())
 
 
 def warm_up(paths: Sequence[Path]) -> list[tuple[Path, float]]:

@@ -1,11 +1,14 @@
 """Start-up of the installed node: process start to its first published sample.
 
 What ``ros2 run injector_sim node`` (here ``scripts/run.sh node``) costs before it serves:
-the interpreter, rclpy, the model and its compiled kernels (numba compiles them on a cold
-cache, or loads them from a warm one). The probe subscribes before the node starts; the time is
-the first ``~/current`` sample's DDS source timestamp minus the wall clock just before the
-process was started (both CLOCK_REALTIME on this machine), and the node's CPU seconds by then
-(what machine load does not stretch). A measurement, asserting nothing.
+the interpreter, rclpy, the model and its compiled kernels (loaded from numba's cache of the
+install, which setup fills; compiled on an empty one). The probe subscribes before the node
+starts; the time is the first ``~/current`` sample's DDS source timestamp minus the wall clock
+just before the process was started (both CLOCK_REALTIME on this machine), and the node's CPU
+seconds by then (what machine load stretches least), with the load average of the minute
+before. Per packaged preset (:func:`injector_sim.warm_up.preset_names`): the first start
+(``cold``: after setup the first start of the install, with the page cache as it is), then
+started again (``warm``). A measurement, asserting nothing.
 """
 
 from __future__ import annotations
@@ -21,10 +24,10 @@ from injector_sim.analysis import procstat
 from injector_sim.processes import interrupt
 from injector_sim.resources import find_executable, installed_env
 
-RUNS = {'cold': 'empty numba cache (a fresh install without the warm-up)',
-        'installed_first': 'the installed cache, first start',
-        'warm': 'the installed cache, started again'}
-"""The runs of :func:`measure_startup`, in order."""
+RUNS = {'cold': 'first start (the installed cache, page cache as it is)',
+        'warm': 'started again',
+        'empty_cache': 'empty numba cache (an install without the warm-up)'}
+"""The runs of :func:`measure_startup` per preset, in order (``empty_cache`` on request)."""
 NODE_NAME = 'startup_probe_node'
 TIMEOUT_S = 60.0
 
@@ -56,6 +59,7 @@ def measure_first_sample(install: Path | None, *, numba_cache_dir: Path | None =
         'node', prefixes=[install] if install is not None else None)) + [
         '--ros-args', '-r', f'__node:={NODE_NAME}', *node_args]
     log = tempfile.TemporaryFile()
+    load_average = os.getloadavg()[0]
     started_ns = time.time_ns()
     process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=log,
                                stderr=subprocess.STDOUT, env=env)
@@ -75,16 +79,37 @@ def measure_first_sample(install: Path | None, *, numba_cache_dir: Path | None =
     log.close()
     first_s = (stamps[0] - started_ns) * 1e-9 if stamps else None
     return {'first_sample_s': first_s, 'node_cpu_s': cpu_at_first_s,
+            'load_average': load_average,
             'node_exit_code': returncode,
             'numba_cache': 'empty' if numba_cache_dir is not None else 'installed',
             'command': command, 'log_tail': tail if first_s is None else ''}
 
 
-def measure_startup(install: Path | None, *, node_args: Sequence[str] = ()) -> dict:
-    """Cold (an empty NUMBA_CACHE_DIR: a fresh install without the warm-up) and warm (the
-    installed cache, started twice: the first start after setup, then again)."""
-    with tempfile.TemporaryDirectory(prefix='injector_sim_numba_') as empty:
-        cold = measure_first_sample(install, numba_cache_dir=Path(empty), node_args=node_args)
-    first = measure_first_sample(install, node_args=node_args)
-    warm = measure_first_sample(install, node_args=node_args)
-    return {'cold': cold, 'installed_first': first, 'warm': warm}
+def measure_startup(install: Path | None, *, warm_runs: int = 2,
+                    empty_cache: bool = False) -> dict:
+    """Per packaged preset (name -> runs): ``cold``, the first start (the installed cache),
+    ``warm``, a list of ``warm_runs`` starts again, and with ``empty_cache`` a start on an
+    empty NUMBA_CACHE_DIR (it compiles: tens of seconds)."""
+    from injector_sim.warm_up import preset_names
+
+    results = {}
+    for name, path in preset_names().items():
+        args = ['--params-file', str(path)]
+        runs: dict = {'params_file': str(path),
+                      'cold': measure_first_sample(install, node_args=args)}
+        runs['warm'] = [measure_first_sample(install, node_args=args) for _ in range(warm_runs)]
+        if empty_cache:
+            with tempfile.TemporaryDirectory(prefix='injector_sim_numba_') as empty:
+                runs['empty_cache'] = measure_first_sample(
+                    install, numba_cache_dir=Path(empty), node_args=args)
+        results[name] = runs
+    return results
+
+
+def each_run(results: dict):
+    """(preset, run key, run) of :func:`measure_startup`'s results, in table order."""
+    for preset, runs in results.items():
+        for key in RUNS:
+            for run in runs.get(key) if isinstance(runs.get(key), list) else [runs.get(key)]:
+                if run is not None:
+                    yield preset, key, run

@@ -67,9 +67,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='also run the bare rclpy publisher of the same topics and counts '
                              '(default on; never for lazy, which publishes nothing)')
     parser.add_argument('--startup', action=argparse.BooleanOptionalAction, default=None,
-                        help="the node's start-up to its first sample: cold (an empty numba "
-                             'cache), the first start on the installed cache, and warm '
+                        help="the node's start-up to its first sample, per preset: the "
+                             'first start (cold) and started again (warm), wall and CPU '
                              '(default: with the node runs, --node-seconds > 0)')
+    parser.add_argument('--startup-empty-cache', action='store_true',
+                        help='--startup also on an empty numba cache (compiles: a minute)')
     parser.add_argument('--install', metavar='DIR', help='colcon install prefix of the node')
     parser.add_argument('--profile', action='store_true',
                         help='print a cProfile of the uncached stepper')
@@ -167,13 +169,13 @@ def run(args: argparse.Namespace) -> int:
                 _say(f"node exited with {row['node_exit_code']} (log {row['node_log']}):\n"
                      f"{row['node_log_tail']}")
     if args.startup or (args.startup is None and args.node_seconds > 0):
-        from injector_sim.analysis.startup import measure_startup
+        from injector_sim.analysis.startup import each_run, measure_startup
 
         domain = enforce_network_rule()
         _say(f'start-up: the node to its first sample, cold and warm (ROS_DOMAIN_ID={domain})')
         install = Path(args.install) if args.install else bench_node.default_install()
-        results['startup'] = measure_startup(install)
-        if any(run['first_sample_s'] is None for run in results['startup'].values()):
+        results['startup'] = measure_startup(install, empty_cache=args.startup_empty_cache)
+        if any(run['first_sample_s'] is None for *_, run in each_run(results['startup'])):
             rc = 1
     if args.scaling:
         domain = enforce_network_rule()
@@ -257,13 +259,16 @@ def _table(results: dict) -> str:
                 lines.append(f"  {kind:22} {stats['p50']:7.3f} {stats['p99']:7.3f} "
                              f"{stats['max']:7.3f}  over {stats['n']}")
     if results.get('startup'):
-        lines += ['', 'node start-up, process start to the first sample [s] (node CPU by then):']
-        from injector_sim.analysis.startup import RUNS
+        from injector_sim.analysis.startup import RUNS, each_run
 
-        for key, run in results['startup'].items():
+        lines += ['', 'node start-up, process start to the first sample: wall [s], node CPU by '
+                  'then [s], load average of the minute before:']
+        for preset, key, run in each_run(results['startup']):
             first, cpu = run['first_sample_s'], run['node_cpu_s']
-            lines.append(f"  {RUNS[key]:56} {'none' if first is None else f'{first:6.2f}'}"
+            lines.append(f"  {preset:9} {RUNS[key]:52} "
+                         f"{'none' if first is None else f'{first:6.2f}'}"
                          f"{'' if cpu is None else f'  ({cpu:.2f} CPU)'}"
+                         f"  load {run['load_average']:.1f}"
                          f"{'' if first is not None else '  ' + run['log_tail'][-200:]}")
     if results.get('scaling'):
         lines += ['', _scaling_table(results['scaling'])]
