@@ -1,0 +1,37 @@
+"""What the node's start-up imports: the node's module (what `ros2 run injector_sim node`
+imports before it serves) pulls in neither the offline rooms nor their libraries, nor the
+extended model's modules (the paper's preset, the default, never needs them). A fresh
+interpreter, so that nothing else this test run imported counts."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+NOT_FOR_SERVING = (
+    'injector_sim.analysis', 'injector_sim.verbs', 'injector_sim.storage.bag',
+    'injector_sim.model.automaton.compiled_automaton',
+    'injector_sim.model.automaton.compiled_extended',
+    'injector_sim.model.automaton.extended_stepper',
+    'injector_sim.model.solver.extended_kernels', 'injector_sim.model.elements.magnetics',
+    'scipy.linalg', 'scipy.integrate', 'scipy.optimize', 'scipy.interpolate', 'matplotlib',
+    'rosbags', 'mcap',
+)
+"""Module prefixes the node's module must not import: offline work (analysis, bags), the
+extended model (imported when a configuration selects it) and the libraries only those use."""
+
+LOADED = 'import json, sys; import injector_sim.ros.node; print(json.dumps(sorted(sys.modules)))'
+
+
+def test_node_module_imports_nothing_it_does_not_serve_with(repo_root):
+    env = {**os.environ, 'PYTHONPATH': str(repo_root)}
+    proc = subprocess.run([sys.executable, '-c', LOADED], cwd=repo_root, env=env,
+                          capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stderr
+    loaded = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert 'injector_sim.model.automaton.stepper' in loaded  # the test sees the real import
+    unwanted = sorted(name for name in loaded
+                      if any(name == p or name.startswith(p + '.') for p in NOT_FOR_SERVING))
+    assert unwanted == []
