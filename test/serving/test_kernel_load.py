@@ -1,0 +1,78 @@
+"""The serving core's start-up order (serving/kernels.py): building a server of the paper's
+preset loads no compiled kernel (so the node's first sample does not wait for numba's
+contexts; the extended automaton evaluates its derivative from the start: its holds are
+integrated); load_kernels loads
+every kernel that a served pulse then calls (no load inside the first commanded pulse); the
+pulse's report is the same whether the kernels were loaded before or by the pulse. A fresh
+process per preset: numba's loaded kernels are per process."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from injector_sim.warm_up import preset_names
+
+SCRIPT = """
+import json, sys
+from numba.core.dispatcher import Dispatcher
+from injector_sim.model.params import load_params_file
+from injector_sim.serving import InjectorServer
+from injector_sim.serving.kernels import load_kernels
+
+def loaded():
+    return sorted({f'{name}.{key}' for name, module in list(sys.modules.items())
+                   if name.startswith('injector_sim') for key, obj in vars(module).items()
+                   if isinstance(obj, Dispatcher) and obj.signatures})
+
+def served_pulse_report(params):
+    now = [1_000_000]
+    server = InjectorServer(params, clock=lambda: now[0])
+    server.catch_up()
+    server.command('', 0.005)
+    reports = []
+    for _ in range(30):
+        now[0] += 1_000_000
+        reports += [r for b in server.catch_up() for r in b.reports]
+    return server, reports
+
+params = load_params_file(sys.argv[1])
+preload = sys.argv[2] == 'preload'
+out = {}
+server = InjectorServer(params, clock=lambda: 0)
+out['at_construction'] = loaded()
+if preload:
+    load_kernels(params)
+out['after_load'] = loaded()
+_, reports = served_pulse_report(params)
+out['after_pulse'] = loaded()
+out['report'] = [repr(r.report) if hasattr(r, 'report') else repr(r) for r in reports]
+print(json.dumps(out))
+"""
+
+
+def _run(repo_root, params_path, mode: str) -> dict:
+    env = {**os.environ, 'PYTHONPATH': str(repo_root)}
+    proc = subprocess.run([sys.executable, '-c', SCRIPT, str(params_path), mode],
+                          cwd=repo_root, env=env, capture_output=True, text=True,
+                          timeout=600, check=False)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize('preset', list(preset_names()))
+def test_kernels_load_after_construction_and_before_the_first_pulse(preset, requires_numba,
+                                                                     repo_root):
+    preloaded = _run(repo_root, preset_names()[preset], 'preload')
+    if preset == 'paper':
+        assert preloaded['at_construction'] == []
+    assert preloaded['after_load'], 'load_kernels loaded no kernel'
+    assert preloaded['after_pulse'] == preloaded['after_load']
+    assert preloaded['report']
+    lazy = _run(repo_root, preset_names()[preset], 'lazy')
+    assert lazy['after_pulse'], 'the served pulse ran no kernel'
+    assert lazy['report'] == preloaded['report']
