@@ -310,7 +310,7 @@ class InjectorNode(Node):
         if sampler is not None:
             sampler.stop()
         if self._kernel_loader is not None:
-            self._kernel_loader.stop(timeout_s=60.0)  # not cut mid-load (a compile: tens of s)
+            self._kernel_loader.stop()  # waits for a load (5 s at most), not for a compile
 
     def _inactive(self, what: str) -> bool:
         """True (and a rate-limited warning) when an input arrives while not serving."""
