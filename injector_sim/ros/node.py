@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import importlib
 import operator
-import struct
 import sys
 import threading
 import time
@@ -29,7 +28,6 @@ from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallba
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import QoSPolicyKind, QoSProfile
-from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.service import Service
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
@@ -69,6 +67,7 @@ from injector_sim.ros.parameters import (
 )
 from injector_sim.ros.qos import DIAGNOSTICS_QOS, INPUT_QOS, output_qos
 from injector_sim.ros.schedule import MATCHED_PUBLISHERS_KEY, schedule_qos, take_pending
+from injector_sim.ros.wire import Wire
 from injector_sim.serving import (
     SERVING_SETTINGS,
     Batch,
@@ -78,9 +77,11 @@ from injector_sim.serving import (
 from injector_sim.serving.injector import ServedReport
 from injector_sim.serving.kernels import load_kernels
 from injector_sim.serving.settings import resolve_settings
-from injector_sim.stamps import NS_PER_S, sec_nanosec, stamp_ns
+from injector_sim.stamps import NS_PER_S, stamp_ns
 
 QOS_POLICY_NAMES = {kind.value: kind.name for kind in QoSPolicyKind}
+KERNEL_WAIT_S = 60.0
+"""How long an input waits for the kernels' load (a compile on an empty cache under load)."""
 
 
 def message_class(msg_type: str) -> type:
@@ -89,86 +90,9 @@ def message_class(msg_type: str) -> type:
     return getattr(importlib.import_module(f'{package}.msg'), name)
 
 
-class _Wire:
-    """The serialised form of a message with the places of its stamp and of its per-sample
-    doubles, so a sample is published as bytes. The message is serialised once by rclpy with
-    marker values in those fields, the markers are located, and per sample only those bytes are
-    rewritten: what is sent is the message that publishing it would send (CDR padding bytes
-    aside, which rclpy's serialiser leaves unset), without rclpy converting the message (a
-    JointState's name list above all) and serialising it on every publish.
-
-    ``doubles``: the message's float64 fields that change per sample (a scalar, or an array of
-    fixed length), in the order :meth:`serialised` takes their values."""
-
-    _STAMP = (1_234_567_891, 987_654_321)
-
-    def __init__(self, msg, doubles: Sequence[str]) -> None:
-        sizes = [1 if isinstance(getattr(msg, f), float) else len(getattr(msg, f))
-                 for f in doubles]
-        markers = [float.fromhex(f'0x1.{k + 1:013x}p-1000') for k in range(sum(sizes))]
-        first = 0
-        for field, n in zip(doubles, sizes, strict=True):
-            value = markers[first:first + n]
-            setattr(msg, field, value[0] if isinstance(getattr(msg, field), float) else value)
-            first += n
-        stamped = hasattr(msg, 'header')
-        if stamped:
-            msg.header.stamp.sec, msg.header.stamp.nanosec = self._STAMP
-        data = serialize_message(msg)
-        data = data[:_serialised_size(data, type(msg))]
-        order = '<' if data[1] & 1 else '>'  # the CDR encapsulation header says
-        self.template = bytearray(data)
-        self.stamp: tuple[struct.Struct, int] | None = None
-        if stamped:
-            packer = struct.Struct(order + 'iI')
-            self.stamp = (packer, _located(data, packer, self._STAMP))
-        self.runs: list[tuple[struct.Struct, int, int, int]] = []
-        """(packer, offset, index of the first value, value count) of each field."""
-        first = 0
-        for n in sizes:
-            packer = struct.Struct(f'{order}{n}d')
-            self.runs.append((packer, _located(data, packer, markers[first:first + n]),
-                              first, n))
-            first += n
-
-    def serialised(self, t_ns: int, values: Sequence[float]) -> bytes:
-        """The message stamped ``t_ns`` (if it has a header) with ``values`` (the doubles).
-        Rewrites one buffer: callers hold the node's lock, as every publish does."""
-        buf = self.template
-        if self.stamp is not None:
-            packer, offset = self.stamp
-            packer.pack_into(buf, offset, *sec_nanosec(t_ns))
-        for packer, offset, first, n in self.runs:
-            packer.pack_into(buf, offset, *values[first:first + n])
-        return bytes(buf)
-
-
-def _serialised_size(data: bytes, msg_class: type) -> int:
-    """The length of the message in ``data``: the shortest prefix that deserialises.
-    rclpy's ``serialize_message`` returns the serialiser's size estimate, which for a JointState
-    with empty arrays is longer than the message (8 bytes of whatever the buffer held); a
-    publish sends the message only, and a strict reader (rosbags) rejects the longer form."""
-    size = len(data)
-    while size > 4:
-        try:
-            deserialize_message(data[:size - 1], msg_class)
-        except RuntimeError:  # rclpy raises RMWError for a truncated message
-            return size
-        size -= 1
-    return size
-
-
-def _located(data: bytes, packer: struct.Struct, values: Sequence) -> int:
-    """The one offset in ``data`` of ``values`` packed by ``packer``."""
-    packed = packer.pack(*values)
-    if data.count(packed) != 1:
-        raise ValueError('marker values not found exactly once in the serialised message')
-    return data.index(packed)
-
-
 class _Outputs:
     """The output publishers of one injector, from the topic table, each with the wire form of
-    its message (:class:`_Wire`)."""
+    its message (:class:`Wire`)."""
 
     def __init__(self, node: InjectorNode, prefix: str, qos: QoSProfile,
                  injector: str) -> None:
@@ -184,17 +108,17 @@ class _Outputs:
             self.publishers.append(publisher)
             if topic.name == SIGNALS_TOPIC:
                 self.signals = publisher
-                self.signals_wire = _Wire(JointState(name=list(SIGNAL_NAMES),
+                self.signals_wire = Wire(JointState(name=list(SIGNAL_NAMES),
                                                      position=[0.0] * len(SIGNAL_NAMES)),
                                           ('position',))
                 self.signal_values = operator.attrgetter(*SIGNAL_NAMES)
             elif topic.sample_field is None:
                 self.joint = publisher
-                self.joint_wire = _Wire(JointState(name=[joint_name(injector)], position=[0.0],
+                self.joint_wire = Wire(JointState(name=[joint_name(injector)], position=[0.0],
                                                    velocity=[0.0], effort=[0.0]),
                                         ('position', 'velocity', 'effort'))
             else:
-                wire = _Wire(msg_class(), ('data',))
+                wire = Wire(msg_class(), ('data',))
                 (packer, offset, _, _), = wire.runs
                 if offset + packer.size != len(wire.template):
                     raise ValueError(f'{topic.msg_type}: the value is not its last field')
@@ -245,6 +169,7 @@ class InjectorNode(Node):
         self._batch_period_s = 1.0 / float(settings['batch_rate_hz'])
         self._sampler: WorkerThread | None = None
         self._kernel_loader: WorkerThread | None = None
+        self._kernels_loaded = threading.Event()
         self._outputs: dict[str, _Outputs] = {}
         self._interface: list = []
         """The topics, service and timer of :meth:`create_interface` (destroyed together)."""
@@ -387,12 +312,18 @@ class InjectorNode(Node):
         log call of a process scans every loaded module for its caller, ~0.06 s)."""
         params = self.server.params
         if self._kernel_loader is None:
-            self._kernel_loader = WorkerThread(lambda: load_kernels(params), 'injector_kernels')
+            self._kernel_loader = WorkerThread(partial(self._load_kernels, params), 'kernels')
             self._kernel_loader.start()
         self.get_logger().info(
             f'serving {len(self.server.injectors)} injector(s) '
             f'{[i.label for i in self.server.injectors]} at {NS_PER_S / self.server.period_ns:g} '
             f'Hz, driver {params.driver}, {params.supply_voltage_v:g} V')
+
+    def _load_kernels(self, params) -> None:
+        try:
+            load_kernels(params)
+        finally:
+            self._kernels_loaded.set()
 
     def serve(self) -> None:
         """Publish every grid sample that is due, for every injector (hold ``lock``)."""
@@ -408,11 +339,18 @@ class InjectorNode(Node):
                 self._publish_reports(batch.injector.label, batch.reports)
 
     # Inputs (executor thread).
+    def _before_input(self) -> None:
+        """Wait for the kernels' load (an input may start a MOVING phase, which would wait
+        for it holding the lock, the sampler too), then let a waiting sampler have the lock
+        first (see _run_sampler)."""
+        self._kernels_loaded.wait(KERNEL_WAIT_S)
+        if self.sampler_waiting:
+            time.sleep(0)
+
     def _on_command(self, name: str, msg) -> None:
         if self._inactive('command'):
             return
-        if self.sampler_waiting:
-            time.sleep(0)  # let the sampler have the lock first (see _run_sampler)
+        self._before_input()
         with self.lock:
             self._publish(self.server.command(name, msg.data).batches)
 
@@ -422,8 +360,7 @@ class InjectorNode(Node):
         if self._inactive('schedule'):
             return
         messages = [msg, *take_pending(self._schedule_subscription)]
-        if self.sampler_waiting:
-            time.sleep(0)
+        self._before_input()
         with self.lock:
             for m in messages:
                 points = [(stamp_ns(p.time_from_start), p.positions) for p in m.points]
@@ -433,8 +370,7 @@ class InjectorNode(Node):
     def _on_supply_voltage(self, msg: Float64) -> None:
         if self._inactive('supply voltage'):
             return
-        if self.sampler_waiting:
-            time.sleep(0)
+        self._before_input()
         with self.lock:
             self._publish(self.server.supply_voltage(msg.data).batches)
 
@@ -452,13 +388,13 @@ class InjectorNode(Node):
     def _on_gate(self, name: str, msg) -> None:
         if self._inactive('gate'):
             return
-        if self.sampler_waiting:
-            time.sleep(0)
+        self._before_input()
         with self.lock:
             self._publish(self.server.gate(name, msg.data).batches)
 
     # Parameters.
     def _on_set_parameters(self, parameters) -> SetParametersResult:
+        self._before_input()
         with self.lock:
             try:
                 batches = self.server.reconfigure({p.name: p.value for p in parameters})

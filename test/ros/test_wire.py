@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
 from injector_sim.interface import SIGNAL_NAMES, joint_name  # noqa: E402
-from injector_sim.ros.node import _Wire  # noqa: E402
+from injector_sim.ros.wire import Wire  # noqa: E402
 
 VALUES = [0.0, -0.0, 1.0, -2.5e-300, 5e-324, 1.7976931348623157e308, math.inf, -math.inf]
 STAMPS_NS = [0, 1, 999_999_999, 1_000_000_000, 1_765_000_000_123_456_789, 2**31 * 10**9 - 1]
@@ -30,7 +30,7 @@ def _values(n: int, rng: random.Random) -> list[float]:
 
 
 def test_float64_wire_is_rclpys_serialisation():
-    wire = _Wire(Float64(), ('data',))
+    wire = Wire(Float64(), ('data',))
     rng = random.Random(1)
     for value in VALUES + _values(50, rng):
         data = wire.serialised(0, [value])
@@ -45,7 +45,7 @@ def test_float64_wire_is_rclpys_serialisation():
 ])
 def test_joint_state_wire_is_rclpys_serialisation(names, fields):
     template = JointState(name=list(names), **{f: [0.0] * (len(names)) for f in fields})
-    wire = _Wire(template, fields)
+    wire = Wire(template, fields)
     rng = random.Random(2)
     for t_ns in STAMPS_NS + [rng.randrange(0, 2**31 * 10**9) for _ in range(50)]:
         values = _values(len(names) * len(fields), rng)
@@ -79,7 +79,7 @@ def test_wire_is_what_a_publish_of_the_message_sends():
         for names, fields in ((list(SIGNAL_NAMES), ('position',)),
                               ([joint_name('inj1')], ('position', 'velocity', 'effort'))):
             values = _values(len(names) * len(fields), random.Random(3))
-            wire = _Wire(JointState(name=list(names), **{f: [0.0] * len(names) for f in fields}),
+            wire = Wire(JointState(name=list(names), **{f: [0.0] * len(names) for f in fields}),
                          fields)
             message = JointState(name=list(names))
             message.header.stamp.sec, message.header.stamp.nanosec = 17, 250_000_000
