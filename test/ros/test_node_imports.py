@@ -1,7 +1,7 @@
 """What the node's start-up imports: the node's module (what `ros2 run injector_sim node`
 imports before it serves) pulls in neither the offline rooms nor their libraries, nor the
-extended model's modules (the paper's preset, the default, never needs them). A fresh
-interpreter, so that nothing else this test run imported counts."""
+compiled automaton (events only: offline). A fresh interpreter, so that nothing else this
+test run imported counts."""
 
 from __future__ import annotations
 
@@ -14,13 +14,12 @@ NOT_FOR_SERVING = (
     'injector_sim.analysis', 'injector_sim.verbs', 'injector_sim.storage.bag',
     'injector_sim.model.automaton.compiled_automaton',
     'injector_sim.model.automaton.compiled_extended',
-    'injector_sim.model.automaton.extended_stepper',
-    'injector_sim.model.solver.extended_kernels', 'injector_sim.model.elements.magnetics',
+    'injector_sim.model.automaton.compiled_reports',
     'scipy.linalg', 'scipy.integrate', 'scipy.optimize', 'scipy.interpolate', 'matplotlib',
     'rosbags', 'mcap',
 )
-"""Module prefixes the node's module must not import: offline work (analysis, bags), the
-extended model (imported when a configuration selects it) and the libraries only those use."""
+"""Module prefixes the node's module must not import: offline work (analysis, bags, the
+compiled automaton) and the libraries only those use."""
 
 LOADED = 'import json, sys; import injector_sim.ros.node; print(json.dumps(sorted(sys.modules)))'
 
