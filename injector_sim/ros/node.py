@@ -311,7 +311,7 @@ class InjectorNode(Node):
         node: later ones are in the process already), and the start-up line (rclpy's first
         log call of a process scans every loaded module for its caller, ~0.06 s)."""
         params = self.server.params
-        if self._kernel_loader is None:
+        if self._kernel_loader is None and not self._kernels_loaded.is_set():
             self._kernel_loader = WorkerThread(partial(self._load_kernels, params), 'kernels')
             self._kernel_loader.start()
         self.get_logger().info(
@@ -447,6 +447,7 @@ class ManagedInjectorNode(LifecycleNodeMixin, InjectorNode):
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.create_interface()
+        self._load_kernels(self.server.params)  # configure prepares: activate serves at once
         with self.lock:
             self.server.restart()
         self.lifecycle_state = 'inactive'
