@@ -343,7 +343,8 @@ class InjectorNode(Node):
         """Wait for the kernels' load (an input may start a MOVING phase, which would wait
         for it holding the lock, the sampler too), then let a waiting sampler have the lock
         first (see _run_sampler)."""
-        self._kernels_loaded.wait(KERNEL_WAIT_S)
+        if self._kernel_loader is not None:  # started by the first batch
+            self._kernels_loaded.wait(KERNEL_WAIT_S)
         if self.sampler_waiting:
             time.sleep(0)
 
