@@ -83,13 +83,19 @@ def run_compiled(params: InjectorParams, seconds: float, *, cache: bool) -> dict
 SIMULATE_PERIOD_S = 0.02
 
 
+CPU_RESOLUTION_S = 2.0 / os.sysconf('SC_CLK_TCK')
+"""Two clock ticks of a child's CPU time (``os.times``): a longer train that adds less than
+this, against the start-up's spread, is reported as a lower bound, not a factor."""
+
+
 def measure_simulate_cli(params_file: Path | None, pulses: int = 1001, repeats: int = 3
                          ) -> dict:
     """``simulate --pulses N --period 0.02 --json`` as its own process, measured from outside:
     the process CPU (user + system, in clock ticks) of the N-pulse run minus that of a
     one-pulse run (start-up, imports, compiled code loaded), against the N - 1 periods that
     adds; the least of ``repeats`` runs each (start-up varies by more than a short train
-    costs)."""
+    costs). ``real_time_factor`` is None where the difference is below
+    :data:`CPU_RESOLUTION_S`; ``real_time_factor_at_least`` is the bound then."""
     def cpu_of(count: int) -> float:
         command = [sys.executable, '-m', 'injector_sim', 'simulate', '--pulses', str(count),
                    '--period', str(SIMULATE_PERIOD_S), '--json']
@@ -105,8 +111,11 @@ def measure_simulate_cli(params_file: Path | None, pulses: int = 1001, repeats: 
     one = min(cpu_of(1) for _ in range(repeats))
     many = min(cpu_of(pulses) for _ in range(repeats))
     simulated = (pulses - 1) * SIMULATE_PERIOD_S
+    added_s = many - one
+    resolved = added_s >= CPU_RESOLUTION_S
     return {'pulses': pulses, 'cpu_s': many, 'one_pulse_cpu_s': one,
-            'real_time_factor': simulated / max(many - one, 1e-9)}
+            'real_time_factor': simulated / added_s if resolved else None,
+            'real_time_factor_at_least': simulated / max(added_s, CPU_RESOLUTION_S)}
 
 
 def run_reference(params: InjectorParams, seconds: float, method: str) -> dict:

@@ -236,7 +236,10 @@ def _table(results: dict) -> str:
                      f"{row['vs_fastest_reference']:9.1f} {row['rhs_evaluations']:10d} "
                      f"{'' if err is None else f'{err:.1e} s':>10}")
     for model, row in results.get('simulate_cli', {}).items():
-        lines.append(f"{'simulate --json process, ' + model:38} {row['real_time_factor']:12.1f}"
+        factor = row['real_time_factor']
+        at_least = f">= {row['real_time_factor_at_least']:.0f}"
+        shown = f'{factor:12.1f}' if factor is not None else f'{at_least:>12}'
+        lines.append(f"{'simulate --json process, ' + model:38} {shown}"
                      f"   ({row['pulses']} pulses: {row['cpu_s']:.2f} s CPU, one pulse "
                      f"{row['one_pulse_cpu_s']:.2f} s)")
     if results.get('workloads'):

@@ -35,11 +35,19 @@ def test_a_command_without_a_pulse_is_left_out():
 def test_simulate_process_measurement_subtracts_the_one_pulse_run():
     """``bench``'s ``simulate --json`` row runs the verb as processes and reports the
     simulated seconds the longer train adds per CPU second it adds (no bound on either)."""
-    from injector_sim.analysis.bench import SIMULATE_PERIOD_S, measure_simulate_cli
+    from injector_sim.analysis.bench import (
+        CPU_RESOLUTION_S,
+        SIMULATE_PERIOD_S,
+        measure_simulate_cli,
+    )
 
     row = measure_simulate_cli(None, pulses=3, repeats=1)
     assert row['pulses'] == 3
     assert row['cpu_s'] > 0.0 and row['one_pulse_cpu_s'] > 0.0
-    assert row['real_time_factor'] > 0.0
-    assert row['real_time_factor'] == pytest.approx(
-        2 * SIMULATE_PERIOD_S / max(row['cpu_s'] - row['one_pulse_cpu_s'], 1e-9))
+    added_s = row['cpu_s'] - row['one_pulse_cpu_s']
+    if added_s >= CPU_RESOLUTION_S:
+        assert row['real_time_factor'] == pytest.approx(2 * SIMULATE_PERIOD_S / added_s)
+    else:  # below two clock ticks (or negative: start-up spread): a bound, never a factor
+        assert row['real_time_factor'] is None
+    assert row['real_time_factor_at_least'] == pytest.approx(
+        2 * SIMULATE_PERIOD_S / max(added_s, CPU_RESOLUTION_S))
