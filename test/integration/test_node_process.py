@@ -153,13 +153,20 @@ def test_command_flood_keeps_rate_grid_and_memory(ros_process, rclpy_node, wait_
                                                   repo_root):
     """A 10 kHz flood of merging and garbage commands from another process (localhost; 5 s,
     INJECTOR_SIM_FLOOD_S to change): nothing is lost (JointState stamps on the 1 ms grid without
-    a gap the node did not count), ~/current keeps ~1000 samples/s over the flood, RSS stays
-    bounded, and afterwards the node serves a command as before.
+    a gap the node did not count, ~1000 a second through the flood), RSS stays bounded, and
+    afterwards the node serves a command as before.
 
     Only what machine load cannot break is asserted. How late the samples arrive (stamp to
-    arrival) is load, not the node: it is printed (``flood result``), not asserted."""
+    arrival) and at what rate this probe takes them is load, not the node: printed
+    (``flood result``), not asserted. The probe takes joint_states raw and reads only the
+    stamp (a starved Python probe deserializing 1 kHz falls minutes behind), with 10 s of
+    history on both sides: a reliable reader starved longer than its history loses samples
+    silently (Fast DDS reports no message_lost for it), which would look like the node's loss.
+    RSS is measured from when the node's output histories are full (they keep their depth of
+    samples whether read or not)."""
     import json
     import os
+    import struct
     import sys
     import time
 
@@ -167,24 +174,27 @@ def test_command_flood_keeps_rate_grid_and_memory(ros_process, rclpy_node, wait_
     from sensor_msgs.msg import JointState
 
     flood_s = float(os.environ.get('INJECTOR_SIM_FLOOD_S', '5'))
+    probe_behind_s = 0.5  # a quiet machine's probe lags 5-20 ms
     process = ros_process('node')
-    arrivals: list[float] = []
-    joints: list[tuple[int, float, float]] = []  # (stamp ns, arrival wall s, position)
+    joints: list[tuple[int, float]] = []  # (stamp ns, arrival monotonic s)
+
+    def take_stamp(data: bytes) -> None:
+        assert data[1] == 1, 'expected little-endian CDR'  # encapsulation header 00 01
+        sec, nanosec = struct.unpack_from('<iI', data, 4)
+        joints.append((sec * 10**9 + nanosec, time.monotonic()))
+
     statuses: list = []
-    rclpy_node.create_subscription(Float64, '/injector/current',
-                                   lambda m: arrivals.append(time.monotonic()), QOS)
-    rclpy_node.create_subscription(
-        JointState, '/injector/joint_states',
-        lambda m: joints.append((m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
-                                 time.time(), m.position[0])), QOS)
+    rclpy_node.create_subscription(JointState, '/injector/joint_states', take_stamp,
+                                   QOS, raw=True)
     rclpy_node.create_subscription(
         DiagnosticArray, '/diagnostics',
         lambda m: statuses.extend(s for s in m.status if s.name.endswith(': status')), 10)
     command = rclpy_node.create_publisher(Float64, '/injector/command', QOS)
-    assert wait_for(lambda: len(arrivals) > 500 and statuses and
+    # RSS from when the node's memory has settled with its outputs matched and flowing (DDS
+    # buffers grow for ~4 s, 18-30 MB); the bound is on what the flood adds.
+    assert wait_for(lambda: len(joints) > 5000 and statuses and
                     command.get_subscription_count() > 0, 60.0, spin=rclpy_node), \
         process.output()
-    wait_for(lambda: False, 1.0, spin=rclpy_node)
     rss = {'before': rss_kib(process.pid)}
     cpu_before = cpu_seconds(process.pid)
     flood = subprocess.Popen(
@@ -193,7 +203,7 @@ def test_command_flood_keeps_rate_grid_and_memory(ros_process, rclpy_node, wait_
         stderr=subprocess.PIPE, text=True)
     try:
         wait_for(lambda: False, 1.0, spin=rclpy_node)  # discovery, flood start
-        t_start = time.monotonic()
+        t_start, flood_start_ns = time.monotonic(), time.time_ns()
         rss_during = []
         while flood.poll() is None and time.monotonic() - t_start < flood_s + 30:
             wait_for(lambda: False, 0.5, spin=rclpy_node)
@@ -203,34 +213,46 @@ def test_command_flood_keeps_rate_grid_and_memory(ros_process, rclpy_node, wait_
         if flood.poll() is None:
             flood.kill()
     assert flood.returncode == 0, err
-    t_end = time.monotonic()
+    t_end, flood_end_ns = time.monotonic(), time.time_ns()
     cpu_flood = (cpu_seconds(process.pid) - cpu_before) / (t_end - t_start + 1.0)
     sent = json.loads(out.strip().splitlines()[-1])
-    # Recovery: samples keep coming, and a command after the flood opens the injector fully.
-    after = len(arrivals)
-    assert wait_for(lambda: len(arrivals) - after > 500, 30.0, spin=rclpy_node), process.output()
-    mark = len(joints)
+    # The probe catches up with the flood's samples, then recovery: a command after the flood
+    # opens the injector fully (a fresh lift reader: only samples after it matched).
+    assert wait_for(lambda: joints and joints[-1][0] > flood_end_ns + 500_000_000, 120.0,
+                    spin=rclpy_node), (joints[-1][0] - flood_end_ns) / 1e9 if joints else None
+    lift: list[float] = []
+    lift_sub = rclpy_node.create_subscription(Float64, '/injector/lift',
+                                              lambda m: lift.append(m.data), QOS)
+    assert wait_for(lambda: lift_sub.get_publisher_count() > 0 and len(lift) > 100, 60.0,
+                    spin=rclpy_node), process.output()
     command.publish(Float64(data=0.005))
-    assert wait_for(lambda: max((j[2] for j in joints[mark:]), default=0.0) >= STROKE_M * 0.999,
-                    30.0, spin=rclpy_node), process.output()
+    assert wait_for(lambda: max(lift, default=0.0) >= STROKE_M * 0.999, 60.0,
+                    spin=rclpy_node), process.output()
     wait_for(lambda: False, 1.5, spin=rclpy_node)  # a status after the pulse
     rss['after'] = rss_kib(process.pid)
     rss['max_during'] = max(rss_during)
     assert process.alive(), process.output()
-    # Output rate through the flood, by arrival: whole seconds (reported) and the whole flood
-    # (asserted, with slack: the probe may run up to its 1 s reader history behind).
-    per_second = [sum(1 for a in arrivals if t <= a < t + 1.0)
+    # Through the flood, by the node's stamps (asserted) and by arrival here (reported).
+    in_flood = [(s, a) for s, a in joints if flood_start_ns <= s < flood_end_ns]
+    per_second = [sum(1 for _, a in in_flood if t <= a < t + 1.0)
                   for t in [t_start + k for k in range(int(t_end - t_start) - 1)]]
-    flood_rate = sum(1 for a in arrivals if t_start <= a < t_end) / (t_end - t_start)
-    # Time lock: grid stamps in order without gaps; stamp to arrival (wall) lag reported.
-    grid = [(s, a) for s, a, _ in joints if s % 1_000_000 == 0]
+    flood_rate = len(in_flood) / ((flood_end_ns - flood_start_ns) / 1e9)
+    # Time lock: grid stamps in order without gaps; stamp to arrival lag reported. A gap whose
+    # next sample reached the probe more than probe_behind_s late is the probe's own loss (it
+    # was starved, and a history, the node's or its own, overflowed); any other is the node's.
+    offset_s = time.time() - time.monotonic()
+    grid = [(s, a) for s, a in joints if s % 1_000_000 == 0]
+    lags = [a + offset_s - s / 1e9 for s, a in grid]
     steps = [b[0] - a[0] for a, b in zip(grid, grid[1:], strict=False)]
-    missing = sum(step // 1_000_000 - 1 for step in steps if step > 1_000_000)
-    lags = [a - s / 1e9 for s, a in grid]
+    gaps = [(step // 1_000_000 - 1, lag) for step, lag in zip(steps, lags[1:], strict=True)
+            if step > 1_000_000]
+    probe_lost = sum(n for n, lag in gaps if lag >= probe_behind_s)
+    missing = sum(n for n, lag in gaps if lag < probe_behind_s)
     c = {kv.key: kv.value for kv in statuses[-1].values}
-    summary = {'flood': sent, 'node_cpu': round(cpu_flood, 3), 'current_per_s': per_second,
-               'current_per_s_over_flood': round(flood_rate, 1), 'rss_kib': rss,
-               'grid_samples': len(grid), 'grid_missing': missing, 'lag_ms_first_last_max': [
+    summary = {'flood': sent, 'node_cpu': round(cpu_flood, 3), 'arrivals_per_s': per_second,
+               'stamps_per_s_over_flood': round(flood_rate, 1), 'rss_kib': rss,
+               'grid_samples': len(grid), 'grid_missing': missing,
+               'probe_lost': probe_lost, 'lag_ms_first_last_max': [
                    round(1e3 * lags[0], 2), round(1e3 * lags[-1], 2), round(1e3 * max(lags), 2)],
                'counters': {k: c[k] for k in ('commands', 'merged_commands', 'rejected_commands',
                                               'input_samples', 'coalesced_input_samples',
@@ -241,14 +263,13 @@ def test_command_flood_keeps_rate_grid_and_memory(ros_process, rclpy_node, wait_
     # Nothing is lost unaccounted: every grid instant is published or counted as skipped by
     # the node (on this 2-core machine the flood, the node and this probe are three busy
     # processes, and a starved sampler skips past max_backlog_s: how often depends on the
-    # load, so the counts are reported, not bounded); the probe itself may lose a few when it
-    # is starved longer than its 1000-sample reader history. Skipped samples come in overruns.
+    # load, so the counts are reported, not bounded). Skipped samples come in overruns.
     assert (int(c['skipped_samples']) > 0) == (int(c['overruns']) > 0), summary
-    off_grid = sum(1 for s, _, _ in joints if s % 1_000_000)
+    off_grid = sum(1 for s, _ in joints if s % 1_000_000)
     assert off_grid <= int(c['input_samples']), summary
     assert all(step > 0 for step in steps), summary  # in order, none twice
-    assert missing <= int(c['skipped_samples']) + 0.01 * len(grid), summary
-    assert 700 <= flood_rate <= 1300, summary
+    assert missing <= int(c['skipped_samples']), summary
+    assert grid[0][0] < flood_start_ns and grid[-1][0] > flood_end_ns, summary
     assert rss['after'] - rss['before'] < 20_000 and rss['max_during'] - rss['before'] < 40_000, \
         summary
     process.stop(expected_rc=0)

@@ -52,19 +52,37 @@ def _wait_subscribed(recorder, wait_for, count=None, timeout_s=30.0):
     time.sleep(0.5)  # the last subscriptions match
 
 
-def _fire_pulses(rclpy_node, wait_for, seconds: float, period_s: float = 0.05) -> int:
+def _fire_pulses(rclpy_node, wait_for, seconds: float, period_s: float = 0.05,
+                 lift_timeout_s: float = 30.0) -> int:
+    """Pulses on every injector for ``seconds``, and on until every injector was seen to lift.
+
+    A publisher can see the node's subscription before the node's reader has matched it (under
+    load, seconds apart): the first pulses then reach nobody, so the run is extended until each
+    injector has opened at least once (asserted) rather than trusted to a fixed duration."""
     from std_msgs.msg import Float64
+
+    from injector_sim.ros.qos import output_qos
 
     pubs = [rclpy_node.create_publisher(Float64, f'/injector/{n}/command', 10)
             for n in INJECTORS]
-    wait_for(lambda: all(p.get_subscription_count() for p in pubs), 10.0, spin=rclpy_node)
+    lifted: set[str] = set()
+    subs = [rclpy_node.create_subscription(
+        Float64, f'/injector/{n}/lift',
+        lambda m, n=n: lifted.add(n) if m.data > 0.0 else None, output_qos())
+        for n in INJECTORS]
+    assert wait_for(lambda: all(p.get_subscription_count() for p in pubs), 30.0,
+                    spin=rclpy_node)
     fired = 0
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
+    start = time.monotonic()
+    while (time.monotonic() - start < seconds
+           or (len(lifted) < len(INJECTORS) and time.monotonic() - start < lift_timeout_s)):
         for pub in pubs:
             pub.publish(Float64(data=0.005))
         fired += 1
         wait_for(lambda: False, period_s, spin=rclpy_node)
+    for sub in subs:
+        rclpy_node.destroy_subscription(sub)
+    assert lifted == set(INJECTORS), f'no lift seen on {set(INJECTORS) - lifted}'
     return fired
 
 
