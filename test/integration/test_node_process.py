@@ -13,6 +13,7 @@ from std_msgs.msg import Float64  # noqa: E402
 
 from injector_sim.analysis.procstat import cpu_seconds, rss_kib  # noqa: E402
 from injector_sim.ros.qos import output_qos  # noqa: E402
+from injector_sim.storage.report_codec import PULSE_STATUS_SUFFIX, decode_report_values  # noqa: E402
 
 pytestmark = pytest.mark.integration
 
@@ -184,11 +185,14 @@ def test_command_flood_keeps_rate_grid_and_memory(ros_process, rclpy_node, wait_
         joints.append((sec * 10**9 + nanosec, time.monotonic()))
 
     statuses: list = []
-    rclpy_node.create_subscription(JointState, '/injector/joint_states', take_stamp,
-                                   QOS, raw=True)
+    pulses: list = []
+    joint_sub = rclpy_node.create_subscription(JointState, '/injector/joint_states', take_stamp,
+                                               QOS, raw=True)
     rclpy_node.create_subscription(
         DiagnosticArray, '/diagnostics',
-        lambda m: statuses.extend(s for s in m.status if s.name.endswith(': status')), 10)
+        lambda m: (statuses.extend(s for s in m.status if s.name.endswith(': status')),
+                   pulses.extend(s for s in m.status if s.name.endswith(PULSE_STATUS_SUFFIX))),
+        100)
     command = rclpy_node.create_publisher(Float64, '/injector/command', QOS)
     # RSS from when the node's memory has settled with its outputs matched and flowing (DDS
     # buffers grow for ~4 s, 18-30 MB); the bound is on what the flood adds.
@@ -217,17 +221,21 @@ def test_command_flood_keeps_rate_grid_and_memory(ros_process, rclpy_node, wait_
     cpu_flood = (cpu_seconds(process.pid) - cpu_before) / (t_end - t_start + 1.0)
     sent = json.loads(out.strip().splitlines()[-1])
     # The probe catches up with the flood's samples, then recovery: a command after the flood
-    # opens the injector fully (a fresh lift reader: only samples after it matched).
+    # opens the injector fully (the node's pulse report for it: /diagnostics is light enough
+    # for a starved probe, 1 kHz lift is not).
     assert wait_for(lambda: joints and joints[-1][0] > flood_end_ns + 500_000_000, 120.0,
                     spin=rclpy_node), (joints[-1][0] - flood_end_ns) / 1e9 if joints else None
-    lift: list[float] = []
-    lift_sub = rclpy_node.create_subscription(Float64, '/injector/lift',
-                                              lambda m: lift.append(m.data), QOS)
-    assert wait_for(lambda: lift_sub.get_publisher_count() > 0 and len(lift) > 100, 60.0,
-                    spin=rclpy_node), process.output()
+    rclpy_node.destroy_subscription(joint_sub)
+    mark, command_ns = len(pulses), time.time_ns()
     command.publish(Float64(data=0.005))
-    assert wait_for(lambda: max(lift, default=0.0) >= STROKE_M * 0.999, 60.0,
-                    spin=rclpy_node), process.output()
+
+    def recovered() -> bool:
+        reports = [decode_report_values({kv.key: kv.value for kv in p.values})
+                   for p in pulses[mark:]]
+        return any(r['start_stamp_ns'] >= command_ns and r['max_lift_m'] >= STROKE_M * 0.999
+                   for r in reports)
+
+    assert wait_for(recovered, 60.0, spin=rclpy_node), process.output()
     wait_for(lambda: False, 1.5, spin=rclpy_node)  # a status after the pulse
     rss['after'] = rss_kib(process.pid)
     rss['max_during'] = max(rss_during)
