@@ -28,20 +28,25 @@ VERBS = {
 """Verb name -> (module, help). A module provides add_arguments(parser) and run(args) -> int."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(verb: str | None = None) -> argparse.ArgumentParser:
+    """The CLI parser; with ``verb``, only that verb's module is imported and its arguments
+    declared (the other verbs are listed by name and help): a verb's start-up does not pay for
+    the others' imports (scipy, rosbags, matplotlib)."""
     parser = argparse.ArgumentParser(prog='python -m injector_sim',
                                      description='Virtual low-pressure gas injector.')
     sub = parser.add_subparsers(dest='verb', metavar='VERB', required=True)
     for name, (module_name, help_text) in VERBS.items():
         verb_parser = sub.add_parser(name, help=help_text, description=help_text)
-        module = importlib.import_module(module_name)
-        module.add_arguments(verb_parser)
-        verb_parser.set_defaults(run=module.run)
+        if verb is None or name == verb:
+            module = importlib.import_module(module_name)
+            module.add_arguments(verb_parser)
+            verb_parser.set_defaults(run=module.run)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(argv[0] if argv and argv[0] in VERBS else None)
     args = parser.parse_args(argv)
     try:
         return args.run(args)

@@ -72,11 +72,12 @@ def simulate(params: InjectorParams, pulses: Sequence[tuple[float, float]], *,
 
     Events only, every model runs in the compiled automaton
     (:mod:`~injector_sim.model.automaton.compiled_automaton`, unless ``progress`` is asked for): it
-    advances to the same 100 instants as the stepper here, with the same reports."""
+    advances to the same 100 instants as the stepper here, with the same reports (its memo on,
+    as the stepper's cache: a replayed trajectory is the integrated one, bit for bit)."""
     if t_end_s is None:
         t_end_s = max(start + width for start, width in pulses) + 15e-3
     if sample_period_s is None and progress is None:
-        run = CompiledAutomaton(params, cache_size=0).run(
+        run = CompiledAutomaton(params).run(
             pulses, [t_end_s * k / 100 for k in range(1, 101)])
         return SimulationResult(params, list(pulses), {}, run.reports)
     stepper = stepper_for(params)

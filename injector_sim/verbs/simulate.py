@@ -7,6 +7,7 @@ import json
 import math
 import sys
 
+from injector_sim.analysis.json_text import indented_json
 from injector_sim.analysis.simulate import pulse_train, simulate, write_trace_csv
 from injector_sim.errors import InputError
 from injector_sim.interface import SAMPLE_RATE_HZ
@@ -109,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         plot_traces({'injector': sampled.trace}, args.plot, title=title)
         print(f'plot: {args.plot}', file=sys.stderr)
     if args.json:
-        print(json.dumps(summary, indent=2))
+        print(indented_json(summary))
     else:
         for k, pulse in enumerate(summary['pulses']):
             print(_describe(k, pulse))
