@@ -18,9 +18,11 @@ import cProfile
 import io
 import os
 import pstats
+import resource
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -83,39 +85,56 @@ def run_compiled(params: InjectorParams, seconds: float, *, cache: bool) -> dict
 SIMULATE_PERIOD_S = 0.02
 
 
-CPU_RESOLUTION_S = 2.0 / os.sysconf('SC_CLK_TCK')
-"""Two clock ticks of a child's CPU time (``os.times``): a longer train that adds less than
-this, against the start-up's spread, is reported as a lower bound, not a factor."""
+def _child_cpu_s(command: list[str]) -> float:
+    """CPU (user + system) of ``command`` run to its end, from the kernel's rusage of the
+    children reaped (microseconds; ``os.times`` counts 10 ms ticks)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
-def measure_simulate_cli(params_file: Path | None, pulses: int = 1001, repeats: int = 3
+def measure_simulate_cli(params_file: Path | None, pulses: int = 1001, pairs: int = 9
                          ) -> dict:
     """``simulate --pulses N --period 0.02 --json`` as its own process, measured from outside:
-    the process CPU (user + system, in clock ticks) of the N-pulse run minus that of a
-    one-pulse run (start-up, imports, compiled code loaded), against the N - 1 periods that
-    adds; the least of ``repeats`` runs each (start-up varies by more than a short train
-    costs). ``real_time_factor`` is None where the difference is below
-    :data:`CPU_RESOLUTION_S`; ``real_time_factor_at_least`` is the bound then."""
-    def cpu_of(count: int) -> float:
-        command = [sys.executable, '-m', 'injector_sim', 'simulate', '--pulses', str(count),
-                   '--period', str(SIMULATE_PERIOD_S), '--json']
-        if params_file is not None:
-            command += ['--params', str(params_file)]
-        before = os.times()
-        subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
-        after = os.times()
-        return (after.children_user - before.children_user) \
-            + (after.children_system - before.children_system)
+    the process CPU of the N-pulse run minus that of a one-pulse run (start-up, imports,
+    compiled code loaded), against the N - 1 periods that adds. The two run in ``pairs``
+    interleaved pairs (which one first alternating), so a drift of the machine's load meets
+    both alike; the added CPU is the median of the pairs' differences, with their least and
+    greatest: start-up CPU spreads by more than a short train costs, and the spread says how
+    far the factor can be trusted."""
+    def command(count: int) -> list[str]:
+        line = [sys.executable, '-m', 'injector_sim', 'simulate', '--pulses', str(count),
+                '--period', str(SIMULATE_PERIOD_S), '--json']
+        return line if params_file is None else [*line, '--params', str(params_file)]
 
-    cpu_of(1)  # numba's disk cache filled, if this is the first run after an install
-    one = min(cpu_of(1) for _ in range(repeats))
-    many = min(cpu_of(pulses) for _ in range(repeats))
+    _child_cpu_s(command(1))  # numba's disk cache filled, if the first run after an install
+    ones, manys = [], []
+    for k in range(pairs):
+        order = (1, pulses) if k % 2 == 0 else (pulses, 1)
+        cpu = {count: _child_cpu_s(command(count)) for count in order}
+        ones.append(cpu[1])
+        manys.append(cpu[pulses])
+    return simulate_cli_row(pulses, ones, manys)
+
+
+def simulate_cli_row(pulses: int, ones_s: Sequence[float], manys_s: Sequence[float]) -> dict:
+    """The ``simulate`` process row from the pairs' CPU (one-pulse run, ``pulses``-pulse run):
+    the median added CPU and its range; a factor only where the median adds CPU
+    (``real_time_factor`` None otherwise), its range None at an end that adds none."""
+    added = np.array(manys_s) - np.array(ones_s)
     simulated = (pulses - 1) * SIMULATE_PERIOD_S
-    added_s = many - one
-    resolved = added_s >= CPU_RESOLUTION_S
-    return {'pulses': pulses, 'cpu_s': many, 'one_pulse_cpu_s': one,
-            'real_time_factor': simulated / added_s if resolved else None,
-            'real_time_factor_at_least': simulated / max(added_s, CPU_RESOLUTION_S)}
+    median_s, least_s, most_s = (float(v) for v in (np.median(added), added.min(), added.max()))
+
+    def factor(added_s: float) -> float | None:
+        return simulated / added_s if added_s > 0.0 else None
+
+    return {'pulses': pulses, 'pairs': len(added), 'simulated_s': simulated,
+            'cpu_s': float(np.median(manys_s)), 'one_pulse_cpu_s': float(np.median(ones_s)),
+            'one_pulse_cpu_spread_s': float(np.max(ones_s) - np.min(ones_s)),
+            'added_cpu_s': median_s, 'added_cpu_least_s': least_s, 'added_cpu_most_s': most_s,
+            'real_time_factor': factor(median_s),
+            'real_time_factor_least': factor(most_s), 'real_time_factor_most': factor(least_s)}
 
 
 def run_reference(params: InjectorParams, seconds: float, method: str) -> dict:

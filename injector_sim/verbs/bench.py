@@ -32,6 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--simulate-pulses', type=int, default=1001, metavar='N',
                         help='pulses of the `simulate --period 0.02 --json` process run on each '
                              'preset, measured from outside (default 1001; 0 skips it)')
+    parser.add_argument('--simulate-pairs', type=int, default=9, metavar='N',
+                        help='interleaved pairs of that run and a one-pulse run, the median '
+                             'difference taken (default 9)')
     parser.add_argument('--node-seconds', type=float, default=30.0, metavar='S',
                         help='measurement window per node run (default 30; 0 skips the node)')
     parser.add_argument('--node-injectors', default='1,4', metavar='N,N',
@@ -93,6 +96,8 @@ def check_arguments(args: argparse.Namespace) -> None:
         if not math.isfinite(value) or value < 0 or (positive and value == 0):
             raise InputError(f'--{name.replace("_", "-")} {value!r}: expected a finite number '
                              + ('> 0' if positive else '>= 0'))
+    if args.simulate_pairs < 1:
+        raise InputError(f'--simulate-pairs {args.simulate_pairs!r}: expected at least 1')
     _workload_models(args)
 
 
@@ -150,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
         results['simulate_cli'] = {
             model: bench.measure_simulate_cli(
                 None if model == 'paper' else example_path('valtek_type30_extended.yaml'),
-                args.simulate_pulses) for model in workloads.MODELS}
+                args.simulate_pulses, args.simulate_pairs) for model in workloads.MODELS}
     if args.profile:
         results['profile_uncached'] = bench.profile_cold_stepper(params)
     if args.node_seconds > 0:
@@ -225,6 +230,11 @@ def _say(text: str) -> None:
     print(f'bench: {text}', file=sys.stderr, flush=True)
 
 
+def _factor(value: float | None, width: int = 12) -> str:
+    """A real-time factor, or 'none' where the run added no CPU to measure it by."""
+    return f'{value:{width}.1f}' if value is not None else f"{'none':>{width}}"
+
+
 def _table(results: dict) -> str:
     m = results['machine']
     lines = [f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}", '',
@@ -236,12 +246,14 @@ def _table(results: dict) -> str:
                      f"{row['vs_fastest_reference']:9.1f} {row['rhs_evaluations']:10d} "
                      f"{'' if err is None else f'{err:.1e} s':>10}")
     for model, row in results.get('simulate_cli', {}).items():
-        factor = row['real_time_factor']
-        at_least = f">= {row['real_time_factor_at_least']:.0f}"
-        shown = f'{factor:12.1f}' if factor is not None else f'{at_least:>12}'
-        lines.append(f"{'simulate --json process, ' + model:38} {shown}"
-                     f"   ({row['pulses']} pulses: {row['cpu_s']:.2f} s CPU, one pulse "
-                     f"{row['one_pulse_cpu_s']:.2f} s)")
+        lines.append(f"{'simulate --json process, ' + model:38} {_factor(row['real_time_factor'])}"
+                     f"   ({row['pulses']} pulses minus one, median of {row['pairs']} pairs: "
+                     f"{1e3 * row['added_cpu_s']:.0f} ms CPU added, "
+                     f"{1e3 * row['added_cpu_least_s']:.0f} to {1e3 * row['added_cpu_most_s']:.0f}"
+                     f" ms, {_factor(row['real_time_factor_least'], 0)} to "
+                     f"{_factor(row['real_time_factor_most'], 0)}; one pulse "
+                     f"{row['one_pulse_cpu_s']:.2f} s, spread "
+                     f"{1e3 * row['one_pulse_cpu_spread_s']:.0f} ms)")
     if results.get('workloads'):
         lines += ['', 'stepper workloads (CPU/injector: share of one core for one injector '
                   'in real time):', *workloads.format_rows(results['workloads'])]

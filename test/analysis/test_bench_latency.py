@@ -33,21 +33,31 @@ def test_a_command_without_a_pulse_is_left_out():
 
 
 def test_simulate_process_measurement_subtracts_the_one_pulse_run():
-    """``bench``'s ``simulate --json`` row runs the verb as processes and reports the
-    simulated seconds the longer train adds per CPU second it adds (no bound on either)."""
-    from injector_sim.analysis.bench import (
-        CPU_RESOLUTION_S,
-        SIMULATE_PERIOD_S,
-        measure_simulate_cli,
-    )
+    """``bench``'s ``simulate --json`` row runs the verb as processes, interleaved with a
+    one-pulse run, and reports the simulated seconds the longer train adds per CPU second it
+    adds (no bound on either: the machine's load moves both)."""
+    from injector_sim.analysis.bench import SIMULATE_PERIOD_S, measure_simulate_cli
 
-    row = measure_simulate_cli(None, pulses=3, repeats=1)
-    assert row['pulses'] == 3
+    row = measure_simulate_cli(None, pulses=3, pairs=1)
+    assert row['pulses'] == 3 and row['pairs'] == 1
     assert row['cpu_s'] > 0.0 and row['one_pulse_cpu_s'] > 0.0
     added_s = row['cpu_s'] - row['one_pulse_cpu_s']
-    if added_s >= CPU_RESOLUTION_S:
+    assert row['added_cpu_s'] == pytest.approx(added_s)
+    if added_s > 0.0:
         assert row['real_time_factor'] == pytest.approx(2 * SIMULATE_PERIOD_S / added_s)
-    else:  # below two clock ticks (or negative: start-up spread): a bound, never a factor
+    else:  # start-up spread beyond what two more pulses cost: no factor
         assert row['real_time_factor'] is None
-    assert row['real_time_factor_at_least'] == pytest.approx(
-        2 * SIMULATE_PERIOD_S / max(added_s, CPU_RESOLUTION_S))
+
+
+def test_simulate_row_takes_the_median_of_the_pairs_and_their_range():
+    from injector_sim.analysis.bench import simulate_cli_row
+
+    row = simulate_cli_row(1001, ones_s=[1.0, 1.3, 0.9, 1.1, 1.2],
+                           manys_s=[1.05, 1.28, 0.95, 1.14, 1.24])
+    assert row['added_cpu_s'] == pytest.approx(0.04)
+    assert (row['added_cpu_least_s'], row['added_cpu_most_s']) == pytest.approx((-0.02, 0.05))
+    assert row['real_time_factor'] == pytest.approx(20.0 / 0.04)
+    assert row['real_time_factor_least'] == pytest.approx(20.0 / 0.05)
+    assert row['real_time_factor_most'] is None  # a pair that added no CPU bounds nothing
+    assert row['one_pulse_cpu_s'] == pytest.approx(1.1)
+    assert row['one_pulse_cpu_spread_s'] == pytest.approx(0.4)
