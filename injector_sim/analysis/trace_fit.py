@@ -205,22 +205,26 @@ class TraceProblem:
         """(current, lift, report) of the model at every segment's bins."""
         if self._last is not None and self._last[0] == params:
             return self._last[1]
-        out = []
-        for seg in self.segments:
-            # Without a lift channel only the bins whose current is fitted are sampled.
-            wanted = seg.current_used if seg.lift_m is None else seg.current_used | seg.lift_used
-            stepper = stepper_for(params.replace(**seg.conditions))
-            stepper.command_pulse(seg.start_s, seg.width_s)
-            samples = stepper.sample(seg.times_s[wanted])
-            stepper.advance_to(max(seg.times_s[-1], seg.start_s + seg.width_s) + 0.05)
-            reports = stepper.finish()
-            current = np.full(seg.times_s.size, np.nan)
-            lift = np.full(seg.times_s.size, np.nan)
-            current[wanted] = [s.current_a for s in samples]
-            lift[wanted] = [s.lift_m for s in samples]
-            out.append((current, lift, reports[0] if reports else None))
+        out = [self._run_segment(seg, params) for seg in self.segments]
         self._last = (params, out)
         return out
+
+    @staticmethod
+    def _run_segment(seg: Segment, params: InjectorParams
+                     ) -> tuple[np.ndarray, np.ndarray, Any]:
+        """One segment from rest: (current, lift, report); each segment is its own run."""
+        # Without a lift channel only the bins whose current is fitted are sampled.
+        wanted = seg.current_used if seg.lift_m is None else seg.current_used | seg.lift_used
+        stepper = stepper_for(params.replace(**seg.conditions))
+        stepper.command_pulse(seg.start_s, seg.width_s)
+        samples = stepper.sample(seg.times_s[wanted])
+        stepper.advance_to(max(seg.times_s[-1], seg.start_s + seg.width_s) + 0.05)
+        reports = stepper.finish()
+        current = np.full(seg.times_s.size, np.nan)
+        lift = np.full(seg.times_s.size, np.nan)
+        current[wanted] = [s.current_a for s in samples]
+        lift[wanted] = [s.lift_m for s in samples]
+        return current, lift, reports[0] if reports else None
 
     def nuisance(self, params: InjectorParams) -> tuple[np.ndarray, np.ndarray]:
         """(Jacobian of the residuals with respect to each pulse's start and end instant,
@@ -245,17 +249,15 @@ class TraceProblem:
 
     def _residuals(self, params: InjectorParams, replaced: Mapping[int, Segment] | None = None
                    ) -> np.ndarray:
+        """The residuals, with the segments of ``replaced`` (by index) in place of the
+        problem's: only those are run again (each segment is its own run from rest)."""
+        segments, runs = self.segments, self.simulate(params)
         if replaced:
-            saved = self.segments
-            self.segments = [replaced.get(k, s) for k, s in enumerate(saved)]
-            self._last = None
-            try:
-                return self._residuals(params)
-            finally:
-                self.segments = saved
-                self._last = None
+            segments = [replaced.get(k, s) for k, s in enumerate(segments)]
+            runs = [self._run_segment(s, params) if k in replaced else run
+                    for k, (s, run) in enumerate(zip(segments, runs, strict=True))]
         parts = []
-        for seg, (current, lift, _) in zip(self.segments, self.simulate(params), strict=True):
+        for seg, (current, lift, _) in zip(segments, runs, strict=True):
             used = seg.current_used
             parts.append((current[used] - seg.current_a[used]) / seg.current_sigma_a[used])
             if seg.lift_m is not None:

@@ -71,7 +71,6 @@ from injector_sim.model.elements.seat_force import SeatForce
 from injector_sim.model.extensions import Extensions
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.solver import extended_kernels, kernels
-from injector_sim.model.solver.integrator import hermite
 
 __all__ = ('ENERGY_TERMS', 'ExtendedModel', 'ExtendedStepper', 'serves_extended')
 
@@ -246,11 +245,21 @@ class _Segment:
         self.exit: tuple[float, str, list[float]] | None = None
 
 
-def _hermite_state(seg: _Segment, k: int, s: float) -> list[float]:
+def _hermite_state(seg: _Segment, k: int, s: float, size: int | None = None) -> list[float]:
+    """:func:`~injector_sim.model.solver.integrator.hermite` of the first ``size`` components
+    (all by default) in step ``k`` at fraction ``s``, its four weights computed once (the same
+    operations in the same order: the same bits, held so by a test)."""
     t0, t1 = seg.times[k], seg.times[k + 1]
     h = t1 - t0
+    s2 = s * s
+    s3 = s2 * s
+    w0, w1 = 2 * s3 - 3 * s2 + 1, 3 * s2 - 2 * s3
+    v0, v1 = (s3 - 2 * s2 + s) * h, (s3 - s2) * h
     y0, y1, f0, f1 = seg.states[k], seg.states[k + 1], seg.slopes[k], seg.slopes[k + 1]
-    return [hermite(a, fa, b, fb, h, s) for a, fa, b, fb in zip(y0, f0, y1, f1, strict=True)]
+    if size is not None:
+        y0, y1, f0, f1 = y0[:size], y1[:size], f0[:size], f1[:size]
+    return [w0 * a + v0 * fa + w1 * b + v1 * fb
+            for a, fa, b, fb in zip(y0, f0, y1, f1, strict=True)]
 
 
 class ExtendedStepper(SteppedAutomaton):
@@ -484,8 +493,10 @@ class ExtendedStepper(SteppedAutomaton):
             self._open_coil = True
         self._start(seg.mode, t_edge, y, 'edge', seg.mode)
 
-    def state_at(self, t_s: float) -> list[float]:
-        """The full state vector at ``t_s`` in the current segment (integrated that far)."""
+    def state_at(self, t_s: float, size: int | None = None) -> list[float]:
+        """The state vector at ``t_s`` in the current segment (integrated that far): its first
+        ``size`` components, all by default (a sample needs the coil's and the plunger's
+        only, not the mass and energy integrals)."""
         seg = self._seg
         if t_s > seg.times[-1]:
             self._extend(t_s)
@@ -493,15 +504,15 @@ class ExtendedStepper(SteppedAutomaton):
         if k < 0:
             k = 0
         if k + 1 >= len(seg.times):
-            return list(seg.states[k])
+            return list(seg.states[k][:size])
         t0, t1 = seg.times[k], seg.times[k + 1]
-        return _hermite_state(seg, k, (t_s - t0) / (t1 - t0))
+        return _hermite_state(seg, k, (t_s - t0) / (t1 - t0), size)
 
     def _sample_at(self, t_s: float) -> Sample:
         self._track_until(t_s)
         model, n, p = self.model, self._n, self.params
         seg = self._seg
-        y = self.state_at(t_s)
+        y = self.state_at(t_s, n + 2)
         stroke = p.stroke_m
         x = min(max(y[n], 0.0), stroke)
         v = y[n + 1]
