@@ -100,6 +100,21 @@ def test_tabulated_curve_matches_the_exact_solution(inlet):
     assert curve.mass_flow_kg_per_s(0.0) == 0.0
 
 
+@pytest.mark.parametrize('inlet', [1.05e5, 2e5, 5.5e5])
+def test_the_curves_python_lookup_is_the_kernels_bit_for_bit(inlet):
+    """``SeriesFlowCurve``'s methods (bisect) give the compiled kernels' functions' bits,
+    at knots, between them, at the ends, beyond them and at NaN."""
+    p = dataclasses.replace(P, inlet_pressure_pa=inlet)
+    curve = flow.SeriesFlowCurve.build(flow.SeriesFlow.from_params(p), p.stroke_m)
+    n = len(curve.lifts_m)
+    lifts = [p.stroke_m * k / 3001 for k in range(-3, 3005)] + list(curve.lifts_m) \
+        + [math.nextafter(x, math.inf) for x in curve.lifts_m] + [math.nan, -0.0]
+    for x in lifts:
+        for ours, kernels in ((curve.face_pressure_pa, flow.tabulated_face_pressure_pa),
+                              (curve.mass_flow_kg_per_s, flow.tabulated_mass_flow_kg_per_s)):
+            assert ours(x).hex() == kernels(curve.table, 0, n, x).hex(), x
+
+
 def test_choking_knots_are_where_the_pressure_ratios_are_critical():
     critical = flow.critical_pressure_ratio(S.heat_capacity_ratio)
     curtain, nozzle = flow._choking_lifts_m(S)

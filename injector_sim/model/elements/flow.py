@@ -8,6 +8,7 @@ one of the identified seat area (docs/model.md), so force and flow use one seat.
 
 from __future__ import annotations
 
+import bisect
 import functools
 import math
 from dataclasses import dataclass
@@ -321,10 +322,27 @@ class SeriesFlowCurve:
 
     def face_pressure_pa(self, x_m: float) -> float:
         """p_m at lift ``x_m`` (p2 on the seat, the stop's value beyond the stroke)."""
-        return tabulated_face_pressure_pa(self.table, 0, len(self.lifts_m), x_m)
+        lifts = self.lifts_m
+        if not 0.0 < x_m < lifts[-1]:
+            return tabulated_face_pressure_pa(self.table, 0, len(lifts), x_m)
+        return self._inside(self.pressures_pa, self.pressure_slopes_pa_per_m, x_m)
 
     def mass_flow_kg_per_s(self, x_m: float) -> float:
-        return tabulated_mass_flow_kg_per_s(self.table, 0, len(self.lifts_m), x_m)
+        lifts = self.lifts_m
+        if not 0.0 < x_m < lifts[-1]:
+            return tabulated_mass_flow_kg_per_s(self.table, 0, len(lifts), x_m)
+        return self._inside(self.flows_kg_per_s, self.flow_slopes_kg_per_s_m, x_m)
+
+    def _inside(self, values: tuple[float, ...], slopes: tuple[float, ...], x_m: float
+                ) -> float:
+        """The tabulated functions' piece and interpolant inside the table, its piece found by
+        ``bisect`` (Python's fast way to :func:`_piece`'s index): the same bits, ~4x faster
+        for the stepper's samples."""
+        lifts = self.lifts_m
+        k = min(bisect.bisect_right(lifts, x_m) - 1, len(lifts) - 2)
+        h = lifts[k + 1] - lifts[k]
+        return _hermite_cubic(values[k], slopes[k], values[k + 1], slopes[k + 1], h,
+                              (x_m - lifts[k]) / h)
 
 
 @functools.lru_cache(maxsize=64)
