@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import cProfile
 import io
+import json
 import os
 import pstats
 import resource
@@ -135,6 +136,43 @@ def simulate_cli_row(pulses: int, ones_s: Sequence[float], manys_s: Sequence[flo
             'added_cpu_s': median_s, 'added_cpu_least_s': least_s, 'added_cpu_most_s': most_s,
             'real_time_factor': factor(median_s),
             'real_time_factor_least': factor(most_s), 'real_time_factor_most': factor(least_s)}
+
+
+_WARM_PROCESS = """
+import contextlib, io, json, sys, time
+from injector_sim.__main__ import main
+base, pulses, repeats = json.loads(sys.argv[1])
+
+def cpu_of(count):
+    with contextlib.redirect_stdout(io.StringIO()):
+        started = time.process_time()
+        main([*base, '--pulses', str(count)])
+        return time.process_time() - started
+
+cpu_of(1)
+ones, manys = [], []
+for k in range(repeats):
+    for count in ((1, pulses) if k % 2 == 0 else (pulses, 1)):
+        (ones if count == 1 else manys).append(cpu_of(count))
+print(json.dumps([ones, manys]))
+"""
+
+
+def measure_simulate_warm(params_file: Path | None, pulses: int = 1001, repeats: int = 9
+                          ) -> dict:
+    """The same verb, ``main(['simulate', ...])``, in one process of its own once warm
+    (imports done, compiled code loaded by a first one-pulse run): the process's CPU clock
+    around each call, the N-pulse and one-pulse calls interleaved ``repeats`` times, the
+    median difference. What the train adds to a run without the start-up whose spread the
+    outside measurement has to see through; the row of :func:`simulate_cli_row`."""
+    base = ['simulate', '--period', str(SIMULATE_PERIOD_S), '--json']
+    if params_file is not None:
+        base += ['--params', str(params_file)]
+    out = subprocess.run([sys.executable, '-c', _WARM_PROCESS,
+                          json.dumps([base, pulses, repeats])],
+                         check=True, capture_output=True, text=True).stdout
+    ones, manys = json.loads(out.strip().splitlines()[-1])
+    return simulate_cli_row(pulses, ones, manys)
 
 
 def run_reference(params: InjectorParams, seconds: float, method: str) -> dict:

@@ -156,6 +156,10 @@ def run(args: argparse.Namespace) -> int:
             model: bench.measure_simulate_cli(
                 None if model == 'paper' else example_path('valtek_type30_extended.yaml'),
                 args.simulate_pulses, args.simulate_pairs) for model in workloads.MODELS}
+        results['simulate_warm'] = {
+            model: bench.measure_simulate_warm(
+                None if model == 'paper' else example_path('valtek_type30_extended.yaml'),
+                args.simulate_pulses, args.simulate_pairs) for model in workloads.MODELS}
     if args.profile:
         results['profile_uncached'] = bench.profile_cold_stepper(params)
     if args.node_seconds > 0:
@@ -245,8 +249,11 @@ def _table(results: dict) -> str:
         lines.append(f"{label:38} {row['real_time_factor']:12.1f} "
                      f"{row['vs_fastest_reference']:9.1f} {row['rhs_evaluations']:10d} "
                      f"{'' if err is None else f'{err:.1e} s':>10}")
-    for model, row in results.get('simulate_cli', {}).items():
-        lines.append(f"{'simulate --json process, ' + model:38} {_factor(row['real_time_factor'])}"
+    simulate_rows = [(f'simulate --json {how}, {model}', row)
+                     for key, how in (('simulate_cli', 'process'), ('simulate_warm', 'warm'))
+                     for model, row in results.get(key, {}).items()]
+    for label, row in simulate_rows:
+        lines.append(f"{label:38} {_factor(row['real_time_factor'])}"
                      f"   ({row['pulses']} pulses minus one, median of {row['pairs']} pairs: "
                      f"{1e3 * row['added_cpu_s']:.0f} ms CPU added, "
                      f"{1e3 * row['added_cpu_least_s']:.0f} to {1e3 * row['added_cpu_most_s']:.0f}"

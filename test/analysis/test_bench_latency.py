@@ -61,3 +61,17 @@ def test_simulate_row_takes_the_median_of_the_pairs_and_their_range():
     assert row['real_time_factor_most'] is None  # a pair that added no CPU bounds nothing
     assert row['one_pulse_cpu_s'] == pytest.approx(1.1)
     assert row['one_pulse_cpu_spread_s'] == pytest.approx(0.4)
+
+
+def test_the_warm_simulate_row_runs_the_verb_in_a_process_of_its_own():
+    """The in-process row: the verb's ``main`` called in one warm process, its CPU clock
+    around each call (no bound on the numbers: only that the row is made of them)."""
+    from injector_sim.analysis.bench import SIMULATE_PERIOD_S, measure_simulate_warm
+
+    row = measure_simulate_warm(None, pulses=3, repeats=1)
+    assert row['pulses'] == 3 and row['pairs'] == 1
+    assert row['cpu_s'] > 0.0 and row['one_pulse_cpu_s'] > 0.0
+    added_s = row['cpu_s'] - row['one_pulse_cpu_s']
+    assert row['added_cpu_s'] == pytest.approx(added_s)
+    if added_s > 0.0:
+        assert row['real_time_factor'] == pytest.approx(2 * SIMULATE_PERIOD_S / added_s)

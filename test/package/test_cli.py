@@ -7,7 +7,8 @@ from injector_sim.verbs import simulate
 
 
 @pytest.mark.parametrize('argv', [['--reference-seconds', '0'], ['--seconds', 'nan'],
-                                  ['--node-seconds', '-1'], ['--workload-models', 'nope']])
+                                  ['--node-seconds', '-1'], ['--workload-models', 'nope'],
+                                  ['--simulate-pairs', '0']])
 def test_bench_refuses_bad_values_in_one_line(argv, capsys):
     assert cli.main(['bench', *argv]) == 2
     err = capsys.readouterr().err
