@@ -60,6 +60,12 @@ SENSITIVITY_STEP = 1e-2
 the data see) and at the estimate (the covariance). Smaller steps see the breakaway and stop
 events of the model's pulses move by less than their resolution: at 0.01 % the seat area's
 column came out 4 times too small (its interval 4 times too wide)."""
+JOINT_STEPS = 4
+"""At most this many Gauss-Newton steps towards the joint MAP (:func:`_joint_map_step`)."""
+STEP_HALVINGS = 4
+"""... each halved at most this many times until the joint objective decreases."""
+STEP_GAIN = 0.1
+"""... and no more once a step lowers the joint objective (chi^2 with priors) by less."""
 DATA_DETERMINED = 0.5
 """Posterior / prior sigma below this: the data determined the parameter."""
 PRIOR_DETERMINED = 0.9
@@ -289,7 +295,13 @@ def identify_joint(base: InjectorParams, *, traces: Sequence[Any] = (),
     result, edges = _reweighted(problem, result)
     held = [f for f in candidates if f.name not in problem.free]
     conditional = analyse(result, 'none', nuisance=edges)
-    joint, coupled = _joint_posterior(problem, result, held, edges)
+    joint, coupled, stacked = _joint_posterior(problem, result, held, edges)
+    if stacked is not None:
+        result, stacked, moved_by = _joint_map_step(problem, result, stacked)
+        if moved_by:
+            notes.append(moved_by)
+            conditional = analyse(result, 'none', nuisance=edges)
+            joint = analyse(stacked, 'none', nuisance=_stacked_nuisance(edges, len(coupled)))
     analysis = conditional if joint is None else dataclasses.replace(
         joint, estimates=joint.estimates[:len(chosen)],
         correlation=joint.correlation[:len(chosen), :len(chosen)])
@@ -300,14 +312,15 @@ def identify_joint(base: InjectorParams, *, traces: Sequence[Any] = (),
 
 def _joint_posterior(problem: JointProblem, result: FitResult, held: Sequence[FreeParameter],
                      edges: tuple[np.ndarray, np.ndarray] | None
-                     ) -> tuple[Analysis | None, list[FreeParameter]]:
+                     ) -> tuple[Analysis | None, list[FreeParameter], FitResult | None]:
     """The Laplace approximation over the free parameters and the held ones the data see at
     the estimate (the held ones at their priors), with those held ones: the fit's weighted
     Jacobian (data and free priors), the held parameters' data columns at the estimate and one
     prior row each (1 / sigma_prior in z), the drive edges propagated as in the fit. None when
-    the data see no held parameter (the fit's analysis is the posterior)."""
+    the data see no held parameter (the fit's analysis is the posterior). The third value is
+    the stacked problem (free then coupled parameters) the posterior is taken of."""
     if not held:
-        return None, []
+        return None, [], None
     priors = problem.priors
     weights = np.concatenate([np.full(r.size, w) for w, r in zip(
         problem.weights, problem.data_residuals(result.params), strict=True)])
@@ -315,7 +328,7 @@ def _joint_posterior(problem: JointProblem, result: FitResult, held: Sequence[Fr
     seen = np.flatnonzero(np.any(jac_all != 0.0, axis=0))
     coupled = [held[k] for k in seen]
     if not coupled:
-        return None, []
+        return None, [], None
     m, p, h = result.residuals.size, len(result.free), len(coupled)
     jacobian = np.zeros((m + h, p + h))
     jacobian[:m, :p] = result.jacobian
@@ -325,9 +338,76 @@ def _joint_posterior(problem: JointProblem, result: FitResult, held: Sequence[Fr
     stacked = dataclasses.replace(
         result, free=[*result.free, *coupled], z=np.concatenate([result.z, z_held]),
         residuals=np.concatenate([result.residuals, np.zeros(h)]), jacobian=jacobian)
-    nuisance = None if edges is None else (
-        np.vstack([edges[0], np.zeros((h, edges[0].shape[1]))]), edges[1])
-    return analyse(stacked, 'none', nuisance=nuisance), coupled
+    return analyse(stacked, 'none', nuisance=_stacked_nuisance(edges, h)), coupled, stacked
+
+
+def _stacked_nuisance(edges: tuple[np.ndarray, np.ndarray] | None, held: int
+                      ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The drive-edge nuisance Jacobian with zero rows for the held parameters' prior rows."""
+    return None if edges is None else (
+        np.vstack([edges[0], np.zeros((held, edges[0].shape[1]))]), edges[1])
+
+
+def _joint_cost(problem: JointProblem, params: InjectorParams, names: Sequence[str]
+                ) -> tuple[float, np.ndarray]:
+    """The joint objective at ``params``: the sources' weighted residuals and the prior
+    residual of every one of ``names`` (free and coupled); and the data residuals."""
+    data = np.concatenate([w * r for w, r in zip(
+        problem.weights, problem.data_residuals(params), strict=True)])
+    prior = np.array([problem.priors[n].residual(float(getattr(params, n))) for n in names])
+    return float(data @ data + prior @ prior), data
+
+
+def _joint_map_step(problem: JointProblem, result: FitResult, stacked: FitResult
+                    ) -> tuple[FitResult, FitResult, str]:
+    """Gauss-Newton steps of the joint objective over the free and the coupled held parameters
+    together, from the free parameters' MAP (the held ones at their priors), towards the joint
+    MAP (the mean of the Laplace posterior). The free MAP alone leaves the data's pull on the
+    held parameters out of the centre: a quantity carried by both (the closing time: a freed
+    mass and a held spring) comes out biased by what the held ones' priors had to give. Each
+    step uses the Jacobian at the free MAP (the posterior's) and is halved until the joint
+    objective decreases (at most :data:`STEP_HALVINGS` times); at most :data:`JOINT_STEPS`
+    steps, stopping when one gains less than :data:`STEP_GAIN`. Returns the fit and the stacked
+    problem at the new centre (with the old Jacobians) and a note ('' when no step was taken)."""
+    free = stacked.free
+    names = [f.name for f in free]
+    p = len(result.free)
+    low = np.array([f.z_bounds[0] for f in free])
+    high = np.array([f.z_bounds[1] for f in free])
+    cost0 = cost = float(stacked.residuals @ stacked.residuals)
+    z, residuals, params, taken = stacked.z, stacked.residuals, result.params, 0
+    for _ in range(JOINT_STEPS):
+        step = -np.linalg.lstsq(stacked.jacobian, residuals, rcond=1e-10)[0]
+        for halving in range(STEP_HALVINGS + 1):
+            trial_z = np.clip(z + step * 0.5 ** halving, low, high)
+            try:
+                trial = result.base.replace(**{f.name: f.from_z(float(v))
+                                               for f, v in zip(free, trial_z, strict=True)})
+                trial_cost, data = _joint_cost(problem, trial, names)
+            except ParameterError:
+                continue
+            if math.isfinite(trial_cost) and trial_cost < cost:
+                break
+        else:
+            break
+        gain = cost - trial_cost
+        prior = np.array([problem.priors[n].residual(float(getattr(trial, n))) for n in names])
+        z, params, cost, taken = trial_z, trial, trial_cost, taken + 1
+        residuals = np.concatenate([data, prior])
+        if gain < STEP_GAIN:
+            break
+    if not taken:
+        return result, stacked, ''
+    free_rows = residuals[:residuals.size - (len(names) - p)]
+    moved = dataclasses.replace(result, params=params, z=z[:p], residuals=free_rows,
+                                cost=float(free_rows @ free_rows))
+    moved_stacked = dataclasses.replace(stacked, params=params, z=z, residuals=residuals)
+    shifted = sorted(((abs(z[k] - stacked.z[k]) / problem.priors[n].sigma_z(free[k]), n)
+                      for k, n in enumerate(names[p:], start=p)), reverse=True)[:3]
+    note = (f'joint MAP: {taken} Gauss-Newton step(s) over the free and {len(names) - p} '
+            f'coupled held parameters, objective {cost0:.6g} -> {cost:.6g}; held moved most: '
+            + ', '.join(f'{n} by {s:.2f} prior sigma' for s, n in shifted))
+    return moved, moved_stacked, note
 
 
 def _reweighted(problem: JointProblem, result: FitResult

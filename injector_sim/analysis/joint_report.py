@@ -56,6 +56,7 @@ def joint_report(outcome: JointOutcome, predictions: Sequence[Prediction] | None
             'information': outcome.information.get(f.name)})
     suggestions = suggest_measurements(outcome, outcome.held)
     held = [{'name': n, 'prior': outcome.priors[n].value, 'prior_kind': outcome.priors[n].kind,
+             'estimate': float(getattr(fit.params, n)),
              'prior_ci95': list(outcome.priors[n].ci95()),
              'information': outcome.information.get(n, 0.0),
              'propagated': n in outcome.coupled, 'would_determine_it': suggestions.get(n, '')}
@@ -110,11 +111,13 @@ def format_joint_report(report: Mapping[str, Any]) -> str:
     seen = [h for h in report['held_at_prior'] if h['information'] or h['would_determine_it']]
     unseen = [h['name'] for h in report['held_at_prior'] if h not in seen]
     if seen:
-        lines += ['', 'held at their priors (value, 95 % interval), and what would determine '
+        lines += ['', 'held, not freed (prior, its 95 % interval, the estimate: at the prior, '
+                  'or moved to the joint MAP where the data see it), and what would determine '
                   'them:']
         for h in seen:
             ci = f'[{h["prior_ci95"][0]:.4g}, {h["prior_ci95"][1]:.4g}]'
-            lines.append(f'  {h["name"]:38s} {h["prior"]:11.5g} {ci:>23s} {h["prior_kind"]:10s}'
+            lines.append(f'  {h["name"]:38s} {h["prior"]:11.5g} {ci:>23s} {h["estimate"]:11.5g}'
+                         f' {h["prior_kind"]:10s}'
                          f' {h["would_determine_it"] or "none of the menu sees it"}')
     if unseen:
         lines.append(f'not seen by the data nor by any measurement of the menu (unused by this '
@@ -169,7 +172,10 @@ def joint_params_text(outcome: JointOutcome, report: Mapping[str, Any], command:
         names = [p['name'] for p in report['parameters']
                  if p['determined_by'].split(',')[0] == label]
         head.append(f'# {text}: ' + (', '.join(names) or 'none'))
-    held = [h['name'] for h in report['held_at_prior']]
+    moved = [h['name'] for h in report['held_at_prior'] if h['propagated']]
+    held = [h['name'] for h in report['held_at_prior'] if not h['propagated']]
+    head.append(f'# Held, but seen by the data: moved with the free ones to the joint MAP, '
+                f'{len(moved)}: ' + (', '.join(moved) or 'none'))
     head.append(f'# Held at their priors (the start parameters), {len(held)}: '
                 + ', '.join(held))
     head.append(header_line(POSTERIOR_FILE))

@@ -77,8 +77,9 @@ def test_the_params_file_header_says_what_the_data_determined(fitted):
               if line.startswith('#')]
     by_data = next(line for line in header if line.startswith('# Determined by the data:'))
     assert 'coil_resistance_ohm' in by_data
-    held = next(line for line in header if line.startswith('# Held at their priors'))
+    held = ' '.join(line for line in header if line.startswith('# Held'))
     assert 'plunger_mass_kg' in held or 'plunger_mass_kg' in by_data
+    assert "'" not in held
     assert sum(line.startswith('#   opening_delay_s at') for line in header) == 2
 
 
