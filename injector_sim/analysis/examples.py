@@ -198,26 +198,34 @@ def synthesize_datasheet(params: InjectorParams, spec: DatasheetSpec | None = No
 
 _CACHE = PulseCache()
 
-FLOW_SHEET = ({'quantity': 'static_flow', 'tolerance': '2 %', 'unit': 'g/s'},
-              {'quantity': 'injected_mass', 'tolerance': '2 %', 'unit': 'mg',
-               'at': {'pulse_width': '4 ms'}},
-              {'quantity': 'injected_mass', 'tolerance': '2 %', 'unit': 'mg',
-               'at': {'pulse_width': '6 ms'}})
-"""A flow-bench sheet: static flow and the mass of a 4 ms and a 6 ms pulse, 2 %, at
-:data:`FLOW_SHEET_CONDITIONS`."""
+FLOW_SHEET_MASS_WIDTHS_MS = (4.0, 6.0)
+"""Pulse widths of the shipped example flow sheet's masses per pulse."""
+
+
+def flow_sheet_items(mass_widths_ms: Sequence[float] = FLOW_SHEET_MASS_WIDTHS_MS
+                     ) -> tuple[dict[str, Any], ...]:
+    """A flow-bench sheet: static flow and the mass of a pulse of each of ``mass_widths_ms``,
+    2 %, at :data:`FLOW_SHEET_CONDITIONS`."""
+    return ({'quantity': 'static_flow', 'tolerance': '2 %', 'unit': 'g/s'},
+            *({'quantity': 'injected_mass', 'tolerance': '2 %', 'unit': 'mg',
+               'at': {'pulse_width': f'{width:g} ms'}} for width in mass_widths_ms))
+
+
 FLOW_SHEET_CONDITIONS = {'supply_voltage': '12 V', 'inlet_pressure': '2 bar',
                          'manifold_pressure': '1 bar'}
 FLOW_SHEET_NOISE_FRACTION = 0.3
 """Noise of each flow-sheet value, as a fraction of its tolerance."""
 
 
-def flow_sheet_document(truth: InjectorParams, seed: int, name: str = '') -> dict[str, Any]:
-    """:data:`FLOW_SHEET` with the values of ``truth``, noisy (seeded), 4 digits: a datasheet
-    document (what load_datasheet reads)."""
+def flow_sheet_document(truth: InjectorParams, seed: int, name: str = '',
+                        mass_widths_ms: Sequence[float] = FLOW_SHEET_MASS_WIDTHS_MS
+                        ) -> dict[str, Any]:
+    """The flow sheet of :func:`flow_sheet_items` with the values of ``truth``, noisy (seeded),
+    4 digits: a datasheet document (what load_datasheet reads)."""
     rng = np.random.default_rng(seed)
     factors = {'g/s': 1e-3, 'mg': 1e-6}
     targets = []
-    for item in FLOW_SHEET:
+    for item in flow_sheet_items(mass_widths_ms):
         probe = {k: v for k, v in item.items() if k != 'unit'}
         (target,) = parse_datasheet({'conditions': FLOW_SHEET_CONDITIONS, 'targets': [
             {**probe, 'value': f'1 {item["unit"]}'}]}, base=truth).targets

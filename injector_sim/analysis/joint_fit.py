@@ -292,16 +292,18 @@ def identify_joint(base: InjectorParams, *, traces: Sequence[Any] = (),
     problem.free = [f.name for f in chosen]
     result = fit_problem(problem, base, chosen, starts=starts, seed=seed, max_nfev=max_nfev,
                          jacobian_step=SENSITIVITY_STEP, progress=progress)
-    result, edges = _reweighted(problem, result)
     held = [f for f in candidates if f.name not in problem.free]
-    conditional = analyse(result, 'none', nuisance=edges)
-    joint, coupled, stacked = _joint_posterior(problem, result, held, edges)
+    # The held parameters' data columns, once, at the free MAP: for the joint MAP steps (at unit
+    # weights, before the sources' residual scales are known) and the posterior.
+    held_columns = _data_jacobian(problem, result.params, held)[0] if held else None
+    _, _, stacked = _joint_posterior(problem, result, held, None, held_columns)
     if stacked is not None:
-        result, stacked, moved_by = _joint_map_step(problem, result, stacked)
+        result, moved_by = _joint_map_step(problem, result, stacked)
         if moved_by:
             notes.append(moved_by)
-            conditional = analyse(result, 'none', nuisance=edges)
-            joint = analyse(stacked, 'none', nuisance=_stacked_nuisance(edges, len(coupled)))
+    result, edges = _reweighted(problem, result)
+    conditional = analyse(result, 'none', nuisance=edges)
+    joint, coupled, _ = _joint_posterior(problem, result, held, edges, held_columns)
     analysis = conditional if joint is None else dataclasses.replace(
         joint, estimates=joint.estimates[:len(chosen)],
         correlation=joint.correlation[:len(chosen), :len(chosen)])
@@ -311,20 +313,21 @@ def identify_joint(base: InjectorParams, *, traces: Sequence[Any] = (),
 
 
 def _joint_posterior(problem: JointProblem, result: FitResult, held: Sequence[FreeParameter],
-                     edges: tuple[np.ndarray, np.ndarray] | None
+                     edges: tuple[np.ndarray, np.ndarray] | None,
+                     held_columns: np.ndarray | None
                      ) -> tuple[Analysis | None, list[FreeParameter], FitResult | None]:
-    """The Laplace approximation over the free parameters and the held ones the data see at
-    the estimate (the held ones at their priors), with those held ones: the fit's weighted
-    Jacobian (data and free priors), the held parameters' data columns at the estimate and one
-    prior row each (1 / sigma_prior in z), the drive edges propagated as in the fit. None when
-    the data see no held parameter (the fit's analysis is the posterior). The third value is
-    the stacked problem (free then coupled parameters) the posterior is taken of."""
-    if not held:
+    """The Laplace approximation over the free parameters and the held ones the data see, with
+    those held ones: the fit's weighted Jacobian (data and free priors), the held parameters'
+    data columns (``held_columns``, unweighted, from the free MAP) weighted as the sources are,
+    and one prior row each (1 / sigma_prior in z), the drive edges propagated as in the fit.
+    None when the data see no held parameter (the fit's analysis is the posterior). The third
+    value is the stacked problem (free then coupled parameters) the posterior is taken of."""
+    if not held or held_columns is None:
         return None, [], None
     priors = problem.priors
     weights = np.concatenate([np.full(r.size, w) for w, r in zip(
         problem.weights, problem.data_residuals(result.params), strict=True)])
-    jac_all = _data_jacobian(problem, result.params, held)[0] * weights[:, None]
+    jac_all = held_columns * weights[:, None]
     seen = np.flatnonzero(np.any(jac_all != 0.0, axis=0))
     coupled = [held[k] for k in seen]
     if not coupled:
@@ -335,9 +338,11 @@ def _joint_posterior(problem: JointProblem, result: FitResult, held: Sequence[Fr
     jacobian[:weights.size, p:] = jac_all[:, seen]
     jacobian[m:, p:] = np.diag([1.0 / priors[f.name].sigma_z(f) for f in coupled])
     z_held = [f.to_z(float(getattr(result.params, f.name))) for f in coupled]
+    prior_held = [priors[f.name].residual(float(getattr(result.params, f.name)))
+                  for f in coupled]
     stacked = dataclasses.replace(
         result, free=[*result.free, *coupled], z=np.concatenate([result.z, z_held]),
-        residuals=np.concatenate([result.residuals, np.zeros(h)]), jacobian=jacobian)
+        residuals=np.concatenate([result.residuals, prior_held]), jacobian=jacobian)
     return analyse(stacked, 'none', nuisance=_stacked_nuisance(edges, h)), coupled, stacked
 
 
@@ -359,7 +364,7 @@ def _joint_cost(problem: JointProblem, params: InjectorParams, names: Sequence[s
 
 
 def _joint_map_step(problem: JointProblem, result: FitResult, stacked: FitResult
-                    ) -> tuple[FitResult, FitResult, str]:
+                    ) -> tuple[FitResult, str]:
     """Gauss-Newton steps of the joint objective over the free and the coupled held parameters
     together, from the free parameters' MAP (the held ones at their priors), towards the joint
     MAP (the mean of the Laplace posterior). The free MAP alone leaves the data's pull on the
@@ -367,8 +372,10 @@ def _joint_map_step(problem: JointProblem, result: FitResult, stacked: FitResult
     mass and a held spring) comes out biased by what the held ones' priors had to give. Each
     step uses the Jacobian at the free MAP (the posterior's) and is halved until the joint
     objective decreases (at most :data:`STEP_HALVINGS` times); at most :data:`JOINT_STEPS`
-    steps, stopping when one gains less than :data:`STEP_GAIN`. Returns the fit and the stacked
-    problem at the new centre (with the old Jacobians) and a note ('' when no step was taken)."""
+    steps, stopping when one gains less than :data:`STEP_GAIN`. Taken at unit source weights
+    (before the sources' residual scales are estimated, so a source the free MAP alone fits
+    badly is not down-weighted for it). Returns the fit at the new centre (with the free MAP's
+    Jacobian: a Laplace approximation) and a note ('' when no step was taken)."""
     free = stacked.free
     names = [f.name for f in free]
     p = len(result.free)
@@ -397,17 +404,16 @@ def _joint_map_step(problem: JointProblem, result: FitResult, stacked: FitResult
         if gain < STEP_GAIN:
             break
     if not taken:
-        return result, stacked, ''
+        return result, ''
     free_rows = residuals[:residuals.size - (len(names) - p)]
     moved = dataclasses.replace(result, params=params, z=z[:p], residuals=free_rows,
                                 cost=float(free_rows @ free_rows))
-    moved_stacked = dataclasses.replace(stacked, params=params, z=z, residuals=residuals)
     shifted = sorted(((abs(z[k] - stacked.z[k]) / problem.priors[n].sigma_z(free[k]), n)
                       for k, n in enumerate(names[p:], start=p)), reverse=True)[:3]
     note = (f'joint MAP: {taken} Gauss-Newton step(s) over the free and {len(names) - p} '
             f'coupled held parameters, objective {cost0:.6g} -> {cost:.6g}; held moved most: '
             + ', '.join(f'{n} by {s:.2f} prior sigma' for s, n in shifted))
-    return moved, moved_stacked, note
+    return moved, note
 
 
 def _reweighted(problem: JointProblem, result: FitResult

@@ -16,8 +16,12 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from injector_sim.analysis.datasheet import Datasheet, PulseCache, parse_datasheet, predict
 from injector_sim.analysis.examples import (
+    FLOW_SHEET_MASS_WIDTHS_MS,
+    FLOW_SHEET_NOISE_FRACTION,
     BenchPulse,
     flow_sheet_document,
     synthesize_trace,
@@ -48,17 +52,45 @@ UNSEEN = ({'supply_voltage_v': 9.5, 'inlet_pressure_pa': 2e5},
           {'supply_voltage_v': 12.0, 'inlet_pressure_pa': 2.6e5},
           {'supply_voltage_v': 14.0, 'inlet_pressure_pa': 3e5})
 """Conditions the fit did not see."""
-def flow_sheet(truth: InjectorParams, seed: int) -> Datasheet:
+def flow_sheet(truth: InjectorParams, seed: int,
+               mass_widths_ms: Sequence[float] = FLOW_SHEET_MASS_WIDTHS_MS,
+               added: Sequence[str] = ()) -> Datasheet:
     """The flow sheet (:func:`~injector_sim.analysis.examples.flow_sheet_document`) of
-    ``truth``, parsed."""
-    return parse_datasheet(flow_sheet_document(truth, seed), base=truth)
+    ``truth``, parsed: static flow and the mass of a pulse of each of ``mass_widths_ms`` (the
+    shipped example's widths unless given), and the switch-off record's full close when
+    ``added`` names it (noise of the sheet's fraction of its tolerance)."""
+    document = flow_sheet_document(truth, seed, mass_widths_ms=mass_widths_ms)
+    if 'switch-off' in added:
+        close, _ = predict(truth, report_target('full_close_s', MEASURED.conditions),
+                           PulseCache())
+        noisy = close + FLOW_SHEET_NOISE_FRACTION * SWITCH_OFF_TOLERANCE_S * \
+            np.random.default_rng([seed, 1]).normal()
+        document['targets'].append({'quantity': 'full_close', 'value': f'{noisy * 1e3:.4g} ms',
+                                    'tolerance': f'{SWITCH_OFF_TOLERANCE_S * 1e3:g} ms'})
+    return parse_datasheet(document, base=truth)
 
 
-def capture(truth: InjectorParams, path: Path, seed: int) -> Path:
-    """The scope capture of :data:`MEASURED` (noise, 12-bit ADCs) written to ``path``."""
-    columns = synthesize_trace(truth, [MEASURED], sample_rate_hz=200e3, seed=seed,
+SECOND_PRESSURE = BenchPulse(16.0291e-3, 8e-3, {'supply_voltage_v': 12.0,
+                                                'inlet_pressure_pa': 3e5})
+"""A second pulse of the capture at another rail pressure (12 V, 3 bar), for ``--add``."""
+SWITCH_OFF_TOLERANCE_S = 0.05e-3
+"""A switch-off record's full close (lift sensor or the clamp phase's end), one sigma."""
+ADDED = {
+    'second-pressure': 'a second pulse of the capture at 12 V, 3 bar',
+    'switch-off': 'a switch-off record: the full close of a 5 ms pulse at 12 V, 2 bar, '
+                  '+-0.05 ms',
+}
+"""Measurements the study can add to the trace and flow sheet (``--add``), to show which would
+decide what the two leave open."""
+
+
+def capture(truth: InjectorParams, path: Path, seed: int, added: Sequence[str] = ()) -> Path:
+    """The scope capture of :data:`MEASURED` (noise, 12-bit ADCs), with
+    :data:`SECOND_PRESSURE` when ``added`` names it, written to ``path``."""
+    pulses = [MEASURED, *([SECOND_PRESSURE] if 'second-pressure' in added else [])]
+    columns = synthesize_trace(truth, pulses, sample_rate_hz=200e3, seed=seed,
                                channels=('voltage_v', 'current_a', 'inlet_pressure_pa'),
-                               t_end_s=14e-3)
+                               t_end_s=pulses[-1].start_s + 13e-3)
     path.write_text(trace_csv_text(columns, ('manifold_pressure: 1 bar',)))
     return path
 
@@ -103,17 +135,21 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
             'worst_within_need': max((abs(r['error']) for r in within), default=0.0)}
 
 
-def run_study(base: InjectorParams, out: Path, label: str = '',
-              print_rows: bool = True) -> dict[str, list[dict[str, Any]]]:
+def run_study(base: InjectorParams, out: Path, label: str = '', print_rows: bool = True,
+              mass_widths_ms: Sequence[float] = FLOW_SHEET_MASS_WIDTHS_MS,
+              added: Sequence[str] = ()) -> dict[str, list[dict[str, Any]]]:
     """Every :data:`ROUND_TRIPS` truth on ``base``, fitted on the capture with and without the
-    flow sheet; judged rows per '<truth>, <data>' (printed as they come)."""
+    flow sheet (with ``added`` measurements, :data:`ADDED`: with the flow sheet only); judged
+    rows per '<truth>, <data>' (printed as they come)."""
     out.mkdir(parents=True, exist_ok=True)
     results = {}
     for seed, (name, changes) in enumerate(sorted(ROUND_TRIPS.items()), start=1):
         truth = base.replace(**changes)
-        path = capture(truth, out / f'{name}.csv', seed)
-        for data, sheet in (('trace + flow sheet', flow_sheet(truth, seed)),
-                            ('trace alone', None)):
+        path = capture(truth, out / f'{name}.csv', seed, added)
+        cases = [('trace + flow sheet', flow_sheet(truth, seed, mass_widths_ms, added))]
+        if not added:
+            cases.append(('trace alone', None))
+        for data, sheet in cases:
             started = time.perf_counter()
             outcome = identify_joint(base, traces=[path], datasheet=sheet)
             rows = judge(outcome, truth)
@@ -151,6 +187,8 @@ def format_summary(results: Mapping[str, Mapping[str, Sequence[Mapping[str, Any]
         for data in ('trace + flow sheet', 'trace alone'):
             rows = [r for case, case_rows in per_case.items() if case.endswith(data)
                     for r in case_rows]
+            if not rows:
+                continue
             s = summarise(rows)
             worst = [100 * s['worst_error'].get(q, 0.0) for q in (
                 'opening_delay_s', 'full_open_s', 'full_close_s', 'injected_mass_kg')]
@@ -176,7 +214,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--out', default='out/joint_study', help='folder for the captures')
     parser.add_argument('--summary-only', action='store_true',
                         help='no per-prediction rows, the summary table only')
+    parser.add_argument('--mass-widths', default=','.join(
+        f'{w:g}' for w in FLOW_SHEET_MASS_WIDTHS_MS), metavar='MS,MS,...',
+        help="pulse widths [ms] of the flow sheet's masses (default: %(default)s)")
+    parser.add_argument('--add', default='', metavar='NAME,...',
+                        help='measurements added to the trace and flow sheet: '
+                             + '; '.join(f'{k}: {v}' for k, v in ADDED.items()))
     args = parser.parse_args(argv)
+    added = [a.strip() for a in args.add.split(',') if a.strip()]
+    unknown = [a for a in added if a not in ADDED]
+    if unknown:
+        parser.error(f'--add: unknown {", ".join(unknown)} (known: {", ".join(ADDED)})')
+    widths = [float(w) for w in args.mass_widths.split(',') if w.strip()]
     if args.params:
         bases = {Path(p).stem: load_params_file(p) for p in args.params}
     else:
@@ -184,7 +233,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                  for name, file in PRESETS.items()}
     started = time.perf_counter()
     results = {name: run_study(base, Path(args.out) / name, f'{name}: ',
-                               not args.summary_only) for name, base in bases.items()}
+                               not args.summary_only, widths, added)
+               for name, base in bases.items()}
     print()
     print(format_summary(results))
     print(f'{time.perf_counter() - started:.0f} s')

@@ -114,6 +114,25 @@ def test_a_measured_quantity_keeps_its_measured_spread_through_held_parameters()
     assert 'discharge_coefficient' in outcome.coupled
 
 
+def test_the_estimate_is_the_joint_map_so_held_parameters_the_data_see_move():
+    # The shipped injector flows 2.04 g/s; the sheet says 1.70 (2 %). Only the coil resistance
+    # is free: the static flow is carried by held parameters (Cd, seat area ...), which the
+    # joint MAP moves with their priors (wide: Cd is assumed) against the sheet's 2 %.
+    sheet = _sheet([{'quantity': 'coil_resistance', 'value': '3.3 ohm', 'tolerance': '0.01 ohm'},
+                    {'quantity': 'static_flow', 'value': '1.70 g/s', 'tolerance': '2 %'}])
+    flow = next(t for t in sheet.targets if t.quantity == 'static_flow_kg_per_s')
+    at_prior = gradients(SHIPPED, [], {}, [flow])[0][0]
+    assert abs(at_prior / 1.70e-3 - 1.0) > 5 * 0.02
+    outcome = identify_joint(SHIPPED, datasheet=sheet, free=['coil_resistance'])
+    fitted = gradients(outcome.fit.params, [], {}, [flow])[0][0]
+    assert abs(fitted / 1.70e-3 - 1.0) < 0.5 * 0.02
+    assert outcome.fit.params.discharge_coefficient < SHIPPED.discharge_coefficient
+    assert outcome.fit.params.coil_resistance_ohm == pytest.approx(3.3, rel=1e-3)
+    assert any(n.startswith('joint MAP:') for n in outcome.notes)
+    # A held parameter no datum sees stays exactly at its prior.
+    assert outcome.fit.params.spring_preload_m == SHIPPED.spring_preload_m
+
+
 def test_a_wide_bound_does_not_crash(tmp_path):
     sheet = _sheet([{'quantity': 'opening_delay', 'value': '2.4 ms', 'tolerance': '0.01 ms'}])
     outcome = identify_joint(SHIPPED, datasheet=sheet,
