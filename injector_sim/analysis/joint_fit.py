@@ -60,12 +60,16 @@ SENSITIVITY_STEP = 1e-2
 the data see) and at the estimate (the covariance). Smaller steps see the breakaway and stop
 events of the model's pulses move by less than their resolution: at 0.01 % the seat area's
 column came out 4 times too small (its interval 4 times too wide)."""
-JOINT_STEPS = 4
-"""At most this many Gauss-Newton steps towards the joint MAP (:func:`_joint_map_step`)."""
-STEP_HALVINGS = 4
-"""... each halved at most this many times until the joint objective decreases."""
+JOINT_TRIALS = 16
+"""At most this many evaluations of the joint objective on the way to the joint MAP
+(:func:`_joint_map_step`)."""
+DAMPING_START = 1e-3
+"""The first step's Levenberg-Marquardt damping, relative to diag(J^T J): nearly Gauss-Newton."""
+BOUND_MARGIN = 0.01
+"""The steps stay this far (in z: 1 % relative) inside every bound, the schema's included, so
+a prediction's gradient step (0.1 %) from the estimate is never refused."""
 STEP_GAIN = 0.1
-"""... and no more once a step lowers the joint objective (chi^2 with priors) by less."""
+"""No more steps once one lowers the joint objective (chi^2 with priors) by less than this."""
 DATA_DETERMINED = 0.5
 """Posterior / prior sigma below this: the data determined the parameter."""
 PRIOR_DETERMINED = 0.9
@@ -365,42 +369,52 @@ def _joint_cost(problem: JointProblem, params: InjectorParams, names: Sequence[s
 
 def _joint_map_step(problem: JointProblem, result: FitResult, stacked: FitResult
                     ) -> tuple[FitResult, str]:
-    """Gauss-Newton steps of the joint objective over the free and the coupled held parameters
-    together, from the free parameters' MAP (the held ones at their priors), towards the joint
-    MAP (the mean of the Laplace posterior). The free MAP alone leaves the data's pull on the
-    held parameters out of the centre: a quantity carried by both (the closing time: a freed
-    mass and a held spring) comes out biased by what the held ones' priors had to give. Each
-    step uses the Jacobian at the free MAP (the posterior's) and is halved until the joint
-    objective decreases (at most :data:`STEP_HALVINGS` times); at most :data:`JOINT_STEPS`
-    steps, stopping when one gains less than :data:`STEP_GAIN`. Taken at unit source weights
-    (before the sources' residual scales are estimated, so a source the free MAP alone fits
-    badly is not down-weighted for it). Returns the fit at the new centre (with the free MAP's
-    Jacobian: a Laplace approximation) and a note ('' when no step was taken)."""
+    """Levenberg-Marquardt steps of the joint objective over the free and the coupled held
+    parameters together, from the free parameters' MAP (the held ones at their priors), towards
+    the joint MAP (the mean of the Laplace posterior). The free MAP alone leaves the data's pull
+    on the held parameters out of the centre: a quantity carried by both (the closing time: a
+    freed mass and a held spring) comes out biased by what the held ones' priors had to give.
+    Every step uses the Jacobian at the free MAP (the posterior's), so a trial costs one
+    evaluation (at most :data:`JOINT_TRIALS`); the damping starts near Gauss-Newton
+    (:data:`DAMPING_START`) and grows eightfold on a trial that does not lower the objective,
+    which keeps moves along directions the linearisation gets wrong short; no more steps once
+    one gains less than :data:`STEP_GAIN`. Taken at unit source weights (before the sources'
+    residual scales are estimated, so a source the free MAP alone fits badly is not
+    down-weighted for it). Returns the fit at the new centre (with the free MAP's Jacobian: a
+    Laplace approximation) and a note ('' when no step was taken)."""
     free = stacked.free
     names = [f.name for f in free]
     p = len(result.free)
-    low = np.array([f.z_bounds[0] for f in free])
-    high = np.array([f.z_bounds[1] for f in free])
+    # Inside the bounds by BOUND_MARGIN, so the posterior's gradient steps stay allowed.
+    low = np.array([f.z_bounds[0] for f in free]) + BOUND_MARGIN
+    high = np.array([f.z_bounds[1] for f in free]) - BOUND_MARGIN
+    jac = stacked.jacobian
+    normal = jac.T @ jac
+    scale = np.diag(normal)
+    diagonal = np.diag(np.where(scale > 0.0, scale, 1.0))
     cost0 = cost = float(stacked.residuals @ stacked.residuals)
     z, residuals, params, taken = stacked.z, stacked.residuals, result.params, 0
-    for _ in range(JOINT_STEPS):
-        step = -np.linalg.lstsq(stacked.jacobian, residuals, rcond=1e-10)[0]
-        for halving in range(STEP_HALVINGS + 1):
-            trial_z = np.clip(z + step * 0.5 ** halving, low, high)
-            try:
-                trial = result.base.replace(**{f.name: f.from_z(float(v))
-                                               for f, v in zip(free, trial_z, strict=True)})
-                trial_cost, data = _joint_cost(problem, trial, names)
-            except ParameterError:
-                continue
-            if math.isfinite(trial_cost) and trial_cost < cost:
-                break
-        else:
+    damping = DAMPING_START
+    for _ in range(JOINT_TRIALS):
+        try:
+            step = -np.linalg.solve(normal + damping * diagonal, jac.T @ residuals)
+        except np.linalg.LinAlgError:
             break
+        trial_z = np.clip(z + step, np.minimum(low, stacked.z), np.maximum(high, stacked.z))
+        try:
+            trial = result.base.replace(**{f.name: f.from_z(float(v))
+                                           for f, v in zip(free, trial_z, strict=True)})
+            trial_cost, data = _joint_cost(problem, trial, names)
+        except ParameterError:
+            trial_cost = math.inf
+        if not (math.isfinite(trial_cost) and trial_cost < cost):
+            damping *= 8.0
+            continue
         gain = cost - trial_cost
         prior = np.array([problem.priors[n].residual(float(getattr(trial, n))) for n in names])
         z, params, cost, taken = trial_z, trial, trial_cost, taken + 1
         residuals = np.concatenate([data, prior])
+        damping = max(damping / 4.0, 1e-6)
         if gain < STEP_GAIN:
             break
     if not taken:
@@ -410,7 +424,7 @@ def _joint_map_step(problem: JointProblem, result: FitResult, stacked: FitResult
                                 cost=float(free_rows @ free_rows))
     shifted = sorted(((abs(z[k] - stacked.z[k]) / problem.priors[n].sigma_z(free[k]), n)
                       for k, n in enumerate(names[p:], start=p)), reverse=True)[:3]
-    note = (f'joint MAP: {taken} Gauss-Newton step(s) over the free and {len(names) - p} '
+    note = (f'joint MAP: {taken} step(s) over the free and {len(names) - p} '
             f'coupled held parameters, objective {cost0:.6g} -> {cost:.6g}; held moved most: '
             + ', '.join(f'{n} by {s:.2f} prior sigma' for s, n in shifted))
     return moved, note
