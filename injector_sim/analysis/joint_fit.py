@@ -68,7 +68,7 @@ DAMPING_START = 1e-3
 BOUND_MARGIN = 0.01
 """The steps stay this far (in z: 1 % relative) inside every bound, the schema's included, so
 a prediction's gradient step (0.1 %) from the estimate is never refused."""
-STEP_GAIN = 0.1
+STEP_GAIN = 1e-3
 """No more steps once one lowers the joint objective (chi^2 with priors) by less than this."""
 DATA_DETERMINED = 0.5
 """Posterior / prior sigma below this: the data determined the parameter."""

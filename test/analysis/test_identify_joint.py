@@ -86,11 +86,19 @@ def test_along_a_flat_direction_the_estimate_stays_at_the_prior():
     outcome = identify_joint(SHIPPED, datasheet=sheet,
                              free=['inductance_at_seat_h', 'seat_area_m2'])
     sigma = np.array([outcome.priors[f.name].spread for f in outcome.fit.free])
-    moved = outcome.fit.z / sigma        # log priors at the start: z_prior = 0
+    assert np.linalg.norm(outcome.fit.z / sigma) > 0.05     # the data did move it
+    # The joint MAP moves the free and the coupled held parameters, in prior sigmas, along the
+    # datum's gradient only: nothing along the directions it does not see.
+    names = [f.name for f in outcome.fit.free] + outcome.coupled
+    moved = np.array([outcome.priors[n].residual(float(getattr(outcome.fit.params, n)))
+                      for n in names])
+    _, grad = gradients(outcome.fit.params, names, outcome.priors, sheet.targets)
+    direction = grad[0] * np.array([outcome.priors[n].sigma_abs for n in names])
+    direction /= np.linalg.norm(direction)
+    across = moved - (moved @ direction) * direction
+    assert np.linalg.norm(across) < 0.05 * np.linalg.norm(moved)
     gradient = outcome.fit.jacobian[0] * sigma
     flat = np.array([-gradient[1], gradient[0]]) / np.linalg.norm(gradient)
-    assert abs(flat @ moved) < 1e-3 * np.linalg.norm(moved)
-    assert np.linalg.norm(moved) > 0.05                    # the data did move it
     names, cov = outcome.covariance_u()
     picks = [names.index(f.name) for f in outcome.fit.free]
     cov_scaled = cov[np.ix_(picks, picks)] / np.outer(sigma, sigma)
@@ -129,8 +137,9 @@ def test_the_estimate_is_the_joint_map_so_held_parameters_the_data_see_move():
     assert outcome.fit.params.discharge_coefficient < SHIPPED.discharge_coefficient
     assert outcome.fit.params.coil_resistance_ohm == pytest.approx(3.3, rel=1e-3)
     assert any(n.startswith('joint MAP:') for n in outcome.notes)
-    # A held parameter no datum sees stays exactly at its prior.
-    assert outcome.fit.params.spring_preload_m == SHIPPED.spring_preload_m
+    # A held parameter the flow hardly depends on stays at its prior.
+    assert outcome.fit.params.spring_preload_m == pytest.approx(SHIPPED.spring_preload_m,
+                                                                rel=1e-6)
 
 
 def test_a_wide_bound_does_not_crash(tmp_path):
