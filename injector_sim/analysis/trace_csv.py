@@ -4,7 +4,7 @@ A trace is a CSV file (format in docs/identification.md): a header row naming th
 their units (``time_s``, ``time [ms]``, ``current_ma``, ...; a name without a unit is taken as
 SI and checked for plausibility), one row per sample, any sample rate from 100 kHz up. Comment
 lines ``# inlet_pressure: 2 bar`` give operating conditions; a column named after a parameter
-(``inlet_pressure_bar``) gives them per pulse (its median over the pulse). The fit of the model
+(``inlet_pressure_bar``) gives them per pulse (its mean over the pulse). The fit of the model
 to traces is :mod:`injector_sim.analysis.trace_fit`.
 """
 

@@ -2,8 +2,8 @@
 weighted residuals of a parameter set over the traces' pulses, and the fit's figure.
 
 The pulses are found from the voltage edges (half the on level, interpolated); each pulse is
-simulated from rest with its measured supply voltage (the median over the pulse) and
-conditions. The samples are averaged into 10 us bins (less data, the noise averaged), bins
+simulated from rest with its measured supply voltage (the mean over the pulse, ends trimmed)
+and conditions. The samples are averaged into 10 us bins (less data, the noise averaged), bins
 touching a drive edge are left out (the edge instant is known to half a sample), and the
 residual of a bin is (model - measured) / (noise / sqrt(samples in the bin)); the noise of each
 channel is estimated from the data (second differences, median absolute deviation; at least
@@ -89,7 +89,7 @@ class Segment:
 def segments_of(trace: Trace, base: InjectorParams,
                 overrides: Mapping[str, Any] | None = None) -> list[Segment]:
     """The pulses of ``trace`` as segments from rest, binned, with their conditions:
-    a condition column's median over the pulse, else the trace header, else ``overrides``."""
+    a condition column's mean over the pulse, else the trace header, else ``overrides``."""
     t = trace.t_s
     pulses = pulse_edges(t, trace.voltage_v)
     if not pulses:
@@ -142,12 +142,15 @@ def segments_of(trace: Trace, base: InjectorParams,
         inside = (t >= start) & (t <= end)
         conditions = dict(overrides or {})
         conditions.update(trace.header_conditions)
+        # Means, not medians: the median of a channel whose noise dithers an ADC lands on an
+        # ADC level, half a step off when the true value lies between two (14 V on a 12-bit
+        # 0-20 V channel read 14.0024 V: the fitted seat area came out 9 % low).
         for name, values in trace.condition_columns.items():
-            conditions[name] = float(np.median(values[inside]))
+            conditions[name] = float(np.mean(values[inside]))
         on = trace.voltage_v[inside]
         trim = max(1, on.size // 20)
-        conditions['supply_voltage_v'] = float(np.median(on[trim:-trim] if on.size > 2 * trim
-                                                         else on))
+        conditions['supply_voltage_v'] = float(np.mean(on[trim:-trim] if on.size > 2 * trim
+                                                       else on))
         try:
             base.replace(**conditions)
         except ParameterError as error:
