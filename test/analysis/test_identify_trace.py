@@ -196,3 +196,16 @@ def test_header_missing_or_garbled(tmp_path, good_columns):
     with pytest.raises(TraceError, match=r"column 'current_mV': unit 'mV' is a voltage, "
                                          r'expected a current'):
         read_trace_csv(path)
+
+
+def test_a_supply_voltage_between_adc_levels_is_not_rounded_to_one(tmp_path):
+    # 14 V lies halfway between two levels of the 12-bit 0-20 V channel: a median of the pulse's
+    # readings lands on a level, half a step (2.4 mV) off; the mean does not.
+    step_v = 20.0 / 4095
+    assert abs(14.0 / step_v % 1.0 - 0.5) < 0.01
+    columns = synthesize_trace(SHIPPED, PULSES, sample_rate_hz=200e3, seed=3,
+                               channels=('voltage_v', 'current_a', 'inlet_pressure_pa'))
+    trace = read_trace_csv(_write(tmp_path / 'trace.csv', columns), base=SHIPPED)
+    measured = TraceProblem([trace], SHIPPED).segments[1].conditions
+    assert measured['supply_voltage_v'] == pytest.approx(14.0, abs=0.25 * step_v)
+    assert measured['inlet_pressure_pa'] == pytest.approx(3e5, rel=1e-3)
