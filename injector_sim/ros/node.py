@@ -8,7 +8,9 @@ Timing lives in the core.
 
 Threads: the executor runs the input, parameter and status callbacks; a sampler thread wakes
 every ``1/batch_rate_hz`` (200 Hz by default) of the steady clock and publishes the grid samples
-that came due. One lock serialises them.
+that came due. One lock serialises their calls on the core; what they return is queued in that
+order and published after the lock is released (:meth:`InjectorNode.flush`), so an input never
+waits for the sampler's DDS writes (28 topics at 1 kHz with 4 injectors) nor writes them itself.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import operator
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Sequence
 from functools import partial
 
@@ -163,6 +166,11 @@ class InjectorNode(Node):
         self.lock = threading.Lock()
         self.sampler_waiting = False
         """Set while the sampler waits for the lock: input callbacks yield to it first."""
+        self._outbox: deque[Batch | DiagnosticArray] = deque()
+        """Batches the core returned and statuses, in its order, not yet published (appended
+        under ``lock``, published under ``publish_lock``)."""
+        self.publish_lock = threading.Lock()
+        """Held by the one thread publishing the outbox (:meth:`flush`)."""
         self.server = InjectorServer(params, settings, clock=self._now_ns,
                                      label=self.get_fully_qualified_name(), log=self.log)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -211,10 +219,11 @@ class InjectorNode(Node):
 
     def destroy_interface(self) -> None:
         """Destroy what :meth:`create_interface` made (a managed node's cleanup, shutdown)."""
-        with self.lock:
+        with self.lock, self.publish_lock:
             entities, self._interface = self._interface, []
             self._outputs = {}
             self.pub_diagnostics = None
+            self._outbox.clear()
         destroy = {Publisher: self.destroy_publisher, Subscription: self.destroy_subscription,
                    Service: self.destroy_service, Timer: self.destroy_timer}
         for entity in entities:
@@ -295,7 +304,8 @@ class InjectorNode(Node):
                 self.sampler_waiting = True
                 with self.lock:
                     self.sampler_waiting = False
-                    self.serve()
+                    self._publish(self.server.catch_up())
+                self.flush()
                 if not announced:
                     announced = True
                     self._after_first_batch()
@@ -328,15 +338,33 @@ class InjectorNode(Node):
     def serve(self) -> None:
         """Publish every grid sample that is due, for every injector (hold ``lock``)."""
         self._publish(self.server.catch_up())
+        self.flush()
 
     def _publish(self, batches: list[Batch]) -> None:
-        if self.pub_diagnostics is None:
-            return  # a managed node before configure or after cleanup: no topics
-        for batch in batches:
-            if batch.samples:
-                self._outputs[batch.injector.name].publish(batch.samples, batch.stamps_ns)
-            if batch.reports:
-                self._publish_reports(batch.injector.label, batch.reports)
+        """Queue what the core returned for :meth:`flush` (hold ``lock``: the queue keeps the
+        core's order)."""
+        if self.pub_diagnostics is not None:  # else a managed node without topics
+            self._outbox.extend(batches)
+
+    def flush(self, wait: bool = True) -> None:
+        """Publish what is queued, in order. ``wait`` False: if another thread is publishing,
+        leave it to that one (which looks again after it let go)."""
+        outbox = self._outbox
+        while outbox:
+            if not self.publish_lock.acquire(blocking=wait):
+                return
+            try:
+                while outbox:
+                    item = outbox.popleft()
+                    if isinstance(item, DiagnosticArray):
+                        self.pub_diagnostics.publish(item)
+                        continue
+                    if item.samples:
+                        self._outputs[item.injector.name].publish(item.samples, item.stamps_ns)
+                    if item.reports:
+                        self._publish_reports(item.injector.label, item.reports)
+            finally:
+                self.publish_lock.release()
 
     # Inputs (executor thread).
     def _before_input(self) -> None:
@@ -354,10 +382,13 @@ class InjectorNode(Node):
         self._before_input()
         with self.lock:
             self._publish(self.server.command(name, msg.data).batches)
+        self.flush(wait=False)
 
     def _on_schedule(self, msg: JointTrajectory) -> None:
         """This message and every one waiting behind it (a backlog of rolling-horizon copies
-        after the node fell behind), in order, in one callback."""
+        after the node fell behind), in order, in one callback. What the core returns (the
+        grid up to the receipt of a late injection, its input sample) is left to the
+        sampler's next :meth:`flush`: the next message may be waiting already."""
         if self._inactive('schedule'):
             return
         messages = [msg, *take_pending(self._schedule_subscription)]
@@ -374,6 +405,7 @@ class InjectorNode(Node):
         self._before_input()
         with self.lock:
             self._publish(self.server.supply_voltage(msg.data).batches)
+        self.flush(wait=False)
 
     def _on_reset(self, request, response):
         with self.lock:
@@ -381,6 +413,7 @@ class InjectorNode(Node):
                 self._publish(self.server.reset())
             else:  # inactive: the time since deactivation is not sampled
                 self.server.restart()
+        self.flush()
         response.success = True
         response.message = (f'{len(self.server.injectors)} injector(s) seated, schedules, '
                             'gate and counters cleared')
@@ -392,6 +425,7 @@ class InjectorNode(Node):
         self._before_input()
         with self.lock:
             self._publish(self.server.gate(name, msg.data).batches)
+        self.flush(wait=False)
 
     # Parameters.
     def _on_set_parameters(self, parameters) -> SetParametersResult:
@@ -402,6 +436,7 @@ class InjectorNode(Node):
             except ParameterError as error:
                 return SetParametersResult(successful=False, reason=str(error))
             self._publish(batches)
+        self.flush()
         return SetParametersResult(successful=True)
 
     # Diagnostics.
@@ -427,8 +462,10 @@ class InjectorNode(Node):
             if summaries and self.pub_diagnostics is not None:
                 matched = {MATCHED_PUBLISHERS_KEY:
                            self._schedule_subscription.get_publisher_count()}
-                self.pub_diagnostics.publish(diagnostic_array(self._now_ns(), [
+                self._outbox.append(diagnostic_array(self._now_ns(), [
                     injector_status(s, self.lifecycle_state, matched) for s in summaries]))
+        if not self.serving:  # else the sampler's next flush: after the reports it counts
+            self.flush()
 
 
 class ManagedInjectorNode(LifecycleNodeMixin, InjectorNode):
@@ -465,6 +502,7 @@ class ManagedInjectorNode(LifecycleNodeMixin, InjectorNode):
         self.stop_serving()
         with self.lock:
             self._publish(self.server.reset())
+        self.flush()
         self.lifecycle_state = 'inactive'
         return super().on_deactivate(state)
 

@@ -175,6 +175,10 @@ class ServedInjector:
         the node clock [ns], until their report is issued."""
         self.last_lateness_s = 0.0
         self.max_lateness_s = 0.0
+        self.min_schedule_margin_s: float | None = None
+        """Since the previous summary, the least time a new scheduled injection arrived
+        before its intended start [s] (negative: late by that much); None: none arrived.
+        How much of the sender's lead the link and a busy node left."""
         self.injected_mass_total_kg = 0.0
         """Sum of the injected mass of every pulse reported so far."""
         self.supply = supply if supply is not None else SupplyInput()
@@ -371,7 +375,13 @@ class ServedInjector:
         self.counters = dict.fromkeys(COUNTERS, 0)
         self._counters_at_summary = dict(self.counters)
         self.last_lateness_s = self.max_lateness_s = 0.0
+        self.min_schedule_margin_s = None
         self.injected_mass_total_kg = 0.0
+
+    def note_schedule_margin(self, margin_s: float) -> None:
+        """A new scheduled injection arrived ``margin_s`` before its intended start."""
+        if self.min_schedule_margin_s is None or margin_s < self.min_schedule_margin_s:
+            self.min_schedule_margin_s = margin_s
 
     def fast_forward(self, t_s: float) -> None:
         """Continue from about ``t_s`` with a fresh stepper that has the same inputs (the
@@ -432,12 +442,14 @@ class ServedInjector:
         before = self._counters_at_summary
         rises = {k: c[k] - before[k] for k in PROBLEM_COUNTERS if c[k] > before[k]}
         self._counters_at_summary = dict(c)
+        margin_s, self.min_schedule_margin_s = self.min_schedule_margin_s, None
         stepper = self.stepper
         values = {'mode': Mode(stepper.mode).name.lower(), 'fault': self.fault,
                   'model_time_s': stepper.t_s, 'gate': self.gate,
                   'pending_parameters': self.pending_params is not None,
                   'pending_scheduled': len(self.scheduled),
                   'last_lateness_s': self.last_lateness_s, 'max_lateness_s': self.max_lateness_s,
+                  'min_schedule_margin_s': margin_s,
                   'injected_mass_total_kg': self.injected_mass_total_kg,
                   'supply_voltage_v': stepper.supply_voltage_v,
                   'params_id': params_id(self.params),

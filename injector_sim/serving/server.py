@@ -1,7 +1,6 @@
 """Serving injectors in real time on a clock: what to publish, when, and what an input does.
 
-ROS-free: the host (the node) gives the clock reading and a log sink, and publishes the
-:class:`Batch` es the calls return. Timing:
+ROS-free: the host (the node) gives the clock and a log sink, and publishes the batches. Timing:
 
 - The first clock reading > 0 fixes the origin, rounded down to a multiple of the sample
   period. Grid instant k is ``origin + k * period`` in integer nanoseconds, model time
@@ -362,6 +361,7 @@ class InjectorServer:
         counters['commands'] += 1
         counters['scheduled_commands'] += 1
         outcome.accepted += 1
+        injector.note_schedule_margin((start_ns - t_ns) / NS_PER_S)
         if start_ns > t_ns:
             injector.push_scheduled(start_ns, width_s)
             return

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import re
+import threading
 from pathlib import Path
 
 import pytest
@@ -35,7 +36,12 @@ from injector_sim.ros.diagnostics import injector_status, pulse_status  # noqa: 
 from injector_sim.ros.node import InjectorNode  # noqa: E402
 from injector_sim.ros.parameters import setting_descriptor  # noqa: E402
 from injector_sim.ros.qos import output_qos  # noqa: E402
-from injector_sim.ros.schedule import matched_publishers, schedule_qos  # noqa: E402
+from injector_sim.ros.schedule import (  # noqa: E402
+    Injection,
+    horizon_message,
+    matched_publishers,
+    schedule_qos,
+)
 from injector_sim.ros.waiting import wait_for  # noqa: E402
 from injector_sim.serving import (  # noqa: E402
     REPORT_COUNTERS,
@@ -408,6 +414,47 @@ def test_the_status_counts_the_schedule_publishers_the_node_matched(harness):
     h.node.publish_summary()
     assert h.wait(lambda: len(h.statuses(': status')) == 2)
     assert matched_publishers(h.statuses(': status')[-1].values) == 1
+
+
+def test_a_schedule_is_taken_while_the_outputs_are_being_written(harness):
+    """The sampler writes the outputs after letting go of the model's lock, and a
+    ``~/schedule`` callback writes none: an injection waits for no DDS write (at 1 kHz with 4
+    injectors those were most of the node's CPU, and injections waited behind them). With the
+    writing held up on purpose, the injection is taken, and once writing resumes the samples
+    come out in order and the injection starts exactly at its instant."""
+    h = harness()
+    h.set_clock(T0_NS)
+    publisher = h.driver.create_publisher(JointTrajectory, '/injector/schedule', schedule_qos())
+    assert h.wait(lambda: publisher.get_subscription_count() == 1)
+    start_ns = T0_NS + 20 * MS
+    counters = h.counters()
+    holding, taken, gave_up = threading.Event(), threading.Event(), []
+
+    def write_slowly() -> None:  # a sampler busy writing (until taken, 10 s at most)
+        with h.node.publish_lock:
+            holding.set()
+            gave_up.append(not taken.wait(10.0))
+
+    writer = threading.Thread(target=write_slowly)
+    writer.start()
+    assert holding.wait(10.0)
+    h.now_ns = T0_NS + 5 * MS
+    h.clock_pub.publish(Clock(clock=rclpy.time.Time(nanoseconds=h.now_ns).to_msg()))
+    assert h.wait(lambda: h.node.get_clock().now().nanoseconds == h.now_ns)
+    publisher.publish(horizon_message([''], [Injection('', start_ns, 0.002)]))
+    assert h.wait(lambda: counters['scheduled_commands'] == 1)
+    taken.set()
+    writer.join()
+    assert gave_up == [False], 'the schedule callback waited for the writer'
+    assert counters['late_commands'] == 0
+    assert h.wait(h.drained)
+    h.run_to(T0_NS + 40 * MS)
+    stamps = [j[0] for j in h.joints['']]
+    assert stamps == list(range(T0_NS, T0_NS + 41 * MS, MS))
+    assert h.wait(lambda: h.statuses(': pulse'))
+    (report,) = h.statuses(': pulse')
+    v = decode_report_values(values(report))
+    assert (v['start_stamp_ns'], v['lateness_s']) == (start_ns, 0.0)
 
 
 def test_an_injected_fault_shows_in_that_injectors_status(harness):

@@ -193,7 +193,8 @@ def test_summary_rises_are_since_the_previous_summary(feed):
     assert first.rises == {} and first.name == '' and first.label == '/injector'
     assert list(first.values) == ['mode', 'fault', 'model_time_s', 'gate',
                                   'pending_parameters', 'pending_scheduled', 'last_lateness_s',
-                                  'max_lateness_s', 'injected_mass_total_kg', 'supply_voltage_v',
+                                  'max_lateness_s', 'min_schedule_margin_s',
+                                  'injected_mass_total_kg', 'supply_voltage_v',
                                   'params_id', *COUNTERS]
     f.command(-1.0)
     f.command(math.inf)

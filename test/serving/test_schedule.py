@@ -79,6 +79,25 @@ def test_a_late_injection_starts_at_once_and_is_counted_with_its_lateness(feed):
     assert values.rises.get('late_commands') == 1
 
 
+def test_the_status_says_how_much_of_the_lead_was_left(feed):
+    """``min_schedule_margin_s``: since the previous status, the least time a new injection
+    arrived before its start (copies are not new), negative for a late one."""
+    f = feed()
+    f.at(T0_NS)
+    f.run_to(T0_NS + 5 * MS)
+    (first,) = f.server.summary()
+    assert first.values['min_schedule_margin_s'] is None
+    schedule(f, T0_NS + 5 * MS, [(30 * MS, [0.002]), (10 * MS, [0.002])])
+    schedule(f, T0_NS, [(15 * MS, [0.002])])  # a copy of the one 10 ms ahead
+    (ahead,) = f.server.summary()
+    assert ahead.values['min_schedule_margin_s'] == pytest.approx(0.010, abs=1e-12)
+    f.run_to(T0_NS + 60 * MS)
+    schedule(f, T0_NS + 56 * MS, [(0, [0.002])])
+    (late,) = f.server.summary()
+    assert late.values['min_schedule_margin_s'] == pytest.approx(-0.004, abs=1e-12)
+    assert f.server.summary()[0].values['min_schedule_margin_s'] is None
+
+
 def test_beyond_the_horizon_is_rejected_and_counted(feed):
     f = feed(max_schedule_horizon_s=0.5)
     f.at(T0_NS)
