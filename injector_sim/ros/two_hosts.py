@@ -72,7 +72,7 @@ ECU_COUNTERS = ('commands', 'reports', 'in_time', 'late', 'missing_reports',
 """The ECU's per-cylinder counters a run keeps (its status values)."""
 NODE_COUNTERS = ('scheduled_commands', 'late_commands', 'merged_commands', 'rejected_commands',
                  'beyond_horizon_commands', 'schedule_overflows', 'dropped_scheduled',
-                 'pending_scheduled', 'pulses', 'skipped_samples', 'overruns')
+                 'pending_scheduled', 'pulses', 'skipped_pulses', 'skipped_samples', 'overruns')
 """The node's per-injector counters a run keeps (its status values)."""
 
 
@@ -306,7 +306,9 @@ def injection_fates(counts: Mapping[str, int]) -> dict[str, int]:
     """What became of the injections the ECU sent, from its counters and the node's (a
     cylinder's or the totals): ``received`` by the node, ``never_reached`` it, ``executed``
     (pulses), ``merged`` into another pulse, ``rejected`` (width, horizon, overflow),
-    ``dropped`` (waiting at a reset), ``late`` (started on receipt), ``node_unaccounted``
+    ``dropped`` (waiting at a reset), ``skipped`` (inside a fast-forward of a node fallen
+    more than ``max_catch_up_s`` behind: no report), ``late`` (started on receipt),
+    ``node_unaccounted``
     (received but neither executed nor counted), and the ECU's side: ``matched`` (in time or
     late, by intended start), ``missing`` (no report matched: a later one was) and
     ``pending`` (no report yet)."""
@@ -314,11 +316,13 @@ def injection_fates(counts: Mapping[str, int]) -> dict[str, int]:
                 + counts['schedule_overflows'])
     received = counts['scheduled_commands'] + rejected
     executed = counts['pulses']
-    counted = executed + counts['merged_commands'] + rejected + counts['dropped_scheduled']
+    counted = (executed + counts['merged_commands'] + rejected + counts['dropped_scheduled']
+               + counts['skipped_pulses'])
     return {'sent': counts['commands'], 'received': received,
             'never_reached': counts['commands'] - received, 'executed': executed,
             'merged': counts['merged_commands'], 'rejected': rejected,
-            'dropped': counts['dropped_scheduled'], 'late': counts['late_commands'],
+            'dropped': counts['dropped_scheduled'], 'skipped': counts['skipped_pulses'],
+            'late': counts['late_commands'],
             'node_unaccounted': received - counted,
             'matched': counts['in_time'] + counts['late'], 'missing': counts['missing_reports'],
             'pending': (counts['commands'] - counts['in_time'] - counts['late']

@@ -36,7 +36,8 @@ COUNTERS = ('commands', 'merged_commands', 'rejected_commands', 'scheduled_comma
             'supply_voltage_changes', 'rejected_supply_voltages', 'failed_supply_models',
             'gate_edges', 'samples',
             'input_samples', 'coalesced_input_samples', 'overruns', 'skipped_samples',
-            'fast_forwards', 'pulses', 'warned_pulses', 'parameter_changes', 'clock_resets',
+            'fast_forwards', 'skipped_pulses', 'pulses', 'warned_pulses', 'parameter_changes',
+            'clock_resets',
             'fault_changes')
 """Every counter of an injector, in the order of its status."""
 
@@ -44,7 +45,7 @@ PROBLEM_COUNTERS = ('rejected_commands', 'merged_commands', 'late_commands',
                     'beyond_horizon_commands', 'schedule_overflows', 'dropped_scheduled',
                     'late_revisions',
                     'rejected_supply_voltages', 'failed_supply_models',
-                    'overruns', 'clock_resets', 'fast_forwards')
+                    'overruns', 'clock_resets', 'fast_forwards', 'skipped_pulses')
 """Counters whose rise since the last summary makes the status a warning."""
 
 STARTED_MEMORY = 4096
@@ -390,10 +391,13 @@ class ServedInjector:
         For long forward jumps of the clock: the model forgets its state within a few time
         constants (milliseconds), so after the restart and the exact integration up to the end
         of the jump it is back on the same trajectory. The restart instant is moved back by
-        less than one PWM period so that the hold PWM keeps its phase."""
+        less than one PWM period so that the hold PWM keeps its phase. A pulse wholly inside
+        the stretch not integrated has no report: counted (``skipped_pulses``)."""
         old = self.stepper
         self.cut_reports('report cut by a forward clock jump (fast-forwarded)')
         running = [(a, b) for a, b in old.schedule.intervals if b > t_s]
+        self.counters['skipped_pulses'] += sum(1 for a, b in old.schedule.intervals
+                                               if a >= old.t_s and b <= t_s)
         pwm = old.model.pwm
         t0_s = t_s
         for a, _ in running:

@@ -276,6 +276,23 @@ def test_forward_jump_is_fast_forwarded_onto_the_exact_trajectory(feed):
     assert cut.start_ns == t_gate_ns
 
 
+def test_pulses_inside_a_fast_forward_are_counted(feed):
+    """A node starved beyond ``max_catch_up_s``: scheduled injections that start and end in
+    the stretch it does not integrate have no report, each counted (``skipped_pulses``), so
+    every injection received is a pulse, merged, rejected or skipped."""
+    f = feed()
+    f.at(T0_NS)
+    f.run_to(T0_NS + 5 * MS)
+    starts_ms = (100, 300, 500, 700, 900)
+    outcome = f.server.schedule(T0_NS, [''], [(t * MS, [0.002]) for t in starts_ms])
+    f.take(outcome.batches)
+    f.at(T0_NS + 3000 * MS)  # skipped to 2.75 s, restarted 1 s before: after every pulse
+    c = f.counters()
+    assert c['fast_forwards'] == 1 and c['scheduled_commands'] == 5
+    assert (c['pulses'], c['skipped_pulses']) == (0, 5)
+    assert f.server.summary()[0].rises['skipped_pulses'] == 5
+
+
 def test_huge_forward_jump_restarts_near_its_end(feed):
     """+1 h with the gate on and peak_hold: integrating through would be 7.2 million PWM edges;
     the model restarts max_catch_up_s before the end of the jump instead."""
