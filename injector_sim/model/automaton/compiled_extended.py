@@ -163,20 +163,39 @@ def _start(c, kn, y, t_s, mode, previous, reason, level, open_coil, h0, counts, 
     return mode, open_coil, restart
 
 
-@kernel
-def run_extended_schedule(c, aux, edge_t, edge_level, targets, knots, trans, reports, rs,
-                          counts, stopped_at):
-    """Run the extended automaton from rest (SEATED, no current, switch OFF) at t = 0 through
-    the drive edges (``edge_t``, ``edge_level``), advancing to each of ``targets`` in turn as
-    :meth:`ExtendedStepper.advance_to` does (the state there counts towards the report's
-    peaks, like a sample), then closing the open report at the last target as
-    :meth:`~ExtendedStepper.finish` does.
+# The automaton's state between calls of :func:`advance_to` (one float array): mode, switch
+# level, open coil, bounce count, first seat contact after the pulse (NaN none), knots of the
+# segment, knots tracked, pending exit code (-1 none; its row in ``exit_row``), next input,
+# where a reconduction stopped the run.
+S_MODE, S_LEVEL, S_OPEN_COIL, S_BOUNCES, S_FIRST_SEAT, S_NK, S_TRACKED, S_EXIT, S_INPUT, \
+    S_STOPPED_AT = range(10)
+STATE_LEN = 10
+RUNNING, COLLAPSED, RECONDUCTED = 0, -2, -3
+"""What :func:`advance_to` returns besides the knots and the state."""
 
-    ``c``: :func:`extended_kernels.extended_config`; ``aux``: the ``A_*`` constants;
-    ``knots``: scratch rows (t, h, y, dy/dt; grown as needed); ``trans``, ``reports``, ``rs``
-    and ``counts`` as :func:`~injector_sim.model.automaton.compiled_automaton.run_schedule`'s. A
-    reconduction (not modelled) stops the run: ``counts[STATUS]`` is ``STATUS_RECONDUCT``,
-    its instant ``stopped_at[0]``."""
+
+@jitable
+def enter(c, aux, kn, st, y, t_s, mode, counts, trans, rs):
+    """The automaton at rest at ``t_s`` in ``mode`` with state ``y`` (the run's start, as
+    :meth:`ExtendedStepper.__init__` enters it): ``st`` filled in."""
+    st[S_LEVEL] = _OFF
+    mode, open_coil, _ = _start(c, kn, y, t_s, mode, -1, 0, _OFF, False, aux[A_H0], counts,
+                                trans, rs)
+    st[S_MODE], st[S_OPEN_COIL] = mode, 1.0 if open_coil else 0.0
+    st[S_BOUNCES], st[S_FIRST_SEAT] = 0, math.nan
+    st[S_NK], st[S_TRACKED], st[S_EXIT], st[S_INPUT], st[S_STOPPED_AT] = 1, 0, -1, 0, math.nan
+
+
+@jitable
+def advance_to(c, aux, kn, st, exit_row, in_t, in_level, in_volts, n_inputs, after_s, target,
+               counts, trans, rs, reports, report_volts):
+    """:meth:`ExtendedStepper.advance_to` ``target``: the segment exits and the inputs
+    ``in_t[st[S_INPUT]:n_inputs]`` (the drive level after each, ``in_level``; the supply
+    voltage from then on, ``in_volts``, NaN: unchanged, written to ``c``) in time order, the
+    next input after them at ``after_s``; then the state at ``target`` counts towards the
+    report's peaks, like a sample. Each report written gets the supply in force then in
+    ``report_volts``. Returns (knots, state at ``target``, :data:`RUNNING` or why it
+    stopped); the automaton's state is in ``st``."""
     p, circuit = ek._moving(c), ek._circuit(c)
     code, n = int(c[ek._KIND]), ek._size(c)
     size = n + 9
@@ -184,123 +203,161 @@ def run_extended_schedule(c, aux, edge_t, edge_level, targets, knots, trans, rep
     collapse = aux[A_COLLAPSE] != 0.0
     contacts = aux[A_CONTACTS] != 0.0
     h0 = aux[A_H0]
-    n_edges = edge_t.shape[0]
-    kn = knots
-    exit_row = np.empty(kn.shape[1])
-    y = np.zeros(size)
-    level = _OFF
-    mode, open_coil, _ = _start(c, kn, y, 0.0, _SEATED, -1, 0, level, False, h0, counts,
-                                trans, rs)
-    nk = 1
-    tracked = 0
-    bounces = 0
-    first_seat_s = math.nan
-    exit_code = -1
-    e = 0
-    next_edge = edge_t[0] if n_edges > 0 else math.inf
-    for target in targets:
-        while True:
-            if exit_code < 0:
-                kn, nk, exit_code = _extend(c, kn, nk, min(target, next_edge), next_edge,
-                                            mode, level, open_coil, exit_row, counts)
-                if exit_code == -2:
-                    return
-            t_exit = exit_row[0] if exit_code >= 0 else math.inf
-            if t_exit <= target and t_exit <= next_edge:
-                y = exit_row[2:2 + size].copy()
-                tracked = _track_until(rs, kn, tracked, nk, t_exit, code, n, circuit)
-                cr.track(rs, electrical_current(code, y[0], y[n], circuit), y[n])
-                new_mode, reason = mode, _REASON_OF_EXIT[exit_code]
-                if exit_code == _X_SEAT or exit_code == _X_STOP:
-                    at_seat = exit_code == _X_SEAT
-                    x_contact = 0.0 if at_seat else stroke
-                    y[n] = x_contact
-                    pressure = c[ek._SEATED_FORCE] if at_seat \
-                        else ek.table_pressure_force_n(c, x_contact)
-                    driving = electrical_force(code, y[0], y[n - 1], x_contact, p, circuit) \
-                        - physics.spring_force_n(x_contact, p) - pressure
-                    into = (-driving if at_seat else driving) / mass
-                    velocity, rests, _ = impact_outcome(
-                        contacts, aux[A_SEAT_E] if at_seat else aux[A_STOP_E], aux[A_CAPTURE],
-                        at_seat, y[n + 1], into, mass)
-                    captured = rests or bounces >= MAX_BOUNCES_PER_CONTACT
-                    if captured and not rests and rs[cr.R_OPEN] != 0.0:
-                        cr.flag(rs, cr.W_CAPTURED)
-                    y[n + 1] = 0.0 if captured else velocity
-                    if not at_seat:  # ExtendedStepper._contact
-                        cr.reached_stop(rs, t_exit)
-                        if rs[cr.R_OPEN] != 0.0 and not captured:
-                            rs[cr.STOP_BOUNCES] += 1.0
-                    elif rs[cr.R_OPEN] != 0.0 and rs[cr.R_IN_PULSE] == 0.0:
-                        if math.isnan(first_seat_s):
-                            first_seat_s = t_exit
-                        if not captured:
-                            rs[cr.SEAT_BOUNCES] += 1.0
-                    if captured:
-                        new_mode = _SEATED if at_seat else _OPEN
-                        bounces = 0
-                    else:
-                        bounces += 1
-                        new_mode, reason = _MOVING, _BOUNCE
-                elif exit_code == _X_REVERSE:
-                    y[n + 1] = 0.0
-                elif exit_code == _X_RECONDUCT:
-                    counts[cr.STATUS] = cr.STATUS_RECONDUCT
-                    stopped_at[0] = t_exit
-                    return
-                elif exit_code == _X_BREAKAWAY or exit_code == _X_RELEASE:
-                    new_mode = _MOVING
-                    y[n + 1] = 0.0
-                    bounces = 0
-                else:  # current zero: the switch blocks (Electrical.cut)
-                    y[0] = 0.0
-                    open_coil = True
-                if new_mode == _SEATED and mode == _MOVING:  # ExtendedStepper._seated
-                    first, first_seat_s = first_seat_s, math.nan
-                    if rs[cr.R_OPEN] != 0.0 and rs[cr.R_IN_PULSE] == 0.0:
-                        rs[cr.FULL_CLOSE] = (t_exit if math.isnan(first) else first) \
-                            - (rs[cr.START] + rs[cr.WIDTH])
-                        cr.finalize(rs, reports, counts, y[n + 2])
-                t_new, previous = t_exit, mode
-            elif next_edge <= target:
-                t_new, previous, new_mode, reason = next_edge, mode, mode, cr.EDGE
-                if kn[nk - 1, 0] == t_new:
-                    y = kn[nk - 1, 2:2 + size].copy()
-                else:
-                    y = _state_at(kn, nk, t_new, size)
-                tracked = _track_until(rs, kn, tracked, nk, t_new, code, n, circuit)
-                current = electrical_current(code, y[0], y[n], circuit)
-                cr.track(rs, current, y[n])
-                old_level = level
-                level = int(edge_level[e])
-                e += 1
-                next_edge = edge_t[e] if e < n_edges else math.inf
-                if old_level == _OFF and level != _OFF:
-                    cr.report_start(rs, reports, counts, t_new, y[n + 2], mode != _SEATED)
-                    first_seat_s = math.nan
-                elif level == _OFF and old_level != _OFF:
-                    cr.report_end(rs, reports, counts, t_new, y[n + 2], mode == _SEATED)
-                if level != _OFF:
-                    open_coil = False
-                if level == _OFF and current != 0.0 and collapse:
-                    y[0] = 0.0  # Electrical.cut: the coil current, not the eddy flux
-                    open_coil = True
-            else:
+    mode, level, open_coil = int(st[S_MODE]), int(st[S_LEVEL]), st[S_OPEN_COIL] != 0.0
+    bounces, first_seat_s = int(st[S_BOUNCES]), st[S_FIRST_SEAT]
+    nk, tracked, exit_code, e = int(st[S_NK]), int(st[S_TRACKED]), int(st[S_EXIT]), \
+        int(st[S_INPUT])
+    written = counts[cr.N_REPORTS]
+    next_edge = in_t[e] if e < n_inputs else after_s
+    y = np.empty(0)
+    status = RUNNING
+    while True:
+        if exit_code < 0:
+            kn, nk, exit_code = _extend(c, kn, nk, min(target, next_edge), next_edge,
+                                        mode, level, open_coil, exit_row, counts)
+            if exit_code == -2:
+                status = COLLAPSED
                 break
-            mode, open_coil, restart = _start(c, kn, y, t_new, new_mode, previous, reason,
-                                              level, open_coil, h0, counts, trans, rs)
-            if restart:
+        t_exit = exit_row[0] if exit_code >= 0 else math.inf
+        if t_exit <= target and t_exit <= next_edge:
+            y = exit_row[2:2 + size].copy()
+            tracked = _track_until(rs, kn, tracked, nk, t_exit, code, n, circuit)
+            cr.track(rs, electrical_current(code, y[0], y[n], circuit), y[n])
+            new_mode, reason = mode, _REASON_OF_EXIT[exit_code]
+            if exit_code == _X_SEAT or exit_code == _X_STOP:
+                at_seat = exit_code == _X_SEAT
+                x_contact = 0.0 if at_seat else stroke
+                y[n] = x_contact
+                pressure = c[ek._SEATED_FORCE] if at_seat \
+                    else ek.table_pressure_force_n(c, x_contact)
+                driving = electrical_force(code, y[0], y[n - 1], x_contact, p, circuit) \
+                    - physics.spring_force_n(x_contact, p) - pressure
+                into = (-driving if at_seat else driving) / mass
+                velocity, rests, _ = impact_outcome(
+                    contacts, aux[A_SEAT_E] if at_seat else aux[A_STOP_E], aux[A_CAPTURE],
+                    at_seat, y[n + 1], into, mass)
+                captured = rests or bounces >= MAX_BOUNCES_PER_CONTACT
+                if captured and not rests and rs[cr.R_OPEN] != 0.0:
+                    cr.flag(rs, cr.W_CAPTURED)
+                y[n + 1] = 0.0 if captured else velocity
+                if not at_seat:  # ExtendedStepper._contact
+                    cr.reached_stop(rs, t_exit)
+                    if rs[cr.R_OPEN] != 0.0 and not captured:
+                        rs[cr.STOP_BOUNCES] += 1.0
+                elif rs[cr.R_OPEN] != 0.0 and rs[cr.R_IN_PULSE] == 0.0:
+                    if math.isnan(first_seat_s):
+                        first_seat_s = t_exit
+                    if not captured:
+                        rs[cr.SEAT_BOUNCES] += 1.0
+                if captured:
+                    new_mode = _SEATED if at_seat else _OPEN
+                    bounces = 0
+                else:
+                    bounces += 1
+                    new_mode, reason = _MOVING, _BOUNCE
+            elif exit_code == _X_REVERSE:
+                y[n + 1] = 0.0
+            elif exit_code == _X_RECONDUCT:
+                st[S_STOPPED_AT] = t_exit
+                status = RECONDUCTED
+                break
+            elif exit_code == _X_BREAKAWAY or exit_code == _X_RELEASE:
+                new_mode = _MOVING
+                y[n + 1] = 0.0
                 bounces = 0
-            nk, tracked, exit_code = 1, 0, -1
+            else:  # current zero: the switch blocks (Electrical.cut)
+                y[0] = 0.0
+                open_coil = True
+            if new_mode == _SEATED and mode == _MOVING:  # ExtendedStepper._seated
+                first, first_seat_s = first_seat_s, math.nan
+                if rs[cr.R_OPEN] != 0.0 and rs[cr.R_IN_PULSE] == 0.0:
+                    rs[cr.FULL_CLOSE] = (t_exit if math.isnan(first) else first) \
+                        - (rs[cr.START] + rs[cr.WIDTH])
+                    cr.finalize(rs, reports, counts, y[n + 2])
+            t_new, previous = t_exit, mode
+        elif next_edge <= target:
+            t_new, previous, new_mode, reason = next_edge, mode, mode, cr.EDGE
+            if kn[nk - 1, 0] == t_new:
+                y = kn[nk - 1, 2:2 + size].copy()
+            else:
+                y = _state_at(kn, nk, t_new, size)
+            tracked = _track_until(rs, kn, tracked, nk, t_new, code, n, circuit)
+            current = electrical_current(code, y[0], y[n], circuit)
+            cr.track(rs, current, y[n])
+            old_level = level
+            level = int(in_level[e])
+            if not math.isnan(in_volts[e]):
+                c[ek.SUPPLY_VOLTAGE] = in_volts[e]
+            e += 1
+            next_edge = in_t[e] if e < n_inputs else after_s
+            if old_level == _OFF and level != _OFF:
+                cr.report_start(rs, reports, counts, t_new, y[n + 2], mode != _SEATED)
+                first_seat_s = math.nan
+            elif level == _OFF and old_level != _OFF:
+                cr.report_end(rs, reports, counts, t_new, y[n + 2], mode == _SEATED)
+            if level != _OFF:
+                open_coil = False
+            if level == _OFF and current != 0.0 and collapse:
+                y[0] = 0.0  # Electrical.cut: the coil current, not the eddy flux
+                open_coil = True
+        else:
+            break
+        while written < counts[cr.N_REPORTS]:
+            report_volts[written] = c[ek.SUPPLY_VOLTAGE]
+            written += 1
+        mode, open_coil, restart = _start(c, kn, y, t_new, new_mode, previous, reason,
+                                          level, open_coil, h0, counts, trans, rs)
+        if restart:
+            bounces = 0
+        nk, tracked, exit_code = 1, 0, -1
+    if status == RUNNING:
         # The state at the target (a sample): its current and clamped lift count.
         tracked = _track_until(rs, kn, tracked, nk, target, code, n, circuit)
         if exit_code < 0 and kn[nk - 1, 0] < target:
             kn, nk, exit_code = _extend(c, kn, nk, target, next_edge, mode, level, open_coil,
                                         exit_row, counts)
             if exit_code == -2:
-                return
-        y = _state_at(kn, nk, target, size)
-        lift = min(max(y[n], 0.0), stroke)
-        cr.track(rs, electrical_current(code, y[0], lift, circuit), lift)
+                status = COLLAPSED
+        if status == RUNNING:
+            y = _state_at(kn, nk, target, size)
+            lift = min(max(y[n], 0.0), stroke)
+            cr.track(rs, electrical_current(code, y[0], lift, circuit), lift)
+    st[S_MODE], st[S_LEVEL], st[S_OPEN_COIL] = mode, level, 1.0 if open_coil else 0.0
+    st[S_BOUNCES], st[S_FIRST_SEAT] = bounces, first_seat_s
+    st[S_NK], st[S_TRACKED], st[S_EXIT], st[S_INPUT] = nk, tracked, exit_code, e
+    return kn, y, status
+
+
+@kernel
+def run_extended_schedule(c, aux, edge_t, edge_level, targets, knots, trans, reports, rs,
+                          counts, stopped_at):
+    """Run the extended automaton from rest (SEATED, no current, switch OFF) at t = 0 through
+    the drive edges (``edge_t``, ``edge_level``), advancing to each of ``targets`` in turn as
+    :meth:`ExtendedStepper.advance_to` does (:func:`advance_to`), then closing the open
+    report at the last target as :meth:`~ExtendedStepper.finish` does.
+
+    ``c``: :func:`extended_kernels.extended_config`; ``aux``: the ``A_*`` constants;
+    ``knots``: scratch rows (t, h, y, dy/dt; grown as needed); ``trans``, ``reports``, ``rs``
+    and ``counts`` as :func:`~injector_sim.model.automaton.compiled_automaton.run_schedule`'s. A
+    reconduction (not modelled) stops the run: ``counts[STATUS]`` is ``STATUS_RECONDUCT``,
+    its instant ``stopped_at[0]``."""
+    n_edges = edge_t.shape[0]
+    volts = np.full(n_edges, math.nan)
+    report_volts = np.empty(reports.shape[0])
+    kn = knots
+    st = np.empty(STATE_LEN)
+    exit_row = np.empty(kn.shape[1])
+    y = np.zeros(ek._size(c) + 9)
+    enter(c, aux, kn, st, y, 0.0, _SEATED, counts, trans, rs)
+    for target in targets:
+        kn, y, status = advance_to(c, aux, kn, st, exit_row, edge_t, edge_level, volts,
+                                   n_edges, math.inf, target, counts, trans, rs, reports,
+                                   report_volts)
+        if status == RECONDUCTED:
+            counts[cr.STATUS] = cr.STATUS_RECONDUCT
+            stopped_at[0] = st[S_STOPPED_AT]
+            return
+        if status == COLLAPSED:
+            return
     if rs[cr.R_OPEN] != 0.0:
-        cr.finalize(rs, reports, counts, y[n + 2])
+        cr.finalize(rs, reports, counts, y[ek._size(c) + 2])
