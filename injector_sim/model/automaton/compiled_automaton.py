@@ -467,15 +467,7 @@ class CompiledAutomaton:
                               warm_up=False)
         self.model = model
         self.config = model.config
-        contacts = model.ext.contacts
-        aux = np.zeros(ce.AUX_LEN)
-        aux[ce.A_COLLAPSE] = 1.0 if model.drive.current_after_edge_a(SwitchLevel.OFF, 1.0) \
-            == 0.0 else 0.0
-        aux[ce.A_CONTACTS] = 1.0 if contacts.enabled else 0.0
-        aux[ce.A_SEAT_E] = contacts.seat.restitution_coefficient
-        aux[ce.A_STOP_E] = contacts.stop.restitution_coefficient
-        aux[ce.A_CAPTURE] = contacts.seat.capture_height_m
-        aux[ce.A_H0] = min(1e-6, max_step_s)
+        aux = ce.constants(model)
         self.hold = aux
         """The contacts' and the drive edges' constants (:mod:`compiled_extended`)."""
         self._knots = np.empty((4096, 2 + 2 * (model.size + 9)))

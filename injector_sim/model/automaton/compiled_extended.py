@@ -25,7 +25,7 @@ from injector_sim.model.automaton import compiled_reports as cr
 from injector_sim.model.automaton.base import Mode
 from injector_sim.model.elements import physics
 from injector_sim.model.elements.contacts import MAX_BOUNCES_PER_CONTACT, impact_outcome
-from injector_sim.model.elements.drivers import blocks_at_zero
+from injector_sim.model.elements.drivers import SwitchLevel, blocks_at_zero
 from injector_sim.model.elements.electrical import electrical_current, electrical_force
 from injector_sim.model.solver import extended_kernels as ek
 from injector_sim.model.solver.jit import jitable, kernel
@@ -41,9 +41,27 @@ _X_BREAKAWAY, _X_CURRENT_ZERO, _X_RECONDUCT, _X_RELEASE, _X_REVERSE, _X_SEAT, _X
     ek.EXIT_KINDS.index(k) for k in ('breakaway', 'current_zero', 'reconduct', 'release',
                                      'reverse', 'seat', 'stop'))
 
-# The contact and edge constants array (:class:`~compiled_automaton.CompiledAutomaton`).
-A_COLLAPSE, A_CONTACTS, A_SEAT_E, A_STOP_E, A_CAPTURE, A_H0 = range(6)
-AUX_LEN = 6
+# The contact and edge constants array (:class:`~compiled_automaton.CompiledAutomaton`), and
+# the static friction the real-time stepper's samples read.
+A_COLLAPSE, A_CONTACTS, A_SEAT_E, A_STOP_E, A_CAPTURE, A_H0, A_STATIC_FRICTION = range(7)
+AUX_LEN = 7
+
+def constants(model) -> np.ndarray:
+    """The ``A_*`` array of an :class:`~injector_sim.model.automaton.extended_stepper.
+    ExtendedModel`: its drive's collapse at the OFF edge, its contacts, the first step, the
+    static friction."""
+    contacts = model.ext.contacts
+    aux = np.zeros(AUX_LEN)
+    aux[A_COLLAPSE] = 1.0 if model.drive.current_after_edge_a(SwitchLevel.OFF, 1.0) == 0.0 \
+        else 0.0
+    aux[A_CONTACTS] = 1.0 if contacts.enabled else 0.0
+    aux[A_SEAT_E] = contacts.seat.restitution_coefficient
+    aux[A_STOP_E] = contacts.stop.restitution_coefficient
+    aux[A_CAPTURE] = contacts.seat.capture_height_m
+    aux[A_H0] = min(1e-6, model.max_step_s)
+    aux[A_STATIC_FRICTION] = model.params.static_friction_n
+    return aux
+
 
 MAX_KNOTS = 200000
 """A segment longer than this many steps is an error (the stepper's limit too)."""

@@ -180,13 +180,15 @@ class CompiledRun:
 
     @property
     def reports(self) -> list[PulseReport]:
-        out = []
-        for row in self.report_rows:
-            fields = {name: None if math.isnan(v) else float(v)
-                      for name, v in zip(REPORT_NUMBER_FIELDS, row[:-1], strict=True)}
-            for name in ('stop_bounces', 'seat_bounces'):
-                fields[name] = int(fields[name])
-            bits = int(row[-1])
-            out.append(PulseReport(**fields, warnings=[w for k, w in enumerate(WARNINGS)
-                                                       if bits & (1 << k)]))
-        return out
+        return [report_of(row) for row in self.report_rows]
+
+
+def report_of(row: np.ndarray) -> PulseReport:
+    """The :class:`PulseReport` of a report row."""
+    fields = {name: None if math.isnan(v) else float(v)
+              for name, v in zip(REPORT_NUMBER_FIELDS, row[:-1], strict=True)}
+    for name in ('stop_bounces', 'seat_bounces'):
+        fields[name] = int(fields[name])
+    bits = int(row[-1])
+    return PulseReport(**fields, warnings=[w for k, w in enumerate(WARNINGS)
+                                           if bits & (1 << k)])

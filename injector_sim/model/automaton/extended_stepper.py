@@ -134,6 +134,15 @@ class ExtendedModel:
         range or at or above the drain clamp voltage."""
         return supply_variant(self.base, volts, self.base._build_at_supply)
 
+    def check_supply_voltage(self, volts: float) -> None:
+        """ValueError where :meth:`at_supply_voltage` would raise, without building the
+        variant (the compiled stepper's supply is a kernel argument, not a model)."""
+        base = self.base
+        if volts == base.params.supply_voltage_v or volts in base._at_supply:
+            return
+        base.params.with_supply_voltage(volts)
+        dataclasses.replace(base.ext.drive, supply_voltage_v=volts)
+
     def _build_at_supply(self, volts: float) -> ExtendedModel:
         """Only the drive depends on the supply: the rest is shared, copied field by field
         (``copy.copy`` and ``dataclasses.replace`` of the whole extension set cost ~50 us,

@@ -13,12 +13,13 @@ automaton runs: callers that take any parameters go through :func:`model_for` an
 from __future__ import annotations
 
 from injector_sim.model.automaton.base import serves_extended
+from injector_sim.model.automaton.compiled_stepper import CompiledExtendedStepper, serves_compiled
 from injector_sim.model.automaton.extended_stepper import ExtendedModel, ExtendedStepper
 from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper
 from injector_sim.model.params import InjectorParams
 
 Model = InjectorModel | ExtendedModel
-Stepper = InjectorStepper | ExtendedStepper
+Stepper = InjectorStepper | ExtendedStepper | CompiledExtendedStepper
 
 
 def model_for(params: InjectorParams | None = None, *, tolerance: float = 1e-8,
@@ -36,9 +37,15 @@ def model_for(params: InjectorParams | None = None, *, tolerance: float = 1e-8,
 def stepper_for(params_or_model: InjectorParams | Model | None = None, *, t0_s: float = 0.0,
                 record_transitions: bool = False, start_open: bool = False) -> Stepper:
     """The real-time stepper of ``params_or_model``: parameters (the paper's when None) get
-    their model from :func:`model_for`; a model gets its own automaton."""
+    their model from :func:`model_for`; a model gets its own automaton (the extended model's
+    compiled one where :func:`~injector_sim.model.automaton.compiled_stepper.serves_compiled`,
+    else the Python :class:`ExtendedStepper`)."""
     model = params_or_model if isinstance(params_or_model, InjectorModel | ExtendedModel) \
         else model_for(params_or_model)
-    stepper_class = ExtendedStepper if isinstance(model, ExtendedModel) else InjectorStepper
-    return stepper_class(model, t0_s=t0_s, record_transitions=record_transitions,
-                         start_open=start_open)
+    if isinstance(model, ExtendedModel):
+        if serves_compiled(model, record_transitions):
+            return CompiledExtendedStepper(model, t0_s=t0_s, start_open=start_open)
+        return ExtendedStepper(model, t0_s=t0_s, record_transitions=record_transitions,
+                               start_open=start_open)
+    return InjectorStepper(model, t0_s=t0_s, record_transitions=record_transitions,
+                           start_open=start_open)

@@ -1,0 +1,281 @@
+"""The extended model's real-time stepper with its automaton compiled: one numba call per
+``advance_to`` takes every segment exit and input instant up to the target.
+
+:class:`CompiledExtendedStepper` has :class:`~injector_sim.model.automaton.extended_stepper.
+ExtendedStepper`'s inputs, samples and reports; its segment entries, exits, drive edges and
+supply changes run in :func:`~injector_sim.model.automaton.compiled_extended.advance_to`, the
+loop the events-only kernel runs too, over the automaton's state kept in arrays between calls.
+The supply voltage is the kernel's config entry, so a change builds no model in Python. Python
+keeps the inputs (the :class:`DriveSchedule` and the :class:`SupplySchedule`, handed to the
+kernel as the instants due), builds the samples and turns report rows into
+:class:`PulseReport`\\ s. The Python stepper stays the reference (``INJECTOR_SIM_JIT=0``, a
+Python seat force override, recorded transitions, the energy terms):
+test/model/test_compiled_stepper.py holds this one to it bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from injector_sim.model.automaton import compiled_extended as ce
+from injector_sim.model.automaton import compiled_reports as cr
+from injector_sim.model.automaton.base import (
+    MODES,
+    Mode,
+    Sample,
+    SteppedAutomaton,
+    SupplySchedule,
+    check_supply_voltage,
+)
+from injector_sim.model.automaton.extended_stepper import ExtendedModel
+from injector_sim.model.automaton.reports import PulseReport
+from injector_sim.model.elements import physics
+from injector_sim.model.elements.drivers import DriveSchedule, SwitchLevel
+from injector_sim.model.elements.electrical import electrical_current, electrical_force
+from injector_sim.model.params import InjectorParams
+from injector_sim.model.solver import extended_kernels as ek
+from injector_sim.model.solver import jit
+from injector_sim.model.solver.jit import jitable, kernel
+
+_SEATED, _MOVING = int(Mode.SEATED), int(Mode.MOVING)
+
+_TOO_SHORT = cr.WARNINGS[cr.WARNINGS.index('pulse too short to open')]
+_HELD = cr.WARNINGS[cr.WARNINGS.index(
+    'plunger did not open: held on the seat beyond the full coil force')]
+_OFF_SEAT = 'pulse started with the plunger off the seat'
+_MERGED = 'command merged with the active pulse'
+
+
+@kernel
+def _enter(c, aux, kn, st, y, t_s, mode, counts, trans, rs):
+    ce.enter(c, aux, kn, st, y, t_s, mode, counts, trans, rs)
+
+
+@jitable
+def _sample_values(c, static_friction_n, y, mode, level, open_coil, out):
+    """:meth:`ExtendedStepper._sample_at` into ``out``: the :class:`Sample`'s fields after its
+    mode, from the same functions on the config."""
+    p, circuit = ek._moving(c), ek._circuit(c)
+    code, n = int(c[ek._KIND]), ek._size(c)
+    x = min(max(y[n], 0.0), p.stroke_m)
+    v = y[n + 1]
+    current = electrical_current(code, y[0], x, circuit)
+    e_force = electrical_force(code, y[0], y[n - 1], x, p, circuit)
+    spring = physics.spring_force_n(x, p)
+    pressure = c[ek._SEATED_FORCE] if mode == _SEATED else ek.table_pressure_force_n(c, x)
+    driving = e_force - spring - pressure
+    if mode == _MOVING:
+        friction = physics.coulomb_friction_n(v, driving, p)
+    else:
+        holding = static_friction_n
+        friction = holding if driving > holding else (
+            -holding if driving < -holding else driving)
+    out[0] = 0.0 if open_coil else ek.drive_voltage_v(level, current, c)
+    out[1], out[2], out[3], out[4], out[5], out[6], out[7] = \
+        current, x, v, e_force, spring, pressure, friction
+    out[8] = physics.viscous_friction_n(v, p)
+    out[9] = physics.aerodynamic_drag_n(v, p)
+    out[10] = ek.mass_flow_kg_per_s(c, x) if mode != _SEATED else 0.0
+
+
+@kernel
+def _advance(c, aux, kn, st, exit_row, inputs, n_inputs, after_s, target, counts, trans, rs,
+             reports, report_volts, values):
+    """:func:`compiled_extended.advance_to` and the sample there into ``values``."""
+    kn, y, status = ce.advance_to(c, aux, kn, st, exit_row, inputs[0], inputs[1], inputs[2],
+                                  n_inputs, after_s, target, counts, trans, rs, reports,
+                                  report_volts)
+    if status == ce.RUNNING:
+        _sample_values(c, aux[ce.A_STATIC_FRICTION], y, int(st[ce.S_MODE]),
+                       int(st[ce.S_LEVEL]), st[ce.S_OPEN_COIL] != 0.0, values)
+    return kn, status
+
+
+@kernel
+def _extend_to(c, kn, st, exit_row, t_needed, t_edge, counts):
+    """The segment's knots until the last reaches ``t_needed`` (or it exits)."""
+    nk, exit_code = int(st[ce.S_NK]), int(st[ce.S_EXIT])
+    if exit_code < 0:
+        kn, nk, exit_code = ce._extend(c, kn, nk, t_needed, t_edge, int(st[ce.S_MODE]),
+                                       int(st[ce.S_LEVEL]), st[ce.S_OPEN_COIL] != 0.0,
+                                       exit_row, counts)
+    st[ce.S_NK], st[ce.S_EXIT] = nk, exit_code
+    return kn
+
+
+def serves_compiled(model: ExtendedModel, record_transitions: bool) -> bool:
+    """Whether :class:`CompiledExtendedStepper` runs ``model``: compiled kernels on, no Python
+    seat force override, no transitions to record (the Python stepper does those)."""
+    return jit.ENABLED and model._pressure is None and not record_transitions
+
+
+class _Merges:
+    """The stepper's ``_reports`` for :meth:`SteppedAutomaton.command_pulse`: a command
+    merged into the open pulse is counted against the report's start."""
+
+    __slots__ = ('rs', 'by_start')
+
+    def __init__(self, rs: np.ndarray) -> None:
+        self.rs = rs
+        self.by_start: dict[float, int] = {}
+
+    def merged_command(self) -> None:
+        rs = self.rs
+        if rs[cr.R_OPEN] != 0.0 and rs[cr.R_IN_PULSE] != 0.0:
+            start = float(rs[cr.START])
+            self.by_start[start] = self.by_start.get(start, 0) + 1
+
+
+class CompiledExtendedStepper(SteppedAutomaton):
+    """:class:`~injector_sim.model.automaton.extended_stepper.ExtendedStepper`'s interface and
+    results, the automaton compiled (no ``transitions``, ``impacts`` or energy terms)."""
+
+    def __init__(self, params: InjectorParams | ExtendedModel | None = None, *,
+                 t0_s: float = 0.0, start_open: bool = False) -> None:
+        if params is not None and not isinstance(params, ExtendedModel | InjectorParams):
+            raise TypeError('CompiledExtendedStepper runs an ExtendedModel, not '
+                            f'{type(params).__name__}')
+        model = params if isinstance(params, ExtendedModel) else ExtendedModel(params)
+        self._base = model.base
+        self._volts = model.params.supply_voltage_v
+        """The supply in force at the model time (the kernel's config has it too)."""
+        self.schedule = DriveSchedule(model.pwm)
+        self.t_s = t0_s
+        self._level = SwitchLevel.OFF
+        self._supply = SupplySchedule()
+        self._next_edge_s = math.inf
+        self._config = model.config.copy()
+        self._aux = ce.constants(model)
+        n = model.size
+        self._n = n
+        width = 2 + 2 * (n + 9)
+        self._knots = np.empty((512, width))
+        self._exit_row = np.empty(width)
+        self._st = np.empty(ce.STATE_LEN)
+        self._rs = np.zeros(cr.STATE_LEN)
+        self._rs[cr.R_CAN_OPEN] = 1.0  # settled per report at the supply then in force
+        self._counts = np.zeros(cr.COUNTS_LEN, dtype=np.int64)
+        self._trans = np.empty((0, 4))
+        self._rows = np.empty((8, cr.ROW_LEN))
+        self._row_volts = np.empty(8)
+        self._inputs = np.empty((3, 16))
+        self._reports = _Merges(self._rs)
+        self._completed: list[PulseReport] = []
+        self._values = np.empty(len(Sample._fields) - 2)
+        y = np.zeros(n + 9)
+        if start_open:
+            y[n] = model.params.stroke_m
+        _enter(self._config, self._aux, self._knots, self._st, y, float(t0_s),
+               int(Mode.OPEN if start_open else Mode.SEATED), self._counts, self._trans,
+               self._rs)
+
+    @property
+    def model(self) -> ExtendedModel:
+        """The model at the supply in force (from the base model's variants)."""
+        return self._base.at_supply_voltage(self._volts)
+
+    @property
+    def mode(self) -> Mode:
+        return MODES[int(self._st[ce.S_MODE])]
+
+    def set_supply_voltage(self, t_s: float, volts: float) -> None:
+        """:meth:`SteppedAutomaton.set_supply_voltage`."""
+        check_supply_voltage(self.t_s, t_s, volts)
+        self._base.check_supply_voltage(float(volts))
+        self._supply.add(t_s, float(volts))
+        self._next_edge_s = min(self._next_edge_s, t_s)
+
+    def _due_inputs(self, t_s: float) -> int:
+        """The input instants up to ``t_s`` into ``_inputs`` (time, level after, supply from
+        then on or NaN), as :meth:`SteppedAutomaton._take_inputs` takes them; their count."""
+        t_edge = self._next_edge_s
+        if t_edge > t_s:
+            return 0
+        schedule, supply, buffer = self.schedule, self._supply, self._inputs
+        level = self._level
+        k = 0
+        while t_edge <= t_s:
+            new_level = schedule.level_at(t_edge)
+            volts = math.nan
+            if supply.changes and supply.changes[0][0] <= t_edge:
+                volts = self._volts = supply.pop_until(t_edge)
+            if k == buffer.shape[1]:
+                buffer = self._inputs = np.concatenate([buffer, np.empty_like(buffer)], axis=1)
+            buffer[0, k], buffer[1, k], buffer[2, k] = t_edge, new_level, volts
+            k += 1
+            following = min(schedule.next_edge_after(t_edge), supply.next_s)
+            if new_level == SwitchLevel.OFF and level != SwitchLevel.OFF:
+                schedule.forget_before(t_edge)
+            level, t_edge = new_level, following
+        self._level, self._next_edge_s = level, t_edge
+        return k
+
+    def advance_to(self, t_s: float) -> Sample:
+        """:meth:`SteppedAutomaton.advance_to`: one kernel call."""
+        if t_s < self.t_s:
+            raise ValueError(f'cannot go back in time: {t_s!r} s < {self.t_s!r} s')
+        n_inputs = self._due_inputs(t_s)
+        if self._rows.shape[0] < n_inputs + 2:
+            self._rows = np.empty((2 * n_inputs + 2, cr.ROW_LEN))
+            self._row_volts = np.empty(2 * n_inputs + 2)
+        st, counts = self._st, self._counts
+        st[ce.S_INPUT] = 0
+        self._knots, status = _advance(
+            self._config, self._aux, self._knots, st, self._exit_row, self._inputs, n_inputs,
+            self._next_edge_s, float(t_s), counts, self._trans, self._rs, self._rows,
+            self._row_volts, self._values)
+        if counts[cr.N_REPORTS]:
+            self._collect_reports()
+        if status != ce.RUNNING:
+            self._stopped(status)
+        self.t_s = t_s
+        return Sample(t_s, MODES[int(st[ce.S_MODE])], *self._values.tolist())
+
+    def _stopped(self, status: int) -> None:
+        if status == ce.RECONDUCTED:
+            raise NotImplementedError(
+                f'at t = {self._st[ce.S_STOPPED_AT]!r} s the eddy-current decay would make '
+                'the clamp conduct again (not modelled)')
+        raise RuntimeError('extended model: step size collapsed')
+
+    def _collect_reports(self) -> None:
+        """The report rows the kernel wrote, as the Python tracker would have made them."""
+        counts = self._counts
+        merges = self._reports.by_start
+        for row, volts in zip(self._rows[:counts[cr.N_REPORTS]],
+                              self._row_volts[:counts[cr.N_REPORTS]], strict=True):
+            report = cr.report_of(row)
+            warnings = report.warnings
+            if _TOO_SHORT in warnings and not self._base.at_supply_voltage(
+                    float(volts)).can_open:
+                warnings[warnings.index(_TOO_SHORT)] = _HELD
+            merged = merges.pop(report.start_s, 0)
+            if merged:
+                at = 1 if warnings and warnings[0] == _OFF_SEAT else 0
+                warnings[at:at] = [_MERGED] * merged
+            self._completed.append(report)
+        counts[cr.N_REPORTS] = 0
+
+    def state_at(self, t_s: float) -> list[float]:
+        """The full state vector at ``t_s`` (>= the segment's entry), integrated that far."""
+        kn, st = self._knots, self._st
+        if t_s > kn[int(st[ce.S_NK]) - 1, 0]:
+            self._knots = kn = _extend_to(self._config, kn, st, self._exit_row, float(t_s),
+                                          self._next_edge_s, self._counts)
+        return ce._state_at(kn, int(st[ce.S_NK]), t_s, self._n + 9).tolist()
+
+    def injected_mass_kg(self, t_s: float) -> float:
+        return self.state_at(t_s)[self._n + 2]
+
+    def pop_reports(self) -> list[PulseReport]:
+        completed, self._completed = self._completed, []
+        return completed
+
+    def finish(self) -> list[PulseReport]:
+        if self._rs[cr.R_OPEN] != 0.0:
+            self._row_volts[0] = self._volts
+            cr.finalize(self._rs, self._rows, self._counts, self.injected_mass_kg(self.t_s))
+            self._collect_reports()
+        return self.pop_reports()

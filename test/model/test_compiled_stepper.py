@@ -1,0 +1,140 @@
+"""The extended model's compiled real-time stepper against the Python ExtendedStepper (the
+reference implementation): the same samples and reports, bit for bit, when driven as an ECU
+drives it (commands issued as their instant comes, the battery through the supply input every
+millisecond, widths and gaps that re-open before seating, merged commands, a gate held on)
+over every element combination, events only and sampled; the same inputs refused; and the
+factory's choice between them."""
+
+import importlib.util
+import random
+from pathlib import Path
+
+import pytest
+
+from injector_sim.model.automaton.compiled_stepper import CompiledExtendedStepper
+from injector_sim.model.automaton.extended_stepper import ExtendedModel, ExtendedStepper
+from injector_sim.model.automaton.factory import stepper_for
+from injector_sim.model.elements.drivers import SwitchLevel
+
+
+def _sibling(name: str):
+    """A test module next to this one (the tests are not a package)."""
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(f'{name}.py'))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+_COMPILED_EXTENDED = _sibling('test_compiled_extended')
+COMBINATIONS, PRESET = _COMPILED_EXTENDED.COMBINATIONS, _COMPILED_EXTENDED.PRESET
+"""The element combinations and the preset the events-only kernel is held to the stepper on."""
+
+MERGED = 'command merged with the active pulse'
+HELD = 'plunger did not open: held on the seat beyond the full coil force'
+
+
+def drive(stepper, *, seed: int, t_end_s: float, sample_rate_hz: float,
+          volts=(8.5, 14.5)) -> tuple[list, list, list]:
+    """Inputs issued as the node issues them (each at its instant, after advancing there): a
+    pulse every 3-7 ms of 0.2-5.5 ms, now and then a second command into it (merged), the
+    supply a new value every millisecond within ``volts``, a gate held on for a while; sampled
+    at ``sample_rate_hz`` (0: events only). Returns (samples, reports, the state seen at each
+    input: mode, level, supply, injected mass)."""
+    rng = random.Random(seed)
+    inputs = [(1e-3 * k, 'supply', round(rng.uniform(*volts), 3))
+              for k in range(1, int(t_end_s / 1e-3))]
+    t = 1e-4
+    while t < t_end_s:
+        width = rng.uniform(0.2e-3, 5.5e-3)
+        inputs.append((t, 'pulse', width))
+        if rng.random() < 0.15:
+            inputs.append((t + 0.4 * width, 'pulse', rng.uniform(0.5e-3, 2e-3)))
+        t += rng.uniform(3e-3, 7e-3)
+    inputs += [(0.6 * t_end_s, 'gate', True), (0.6 * t_end_s + 4e-3, 'gate', False)]
+    inputs = sorted(i for i in inputs if i[0] < t_end_s)
+    period = 1.0 / sample_rate_hz if sample_rate_hz else float('inf')
+    samples, reports, seen = [], [], []
+    k = 1
+    for t_s, kind, value in inputs:
+        while k * period < t_s:
+            samples.append(stepper.advance_to(k * period))
+            k += 1
+        samples.append(stepper.advance_to(t_s))
+        if kind == 'supply':
+            stepper.set_supply_voltage(t_s, value)
+        elif kind == 'gate':
+            stepper.set_gate(t_s, value)
+        else:
+            stepper.command_pulse(t_s, value)
+        reports += stepper.pop_reports()
+        seen.append((stepper.mode, stepper.level, stepper.supply_voltage_v,
+                     stepper.injected_mass_kg(t_s)))
+    samples.append(stepper.advance_to(t_end_s))
+    return samples, reports + stepper.finish(), seen
+
+
+def assert_same(params, **how):
+    python = drive(ExtendedStepper(ExtendedModel(params)), **how)
+    compiled = drive(CompiledExtendedStepper(ExtendedModel(params)), **how)
+    assert compiled[0] == python[0]
+    assert compiled[1] == python[1]
+    assert compiled[2] == python[2]
+    return python
+
+
+@pytest.mark.parametrize('name', COMBINATIONS)
+@pytest.mark.parametrize('sample_rate_hz', [0.0, 1000.0])
+def test_closed_loop_drive_over_element_combinations(requires_numba, name, sample_rate_hz):
+    samples, reports, _ = assert_same(PRESET.replace(**COMBINATIONS[name]), seed=len(name),
+                                      t_end_s=0.06, sample_rate_hz=sample_rate_hz)
+    assert len(reports) >= 8 and len(samples) > 60
+
+
+def test_merged_commands_and_reopenings_are_reported_alike(requires_numba):
+    _, reports, _ = assert_same(PRESET, seed=3, t_end_s=0.15, sample_rate_hz=0.0)
+    assert any(MERGED in r.warnings for r in reports)
+    assert any('pulse started with the plunger off the seat' in r.warnings for r in reports)
+
+
+def test_a_supply_too_low_to_lift_is_held_not_too_short(requires_numba):
+    _, reports, _ = assert_same(PRESET, seed=5, t_end_s=0.05, sample_rate_hz=0.0,
+                                volts=(1.0, 2.0))
+    assert any(HELD in r.warnings for r in reports)
+
+
+def test_from_a_later_start_and_stuck_open(requires_numba):
+    for start_open in (False, True):
+        python = ExtendedStepper(ExtendedModel(PRESET), t0_s=0.25, start_open=start_open)
+        compiled = CompiledExtendedStepper(ExtendedModel(PRESET), t0_s=0.25,
+                                           start_open=start_open)
+        for stepper in (python, compiled):
+            stepper.set_supply_voltage(0.25, 9.0)
+            stepper.command_pulse(0.251, 3e-3)
+        times = [0.25 + 1e-4 * k for k in range(1, 120)]
+        assert compiled.mode == python.mode
+        assert compiled.sample(times) == python.sample(times)
+        assert compiled.finish() == python.finish()
+
+
+def test_the_same_inputs_are_refused(requires_numba):
+    python = ExtendedStepper(ExtendedModel(PRESET))
+    compiled = CompiledExtendedStepper(ExtendedModel(PRESET))
+    for stepper in (python, compiled):
+        stepper.advance_to(0.01)
+        for bad in ((0.005, 12.0), (0.02, 0.0), (0.02, float('nan')), (0.02, 1e3),
+                    (0.02, PRESET.drain_clamp_voltage_v)):
+            with pytest.raises(ValueError):
+                stepper.set_supply_voltage(*bad)
+        with pytest.raises(ValueError):
+            stepper.advance_to(0.005)
+        with pytest.raises(ValueError):
+            stepper.command_pulse(0.005, 1e-3)
+    assert compiled.supply_voltage_v == python.supply_voltage_v == PRESET.supply_voltage_v
+    assert compiled.level == python.level == SwitchLevel.OFF
+
+
+def test_the_factory_compiles_unless_the_python_stepper_is_needed(requires_numba):
+    assert isinstance(stepper_for(PRESET), CompiledExtendedStepper)
+    assert type(stepper_for(PRESET, record_transitions=True)) is ExtendedStepper
+    overridden = ExtendedModel(PRESET, seat_force=lambda x_m: 1.0)
+    assert type(stepper_for(overridden)) is ExtendedStepper
