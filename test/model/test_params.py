@@ -148,6 +148,10 @@ def test_extended_model_is_served_by_the_extended_stepper():
     automaton, unless every extension is switched to paper (then the paper's stepper is the
     same model); the paper's classes refuse an extended configuration, and each constructor
     returns its own class."""
+    from injector_sim.model.automaton.compiled_stepper import (
+        CompiledExtendedStepper,
+        serves_compiled,
+    )
     from injector_sim.model.automaton.extended_stepper import ExtendedModel, ExtendedStepper
     from injector_sim.model.automaton.factory import model_for, stepper_for
     from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper
@@ -155,8 +159,10 @@ def test_extended_model_is_served_by_the_extended_stepper():
 
     extended = InjectorParams(model='extended')
     assert type(model_for(extended)) is ExtendedModel
-    assert type(stepper_for(extended)) is ExtendedStepper
-    assert type(stepper_for(model_for(extended))) is ExtendedStepper
+    automaton = CompiledExtendedStepper if serves_compiled(model_for(extended), False) \
+        else ExtendedStepper
+    assert type(stepper_for(extended)) is automaton
+    assert type(stepper_for(model_for(extended))) is automaton
     with pytest.raises(ValueError, match='extended model'):
         InjectorModel(extended)
     with pytest.raises(ValueError, match='extended model'):

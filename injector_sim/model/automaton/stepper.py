@@ -127,9 +127,25 @@ class InjectorModel:
         return supply_variant(self.base, volts, self.base._build_at_supply)
 
     def _build_at_supply(self, volts: float) -> InjectorModel:
+        """Only the drive, ``can_open``, the kernels' parameters and the cache depend on the
+        supply: the rest is the base's, copied (the constructor recomputes the flow curve, the
+        thresholds and the holds' constants, ~4x the cost, and the supply input changes up to
+        every millisecond). The same values as the constructor's, from the same functions."""
         tolerance, max_step_s, cache_size = self._options
-        return InjectorModel(self.params.with_supply_voltage(volts), tolerance=tolerance,
-                             max_step_s=max_step_s, cache_size=cache_size)
+        params = self.params.with_supply_voltage(volts)
+        model = object.__new__(InjectorModel)
+        model.__dict__.update(self.__dict__)
+        model.params = params
+        model.drive = drive = DriveCircuit.from_params(params)
+        model.can_open = self.breakaway_current_a < drive.coil_voltage_v(
+            SwitchLevel.ON, 1.0) / params.coil_resistance_ohm
+        model.moving = kernels.moving_params(params, drive, self.flow)
+        model._kernel_config = kernels.kernel_config(model.moving, tolerance, self._atol,
+                                                     max_step_s)
+        model.cache = TrajectoryCache(cache_size)
+        model.rhs_evaluations = 0
+        model._at_supply = OrderedDict()
+        return model
 
     @property
     def cache_hits(self) -> int:
