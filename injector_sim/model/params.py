@@ -300,7 +300,7 @@ class InjectorParams:
         field's validity or derived quantity depends on the supply (``_check_consistency``,
         the cached properties), and the supply-voltage input changes it up to every
         millisecond, where a full validation (~40 us) would dominate."""
-        _check_field(PARAMETER_FIELDS['supply_voltage_v'], volts)
+        check_supply_voltage_v(volts)
         changed = object.__new__(InjectorParams)
         changed.__dict__.update(self.__dict__)
         changed.__dict__['supply_voltage_v'] = volts
@@ -313,6 +313,7 @@ class InjectorParams:
 PARAMETER_NAMES: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(InjectorParams))
 PARAMETER_FIELDS: dict[str, dataclasses.Field] = {
     f.name: f for f in dataclasses.fields(InjectorParams)}
+_SUPPLY_FIELD = PARAMETER_FIELDS['supply_voltage_v']
 
 
 def _allowed(meta: Mapping[str, Any]) -> str:
@@ -325,6 +326,12 @@ def _allowed(meta: Mapping[str, Any]) -> str:
     if high is not None:
         parts.append(f'<= {high:g}')
     return ' '.join(parts[:1]) + ((' ' + ' and '.join(parts[1:])) if parts[1:] else '')
+
+
+def check_supply_voltage_v(volts: float) -> None:
+    """ParameterError unless ``volts`` is a valid ``supply_voltage_v`` (the supply input's
+    check, :meth:`InjectorParams.with_supply_voltage`)."""
+    _check_field(_SUPPLY_FIELD, volts)
 
 
 def _check_field(f: dataclasses.Field, value: Any) -> None:

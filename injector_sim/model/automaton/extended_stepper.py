@@ -69,7 +69,7 @@ from injector_sim.model.elements.drivers import (
 from injector_sim.model.elements.electrical import Electrical
 from injector_sim.model.elements.seat_force import SeatForce
 from injector_sim.model.extensions import Extensions
-from injector_sim.model.params import InjectorParams
+from injector_sim.model.params import InjectorParams, check_supply_voltage_v
 from injector_sim.model.solver import extended_kernels, kernels
 
 __all__ = ('ENERGY_TERMS', 'ExtendedModel', 'ExtendedStepper', 'serves_extended')
@@ -140,8 +140,8 @@ class ExtendedModel:
         base = self.base
         if volts == base.params.supply_voltage_v or volts in base._at_supply:
             return
-        base.params.with_supply_voltage(volts)
-        dataclasses.replace(base.ext.drive, supply_voltage_v=volts)
+        check_supply_voltage_v(volts)
+        base.drive.check_supply_voltage_v(volts)
 
     def _build_at_supply(self, volts: float) -> ExtendedModel:
         """Only the drive depends on the supply: the rest is shared, copied field by field

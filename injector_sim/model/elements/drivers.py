@@ -91,6 +91,10 @@ class DriveCircuit:
         """Whether current reaching zero at ``level`` stays at zero (diode blocking)."""
         return blocks_at_zero(level, self.clamps_off)
 
+    def check_supply_voltage_v(self, volts: float) -> None:
+        """Any supply the parameters allow: nothing to check (:class:`DrainClampCircuit`'s
+        clamp has to exceed it)."""
+
 
 @dataclass(frozen=True)
 class PwmHold:
@@ -219,9 +223,13 @@ class DrainClampCircuit:
     kind: str = 'drain_clamp'
 
     def __post_init__(self) -> None:
-        if not self.clamp_voltage_v > self.supply_voltage_v:
+        self.check_supply_voltage_v(self.supply_voltage_v)
+
+    def check_supply_voltage_v(self, volts: float) -> None:
+        """ValueError unless the clamp exceeds a supply of ``volts``."""
+        if not self.clamp_voltage_v > volts:
             raise ValueError(f'drain clamp {self.clamp_voltage_v!r} V must exceed the supply '
-                             f'{self.supply_voltage_v!r} V, or the switch could not block')
+                             f'{volts!r} V, or the switch could not block')
 
     @classmethod
     def from_params(cls, p: InjectorParams) -> DrainClampCircuit:
