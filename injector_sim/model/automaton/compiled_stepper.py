@@ -258,13 +258,14 @@ class CompiledExtendedStepper(SteppedAutomaton):
             self._completed.append(report)
         counts[cr.N_REPORTS] = 0
 
-    def state_at(self, t_s: float) -> list[float]:
-        """The full state vector at ``t_s`` (>= the segment's entry), integrated that far."""
+    def state_at(self, t_s: float, size: int | None = None) -> list[float]:
+        """:meth:`ExtendedStepper.state_at`: the state vector at ``t_s`` (>= the segment's
+        entry), integrated that far; its first ``size`` components, all by default."""
         kn, st = self._knots, self._st
         if t_s > kn[int(st[ce.S_NK]) - 1, 0]:
             self._knots = kn = _extend_to(self._config, kn, st, self._exit_row, float(t_s),
                                           self._next_edge_s, self._counts)
-        return ce._state_at(kn, int(st[ce.S_NK]), t_s, self._n + 9).tolist()
+        return ce._state_at(kn, int(st[ce.S_NK]), t_s, self._n + 9)[:size].tolist()
 
     def injected_mass_kg(self, t_s: float) -> float:
         return self.state_at(t_s)[self._n + 2]
