@@ -41,15 +41,15 @@ from injector_sim.model.solver.jit import jitable, kernel
 
 _SEATED, _MOVING = int(Mode.SEATED), int(Mode.MOVING)
 
-_TOO_SHORT = cr.WARNINGS[cr.WARNINGS.index('pulse too short to open')]
-_HELD = cr.WARNINGS[cr.WARNINGS.index(
-    'plunger did not open: held on the seat beyond the full coil force')]
-_OFF_SEAT = 'pulse started with the plunger off the seat'
+_TOO_SHORT, _HELD, _OFF_SEAT = (cr.WARNINGS[bit.bit_length() - 1]
+                                 for bit in (cr.W_TOO_SHORT, cr.W_HELD, cr.W_OFF_SEAT))
 _MERGED = 'command merged with the active pulse'
+""":meth:`ReportTracker.merged_command`'s warning (no bit: counted per report here)."""
 
 
 @kernel
 def _enter(c, aux, kn, st, y, t_s, mode, counts, trans, rs):
+    """:func:`compiled_extended.enter`, compiled."""
     ce.enter(c, aux, kn, st, y, t_s, mode, counts, trans, rs)
 
 
