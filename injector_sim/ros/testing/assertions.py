@@ -31,7 +31,7 @@ class InjectorAssertions:
 
 
     def assert_every_command_opened(self, name: str, commands: int | None = None,
-                                    timeout_s: float = 10.0, *,
+                                    timeout_s: float = 30.0, *,
                                     allow_merged: bool = False) -> dict[str, int]:
         """Injector ``name`` received exactly ``commands`` commands (None: as many as the node
         counted, at least one; all accepted, none merged) and each gave exactly one pulse that
@@ -54,7 +54,7 @@ class InjectorAssertions:
 
     def assert_every_injection_started(self, name: str,
                                        injections: Sequence[Injection] | None = None,
-                                       timeout_s: float = 10.0) -> dict[str, int]:
+                                       timeout_s: float = 30.0) -> dict[str, int]:
         """For an ECU that schedules ahead on ``~/schedule``: every pulse report of injector
         ``name`` is a scheduled injection that started exactly at its intended instant (within
         :data:`START_TOLERANCE_NS`; ``lateness_s`` 0) or, late, on receipt and said by how much

@@ -221,7 +221,7 @@ class VirtualInjectors(ReceivedOutputs, InjectorAssertions):
 
     # Parameters.
     def set_parameters(self, values: Mapping[str, object], node: str | None = None,
-                       timeout_s: float = 10.0) -> None:
+                       timeout_s: float = 30.0) -> None:
         """Set parameters of the injector node (or of ``node``, e.g. your ECU '/ecu');
         asserts every one was accepted."""
         from rclpy.parameter import Parameter

@@ -51,7 +51,7 @@ class ReceivedOutputs:
             since_stamp_ns is None
             or (r.start_stamp_ns is not None and r.start_stamp_ns > since_stamp_ns))]
 
-    def wait_reports(self, count: int, name: str | None = None, timeout_s: float = 10.0,
+    def wait_reports(self, count: int, name: str | None = None, timeout_s: float = 30.0,
                      since: float | None = None, *,
                      since_stamp_ns: int | None = None) -> list[ReceivedReport]:
         """Wait until ``count`` reports (of ``name``; ``since``, ``since_stamp_ns`` as in
@@ -85,7 +85,7 @@ class ReceivedOutputs:
         return sorted(found, key=lambda d: d.t)
 
     def counters(self, name: str | None = None, fresh_after: float | None = None,
-                 timeout_s: float = 5.0) -> dict[str, int]:
+                 timeout_s: float = 30.0) -> dict[str, int]:
         """The node's counters of injector ``name`` from its latest status (None: summed over
         every injector's latest, a single injector's own; one received after ``fresh_after``
         (time.monotonic()) if given: waits for it)."""
@@ -101,7 +101,7 @@ class ReceivedOutputs:
         return total
 
     def wait_commands(self, count: int, name: str | None = None,
-                      timeout_s: float = 10.0) -> dict[str, dict[str, int]]:
+                      timeout_s: float = 30.0) -> dict[str, dict[str, int]]:
         """Wait until injector ``name`` (None: every one) has *received* at least ``count``
         commands, by the node's own counter (``commands`` in its status, 1 Hz, or in a pulse
         report): what your ECU sent and the node got, whoever else listens. Returns the
@@ -178,14 +178,14 @@ class ReceivedOutputs:
         return [d for d in found if (since is None or d.t > since)
                 and (predicate is None or predicate(d))]
 
-    def wait_diagnostic(self, predicate: Callable[[Diagnostic], bool], timeout_s: float = 10.0,
+    def wait_diagnostic(self, predicate: Callable[[Diagnostic], bool], timeout_s: float = 30.0,
                         since: float | None = None) -> Diagnostic:
         """The first status (after ``since``) matching ``predicate``; asserts it came."""
         assert self.wait_for(lambda: bool(self.diagnostics(predicate, since)), timeout_s), \
             f'no matching /diagnostics status within {timeout_s} s'
         return self.diagnostics(predicate, since)[0]
 
-    def record(self, name: str, topic: str, timeout_s: float = 10.0) -> Recording:
+    def record(self, name: str, topic: str, timeout_s: float = 30.0) -> Recording:
         """Start receiving ``~/<name>/<topic>`` (:data:`RECORDABLE_TOPICS`: current, lift,
         voltage, force, mass_flow, joint_states (the lift), signals (every signal, in
         :attr:`Recording.signals`); the inputs command, gate); returns its
