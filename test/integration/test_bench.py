@@ -13,6 +13,10 @@ import pytest
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
+TIMEOUT_S = 900
+"""A bench run takes 1-2 min on a quiet machine and several times that on a loaded CI machine
+(seen past 180 s): generous, it costs nothing when the bench is quick."""
+
 
 def test_bench_verb_measures_the_installed_node(installed_ws, ros_env, tmp_path, repo_root):
     """As README writes it: ``.venv/bin/python -m injector_sim bench`` in the clone, the
@@ -27,7 +31,7 @@ def test_bench_verb_measures_the_installed_node(installed_ws, ros_env, tmp_path,
          '--simulate-pulses', '0',
          '--install',
          str(installed_ws), '--node-log-dir', str(tmp_path), '--json'],
-        cwd=repo_root, env=env, capture_output=True, text=True, timeout=180, check=False)
+        cwd=repo_root, env=env, capture_output=True, text=True, timeout=TIMEOUT_S, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     results = json.loads(proc.stdout)
     assert {(r['model'], r['workload']) for r in results['workloads']} == {
@@ -53,7 +57,7 @@ def test_bench_scaling_table_measures_node_and_floor(installed_ws, ros_env, tmp_
          '--scaling-injectors', '1', '--scaling-subscriptions', 'lazy,signals',
          '--scaling-seconds', '1', '--install', str(installed_ws), '--node-log-dir',
          str(tmp_path), '--json'],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=240, check=False)
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=TIMEOUT_S, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     rows = json.loads(proc.stdout)['scaling']
     for row in rows:

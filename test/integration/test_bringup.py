@@ -8,6 +8,7 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -45,6 +46,21 @@ def _pulses_per_injector(bag_dir: Path) -> dict[str, int]:
     return counts
 
 
+def _bench_recorded(out: Path, prefix: str) -> bool:
+    """Whether the bench's bag (still being written) holds what ``_assert_bench_recorded``
+    asks: metadata.yaml (flushed every 0.5 s) first, the pulses, read from the intact records,
+    only then."""
+    try:
+        topics = {t['topic_metadata']['name']: t['message_count']
+                  for t in bag.read_metadata(out)['topics_with_message_count']}
+    except bag.BagError:  # not written yet
+        return False
+    if min(topics.get(f'{prefix}/{n}/joint_states', 0) for n in ('inj1', 'inj2')) <= 1000:
+        return False
+    pulses = _pulses_per_injector(out)
+    return len(pulses) == 2 and min(pulses.values()) >= 10
+
+
 def _assert_bench_recorded(out: Path, prefix: str, logs_text: str = '') -> None:
     """Samples of both injectors under ``prefix`` in the bag, and pulses the ECU commanded."""
     info = bag.bag_info(out)
@@ -57,15 +73,23 @@ def _assert_bench_recorded(out: Path, prefix: str, logs_text: str = '') -> None:
 
 @pytest.mark.parametrize('namespace', ['', 'engine1'])
 def test_bringup_verb_runs_the_bench_and_records_it(ros_env, tmp_path, namespace):
+    """Run until the bag holds the samples and pulses asked (three processes start one after
+    the other: seconds on a quiet machine, many more on a loaded one), then Ctrl-C."""
     out, logs = tmp_path / 'bag', tmp_path / 'logs'
-    proc = subprocess.run(
+    prefix = f'/{namespace}/injector' if namespace else '/injector'
+    proc = subprocess.Popen(
         [sys.executable, '-m', 'injector_sim', 'bringup', '--cylinders', '2', '--out', str(out),
-         '--duration', '10', '--logs', str(logs), '--namespace', namespace], env=ros_env,
-        capture_output=True, text=True, timeout=120, check=False)
+         '--duration', '120', '--logs', str(logs), '--namespace', namespace], env=ros_env,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        while proc.poll() is None and not _bench_recorded(out, prefix):
+            time.sleep(1.0)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        stderr = proc.communicate(timeout=60)[1]
     logs_text = '\n'.join(f'--- {p.name}\n{p.read_text()[-2000:]}' for p in logs.glob('*.log'))
-    assert proc.returncode == 0, proc.stderr + logs_text
-    _assert_bench_recorded(out, f'/{namespace}/injector' if namespace else '/injector',
-                           logs_text)
+    assert proc.returncode == 0, stderr + logs_text
+    _assert_bench_recorded(out, prefix, logs_text)
 
 
 def test_bringup_verb_runs_the_node_alone_in_a_namespace(ros_env, tmp_path, rclpy_node,

@@ -57,13 +57,13 @@ def test_repeated_copies_of_a_schedule_execute_each_injection_once(
     for _ in range(5):  # a rolling horizon: every message carries every upcoming injection
         rig.schedule(reference_ns, points)
         time.sleep(0.02)
-    rig.wait_reports(3, 'inj1', timeout_s=15.0)
-    rig.wait_reports(3, 'inj2', timeout_s=15.0)
+    rig.wait_reports(3, 'inj1', timeout_s=60.0)
+    rig.wait_reports(3, 'inj2', timeout_s=60.0)
     rig.schedule(reference_ns, points)  # copies after the starts: remembered, not injected
     sent = time.monotonic()
     for name in ('inj1', 'inj2'):
         assert rig.wait_for(lambda n=name: rig.counters(n, fresh_after=sent)[
-            'duplicate_scheduled'] > 0, 10.0)
+            'duplicate_scheduled'] > 0, 60.0)
         c = rig.counters(name)
         assert (c['commands'], c['scheduled_commands'], c['pulses']) == (3, 3, 3), c
         assert c['merged_commands'] == 0 and c['late_revisions'] == 0, c
@@ -93,7 +93,7 @@ def test_the_ecu_warns_of_a_killed_node_and_recovers_on_its_return(
     def since_kill(text: str) -> list[tuple[float, str]]:  # (a starved node may have been
         return [line for line in log_lines(ecu, text) if line[0] >= killed_wall_s]  # silent)
 
-    assert rig.wait_for(lambda: since_kill('silent for'), 20.0), ecu.tail()
+    assert rig.wait_for(lambda: since_kill('silent for'), 60.0), ecu.tail()
     assert rig.wait_for(lambda: any(
         d.level == 2 and 'silent' in d.message for d in ecu_statuses(rig, 'engine', killed)),
         20.0), ecu_statuses(rig, 'engine')[-1:]
@@ -103,7 +103,7 @@ def test_the_ecu_warns_of_a_killed_node_and_recovers_on_its_return(
     time.sleep(1.0)  # an outage: injections sent to nobody
     rig.restart_node()
     restarted = time.monotonic()
-    assert rig.wait_for(lambda: since_kill('answers again'), 20.0), ecu.tail()
+    assert rig.wait_for(lambda: since_kill('answers again'), 60.0), ecu.tail()
     first_ns = min(r.start_stamp_ns for r in rig.wait_reports(40, since=restarted,
                                                               timeout_s=30.0))
     serving = re.search(r'\[INFO\] \[(\d+\.\d+)\] \[injector\]: serving',
@@ -112,7 +112,7 @@ def test_the_ecu_warns_of_a_killed_node_and_recovers_on_its_return(
     resumed = time.monotonic()
     assert rig.wait_for(lambda: any(
         d.values['silent_nodes'] == '0' and d.level < 2
-        for d in ecu_statuses(rig, 'engine', resumed)), 20.0), (
+        for d in ecu_statuses(rig, 'engine', resumed)), 60.0), (
         ecu_statuses(rig, 'engine')[-1:])
 
     def matched_now() -> int:
@@ -125,7 +125,7 @@ def test_the_ecu_warns_of_a_killed_node_and_recovers_on_its_return(
         matched_at_kill, matched_now())
     assert rig.wait_for(lambda: all(
         rig.counters(name, fresh_after=restarted).get('schedule_publishers', 0) >= 1
-        for name in NAMES), 20.0)
+        for name in NAMES), 60.0)
     lost = 0
     for number in range(1, 5):
         values = {k: int(v) for k, v in ecu_statuses(rig, f'cylinder {number}')[-1]

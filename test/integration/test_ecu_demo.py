@@ -228,7 +228,7 @@ def test_bare_node_and_bare_ecu_demo_meet(ros_process, rclpy_node, wait_for):
             assert min(abs(t - start_ns) for t in intended) <= START_TOLERANCE_NS, r
     # the ECU's own status: one cylinder, its reports matched and classed in time or late
     assert wait_for(lambda: engine and int(engine[-1]['in_time']) + int(engine[-1]['late']) >= 5,
-                    10.0, spin=rclpy_node), engine[-1:]
+                    60.0, spin=rclpy_node), engine[-1:]
     assert engine[-1]['cylinders'] == '1', engine[-1]
     ecu.stop(expected_rc=0)
     node.stop(expected_rc=0)
@@ -239,19 +239,30 @@ def test_bare_node_and_bare_ecu_demo_meet(ros_process, rclpy_node, wait_for):
 
 def test_supply_voltage_change_is_compensated(virtual_injectors, installed_ws,  # noqa: F811
                                               ros_env):
+    """12 -> 10 V at 3000 rpm: every injector feels the drop and the ECU brings its doses back
+    within 2 % in a few pulses. Pulses are taken by their start on the node's clock (however
+    late this process receives them), and counted, not timed; a pulse the node says it did not
+    serve cleanly (a warning, or its overruns counter rose: a starved node) is load's, not the
+    ECU's, as in the sweep."""
     rig = virtual_injectors(NAMES, command=node_command(installed_ws), env=ros_env,
                             params={'supply_voltage_v': 12.0})
     ecu = start_ecu(rig, installed_ws, 3000.0)
-    rig.wait_reports(40, timeout_s=30.0)
-    time.sleep(1.0)
-    before = rig.reports(since=time.monotonic() - 0.5)
-    assert max(abs(e) for e in errors(before)) <= TOLERANCE
-    t_change = time.monotonic()
+    rig.wait_reports(40, timeout_s=60.0)
+
+    def clean(reports):
+        starved = overran_pulses(rig)
+        return [r for r in reports if not (r.warnings or id(r) in starved)]
+
+    assert rig.wait_for(lambda: all(len(clean(rig.reports(n))) >= 30 for n in NAMES), 60.0)
+    before = [r for n in NAMES for r in clean(rig.reports(n))[-5:]]
+    assert max(abs(e) for e in errors(before)) <= TOLERANCE, errors(before)
     rig.set_parameters({'supply_voltage_v': 10.0})
-    time.sleep(3.0)
+    changed_ns = rig.now_ns()  # the node has answered: every later pulse runs at 10 V
+    assert rig.wait_for(lambda: all(len(clean(rig.reports(n, since_stamp_ns=changed_ns))) >= 60
+                                    for n in NAMES), 60.0)
     summary = {}
     for n in NAMES:
-        errs = errors(rig.reports(n, since=t_change))
+        errs = errors(clean(rig.reports(n, since_stamp_ns=changed_ns)))
         n_back = cycles_to_converge(errs)
         summary[n] = {'worst_error': round(max(errs, key=abs), 4),
                       'cycles_back_within_2pct': n_back, 'pulses': len(errs)}
@@ -273,9 +284,8 @@ def fault_rig(installed_ws, make_ros_env, tmp_path_factory):
     """One node and one ECU (2000 rpm) for all fault cases; inj2 observed."""
     with _rig(installed_ws, make_ros_env, tmp_path_factory.mktemp('fault_rig')) as rig:
         ecu = start_ecu(rig, installed_ws, 2000.0)
-        rig.wait_reports(40, timeout_s=30.0)
-        rig.lift = rig.record('inj2', 'joint_states')  # the lift, stamped
-        rig.current = rig.record('inj2', 'current')
+        rig.wait_reports(40, timeout_s=60.0)
+        rig.signals = rig.record('inj2', 'signals', timeout_s=60.0)  # lift and current, stamped
         yield rig
         assert_clean(ecu)
 
@@ -285,15 +295,13 @@ def _cylinder(rig, number: int, since: float):
                                        since=since)]
 
 
-def _after(recording, t: float) -> list[float]:
-    return [v for v, tv in zip(recording.values, recording.times, strict=True) if tv > t]
-
-
-def _received_after_stamp(recording, stamp_ns: int) -> float:
-    """When the test process received the first sample of ``recording`` stamped after
-    ``stamp_ns`` (it lags the node by however far it is behind)."""
-    return next(t for t, s in zip(recording.times, recording.stamps_ns, strict=True)
-                if s > stamp_ns)
+def _stamped_after(recording, stamp_ns: int) -> tuple[list[float], list[float]]:
+    """Lift and current of the ``~/signals`` samples stamped after ``stamp_ns``, by the
+    samples' own instants (however late this process received them)."""
+    stamps = recording.stamps_ns[:]  # a sample's signals are in before its stamp
+    lift, current = recording.signals['lift_m'], recording.signals['current_a']
+    after = [i for i, s in enumerate(stamps) if s > stamp_ns]
+    return [lift[i] for i in after], [current[i] for i in after]
 
 
 OBSERVED = {
@@ -312,27 +320,27 @@ def test_fault_is_seen_and_detected(fault_rig, fault):
     rig.set_faults({'inj2': fault})
     applied_ns = rig.now_ns()
     status = rig.wait_diagnostic(
-        lambda d: d.name == 'ecu_demo: cylinder 2' and d.level == 2, timeout_s=5.0,
+        lambda d: d.name == 'ecu_demo: cylinder 2' and d.level == 2, timeout_s=30.0,
         since=t_set)
     t_detect = status.t - t_set
     assert status.message == FAULT_MESSAGES[fault], status
     assert status.values['fault'] == fault and status.hardware_id == '/injector/inj2'
-    time.sleep(0.5)
-    # what the injector does from 0.1 s after the node confirmed the fault, by the samples'
-    # own instants (the test process may receive samples of before the fault later than that)
-    assert rig.wait_for(lambda: rig.lift.stamps_ns[-1] > applied_ns + 150_000_000, 5.0)
-    t_cut = _received_after_stamp(rig.lift, applied_ns + 100_000_000)
-    lift, current = _after(rig.lift, t_cut), _after(rig.current, t_cut)
+    # what the injector does from 0.1 s after the node confirmed the fault until 0.6 s, by the
+    # samples' own instants (the test process may receive samples of before the fault later)
+    assert rig.wait_for(lambda: rig.signals.stamps_ns[-1] > applied_ns + 600_000_000, 30.0)
+    lift, current = _stamped_after(rig.signals, applied_ns + 100_000_000)
     assert lift and OBSERVED[fault](lift, current), (fault, max(lift), min(lift), max(current))
     # the other cylinders stay healthy; the engine status names the faulty cylinder
-    engine = rig.wait_diagnostic(lambda d: d.name == 'ecu_demo: engine', since=t_set + 0.2)
+    # (the first engine status after the detection: when that comes is load's)
+    engine = rig.wait_diagnostic(lambda d: d.name == 'ecu_demo: engine', timeout_s=30.0,
+                                 since=status.t)
     assert engine.level == 2 and engine.message.endswith('cylinder(s) 2'), engine
     for number in (1, 3, 4):
         assert all(d.level < 2 for d in _cylinder(rig, number, t_set)), number
     rig.clear_faults()
     t_clear = time.monotonic()
     rig.wait_diagnostic(lambda d: d.name == 'ecu_demo: cylinder 2' and d.level < 2
-                        and d.values['fault'] == 'none', timeout_s=5.0, since=t_clear)
+                        and d.values['fault'] == 'none', timeout_s=30.0, since=t_clear)
     print(f'\n{fault}: detected {t_detect * 1e3:.0f} ms after the fault was set; inj2 max lift '
           f'{max(lift) * 1e3:.3f} mm, min lift {min(lift) * 1e3:.3f} mm, max current '
           f'{max(current):.3g} A')

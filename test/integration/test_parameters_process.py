@@ -40,10 +40,10 @@ def test_integers_for_doubles_and_empty_faults(virtual_injectors, installed_ws, 
     assert rig.statuses('')[-1].values['supply_voltage_v'] == '13'
     rig.set_parameters({'supply_voltage_v': 14})  # as `ros2 param set ... 14`
     rig.set_parameters({'faults': ['stuck_closed']})
-    assert rig.wait_for(lambda: rig.statuses('')[-1].values['fault'] == 'stuck_closed', 5.0)
+    assert rig.wait_for(lambda: rig.statuses('')[-1].values['fault'] == 'stuck_closed', 60.0)
     rig.set_parameters({'faults': []})  # as `faults:="[]"`
     assert rig.wait_for(lambda: rig.statuses('')[-1].values['fault'] == 'none'
-                        and rig.statuses('')[-1].values['supply_voltage_v'] == '14', 5.0), \
+                        and rig.statuses('')[-1].values['supply_voltage_v'] == '14', 60.0), \
         rig.statuses('')[-1].values
     from rcl_interfaces.msg import ParameterType
     from rclpy.parameter_client import AsyncParameterClient
@@ -51,7 +51,7 @@ def test_integers_for_doubles_and_empty_faults(virtual_injectors, installed_ws, 
     client = AsyncParameterClient(rig.node, rig.node_fqn)
     assert client.wait_for_services(timeout_sec=10.0)
     future = client.get_parameter_types(['supply_voltage_v', 'faults'])
-    assert rig.wait_for(future.done, 10.0)
+    assert rig.wait_for(future.done, 60.0)
     assert list(future.result().types) == [ParameterType.PARAMETER_DOUBLE,
                                            ParameterType.PARAMETER_STRING_ARRAY]
     with pytest.raises(AssertionError, match='supply_voltage_v rejected'):

@@ -44,7 +44,31 @@ def _log(process) -> str:
     return process.log_path.read_text(errors='replace')
 
 
-def _wait_subscribed(recorder, wait_for, count=None, timeout_s=30.0):
+def _recorded(path) -> dict[str, int]:
+    """Messages per topic in the recorder's bag as of its last flush (metadata.yaml, every
+    0.5 s), none before the first."""
+    try:
+        meta = bag.read_metadata(path)
+    except bag.BagError:
+        return {}
+    return {t['topic_metadata']['name']: t['message_count']
+            for t in meta['topics_with_message_count']}
+
+
+def _has_recorded(path, topics=tuple(TOPICS), samples: int = 1000) -> bool:
+    """Whether the bag holds every topic of ``topics`` and more than ``samples`` of each output
+    (what ``_check_complete_bag`` asks): evidence, where a fixed time would trust the readers
+    to have matched soon enough (under load, seconds late)."""
+    counts = _recorded(path)
+    return all(counts.get(t, 0) > (samples if t in TOPICS[:-1] else 0) for t in topics)
+
+
+def _wait_recorded(path, wait_for, topics=tuple(TOPICS), samples: int = 1000,
+                   timeout_s: float = 60.0) -> None:
+    assert wait_for(lambda: _has_recorded(path, topics, samples), timeout_s), _recorded(path)
+
+
+def _wait_subscribed(recorder, wait_for, count=None, timeout_s=60.0):
     count = len(TOPICS) if count is None else count
     ok = wait_for(lambda: _log(recorder).count('subscribed to') >= count
                   or not recorder.alive(), timeout_s)
@@ -53,12 +77,14 @@ def _wait_subscribed(recorder, wait_for, count=None, timeout_s=30.0):
 
 
 def _fire_pulses(rclpy_node, wait_for, seconds: float, period_s: float = 0.05,
-                 lift_timeout_s: float = 30.0) -> int:
-    """Pulses on every injector for ``seconds``, and on until every injector was seen to lift.
+                 lift_timeout_s: float = 60.0, recorded=None) -> int:
+    """Pulses on every injector for ``seconds``, and on until every injector was seen to lift
+    (and, given the bag ``recorded``, until it holds the commands and > 1 s of every output).
 
     A publisher can see the node's subscription before the node's reader has matched it (under
     load, seconds apart): the first pulses then reach nobody, so the run is extended until each
-    injector has opened at least once (asserted) rather than trusted to a fixed duration."""
+    injector has opened at least once (asserted) rather than trusted to a fixed duration; the
+    recorder finds the command publishers by polling the graph, later still."""
     from std_msgs.msg import Float64
 
     from injector_sim.ros.qos import output_qos
@@ -74,8 +100,13 @@ def _fire_pulses(rclpy_node, wait_for, seconds: float, period_s: float = 0.05,
                     spin=rclpy_node)
     fired = 0
     start = time.monotonic()
+
+    def done() -> bool:
+        return len(lifted) == len(INJECTORS) and (
+            recorded is None or _has_recorded(recorded, (*TOPICS, *COMMANDS)))
+
     while (time.monotonic() - start < seconds
-           or (len(lifted) < len(INJECTORS) and time.monotonic() - start < lift_timeout_s)):
+           or (not done() and time.monotonic() - start < lift_timeout_s)):
         for pub in pubs:
             pub.publish(Float64(data=0.005))
         fired += 1
@@ -83,6 +114,8 @@ def _fire_pulses(rclpy_node, wait_for, seconds: float, period_s: float = 0.05,
     for sub in subs:
         rclpy_node.destroy_subscription(sub)
     assert lifted == set(INJECTORS), f'no lift seen on {set(INJECTORS) - lifted}'
+    if recorded is not None:
+        assert _has_recorded(recorded, (*TOPICS, *COMMANDS)), _recorded(recorded)
     return fired
 
 
@@ -176,7 +209,7 @@ def test_sigint_mid_run_leaves_complete_bag(ros_process, rclpy_node, wait_for, t
     path = tmp_path / 'rec'
     recorder = ros_process('record', '-o', str(path))
     _wait_subscribed(recorder, wait_for)
-    fired = _fire_pulses(rclpy_node, wait_for, 2.5)
+    fired = _fire_pulses(rclpy_node, wait_for, 2.5, recorded=path)
     assert recorder.alive() and node.alive()
     recorder.stop(expected_rc=0)  # SIGINT while the node keeps publishing
     output = _log(recorder)
@@ -249,7 +282,7 @@ def test_sigkill_mid_run_leaves_a_bag_reindex_finishes(ros_process, rclpy_node, 
     path = tmp_path / 'killed'
     recorder = ros_process('record', '-o', str(path))
     _wait_subscribed(recorder, wait_for)
-    _fire_pulses(rclpy_node, wait_for, 3.0)
+    _fire_pulses(rclpy_node, wait_for, 3.0, recorded=path)
     killed_ns = time.time_ns()
     recorder.stop(expected_rc=-signal.SIGKILL, sig=signal.SIGKILL)
     node.stop()
@@ -299,13 +332,16 @@ def test_node_restart_keeps_the_counts(ros_process, wait_for, tmp_path):
     path = tmp_path / 'restart'
     recorder = ros_process('record', '-o', str(path))
     _wait_subscribed(recorder, wait_for)
-    time.sleep(1.5)
+    _wait_recorded(path, wait_for, samples=0)  # every stream of the first node seen
     node.stop(expected_rc=-signal.SIGKILL, sig=signal.SIGKILL)
     time.sleep(2.0)  # longer than the recorder's STREAM_IDLE_S
+    before = _recorded(path)
     node = _node(ros_process)
     assert wait_for(lambda: 'serving' in node.output() or not node.alive(), 60.0)
     assert node.alive(), node.output()
-    time.sleep(3.0)
+    # every stream of the restarted node recorded (its readers match one by one)
+    assert wait_for(lambda: all(_recorded(path).get(t, 0) > before.get(t, 0) for t in TOPICS),
+                    60.0), (before, _recorded(path))
     recorder.stop(expected_rc=0)
     node.stop()
     table = parse_summary(_log(recorder))
@@ -324,7 +360,7 @@ def test_sigterm_finishes_the_bag(ros_process, wait_for, tmp_path):
     path = tmp_path / 'rec'
     recorder = ros_process('record', '-o', str(path))
     _wait_subscribed(recorder, wait_for)
-    time.sleep(1.5)
+    _wait_recorded(path, wait_for)
     recorder.proc.send_signal(signal.SIGTERM)
     assert recorder.proc.wait(timeout=30) == 0, _log(recorder)
     assert 'SIGTERM: finishing the bag' in _log(recorder)
@@ -332,9 +368,12 @@ def test_sigterm_finishes_the_bag(ros_process, wait_for, tmp_path):
     node.stop()
 
 
-def test_cli_verb_with_duration(ros_process, ros_env, tmp_path):
+def test_cli_verb_with_duration(ros_process, ros_env, wait_for, tmp_path):
     node = _node(ros_process)
     path = tmp_path / 'verb'
+    # the recorder's --duration counts from its own start: the node serves by then
+    assert wait_for(lambda: 'serving' in node.output() or not node.alive(), 60.0)
+    assert node.alive(), node.output()
     proc = subprocess.run([sys.executable, '-m', 'injector_sim', 'record', '-o', str(path),
                            '--duration', '6'], env=ros_env, capture_output=True, text=True,
                           timeout=60, check=False)

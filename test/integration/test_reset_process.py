@@ -27,35 +27,35 @@ def test_reset_over_dds_cuts_the_pulse_and_clears_the_status(
     rig = virtual_injectors(['inj1', 'inj2'], env=ros_env,
                             command=[str(installed_ws / 'lib' / 'injector_sim' / 'node')])
     client = rig.node.create_client(Trigger, rig.node_fqn + '/reset')
-    assert rig.wait_for(client.service_is_ready, 10.0), 'no ~/reset service'
+    assert rig.wait_for(client.service_is_ready, 60.0), 'no ~/reset service'
     since_ns = rig.now_ns()
     for _ in range(3):
         sent_ns = rig.now_ns()
         rig.command('inj1', 0.004)
-        rig.wait_reports(1, 'inj1', timeout_s=15.0, since_stamp_ns=sent_ns)
+        rig.wait_reports(1, 'inj1', timeout_s=60.0, since_stamp_ns=sent_ns)
     rig.command('inj2', 0.004)
-    before = rig.wait_reports(3, 'inj1', timeout_s=15.0, since_stamp_ns=since_ns)
-    rig.wait_reports(1, 'inj2', timeout_s=15.0, since_stamp_ns=since_ns)
+    before = rig.wait_reports(3, 'inj1', timeout_s=60.0, since_stamp_ns=since_ns)
+    rig.wait_reports(1, 'inj2', timeout_s=60.0, since_stamp_ns=since_ns)
     rig.gate('inj1', True)  # a pulse in progress (on until the gate goes off)
-    assert rig.wait_for(lambda: rig.statuses('inj1')[-1].values['mode'] == 'open', 10.0)
+    assert rig.wait_for(lambda: rig.statuses('inj1')[-1].values['mode'] == 'open', 60.0)
     status = rig.statuses('inj1')[-1].values
     assert float(status['injected_mass_total_kg']) > 0.0 and int(status['commands']) >= 3
     gate_on_ns = rig.now_ns()
 
     future = client.call_async(Trigger.Request())
-    assert rig.wait_for(future.done, 10.0), 'no answer from ~/reset'
+    assert rig.wait_for(future.done, 60.0), 'no answer from ~/reset'
     called = time.monotonic()
     response = future.result()
     assert response.success, response.message
 
-    (cut,) = rig.wait_reports(1, 'inj1', timeout_s=10.0,
+    (cut,) = rig.wait_reports(1, 'inj1', timeout_s=60.0,
                               since_stamp_ns=before[-1].start_stamp_ns)
     assert 'report cut by a reset' in cut.warnings
     assert cut.start_stamp_ns < gate_on_ns + 10**9 and cut.full_open_s is not None
     assert cut.counters['commands'] >= 3, 'issued with the counters it had'
     for name in ('inj1', 'inj2'):
         assert rig.wait_for(lambda name=name: any(
-            s.t > called for s in rig.statuses(name)), 5.0), f'no status of {name}'
+            s.t > called for s in rig.statuses(name)), 60.0), f'no status of {name}'
         values = next(s for s in rig.statuses(name) if s.t > called).values
         assert values['mode'] == 'seated' and values['gate'] == 'False'
         assert float(values['injected_mass_total_kg']) == 0.0
@@ -63,5 +63,5 @@ def test_reset_over_dds_cuts_the_pulse_and_clears_the_status(
         assert set(counters.values()) == {0}, counters
     sent_ns = rig.now_ns()
     rig.command('inj1', 0.004)
-    (after,) = rig.wait_reports(1, 'inj1', timeout_s=15.0, since_stamp_ns=sent_ns)
+    (after,) = rig.wait_reports(1, 'inj1', timeout_s=60.0, since_stamp_ns=sent_ns)
     assert after.warnings == '' and after.counters['commands'] == 1

@@ -38,8 +38,8 @@ def test_scheduled_starts_are_the_intended_instants_and_late_ones_say_so(
     rig.schedule(reference_ns, [(o, [0.002, 0.0]) for o in offsets_ns])
     late_reference_ns = rig.now_ns() - 50 * MS
     rig.schedule(late_reference_ns, [(0, [0.0, 0.002])])
-    on_time = rig.wait_reports(3, 'inj1', timeout_s=15.0, since_stamp_ns=now_ns)
-    (late,) = rig.wait_reports(1, 'inj2', timeout_s=15.0, since_stamp_ns=now_ns)
+    on_time = rig.wait_reports(3, 'inj1', timeout_s=60.0, since_stamp_ns=now_ns)
+    (late,) = rig.wait_reports(1, 'inj2', timeout_s=60.0, since_stamp_ns=now_ns)
     for report, offset_ns in zip(sorted(on_time, key=lambda r: r.start_stamp_ns), offsets_ns,
                                  strict=True):
         intended_ns = reference_ns + offset_ns
@@ -54,8 +54,8 @@ def test_scheduled_starts_are_the_intended_instants_and_late_ones_say_so(
     assert abs(late.start_stamp_ns - (late_reference_ns + late.lateness_s * 1e9)) <= US
     signals = rig.record('inj1', 'signals')
     assert rig.record('inj1', 'joint_state') is rig.record('inj1', 'joint_states')
-    assert rig.wait_for(lambda: len(signals.values) > 10, 5.0)
-    counters = rig.counters('inj2', fresh_after=time.monotonic(), timeout_s=5.0)
+    assert rig.wait_for(lambda: len(signals.values) > 10, 60.0)
+    counters = rig.counters('inj2', fresh_after=time.monotonic(), timeout_s=60.0)
     assert counters['late_commands'] == 1 and counters['scheduled_commands'] == 1
     print(f'lateness of the late one {late.lateness_s * 1e3:.3f} ms; on time '
           f'{[r.lateness_s for r in on_time]}')
@@ -71,11 +71,11 @@ def test_beyond_the_horizon_is_rejected_and_a_flood_is_bounded(
     sent = time.monotonic()
     assert rig.wait_for(lambda: rig.counters('inj2', fresh_after=sent).get(
         'schedule_overflows', 0) + rig.counters('inj2').get('scheduled_commands', 0) == 50
-        and rig.counters('inj1').get('beyond_horizon_commands', 0) == 1, 10.0), (
+        and rig.counters('inj1').get('beyond_horizon_commands', 0) == 1, 60.0), (
         rig.counters('inj1'), rig.counters('inj2'))
     inj2 = rig.counters('inj2')
     assert inj2['scheduled_commands'] == 20 and inj2['schedule_overflows'] == 30
     assert rig.counters('inj1')['scheduled_commands'] == 0
-    reports = rig.wait_reports(20, 'inj2', timeout_s=15.0, since_stamp_ns=now_ns)
+    reports = rig.wait_reports(20, 'inj2', timeout_s=60.0, since_stamp_ns=now_ns)
     assert len(reports) == 20
     assert rig.node_process.alive()

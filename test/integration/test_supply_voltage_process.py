@@ -38,7 +38,7 @@ class Supply:
     def __init__(self, rig) -> None:
         self.rig = rig
         self.pub = rig.node.create_publisher(Float64, rig.node_fqn + '/supply_voltage', 10)
-        assert rig.wait_for(lambda: self.pub.get_subscription_count() > 0, 10.0)
+        assert rig.wait_for(lambda: self.pub.get_subscription_count() > 0, 60.0)
 
     def set(self, volts: float) -> None:
         """Publish ``volts`` and wait for a status of the node that has it in force."""
@@ -51,7 +51,7 @@ class Supply:
 def one_pulse(rig, width_s: float = WIDTH_S):
     since_ns = rig.now_ns()
     rig.command('', width_s)
-    (report,) = rig.wait_reports(1, '', timeout_s=15.0, since_stamp_ns=since_ns)
+    (report,) = rig.wait_reports(1, '', timeout_s=60.0, since_stamp_ns=since_ns)
     return report
 
 
@@ -89,7 +89,7 @@ def test_a_dip_during_the_dead_time_lengthens_it(
     since_ns = rig.now_ns()
     rig.command('', 3.0)
     supply.pub.publish(Float64(data=9.0))
-    (dipped,) = rig.wait_reports(1, '', timeout_s=20.0, since_stamp_ns=since_ns)
+    (dipped,) = rig.wait_reports(1, '', timeout_s=60.0, since_stamp_ns=since_ns)
     assert dipped.supply_voltage_v in (12.0, 9.0)
     assert undipped.supply_voltage_v == 12.0
     assert dipped.opening_delay_s > undipped.opening_delay_s * 1.05

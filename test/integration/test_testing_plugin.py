@@ -76,7 +76,7 @@ def test_recording_a_topic_that_does_not_exist_names_the_ones_that_do(installed_
         with pytest.raises(ValueError, match=r"injectors \['inj1'\]"):
             rig.record('inj9', 'lift')
         assert rig.record('inj1', 'lift').values  # a real one still works
-        assert rig.wait_for(lambda: rig.statuses(), 10.0), 'None: every injector, named too'
+        assert rig.wait_for(lambda: rig.statuses(), 60.0), 'None: every injector, named too'
         assert {d.hardware_id for d in rig.statuses()} == {'/injector/inj1'}
         assert 'commands' in rig.counters()
         with pytest.raises(KeyError, match=r"'' is not an injector of /injector: \['inj1'\]"):
@@ -89,12 +89,12 @@ def test_the_default_rig_is_the_nodes_default_and_records_every_signal(installed
                           env=make_ros_env(installed_ws), log_dir=tmp_path) as rig:
         assert rig.topics == ['/injector'], 'one unnamed injector, as the node serves'
         signals = rig.record('', 'signals')
-        assert rig.wait_for(lambda: len(signals.values) >= 5, 10.0)
+        assert rig.wait_for(lambda: len(signals.values) >= 5, 60.0)
         n = len(signals.values)
         assert set(signals.signals) == set(SIGNAL_NAMES)
         assert all(len(values) >= n for values in signals.signals.values())
         assert signals.signals['voltage_v'][:n] == signals.values[:n]
-        assert rig.wait_for(lambda: rig.statuses(), 10.0)
+        assert rig.wait_for(lambda: rig.statuses(), 60.0)
         assert rig.statuses() == rig.statuses('')
 
 
@@ -129,7 +129,7 @@ FAILING_TEST = """
 def test_fails(virtual_injectors):
     inj = virtual_injectors(names=['inj1'])
     ecu = inj.start_process(['sh', '-c', 'echo ecu-log-marker; sleep 60'], name='my_ecu')
-    assert inj.wait_for(lambda: 'ecu-log-marker' in ecu.output(), 10.0)
+    assert inj.wait_for(lambda: 'ecu-log-marker' in ecu.output(), 60.0)
     assert False, 'the test itself fails'
 """
 

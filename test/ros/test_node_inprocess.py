@@ -101,7 +101,7 @@ class Harness:
     def counters(self, name: str = '') -> dict[str, int]:
         return self.node.server.injector(name).counters
 
-    def wait(self, predicate, timeout_s=20.0) -> bool:
+    def wait(self, predicate, timeout_s=60.0) -> bool:
         return wait_for(predicate, timeout_s, spin=self.executor, step_s=0.01)
 
     def set_clock(self, t_ns: int) -> None:

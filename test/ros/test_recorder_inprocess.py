@@ -56,7 +56,7 @@ def test_the_rclpy_internals_of_the_default_recorder_are_there(context):
         wait_set = implementation.WaitSet(1, 0, 0, 0, 0, 0, context.handle)
         for name in ('clear_entities', 'add_subscription', 'wait', 'get_ready_entities'):
             assert hasattr(wait_set, name), f'rclpy_implementation.WaitSet.{name} is gone'
-        assert wait_for(lambda: pub.get_subscription_count() > 0, 10.0)
+        assert wait_for(lambda: pub.get_subscription_count() > 0, 60.0)
         pub.publish(Float64(data=1.5))
 
         def ready() -> bool:
@@ -86,12 +86,12 @@ def test_both_ways_record_every_message_in_order(context, tmp_path, take):
     assert isinstance(recorder, Recorder)
     pub = publisher.create_publisher(Float64, TOPIC, COUNT)  # keeps all until acknowledged
     try:
-        assert wait_for(lambda: recorder.discover() or recorder.topics, 10.0)
-        assert wait_for(lambda: pub.get_subscription_count() > 0, 10.0)
+        assert wait_for(lambda: recorder.discover() or recorder.topics, 60.0)
+        assert wait_for(lambda: pub.get_subscription_count() > 0, 60.0)
         for k in range(COUNT):
             pub.publish(Float64(data=float(k)))
         (topic,) = recorder.topics
-        assert wait_for(lambda: recorder.spin_once(0.05) >= 0 and topic.count >= COUNT, 20.0)
+        assert wait_for(lambda: recorder.spin_once(0.05) >= 0 and topic.count >= COUNT, 60.0)
         recorder.take()
         assert (topic.count, topic.sent(), topic.seq_gaps) == (COUNT, COUNT, 0)
     finally:

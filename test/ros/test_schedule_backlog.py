@@ -33,7 +33,7 @@ def test_a_backlog_is_taken_once_in_order_and_bounded(node):
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)  # none lost here
     sub = node.create_subscription(JointTrajectory, TOPIC, lambda _m: None, qos)
     pub = node.create_publisher(JointTrajectory, TOPIC, qos)
-    assert wait_for(lambda: pub.get_subscription_count() > 0, 10.0)
+    assert wait_for(lambda: pub.get_subscription_count() > 0, 60.0)
     starts = [10**18 + k * 15_000_000 for k in range(COUNT)]
     for start_ns in starts:
         pub.publish(horizon_message(['inj1'], [Injection('inj1', start_ns, 0.004)]))
