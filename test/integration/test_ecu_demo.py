@@ -126,7 +126,16 @@ def test_sweep_800_to_6000_rpm(virtual_injectors, installed_ws, ros_env):  # noq
     ecu.stop(expected_rc=0)  # publishes its final status
     assert_clean(ecu)
     assert 'SIGINT: shutting down' in ecu.output()
-    time.sleep(0.3)
+    # every injection the ECU sent reached the node: the ECU's final count and the node's are
+    # equal (waited for: a starved test process receives both statuses late); then this
+    # process's recording has caught up with them
+    ecu_commands = {n: lambda k=k: int(ecu_status(rig, f'cylinder {k}')['commands'])
+                    for k, n in enumerate(NAMES, start=1)}
+    assert rig.wait_for(lambda: all(ecu_commands[n]() == rig.counters(n)['commands']
+                                    for n in NAMES), 60.0), {
+        n: (ecu_commands[n](), rig.counters(n)['commands']) for n in NAMES}
+    assert rig.wait_for(lambda: all(len(schedule.of(n)) >= ecu_commands[n]() for n in NAMES),
+                        60.0), {n: (len(schedule.of(n)), ecu_commands[n]()) for n in NAMES}
     # the injections go out in the firing order, on the cycle timeline
     order = [i.injector for i in sorted(schedule.injections, key=lambda i: i.intended_ns)]
     first = SPACING_ORDER.index(order[0])

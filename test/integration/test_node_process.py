@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import signal
+import struct
 import subprocess
 
 import pytest
@@ -23,17 +24,34 @@ for more than 100 ms lost samples from its own reader history (seen once in CI: 
 STROKE_M = 0.4e-3
 
 
+def _float64(data: bytes) -> float:
+    """A std_msgs/Float64's value from its little-endian CDR (header 00 01 00 00, the double)."""
+    assert data[1] == 1, 'expected little-endian CDR'
+    return struct.unpack_from('<d', data, 4)[0]
+
+
 class Probe:
-    """Command publisher and current/lift subscriptions for one injector's topic prefix."""
+    """Command publisher and current/lift subscriptions for one injector's topic prefix.
+
+    Taken raw: a test process starved on a loaded machine that deserializes two 1 kHz topics
+    per node falls more than the 1 s histories behind and loses the pulse's samples."""
 
     def __init__(self, node, prefix: str):
         self.node = node
         self.current: list[float] = []
         self.lift: list[float] = []
         self.command = node.create_publisher(Float64, prefix + 'command', QOS)
-        node.create_subscription(Float64, prefix + 'current',
-                                 lambda m: self.current.append(m.data), QOS)
-        node.create_subscription(Float64, prefix + 'lift', lambda m: self.lift.append(m.data), QOS)
+        self.subscriptions = [
+            node.create_subscription(Float64, prefix + 'current',
+                                     lambda d: self.current.append(_float64(d)), QOS, raw=True),
+            node.create_subscription(Float64, prefix + 'lift',
+                                     lambda d: self.lift.append(_float64(d)), QOS, raw=True)]
+
+    def close(self) -> None:
+        """Stop reading (what this process no longer spends time on)."""
+        for subscription in self.subscriptions:
+            self.node.destroy_subscription(subscription)
+        self.subscriptions = []
 
     def connected(self) -> bool:
         return (self.command.get_subscription_count() > 0
@@ -100,6 +118,7 @@ def test_namespaced_and_renamed_instances(ros_process, rclpy_node, wait_for):
         first.output() + second.output()
     assert probe2.pulse_seen(wait_for)
     assert max(probe1.lift) == 0.0, 'the other instance stays closed'
+    probe2.close()
     assert probe1.pulse_seen(wait_for)
     first.stop(expected_rc=0)
     second.stop(expected_rc=0)
@@ -167,7 +186,6 @@ def test_command_flood_keeps_rate_grid_and_memory(ros_process, rclpy_node, wait_
     samples whether read or not)."""
     import json
     import os
-    import struct
     import sys
     import time
 

@@ -35,8 +35,12 @@ def ecu_bag(tmp_path_factory, installed_ws, make_ros_env):
     """Node (2 injectors), ECU demo at 3000 rpm and the recorder; a supply voltage step sent
     mid-run from here. Returns (bag, wall-clock instant of the step)."""
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
     from std_msgs.msg import Float64
 
+    from injector_sim.ros.qos import DIAGNOSTICS_QOS
+    from injector_sim.ros.waiting import EXECUTOR_ATTRIBUTE, wait_for
+    from injector_sim.storage.report_codec import decode_report_values
     from injector_sim.testing import Process
 
     env = make_ros_env(installed_ws)
@@ -52,6 +56,16 @@ def ecu_bag(tmp_path_factory, installed_ws, make_ros_env):
     context = rclpy.Context()
     rclpy.init(context=context)
     probe = rclpy.create_node('replay_probe', context=context)
+    stepped: dict[str, int] = {}  # pulse reports at the stepped supply, per injector
+
+    def on_diagnostics(msg) -> None:
+        for status in msg.status:
+            if status.name.endswith(': pulse') and decode_report_values(
+                    {kv.key: kv.value for kv in status.values}).get(
+                        'supply_voltage_v') == SUPPLY_STEP_V:
+                stepped[status.hardware_id] = stepped.get(status.hardware_id, 0) + 1
+
+    probe.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, DIAGNOSTICS_QOS)
     try:
         deadline = time.monotonic() + 90.0
         # the recorder finds the ECU's topic at a poll: seconds under machine load (an ECU
@@ -70,9 +84,14 @@ def ecu_bag(tmp_path_factory, installed_ws, make_ros_env):
         time.sleep(0.5)
         step_ns = time.time_ns()
         supply.publish(Float64(data=SUPPLY_STEP_V))
-        time.sleep(2.0)
+        # pulses after the step on both injectors (2 s on a quiet machine), however loaded
+        assert wait_for(lambda: len(stepped) == len(INJECTORS) and min(stepped.values()) >= 40,
+                        60.0, spin=probe), (stepped, node.output(), ecu.output())
         recorder.stop(expected_rc=0)
     finally:
+        executor = getattr(probe, EXECUTOR_ATTRIBUTE, None)  # made by wait_for(spin=probe)
+        if executor is not None:
+            executor.shutdown()
         probe.destroy_node()
         rclpy.shutdown(context=context)
         for process in (ecu, recorder, node):

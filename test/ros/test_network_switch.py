@@ -88,11 +88,11 @@ def test_sourced_ros_env_exports_the_switchs_range_and_the_dds_profile(tmp_path)
     env = _env(tmp_path, **{network.DISCOVERY_SWITCH: WIDE, network.EXPLICIT_VARIABLE: '9'})
     env.pop(network.DDS_PROFILE_VARIABLE, None)
     out = subprocess.run(['bash', '-c', script], cwd=REPO_ROOT, env=env, capture_output=True,
-                         text=True, timeout=60, check=True).stdout.split()
+                         text=True, timeout=180, check=True).stdout.split()
     assert out[:2] == [WIDE, '9']
     assert Path(out[2]).name == network.DDS_PROFILE_NAME and Path(out[2]).is_file()
     bad = subprocess.run(['bash', '-c', script], cwd=REPO_ROOT, env={
-        **env, network.DISCOVERY_SWITCH: 'LAN'}, capture_output=True, text=True, timeout=60)
+        **env, network.DISCOVERY_SWITCH: 'LAN'}, capture_output=True, text=True, timeout=180)
     assert bad.returncode != 0 and network.DISCOVERY_SWITCH in bad.stderr
 
 
@@ -147,7 +147,7 @@ def test_an_executable_refuses_a_bad_switch_before_any_ros(executable, installed
     exe = installed_ws / 'lib' / 'injector_sim' / executable
     env = {**ros_env, network.DISCOVERY_SWITCH: 'LAN'}
     args = ['-o', str(installed_ws / 'never_made')] if executable == 'record' else []
-    proc = subprocess.run([str(exe), *args], env=env, capture_output=True, text=True, timeout=60,
+    proc = subprocess.run([str(exe), *args], env=env, capture_output=True, text=True, timeout=180,
                           check=False)
     assert proc.returncode == 1, (proc.stdout, proc.stderr)
     assert f"{network.DISCOVERY_SWITCH}='LAN'" in proc.stderr

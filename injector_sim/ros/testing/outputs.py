@@ -28,6 +28,12 @@ from injector_sim.ros.testing.received import (
     Recording,
 )
 
+SCHEDULE_RECORDING_DEPTH = 20000
+"""Messages the schedule recording queues (best effort: what a full history drops is lost
+without a word): ~100 s of an ECU at 6000 rpm. The test process decodes every report and
+schedule message in Python: starved on a loaded machine, with the node's 1000 (5 s at
+6000 rpm) it lost half an ECU sweep's injections."""
+
 
 class ReceivedOutputs:
     """The reading half of :class:`~injector_sim.ros.testing.handle.VirtualInjectors`."""
@@ -237,7 +243,7 @@ class ReceivedOutputs:
             recording = ScheduleRecording()
             recording.subscription = self.node.create_subscription(
                 JointTrajectory, f'{self.node_fqn}/{SCHEDULE_TOPIC}', recording.add,
-                schedule_qos(self._qos.depth))
+                schedule_qos(SCHEDULE_RECORDING_DEPTH))
             self._schedule_recording = recording
         return self._schedule_recording
 
