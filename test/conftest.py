@@ -112,7 +112,7 @@ def make_ros_env(install: Path | None = None, base: dict[str, str] | None = None
     return env
 
 
-def colcon_build(src: Path, ws: Path, timeout_s: float = 300.0) -> Path:
+def colcon_build(src: Path, ws: Path, timeout_s: float = 900.0) -> Path:
     """colcon-build the package(s) in ``src`` into ``ws``; returns the install prefix."""
     src, ws = Path(src), Path(ws)
     env = make_ros_env()

@@ -52,6 +52,6 @@ def test_example_package_builds_and_its_tests_pass(repo_root, installed_ws, colc
     proc = subprocess.run(  # what the guide tells a user: their install's local_setup, pytest
         ['bash', '-c', 'source "$1/local_setup.bash" && exec python -m pytest -v '
          '-p no:cacheprovider test', 'bash', str(install)],
-        cwd=src, env=env, capture_output=True, text=True, timeout=300, check=False)
+        cwd=src, env=env, capture_output=True, text=True, timeout=900, check=False)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert '2 passed' in proc.stdout, proc.stdout

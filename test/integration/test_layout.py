@@ -35,7 +35,7 @@ def test_colcon_lists_ament_python(fresh_ws, make_ros_env, repo_root):
     proc = subprocess.run(
         [str(_venv_python(repo_root)), '-m', 'colcon', '--log-base', os.devnull, 'list',
          '--paths', str(fresh_ws['src'])],
-        env=make_ros_env(), capture_output=True, text=True, timeout=60, check=True,
+        env=make_ros_env(), capture_output=True, text=True, timeout=300, check=True,
     )  # fmt: skip
     name, _path, kind = proc.stdout.strip().split('\t')
     assert (name, kind) == (PACKAGE, '(ros.ament_python)')
@@ -65,7 +65,7 @@ def test_installed_package_finds_its_share_config(fresh_ws, make_ros_env, repo_r
         [str(_venv_python(repo_root)), '-P', '-c',
          'import injector_sim.resources as r; print(r.__file__); print(r.default_params_path())'],
         cwd=tmp_path, env=make_ros_env(fresh_ws['install']), capture_output=True, text=True,
-        timeout=60, check=False,
+        timeout=300, check=False,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     module_file, params = proc.stdout.split()

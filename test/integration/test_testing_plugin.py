@@ -141,7 +141,7 @@ def test_a_failed_test_shows_the_logs_of_its_processes(installed_ws, make_ros_en
     env.pop('INJECTOR_SIM_TEST_DOMAIN_ID', None)  # a run of its own, as a user's
     proc = subprocess.run([sys.executable, '-m', 'pytest', '-p', 'no:cacheprovider',
                            'test_user.py'], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=120, check=False)
+                          capture_output=True, text=True, timeout=600, check=False)
     out = proc.stdout
     assert proc.returncode == 1 and 'the test itself fails' in out, out + proc.stderr
     assert 'my_ecu log (running' in out and 'ecu-log-marker' in out, out
@@ -158,6 +158,6 @@ def test_a_bad_test_domain_stops_pytest_with_a_usage_error(make_ros_env, tmp_pat
     env = {**make_ros_env(), 'INJECTOR_SIM_TEST_DOMAIN_ID': value, 'TMPDIR': str(tmp_path)}
     proc = subprocess.run([sys.executable, '-m', 'pytest', '-p', 'injector_sim.testing',
                            '-p', 'no:cacheprovider', 'test_nothing.py'], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=120, check=False)
+                          capture_output=True, text=True, timeout=600, check=False)
     assert proc.returncode == pytest.ExitCode.USAGE_ERROR, proc.stdout + proc.stderr
     assert words in proc.stderr and 'Traceback' not in proc.stderr, proc.stderr

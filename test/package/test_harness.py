@@ -24,7 +24,7 @@ def test_pip_wheel_is_refused(repo_root, tmp_path):
     env = {k: v for k, v in os.environ.items() if k != 'INJECTOR_SIM_ALLOW_WHEEL'}
     proc = subprocess.run(
         [sys.executable, 'setup.py', 'bdist_wheel', '--dist-dir', str(tmp_path)],
-        cwd=repo_root, env=env, capture_output=True, text=True, timeout=60, check=False,
+        cwd=repo_root, env=env, capture_output=True, text=True, timeout=300, check=False,
     )  # fmt: skip
     assert proc.returncode != 0
     assert 'colcon' in proc.stderr

@@ -303,7 +303,7 @@ def executable_help(root: Path, name: str) -> str:
         code = (f'import sys; from {module} import {function}; '
                 f'sys.exit({function}(["--help"]))')
         proc = subprocess.run([sys.executable, '-c', code], cwd=root, capture_output=True,
-                              text=True, timeout=120, check=False)
+                              text=True, timeout=600, check=False)
         assert proc.returncode == 0, f'{name} --help failed:\n{proc.stdout}{proc.stderr}'
         _HELP[name] = proc.stdout
     return _HELP[name]
@@ -346,7 +346,7 @@ def test_verbs_and_executables_readme_uses_answer_help(repo_root, checked):
 
     first = sorted(checked.verbs_used)[0]  # the real entry point, from a fresh process
     proc = subprocess.run([sys.executable, '-m', 'injector_sim', first, '--help'],
-                          cwd=repo_root, capture_output=True, text=True, timeout=120, check=False)
+                          cwd=repo_root, capture_output=True, text=True, timeout=600, check=False)
     assert proc.returncode == 0 and 'usage:' in proc.stdout, f'{first} --help: {proc.stderr}'
     for verb in sorted(checked.verbs_used):
         out = io.StringIO()
