@@ -22,6 +22,10 @@ QOS = output_qos()
 """The probe's readers keep 1 s, like the node's writers: with 100 a probe starved by the flood
 for more than 100 ms lost samples from its own reader history (seen once in CI: 289 ms)."""
 STROKE_M = 0.4e-3
+DEEP_QOS_DEPTH = 10_000
+"""10 s of history on both sides (the node's ``qos_depth`` and the probe's readers) where one
+test process reads two instances' current and lift: starved on a loaded machine it ran more
+than 1 s behind and lost the pulse's samples, retry after retry."""
 
 
 def _float64(data: bytes) -> float:
@@ -36,16 +40,17 @@ class Probe:
     Taken raw: a test process starved on a loaded machine that deserializes two 1 kHz topics
     per node falls more than the 1 s histories behind and loses the pulse's samples."""
 
-    def __init__(self, node, prefix: str):
+    def __init__(self, node, prefix: str, depth: int | None = None):
         self.node = node
+        qos = QOS if depth is None else output_qos(depth)
         self.current: list[float] = []
         self.lift: list[float] = []
         self.command = node.create_publisher(Float64, prefix + 'command', QOS)
         self.subscriptions = [
             node.create_subscription(Float64, prefix + 'current',
-                                     lambda d: self.current.append(_float64(d)), QOS, raw=True),
+                                     lambda d: self.current.append(_float64(d)), qos, raw=True),
             node.create_subscription(Float64, prefix + 'lift',
-                                     lambda d: self.lift.append(_float64(d)), QOS, raw=True)]
+                                     lambda d: self.lift.append(_float64(d)), qos, raw=True)]
 
     def close(self) -> None:
         """Stop reading (what this process no longer spends time on)."""
@@ -59,7 +64,7 @@ class Probe:
                                                + '/lift') > 0
                 and len(self.lift) > 0)
 
-    def pulse_seen(self, wait_for, timeout_s=30.0) -> bool:
+    def pulse_seen(self, wait_for, timeout_s=60.0) -> bool:
         """Send 5 ms commands until the plunger is seen at the stop and the current high."""
         for _ in range(5):
             self.command.publish(Float64(data=0.005))
@@ -110,16 +115,17 @@ def test_sigterm_exits_cleanly(ros_process, rclpy_node, wait_for):
 
 
 def test_namespaced_and_renamed_instances(ros_process, rclpy_node, wait_for):
-    first = ros_process('node', '--ros-args', '-r', '__ns:=/cyl1')
-    second = ros_process('node', '--ros-args', '-r', '__ns:=/cyl2', '-r', '__node:=inj2')
-    probe1 = Probe(rclpy_node, '/cyl1/injector/')
-    probe2 = Probe(rclpy_node, '/cyl2/inj2/')
+    deep = ('-p', f'qos_depth:={DEEP_QOS_DEPTH}')
+    first = ros_process('node', '--ros-args', '-r', '__ns:=/cyl1', *deep)
+    second = ros_process('node', '--ros-args', '-r', '__ns:=/cyl2', '-r', '__node:=inj2', *deep)
+    probe1 = Probe(rclpy_node, '/cyl1/injector/', DEEP_QOS_DEPTH)
+    probe2 = Probe(rclpy_node, '/cyl2/inj2/', DEEP_QOS_DEPTH)
     assert wait_for(lambda: probe1.connected() and probe2.connected(), 60.0, spin=rclpy_node), \
         first.output() + second.output()
     assert probe2.pulse_seen(wait_for)
     assert max(probe1.lift) == 0.0, 'the other instance stays closed'
     probe2.close()
-    assert probe1.pulse_seen(wait_for)
+    assert probe1.pulse_seen(wait_for), first.output()
     first.stop(expected_rc=0)
     second.stop(expected_rc=0)
     assert_clean(first)
@@ -127,8 +133,9 @@ def test_namespaced_and_renamed_instances(ros_process, rclpy_node, wait_for):
 
 
 def test_several_injectors_in_one_process(ros_process, rclpy_node, wait_for):
-    process = ros_process('node', '--ros-args', '-p', 'injector_names:=[inj1,inj2]')
-    probes = [Probe(rclpy_node, f'/injector/{n}/') for n in ('inj1', 'inj2')]
+    process = ros_process('node', '--ros-args', '-p', 'injector_names:=[inj1,inj2]',
+                          '-p', f'qos_depth:={DEEP_QOS_DEPTH}')
+    probes = [Probe(rclpy_node, f'/injector/{n}/', DEEP_QOS_DEPTH) for n in ('inj1', 'inj2')]
     assert wait_for(lambda: all(p.connected() for p in probes), 60.0, spin=rclpy_node), \
         process.output()
     assert probes[1].pulse_seen(wait_for)
