@@ -52,6 +52,13 @@ class Probe:
             node.create_subscription(Float64, prefix + 'lift',
                                      lambda d: self.lift.append(_float64(d)), qos, raw=True)]
 
+    def state(self) -> dict:
+        """What this probe saw and matched (for a failure message)."""
+        return {'current': (len(self.current), max(self.current, default=None)),
+                'lift': (len(self.lift), max(self.lift, default=None)),
+                'matched': [s.get_publisher_count() for s in self.subscriptions],
+                'command_matched': self.command.get_subscription_count()}
+
     def close(self) -> None:
         """Stop reading (what this process no longer spends time on)."""
         for subscription in self.subscriptions:
@@ -125,7 +132,7 @@ def test_namespaced_and_renamed_instances(ros_process, rclpy_node, wait_for):
     assert probe2.pulse_seen(wait_for)
     assert max(probe1.lift) == 0.0, 'the other instance stays closed'
     probe2.close()
-    assert probe1.pulse_seen(wait_for), first.output()
+    assert probe1.pulse_seen(wait_for), (probe1.state(), first.output())
     first.stop(expected_rc=0)
     second.stop(expected_rc=0)
     assert_clean(first)
