@@ -10,9 +10,11 @@ import pytest
 
 pytest.importorskip('rclpy')
 
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
 from injector_sim.analysis.procstat import cpu_seconds, rss_kib  # noqa: E402
+from injector_sim.interface import DIAGNOSTICS_TOPIC  # noqa: E402
 from injector_sim.ros.qos import output_qos  # noqa: E402
 from injector_sim.storage.report_codec import PULSE_STATUS_SUFFIX, decode_report_values  # noqa: E402
 
@@ -25,7 +27,8 @@ STROKE_M = 0.4e-3
 DEEP_QOS_DEPTH = 10_000
 """10 s of history on both sides (the node's ``qos_depth`` and the probe's readers) where one
 test process reads two instances' current and lift: starved on a loaded machine it ran more
-than 1 s behind and lost the pulse's samples, retry after retry."""
+than 1 s behind and lost the pulse's samples, retry after retry (so those tests also judge the
+pulse by the node's report, :meth:`Probe.pulse_reported`)."""
 
 
 def _float64(data: bytes) -> float:
@@ -46,6 +49,10 @@ class Probe:
         self.current: list[float] = []
         self.lift: list[float] = []
         self.command = node.create_publisher(Float64, prefix + 'command', QOS)
+        self.label = prefix.rstrip('/')
+        self.reports: list[dict] = []
+        self.diagnostics = node.create_subscription(
+            DiagnosticArray, DIAGNOSTICS_TOPIC, self._take_reports, 100)
         self.subscriptions = [
             node.create_subscription(Float64, prefix + 'current',
                                      lambda d: self.current.append(_float64(d)), qos, raw=True),
@@ -59,8 +66,13 @@ class Probe:
                 'matched': [s.get_publisher_count() for s in self.subscriptions],
                 'command_matched': self.command.get_subscription_count()}
 
+    def _take_reports(self, array) -> None:
+        self.reports.extend(
+            decode_report_values({kv.key: kv.value for kv in status.values})
+            for status in array.status if status.name == self.label + PULSE_STATUS_SUFFIX)
+
     def close(self) -> None:
-        """Stop reading (what this process no longer spends time on)."""
+        """Stop reading samples (what this process no longer spends time on)."""
         for subscription in self.subscriptions:
             self.node.destroy_subscription(subscription)
         self.subscriptions = []
@@ -80,6 +92,16 @@ class Probe:
                         timeout_s / 5, spin=self.node):
                 return True
         return False
+
+    def pulse_reported(self, wait_for, timeout_s=60.0) -> bool:
+        """Send a 5 ms command; true once this injector's node reports a pulse that reached the
+        stop with the current high (a report a starved test process does not lose, unlike
+        the pulse's few samples in a 1 kHz stream)."""
+        mark = len(self.reports)
+        self.command.publish(Float64(data=0.005))
+        return wait_for(lambda: any((r['max_lift_m'] or 0.0) >= STROKE_M * 0.999
+                                    and (r['peak_current_a'] or 0.0) > 2.0
+                                    for r in self.reports[mark:]), timeout_s, spin=self.node)
 
 
 def log(process) -> str:
@@ -129,10 +151,12 @@ def test_namespaced_and_renamed_instances(ros_process, rclpy_node, wait_for):
     probe2 = Probe(rclpy_node, '/cyl2/inj2/', DEEP_QOS_DEPTH)
     assert wait_for(lambda: probe1.connected() and probe2.connected(), 60.0, spin=rclpy_node), \
         first.output() + second.output()
-    assert probe2.pulse_seen(wait_for)
-    assert max(probe1.lift) == 0.0, 'the other instance stays closed'
+    probe1.close()
     probe2.close()
-    assert probe1.pulse_seen(wait_for), (probe1.state(), first.output())
+    assert probe2.pulse_reported(wait_for), second.output()
+    assert not probe1.reports, 'the other instance stays closed'
+    assert probe1.pulse_reported(wait_for), (probe1.state(), first.output())
+    assert len(probe2.reports) == 1
     first.stop(expected_rc=0)
     second.stop(expected_rc=0)
     assert_clean(first)
@@ -145,8 +169,10 @@ def test_several_injectors_in_one_process(ros_process, rclpy_node, wait_for):
     probes = [Probe(rclpy_node, f'/injector/{n}/', DEEP_QOS_DEPTH) for n in ('inj1', 'inj2')]
     assert wait_for(lambda: all(p.connected() for p in probes), 60.0, spin=rclpy_node), \
         process.output()
-    assert probes[1].pulse_seen(wait_for)
-    assert max(probes[0].lift) == 0.0
+    for probe in probes:
+        probe.close()
+    assert probes[1].pulse_reported(wait_for), process.output()
+    assert not probes[0].reports
     process.stop(expected_rc=0)
     assert_clean(process)
 
@@ -193,17 +219,15 @@ def test_command_flood_keeps_rate_grid_and_memory(ros_process, rclpy_node, wait_
     Only what machine load cannot break is asserted. How late the samples arrive (stamp to
     arrival) and at what rate this probe takes them is load, not the node: printed
     (``flood result``), not asserted. The probe takes joint_states raw and reads only the
-    stamp (a starved Python probe deserializing 1 kHz falls minutes behind), with 10 s of
-    history on both sides: a reliable reader starved longer than its history loses samples
-    silently (Fast DDS reports no message_lost for it), which would look like the node's loss.
-    RSS is measured from when the node's output histories are full (they keep their depth of
-    samples whether read or not)."""
+    stamp (a starved Python probe deserializing 1 kHz falls minutes behind). A reliable reader
+    starved longer than the histories loses samples silently (Fast DDS reports no
+    message_lost for it): gaps that reach the probe while it runs behind are its own, counted
+    and printed (``probe_lost``); any other gap must be one the node counted."""
     import json
     import os
     import sys
     import time
 
-    from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
 
     flood_s = float(os.environ.get('INJECTOR_SIM_FLOOD_S', '5'))
@@ -221,7 +245,7 @@ def test_command_flood_keeps_rate_grid_and_memory(ros_process, rclpy_node, wait_
     joint_sub = rclpy_node.create_subscription(JointState, '/injector/joint_states', take_stamp,
                                                QOS, raw=True)
     rclpy_node.create_subscription(
-        DiagnosticArray, '/diagnostics',
+        DiagnosticArray, DIAGNOSTICS_TOPIC,
         lambda m: (statuses.extend(s for s in m.status if s.name.endswith(': status')),
                    pulses.extend(s for s in m.status if s.name.endswith(PULSE_STATUS_SUFFIX))),
         100)
