@@ -32,19 +32,23 @@ def test_a_command_without_a_pulse_is_left_out():
     assert LATENCIES and out == {k: [] for k in LATENCIES}
 
 
-def test_simulate_process_measurement_subtracts_the_one_pulse_run():
-    """``bench``'s ``simulate --json`` row runs the verb as processes, interleaved with a
-    one-pulse run, and reports the simulated seconds the longer train adds per CPU second it
-    adds (no bound on either: the machine's load moves both)."""
-    from injector_sim.analysis.bench import SIMULATE_PERIOD_S, measure_simulate_cli
+@pytest.mark.parametrize('measure', ['measure_simulate_cli', 'measure_simulate_warm'])
+def test_simulate_rows_subtract_the_one_pulse_run(measure):
+    """``bench``'s ``simulate --json`` rows: the verb as processes interleaved with a one-pulse
+    run (``measure_simulate_cli``), or its ``main`` called in one warm process with its CPU
+    clock around each call (``measure_simulate_warm``); each reports the simulated seconds the
+    longer train adds per CPU second it adds (no bound on either: the machine's load moves
+    both)."""
+    from injector_sim.analysis import bench
 
-    row = measure_simulate_cli(None, pulses=3, pairs=1)
+    row = getattr(bench, measure)(None, pulses=3, **(
+        {'pairs': 1} if measure == 'measure_simulate_cli' else {'repeats': 1}))
     assert row['pulses'] == 3 and row['pairs'] == 1
     assert row['cpu_s'] > 0.0 and row['one_pulse_cpu_s'] > 0.0
     added_s = row['cpu_s'] - row['one_pulse_cpu_s']
     assert row['added_cpu_s'] == pytest.approx(added_s)
     if added_s > 0.0:
-        assert row['real_time_factor'] == pytest.approx(2 * SIMULATE_PERIOD_S / added_s)
+        assert row['real_time_factor'] == pytest.approx(2 * bench.SIMULATE_PERIOD_S / added_s)
     else:  # start-up spread beyond what two more pulses cost: no factor
         assert row['real_time_factor'] is None
 
@@ -61,17 +65,3 @@ def test_simulate_row_takes_the_median_of_the_pairs_and_their_range():
     assert row['real_time_factor_most'] is None  # a pair that added no CPU bounds nothing
     assert row['one_pulse_cpu_s'] == pytest.approx(1.1)
     assert row['one_pulse_cpu_spread_s'] == pytest.approx(0.4)
-
-
-def test_the_warm_simulate_row_runs_the_verb_in_a_process_of_its_own():
-    """The in-process row: the verb's ``main`` called in one warm process, its CPU clock
-    around each call (no bound on the numbers: only that the row is made of them)."""
-    from injector_sim.analysis.bench import SIMULATE_PERIOD_S, measure_simulate_warm
-
-    row = measure_simulate_warm(None, pulses=3, repeats=1)
-    assert row['pulses'] == 3 and row['pairs'] == 1
-    assert row['cpu_s'] > 0.0 and row['one_pulse_cpu_s'] > 0.0
-    added_s = row['cpu_s'] - row['one_pulse_cpu_s']
-    assert row['added_cpu_s'] == pytest.approx(added_s)
-    if added_s > 0.0:
-        assert row['real_time_factor'] == pytest.approx(2 * SIMULATE_PERIOD_S / added_s)
