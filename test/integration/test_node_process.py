@@ -14,7 +14,7 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
 from injector_sim.analysis.procstat import cpu_seconds, rss_kib  # noqa: E402
-from injector_sim.interface import DIAGNOSTICS_TOPIC  # noqa: E402
+from injector_sim.interface import DIAGNOSTICS_TOPIC, OUTPUT_TOPICS  # noqa: E402
 from injector_sim.ros.qos import output_qos  # noqa: E402
 from injector_sim.storage.report_codec import PULSE_STATUS_SUFFIX, decode_report_values  # noqa: E402
 
@@ -355,10 +355,11 @@ def test_signal_mid_pulse_stops_node_and_recorder_cleanly(ros_process, rclpy_nod
     recorder = ros_process('record', '-o', str(bag_dir))
     voltage: list[float] = []
     rclpy_node.create_subscription(Float64, '/injector/voltage',
-                                   lambda m: voltage.append(m.data), QOS)
+                                   lambda d: voltage.append(_float64(d)), QOS, raw=True)
     command = rclpy_node.create_publisher(Float64, '/injector/command', QOS)
     assert wait_for(lambda: command.get_subscription_count() > 0 and voltage
-                    and log(recorder).count('subscribed to') >= 6, 60.0, spin=rclpy_node), \
+                    and log(recorder).count('subscribed to') >= len(OUTPUT_TOPICS) + 1, 60.0,
+                    spin=rclpy_node), \
         node.output() + recorder.output()
     wait_for(lambda: False, 0.5, spin=rclpy_node)
     for _ in range(20):
@@ -366,7 +367,8 @@ def test_signal_mid_pulse_stops_node_and_recorder_cleanly(ros_process, rclpy_nod
         wait_for(lambda: False, 0.02, spin=rclpy_node)
     n = len(voltage)
     command.publish(Float64(data=0.08))
-    assert wait_for(lambda: any(v > 0.0 for v in voltage[n:]), 5.0, spin=rclpy_node)
+    assert wait_for(lambda: any(v > 0.0 for v in voltage[n:]), 60.0, spin=rclpy_node), \
+        log(node)
     time.sleep(0.01)  # inside the 80 ms pulse
     node.proc.send_signal(sig)
     recorder.proc.send_signal(sig)

@@ -333,6 +333,10 @@ def test_node_restart_keeps_the_counts(ros_process, wait_for, tmp_path):
     recorder = ros_process('record', '-o', str(path))
     _wait_subscribed(recorder, wait_for)
     _wait_recorded(path, wait_for, samples=0)  # every stream of the first node seen
+    # A restart shows as a publisher's sequence numbers starting below where its stream
+    # stopped (no publisher id reaches rclpy): the 1 Hz status stream must be longer than the
+    # few statuses the new node may send before the recorder matches it.
+    assert wait_for(lambda: _recorded(path).get('/diagnostics', 0) >= 4, 60.0), _recorded(path)
     node.stop(expected_rc=-signal.SIGKILL, sig=signal.SIGKILL)
     time.sleep(2.0)  # longer than the recorder's STREAM_IDLE_S
     before = _recorded(path)

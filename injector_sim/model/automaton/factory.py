@@ -12,14 +12,20 @@ automaton runs: callers that take any parameters go through :func:`model_for` an
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Union
+
 from injector_sim.model.automaton.base import serves_extended
-from injector_sim.model.automaton.compiled_stepper import CompiledExtendedStepper, serves_compiled
 from injector_sim.model.automaton.extended_stepper import ExtendedModel, ExtendedStepper
 from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper
 from injector_sim.model.params import InjectorParams
 
+if TYPE_CHECKING:
+    from injector_sim.model.automaton.compiled_stepper import CompiledExtendedStepper
+
 Model = InjectorModel | ExtendedModel
-Stepper = InjectorStepper | ExtendedStepper | CompiledExtendedStepper
+Stepper = Union[InjectorStepper, ExtendedStepper, 'CompiledExtendedStepper']  # noqa: UP007
+"""The compiled stepper is imported when an extended model first asks for one: the paper
+preset's node loads no compiled automaton at start-up."""
 
 
 def model_for(params: InjectorParams | None = None, *, tolerance: float = 1e-8,
@@ -43,6 +49,11 @@ def stepper_for(params_or_model: InjectorParams | Model | None = None, *, t0_s: 
     model = params_or_model if isinstance(params_or_model, InjectorModel | ExtendedModel) \
         else model_for(params_or_model)
     if isinstance(model, ExtendedModel):
+        from injector_sim.model.automaton.compiled_stepper import (
+            CompiledExtendedStepper,
+            serves_compiled,
+        )
+
         if serves_compiled(model, record_transitions):
             return CompiledExtendedStepper(model, t0_s=t0_s, start_open=start_open)
         return ExtendedStepper(model, t0_s=t0_s, record_transitions=record_transitions,
