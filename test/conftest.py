@@ -211,14 +211,25 @@ def ros_process(request, tmp_path) -> Iterator[Callable[..., RosProcess]]:
 
 
 @pytest.fixture
-def rclpy_node(request) -> Iterator:
-    """An rclpy node in a context of its own, in the test process."""
+def rclpy_context() -> Iterator:
+    """An rclpy context of the test's own, in the test process (shut down after it)."""
     import rclpy
 
     context = rclpy.Context()
     rclpy.init(context=context)
+    try:
+        yield context
+    finally:
+        context.try_shutdown()
+
+
+@pytest.fixture
+def rclpy_node(request, rclpy_context) -> Iterator:
+    """An rclpy node in a context of its own, in the test process."""
+    import rclpy
+
     node = rclpy.create_node(
-        f'test_{os.getpid()}_{abs(hash(request.node.nodeid)) % 100000}', context=context
+        f'test_{os.getpid()}_{abs(hash(request.node.nodeid)) % 100000}', context=rclpy_context
     )
     try:
         yield node
@@ -227,7 +238,6 @@ def rclpy_node(request) -> Iterator:
         if executor is not None:
             executor.shutdown()
         node.destroy_node()
-        rclpy.shutdown(context=context)
 
 
 @pytest.fixture(name='wait_for', scope='session')

@@ -23,11 +23,8 @@ from injector_sim.ros.waiting import wait_for  # noqa: E402
 
 
 @pytest.fixture
-def context():
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    yield context
-    context.try_shutdown()
+def context(rclpy_context):
+    return rclpy_context
 
 
 def _node(context, path=None, **kwargs) -> InjectorNode:

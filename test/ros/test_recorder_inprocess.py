@@ -26,11 +26,8 @@ COUNT = 200
 
 
 @pytest.fixture
-def context():
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.shutdown(context=context)
+def context(rclpy_context):
+    return rclpy_context
 
 
 def test_the_rclpy_internals_of_the_default_recorder_are_there(context):

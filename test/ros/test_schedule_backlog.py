@@ -19,17 +19,8 @@ TOPIC = '/injector/schedule'
 COUNT = 6
 
 
-@pytest.fixture
-def node():
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node('backlog_probe', context=context)
-    yield node
-    node.destroy_node()
-    rclpy.shutdown(context=context)
-
-
-def test_a_backlog_is_taken_once_in_order_and_bounded(node):
+def test_a_backlog_is_taken_once_in_order_and_bounded(rclpy_node):
+    node = rclpy_node
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)  # none lost here
     sub = node.create_subscription(JointTrajectory, TOPIC, lambda _m: None, qos)
     pub = node.create_publisher(JointTrajectory, TOPIC, qos)
