@@ -110,23 +110,49 @@ class JointProblem:
         return slices
 
 
+def relative_step_z(f: FreeParameter, z: float) -> float:
+    """The step in z that moves ``f`` by :data:`SENSITIVITY_STEP` of its value: z itself is
+    relative for a positive parameter, but a signed one's z is value / scale with the scale
+    the bounds' largest magnitude (4 times the start), so a unit-z step of 1 % moved the Eq. 9
+    coefficients by 4 % of their value, far into their nonlinear response."""
+    if f.log or z == 0.0:
+        return SENSITIVITY_STEP
+    return SENSITIVITY_STEP * abs(z)
+
+
 def _data_jacobian(problem: JointProblem, base: InjectorParams,
-                   free: Sequence[FreeParameter]) -> tuple[np.ndarray, list[str]]:
-    """Forward-difference Jacobian of the data residuals in z at ``base``; a step the schema
-    refuses gives a zero column (named in the second value)."""
+                   free: Sequence[FreeParameter], *, central: bool = False
+                   ) -> tuple[np.ndarray, list[str]]:
+    """Jacobian of the data residuals in z at ``base``, by forward differences (what the data
+    see, and the joint MAP's steps) or ``central`` ones (the posterior's: a forward difference
+    of :data:`SENSITIVITY_STEP` errs by half a step's curvature in every column, which breaks
+    the near-cancellation of parameters that trade against each other, so a direction the data
+    hardly see comes out seen; on a round trip the truth sat at a Mahalanobis distance^2 of 26
+    by forward and 7 by central columns, its chi^2 3.4 above the estimate's). A step the schema
+    refuses gives a zero column (named in the second value); one past a bound is taken one-sided
+    on the other side."""
     r0 = np.concatenate(problem.data_residuals(base))
+
+    def residuals_at(f: FreeParameter, z: float) -> np.ndarray:
+        return np.concatenate(problem.data_residuals(base.replace(**{f.name: f.from_z(z)})))
+
     columns, refused = [], []
     for f in free:
         z0 = f.to_z(float(getattr(base, f.name)))
-        step = SENSITIVITY_STEP if z0 + SENSITIVITY_STEP <= f.z_bounds[1] else -SENSITIVITY_STEP
+        size = relative_step_z(f, z0)
+        up_ok = z0 + size <= f.z_bounds[1]
+        down_ok = z0 - size >= f.z_bounds[0]
         try:
-            moved = base.replace(**{f.name: f.from_z(z0 + step)})
-            r = np.concatenate(problem.data_residuals(moved))
+            if central and up_ok and down_ok:
+                column = (residuals_at(f, z0 + size)
+                          - residuals_at(f, z0 - size)) / (2.0 * size)
+            else:
+                step = size if up_ok else -size
+                column = (residuals_at(f, z0 + step) - r0) / step
         except ParameterError:
             refused.append(f.name)
             columns.append(np.zeros(r0.size))
             continue
-        column = (r - r0) / step
         columns.append(np.where(np.isfinite(column), column, 0.0))
     return np.column_stack(columns), refused
 
@@ -301,10 +327,16 @@ def identify_joint(base: InjectorParams, *, traces: Sequence[Any] = (),
     # weights, before the sources' residual scales are known) and the posterior.
     held_columns = _data_jacobian(problem, result.params, held)[0] if held else None
     _, _, stacked = _joint_posterior(problem, result, held, None, held_columns)
+    moved_by = ''
     if stacked is not None:
         result, moved_by = _joint_map_step(problem, result, stacked)
         if moved_by:
             notes.append(moved_by)
+    # The fit's own Jacobian was taken at the free MAP, in unit-z steps: again at the centre
+    # when the joint MAP moved it or a free parameter is signed (relative_step_z).
+    result, held_columns = _posterior_jacobian(
+        problem, result, held, held_columns,
+        free_too=bool(moved_by) or any(not f.log for f in result.free))
     result, edges = _reweighted(problem, result)
     conditional = analyse(result, 'none', nuisance=edges)
     joint, coupled, _ = _joint_posterior(problem, result, held, edges, held_columns)
@@ -314,6 +346,32 @@ def identify_joint(base: InjectorParams, *, traces: Sequence[Any] = (),
     scale = np.array([1.0 if f.log else f.scale for f in [*chosen, *coupled]])
     return JointOutcome(inputs, problem, result, analysis, priors, choice.information,
                         chosen_by, notes, [f.name for f in coupled], joint, scale, conditional)
+
+
+def _posterior_jacobian(problem: JointProblem, result: FitResult,
+                        held: Sequence[FreeParameter], held_columns: np.ndarray | None,
+                        *, free_too: bool) -> tuple[FitResult, np.ndarray | None]:
+    """The posterior's data Jacobian at its centre, by central differences
+    (:func:`_data_jacobian`): the columns of the held parameters the data see (those with a
+    column at the free MAP), and with ``free_too`` (the joint MAP moved the centre away from
+    the free MAP, where the fit's own central Jacobian was taken) the free parameters' too.
+    Unweighted, as the fit's: :func:`_reweighted` weights them."""
+    seen = ([k for k in range(len(held)) if np.any(held_columns[:, k] != 0.0)]
+            if held and held_columns is not None else [])
+    names = [*(result.free if free_too else []), *(held[k] for k in seen)]
+    if not names:
+        return result, held_columns
+    columns, _ = _data_jacobian(problem, result.params, names, central=True)
+    if free_too:
+        p = len(result.free)
+        jacobian = result.jacobian.copy()
+        jacobian[:columns.shape[0], :] = columns[:, :p]
+        result = dataclasses.replace(result, jacobian=jacobian)
+        columns = columns[:, p:]
+    if seen:
+        held_columns = held_columns.copy()
+        held_columns[:, seen] = columns
+    return result, held_columns
 
 
 def _joint_posterior(problem: JointProblem, result: FitResult, held: Sequence[FreeParameter],

@@ -1,0 +1,42 @@
+"""The joint posterior's intervals on a capture with several pulses: a trace at two rail
+pressures (the measurement that determines the seat force) must not make the intervals
+overconfident."""
+
+from __future__ import annotations
+
+import pytest
+
+from injector_sim.analysis.identify import free_parameters
+from injector_sim.analysis.joint_fit import SENSITIVITY_STEP, identify_joint, relative_step_z
+from injector_sim.analysis.joint_study import ROUND_TRIPS, capture, flow_sheet, judge, summarise
+from injector_sim.model.params import InjectorParams
+
+SHIPPED = InjectorParams()
+
+
+def test_a_signed_parameter_is_stepped_by_its_share_of_its_own_value():
+    """z of a signed parameter is value / (4 |start|): a unit-z step would move it by 4 %."""
+    (gradient,) = free_parameters(SHIPPED, ['inductance_gradient_h_per_m'])
+    z = gradient.to_z(SHIPPED.inductance_gradient_h_per_m)
+    moved = gradient.from_z(z + relative_step_z(gradient, z))
+    assert moved / SHIPPED.inductance_gradient_h_per_m - 1.0 == pytest.approx(SENSITIVITY_STEP)
+    (mass,) = free_parameters(SHIPPED, ['plunger_mass_kg'])
+    assert relative_step_z(mass, 0.3) == SENSITIVITY_STEP
+
+
+@pytest.mark.slow
+def test_a_capture_at_two_rail_pressures_holds_its_intervals(tmp_path):
+    """The paper preset's first round trip with a second pulse at 3 bar: the fit's 4 %-of-value
+    steps of the Eq. 9 coefficients made the full close's interval miss the truth at all four
+    unseen conditions (12 of 16 held); about 30 s."""
+    name = 'coil_seat_spring_mass_moved'
+    truth = SHIPPED.replace(**ROUND_TRIPS[name])
+    seed = sorted(ROUND_TRIPS).index(name) + 1
+    added = ('second-pressure',)
+    path = capture(truth, tmp_path / 'trace.csv', seed, added)
+    outcome = identify_joint(SHIPPED, traces=[path],
+                             datasheet=flow_sheet(truth, seed, added=added))
+    rows = judge(outcome, truth)
+    summary = summarise(rows)
+    assert summary['judged'] == 16
+    assert summary['inside'] == summary['judged'], rows
