@@ -13,6 +13,7 @@ that measurement's usual tolerance, over the parameter's prior spread.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -51,6 +52,9 @@ class Prediction:
     ci95: tuple[float, float] | None
     flag: str
     """'' (within the need), 'wider than the need', 'not determined' or 'does not happen'."""
+    decided_by: str = ''
+    """For a prediction wider than the need: the measurement of :func:`probe_menu` that would
+    narrow it most, and the 95 % half-width it would leave (``measurements=True`` only)."""
 
 
 def _step(prior: Prior, params: InjectorParams) -> tuple[InjectorParams, float]:
@@ -159,10 +163,12 @@ def sigma_of(gradient: np.ndarray, covariance: np.ndarray) -> float:
 
 def predict_with_intervals(fitted: JointOutcome | Posterior,
                            conditions: Sequence[Mapping[str, float]],
-                           width_s: float = DEFAULT_PULSE_WIDTH_S, need_rel: float = NEED_REL
-                           ) -> list[Prediction]:
+                           width_s: float = DEFAULT_PULSE_WIDTH_S, need_rel: float = NEED_REL,
+                           measurements: bool = False) -> list[Prediction]:
     """Every :data:`PREDICTED` quantity at each of ``conditions`` (a ``pulse_width_s`` entry
-    overrides ``width_s``), with its 95 % interval, from a fit or a posterior read back."""
+    overrides ``width_s``), with its 95 % interval, from a fit or a posterior read back; with
+    ``measurements``, each flagged one says which measurement would narrow it most
+    (:func:`deciding_measurement`)."""
     posterior = fitted if isinstance(fitted, Posterior) else posterior_of(fitted)
     names, cov, params = posterior.names, posterior.covariance, posterior.params
     targets = [report_target(q, {k: v for k, v in c.items() if k != 'pulse_width_s'},
@@ -186,7 +192,40 @@ def predict_with_intervals(fitted: JointOutcome | Posterior,
         out.append(Prediction(target.quantity, target.unit, conditions_dict,
                               target.pulse_width_s, float(value), sigma,
                               (value - half, value + half), flag_of(value, half, need_rel)))
+    if measurements and any(p.flag in ('wider than the need', 'not determined') for p in out):
+        probes = probe_menu(params)
+        _, probe_grad = gradients(params, names, posterior.priors, [p.target for p in probes])
+        out = [dataclasses.replace(p, decided_by=deciding_measurement(
+            p, g, cov, probes, probe_grad, need_rel)) if p.flag in (
+            'wider than the need', 'not determined') else p
+            for p, g in zip(out, grad, strict=True)]
     return out
+
+
+def deciding_measurement(prediction: Prediction, gradient: np.ndarray, covariance: np.ndarray,
+                         probes: Sequence[Probe], probe_gradients: np.ndarray,
+                         need_rel: float = NEED_REL) -> str:
+    """The probe that would narrow ``prediction`` most, as 'MEASUREMENT: +-X %' (its 95 %
+    half-width with that measurement added, ' (within the need)' when it is), from the
+    posterior updated by the probe's row a at its tolerance t:
+    sigma'^2 = g^T C g - (g^T C a)^2 / (a^T C a + t^2). '' when no probe narrows it."""
+    if prediction.value is None or not np.all(np.isfinite(gradient)):
+        return ''
+    prior_var = float(gradient @ covariance @ gradient)
+    best: tuple[float, str] | None = None
+    for probe, a in zip(probes, probe_gradients, strict=True):
+        if not np.all(np.isfinite(a)):
+            continue
+        shared = float(gradient @ covariance @ a)
+        variance = prior_var - shared ** 2 / (float(a @ covariance @ a)
+                                              + probe.target.tolerance ** 2)
+        if best is None or variance < best[0]:
+            best = (variance, probe.measurement)
+    if best is None or best[0] >= 0.99 * prior_var:
+        return ''
+    half = CI_Z * math.sqrt(max(best[0], 0.0)) / abs(prediction.value)
+    return f'{best[1]}: +-{100 * half:.2g} %' + (' (within the need)' if half <= need_rel
+                                                 else '')
 
 
 @dataclass(frozen=True)
@@ -263,4 +302,5 @@ def suggest_measurements(outcome: JointOutcome, names: Sequence[str]) -> dict[st
 def prediction_rows(predictions: Sequence[Prediction]) -> list[dict[str, Any]]:
     return [{'quantity': p.quantity, 'unit': p.unit, 'conditions': p.conditions,
              'pulse_width_s': p.pulse_width_s, 'value': p.value, 'sigma': p.sigma,
-             'ci95': list(p.ci95) if p.ci95 else None, 'flag': p.flag} for p in predictions]
+             'ci95': list(p.ci95) if p.ci95 else None, 'flag': p.flag,
+             'decided_by': p.decided_by} for p in predictions]

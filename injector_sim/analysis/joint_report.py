@@ -139,7 +139,9 @@ def format_joint_report(report: Mapping[str, Any]) -> str:
             half = (100 * 1.96 * p['sigma'] / abs(value)) if p['sigma'] is not None and value \
                 else math.inf
             lines.append(f'{p["quantity"]:18s} {where:>15s} {width:>7s} '
-                         f'{format_si(value, unit, 4):>11s} {ci:>25s} {half:6.2f}  {p["flag"]}')
+                         f'{format_si(value, unit, 4):>11s} {ci:>25s} {half:6.2f}  {p["flag"]}'
+                         + (f'; would narrow it most: {p["decided_by"]}'
+                            if p.get('decided_by') else ''))
     for note in report['notes']:
         lines.append(f'note: {note}')
     if report['files']:
@@ -165,7 +167,9 @@ def joint_params_text(outcome: JointOutcome, report: Mapping[str, Any], command:
             head.append(f'#   {p["quantity"]} at {_conditions_text(p["conditions"])}, '
                         f'{p["pulse_width_s"] * 1e3:.3g} ms: {p["value"]:.5g} '
                         f'[{p["ci95"][0]:.5g}, {p["ci95"][1]:.5g}] {p["unit"]}'
-                        + (f' ({p["flag"]})' if p['flag'] else ''))
+                        + (f' ({p["flag"]})' if p['flag'] else '')
+                        + (f'; would narrow it most: {p["decided_by"]}'
+                           if p.get('decided_by') else ''))
     for label, text in (('data', 'Determined by the data'),
                         ('data and prior', 'By the data and the prior together'),
                         ('prior', 'Only by the prior (free, but the data did not shrink it)')):
@@ -199,7 +203,8 @@ def joint_output_files(outcome: JointOutcome, out_dir: Path, *, plot: bool = Tru
         files['predictions_plot'] = str(out_dir / 'predictions.png')
     posterior = posterior_of(outcome)
     conditions = conditions if conditions is not None else default_conditions(outcome.fit.base)
-    predictions = predict_with_intervals(posterior, conditions, need_rel=need_rel)
+    predictions = predict_with_intervals(posterior, conditions, need_rel=need_rel,
+                                         measurements=True)
     report = joint_report(outcome, predictions, files)
     texts = {'params.yaml': joint_params_text(outcome, report, command),
              POSTERIOR_FILE: posterior_text(posterior),

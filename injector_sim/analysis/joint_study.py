@@ -73,21 +73,28 @@ def flow_sheet(truth: InjectorParams, seed: int,
 SECOND_PRESSURE = BenchPulse(16.0291e-3, 8e-3, {'supply_voltage_v': 12.0,
                                                 'inlet_pressure_pa': 3e5})
 """A second pulse of the capture at another rail pressure (12 V, 3 bar), for ``--add``."""
+SECOND_VOLTAGE = BenchPulse(31.0443e-3, 8e-3, {'supply_voltage_v': 9.5,
+                                               'inlet_pressure_pa': 2e5})
+"""A pulse of the capture at the lowest supply voltage predicted (9.5 V, 2 bar), for ``--add``:
+8 ms, long enough to reach the stop there, so the 5 ms pulse predicted is not what it shows."""
 SWITCH_OFF_TOLERANCE_S = 0.05e-3
 """A switch-off record's full close (lift sensor or the clamp phase's end), one sigma."""
 ADDED = {
     'second-pressure': 'a second pulse of the capture at 12 V, 3 bar',
+    'second-voltage': 'a pulse of the capture at 9.5 V, 2 bar (8 ms)',
     'switch-off': 'a switch-off record: the full close of a 5 ms pulse at 12 V, 2 bar, '
                   '+-0.05 ms',
 }
 """Measurements the study can add to the trace and flow sheet (``--add``), to show which would
 decide what the two leave open."""
+ADDED_PULSES = {'second-pressure': SECOND_PRESSURE, 'second-voltage': SECOND_VOLTAGE}
+"""The added measurements that are pulses of the capture."""
 
 
 def capture(truth: InjectorParams, path: Path, seed: int, added: Sequence[str] = ()) -> Path:
-    """The scope capture of :data:`MEASURED` (noise, 12-bit ADCs), with
-    :data:`SECOND_PRESSURE` when ``added`` names it, written to ``path``."""
-    pulses = [MEASURED, *([SECOND_PRESSURE] if 'second-pressure' in added else [])]
+    """The scope capture of :data:`MEASURED` (noise, 12-bit ADCs), with the pulses of
+    :data:`ADDED_PULSES` that ``added`` names, written to ``path``."""
+    pulses = [MEASURED, *(pulse for name, pulse in ADDED_PULSES.items() if name in added)]
     columns = synthesize_trace(truth, pulses, sample_rate_hz=200e3, seed=seed,
                                channels=('voltage_v', 'current_a', 'inlet_pressure_pa'),
                                t_end_s=pulses[-1].start_s + 13e-3)
@@ -106,14 +113,14 @@ def true_value(truth: InjectorParams, prediction: Prediction, cache: PulseCache
 def judge(outcome: JointOutcome, truth: InjectorParams,
           conditions: Sequence[Mapping[str, float]] = UNSEEN) -> list[dict[str, Any]]:
     """Per prediction at ``conditions``: predicted, true, relative error, inside the 95 %
-    interval, flag."""
+    interval, flag and, when flagged, the measurement that would narrow it most."""
     cache = PulseCache()
     rows = []
-    for p in predict_with_intervals(outcome, conditions):
+    for p in predict_with_intervals(outcome, conditions, measurements=True):
         truth_value = true_value(truth, p, cache)
         row = {'quantity': p.quantity, 'conditions': p.conditions, 'predicted': p.value,
-               'true': truth_value, 'flag': p.flag, 'error': None, 'inside': None,
-               'half_width': None}
+               'true': truth_value, 'flag': p.flag, 'decided_by': p.decided_by, 'error': None,
+               'inside': None, 'half_width': None}
         if p.value is not None and truth_value:
             row['error'] = p.value / truth_value - 1.0
             row['inside'] = bool(p.ci95[0] <= truth_value <= p.ci95[1])
@@ -175,7 +182,8 @@ def _print_rows(rows: Sequence[Mapping[str, Any]]) -> None:
             continue
         print(f'  {r["quantity"]:18s} {where} {r["predicted"]:11.5g} {r["true"]:11.5g} '
               f'{100 * r["error"]:+6.2f}% {100 * r["half_width"]:6.2f}% '
-              f'{"yes" if r["inside"] else "NO":>6s} {r["flag"]}')
+              f'{"yes" if r["inside"] else "NO":>6s} {r["flag"]}'
+              + (f'; {r["decided_by"]}' if r['decided_by'] else ''))
 
 
 def format_summary(results: Mapping[str, Mapping[str, Sequence[Mapping[str, Any]]]]) -> str:
