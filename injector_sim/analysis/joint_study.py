@@ -198,13 +198,47 @@ def format_summary(results: Mapping[str, Mapping[str, Sequence[Mapping[str, Any]
             if not rows:
                 continue
             s = summarise(rows)
-            worst = [100 * s['worst_error'].get(q, 0.0) for q in (
-                'opening_delay_s', 'full_open_s', 'full_close_s', 'injected_mass_kg')]
+            worst = [100 * s['worst_error'].get(q, 0.0) for q in QUANTITIES]
             lines.append(f'{preset:10s} {data:19s} {s["inside"]:>4d} / {s["judged"]:<3d} '
                          + ' '.join(f'{w:5.2f}%' for w in worst)
                          + f' {s["within_need"]:>12d} {100 * s["worst_within_need"]:5.2f}%')
     lines.append('(worst |error| per quantity over every unseen condition and truth; "not '
                  'flagged": predictions whose 95 % half-width is within the 3 % need)')
+    return '\n'.join(lines)
+
+
+QUANTITIES = ('opening_delay_s', 'full_open_s', 'full_close_s', 'injected_mass_kg')
+
+
+def format_per_condition(results: Mapping[str, Mapping[str, Sequence[Mapping[str, Any]]]]
+                         ) -> str:
+    """Per preset, data and unseen condition: the error (and 95 % half-width) of the worst of
+    the truths per quantity, '*' where flagged (wider than the need or not determined), and
+    how many of that condition's intervals hold the truth."""
+    lines = [f'{"preset":10s} {"data":19s} {"U [V]":>5s} {"p1 [bar]":>8s} '
+             + ' '.join(f'{q.rsplit("_", 1)[0]:>17s}' for q in QUANTITIES) + '  inside']
+    for preset, per_case in results.items():
+        for data in ('trace + flow sheet', 'trace alone'):
+            rows = [r for case, case_rows in per_case.items() if case.endswith(data)
+                    for r in case_rows]
+            for c in UNSEEN:
+                here = [r for r in rows if r['conditions'] == c and r['inside'] is not None]
+                if not here:
+                    continue
+                cells = []
+                for q in QUANTITIES:
+                    of_q = [r for r in here if r['quantity'] == q]
+                    if not of_q:
+                        cells.append(f'{"n/a":>17s}')
+                        continue
+                    w = max(of_q, key=lambda r: abs(r['error']))
+                    cells.append(f'{100 * w["error"]:+6.2f}% (+-{100 * w["half_width"]:5.1f})'
+                                 + ('*' if w['flag'] else ' '))
+                lines.append(f'{preset:10s} {data:19s} {c["supply_voltage_v"]:5.3g} '
+                             f'{c["inlet_pressure_pa"] / 1e5:8.3g} ' + ' '.join(cells)
+                             + f'  {sum(bool(r["inside"]) for r in here)} / {len(here)}')
+    lines.append('(error of the worst truth per quantity, its 95 % half-width in %; *: flagged '
+                 'wider than the need or not determined)')
     return '\n'.join(lines)
 
 
@@ -243,6 +277,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     results = {name: run_study(base, Path(args.out) / name, f'{name}: ',
                                not args.summary_only, widths, added)
                for name, base in bases.items()}
+    print()
+    print(format_per_condition(results))
     print()
     print(format_summary(results))
     print(f'{time.perf_counter() - started:.0f} s')
