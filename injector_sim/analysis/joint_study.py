@@ -57,8 +57,9 @@ def flow_sheet(truth: InjectorParams, seed: int,
                added: Sequence[str] = ()) -> Datasheet:
     """The flow sheet (:func:`~injector_sim.analysis.examples.flow_sheet_document`) of
     ``truth``, parsed: static flow and the mass of a pulse of each of ``mass_widths_ms`` (the
-    shipped example's widths unless given), and the switch-off record's full close when
-    ``added`` names it (noise of the sheet's fraction of its tolerance)."""
+    shipped example's widths unless given), and the switch-off record's full close and the
+    low-voltage flow point when ``added`` names them (noise of the sheet's fraction of their
+    tolerance)."""
     document = flow_sheet_document(truth, seed, mass_widths_ms=mass_widths_ms)
     if 'switch-off' in added:
         close, _ = predict(truth, report_target('full_close_s', MEASURED.conditions),
@@ -67,6 +68,16 @@ def flow_sheet(truth: InjectorParams, seed: int,
             np.random.default_rng([seed, 1]).normal()
         document['targets'].append({'quantity': 'full_close', 'value': f'{noisy * 1e3:.4g} ms',
                                     'tolerance': f'{SWITCH_OFF_TOLERANCE_S * 1e3:g} ms'})
+    if 'low-voltage-flow' in added:
+        mass, _ = predict(truth, report_target('injected_mass_kg', LOW_VOLTAGE_FLOW),
+                          PulseCache())
+        noisy = mass * (1.0 + FLOW_SHEET_NOISE_FRACTION * LOW_VOLTAGE_FLOW_TOLERANCE
+                        * np.random.default_rng([seed, 2]).normal())
+        document['targets'].append({
+            'quantity': 'injected_mass', 'value': f'{noisy * 1e6:.4g} mg',
+            'tolerance': f'{100 * LOW_VOLTAGE_FLOW_TOLERANCE:g} %',
+            'at': {'supply_voltage': f'{LOW_VOLTAGE_FLOW["supply_voltage_v"]:g} V',
+                   'pulse_width': '5 ms'}})
     return parse_datasheet(document, base=truth)
 
 
@@ -79,11 +90,18 @@ SECOND_VOLTAGE = BenchPulse(31.0443e-3, 8e-3, {'supply_voltage_v': 9.5,
 8 ms, long enough to reach the stop there, so the 5 ms pulse predicted is not what it shows."""
 SWITCH_OFF_TOLERANCE_S = 0.05e-3
 """A switch-off record's full close (lift sensor or the clamp phase's end), one sigma."""
+LOW_VOLTAGE_FLOW = {'supply_voltage_v': 9.5, 'inlet_pressure_pa': 2e5}
+"""Where the flow point of ``--add low-voltage-flow`` is taken (a 5 ms pulse): at 9.5 V the
+pulse ends just before the plunger reaches the stop, so its mass and closing hang on how far it
+got, which nothing measured at 12 V pins."""
+LOW_VOLTAGE_FLOW_TOLERANCE = 0.02
+"""That flow point's tolerance (relative, one sigma), the flow sheet's."""
 ADDED = {
     'second-pressure': 'a second pulse of the capture at 12 V, 3 bar',
     'second-voltage': 'a pulse of the capture at 9.5 V, 2 bar (8 ms)',
     'switch-off': 'a switch-off record: the full close of a 5 ms pulse at 12 V, 2 bar, '
                   '+-0.05 ms',
+    'low-voltage-flow': 'a flow point at 9.5 V: the mass of a 5 ms pulse at 9.5 V, 2 bar, 2 %',
 }
 """Measurements the study can add to the trace and flow sheet (``--add``), to show which would
 decide what the two leave open."""
