@@ -11,6 +11,7 @@ a 6 ms pulse, 2 %), and its predictions are compared with the truth at :data:`UN
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -175,6 +176,8 @@ def run_study(base: InjectorParams, out: Path, label: str = '', print_rows: bool
         if not added:
             cases.append(('trace alone', None))
         for data, sheet in cases:
+            print(f'{label}{name}, {data}: fitting and predicting ...', file=sys.stderr,
+                  flush=True)
             started = time.perf_counter()
             outcome = identify_joint(base, traces=[path], datasheet=sheet)
             rows = judge(outcome, truth)
