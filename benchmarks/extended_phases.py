@@ -1,56 +1,168 @@
 """Where the extended preset's time goes, and what the tolerance buys: steps and RHS evaluations
-per pulse by phase (mode, switch level, open coil), then the error-vs-tolerance curve of the
-compiled run (events and injected mass against a run at tolerance 1e-11) with its speed.
+by segment kind on the paper's train and on the ECU closed loop, the cost of one RHS evaluation
+inside the compiled loop, then the error-vs-tolerance curve of the compiled run (events and
+injected mass against a run at tolerance 1e-11) with its speed.
 
-    PYTHONPATH=. .venv/bin/python benchmarks/extended_phases.py [tolerance ...]
+    PYTHONPATH=. .venv/bin/python benchmarks/extended_phases.py [--no-curve] [tolerance ...]
 
-The paper's train: 5 ms pulses every 20 ms, events only, no cache. The phase table comes from
-the stepper (which runs the same kernels as the compiled run) with its segment calls counted;
-the curve from :class:`~injector_sim.model.automaton.compiled_automaton.CompiledAutomaton`,
-best CPU time of three runs of 20 pulses. Docs: docs/performance.md, "Why the extended preset
-stays near 40x".
+The segment table comes from the Python stepper (which runs the same kernels as the compiled
+run, bit for bit, with the same counts) driven by :mod:`~injector_sim.analysis.workloads`, its
+segment calls counted. A segment's kind is its mode, switch level, open coil and where the
+plunger is in the pulse (the rise on the seat, the opening flight, the bounces at the stop, the
+hold, the closing flight, the bounces at the seat, the rest). Docs: docs/performance.md,
+"Where the extended preset's time goes".
 """
 
 import collections
+import dataclasses
 import sys
 import time
 
+import numpy as np
+
+from injector_sim.analysis import workloads
+from injector_sim.analysis.extended_reference import solve_extended
 from injector_sim.model.automaton.compiled_automaton import CompiledAutomaton
 from injector_sim.model.automaton.extended_stepper import ExtendedModel, ExtendedStepper
 from injector_sim.model.automaton.stepper import Mode
 from injector_sim.model.params import InjectorParams
+from injector_sim.model.solver import extended_kernels
 
 EXTENDED = InjectorParams(model='extended')
 PERIOD_S, WIDTH_S, PULSES = 0.02, 0.005, 20
 TIGHT_TOLERANCE = 1e-11
 
+_PHASE_AFTER = {'breakaway': 'opening flight', 'release': 'closing flight'}
 
-def phase_table(tolerance: float = 1e-8, pulses: int = 3) -> None:
-    """Steps and RHS evaluations per pulse in each (mode, level, open coil) of the train."""
+
+class _Counter:
+    """Counts the segment calls of one stepper by segment kind."""
+
+    def __init__(self, model: ExtendedModel) -> None:
+        self.model = model
+        self.counts: dict[tuple, list[int]] = collections.defaultdict(lambda: [0, 0, 0])
+        self.phase = 'rest'
+        self.stepper: ExtendedStepper | None = None
+
+    def attach(self, stepper: ExtendedStepper) -> ExtendedStepper:
+        self.stepper = stepper
+        start, extend = stepper._start, self.model.extend
+
+        def counted_start(mode, t_s, y, reason, previous):
+            n = self.model.size
+            if reason in _PHASE_AFTER:
+                self.phase = _PHASE_AFTER[reason]
+            elif reason == 'bounce':
+                at_stop = y[n] > 0.5 * self.model.params.stroke_m
+                self.phase = 'bounces at the stop' if at_stop else 'bounces at the seat'
+            elif reason in ('stop', 'seat'):  # captured
+                self.phase = 'hold' if reason == 'stop' else 'rest'
+            level_before = stepper._seg.level if reason == 'edge' else None
+            start(mode, t_s, y, reason, previous)
+            seg = stepper._seg
+            if level_before is not None and seg.mode == Mode.MOVING \
+                    and (seg.level != 0) != (level_before != 0):
+                self.phase = 'opening flight' if seg.level else 'closing flight'
+            if seg.mode == Mode.SEATED and seg.level != 0:
+                self.phase = 'rise on the seat'
+            self.counts[self._key()][2] += 1
+
+        def counted_extend(t0_s, y0, k0, h, t_edge_s, t_needed_s, mode, level, open_coil,
+                           out):
+            before = self.model.rhs_evaluations
+            rows, kind = extend(t0_s, y0, k0, h, t_edge_s, t_needed_s, mode, level,
+                                open_coil, out)
+            entry = self.counts[self._key()]
+            entry[0] += rows
+            entry[1] += self.model.rhs_evaluations - before
+            return rows, kind
+
+        stepper._start = counted_start
+        self.model.extend = counted_extend
+        return stepper
+
+    def _key(self) -> tuple:
+        seg = self.stepper._seg
+        phase = self.phase
+        if seg.mode == Mode.SEATED and seg.level == 0:
+            phase = 'rest' if seg.open_coil else 'decay on the seat'
+        return phase, seg.mode.name, 'ON' if seg.level else 'OFF', seg.open_coil
+
+
+def _counted_workload(run, seconds: float, tolerance: float):
+    counters: list[_Counter] = []
+
+    def model(params, cache):
+        counter = _Counter(ExtendedModel(params, tolerance=tolerance))
+        counters.append(counter)
+        return counter.model
+
+    def stepper(model):
+        return counters[-1].attach(ExtendedStepper(model))
+
+    saved = workloads._model, workloads.stepper_for
+    workloads._model, workloads.stepper_for = model, stepper
+    try:
+        result = run(EXTENDED, seconds, cache=False)
+    finally:
+        workloads._model, workloads.stepper_for = saved
+    return result, counters[-1].counts
+
+
+def segment_table(tolerance: float = 1e-8, seconds: float = 0.3) -> None:
+    """Steps, RHS evaluations and segments per simulated second by segment kind, both
+    workloads."""
+    for name, run in (('paper_train', workloads.paper_train),
+                      ('ecu_closed_loop', workloads.ecu_closed_loop)):
+        result, counts = _counted_workload(run, seconds, tolerance)
+        scale = 1.0 / seconds
+        print(f'\n{name}, tolerance {tolerance:g}, {result.pulses} pulses in {seconds:g} s; '
+              'per simulated second:')
+        print(f'{"kind":22s}{"mode":8s}{"switch":7s}{"open":6s}{"segments":>9s}{"steps":>9s}'
+              f'{"RHS":>9s}{"RHS/step":>9s}{"share":>7s}')
+        total_rhs = sum(e for _, e, _ in counts.values())
+        order = ('rise on the seat', 'opening flight', 'bounces at the stop', 'hold',
+                 'closing flight', 'bounces at the seat', 'decay on the seat', 'rest')
+        for key in sorted(counts, key=lambda k: (order.index(k[0]), k[1:])):
+            rows, evaluations, segments = counts[key]
+            phase, mode, level, open_coil = key
+            per_step = evaluations / rows if rows else 0.0
+            print(f'{phase:22s}{mode:8s}{level:7s}{str(open_coil):6s}{segments * scale:9.0f}'
+                  f'{rows * scale:9.0f}{evaluations * scale:9.0f}{per_step:9.2f}'
+                  f'{evaluations / total_rhs:7.1%}')
+        print(f'{"all":43s}{sum(s for *_, s in counts.values()) * scale:9.0f}'
+              f'{sum(r for r, *_ in counts.values()) * scale:9.0f}{total_rhs * scale:9.0f}')
+
+
+def rhs_cost(tolerance: float = 1e-8) -> None:
+    """ns per RHS evaluation inside the compiled loop (a long segment per call, so the call's
+    dispatch is spread over 256 steps), on the seat (electrical only) and while moving."""
     model = ExtendedModel(EXTENDED, tolerance=tolerance)
-    counts: dict[tuple[int, int, bool], list[int]] = collections.defaultdict(lambda: [0, 0])
-    extend = model.extend
-
-    def counted(t0_s, y0, k0, h, t_edge_s, t_needed_s, mode, level, open_coil, out):
-        before = model.rhs_evaluations
-        rows, kind = extend(t0_s, y0, k0, h, t_edge_s, t_needed_s, mode, level, open_coil, out)
-        entry = counts[(int(mode), int(level), bool(open_coil))]
-        entry[0] += rows
-        entry[1] += model.rhs_evaluations - before
-        return rows, kind
-
-    model.extend = counted
-    stepper = ExtendedStepper(model)
-    for k in range(pulses):
-        stepper.command_pulse(PERIOD_S * k, WIDTH_S)
-    stepper.advance_to(PERIOD_S * pulses)
-    print(f'tolerance {tolerance:g}: per pulse')
-    print(f'{"mode":8s}{"switch":8s}{"open coil":11s}{"steps":>8s}{"RHS":>8s}')
-    for (mode, level, open_coil), (rows, evaluations) in sorted(counts.items()):
-        print(f'{Mode(mode).name:8s}{"ON" if level else "OFF":8s}{str(open_coil):11s}'
-              f'{rows / pulses:8.1f}{evaluations / pulses:8.1f}')
-    print(f'{"all":27s}{sum(r for r, _ in counts.values()) / pulses:8.1f}'
-          f'{sum(e for _, e in counts.values()) / pulses:8.1f}')
+    n = model.size
+    out = extended_kernels.knot_buffer(n + 9)
+    for label, mode, level, x, v in (('SEATED, ON (electrical only)', Mode.SEATED, 1, 0.0, 0.0),
+                                     ('MOVING, ON (the whole RHS)', Mode.MOVING, 1, 2e-4, 0.0)):
+        y = np.zeros(n + 9)
+        y[n], y[n + 1] = x, v
+        if mode == Mode.MOVING:
+            y[0], y[n - 1] = 1.0, 4e-5
+        k = extended_kernels.derivative(model.config, y, int(mode), level, False)
+        start = np.array([0.0, 1e-7, np.inf, 1.0, *y, *k])
+        config = model.config.copy()
+        config[extended_kernels._MAX_STEP] = config[extended_kernels._MAX_HOLD_STEP] = 1e-7
+        best = float('inf')
+        evaluations = 0
+        for _ in range(5):
+            started = time.process_time()
+            total = 0
+            for _ in range(20):
+                rows, _, total_k = extended_kernels.extend(config, start, int(mode), level,
+                                                           False, out)
+                total += total_k
+            best = min(best, time.process_time() - started)
+            evaluations = total
+        print(f'{label:32s}{best / evaluations * 1e9:7.0f} ns per RHS evaluation '
+              f'(the step with its guards: {best / evaluations * 6e9:5.0f} ns)')
 
 
 def _run(tolerance: float):
@@ -87,10 +199,68 @@ def tolerance_curve(tolerances: list[float]) -> None:
               f'{cpu_s / PULSES * 1e6:10.1f}{simulated_s / cpu_s:13.0f}{event:13.1e}{mass:10.1e}')
 
 
+REFERENCE_GRID = [(w, u, g) for w in (0.5e-3, 20e-3) for u in (9.0, 16.0) for g in (0.0, 4.5e5)] \
+    + [(5e-3, 12.0, 3.0e5)]
+"""test/model/test_extended_stepper.py's grid: width, supply, gauge pressure (every extension
+on the paper's parameters)."""
+REFERENCE_TRAINS = {
+    'late_pulse': [(3.7e-3, 5e-3)],
+    'reopen_while_closing': [(1.3e-3, 5e-3), (7.3e-3, 5e-3)],
+    'reopen_while_bouncing': [(0.9e-3, 5e-3), (8.7e-3, 3e-3)],
+    'train_seating_between': [(2.1e-3, 2.5e-3), (14.6e-3, 4e-3), (27.9e-3, 1.2e-3)],
+}
+"""test/model/test_lead_in_agreement.py's pulse lists (the extended preset)."""
+TAIL_S = 0.012
+
+
+def _reference_cases():
+    paper = InjectorParams()
+    for width_s, supply_v, gauge_pa in REFERENCE_GRID:
+        p = dataclasses.replace(paper, supply_voltage_v=supply_v,
+                                inlet_pressure_pa=paper.manifold_pressure_pa + gauge_pa)
+        yield p, True, [(0.0, width_s)], width_s + TAIL_S
+    for pulses in REFERENCE_TRAINS.values():
+        yield EXTENDED, None, pulses, pulses[-1][0] + pulses[-1][1] + TAIL_S
+
+
+def reference_curve(tolerances: list[float]) -> None:
+    """Worst event error, mass error and energy residual against the scipy reference over the
+    agreement tests' cases, and the RHS evaluations, per tolerance."""
+    cases = [(p, enable, pulses, t_end, solve_extended(p, pulses, t_end, enable=enable))
+             for p, enable, pulses, t_end in _reference_cases()]
+    print(f'\nagainst the scipy reference (Radau, rtol 1e-10), {len(cases)} cases of the '
+          'agreement tests')
+    print(f'{"tolerance":>10s}{"RHS":>9s}{"event err s":>13s}{"mass err":>10s}'
+          f'{"energy res":>12s}')
+    for tolerance in tolerances:
+        event = mass = energy = 0.0
+        evaluations = 0
+        for p, enable, pulses, t_end, reference in cases:
+            model = ExtendedModel(p, tolerance=tolerance, enable=enable)
+            stepper = ExtendedStepper(model, record_transitions=True)
+            for start_s, width_s in pulses:
+                stepper.command_pulse(start_s, width_s)
+            stepper.advance_to(t_end)
+            ours = [(t.from_mode.name, t.to_mode.name, t.reason) for t in stepper.transitions]
+            if ours != [(f, t, r) for _, f, t, r in reference.transitions]:
+                event = float('inf')
+                continue
+            event = max([event, *(abs(t.t_s - ref[0]) for t, ref in zip(
+                stepper.transitions, reference.transitions, strict=True))])
+            mass = max(mass, abs(stepper.injected_mass_kg(t_end) / reference.mass_kg - 1.0))
+            energy = max(energy, abs(stepper.energy_residual()))
+            evaluations += model.rhs_evaluations
+        print(f'{tolerance:10.0e}{evaluations:9d}{event:13.1e}{mass:10.1e}{energy:12.1e}')
+
+
 def main() -> None:
-    tolerances = [float(a) for a in sys.argv[1:]] or [1e-9, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4]
-    phase_table()
-    tolerance_curve(tolerances)
+    args = [a for a in sys.argv[1:] if a != '--no-curve']
+    tolerances = [float(a) for a in args] or [1e-9, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4]
+    segment_table()
+    rhs_cost()
+    if '--no-curve' not in sys.argv:
+        reference_curve(tolerances)
+        tolerance_curve(tolerances)
 
 
 if __name__ == '__main__':

@@ -206,8 +206,10 @@ def derivative_with(pressure, c, y, mode: int, level: int, open_coil: bool):
 
 
 @jitable
-def derivative_into(pressure, c, y, mode: int, level: int, open_coil: bool, out) -> None:
-    """:func:`derivative_with` written into ``out``."""
+def derivative_into(pressure, c, y, mode: int, level: int, open_coil: bool, out,
+                    direction: float = 0.0) -> None:
+    """:func:`derivative_with` written into ``out``; ``direction`` (+1 or -1, 0: the sign of
+    v) the sense of sliding that sets the kinetic friction's sign (:func:`extend_with`)."""
     p = _moving(c)
     circuit = _circuit(c)
     kind = int(c[_KIND])
@@ -233,7 +235,8 @@ def derivative_into(pressure, c, y, mode: int, level: int, open_coil: bool, out)
             f_p, flow = pressure(c, x), mass_flow_kg_per_s(c, x)
         driving = electrical_force(kind, q0, y[n - 1], x, p, circuit) \
             - physics.spring_force_n(x, p) - f_p
-        resisting = (physics.coulomb_friction_n(v, driving, p)
+        resisting = (physics.coulomb_friction_n(v if direction == 0.0 else direction,
+                                                driving, p)
                      + physics.viscous_friction_n(v, p) + physics.aerodynamic_drag_n(v, p))
         accel = (driving - resisting) / p.plunger_mass_kg
         friction_power, pressure_power, dx = resisting * v, f_p * v, v
@@ -258,7 +261,7 @@ def derivative_into(pressure, c, y, mode: int, level: int, open_coil: bool, out)
 
 @jitable
 def try_step_with(pressure, c, y0, k1, h: float, mode: int, level: int, open_coil: bool,
-                  work) -> tuple[bool, float]:
+                  work, direction: float = 0.0) -> tuple[bool, float]:
     """One Dormand-Prince step: (accepted, next step size); the end state and its derivative
     are left in ``work[6]`` and ``work[5]`` (``work``: :func:`step_work`). The error is the RMS
     over (q, x, v) (mass and energies ride along), scaled by atol + tolerance |y|."""
@@ -267,24 +270,24 @@ def try_step_with(pressure, c, y0, k1, h: float, mode: int, level: int, open_coi
     size = len(y0)
     for j in range(size):
         stage[j] = y0[j] + h * _A21 * k1[j]
-    derivative_into(pressure, c, stage, mode, level, open_coil, k2)
+    derivative_into(pressure, c, stage, mode, level, open_coil, k2, direction)
     for j in range(size):
         stage[j] = y0[j] + h * (_A31 * k1[j] + _A32 * k2[j])
-    derivative_into(pressure, c, stage, mode, level, open_coil, k3)
+    derivative_into(pressure, c, stage, mode, level, open_coil, k3, direction)
     for j in range(size):
         stage[j] = y0[j] + h * (_A41 * k1[j] + _A42 * k2[j] + _A43 * k3[j])
-    derivative_into(pressure, c, stage, mode, level, open_coil, k4)
+    derivative_into(pressure, c, stage, mode, level, open_coil, k4, direction)
     for j in range(size):
         stage[j] = y0[j] + h * (_A51 * k1[j] + _A52 * k2[j] + _A53 * k3[j] + _A54 * k4[j])
-    derivative_into(pressure, c, stage, mode, level, open_coil, k5)
+    derivative_into(pressure, c, stage, mode, level, open_coil, k5, direction)
     for j in range(size):
         stage[j] = y0[j] + h * (_A61 * k1[j] + _A62 * k2[j] + _A63 * k3[j] + _A64 * k4[j]
                                 + _A65 * k5[j])
-    derivative_into(pressure, c, stage, mode, level, open_coil, k6)
+    derivative_into(pressure, c, stage, mode, level, open_coil, k6, direction)
     for j in range(size):
         y1[j] = y0[j] + h * (_B1 * k1[j] + _B3 * k3[j] + _B4 * k4[j] + _B5 * k5[j]
                              + _B6 * k6[j])
-    derivative_into(pressure, c, y1, mode, level, open_coil, k7)
+    derivative_into(pressure, c, y1, mode, level, open_coil, k7, direction)
     tolerance = c[_TOLERANCE]
     n_error = _size(c) + 2
     total = 0.0
@@ -390,6 +393,17 @@ def extend_with(pressure, c, start, mode: int, level: int, open_coil: bool, out
         guards[count] = _RELEASE
         count += 1
     settle = mode != _MOVING and open_coil
+    # The sense of sliding of a MOVING segment (from v, or from the acceleration at v = 0): a
+    # segment ends at a velocity reversal, so inside its steps the kinetic friction keeps
+    # this sign, continued smoothly past the reversal's root instead of jumping there (a step
+    # straddling the jump fails the error test until it shrinks to ~1 us).
+    v_start, a_start = y0[n + 1], k0[n + 1]
+    direction = 0.0
+    if mode == _MOVING:
+        if v_start != 0.0:
+            direction = 1.0 if v_start > 0.0 else -1.0
+        elif a_start != 0.0:
+            direction = 1.0 if a_start > 0.0 else -1.0
     work = np.empty((8, size))
     y1, k1 = work[6], work[5]
     before = np.empty(2)
@@ -416,7 +430,7 @@ def extend_with(pressure, c, start, mode: int, level: int, open_coil: bool, out
                 h = t_edge - t0
             evaluations += 6
             accepted, h_next = try_step_with(pressure, c, y0, k0, h, mode, level, open_coil,
-                                             work)
+                                             work, direction)
             if accepted:
                 break
             h *= 0.25
