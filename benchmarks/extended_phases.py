@@ -23,7 +23,11 @@ import numpy as np
 from injector_sim.analysis import workloads
 from injector_sim.analysis.extended_reference import solve_extended
 from injector_sim.model.automaton.compiled_automaton import CompiledAutomaton
-from injector_sim.model.automaton.extended_stepper import ExtendedModel, ExtendedStepper
+from injector_sim.model.automaton.extended_stepper import (
+    TOLERANCE,
+    ExtendedModel,
+    ExtendedStepper,
+)
 from injector_sim.model.automaton.stepper import Mode
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.solver import extended_kernels
@@ -109,7 +113,7 @@ def _counted_workload(run, seconds: float, tolerance: float):
     return result, counters[-1].counts
 
 
-def segment_table(tolerance: float = 1e-8, seconds: float = 0.3) -> None:
+def segment_table(tolerance: float = TOLERANCE, seconds: float = 0.3) -> None:
     """Steps, RHS evaluations and segments per simulated second by segment kind, both
     workloads."""
     for name, run in (('paper_train', workloads.paper_train),
@@ -134,7 +138,7 @@ def segment_table(tolerance: float = 1e-8, seconds: float = 0.3) -> None:
               f'{sum(r for r, *_ in counts.values()) * scale:9.0f}{total_rhs * scale:9.0f}')
 
 
-def rhs_cost(tolerance: float = 1e-8) -> None:
+def rhs_cost(tolerance: float = TOLERANCE) -> None:
     """ns per RHS evaluation inside the compiled loop (a long segment per call, so the call's
     dispatch is spread over 256 steps), on the seat (electrical only) and while moving."""
     model = ExtendedModel(EXTENDED, tolerance=tolerance)

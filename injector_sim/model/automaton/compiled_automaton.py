@@ -433,19 +433,21 @@ class CompiledAutomaton:
     paper's model by :func:`run_schedule` (``cache_size`` MOVING trajectories of up to
     ``cache_knots`` steps memoised across runs; 0: none), the extended model (``model:
     extended`` with any extension on) by :func:`~injector_sim.model.automaton.compiled_extended.
-    run_extended_schedule` (no memo). One run at a time: the memo and the scratch rows are the
-    object's own (use one per thread or process)."""
+    run_extended_schedule` (no memo); ``tolerance``: the step's error tolerance (None: the
+    model's own default). One run at a time: the memo and the scratch rows are the object's
+    own (use one per thread or process)."""
 
     def __init__(self, params: InjectorParams, *, cache_size: int = 64,
-                 cache_knots: int = 1024, tolerance: float = 1e-8,
+                 cache_knots: int = 1024, tolerance: float | None = None,
                  max_step_s: float = 1e-4) -> None:
         self.params = params
         self.extended = serves_extended(params)
         """Whether the extended model's kernel runs (else the paper's)."""
+        options = {} if tolerance is None else {'tolerance': tolerance}
         if self.extended:
-            self._init_extended(params, tolerance, max_step_s)
+            self._init_extended(params, options, max_step_s)
             return
-        model = InjectorModel(params, tolerance=tolerance, max_step_s=max_step_s, cache_size=0)
+        model = InjectorModel(params, max_step_s=max_step_s, cache_size=0, **options)
         self.model = model
         self.config = model._kernel_config
         self.hold = np.array([model.breakaway_current_a, model.release_current_a,
@@ -461,10 +463,9 @@ class CompiledAutomaton:
         self._cache_stamp = np.zeros(cache_size, dtype=np.int64)
         self._knots = np.empty((4096, 8))
 
-    def _init_extended(self, params: InjectorParams, tolerance: float, max_step_s: float
+    def _init_extended(self, params: InjectorParams, options: dict, max_step_s: float
                        ) -> None:
-        model = ExtendedModel(params, tolerance=tolerance, max_step_s=max_step_s,
-                              warm_up=False)
+        model = ExtendedModel(params, max_step_s=max_step_s, warm_up=False, **options)
         self.model = model
         self.config = model.config
         aux = ce.constants(model)

@@ -72,16 +72,22 @@ from injector_sim.model.extensions import Extensions
 from injector_sim.model.params import InjectorParams, check_supply_voltage_v
 from injector_sim.model.solver import extended_kernels, kernels
 
-__all__ = ('ENERGY_TERMS', 'ExtendedModel', 'ExtendedStepper', 'serves_extended')
+__all__ = ('ENERGY_TERMS', 'TOLERANCE', 'ExtendedModel', 'ExtendedStepper', 'serves_extended')
 
 ENERGY_TERMS = ('supply', 'copper', 'eddy', 'friction', 'pressure', 'clamp')
 """Integrated energy terms, in the order of the state vector."""
+
+TOLERANCE = 3e-8
+"""The extended model's default relative error tolerance of a step (its absolute ones follow
+from it): the loosest on the error-vs-cost curve against the scipy reference that keeps the
+agreement tests' events, injected mass and energy balance as close as 1e-8 did, 14 % fewer
+RHS evaluations (docs/performance.md, "Where the extended preset's time goes")."""
 
 
 class ExtendedModel:
     """Parameters and the composed extension elements, shared by any number of steppers."""
 
-    def __init__(self, params: InjectorParams, *, tolerance: float = 1e-8,
+    def __init__(self, params: InjectorParams, *, tolerance: float = TOLERANCE,
                  max_step_s: float = 1e-4, cache_size: int = 0,
                  seat_force: Callable[[float], float] | None = None,
                  enable: bool | Collection[str] | None = None, warm_up: bool = True) -> None:

@@ -28,16 +28,17 @@ Stepper = Union[InjectorStepper, ExtendedStepper, 'CompiledExtendedStepper']  # 
 preset's node loads no compiled automaton at start-up."""
 
 
-def model_for(params: InjectorParams | None = None, *, tolerance: float = 1e-8,
+def model_for(params: InjectorParams | None = None, *, tolerance: float | None = None,
               max_step_s: float = 1e-4, cache_size: int = 64, warm_up: bool = True) -> Model:
-    """The model that serves ``params`` (the paper's when None); ``cache_size`` is the paper
-    model's trajectory memo (the extended model has none); ``warm_up``: load its kernels now."""
+    """The model that serves ``params`` (the paper's when None); ``tolerance``: the step's
+    error tolerance (None: the model's own default); ``cache_size`` is the paper model's
+    trajectory memo (the extended model has none); ``warm_up``: load its kernels now."""
     params = params if params is not None else InjectorParams()
+    options = {} if tolerance is None else {'tolerance': tolerance}
     if serves_extended(params):
-        return ExtendedModel(params, tolerance=tolerance, max_step_s=max_step_s,
-                             warm_up=warm_up)
-    return InjectorModel(params, tolerance=tolerance, max_step_s=max_step_s,
-                         cache_size=cache_size, warm_up=warm_up)
+        return ExtendedModel(params, max_step_s=max_step_s, warm_up=warm_up, **options)
+    return InjectorModel(params, max_step_s=max_step_s, cache_size=cache_size,
+                         warm_up=warm_up, **options)
 
 
 def stepper_for(params_or_model: InjectorParams | Model | None = None, *, t0_s: float = 0.0,
