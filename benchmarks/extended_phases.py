@@ -169,6 +169,59 @@ def rhs_cost(tolerance: float = TOLERANCE) -> None:
               f'(the step with its guards: {best / evaluations * 6e9:5.0f} ns)')
 
 
+def rhs_parts(repeats: int = 2_000_000) -> None:
+    """ns per call of the RHS alone and of its two costliest parts, in compiled loops (no
+    dispatch): the series flow table and the magnetic circuit's MMF (the B-H curve)."""
+    import numba
+
+    from injector_sim.model.elements.magnetics import circuit_mmf_a
+
+    model = ExtendedModel(EXTENDED)
+    n = model.size
+
+    @numba.njit
+    def rhs(c, y, mode, repeats):
+        out = np.empty(len(y))
+        total = 0.0
+        for k in range(repeats):
+            y[n] = 1e-4 + 1e-9 * (k % 100)
+            extended_kernels.derivative_into(None, c, y, mode, 1, False, out)
+            total += out[0]
+        return total
+
+    @numba.njit
+    def mmf(c, repeats):
+        circuit = extended_kernels._circuit(c)
+        total = 0.0
+        for k in range(repeats):
+            total += circuit_mmf_a(4e-5 + 1e-12 * (k % 100), 1e-4, circuit)
+        return total
+
+    @numba.njit
+    def table(c, repeats):
+        total = 0.0
+        for k in range(repeats):
+            face, flow = extended_kernels.moving_pressure_force_and_flow(
+                c, 1e-4 + 1e-7 * (k % 100))
+            total += face + flow
+        return total
+
+    y = np.zeros(n + 9)
+    y[0], y[n - 1] = 1.0, 4e-5
+    c = model.config
+    for label, run in (('RHS, SEATED', lambda: rhs(c, y, int(Mode.SEATED), repeats)),
+                       ('RHS, MOVING', lambda: rhs(c, y, int(Mode.MOVING), repeats)),
+                       ('magnetic circuit MMF', lambda: mmf(c, repeats)),
+                       ('series flow table', lambda: table(c, repeats))):
+        run()
+        best = float('inf')
+        for _ in range(3):
+            started = time.process_time()
+            run()
+            best = min(best, time.process_time() - started)
+        print(f'{label:32s}{best / repeats * 1e9:7.1f} ns per call')
+
+
 def _run(tolerance: float):
     automaton = CompiledAutomaton(EXTENDED, tolerance=tolerance, cache_size=0)
     pulses = [(PERIOD_S * k, WIDTH_S) for k in range(PULSES)]
@@ -262,6 +315,7 @@ def main() -> None:
     tolerances = [float(a) for a in args] or [1e-9, 1e-8, 1e-7, 1e-6, 1e-5, 1e-4]
     segment_table()
     rhs_cost()
+    rhs_parts()
     if '--no-curve' not in sys.argv:
         reference_curve(tolerances)
         tolerance_curve(tolerances)
