@@ -197,3 +197,22 @@ def test_a_settled_idle_hold_is_exact_and_integrates_nothing():
     stepper.advance_to(1.015)
     assert model.rhs_evaluations == before
     assert stepper.state_at(1.015) == settled
+
+
+@pytest.mark.parametrize('rebound_m_per_s', [0.01, 0.03, 0.1])
+def test_a_flight_to_its_velocity_reversal_has_no_rejected_step(rebound_m_per_s):
+    """A rebound off the seat with the coil open decelerates to a reversal: the segment ends
+    there, and inside its steps the kinetic friction keeps the flight's sign (no 2 mu_k m g
+    jump at v = 0 for the error test to reject the step that crosses the root), so every
+    attempted step is accepted: 6 RHS evaluations per knot."""
+    model = ExtendedModel(EXTENDED)
+    n = model.size
+    y = [0.0] * (n + 9)
+    y[n + 1] = rebound_m_per_s
+    dy = model.derivative(y, Mode.MOVING, 0, True)
+    out = extended_kernels.knot_buffer(len(y))
+    before = model.rhs_evaluations
+    rows, kind = model.extend(0.0, y, dy, 1e-6, math.inf, 1.0, Mode.MOVING, 0, True, out)
+    assert kind == 'reverse'
+    assert out[rows, 2 + n + 1] == pytest.approx(0.0, abs=1e-9)
+    assert model.rhs_evaluations - before == 6 * rows

@@ -393,10 +393,11 @@ def extend_with(pressure, c, start, mode: int, level: int, open_coil: bool, out
         guards[count] = _RELEASE
         count += 1
     settle = mode != _MOVING and open_coil
-    # The sense of sliding of a MOVING segment (from v, or from the acceleration at v = 0): a
-    # segment ends at a velocity reversal, so inside its steps the kinetic friction keeps
-    # this sign, continued smoothly past the reversal's root instead of jumping there (a step
-    # straddling the jump fails the error test until it shrinks to ~1 us).
+    # The sense of sliding of a MOVING segment (from v at the knot this call continues from,
+    # the segment's sign since a reversal ends it; from the acceleration at v = 0): inside
+    # the steps the kinetic friction keeps this sign, continued smoothly past the reversal's
+    # root instead of jumping there (a step straddling the jump fails the error test until it
+    # shrinks to ~1 us).
     v_start, a_start = y0[n + 1], k0[n + 1]
     direction = 0.0
     if mode == _MOVING:
