@@ -2,7 +2,8 @@
 the RHS bit for bit on random states for every combination of extension switches (and the
 magnetic and driver variants), a short pulse train event for event with the compiled loop
 and with the same loop run in Python (in process, and in a process with INJECTOR_SIM_JIT=0),
-the supply voltage read from the config at run time, and the table search."""
+the supply voltage read from the config at run time, the table search, and a flight to its
+velocity reversal without a rejected step."""
 
 import bisect
 import dataclasses
