@@ -25,6 +25,7 @@ from injector_sim.analysis.detection import detect_opening, pulse_edges
 from injector_sim.analysis.identify import numeric_fields
 from injector_sim.analysis.trace_csv import Trace, TraceError
 from injector_sim.analysis.units import format_si
+from injector_sim.model.automaton.base import Sample
 from injector_sim.model.automaton.factory import stepper_for
 from injector_sim.model.params import InjectorParams, ParameterError
 
@@ -36,6 +37,8 @@ MIN_PRE_TRIGGER_S = 50e-6
 DEFAULT_FREE = ('coil_resistance_ohm', 'inductance_at_seat_h', 'seat_area_m2',
                 'spring_stiffness_n_per_m', 'plunger_mass_kg')
 """Free parameters unless chosen."""
+_CURRENT, _LIFT = Sample._fields.index('current_a'), Sample._fields.index('lift_m')
+""":meth:`~injector_sim.model.automaton.base.SteppedAutomaton.sample_array`'s columns."""
 
 
 def noise_sigma(values: np.ndarray, masks: Sequence[np.ndarray] | None = None) -> float:
@@ -181,7 +184,7 @@ class TraceProblem:
                  overrides: Mapping[str, Any] | None = None) -> None:
         self.traces = list(traces)
         self.segments = [s for trace in self.traces for s in segments_of(trace, base, overrides)]
-        self._last: tuple[InjectorParams, list] | None = None
+        self._last: tuple[InjectorParams, list, bool] | None = None
         self._check_gaps(base)
 
     def _check_gaps(self, base: InjectorParams) -> None:
@@ -206,27 +209,37 @@ class TraceProblem:
 
     def simulate(self, params: InjectorParams) -> list[tuple[np.ndarray, np.ndarray, Any]]:
         """(current, lift, report) of the model at every segment's bins."""
-        if self._last is not None and self._last[0] == params:
+        return self._runs(params, reports=True)
+
+    def _runs(self, params: InjectorParams, reports: bool
+              ) -> list[tuple[np.ndarray, np.ndarray, Any]]:
+        """:meth:`simulate`, the reports (a run on to the closing) only if asked: the
+        residuals need the bins alone, the same numbers either way."""
+        if self._last is not None and self._last[0] == params and (
+                self._last[2] or not reports):
             return self._last[1]
-        out = [self._run_segment(seg, params) for seg in self.segments]
-        self._last = (params, out)
+        out = [self._run_segment(seg, params, reports) for seg in self.segments]
+        self._last = (params, out, reports)
         return out
 
     @staticmethod
-    def _run_segment(seg: Segment, params: InjectorParams
+    def _run_segment(seg: Segment, params: InjectorParams, report: bool = False
                      ) -> tuple[np.ndarray, np.ndarray, Any]:
-        """One segment from rest: (current, lift, report); each segment is its own run."""
+        """One segment from rest: (current, lift, its report if asked, else None); each
+        segment is its own run."""
         # Without a lift channel only the bins whose current is fitted are sampled.
         wanted = seg.current_used if seg.lift_m is None else seg.current_used | seg.lift_used
         stepper = stepper_for(params.replace(**seg.conditions))
         stepper.command_pulse(seg.start_s, seg.width_s)
-        samples = stepper.sample(seg.times_s[wanted])
-        stepper.advance_to(max(seg.times_s[-1], seg.start_s + seg.width_s) + 0.05)
-        reports = stepper.finish()
+        samples = stepper.sample_array(seg.times_s[wanted])
         current = np.full(seg.times_s.size, np.nan)
         lift = np.full(seg.times_s.size, np.nan)
-        current[wanted] = [s.current_a for s in samples]
-        lift[wanted] = [s.lift_m for s in samples]
+        current[wanted] = samples[:, _CURRENT]
+        lift[wanted] = samples[:, _LIFT]
+        if not report:
+            return current, lift, None
+        stepper.advance_to(max(seg.times_s[-1], seg.start_s + seg.width_s) + 0.05)
+        reports = stepper.finish()
         return current, lift, reports[0] if reports else None
 
     def nuisance(self, params: InjectorParams) -> tuple[np.ndarray, np.ndarray]:
@@ -254,7 +267,7 @@ class TraceProblem:
                    ) -> np.ndarray:
         """The residuals, with the segments of ``replaced`` (by index) in place of the
         problem's: only those are run again (each segment is its own run from rest)."""
-        segments, runs = self.segments, self.simulate(params)
+        segments, runs = self.segments, self._runs(params, reports=False)
         if replaced:
             segments = [replaced.get(k, s) for k, s in enumerate(segments)]
             runs = [self._run_segment(s, params) if k in replaced else run

@@ -138,3 +138,63 @@ def test_the_factory_compiles_unless_the_python_stepper_is_needed(requires_numba
     assert type(stepper_for(PRESET, record_transitions=True)) is ExtendedStepper
     overridden = ExtendedModel(PRESET, seat_force=lambda x_m: 1.0)
     assert type(stepper_for(overridden)) is ExtendedStepper
+
+
+def _pulses_and_instants(stepper, chunks: list[list[float]], sample) -> list:
+    """Pulses that re-open before seating, a merged command and a supply step, set up front
+    and between chunks of instants (some on a drive edge, some repeated), each chunk sampled
+    by ``sample``; then the reports of the run."""
+    stepper.command_pulse(1e-3, 5e-3)
+    stepper.command_pulse(2e-3, 1e-3)
+    stepper.command_pulse(6.6e-3, 2e-3)
+    stepper.set_supply_voltage(5e-3, 10.5)
+    rows = []
+    for k, chunk in enumerate(chunks):
+        if k:
+            stepper.command_pulse(chunk[0] + 2e-4, 1.5e-3)
+        rows.append(sample(stepper, chunk))
+    stepper.advance_to(chunks[-1][-1] + 0.02)
+    return rows + [stepper.finish(), stepper.mode, stepper.level, stepper.supply_voltage_v]
+
+
+def _one_at_a_time(stepper, times: list[float]) -> list[tuple]:
+    return [(s[0], float(int(s[1])), *s[2:]) for s in (stepper.advance_to(t) for t in times)]
+
+
+def _at_once(stepper, times: list[float]) -> list[tuple]:
+    return [tuple(row) for row in stepper.sample_array(times).tolist()]
+
+
+@pytest.mark.parametrize('name', COMBINATIONS)
+def test_sample_array_is_advance_to_one_instant_at_a_time(requires_numba, name):
+    params = PRESET.replace(**COMBINATIONS[name])
+    edges = [1e-3, 2e-3, 5e-3, 6e-3, 6.6e-3, 8.6e-3]
+    chunks = [sorted([1e-5 * k for k in range(1, 900)] + edges) + [9e-3, 9e-3, 9.2e-3],
+              [9.3e-3 + 2.5e-5 * k for k in range(600)], [0.03]]
+    expected = _pulses_and_instants(CompiledExtendedStepper(ExtendedModel(params)), chunks,
+                                    _one_at_a_time)
+    got = _pulses_and_instants(CompiledExtendedStepper(ExtendedModel(params)), chunks,
+                               _at_once)
+    assert got == expected
+    reports, modes = expected[-4], {row[1] for chunk in expected[:-4] for row in chunk}
+    assert len(reports) == 4 and modes == {0.0, 1.0, 2.0}
+    assert {row[0] for row in expected[0]} >= set(edges)
+
+
+def test_every_stepper_samples_an_array_like_its_samples(requires_numba):
+    times = [1e-5 * k for k in range(1, 700)]
+    for stepper in (ExtendedStepper(ExtendedModel(PRESET)), stepper_for(None)):
+        twin = type(stepper)(stepper.model)
+        for each in (stepper, twin):
+            each.command_pulse(1e-3, 4e-3)
+        assert _at_once(twin, times) == _one_at_a_time(stepper, times)
+        assert twin.sample_array([]).shape == (0, 13)
+
+
+def test_sample_array_refuses_instants_out_of_order(requires_numba):
+    stepper = CompiledExtendedStepper(ExtendedModel(PRESET))
+    stepper.advance_to(0.01)
+    for bad in ([0.005, 0.02], [0.02, 0.015]):
+        with pytest.raises(ValueError):
+            stepper.sample_array(bad)
+    assert stepper.t_s == 0.01

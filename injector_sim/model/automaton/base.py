@@ -20,6 +20,8 @@ from injector_sim.model.extensions import Extensions
 from injector_sim.model.params import InjectorParams
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from injector_sim.model.automaton.reports import PulseReport
 
 
@@ -276,6 +278,14 @@ class SteppedAutomaton:
     def sample(self, times_s: Iterable[float]) -> list[Sample]:
         """States at ascending instants ``times_s`` (each >= the current time)."""
         return [self.advance_to(t) for t in times_s]
+
+    def sample_array(self, times_s: Iterable[float]) -> np.ndarray:
+        """:meth:`sample` as one array, a row per instant: the :class:`Sample`'s fields in
+        order, the mode as its number (the compiled stepper fills it in one call)."""
+        import numpy as np
+
+        rows = [(s[0], int(s[1]), *s[2:]) for s in self.sample(times_s)]
+        return np.array(rows, dtype=float).reshape(len(rows), len(Sample._fields))
 
     def pop_reports(self) -> list[PulseReport]:
         """Pulse reports completed since the last call."""

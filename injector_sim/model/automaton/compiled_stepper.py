@@ -16,6 +16,7 @@ test/model/test_compiled_stepper.py holds this one to it bit for bit.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -90,6 +91,26 @@ def _advance(c, aux, kn, st, exit_row, inputs, n_inputs, after_s, target, counts
     if status == ce.RUNNING:
         _sample_values(c, aux[ce.A_STATIC_FRICTION], y, int(st[ce.S_MODE]),
                        int(st[ce.S_LEVEL]), st[ce.S_OPEN_COIL] != 0.0, values)
+    return kn, status
+
+
+@kernel
+def _advance_through(c, aux, kn, st, exit_row, inputs, n_inputs, after_s, times, counts, trans,
+                     rs, reports, report_volts, values, modes):
+    """:func:`_advance` to each of ``times`` in turn, the samples into the rows of ``values``
+    (their modes into ``modes``), the inputs up to the last instant given at once (each
+    taken when its instant comes, as :func:`compiled_extended.run_extended_schedule` takes
+    its edges). Returns (knots, status of the last instant run)."""
+    status = ce.RUNNING
+    for i in range(times.size):
+        kn, y, status = ce.advance_to(c, aux, kn, st, exit_row, inputs[0], inputs[1],
+                                      inputs[2], n_inputs, after_s, times[i], counts, trans,
+                                      rs, reports, report_volts)
+        if status != ce.RUNNING:
+            break
+        modes[i] = st[ce.S_MODE]
+        _sample_values(c, aux[ce.A_STATIC_FRICTION], y, int(st[ce.S_MODE]),
+                       int(st[ce.S_LEVEL]), st[ce.S_OPEN_COIL] != 0.0, values[i])
     return kn, status
 
 
@@ -232,6 +253,33 @@ class CompiledExtendedStepper(SteppedAutomaton):
             self._stopped(status)
         self.t_s = t_s
         return Sample(t_s, MODES[int(st[ce.S_MODE])], *self._values.tolist())
+
+    def sample_array(self, times_s: Sequence[float] | np.ndarray) -> np.ndarray:
+        """:meth:`sample` at ascending ``times_s`` as one array, a row per instant (the
+        :class:`Sample`'s fields in order, the mode as its number), from one kernel call: the
+        same numbers as :meth:`advance_to` one instant at a time."""
+        times = np.asarray(times_s, dtype=float)
+        if times.size and (times[0] < self.t_s or np.any(np.diff(times) < 0.0)):
+            raise ValueError(f'sample_array takes ascending instants from {self.t_s!r} s on')
+        out = np.empty((times.size, len(Sample._fields)))
+        if not times.size:
+            return out
+        n_inputs = self._due_inputs(float(times[-1]))
+        if self._rows.shape[0] < n_inputs + 2:
+            self._rows = np.empty((2 * n_inputs + 2, cr.ROW_LEN))
+            self._row_volts = np.empty(2 * n_inputs + 2)
+        self._st[ce.S_INPUT] = 0
+        out[:, 0] = times
+        self._knots, status = _advance_through(
+            self._config, self._aux, self._knots, self._st, self._exit_row, self._inputs,
+            n_inputs, self._next_edge_s, times, self._counts, self._trans, self._rs,
+            self._rows, self._row_volts, out[:, 2:], out[:, 1])
+        if self._counts[cr.N_REPORTS]:
+            self._collect_reports()
+        if status != ce.RUNNING:
+            self._stopped(status)
+        self.t_s = float(times[-1])
+        return out
 
     def _stopped(self, status: int) -> None:
         if status == ce.RECONDUCTED:
