@@ -25,7 +25,6 @@ from injector_sim.analysis.detection import detect_opening, pulse_edges
 from injector_sim.analysis.identify import numeric_fields
 from injector_sim.analysis.trace_csv import Trace, TraceError
 from injector_sim.analysis.units import format_si
-from injector_sim.model.automaton.base import Sample
 from injector_sim.model.automaton.factory import stepper_for
 from injector_sim.model.params import InjectorParams, ParameterError
 
@@ -37,8 +36,6 @@ MIN_PRE_TRIGGER_S = 50e-6
 DEFAULT_FREE = ('coil_resistance_ohm', 'inductance_at_seat_h', 'seat_area_m2',
                 'spring_stiffness_n_per_m', 'plunger_mass_kg')
 """Free parameters unless chosen."""
-_CURRENT, _LIFT = Sample._fields.index('current_a'), Sample._fields.index('lift_m')
-""":meth:`~injector_sim.model.automaton.base.SteppedAutomaton.sample_array`'s columns."""
 
 
 def noise_sigma(values: np.ndarray, masks: Sequence[np.ndarray] | None = None) -> float:
@@ -231,11 +228,10 @@ class TraceProblem:
         wanted = seg.current_used if seg.lift_m is None else seg.current_used | seg.lift_used
         stepper = stepper_for(params.replace(**seg.conditions))
         stepper.command_pulse(seg.start_s, seg.width_s)
-        samples = stepper.sample_array(seg.times_s[wanted])
+        samples = stepper.sample_array(seg.times_s[wanted], ('current_a', 'lift_m'))
         current = np.full(seg.times_s.size, np.nan)
         lift = np.full(seg.times_s.size, np.nan)
-        current[wanted] = samples[:, _CURRENT]
-        lift[wanted] = samples[:, _LIFT]
+        current[wanted], lift[wanted] = samples.T
         if not report:
             return current, lift, None
         stepper.advance_to(max(seg.times_s[-1], seg.start_s + seg.width_s) + 0.05)

@@ -191,6 +191,21 @@ def test_every_stepper_samples_an_array_like_its_samples(requires_numba):
         assert twin.sample_array([]).shape == (0, 13)
 
 
+@pytest.mark.parametrize('compiled', [True, False])
+def test_sample_array_gives_the_columns_asked_for(requires_numba, compiled):
+    steppers = [CompiledExtendedStepper(ExtendedModel(PRESET)) if compiled
+                else stepper_for(None) for _ in range(2)]
+    for stepper in steppers:
+        stepper.command_pulse(1e-3, 4e-3)
+    times = [1e-5 * k for k in range(1, 700)]
+    every = steppers[0].sample_array(times)
+    chosen = steppers[1].sample_array(times, ('lift_m', 'mode', 'current_a'))
+    assert chosen.tolist() == every[:, [4, 1, 3]].tolist()
+    assert chosen.shape == (699, 3) and 0.0 < chosen[:, 0].max()
+    with pytest.raises(ValueError, match='current'):
+        steppers[1].sample_array([0.01], ('current',))
+
+
 def test_sample_array_refuses_instants_out_of_order(requires_numba):
     stepper = CompiledExtendedStepper(ExtendedModel(PRESET))
     stepper.advance_to(0.01)

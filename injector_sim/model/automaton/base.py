@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import TYPE_CHECKING, NamedTuple
@@ -64,6 +64,14 @@ class Sample(NamedTuple):
         """F_e minus every resisting force (Eq. 8 numerator; excludes the stops' reaction)."""
         return (self.electromagnetic_force_n - self.spring_force_n - self.pressure_force_n
                 - self.friction_force_n - self.viscous_force_n - self.drag_force_n)
+
+
+def sample_columns(fields: Sequence[str]) -> list[int]:
+    """The positions of the :class:`Sample` fields named ``fields``."""
+    unknown = [name for name in fields if name not in Sample._fields]
+    if unknown:
+        raise ValueError(f'not fields of a Sample: {", ".join(unknown)}')
+    return [Sample._fields.index(name) for name in fields]
 
 
 @dataclass(frozen=True, slots=True)
@@ -279,13 +287,18 @@ class SteppedAutomaton:
         """States at ascending instants ``times_s`` (each >= the current time)."""
         return [self.advance_to(t) for t in times_s]
 
-    def sample_array(self, times_s: Iterable[float]) -> np.ndarray:
-        """:meth:`sample` as one array, a row per instant: the :class:`Sample`'s fields in
-        order, the mode as its number (the compiled stepper fills it in one call)."""
+    def sample_array(self, times_s: Iterable[float], fields: Sequence[str] = Sample._fields
+                     ) -> np.ndarray:
+        """:meth:`sample` as one array: a row per instant, a column per name of ``fields``
+        (:class:`Sample`'s, all by default; the mode as its number). The compiled extended
+        stepper fills it in one kernel call."""
         import numpy as np
 
-        rows = [(s[0], int(s[1]), *s[2:]) for s in self.sample(times_s)]
-        return np.array(rows, dtype=float).reshape(len(rows), len(Sample._fields))
+        samples = self.sample(times_s)
+        out = np.empty((len(samples), len(fields)))
+        for j, k in enumerate(sample_columns(fields)):
+            out[:, j] = [s[k] for s in samples]
+        return out
 
     def pop_reports(self) -> list[PulseReport]:
         """Pulse reports completed since the last call."""

@@ -29,6 +29,7 @@ from injector_sim.model.automaton.base import (
     SteppedAutomaton,
     SupplySchedule,
     check_supply_voltage,
+    sample_columns,
 )
 from injector_sim.model.automaton.extended_stepper import ExtendedModel
 from injector_sim.model.automaton.reports import PulseReport
@@ -254,16 +255,17 @@ class CompiledExtendedStepper(SteppedAutomaton):
         self.t_s = t_s
         return Sample(t_s, MODES[int(st[ce.S_MODE])], *self._values.tolist())
 
-    def sample_array(self, times_s: Sequence[float] | np.ndarray) -> np.ndarray:
-        """:meth:`sample` at ascending ``times_s`` as one array, a row per instant (the
-        :class:`Sample`'s fields in order, the mode as its number), from one kernel call: the
-        same numbers as :meth:`advance_to` one instant at a time."""
+    def sample_array(self, times_s: Sequence[float] | np.ndarray,
+                     fields: Sequence[str] = Sample._fields) -> np.ndarray:
+        """:meth:`SteppedAutomaton.sample_array` from one kernel call: the same numbers as
+        :meth:`advance_to` one instant at a time."""
+        columns = sample_columns(fields)
         times = np.asarray(times_s, dtype=float)
         if times.size and (times[0] < self.t_s or np.any(np.diff(times) < 0.0)):
             raise ValueError(f'sample_array takes ascending instants from {self.t_s!r} s on')
         out = np.empty((times.size, len(Sample._fields)))
         if not times.size:
-            return out
+            return out[:, columns]
         n_inputs = self._due_inputs(float(times[-1]))
         if self._rows.shape[0] < n_inputs + 2:
             self._rows = np.empty((2 * n_inputs + 2, cr.ROW_LEN))
@@ -279,7 +281,7 @@ class CompiledExtendedStepper(SteppedAutomaton):
         if status != ce.RUNNING:
             self._stopped(status)
         self.t_s = float(times[-1])
-        return out
+        return out[:, columns]
 
     def _stopped(self, status: int) -> None:
         if status == ce.RECONDUCTED:
