@@ -86,7 +86,7 @@ def run_compiled(params: InjectorParams, seconds: float, *, cache: bool) -> dict
 SIMULATE_PERIOD_S = 0.02
 
 
-def _child_cpu_s(command: list[str]) -> float:
+def child_cpu_s(command: list[str]) -> float:
     """CPU (user + system) of ``command`` run to its end, from the kernel's rusage of the
     children reaped (microseconds; ``os.times`` counts 10 ms ticks)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -109,11 +109,11 @@ def measure_simulate_cli(params_file: Path | None, pulses: int = 1001, pairs: in
                 '--period', str(SIMULATE_PERIOD_S), '--json']
         return line if params_file is None else [*line, '--params', str(params_file)]
 
-    _child_cpu_s(command(1))  # numba's disk cache filled, if the first run after an install
+    child_cpu_s(command(1))  # numba's disk cache filled, if the first run after an install
     ones, manys = [], []
     for k in range(pairs):
         order = (1, pulses) if k % 2 == 0 else (pulses, 1)
-        cpu = {count: _child_cpu_s(command(count)) for count in order}
+        cpu = {count: child_cpu_s(command(count)) for count in order}
         ones.append(cpu[1])
         manys.append(cpu[pulses])
     return simulate_cli_row(pulses, ones, manys)

@@ -1,5 +1,6 @@
-"""``bench``: stepper vs reference, event accuracy, the node's CPU share and latencies, and
-(``--scaling``) the node-scaling table next to the rclpy floor."""
+"""``bench``: stepper vs reference, event accuracy, ``simulate``, ``characterize`` and
+``identify`` as processes, the node's CPU share and latencies, and (``--scaling``) the
+node-scaling table next to the rclpy floor."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import math
 import sys
 from pathlib import Path
 
-from injector_sim.analysis import bench, bench_node, bench_scaling, workloads
+from injector_sim.analysis import bench, bench_node, bench_scaling, bench_verbs, workloads
 from injector_sim.errors import InputError
 from injector_sim.model.params import InjectorParams
 from injector_sim.resources import example_path
@@ -35,6 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--simulate-pairs', type=int, default=9, metavar='N',
                         help='interleaved pairs of that run and a one-pulse run, the median '
                              'difference taken (default 9)')
+    parser.add_argument('--verb-runs', type=int, default=3, metavar='N',
+                        help='runs per preset of `characterize` and `identify --trace` as '
+                             'processes, CPU medians and their ratio (default 3; 0 skips them)')
     parser.add_argument('--node-seconds', type=float, default=30.0, metavar='S',
                         help='measurement window per node run (default 30; 0 skips the node)')
     parser.add_argument('--node-injectors', default='1,4', metavar='N,N',
@@ -98,6 +102,8 @@ def check_arguments(args: argparse.Namespace) -> None:
                              + ('> 0' if positive else '>= 0'))
     if args.simulate_pairs < 1:
         raise InputError(f'--simulate-pairs {args.simulate_pairs!r}: expected at least 1')
+    if args.verb_runs < 0:
+        raise InputError(f'--verb-runs {args.verb_runs!r}: expected 0 or more')
     _workload_models(args)
 
 
@@ -160,6 +166,10 @@ def run(args: argparse.Namespace) -> int:
             model: bench.measure_simulate_warm(
                 None if model == 'paper' else example_path('valtek_type30_extended.yaml'),
                 args.simulate_pulses, args.simulate_pairs) for model in workloads.MODELS}
+    if args.verb_runs > 0:
+        _say(f'characterize and identify --trace as processes, both presets, '
+             f'{args.verb_runs} runs each')
+        results['verbs'] = bench_verbs.measure_verbs(args.verb_runs)
     if args.profile:
         results['profile_uncached'] = bench.profile_cold_stepper(params)
     if args.node_seconds > 0:
@@ -261,6 +271,8 @@ def _table(results: dict) -> str:
                      f"{_factor(row['real_time_factor_most'], 0)}; one pulse "
                      f"{row['one_pulse_cpu_s']:.2f} s, spread "
                      f"{1e3 * row['one_pulse_cpu_spread_s']:.0f} ms)")
+    if results.get('verbs'):
+        lines += ['', *bench_verbs.format_verb_rows(results['verbs'])]
     if results.get('workloads'):
         lines += ['', 'stepper workloads (CPU/injector: share of one core for one injector '
                   'in real time):', *workloads.format_rows(results['workloads'])]
