@@ -69,32 +69,60 @@ class OpeningDetection:
     """Kink size over the noise of D: below 5 nothing is reported."""
 
 
+EDGE_SEARCH_SAMPLES = 8
+"""How far (samples) from the crossing of the trace's half level an edge's own crossing is
+sought: a drive edge rises within a few samples."""
+
+
 def pulse_edges(t: np.ndarray, voltage: np.ndarray) -> list[tuple[float, float]]:
-    """(start, end) of each pulse: crossings of half the on level, linearly interpolated."""
+    """(start, end) of each pulse: where the voltage crosses half of that pulse's own on level
+    (the median over the pulse), linearly interpolated between the samples either side, each
+    read as at most the on level and at least zero (a clamp's undershoot is not the switch).
+
+    Pulses are told from the gaps by half the trace's on level. Each edge is then placed by its
+    own pulse's level: a drive that switches within a sample interval leaves one sample off and
+    the next on, so the crossing of half the trace's level sat at the fraction (that level /
+    the pulse's level) of the interval, not at its middle; a 10 V pulse among 14 V ones was
+    found 0.2 sample late at its start and 0.2 early at its end (the width 0.4 sample short).
+    """
     high = float(np.percentile(voltage, 99.5))
     if not high > 0.5:
         return []
-    level = high / 2.0
-    on = voltage > level
+    on = voltage > high / 2.0
     changes = np.flatnonzero(on[1:] != on[:-1])
-    edges = []
+    pairs: list[tuple[int | None, int | None]] = []
+    start_k = None if not on[0] else -1
     for k in changes:
-        v0, v1 = voltage[k], voltage[k + 1]
-        frac = (level - v0) / (v1 - v0) if v1 != v0 else 0.5
-        edges.append((float(t[k] + frac * (t[k + 1] - t[k])), bool(on[k + 1])))
+        if on[k + 1]:
+            start_k = int(k)
+        elif start_k is not None:
+            pairs.append((start_k, int(k)))
+            start_k = None
+    if start_k is not None:
+        pairs.append((start_k, None))
     pulses = []
-    start = None
-    if on[0]:
-        start = float(t[0])
-    for instant, rising in edges:
-        if rising:
-            start = instant
-        elif start is not None:
-            pulses.append((start, instant))
-            start = None
-    if start is not None:
-        pulses.append((start, float(t[-1])))
+    for rise_k, fall_k in pairs:
+        first, last = rise_k + 1, (voltage.size - 1 if fall_k is None else fall_k)
+        level = float(np.median(voltage[first:last + 1]))
+        start = float(t[0]) if rise_k < 0 else _crossing(t, voltage, rise_k, level, True)
+        end = float(t[-1]) if fall_k is None else _crossing(t, voltage, fall_k, level, False)
+        pulses.append((start, end))
     return pulses
+
+
+def _crossing(t: np.ndarray, voltage: np.ndarray, k: int, level: float, rising: bool
+              ) -> float:
+    """The crossing of level / 2 nearest sample ``k`` (where the trace's half level was
+    crossed), interpolated with both samples read within [0, level]."""
+    half = level / 2.0
+    lo, hi = max(0, k - EDGE_SEARCH_SAMPLES), min(voltage.size - 2, k + EDGE_SEARCH_SAMPLES)
+    clipped = np.clip(voltage[lo:hi + 2], 0.0, level)
+    above = clipped > half
+    flips = np.flatnonzero((above[1:] != above[:-1]) & (above[1:] == rising))
+    j = lo + (int(flips[np.argmin(np.abs(lo + flips - k))]) if flips.size else k - lo)
+    v0, v1 = clipped[j - lo], clipped[j - lo + 1]
+    frac = (half - v0) / (v1 - v0) if v1 != v0 else 0.5
+    return float(t[j] + frac * (t[j + 1] - t[j]))
 
 
 def _line_slopes(current: np.ndarray, dt: float, n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -1,7 +1,7 @@
 """Identification from measured coil traces (:mod:`injector_sim.analysis.trace_csv`): the
 weighted residuals of a parameter set over the traces' pulses, and the fit's figure.
 
-The pulses are found from the voltage edges (half the on level, interpolated); each pulse is
+The pulses are found from the voltage edges (half each pulse's on level, interpolated); each pulse is
 simulated from rest with its measured supply voltage (the mean over the pulse, ends trimmed)
 and conditions. The samples are averaged into 10 us bins (less data, the noise averaged), bins
 touching a drive edge are left out (the edge instant is known to half a sample), and the
