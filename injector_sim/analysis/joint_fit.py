@@ -327,18 +327,17 @@ def identify_joint(base: InjectorParams, *, traces: Sequence[Any] = (),
     # weights, before the sources' residual scales are known) and the posterior.
     held_columns = _data_jacobian(problem, result.params, held)[0] if held else None
     _, _, stacked = _joint_posterior(problem, result, held, None, held_columns)
-    moved_by = ''
-    if stacked is not None:
-        result, moved_by = _joint_map_step(problem, result, stacked)
-        if moved_by:
-            notes.append(moved_by)
+    result, moved_by = _joint_map_step(problem, result, stacked if stacked is not None
+                                       else result)
+    if moved_by:
+        notes.append(moved_by)
     # The fit's own Jacobian was taken at the free MAP, in unit-z steps: again at the centre
     # when the joint MAP moved it or a free parameter is signed (relative_step_z).
     result, held_columns = _posterior_jacobian(
         problem, result, held, held_columns,
         free_too=bool(moved_by) or any(not f.log for f in result.free))
     result, edges = _reweighted(problem, result)
-    conditional = analyse(result, 'none', nuisance=edges)
+    conditional = analyse(result, 'none', nuisance=_edge_marginal(result.jacobian, edges))
     joint, coupled, _ = _joint_posterior(problem, result, held, edges, held_columns)
     analysis = conditional if joint is None else dataclasses.replace(
         joint, estimates=joint.estimates[:len(chosen)],
@@ -405,7 +404,26 @@ def _joint_posterior(problem: JointProblem, result: FitResult, held: Sequence[Fr
     stacked = dataclasses.replace(
         result, free=[*result.free, *coupled], z=np.concatenate([result.z, z_held]),
         residuals=np.concatenate([result.residuals, prior_held]), jacobian=jacobian)
-    return analyse(stacked, 'none', nuisance=_stacked_nuisance(edges, h)), coupled, stacked
+    nuisance = _edge_marginal(jacobian, _stacked_nuisance(edges, h))
+    return analyse(stacked, 'none', nuisance=nuisance), coupled, stacked
+
+
+def _edge_marginal(jacobian: np.ndarray, edges: tuple[np.ndarray, np.ndarray] | None
+                   ) -> tuple[np.ndarray, np.ndarray] | None:
+    """The drive edges as fitted nuisance parameters, marginalised: with J the parameters'
+    Jacobian, J_e the edges' and Sigma their prior, the edges' posterior covariance given the
+    data is S = (J_e^T (I - P) J_e + Sigma^-1)^-1 (P the projection on J's columns), and the
+    parameters' marginal covariance (J^T J)^-1 + J^+ J_e S J_e^T J^+T: passed to
+    :func:`~injector_sim.analysis.identify.analyse` as (J_e L, 1) with S = L L^T."""
+    if edges is None:
+        return None
+    jac_e, sigma_e = edges
+    u, s, _ = np.linalg.svd(jacobian, full_matrices=False)
+    basis = u[:, s > 1e-10 * (s[0] if s.size else 0.0)]
+    rest = jac_e - basis @ (basis.T @ jac_e)
+    information = rest.T @ rest + np.diag(1.0 / np.asarray(sigma_e) ** 2)
+    lower = np.linalg.cholesky(np.linalg.inv(information))
+    return jac_e @ lower, np.ones(lower.shape[1])
 
 
 def _stacked_nuisance(edges: tuple[np.ndarray, np.ndarray] | None, held: int
@@ -442,50 +460,101 @@ def _joint_map_step(problem: JointProblem, result: FitResult, stacked: FitResult
     Laplace approximation) and a note ('' when no step was taken)."""
     free = stacked.free
     names = [f.name for f in free]
-    p = len(result.free)
+    p, q = len(result.free), len(free)
+    traces = _edge_parts(problem)
+    edge_jac, edge_sigma = _edge_columns(problem, result.params, traces)
+    edges0 = np.concatenate([t.edge_shifts_s for _, t in traces]) if traces else np.zeros(0)
     # Inside the bounds by BOUND_MARGIN, so the posterior's gradient steps stay allowed.
     low = np.array([f.z_bounds[0] for f in free]) + BOUND_MARGIN
     high = np.array([f.z_bounds[1] for f in free]) - BOUND_MARGIN
-    jac = stacked.jacobian
+    rows = stacked.residuals.size
+    jac = np.zeros((rows + edge_sigma.size, q + edge_sigma.size))
+    jac[:rows, :q] = stacked.jacobian
+    jac[:edge_jac.shape[0], q:] = edge_jac
+    jac[rows:, q:] = np.diag(1.0 / edge_sigma)
     normal = jac.T @ jac
     scale = np.diag(normal)
     diagonal = np.diag(np.where(scale > 0.0, scale, 1.0))
-    cost0 = cost = float(stacked.residuals @ stacked.residuals)
-    z, residuals, params, taken = stacked.z, stacked.residuals, result.params, 0
+    residuals = np.concatenate([stacked.residuals, edges0 / edge_sigma])
+    cost0 = cost = float(residuals @ residuals)
+    z, params, taken = np.concatenate([stacked.z, edges0]), result.params, 0
     damping = DAMPING_START
     for _ in range(JOINT_TRIALS):
         try:
             step = -np.linalg.solve(normal + damping * diagonal, jac.T @ residuals)
         except np.linalg.LinAlgError:
             break
-        trial_z = np.clip(z + step, np.minimum(low, stacked.z), np.maximum(high, stacked.z))
+        trial_z = z + step
+        trial_z[:q] = np.clip(trial_z[:q], np.minimum(low, stacked.z),
+                              np.maximum(high, stacked.z))
         try:
             trial = result.base.replace(**{f.name: f.from_z(float(v))
-                                           for f, v in zip(free, trial_z, strict=True)})
+                                           for f, v in zip(free, trial_z[:q], strict=True)})
+            trial_z[q:] = _set_edges(traces, trial_z[q:])
             trial_cost, data = _joint_cost(problem, trial, names)
         except ParameterError:
             trial_cost = math.inf
+        edge_rows = trial_z[q:] / edge_sigma
+        trial_cost += float(edge_rows @ edge_rows)
         if not (math.isfinite(trial_cost) and trial_cost < cost):
+            _set_edges(traces, z[q:])
             damping *= 8.0
             continue
         gain = cost - trial_cost
         prior = np.array([problem.priors[n].residual(float(getattr(trial, n))) for n in names])
         z, params, cost, taken = trial_z, trial, trial_cost, taken + 1
-        residuals = np.concatenate([data, prior])
+        residuals = np.concatenate([data, prior, edge_rows])
         damping = max(damping / 4.0, 1e-6)
         if gain < STEP_GAIN:
             break
     if not taken:
         return result, ''
-    free_rows = residuals[:residuals.size - (len(names) - p)]
+    free_rows = residuals[:result.residuals.size]
     moved = dataclasses.replace(result, params=params, z=z[:p], residuals=free_rows,
                                 cost=float(free_rows @ free_rows))
     shifted = sorted(((abs(z[k] - stacked.z[k]) / problem.priors[n].sigma_z(free[k]), n)
                       for k, n in enumerate(names[p:], start=p)), reverse=True)[:3]
     note = (f'joint MAP: {taken} step(s) over the free and {len(names) - p} '
-            f'coupled held parameters, objective {cost0:.6g} -> {cost:.6g}; held moved most: '
-            + ', '.join(f'{n} by {s:.2f} prior sigma' for s, n in shifted))
+            f'coupled held parameters and {edge_sigma.size} drive edges, objective '
+            f'{cost0:.6g} -> {cost:.6g}; held moved most: '
+            + (', '.join(f'{n} by {s:.2f} prior sigma' for s, n in shifted) or 'none'))
+    if edge_sigma.size:
+        note += ('; drive edges moved by ' + ', '.join(
+            f'{v * 1e6:+.2f}' for v in z[q:]) + ' us (start, end of each pulse)')
     return moved, note
+
+
+def _edge_parts(problem: JointProblem) -> list[tuple[int, Any]]:
+    """(index, part) of the sources with drive edges to fit (the traces)."""
+    return [(k, part) for k, part in enumerate(problem.parts) if hasattr(part, 'shift_edges')]
+
+
+def _edge_columns(problem: JointProblem, params: InjectorParams,
+                  traces: Sequence[tuple[int, Any]]) -> tuple[np.ndarray, np.ndarray]:
+    """The weighted data rows' Jacobian with respect to every trace's drive-edge shifts, and
+    the shifts' prior spreads."""
+    if not traces:
+        return np.zeros((0, 0)), np.zeros(0)
+    slices = problem.part_slices(params)
+    blocks = [(k, part.nuisance(params)[0]) for k, part in traces]
+    columns = np.zeros((slices[-1].stop, sum(b.shape[1] for _, b in blocks)))
+    at = 0
+    for k, block in blocks:
+        columns[slices[k], at:at + block.shape[1]] = problem.weights[k] * block
+        at += block.shape[1]
+    return columns, np.concatenate([part.edge_prior_sigma_s() for _, part in traces])
+
+
+def _set_edges(traces: Sequence[tuple[int, Any]], shifts: np.ndarray) -> np.ndarray:
+    """Set the traces' drive-edge shifts (in the order of :func:`_edge_columns`); returns them
+    as set (within the traces' bounds)."""
+    out, at = [], 0
+    for _, part in traces:
+        count = part.edge_shifts_s.size
+        part.shift_edges(shifts[at:at + count])
+        out.append(part.edge_shifts_s)
+        at += count
+    return np.concatenate(out) if out else np.zeros(0)
 
 
 def _reweighted(problem: JointProblem, result: FitResult
@@ -512,11 +581,11 @@ def _reweighted(problem: JointProblem, result: FitResult
         nuisance = getattr(part, 'nuisance', None)
         if nuisance is None:
             continue
-        jac_e, sigma_e = nuisance(result.params)
+        jac_e, _ = nuisance(result.params)
         block = np.zeros((total, jac_e.shape[1]))
         block[rows] = jac_e * weights[rows][:, None]
         columns.append(block)
-        sigmas.append(sigma_e)
+        sigmas.append(part.edge_prior_sigma_s())
     if not columns:
         return scaled, None
     return scaled, (np.hstack(columns), np.concatenate(sigmas))

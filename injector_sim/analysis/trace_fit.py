@@ -1,13 +1,14 @@
 """Identification from measured coil traces (:mod:`injector_sim.analysis.trace_csv`): the
 weighted residuals of a parameter set over the traces' pulses, and the fit's figure.
 
-The pulses are found from the voltage edges (half each pulse's on level, interpolated); each pulse is
-simulated from rest with its measured supply voltage (the mean over the pulse, ends trimmed)
-and conditions. The samples are averaged into 10 us bins (less data, the noise averaged), bins
-touching a drive edge are left out (the edge instant is known to half a sample), and the
-residual of a bin is (model - measured) / (noise / sqrt(samples in the bin)); the noise of each
-channel is estimated from the data (second differences, median absolute deviation; at least
-the ADC step / sqrt(12)).
+The pulses are found from the voltage edges (half each pulse's on level, interpolated); each
+pulse is simulated from rest with its measured supply voltage (the mean over the pulse, ends
+trimmed) and conditions. The samples are averaged into 10 us bins (less data, the noise
+averaged), bins touching a drive edge are left out (the edge instant is known to half a
+sample; the joint fit fits each edge's shift with the parameters,
+:meth:`TraceProblem.shift_edges`), and the residual of a bin is (model - measured) / (noise /
+sqrt(samples in the bin)); the noise of each channel is estimated from the data (second
+differences, median absolute deviation; at least the ADC step / sqrt(12)).
 """
 
 from __future__ import annotations
@@ -36,6 +37,8 @@ MIN_PRE_TRIGGER_S = 50e-6
 DEFAULT_FREE = ('coil_resistance_ohm', 'inductance_at_seat_h', 'seat_area_m2',
                 'spring_stiffness_n_per_m', 'plunger_mass_kg')
 """Free parameters unless chosen."""
+EDGE_BOUND_SAMPLES = 3.0
+"""A fitted drive edge stays within this many sample intervals of the detected one."""
 
 
 def noise_sigma(values: np.ndarray, masks: Sequence[np.ndarray] | None = None) -> float:
@@ -180,7 +183,11 @@ class TraceProblem:
     def __init__(self, traces: Sequence[Trace], base: InjectorParams,
                  overrides: Mapping[str, Any] | None = None) -> None:
         self.traces = list(traces)
-        self.segments = [s for trace in self.traces for s in segments_of(trace, base, overrides)]
+        self.detected = [s for trace in self.traces for s in segments_of(trace, base, overrides)]
+        """The segments at the detected drive edges; :attr:`segments` are at the fitted ones."""
+        self.segments = list(self.detected)
+        self.edge_shifts_s = np.zeros(2 * len(self.detected))
+        """Each pulse's (start, end) shift from its detected edges (:meth:`shift_edges`)."""
         self._last: tuple[InjectorParams, list, bool] | None = None
         self._check_gaps(base)
 
@@ -255,6 +262,23 @@ class TraceProblem:
                 columns.append((shifted[0] - shifted[1]) / (2.0 * step))
                 sigmas.append(seg.trace.sample_interval_s / math.sqrt(12.0))
         return np.column_stack(columns), np.array(sigmas)
+
+    def edge_prior_sigma_s(self) -> np.ndarray:
+        """Prior spread of each pulse's start and end shift (the order of :meth:`nuisance`):
+        one sample interval (an edge is found to within a sample)."""
+        return np.repeat([seg.trace.sample_interval_s for seg in self.detected], 2)
+
+    def shift_edges(self, shifts_s: Sequence[float]) -> None:
+        """Move each pulse's (start, end) by ``shifts_s`` from its detected edges, each within
+        :data:`EDGE_BOUND_SAMPLES` sample intervals."""
+        bound = EDGE_BOUND_SAMPLES * self.edge_prior_sigma_s()
+        shifts = np.clip(np.asarray(shifts_s, dtype=float), -bound, bound)
+        self.edge_shifts_s = shifts
+        self.segments = [dataclasses.replace(seg, start_s=seg.start_s + shifts[2 * k],
+                                             width_s=seg.width_s + shifts[2 * k + 1]
+                                             - shifts[2 * k])
+                         for k, seg in enumerate(self.detected)]
+        self._last = None
 
     def residuals(self, params: InjectorParams) -> np.ndarray:
         return self._residuals(params)
