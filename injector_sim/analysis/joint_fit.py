@@ -14,7 +14,8 @@ prior variance given those already chosen; the rest stay at their priors.
 
 After the fit each source's weights are corrected by its own residual variance (a trace's noise
 is estimated, so chi^2 / m; a datasheet's tolerances are one sigma, so max(1, chi^2 / m)), the
-drive-edge timing of traces is propagated, and the covariance is that of the posterior over the
+traces' drive edges (each pulse's start and end, fitted with the parameters in the joint MAP)
+are marginalised, and the covariance is that of the posterior over the
 free parameters and the held ones the data see, together (a Laplace approximation: the
 Gauss-Newton Hessian of data and priors over all of them, the held ones at their prior
 precision), so a measured quantity keeps its measured spread and a parameter the data do not
