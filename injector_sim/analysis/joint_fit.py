@@ -414,16 +414,21 @@ def _edge_marginal(jacobian: np.ndarray, edges: tuple[np.ndarray, np.ndarray] | 
     """The drive edges as fitted nuisance parameters, marginalised: with J the parameters'
     Jacobian, J_e the edges' and Sigma their prior, the edges' posterior covariance given the
     data is S = (J_e^T (I - P) J_e + Sigma^-1)^-1 (P the projection on J's columns), and the
-    parameters' marginal covariance (J^T J)^-1 + J^+ J_e S J_e^T J^+T: passed to
-    :func:`~injector_sim.analysis.identify.analyse` as (J_e L, 1) with S = L L^T."""
+    parameters' covariance gains J^+ J_e (S + Sigma / 12) J_e^T J^+T: passed to
+    :func:`~injector_sim.analysis.identify.analyse` as (J_e L, 1) with L L^T = S + Sigma / 12.
+    The Sigma / 12 (an edge's spread inside its sample interval, what was propagated before
+    the edges were fitted) stays because S alone, linearised at the free MAP's Jacobian, was
+    overconfident: on the extended round trip (``rarely_freed_moved``, trace + flow sheet) it
+    left the full open at 9.5 V -0.79 % off against +-0.65 %."""
     if edges is None:
         return None
     jac_e, sigma_e = edges
+    prior = np.asarray(sigma_e) ** 2
     u, s, _ = np.linalg.svd(jacobian, full_matrices=False)
     basis = u[:, s > 1e-10 * (s[0] if s.size else 0.0)]
     rest = jac_e - basis @ (basis.T @ jac_e)
-    information = rest.T @ rest + np.diag(1.0 / np.asarray(sigma_e) ** 2)
-    lower = np.linalg.cholesky(np.linalg.inv(information))
+    information = rest.T @ rest + np.diag(1.0 / prior)
+    lower = np.linalg.cholesky(np.linalg.inv(information) + np.diag(prior / 12.0))
     return jac_e @ lower, np.ones(lower.shape[1])
 
 
