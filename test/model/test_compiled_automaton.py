@@ -14,6 +14,7 @@ from injector_sim.analysis.bench import worst_event_error_s
 from injector_sim.analysis.characterize import sweep
 from injector_sim.analysis.reference import solve_reference
 from injector_sim.analysis.simulate import pulse_train, simulate
+from injector_sim.model.automaton import compiled_extended
 from injector_sim.model.automaton.compiled_automaton import CompiledAutomaton
 from injector_sim.model.automaton.reports import REPORT_NUMBER_FIELDS as REPORT_FIELDS
 from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper
@@ -152,6 +153,9 @@ def test_event_error_against_the_scipy_reference(driver, pulses, bound_s):
     assert error == pytest.approx(stepper_error, abs=INSTANT_TOLERANCE_S)
 
 
+EXTENDED_ON = InjectorParams(model='extended', contact_model='restitution')
+
+
 def test_every_extension_off_runs_the_papers_kernel():
     """``model: extended`` with every extension off is the paper's model (its kernel, its
     memo); any extension on runs the extended kernel (test_compiled_extended.py)."""
@@ -161,6 +165,23 @@ def test_every_extension_off_runs_the_papers_kernel():
     assert not CompiledAutomaton(InjectorParams()).extended
     assert CompiledAutomaton(every_off.replace(contact_model='restitution')).extended
 
+
+
+@pytest.mark.parametrize('params', [InjectorParams(), EXTENDED_ON], ids=['paper', 'extended'])
+def test_every_configuration_runs_the_one_loop(params, monkeypatch):
+    """The paper preset and the extended model run the same compiled loop
+    (``compiled_extended.run_schedule``), once per run; nothing else of the module runs."""
+    calls = []
+    loop = compiled_extended.run_schedule
+
+    def counted(*args):
+        calls.append(args[1][compiled_extended.A_PAPER])
+        return loop(*args)
+
+    monkeypatch.setattr(compiled_extended, 'run_schedule', counted)
+    run = CompiledAutomaton(params).run([(1e-3, 3e-3)], [0.02])
+    assert calls == [0.0 if CompiledAutomaton(params).extended else 1.0]
+    assert [t.reason for t in run.transitions][:1] == ['breakaway']
 
 SCRIPT = r"""
 import json

@@ -1,9 +1,8 @@
 """The compiled automata's transitions and pulse reports:
 :class:`~injector_sim.model.automaton.reports.
-ReportTracker`'s bookkeeping restated over arrays, shared by the paper's events-only kernel
-(:mod:`~injector_sim.model.automaton.compiled_automaton`) and the extended model's
-(:mod:`~injector_sim.model.automaton.compiled_extended`), and :class:`CompiledRun`, the arrays
-turned
+ReportTracker`'s bookkeeping restated over arrays, for the compiled automaton loop
+(:mod:`~injector_sim.model.automaton.compiled_extended`, the paper's segments in
+:mod:`~injector_sim.model.automaton.paper_modes`), and :class:`CompiledRun`, the arrays turned
 back into the steppers' objects.
 
 A report row holds :data:`~injector_sim.model.automaton.reports.REPORT_NUMBER_FIELDS` in that

@@ -38,7 +38,7 @@ from injector_sim.model.elements.drivers import DriveSchedule, SwitchLevel
 from injector_sim.model.elements.electrical import electrical_current, electrical_force
 from injector_sim.model.params import InjectorParams
 from injector_sim.model.solver import extended_kernels as ek
-from injector_sim.model.solver import jit
+from injector_sim.model.solver import jit, paper_segments
 from injector_sim.model.solver.jit import jitable, kernel
 
 _SEATED, _MOVING = int(Mode.SEATED), int(Mode.MOVING)
@@ -83,12 +83,12 @@ def _sample_values(c, static_friction_n, y, mode, level, open_coil, out):
 
 
 @kernel
-def _advance(c, aux, kn, st, exit_row, inputs, n_inputs, after_s, target, counts, trans, rs,
-             reports, report_volts, values):
+def _advance(c, aux, kn, st, exit_row, memo, inputs, n_inputs, after_s, target, counts, trans,
+             rs, reports, report_volts, values):
     """:func:`compiled_extended.advance_to` and the sample there into ``values``."""
-    kn, y, status = ce.advance_to(c, aux, kn, st, exit_row, inputs[0], inputs[1], inputs[2],
-                                  n_inputs, after_s, target, counts, trans, rs, reports,
-                                  report_volts)
+    kn, y, status = ce.advance_to(c, aux, kn, st, exit_row, memo, inputs[0], inputs[1],
+                                  inputs[2], n_inputs, after_s, target, counts, trans, rs,
+                                  reports, report_volts)
     if status == ce.RUNNING:
         _sample_values(c, aux[ce.A_STATIC_FRICTION], y, int(st[ce.S_MODE]),
                        int(st[ce.S_LEVEL]), st[ce.S_OPEN_COIL] != 0.0, values)
@@ -125,6 +125,10 @@ def _extend_to(c, kn, st, exit_row, t_needed, t_edge, counts):
                                        exit_row, counts)
     st[ce.S_NK], st[ce.S_EXIT] = nk, exit_code
     return kn
+
+
+_NO_MEMO = paper_segments.memo_arrays(0, 0)
+"""The extended model's segments keep no trajectories."""
 
 
 def serves_compiled(model: ExtendedModel, record_transitions: bool) -> bool:
@@ -245,7 +249,8 @@ class CompiledExtendedStepper(SteppedAutomaton):
         st, counts = self._st, self._counts
         st[ce.S_INPUT] = 0
         self._knots, status = _advance(
-            self._config, self._aux, self._knots, st, self._exit_row, self._inputs, n_inputs,
+            self._config, self._aux, self._knots, st, self._exit_row, _NO_MEMO, self._inputs,
+            n_inputs,
             self._next_edge_s, float(t_s), counts, self._trans, self._rs, self._rows,
             self._row_volts, self._values)
         if counts[cr.N_REPORTS]:

@@ -9,7 +9,7 @@ itself), and :func:`kernel` functions that call them get them compiled in. Every
 (:mod:`~injector_sim.model.solver.kernels`, :mod:`~injector_sim.model.solver.extended_kernels`),
 so one call
 integrates many steps without returning to the interpreter, and
-:func:`~injector_sim.model.automaton.compiled_automaton.run_schedule`, a whole run of the
+:func:`~injector_sim.model.automaton.compiled_extended.run_schedule`, a whole run of the
 automaton.
 
 ``INJECTOR_SIM_JIT=0`` (or numba missing) runs the very same kernels as Python functions.

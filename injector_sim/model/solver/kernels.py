@@ -4,8 +4,9 @@ loop, as functions of plain numbers that :func:`~injector_sim.model.solver.jit.k
 Everything here calls the one implementation of the equations (:mod:`physics`, the drive
 voltage, the flow curve) and of the integrator (:mod:`integrator`); nothing is restated. The
 stepper (:class:`~injector_sim.model.automaton.stepper.InjectorModel`) calls only the three kernels
-:func:`extend_knots`, :func:`step` and :func:`derivative`; the compiled automaton
-(:mod:`~injector_sim.model.automaton.compiled_automaton`) calls them too, and the hold formulas
+:func:`extend_knots`, :func:`step` and :func:`derivative`; the compiled automaton's paper
+segments (:mod:`~injector_sim.model.solver.paper_segments`,
+:mod:`~injector_sim.model.automaton.paper_modes`) call them too, and the hold formulas
 :func:`hold_current_a` and :func:`exp_crossing_s`.
 """
 
