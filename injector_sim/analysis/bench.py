@@ -64,7 +64,8 @@ def run_stepper(params: InjectorParams, seconds: float, *, cache: bool, sample_r
         k += 1
     cpu_s = time.process_time() - started
     return {'cpu_s': cpu_s, 'real_time_factor': seconds / cpu_s,
-            'rhs_evaluations': model.rhs_evaluations, 'cache_hits': model.cache_hits,
+            'rhs_evaluations': getattr(stepper, 'rhs_evaluations', model.rhs_evaluations),
+            'cache_hits': getattr(stepper, 'cache_hits', model.cache_hits),
             'samples': int(len(grid)) if sample_rate_hz else 0,
             'transitions': stepper.transitions}
 

@@ -97,8 +97,14 @@ def _model(params: InjectorParams, cache: bool) -> Model:
     return model_for(params, cache_size=64 if cache else 0)
 
 
-def _rhs_evaluations(model) -> int:
-    return int(getattr(model, 'rhs_evaluations', 0))
+def _rhs_evaluations(stepper: Stepper, model) -> int:
+    """The stepper's own count (the compiled one integrates outside the model), else the
+    model's."""
+    return int(getattr(stepper, 'rhs_evaluations', getattr(model, 'rhs_evaluations', 0)))
+
+
+def _cache_hits(stepper: Stepper, model) -> int:
+    return int(getattr(stepper, 'cache_hits', getattr(model, 'cache_hits', 0)))
 
 
 def _drive(stepper: Stepper, script: DriveScript, sample_rate_hz: float,
@@ -146,8 +152,8 @@ def paper_train(params: InjectorParams, seconds: float, *, cache: bool,
     started = time.process_time()
     pulses, reopened = _drive(stepper, script, sample_rate_hz)
     cpu_s = time.process_time() - started
-    return RunResult(seconds, cpu_s, _rhs_evaluations(model), pulses,
-                     cache_hits=getattr(model, 'cache_hits', 0), reopened_unseated=reopened,
+    return RunResult(seconds, cpu_s, _rhs_evaluations(stepper, model), pulses,
+                     cache_hits=_cache_hits(stepper, model), reopened_unseated=reopened,
                      script=script)
 
 
@@ -175,9 +181,9 @@ def ecu_closed_loop(params: InjectorParams, seconds: float, *, cache: bool,
     started = time.process_time()
     pulses, reopened = _drive(stepper, script, sample_rate_hz, on_pulse)
     cpu_s = time.process_time() - started
-    return RunResult(seconds, cpu_s, _rhs_evaluations(model), pulses,
+    return RunResult(seconds, cpu_s, _rhs_evaluations(stepper, model), pulses,
                      voltage_steps=len(script.voltage_steps),
-                     cache_hits=getattr(model, 'cache_hits', 0), reopened_unseated=reopened,
+                     cache_hits=_cache_hits(stepper, model), reopened_unseated=reopened,
                      script=script)
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from injector_sim.model.automaton.compiled_stepper import CompiledExtendedStepper
+from injector_sim.model.automaton.compiled_stepper import CompiledStepper
 from injector_sim.model.automaton.extended_stepper import ExtendedModel, ExtendedStepper
 from injector_sim.model.automaton.factory import stepper_for
 from injector_sim.model.elements.drivers import SwitchLevel
@@ -75,7 +75,7 @@ def drive(stepper, *, seed: int, t_end_s: float, sample_rate_hz: float,
 
 def assert_same(params, **how):
     python = drive(ExtendedStepper(ExtendedModel(params)), **how)
-    compiled = drive(CompiledExtendedStepper(ExtendedModel(params)), **how)
+    compiled = drive(CompiledStepper(ExtendedModel(params)), **how)
     assert compiled[0] == python[0]
     assert compiled[1] == python[1]
     assert compiled[2] == python[2]
@@ -105,7 +105,7 @@ def test_a_supply_too_low_to_lift_is_held_not_too_short(requires_numba):
 def test_from_a_later_start_and_stuck_open(requires_numba):
     for start_open in (False, True):
         python = ExtendedStepper(ExtendedModel(PRESET), t0_s=0.25, start_open=start_open)
-        compiled = CompiledExtendedStepper(ExtendedModel(PRESET), t0_s=0.25,
+        compiled = CompiledStepper(ExtendedModel(PRESET), t0_s=0.25,
                                            start_open=start_open)
         for stepper in (python, compiled):
             stepper.set_supply_voltage(0.25, 9.0)
@@ -118,7 +118,7 @@ def test_from_a_later_start_and_stuck_open(requires_numba):
 
 def test_the_same_inputs_are_refused(requires_numba):
     python = ExtendedStepper(ExtendedModel(PRESET))
-    compiled = CompiledExtendedStepper(ExtendedModel(PRESET))
+    compiled = CompiledStepper(ExtendedModel(PRESET))
     for stepper in (python, compiled):
         stepper.advance_to(0.01)
         for bad in ((0.005, 12.0), (0.02, 0.0), (0.02, float('nan')), (0.02, 1e3),
@@ -134,7 +134,7 @@ def test_the_same_inputs_are_refused(requires_numba):
 
 
 def test_the_factory_compiles_unless_the_python_stepper_is_needed(requires_numba):
-    assert isinstance(stepper_for(PRESET), CompiledExtendedStepper)
+    assert isinstance(stepper_for(PRESET), CompiledStepper)
     assert type(stepper_for(PRESET, record_transitions=True)) is ExtendedStepper
     overridden = ExtendedModel(PRESET, seat_force=lambda x_m: 1.0)
     assert type(stepper_for(overridden)) is ExtendedStepper

@@ -7,7 +7,7 @@ import dataclasses
 import pytest
 
 from injector_sim.analysis.extended_reference import pulse_events, solve_extended
-from injector_sim.model.automaton.compiled_stepper import CompiledExtendedStepper
+from injector_sim.model.automaton.compiled_stepper import CompiledStepper
 from injector_sim.model.automaton.extended_stepper import ExtendedModel, ExtendedStepper
 from injector_sim.model.automaton.factory import stepper_for
 from injector_sim.model.automaton.stepper import InjectorStepper, Mode
@@ -77,7 +77,7 @@ def test_every_extension_off_is_the_paper_stepper_bit_for_bit():
 
 def test_served_extended_model_reports_bounces_and_first_contacts():
     stepper = stepper_for(EXTENDED)
-    assert isinstance(stepper, ExtendedStepper | CompiledExtendedStepper)
+    assert isinstance(stepper, ExtendedStepper | CompiledStepper)
     stepper.command_pulse(1e-3, 5e-3)
     samples = stepper.sample([k * 1e-5 for k in range(2000)])
     [report] = stepper.finish()

@@ -145,11 +145,11 @@ def test_packaged_yaml_is_generated_from_the_schema():
 
 def test_extended_model_is_served_by_the_extended_stepper():
     """No silent paper-model fallback: the factory gives model=extended the extended
-    automaton, unless every extension is switched to paper (then the paper's stepper is the
-    same model); the paper's classes refuse an extended configuration, and each constructor
-    returns its own class."""
+    automaton, unless every extension is switched to paper (then the paper's model is the
+    same model, served compiled or by its Python stepper); the paper's classes refuse an
+    extended configuration, and each constructor returns its own class."""
     from injector_sim.model.automaton.compiled_stepper import (
-        CompiledExtendedStepper,
+        CompiledStepper,
         serves_compiled,
     )
     from injector_sim.model.automaton.extended_stepper import ExtendedModel, ExtendedStepper
@@ -159,7 +159,7 @@ def test_extended_model_is_served_by_the_extended_stepper():
 
     extended = InjectorParams(model='extended')
     assert type(model_for(extended)) is ExtendedModel
-    automaton = CompiledExtendedStepper if serves_compiled(model_for(extended), False) \
+    automaton = CompiledStepper if serves_compiled(model_for(extended), False) \
         else ExtendedStepper
     assert type(stepper_for(extended)) is automaton
     assert type(stepper_for(model_for(extended))) is automaton
@@ -170,10 +170,14 @@ def test_extended_model_is_served_by_the_extended_stepper():
     with pytest.raises(TypeError, match='InjectorModel'):
         InjectorStepper(model_for(extended))
     all_paper = extended.replace(**dict.fromkeys(EXTENSION_SWITCHES.values(), 'paper'))
-    assert type(stepper_for(all_paper)) is InjectorStepper
+    paper_automaton = CompiledStepper if serves_compiled(model_for(all_paper), False) \
+        else InjectorStepper
+    assert type(stepper_for(all_paper)) is paper_automaton
+    assert type(stepper_for(all_paper).model) is InjectorModel
+    assert type(stepper_for(all_paper, record_transitions=True)) is InjectorStepper
     assert type(model_for(all_paper)) is InjectorModel
     assert type(InjectorStepper(all_paper)) is InjectorStepper
-    assert type(stepper_for()) is InjectorStepper
+    assert type(stepper_for()) is paper_automaton
 
 
 def test_no_import_circle_between_the_automata():

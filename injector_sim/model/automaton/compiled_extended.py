@@ -38,8 +38,8 @@ _OFF = 0
 
 _REASON_OF_EXIT = tuple(cr.REASONS.index(kind) for kind in ek.EXIT_KINDS)
 """:data:`compiled_reports.REASONS` code of each extended exit code."""
-_BREAKAWAY, _RELEASE, _BOUNCE = (cr.REASONS.index(k) for k in ('breakaway', 'release',
-                                                               'bounce'))
+_BREAKAWAY, _RELEASE, _BOUNCE, _START = (cr.REASONS.index(k) for k in (
+    'breakaway', 'release', 'bounce', 'start'))
 _X_BREAKAWAY, _X_CURRENT_ZERO, _X_RECONDUCT, _X_RELEASE, _X_REVERSE, _X_SEAT, _X_STOP = (
     ek.EXIT_KINDS.index(k) for k in ('breakaway', 'current_zero', 'reconduct', 'release',
                                      'reverse', 'seat', 'stop'))
@@ -218,21 +218,28 @@ RUNNING, COLLAPSED, RECONDUCTED = 0, -2, -3
 
 
 @jitable
-def enter(c, aux, kn, st, y, t_s, mode, counts, trans, rs):
+def enter(c, aux, kn, st, y, t_s, mode, memo, exit_row, counts, trans, rs, reports):
     """The automaton at rest at ``t_s`` in ``mode`` with state ``y`` (the run's start, as
-    :meth:`ExtendedStepper.__init__` and :class:`InjectorStepper` enter it): ``st`` filled
-    in."""
+    :meth:`ExtendedStepper.__init__` and :class:`InjectorStepper` enter it; the paper's
+    segments: SEATED without current, or OPEN): ``st`` filled in. Returns the knots."""
     st[S_LEVEL] = _OFF
     st[S_BOUNCES], st[S_FIRST_SEAT] = 0, math.nan
     st[S_TRACKED], st[S_INPUT], st[S_STOPPED_AT] = 0, 0, math.nan
     if aux[A_PAPER + pm.A_PAPER] != 0.0:
+        seg = st[S_PAPER:]
         st[S_MODE], st[S_OPEN_COIL], st[S_NK] = _SEATED, 0.0, 0
-        st[S_EXIT] = pm.rest(aux[A_PAPER:], st[S_PAPER:], t_s)
-        return
+        st[S_EXIT] = pm.rest(aux[A_PAPER:], seg, t_s)
+        if mode == _OPEN:
+            kn, mode, nk, exit_code = pm.start(
+                c, aux[A_PAPER:], aux[A_H0], kn, 0, seg, memo, -1, -1, exit_row, t_s, _OPEN,
+                _START, 0.0, ek._moving(c).stroke_m, 0.0, _OFF, counts, trans, rs, reports)
+            st[S_MODE], st[S_NK], st[S_EXIT] = mode, nk, exit_code
+        return kn
     mode, open_coil, _ = _start(c, kn, y, t_s, mode, -1, 0, _OFF, False, aux[A_H0], counts,
                                 trans, rs)
     st[S_MODE], st[S_OPEN_COIL] = mode, 1.0 if open_coil else 0.0
     st[S_NK], st[S_EXIT] = 1, -1
+    return kn
 
 
 @jitable
@@ -450,7 +457,7 @@ def run_schedule(c, aux, edge_t, edge_level, targets, memo, knots, trans, report
     st = np.empty(STATE_LEN)
     exit_row = np.empty(kn.shape[1])
     y = np.zeros(kn.shape[1] // 2 - 1)
-    enter(c, aux, kn, st, y, 0.0, _SEATED, counts, trans, rs)
+    kn = enter(c, aux, kn, st, y, 0.0, _SEATED, memo, exit_row, counts, trans, rs, reports)
     for target in targets:
         kn, y, status = advance_to(c, aux, kn, st, exit_row, memo, edge_t, edge_level, volts,
                                    n_edges, math.inf, target, counts, trans, rs, reports,

@@ -1,16 +1,19 @@
-"""The extended model's real-time stepper with its automaton compiled: one numba call per
-``advance_to`` takes every segment exit and input instant up to the target.
+"""The real-time stepper of every configuration with its automaton compiled: one numba call
+per ``advance_to`` takes every segment exit and input instant up to the target.
 
-:class:`CompiledExtendedStepper` has :class:`~injector_sim.model.automaton.extended_stepper.
-ExtendedStepper`'s inputs, samples and reports; its segment entries, exits, drive edges and
-supply changes run in :func:`~injector_sim.model.automaton.compiled_extended.advance_to`, the
-loop the events-only kernel runs too, over the automaton's state kept in arrays between calls.
-The supply voltage is the kernel's config entry, so a change builds no model in Python. Python
-keeps the inputs (the :class:`DriveSchedule` and the :class:`SupplySchedule`, handed to the
-kernel as the instants due), builds the samples and turns report rows into
-:class:`PulseReport`\\ s. The Python stepper stays the reference (``INJECTOR_SIM_JIT=0``, a
-Python seat force override, recorded transitions, the energy terms):
-test/model/test_compiled_stepper.py holds this one to it bit for bit.
+:class:`CompiledStepper` has the inputs, samples and reports of the configuration's Python
+stepper (:class:`~injector_sim.model.automaton.stepper.InjectorStepper` for the paper preset,
+:class:`~injector_sim.model.automaton.extended_stepper.ExtendedStepper` with any extension
+on); its segment entries, exits, drive edges and supply changes run in
+:func:`~injector_sim.model.automaton.compiled_extended.advance_to`, the one loop the
+events-only kernel runs too, over the automaton's state kept in arrays between calls (the
+paper preset's trajectory memo too). The supply voltage is the kernel's config entry, so a
+change builds no model in Python. Python keeps the inputs (the :class:`DriveSchedule` and the
+:class:`SupplySchedule`, handed to the kernel as the instants due), builds the samples and
+turns report rows into :class:`PulseReport`\\ s. The Python steppers stay the reference
+(``INJECTOR_SIM_JIT=0``, a Python seat force override, recorded transitions, the energy
+terms): test/model/test_compiled_paper_stepper.py and test_compiled_stepper.py hold this one
+to them bit for bit.
 """
 
 from __future__ import annotations
@@ -22,17 +25,20 @@ import numpy as np
 
 from injector_sim.model.automaton import compiled_extended as ce
 from injector_sim.model.automaton import compiled_reports as cr
+from injector_sim.model.automaton import paper_modes as pm
 from injector_sim.model.automaton.base import (
     MODES,
     Mode,
     Sample,
     SteppedAutomaton,
     SupplySchedule,
+    Transition,
     check_supply_voltage,
     sample_columns,
 )
 from injector_sim.model.automaton.extended_stepper import ExtendedModel
 from injector_sim.model.automaton.reports import PulseReport
+from injector_sim.model.automaton.stepper import InjectorModel
 from injector_sim.model.elements import physics
 from injector_sim.model.elements.drivers import DriveSchedule, SwitchLevel
 from injector_sim.model.elements.electrical import electrical_current, electrical_force
@@ -50,9 +56,9 @@ _MERGED = 'command merged with the active pulse'
 
 
 @kernel
-def _enter(c, aux, kn, st, y, t_s, mode, counts, trans, rs):
+def _enter(c, aux, kn, st, y, t_s, mode, memo, exit_row, counts, trans, rs, reports):
     """:func:`compiled_extended.enter`, compiled."""
-    ce.enter(c, aux, kn, st, y, t_s, mode, counts, trans, rs)
+    return ce.enter(c, aux, kn, st, y, t_s, mode, memo, exit_row, counts, trans, rs, reports)
 
 
 @jitable
@@ -89,7 +95,13 @@ def _advance(c, aux, kn, st, exit_row, memo, inputs, n_inputs, after_s, target, 
     kn, y, status = ce.advance_to(c, aux, kn, st, exit_row, memo, inputs[0], inputs[1],
                                   inputs[2], n_inputs, after_s, target, counts, trans, rs,
                                   reports, report_volts)
-    if status == ce.RUNNING:
+    if status != ce.RUNNING:
+        return kn, status
+    if aux[ce.A_PAPER + pm.A_PAPER] != 0.0:
+        pm.sample_values(c, aux[ce.A_PAPER:], st[ce.S_PAPER:], int(st[ce.S_MODE]),
+                         int(st[ce.S_LEVEL]), y[0], y[1], y[2], aux[ce.A_STATIC_FRICTION],
+                         values)
+    else:
         _sample_values(c, aux[ce.A_STATIC_FRICTION], y, int(st[ce.S_MODE]),
                        int(st[ce.S_LEVEL]), st[ce.S_OPEN_COIL] != 0.0, values)
     return kn, status
@@ -127,14 +139,11 @@ def _extend_to(c, kn, st, exit_row, t_needed, t_edge, counts):
     return kn
 
 
-_NO_MEMO = paper_segments.memo_arrays(0, 0)
-"""The extended model's segments keep no trajectories."""
-
-
-def serves_compiled(model: ExtendedModel, record_transitions: bool) -> bool:
-    """Whether :class:`CompiledExtendedStepper` runs ``model``: compiled kernels on, no Python
-    seat force override, no transitions to record (the Python stepper does those)."""
-    return jit.ENABLED and model._pressure is None and not record_transitions
+def serves_compiled(model: ExtendedModel | InjectorModel, record_transitions: bool) -> bool:
+    """Whether :class:`CompiledStepper` runs ``model``: compiled kernels on, no Python seat
+    force override, no transitions to record (the Python steppers do those)."""
+    return jit.ENABLED and getattr(model, '_pressure', None) is None \
+        and not record_transitions
 
 
 class _Merges:
@@ -154,16 +163,25 @@ class _Merges:
             self.by_start[start] = self.by_start.get(start, 0) + 1
 
 
-class CompiledExtendedStepper(SteppedAutomaton):
-    """:class:`~injector_sim.model.automaton.extended_stepper.ExtendedStepper`'s interface and
-    results, the automaton compiled (no ``transitions``, ``impacts`` or energy terms)."""
+class CompiledStepper(SteppedAutomaton):
+    """The real-time stepper of every configuration, the automaton compiled: the interface
+    and results of :class:`~injector_sim.model.automaton.stepper.InjectorStepper` (an
+    :class:`InjectorModel`: the paper preset, its trajectory memo in the stepper) or of
+    :class:`~injector_sim.model.automaton.extended_stepper.ExtendedStepper` (an
+    :class:`ExtendedModel`), without ``transitions``, ``impacts`` or energy terms."""
 
-    def __init__(self, params: InjectorParams | ExtendedModel | None = None, *,
-                 t0_s: float = 0.0, start_open: bool = False) -> None:
-        if params is not None and not isinstance(params, ExtendedModel | InjectorParams):
-            raise TypeError('CompiledExtendedStepper runs an ExtendedModel, not '
+    def __init__(self, params: InjectorParams | ExtendedModel | InjectorModel | None = None,
+                 *, t0_s: float = 0.0, start_open: bool = False,
+                 cache_knots: int = 1024) -> None:
+        """``params``: parameters of the extended model, or a model; an :class:`InjectorModel`
+        gives its memo's size (its ``cache_size``), MOVING trajectories of up to
+        ``cache_knots`` steps."""
+        if params is not None and not isinstance(params, ExtendedModel | InjectorModel
+                                                 | InjectorParams):
+            raise TypeError('CompiledStepper runs an ExtendedModel or an InjectorModel, not '
                             f'{type(params).__name__}')
-        model = params if isinstance(params, ExtendedModel) else ExtendedModel(params)
+        model = params if isinstance(params, ExtendedModel | InjectorModel) \
+            else ExtendedModel(params)
         self._base = model.base
         self._volts = model.params.supply_voltage_v
         """The supply in force at the model time (the kernel's config has it too)."""
@@ -172,11 +190,19 @@ class CompiledExtendedStepper(SteppedAutomaton):
         self._level = SwitchLevel.OFF
         self._supply = SupplySchedule()
         self._next_edge_s = math.inf
-        self._config = model.config.copy()
-        self._aux = ce.constants(model)
-        n = model.size
+        self._paper = isinstance(model, InjectorModel)
+        if self._paper:
+            self._config = model._kernel_config.copy()
+            self._aux = ce.paper_constants(model)
+            self._memo = paper_segments.memo_arrays(model.cache.size, cache_knots)
+            n, width = 0, paper_segments.KNOT_WIDTH
+        else:
+            self._config = model.config.copy()
+            self._aux = ce.constants(model)
+            self._memo = paper_segments.memo_arrays(0, 0)
+            n = model.size
+            width = 2 + 2 * (n + 9)
         self._n = n
-        width = 2 + 2 * (n + 9)
         self._knots = np.empty((512, width))
         self._exit_row = np.empty(width)
         self._st = np.empty(ce.STATE_LEN)
@@ -189,16 +215,23 @@ class CompiledExtendedStepper(SteppedAutomaton):
         self._inputs = np.empty((3, 16))
         self._reports = _Merges(self._rs)
         self._completed: list[PulseReport] = []
+        self.transitions: list[Transition] = []
+        """Always empty: the Python steppers record transitions (:func:`serves_compiled`)."""
         self._values = np.empty(len(Sample._fields) - 2)
         y = np.zeros(n + 9)
         if start_open:
             y[n] = model.params.stroke_m
-        _enter(self._config, self._aux, self._knots, self._st, y, float(t0_s),
-               int(Mode.OPEN if start_open else Mode.SEATED), self._counts, self._trans,
-               self._rs)
+        # The paper preset at rest calls no kernel (the node's first sample does not wait for
+        # numba: serving/kernels.py): its entry, and its samples at rest until the loop is
+        # loaded in the process, run the loop's Python source, the same operations.
+        self._at_rest_in_python = self._paper
+        enter = getattr(_enter, 'py_func', _enter) if self._paper else _enter
+        self._knots = enter(self._config, self._aux, self._knots, self._st, y, float(t0_s),
+                             int(Mode.OPEN if start_open else Mode.SEATED), self._memo,
+                             self._exit_row, self._counts, self._trans, self._rs, self._rows)
 
     @property
-    def model(self) -> ExtendedModel:
+    def model(self) -> ExtendedModel | InjectorModel:
         """The model at the supply in force (from the base model's variants)."""
         return self._base.at_supply_voltage(self._volts)
 
@@ -209,9 +242,22 @@ class CompiledExtendedStepper(SteppedAutomaton):
     def set_supply_voltage(self, t_s: float, volts: float) -> None:
         """:meth:`SteppedAutomaton.set_supply_voltage`."""
         check_supply_voltage(self.t_s, t_s, volts)
-        self._base.check_supply_voltage(float(volts))
+        if self._paper:
+            self._base.at_supply_voltage(float(volts))  # validates the range; built once
+        else:
+            self._base.check_supply_voltage(float(volts))
         self._supply.add(t_s, float(volts))
         self._next_edge_s = min(self._next_edge_s, t_s)
+
+    @property
+    def rhs_evaluations(self) -> int:
+        """Right-hand side evaluations of this stepper's integration so far."""
+        return int(self._counts[cr.N_RHS])
+
+    @property
+    def cache_hits(self) -> int:
+        """MOVING trajectories replayed from the memo (the paper preset's) so far."""
+        return int(self._counts[cr.N_HITS])
 
     def _due_inputs(self, t_s: float) -> int:
         """The input instants up to ``t_s`` into ``_inputs`` (time, level after, supply from
@@ -239,7 +285,8 @@ class CompiledExtendedStepper(SteppedAutomaton):
         return k
 
     def advance_to(self, t_s: float) -> Sample:
-        """:meth:`SteppedAutomaton.advance_to`: one kernel call."""
+        """:meth:`SteppedAutomaton.advance_to`: one kernel call (the paper preset at rest
+        before the loop is loaded: its Python source)."""
         if t_s < self.t_s:
             raise ValueError(f'cannot go back in time: {t_s!r} s < {self.t_s!r} s')
         n_inputs = self._due_inputs(t_s)
@@ -248,10 +295,15 @@ class CompiledExtendedStepper(SteppedAutomaton):
             self._row_volts = np.empty(2 * n_inputs + 2)
         st, counts = self._st, self._counts
         st[ce.S_INPUT] = 0
-        self._knots, status = _advance(
-            self._config, self._aux, self._knots, st, self._exit_row, _NO_MEMO, self._inputs,
-            n_inputs,
-            self._next_edge_s, float(t_s), counts, self._trans, self._rs, self._rows,
+        advance = _advance
+        if self._at_rest_in_python:
+            if getattr(_advance, 'signatures', True):
+                self._at_rest_in_python = False
+            elif n_inputs == 0:
+                advance = _advance.py_func
+        self._knots, status = advance(
+            self._config, self._aux, self._knots, st, self._exit_row, self._memo, self._inputs,
+            n_inputs, self._next_edge_s, float(t_s), counts, self._trans, self._rs, self._rows,
             self._row_volts, self._values)
         if counts[cr.N_REPORTS]:
             self._collect_reports()
@@ -293,7 +345,8 @@ class CompiledExtendedStepper(SteppedAutomaton):
             raise NotImplementedError(
                 f'at t = {self._st[ce.S_STOPPED_AT]!r} s the eddy-current decay would make '
                 'the clamp conduct again (not modelled)')
-        raise RuntimeError('extended model: step size collapsed')
+        raise RuntimeError('MOVING phase did not end: step size collapsed' if self._paper
+                           else 'extended model: step size collapsed')
 
     def _collect_reports(self) -> None:
         """The report rows the kernel wrote, as the Python tracker would have made them."""
@@ -315,7 +368,10 @@ class CompiledExtendedStepper(SteppedAutomaton):
 
     def state_at(self, t_s: float, size: int | None = None) -> list[float]:
         """:meth:`ExtendedStepper.state_at`: the state vector at ``t_s`` (>= the segment's
-        entry), integrated that far; its first ``size`` components, all by default."""
+        entry), integrated that far; its first ``size`` components, all by default (the
+        extended model's)."""
+        if self._paper:
+            raise TypeError('state_at: the paper preset has no state vector')
         kn, st = self._knots, self._st
         if t_s > kn[int(st[ce.S_NK]) - 1, 0]:
             self._knots = kn = _extend_to(self._config, kn, st, self._exit_row, float(t_s),
@@ -323,6 +379,12 @@ class CompiledExtendedStepper(SteppedAutomaton):
         return ce._state_at(kn, int(st[ce.S_NK]), t_s, self._n + 9)[:size].tolist()
 
     def injected_mass_kg(self, t_s: float) -> float:
+        """The mass injected from the start to ``t_s`` (in the current segment; the paper's
+        trajectory integrated that far already)."""
+        if self._paper:
+            st = self._st
+            return float(pm.mass_kg(self._config, self._knots, int(st[ce.S_NK]),
+                                    st[ce.S_PAPER:], int(st[ce.S_MODE]), t_s))
         return self.state_at(t_s)[self._n + 2]
 
     def pop_reports(self) -> list[PulseReport]:

@@ -1,13 +1,16 @@
 """The one place that picks the model and the automaton for a parameter set.
 
 The paper's preset (``model: paper``, or ``model: extended`` with every extension at its paper
-variant) runs :class:`~injector_sim.model.automaton.stepper.InjectorModel` and
-:class:`~injector_sim.model.automaton.stepper.InjectorStepper` (closed-form holds, trajectory
-memo); any extension on runs :class:`~injector_sim.model.automaton.extended_stepper.ExtendedModel`
-and :class:`~injector_sim.model.automaton.extended_stepper.ExtendedStepper`. Each class serves
-only its own configurations (the paper's raises on extended parameters), so the code says which
-automaton runs: callers that take any parameters go through :func:`model_for` and
-:func:`stepper_for`.
+variant) runs :class:`~injector_sim.model.automaton.stepper.InjectorModel` (closed-form holds,
+trajectory memo); any extension on runs :class:`~injector_sim.model.automaton.extended_stepper.
+ExtendedModel`. Either is served in real time by the compiled automaton
+(:class:`~injector_sim.model.automaton.compiled_stepper.CompiledStepper`, the one loop of every
+configuration) when numba compiles, else by its Python reference stepper
+(:class:`~injector_sim.model.automaton.stepper.InjectorStepper`, :class:`~injector_sim.model.
+automaton.extended_stepper.ExtendedStepper`), which also serve recorded transitions and a
+Python seat force. Each Python class serves only its own configurations (the paper's raises on
+extended parameters), so the code says which automaton runs: callers that take any parameters
+go through :func:`model_for` and :func:`stepper_for`.
 """
 
 from __future__ import annotations
@@ -18,14 +21,15 @@ from injector_sim.model.automaton.base import serves_extended
 from injector_sim.model.automaton.extended_stepper import ExtendedModel, ExtendedStepper
 from injector_sim.model.automaton.stepper import InjectorModel, InjectorStepper
 from injector_sim.model.params import InjectorParams
+from injector_sim.model.solver import jit
 
 if TYPE_CHECKING:
-    from injector_sim.model.automaton.compiled_stepper import CompiledExtendedStepper
+    from injector_sim.model.automaton.compiled_stepper import CompiledStepper
 
 Model = InjectorModel | ExtendedModel
-Stepper = Union[InjectorStepper, ExtendedStepper, 'CompiledExtendedStepper']  # noqa: UP007
-"""The compiled stepper is imported when an extended model first asks for one: the paper
-preset's node loads no compiled automaton at start-up."""
+Stepper = Union[InjectorStepper, ExtendedStepper, 'CompiledStepper']  # noqa: UP007
+"""The compiled stepper is imported when a stepper is first asked for with numba compiling
+(``INJECTOR_SIM_JIT=0`` imports neither numba nor it)."""
 
 
 def model_for(params: InjectorParams | None = None, *, tolerance: float | None = None,
@@ -44,19 +48,17 @@ def model_for(params: InjectorParams | None = None, *, tolerance: float | None =
 def stepper_for(params_or_model: InjectorParams | Model | None = None, *, t0_s: float = 0.0,
                 record_transitions: bool = False, start_open: bool = False) -> Stepper:
     """The real-time stepper of ``params_or_model``: parameters (the paper's when None) get
-    their model from :func:`model_for`; a model gets its own automaton (the extended model's
-    compiled one where :func:`~injector_sim.model.automaton.compiled_stepper.serves_compiled`,
-    else the Python :class:`ExtendedStepper`)."""
+    their model from :func:`model_for`; a model gets the compiled automaton where
+    :func:`~injector_sim.model.automaton.compiled_stepper.serves_compiled`, else its Python
+    stepper (:class:`InjectorStepper`, :class:`ExtendedStepper`)."""
     model = params_or_model if isinstance(params_or_model, InjectorModel | ExtendedModel) \
         else model_for(params_or_model)
-    if isinstance(model, ExtendedModel):
-        from injector_sim.model.automaton.compiled_stepper import (
-            CompiledExtendedStepper,
-            serves_compiled,
-        )
+    if jit.ENABLED:
+        from injector_sim.model.automaton.compiled_stepper import CompiledStepper, serves_compiled
 
         if serves_compiled(model, record_transitions):
-            return CompiledExtendedStepper(model, t0_s=t0_s, start_open=start_open)
+            return CompiledStepper(model, t0_s=t0_s, start_open=start_open)
+    if isinstance(model, ExtendedModel):
         return ExtendedStepper(model, t0_s=t0_s, record_transitions=record_transitions,
                                start_open=start_open)
     return InjectorStepper(model, t0_s=t0_s, record_transitions=record_transitions,

@@ -18,7 +18,9 @@ import numpy as np
 
 from injector_sim.model.automaton import compiled_reports as cr
 from injector_sim.model.automaton.base import Mode
+from injector_sim.model.elements import physics
 from injector_sim.model.elements.drivers import SwitchLevel, blocks_at_zero, coil_voltage_v
+from injector_sim.model.elements.flow import flow_at
 from injector_sim.model.solver import kernels
 from injector_sim.model.solver import paper_segments as ps
 from injector_sim.model.solver.jit import jitable
@@ -31,25 +33,25 @@ _BREAKAWAY, _RELEASE = cr.REASONS.index('breakaway'), cr.REASONS.index('release'
 
 # The paper's constants in the loop's constants array, after the extended model's (``FIRST``
 # of them): a flag that the paper's segments run, the breakaway and release currents, the
-# hold time constants seated and open, the open mass flow.
-A_PAPER, A_BREAKAWAY, A_RELEASE, A_TAU_SEAT, A_TAU_STOP, A_OPEN_FLOW = range(6)
-CONSTANTS_LEN = 6
+# hold time constants seated and open, the open mass flow, the seat's pressure force.
+A_PAPER, A_BREAKAWAY, A_RELEASE, A_TAU_SEAT, A_TAU_STOP, A_OPEN_FLOW, A_SEAT_FORCE = range(7)
+CONSTANTS_LEN = 7
 
 # The segment's numbers in the loop's state array, from its ``first`` index: entry time,
 # entry current and lift, mass injected before it, its mass flow, the hold's time constant,
 # asymptotic current, exit time and exit threshold; the memo slot it came from, knots stored
-# there, its key level, the memo's use stamp.
+# there, its key level and supply voltage, the memo's use stamp.
 (S_T0, S_ENTRY_I, S_ENTRY_X, S_MASS, S_FLOW, S_TAU, S_I_INF, S_HOLD_EXIT, S_THRESHOLD, S_SLOT,
- S_STORED, S_KEY_LEVEL, S_STAMP) = range(13)
-STATE_LEN = 13
+ S_STORED, S_KEY_LEVEL, S_KEY_SUPPLY, S_STAMP) = range(14)
+STATE_LEN = 14
 
 
 def constants(model) -> np.ndarray:
     """The ``A_*`` array of an :class:`~injector_sim.model.automaton.stepper.InjectorModel`."""
     return np.array([1.0, model.breakaway_current_a, model.release_current_a,
                      model.hold_time_constant_s[Mode.SEATED],
-                     model.hold_time_constant_s[Mode.OPEN], model.open_mass_flow_kg_per_s],
-                    dtype=np.float64)
+                     model.hold_time_constant_s[Mode.OPEN], model.open_mass_flow_kg_per_s,
+                     model.hold_forces[Mode.SEATED][3]], dtype=np.float64)
 
 
 @jitable
@@ -74,7 +76,7 @@ def rest(a, s, t_s):
     s[S_T0], s[S_ENTRY_I], s[S_ENTRY_X], s[S_MASS], s[S_FLOW] = t_s, 0.0, 0.0, 0.0, 0.0
     s[S_TAU], s[S_I_INF], s[S_HOLD_EXIT], s[S_THRESHOLD] = a[A_TAU_SEAT], 0.0, math.inf, \
         a[A_BREAKAWAY]
-    s[S_SLOT], s[S_STORED], s[S_KEY_LEVEL], s[S_STAMP] = -1, 0, 0.0, 0
+    s[S_SLOT], s[S_STORED], s[S_KEY_LEVEL], s[S_KEY_SUPPLY], s[S_STAMP] = -1, 0, 0.0, 0.0, 0
     return _BREAKAWAY
 
 
@@ -150,8 +152,8 @@ def start(c, a, h0, kn, nk, s, memo, mode, exit_code, exit_row, t_new, new_mode,
     stroke = p.stroke_m
     stamp = int(s[S_STAMP])
     if mode == _MOVING:
-        _, stamp = ps.memo_store(memo, int(s[S_SLOT]), int(s[S_STORED]), s[S_KEY_LEVEL], kn,
-                                 nk, exit_code, exit_row, stamp)
+        _, stamp = ps.memo_store(memo, int(s[S_SLOT]), int(s[S_STORED]), s[S_KEY_LEVEL],
+                                 s[S_KEY_SUPPLY], kn, nk, exit_code, exit_row, stamp)
     previous = mode
     if new_mode == _MOVING:
         if lift >= stroke and velocity > 0.0:
@@ -171,8 +173,8 @@ def start(c, a, h0, kn, nk, s, memo, mode, exit_code, exit_row, t_new, new_mode,
     s[S_ENTRY_I], s[S_ENTRY_X] = current, lift
     if new_mode == _MOVING:
         # InjectorModel.trajectory: from the memo, or a new one with its entry knot.
-        s[S_KEY_LEVEL] = float(level)
-        slot = ps.memo_find(memo, float(level), current, lift, velocity)
+        s[S_KEY_LEVEL], s[S_KEY_SUPPLY] = float(level), p.supply_voltage_v
+        slot = ps.memo_find(memo, float(level), p.supply_voltage_v, current, lift, velocity)
         s[S_SLOT] = slot
         if slot >= 0:
             counts[cr.N_HITS] += 1
@@ -227,3 +229,28 @@ def mass_kg(c, kn, nk, s, mode, t_s):
     if mode == _MOVING:
         return s[S_MASS] + ps.mass_to_kg(kernels.unpack(c)[0], kn, nk, t_s - s[S_T0])
     return s[S_MASS] + s[S_FLOW] * (t_s - s[S_T0])
+
+
+@jitable
+def sample_values(c, a, s, mode, level, current, lift, velocity, static_friction_n, out):
+    """:meth:`InjectorStepper._sample_at` into ``out``: the :class:`Sample`'s fields after its
+    mode, from the same functions (the holds' lift, spring and seat force are constants)."""
+    p = kernels.unpack(c)[0]
+    e_force = physics.electromagnetic_force_n(current, lift, p)
+    spring = physics.spring_force_n(lift, p)
+    out[0] = coil_voltage_v(level, current, p.supply_voltage_v, p.clamp_voltage_v,
+                            p.clamps_off)
+    out[1], out[2], out[3], out[4], out[5] = current, lift, velocity, e_force, spring
+    if mode == _MOVING:
+        out[6] = 0.0
+        out[7] = physics.coulomb_friction_n(velocity, e_force - spring, p)
+        out[8] = physics.viscous_friction_n(velocity, p)
+        out[9] = physics.aerodynamic_drag_n(velocity, p)
+        out[10] = flow_at(p.per_lift_kg_per_s_m, p.max_kg_per_s, lift)
+        return
+    pressure = a[A_SEAT_FORCE] if mode == _SEATED else 0.0
+    driving = e_force - spring - pressure
+    holding = static_friction_n
+    out[6] = pressure
+    out[7] = holding if driving > holding else (-holding if driving < -holding else driving)
+    out[8], out[9], out[10] = 0.0, 0.0, s[S_FLOW]

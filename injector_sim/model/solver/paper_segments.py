@@ -156,25 +156,26 @@ def entry_knot(config, level, kn, current, lift, velocity, h0):
 
 def memo_arrays(slots: int, capacity: int) -> tuple[np.ndarray, ...]:
     """An empty memo of ``slots`` trajectories of up to ``capacity`` knots: their keys (level,
-    I, x, v), knots, knot counts, exits and use stamps."""
-    return (np.zeros((slots, 4)), np.zeros((slots, capacity if slots else 0, KNOT_WIDTH)),
+    supply voltage, I, x, v), knots, knot counts, exits and use stamps."""
+    return (np.zeros((slots, 5)), np.zeros((slots, capacity if slots else 0, KNOT_WIDTH)),
             np.zeros(slots, dtype=np.int64), np.zeros((slots, EXIT_LEN)),
             np.zeros(slots, dtype=np.int64))
 
 
 @jitable
-def memo_find(memo, level, current, lift, velocity):
-    """The slot whose trajectory starts at (``level``, I, x, v); -1 none."""
+def memo_find(memo, level, supply_voltage_v, current, lift, velocity):
+    """The slot whose trajectory starts at (``level``, supply, I, x, v); -1 none."""
     keys, n = memo[0], memo[2]
     for j in range(keys.shape[0]):
-        if (n[j] > 0 and keys[j, 0] == level and keys[j, 1] == current
-                and keys[j, 2] == lift and keys[j, 3] == velocity):
+        if (n[j] > 0 and keys[j, 0] == level and keys[j, 1] == supply_voltage_v
+                and keys[j, 2] == current and keys[j, 3] == lift and keys[j, 4] == velocity):
             return j
     return -1
 
 
 @jitable
-def memo_store(memo, slot, stored, level, kn, nk, exit_code, exit_row, stamp):
+def memo_store(memo, slot, stored, level, supply_voltage_v, kn, nk, exit_code, exit_row,
+               stamp):
     """Keep the trajectory ``kn[:nk]`` (read from ``slot`` with ``stored`` knots, -1: new)
     with its exit, replacing the least recently used when new; returns (slot, stamp)."""
     keys, knots, n, exits, stamps = memo
@@ -189,8 +190,8 @@ def memo_store(memo, slot, stored, level, kn, nk, exit_code, exit_row, stamp):
                 break
             if stamps[j] < stamps[slot]:
                 slot = j
-        keys[slot, 0] = level
-        keys[slot, 1], keys[slot, 2], keys[slot, 3] = kn[0, 1], kn[0, 2], kn[0, 3]
+        keys[slot, 0], keys[slot, 1] = level, supply_voltage_v
+        keys[slot, 2], keys[slot, 3], keys[slot, 4] = kn[0, 1], kn[0, 2], kn[0, 3]
         stored = 0
     knots[slot, stored:nk] = kn[stored:nk]
     n[slot] = nk
