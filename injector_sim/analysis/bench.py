@@ -45,6 +45,9 @@ def train(seconds: float) -> list[tuple[float, float]]:
 def run_stepper(params: InjectorParams, seconds: float, *, cache: bool, sample_rate_hz: float,
                 record_transitions: bool = False) -> dict:
     """Serve the train the way the node does: schedule each pulse on arrival, sample the grid."""
+    warm = stepper_for(model_for(params, cache_size=0), record_transitions=record_transitions)
+    warm.command_pulse(1e-4, WIDTH_S)
+    warm.sample([1e-3 * k for k in range(1, 21)])  # its kernels loaded before the clock
     model = model_for(params, cache_size=64 if cache else 0)
     stepper = stepper_for(model, record_transitions=record_transitions)
     pulses = train(seconds)
