@@ -87,3 +87,18 @@ def test_the_factory_compiles_the_paper_preset_unless_transitions_are_recorded(
         requires_numba):
     assert isinstance(stepper_for(InjectorParams()), CompiledStepper)
     assert type(stepper_for(InjectorParams(), record_transitions=True)) is InjectorStepper
+
+
+def test_sample_array_is_the_python_steppers_samples():
+    """``sample_array`` (one kernel call for many instants) gives the Python stepper's
+    samples, inputs taken as their instants come."""
+    params = InjectorParams(driver='freewheel')
+    compiled = CompiledStepper(InjectorModel(params))
+    python = InjectorStepper(InjectorModel(params))
+    for stepper in (compiled, python):
+        stepper.command_pulse(1e-3, 4e-3)
+        stepper.command_pulse(8e-3, 1.5e-3)
+        stepper.set_supply_voltage(3e-3, 11.0)
+    times = [1e-4 * k for k in range(1, 300)]
+    assert compiled.sample_array(times).tolist() == python.sample_array(times).tolist()
+    assert compiled.finish() == python.finish()

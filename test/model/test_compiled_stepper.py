@@ -171,9 +171,9 @@ def test_sample_array_is_advance_to_one_instant_at_a_time(requires_numba, name):
     edges = [1e-3, 2e-3, 5e-3, 6e-3, 6.6e-3, 8.6e-3]
     chunks = [sorted([1e-5 * k for k in range(1, 900)] + edges) + [9e-3, 9e-3, 9.2e-3],
               [9.3e-3 + 2.5e-5 * k for k in range(600)], [0.03]]
-    expected = _pulses_and_instants(CompiledExtendedStepper(ExtendedModel(params)), chunks,
+    expected = _pulses_and_instants(CompiledStepper(ExtendedModel(params)), chunks,
                                     _one_at_a_time)
-    got = _pulses_and_instants(CompiledExtendedStepper(ExtendedModel(params)), chunks,
+    got = _pulses_and_instants(CompiledStepper(ExtendedModel(params)), chunks,
                                _at_once)
     assert got == expected
     reports, modes = expected[-4], {row[1] for chunk in expected[:-4] for row in chunk}
@@ -193,7 +193,7 @@ def test_every_stepper_samples_an_array_like_its_samples(requires_numba):
 
 @pytest.mark.parametrize('compiled', [True, False])
 def test_sample_array_gives_the_columns_asked_for(requires_numba, compiled):
-    steppers = [CompiledExtendedStepper(ExtendedModel(PRESET)) if compiled
+    steppers = [CompiledStepper(ExtendedModel(PRESET)) if compiled
                 else stepper_for(None) for _ in range(2)]
     for stepper in steppers:
         stepper.command_pulse(1e-3, 4e-3)
@@ -207,7 +207,7 @@ def test_sample_array_gives_the_columns_asked_for(requires_numba, compiled):
 
 
 def test_sample_array_refuses_instants_out_of_order(requires_numba):
-    stepper = CompiledExtendedStepper(ExtendedModel(PRESET))
+    stepper = CompiledStepper(ExtendedModel(PRESET))
     stepper.advance_to(0.01)
     for bad in ([0.005, 0.02], [0.02, 0.015]):
         with pytest.raises(ValueError):

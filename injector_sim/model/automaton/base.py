@@ -290,8 +290,8 @@ class SteppedAutomaton:
     def sample_array(self, times_s: Iterable[float], fields: Sequence[str] = Sample._fields
                      ) -> np.ndarray:
         """:meth:`sample` as one array: a row per instant, a column per name of ``fields``
-        (:class:`Sample`'s, all by default; the mode as its number). The compiled extended
-        stepper fills it in one kernel call."""
+        (:class:`Sample`'s, all by default; the mode as its number). The compiled stepper
+        fills it in one kernel call."""
         import numpy as np
 
         samples = self.sample(times_s)

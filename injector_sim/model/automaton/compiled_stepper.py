@@ -108,22 +108,28 @@ def _advance(c, aux, kn, st, exit_row, memo, inputs, n_inputs, after_s, target, 
 
 
 @kernel
-def _advance_through(c, aux, kn, st, exit_row, inputs, n_inputs, after_s, times, counts, trans,
-                     rs, reports, report_volts, values, modes):
+def _advance_through(c, aux, kn, st, exit_row, memo, inputs, n_inputs, after_s, times, counts,
+                     trans, rs, reports, report_volts, values, modes):
     """:func:`_advance` to each of ``times`` in turn, the samples into the rows of ``values``
     (their modes into ``modes``), the inputs up to the last instant given at once (each
-    taken when its instant comes, as :func:`compiled_extended.run_extended_schedule` takes
-    its edges). Returns (knots, status of the last instant run)."""
+    taken when its instant comes, as :func:`compiled_extended.run_schedule` takes its
+    edges). Returns (knots, status of the last instant run)."""
     status = ce.RUNNING
+    paper = aux[ce.A_PAPER + pm.A_PAPER] != 0.0
     for i in range(times.size):
-        kn, y, status = ce.advance_to(c, aux, kn, st, exit_row, inputs[0], inputs[1],
+        kn, y, status = ce.advance_to(c, aux, kn, st, exit_row, memo, inputs[0], inputs[1],
                                       inputs[2], n_inputs, after_s, times[i], counts, trans,
                                       rs, reports, report_volts)
         if status != ce.RUNNING:
             break
         modes[i] = st[ce.S_MODE]
-        _sample_values(c, aux[ce.A_STATIC_FRICTION], y, int(st[ce.S_MODE]),
-                       int(st[ce.S_LEVEL]), st[ce.S_OPEN_COIL] != 0.0, values[i])
+        if paper:
+            pm.sample_values(c, aux[ce.A_PAPER:], st[ce.S_PAPER:], int(st[ce.S_MODE]),
+                             int(st[ce.S_LEVEL]), y[0], y[1], y[2],
+                             aux[ce.A_STATIC_FRICTION], values[i])
+        else:
+            _sample_values(c, aux[ce.A_STATIC_FRICTION], y, int(st[ce.S_MODE]),
+                           int(st[ce.S_LEVEL]), st[ce.S_OPEN_COIL] != 0.0, values[i])
     return kn, status
 
 
@@ -330,9 +336,9 @@ class CompiledStepper(SteppedAutomaton):
         self._st[ce.S_INPUT] = 0
         out[:, 0] = times
         self._knots, status = _advance_through(
-            self._config, self._aux, self._knots, self._st, self._exit_row, self._inputs,
-            n_inputs, self._next_edge_s, times, self._counts, self._trans, self._rs,
-            self._rows, self._row_volts, out[:, 2:], out[:, 1])
+            self._config, self._aux, self._knots, self._st, self._exit_row, self._memo,
+            self._inputs, n_inputs, self._next_edge_s, times, self._counts, self._trans,
+            self._rs, self._rows, self._row_volts, out[:, 2:], out[:, 1])
         if self._counts[cr.N_REPORTS]:
             self._collect_reports()
         if status != ce.RUNNING:
