@@ -17,6 +17,21 @@
       <rtps>
         <sendSocketBufferSize>4194304</sendSocketBufferSize>
         <listenSocketBufferSize>4194304</listenSocketBufferSize>
+        <!--
+          A participant announces itself every 250 ms instead of Fast DDS's 3 s. A participant
+          that starts learns of one already running only from that one's next announcement
+          (its own initial announcements are heard, not answered), so a subscriber started
+          before the node matched it up to 3 s later (measured: its first sample at 3.6 s
+          instead of 1 s; docs/performance.md, Start-up). The lease stays Fast DDS's 20 s.
+        -->
+        <builtin>
+          <discovery_config>
+            <leaseAnnouncement>
+              <sec>0</sec>
+              <nanosec>250000000</nanosec>
+            </leaseAnnouncement>
+          </discovery_config>
+        </builtin>
       </rtps>
     </participant>
     <!--
