@@ -139,8 +139,8 @@ def run_once(params_file: Path, install: Path) -> dict:
     env.update({STAMPS_ENV: str(stamps_file), STARTED_ENV: str(started_ns)})
     stderr = tempfile.TemporaryFile()
     process = subprocess.Popen(
-        [sys.executable, *(['-X', 'importtime'] if IMPORTTIME else []), __file__, '--child', '--ros-args',
-         '-r', f'__node:={NODE_NAME}', '--params-file', str(params_file)],
+        [sys.executable, *(['-X', 'importtime'] if IMPORTTIME else []), __file__, '--child',
+         '--ros-args', '-r', f'__node:={NODE_NAME}', '--params-file', str(params_file)],
         env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=stderr)
     deadline = time.monotonic() + 30.0
     while not received and time.monotonic() < deadline and process.poll() is None:
@@ -192,7 +192,8 @@ def main() -> None:
         if only and preset not in only:
             continue
         results = [run_once(path, install) for _ in range(runs)]
-        print(f'\n{preset} ({path.name}), {runs} starts, load {[round(r["load"], 1) for r in results]}')
+        loads = [round(r['load'], 1) for r in results]
+        print(f'\n{preset} ({path.name}), {runs} starts, load {loads}')
         names = sorted({n for r in results for n in r['stamps']},
                        key=lambda n: statistics.median(
                            r['stamps'][n] for r in results if n in r['stamps']))
