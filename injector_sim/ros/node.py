@@ -78,7 +78,7 @@ from injector_sim.serving import (
     RateLimitedLog,
 )
 from injector_sim.serving.injector import ServedReport
-from injector_sim.serving.kernels import load_kernels
+from injector_sim.serving.kernels import load_kernels, use_compiled_kernels
 from injector_sim.serving.settings import resolve_settings
 from injector_sim.stamps import NS_PER_S, stamp_ns
 
@@ -172,7 +172,8 @@ class InjectorNode(Node):
         self.publish_lock = threading.Lock()
         """Held by the one thread publishing the outbox (:meth:`flush`)."""
         self.server = InjectorServer(params, settings, clock=self._now_ns,
-                                     label=self.get_fully_qualified_name(), log=self.log)
+                                     label=self.get_fully_qualified_name(), log=self.log,
+                                     python_first=True)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._batch_period_s = 1.0 / float(settings['batch_rate_hz'])
         self._sampler: WorkerThread | None = None
@@ -330,8 +331,12 @@ class InjectorNode(Node):
             f'Hz, driver {params.driver}, {params.supply_voltage_v:g} V')
 
     def _load_kernels(self, params) -> None:
+        """Load the compiled kernels, then serve with them (until then the steppers ran their
+        Python functions: the same samples)."""
         try:
             load_kernels(params)
+            with self.lock:
+                use_compiled_kernels(self.server)
         finally:
             self._kernels_loaded.set()
 

@@ -116,8 +116,12 @@ class ModelCache:
     cache that makes a pulse train cheap). Built without loading their kernels: the node loads
     them after its first sample (:mod:`injector_sim.serving.kernels`), else the first call does."""
 
-    def __init__(self, size: int = 8) -> None:
+    def __init__(self, size: int = 8, *, python_first: bool = False) -> None:
         self.size = size
+        self.python_first = python_first
+        """Steppers built while True run the compiled automaton's Python functions, bit for
+        bit the same (``stepper_for(python_first=True)``): the node, until its kernels are
+        loaded (:meth:`InjectorServer.use_compiled_kernels`)."""
         self._models: dict[InjectorParams, Model] = {}
 
     def get(self, params: InjectorParams) -> Model:
@@ -335,7 +339,8 @@ class ServedInjector:
         (valid whatever the parameters: no other parameter's validity depends on the supply,
         :meth:`InjectorParams.with_supply_voltage`)."""
         stepper = stepper_for(self.models.get(apply_fault(params, self.fault)), t0_s=t0_s,
-                              start_open=FAULTS[self.fault].starts_open)
+                              start_open=FAULTS[self.fault].starts_open,
+                              python_first=self.models.python_first)
         if self.supply.volts is not None:
             stepper.set_supply_voltage(t0_s, self.supply.volts)
         self._note_supply(t0_s, stepper.supply_voltage_v)

@@ -2,17 +2,23 @@
 
 numba loads a kernel from its disk cache on the kernel's first call; the first call in a
 process also initialises numba's typing and target contexts (~0.5 s of CPU, scipy.linalg
-included: docs/performance.md, Start-up). A served injector at rest calls no kernel of the
-paper's preset, so the node publishes its first sample before paying that, then runs
-:func:`load_kernels` beside the sampler: every kernel a pulse of its configuration calls is
-loaded before the first command needs it. A command that comes sooner waits for the load
-(numba's compiler lock), with the same results.
+included: docs/performance.md, Start-up). So the node calls none before its first sample: a
+served injector of the paper's preset at rest calls no kernel, and the compiled automaton (the
+extended preset's) runs its kernels' Python functions meanwhile (``python_first``, the same
+samples bit for bit); after its first sample the node runs :func:`load_kernels` beside the
+sampler, then puts its steppers on the compiled kernels (:func:`use_compiled`). An input that
+comes sooner waits for the load (a pulse in Python runs slower than real time).
 """
 
 from __future__ import annotations
 
-from injector_sim.model.automaton.factory import stepper_for
+from typing import TYPE_CHECKING
+
+from injector_sim.model.automaton.factory import Stepper, stepper_for
 from injector_sim.model.params import InjectorParams
+
+if TYPE_CHECKING:
+    from injector_sim.serving.server import InjectorServer
 
 PULSE_WIDTH_S = 5e-3
 """The pulse run: the paper's 5 ms, opening and closing, the MOVING phases both ways."""
@@ -28,3 +34,20 @@ def load_kernels(params: InjectorParams) -> None:
     stepper = stepper_for(params)
     stepper.command_pulse(start_s=SAMPLE_PERIOD_S, width_s=PULSE_WIDTH_S)
     stepper.sample([SAMPLE_PERIOD_S * k for k in range(1, SAMPLES + 1)])
+
+
+def use_compiled(stepper: Stepper) -> None:
+    """``stepper`` on the compiled kernels from its next call, if it runs a compiled automaton
+    (the others have no kernel calls to switch); the same state carries on."""
+    if getattr(stepper, 'calls', None) is not None:
+        from injector_sim.model.automaton.compiled_stepper import COMPILED_CALLS
+
+        stepper.calls = COMPILED_CALLS
+
+
+def use_compiled_kernels(server: InjectorServer) -> None:
+    """Every stepper of ``server`` (built ``python_first``) on the compiled kernels from its
+    next call, and every one it builds from now on: once :func:`load_kernels` ran."""
+    server.models.python_first = False
+    for injector in server.injectors:
+        use_compiled(injector.stepper)

@@ -128,14 +128,14 @@ class InjectorServer:
 
     def __init__(self, params: InjectorParams | None = None,
                  settings: Mapping[str, Any] | None = None, *, clock: Callable[[], int],
-                 label: str = '/injector', log: RateLimitedLog | None = None) -> None:
+                 label: str = '/injector', log: RateLimitedLog | None = None,
+                 python_first: bool = False) -> None:
         self.settings = resolve_settings(settings or {})
         self.params = params if params is not None else InjectorParams()
         self.clock = clock
         self.log = log or RateLimitedLog()
         self.period_ns = max(1, round(NS_PER_S / float(self.settings['publish_rate_hz'])))
-        self.models = ModelCache()
-        self.models.get(self.params)
+        self.models = ModelCache(python_first=python_first)
         self.supply = SupplyInput()
         """The ``~/supply_voltage`` input, shared by every injector (its one owner)."""
         names = injector_names(self.settings['injector_names'])

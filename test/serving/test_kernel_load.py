@@ -76,3 +76,72 @@ def test_kernels_load_after_construction_and_before_the_first_pulse(preset, requ
     lazy = _run(repo_root, preset_names()[preset], 'lazy')
     assert lazy['after_pulse'], 'the served pulse ran no kernel'
     assert lazy['report'] == preloaded['report']
+
+
+PYTHON_FIRST = """
+import json, sys
+from numba.core.dispatcher import Dispatcher
+from injector_sim.model.automaton.compiled_stepper import COMPILED_CALLS
+from injector_sim.model.params import load_params_file
+from injector_sim.serving import InjectorServer
+from injector_sim.serving.kernels import use_compiled_kernels
+
+def loaded():
+    return sorted({f'{name}.{key}' for name, module in list(sys.modules.items())
+                   if name.startswith('injector_sim') for key, obj in vars(module).items()
+                   if isinstance(obj, Dispatcher) and obj.signatures})
+
+def served(python_first, switch_at_ms, until_ms=140):
+    now = [1_000_000]
+    server = InjectorServer(params, clock=lambda: now[0], python_first=python_first)
+    out, loaded_at_rest = [], None
+    for k in range(until_ms):
+        if k == switch_at_ms:
+            use_compiled_kernels(server)
+        if k == 30:
+            loaded_at_rest = loaded()
+            server.command('', 0.005)
+        if k == 33:
+            server.supply_voltage(10.0)
+        if k == 60:
+            server.command('', 0.003)
+        now[0] += 1_000_000
+        for batch in server.catch_up():
+            out += [list(s) for s in batch.samples] + [repr(r.report) for r in batch.reports]
+    calls = getattr(server.injectors[0].stepper, 'calls', None)
+    return out, loaded_at_rest, calls is COMPILED_CALLS if calls is not None else None
+
+params = load_params_file(sys.argv[1])
+python_only, at_rest, compiled = served(True, None)
+result = {'python_only': python_only, 'loaded_at_rest': at_rest,
+          'loaded_by_python': loaded(), 'python_only_compiled': compiled}
+result['switched'], _, result['switched_compiled'] = served(True, 32)
+result['loaded_after_switch'] = loaded()
+result['compiled'], _, _ = served(False, None)
+print(json.dumps(result))
+"""
+
+
+@pytest.mark.parametrize('preset', list(preset_names()))
+def test_a_python_first_server_serves_the_compiled_samples_before_any_kernel_loads(
+        preset, requires_numba, repo_root):
+    """The node's start: a server built ``python_first`` serves at rest, and the extended
+    preset's compiled automaton serves pulses and a supply change too, with no compiled kernel
+    loaded in the process; switched to the compiled kernels mid-pulse, and compiled from the
+    start, the samples and reports are the same, bit for bit."""
+    env = {**os.environ, 'PYTHONPATH': str(repo_root)}
+    proc = subprocess.run([sys.executable, '-c', PYTHON_FIRST, str(preset_names()[preset])],
+                          cwd=repo_root, env=env, capture_output=True, text=True,
+                          timeout=600, check=False)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out['loaded_at_rest'] == []
+    if out['python_only_compiled'] is not None:  # a compiled automaton: pulses in Python too
+        assert out['python_only_compiled'] is False
+        assert out['loaded_by_python'] == []
+        assert out['switched_compiled'] is True
+        assert out['loaded_after_switch'], 'the switched server ran no compiled kernel'
+    assert sum(isinstance(row, str) for row in out['compiled']) == 2  # both pulses reported
+    assert len(out['compiled']) > 130
+    assert out['python_only'] == out['compiled']
+    assert out['switched'] == out['compiled']

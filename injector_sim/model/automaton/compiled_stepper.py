@@ -19,7 +19,8 @@ to them bit for bit.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -145,6 +146,22 @@ def _extend_to(c, kn, st, exit_row, t_needed, t_edge, counts):
     return kn
 
 
+class KernelCalls(NamedTuple):
+    """The stepper's kernel calls: compiled (:data:`COMPILED_CALLS`), or their Python
+    functions (:data:`PYTHON_CALLS`, numba's ``py_func``: the same source, which calls no
+    compiled code), so a stepper serves before numba has loaded anything, bit for bit the same
+    and switchable at any instant (its state is in arrays both read)."""
+
+    enter: Callable
+    advance: Callable
+    advance_through: Callable
+    extend_to: Callable
+
+
+COMPILED_CALLS = KernelCalls(_enter, _advance, _advance_through, _extend_to)
+PYTHON_CALLS = KernelCalls(*(getattr(f, 'py_func', f) for f in COMPILED_CALLS))
+
+
 def serves_compiled(model: ExtendedModel | InjectorModel, record_transitions: bool) -> bool:
     """Whether :class:`CompiledStepper` runs ``model``: compiled kernels on, no Python seat
     force override, no transitions to record (the Python steppers do those)."""
@@ -178,10 +195,13 @@ class CompiledStepper(SteppedAutomaton):
 
     def __init__(self, params: InjectorParams | ExtendedModel | InjectorModel | None = None,
                  *, t0_s: float = 0.0, start_open: bool = False,
-                 cache_knots: int = 1024) -> None:
+                 cache_knots: int = 1024, calls: KernelCalls = COMPILED_CALLS) -> None:
         """``params``: parameters of the extended model, or a model; an :class:`InjectorModel`
         gives its memo's size (its ``cache_size``), MOVING trajectories of up to
-        ``cache_knots`` steps."""
+        ``cache_knots`` steps. ``calls``: :data:`PYTHON_CALLS` runs the same automaton in
+        Python until :attr:`calls` is set to :data:`COMPILED_CALLS` (the node, while its
+        kernels load)."""
+        self.calls = calls
         if params is not None and not isinstance(params, ExtendedModel | InjectorModel
                                                  | InjectorParams):
             raise TypeError('CompiledStepper runs an ExtendedModel or an InjectorModel, not '
@@ -231,7 +251,7 @@ class CompiledStepper(SteppedAutomaton):
         # numba: serving/kernels.py): its entry, and its samples at rest until the loop is
         # loaded in the process, run the loop's Python source, the same operations.
         self._at_rest_in_python = self._paper
-        enter = getattr(_enter, 'py_func', _enter) if self._paper else _enter
+        enter = PYTHON_CALLS.enter if self._paper else calls.enter
         self._knots = enter(self._config, self._aux, self._knots, self._st, y, float(t0_s),
                              int(Mode.OPEN if start_open else Mode.SEATED), self._memo,
                              self._exit_row, self._counts, self._trans, self._rs, self._rows)
@@ -301,7 +321,7 @@ class CompiledStepper(SteppedAutomaton):
             self._row_volts = np.empty(2 * n_inputs + 2)
         st, counts = self._st, self._counts
         st[ce.S_INPUT] = 0
-        advance = _advance
+        advance = self.calls.advance
         if self._at_rest_in_python:
             if getattr(_advance, 'signatures', True):
                 self._at_rest_in_python = False
@@ -335,7 +355,7 @@ class CompiledStepper(SteppedAutomaton):
             self._row_volts = np.empty(2 * n_inputs + 2)
         self._st[ce.S_INPUT] = 0
         out[:, 0] = times
-        self._knots, status = _advance_through(
+        self._knots, status = self.calls.advance_through(
             self._config, self._aux, self._knots, self._st, self._exit_row, self._memo,
             self._inputs, n_inputs, self._next_edge_s, times, self._counts, self._trans,
             self._rs, self._rows, self._row_volts, out[:, 2:], out[:, 1])
@@ -380,7 +400,8 @@ class CompiledStepper(SteppedAutomaton):
             raise TypeError('state_at: the paper preset has no state vector')
         kn, st = self._knots, self._st
         if t_s > kn[int(st[ce.S_NK]) - 1, 0]:
-            self._knots = kn = _extend_to(self._config, kn, st, self._exit_row, float(t_s),
+            self._knots = kn = self.calls.extend_to(self._config, kn, st, self._exit_row,
+                                                    float(t_s),
                                           self._next_edge_s, self._counts)
         return ce._state_at(kn, int(st[ce.S_NK]), t_s, self._n + 9)[:size].tolist()
 

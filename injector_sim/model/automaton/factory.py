@@ -46,18 +46,27 @@ def model_for(params: InjectorParams | None = None, *, tolerance: float | None =
 
 
 def stepper_for(params_or_model: InjectorParams | Model | None = None, *, t0_s: float = 0.0,
-                record_transitions: bool = False, start_open: bool = False) -> Stepper:
+                record_transitions: bool = False, start_open: bool = False,
+                python_first: bool = False) -> Stepper:
     """The real-time stepper of ``params_or_model``: parameters (the paper's when None) get
     their model from :func:`model_for`; a model gets the compiled automaton where
     :func:`~injector_sim.model.automaton.compiled_stepper.serves_compiled`, else its Python
-    stepper (:class:`InjectorStepper`, :class:`ExtendedStepper`)."""
+    stepper (:class:`InjectorStepper`, :class:`ExtendedStepper`). ``python_first``: the
+    compiled automaton starts on its kernels' Python functions, bit for bit the same, until its
+    ``calls`` are set to the compiled ones (a process that serves before numba has loaded)."""
     model = params_or_model if isinstance(params_or_model, InjectorModel | ExtendedModel) \
         else model_for(params_or_model)
     if jit.ENABLED:
-        from injector_sim.model.automaton.compiled_stepper import CompiledStepper, serves_compiled
+        from injector_sim.model.automaton.compiled_stepper import (
+            COMPILED_CALLS,
+            PYTHON_CALLS,
+            CompiledStepper,
+            serves_compiled,
+        )
 
         if serves_compiled(model, record_transitions):
-            return CompiledStepper(model, t0_s=t0_s, start_open=start_open)
+            return CompiledStepper(model, t0_s=t0_s, start_open=start_open,
+                                   calls=PYTHON_CALLS if python_first else COMPILED_CALLS)
     if isinstance(model, ExtendedModel):
         return ExtendedStepper(model, t0_s=t0_s, record_transitions=record_transitions,
                                start_open=start_open)
