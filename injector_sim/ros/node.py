@@ -15,6 +15,7 @@ waits for the sampler's DDS writes (28 topics at 1 kHz with 4 injectors) nor wri
 
 from __future__ import annotations
 
+import gc
 import importlib
 import operator
 import sys
@@ -54,7 +55,12 @@ from injector_sim.interface import (
     joint_name,
 )
 from injector_sim.model.automaton.stepper import Sample
-from injector_sim.model.params import PARAMETER_NAMES, ParameterError, params_from_mapping
+from injector_sim.model.params import (
+    PARAMETER_NAMES,
+    InjectorParams,
+    ParameterError,
+    params_from_mapping,
+)
 from injector_sim.resources import doc_path
 from injector_sim.ros.diagnostics import (
     diagnostic_array,
@@ -317,20 +323,32 @@ class InjectorNode(Node):
                 self.log.throttled('sampler', lambda text=text: text, level='error')
 
     def _after_first_batch(self) -> None:
-        """What start-up leaves until the first batch is out (docs/performance.md, Start-up):
-        the compiled kernels of the served configuration, loaded beside the sampler (once per
-        node: later ones are in the process already), and the start-up line (rclpy's first
-        log call of a process scans every loaded module for its caller, ~0.06 s)."""
-        params = self.server.params
+        """What start-up leaves until the first batch is out (docs/performance.md, Start-up),
+        done beside the sampler, not in it: the start-up line (rclpy's first log call of a
+        process scans every loaded module for its caller: 0.06 s, 0.3 s under load, which the
+        sampler fell behind by) and the compiled kernels of the served configuration (once per
+        node: later ones are in the process already). First what start-up made (modules,
+        models, ~10^5 objects) leaves the collector's sight (``gc.freeze``): a full collection
+        over it held the interpreter 0.15-0.3 s during the load."""
+        gc.freeze()
         if self._kernel_loader is None and not self._kernels_loaded.is_set():
-            self._kernel_loader = WorkerThread(partial(self._load_kernels, params), 'kernels')
+            self._kernel_loader = WorkerThread(
+                partial(self._announce, then_load=self.server.params), 'kernels')
             self._kernel_loader.start()
+        else:
+            self._announce()
+
+    def _announce(self, then_load: InjectorParams | None = None) -> None:
+        """Log the start-up line; then load the kernels of ``then_load`` (the loader thread)."""
+        params = self.server.params
         self.get_logger().info(
             f'serving {len(self.server.injectors)} injector(s) '
             f'{[i.label for i in self.server.injectors]} at {NS_PER_S / self.server.period_ns:g} '
             f'Hz, driver {params.driver}, {params.supply_voltage_v:g} V')
+        if then_load is not None:
+            self._load_kernels(then_load)
 
-    def _load_kernels(self, params) -> None:
+    def _load_kernels(self, params: InjectorParams) -> None:
         """Load the compiled kernels, then serve with them (until then the steppers ran their
         Python functions: the same samples)."""
         try:
