@@ -21,14 +21,24 @@ process after an install pays the compilation (see docs/performance.md).
 from __future__ import annotations
 
 import os
+import sys
 
 numba = None
 if os.environ.get('INJECTOR_SIM_JIT', '1') != '0':
+    # numba imports ``coverage`` when installed (colcon's test tooling brings it: 0.04-0.1 s of
+    # every start) to report compiled lines to a running coverage; none runs unless it was
+    # imported first, so it is kept out of numba's import then.
+    _without_coverage = 'coverage' not in sys.modules
+    if _without_coverage:
+        sys.modules['coverage'] = None  # an ImportError inside numba
     try:
         import numba
         from numba.extending import register_jitable
     except ImportError:  # pragma: no cover - numba is a declared dependency
         numba = None
+    finally:
+        if _without_coverage:
+            del sys.modules['coverage']
 
 ENABLED = numba is not None
 """Whether :func:`kernel` compiles (numba importable and not switched off; when off, numba is
