@@ -27,7 +27,12 @@ from pathlib import Path
 STAMPS_ENV = 'STARTUP_PHASES_FILE'
 STARTED_ENV = 'STARTUP_PHASES_STARTED_NS'
 NODE_NAME = 'startup_phases_node'
+PREFIX = os.environ.get('STARTUP_PHASES_PREFIX', '').split()
+"""STARTUP_PHASES_PREFIX='chrt -f 1': the node at real-time priority (what an idle machine
+would give on this shared one)."""
 IMPORTTIME = os.environ.get('STARTUP_PHASES_IMPORTTIME', '1') != '0'
+"""STARTUP_PHASES_INSTALL=DIR: another colcon install (e.g. a build of main, to compare); run
+with its FASTRTPS_DEFAULT_PROFILES_FILE, which the probe reads too."""
 """STARTUP_PHASES_IMPORTTIME=0: no -X importtime (which stretches the imports it times)."""
 
 
@@ -139,7 +144,8 @@ def run_once(params_file: Path, install: Path) -> dict:
     env.update({STAMPS_ENV: str(stamps_file), STARTED_ENV: str(started_ns)})
     stderr = tempfile.TemporaryFile()
     process = subprocess.Popen(
-        [sys.executable, *(['-X', 'importtime'] if IMPORTTIME else []), __file__, '--child',
+        [*PREFIX, sys.executable, *(['-X', 'importtime'] if IMPORTTIME else []), __file__,
+         '--child',
          '--ros-args', '-r', f'__node:={NODE_NAME}', '--params-file', str(params_file)],
         env=env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=stderr)
     deadline = time.monotonic() + 30.0
@@ -186,7 +192,8 @@ def main() -> None:
 
     enforce_network_rule()
     runs = int(sys.argv[1]) if len(sys.argv) > 1 else 3
-    install = default_install()
+    install = Path(os.environ['STARTUP_PHASES_INSTALL']) if os.environ.get(
+        'STARTUP_PHASES_INSTALL') else default_install()
     only = sys.argv[2:]
     for preset, path in preset_names().items():
         if only and preset not in only:
