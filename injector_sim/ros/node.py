@@ -327,10 +327,7 @@ class InjectorNode(Node):
         done beside the sampler, not in it: the start-up line (rclpy's first log call of a
         process scans every loaded module for its caller: 0.06 s, 0.3 s under load, which the
         sampler fell behind by) and the compiled kernels of the served configuration (once per
-        node: later ones are in the process already). First what start-up made (modules,
-        models, ~10^5 objects) leaves the collector's sight (``gc.freeze``): a full collection
-        over it held the interpreter 0.15-0.3 s during the load."""
-        gc.freeze()
+        node: later ones are in the process already)."""
         if self._kernel_loader is None and not self._kernels_loaded.is_set():
             self._kernel_loader = WorkerThread(
                 partial(self._announce, then_load=self.server.params), 'kernels')
@@ -584,6 +581,10 @@ def main(args: list[str] | None = None) -> int:
         print(usage())
         return 0
     node_class = ManagedInjectorNode if '--managed' in own else InjectorNode
+    # The imported modules (~10^5 objects) leave the collector's sight: a full collection over
+    # them held the interpreter 0.15-0.3 s during the kernels' load beside the sampler. Here,
+    # not in the node: a process of its own holds no garbage yet to be kept by it.
+    gc.freeze()
     return run_until_signal(node_class, 'injector_sim node', args, (ParameterError,),
                             finished=operator.attrgetter('finished'))
 
