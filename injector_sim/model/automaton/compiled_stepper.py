@@ -401,8 +401,7 @@ class CompiledStepper(SteppedAutomaton):
         kn, st = self._knots, self._st
         if t_s > kn[int(st[ce.S_NK]) - 1, 0]:
             self._knots = kn = self.calls.extend_to(self._config, kn, st, self._exit_row,
-                                                    float(t_s),
-                                          self._next_edge_s, self._counts)
+                                                    float(t_s), self._next_edge_s, self._counts)
         return ce._state_at(kn, int(st[ce.S_NK]), t_s, self._n + 9)[:size].tolist()
 
     def injected_mass_kg(self, t_s: float) -> float:
