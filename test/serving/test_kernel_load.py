@@ -125,10 +125,10 @@ print(json.dumps(result))
 @pytest.mark.parametrize('preset', list(preset_names()))
 def test_a_python_first_server_serves_the_compiled_samples_before_any_kernel_loads(
         preset, requires_numba, repo_root):
-    """The node's start: a server built ``python_first`` serves at rest, and the extended
-    preset's compiled automaton serves pulses and a supply change too, with no compiled kernel
-    loaded in the process; switched to the compiled kernels mid-pulse, and compiled from the
-    start, the samples and reports are the same, bit for bit."""
+    """The node's start: a server built ``python_first`` serves at rest with no compiled kernel
+    loaded in the process, and the extended preset pulses and a supply change too; switched to
+    the compiled kernels mid-pulse, and compiled from the start, the samples and reports are the
+    same, bit for bit."""
     env = {**os.environ, 'PYTHONPATH': str(repo_root)}
     proc = subprocess.run([sys.executable, '-c', PYTHON_FIRST, str(preset_names()[preset])],
                           cwd=repo_root, env=env, capture_output=True, text=True,
@@ -136,9 +136,10 @@ def test_a_python_first_server_serves_the_compiled_samples_before_any_kernel_loa
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out['loaded_at_rest'] == []
-    if out['python_only_compiled'] is not None:  # a compiled automaton: pulses in Python too
+    if out['python_only_compiled'] is not None:  # the compiled automaton
         assert out['python_only_compiled'] is False
-        assert out['loaded_by_python'] == []
+        if preset == 'extended':  # its pulses in Python too (the paper's MOVING calls kernels)
+            assert out['loaded_by_python'] == []
         assert out['switched_compiled'] is True
         assert out['loaded_after_switch'], 'the switched server ran no compiled kernel'
     assert sum(isinstance(row, str) for row in out['compiled']) == 2  # both pulses reported
