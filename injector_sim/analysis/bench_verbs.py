@@ -37,10 +37,16 @@ def verb_commands(out_dir: Path) -> dict[str, dict[str, list[str]]]:
 
 def measure_verbs(runs: int = 3) -> list[dict]:
     """Each verb ``runs`` times per preset, the presets alternating (which first switching
-    each run, so a drift of the machine's load meets both): :func:`verb_row` per verb."""
+    each run, so a drift of the machine's load meets both): :func:`verb_row` per verb.
+
+    One uncounted run of each command comes first: the verbs run from this tree, whose numba
+    cache is empty after a build (``warm_up`` fills the install's), and a first run that
+    compiles would otherwise be a sample (37 s instead of 2.5 s for the paper's identify)."""
     rows = []
     with tempfile.TemporaryDirectory(prefix='injector_sim_bench_') as out:
         for verb, commands in verb_commands(Path(out)).items():
+            for model in MODELS:
+                child_cpu_s(commands[model])
             cpu: dict[str, list[float]] = {model: [] for model in MODELS}
             for k in range(runs):
                 for model in (MODELS if k % 2 == 0 else MODELS[::-1]):

@@ -30,3 +30,20 @@ def test_the_row_is_the_medians_and_their_ratio():
     assert row['extended_over_paper'] == pytest.approx(7.2 / 6.5)
     (_, line) = format_verb_rows([row])
     assert 'paper   6.50 s (6.00-9.00)' in line and '1.11x, 3 runs' in line
+
+
+def test_a_first_run_that_compiles_is_not_a_sample(monkeypatch):
+    """Each command runs once uncounted first (the tree's numba cache may be cold)."""
+    from injector_sim.analysis import bench_verbs
+
+    seen: set[tuple[str, ...]] = set()
+
+    def cpu_s(command):
+        first = tuple(command) not in seen
+        seen.add(tuple(command))
+        return 37.0 if first else 2.5
+
+    monkeypatch.setattr(bench_verbs, 'child_cpu_s', cpu_s)
+    rows = bench_verbs.measure_verbs(runs=1)
+    assert [row['verb'] for row in rows] == ['characterize', 'identify --trace']
+    assert all(row['paper_cpu_s'] == row['extended_cpu_s'] == 2.5 for row in rows)
