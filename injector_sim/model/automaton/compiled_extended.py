@@ -32,6 +32,7 @@ from injector_sim.model.elements.drivers import SwitchLevel, blocks_at_zero
 from injector_sim.model.elements.electrical import electrical_current, electrical_force
 from injector_sim.model.solver import extended_kernels as ek
 from injector_sim.model.solver.jit import jitable, kernel
+from injector_sim.model.solver.paper_segments import knot_after
 
 _SEATED, _MOVING, _OPEN = int(Mode.SEATED), int(Mode.MOVING), int(Mode.OPEN)
 _OFF = 0
@@ -87,19 +88,6 @@ _CHUNK = 257
 
 
 @jitable
-def _knot_before(kn, lo, nk, t_s):
-    """``bisect.bisect_right`` of ``t_s`` in the knot times ``kn[lo:nk, 0]``."""
-    hi = nk
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if t_s < kn[mid, 0]:
-            hi = mid
-        else:
-            lo = mid + 1
-    return lo
-
-
-@jitable
 def _extend(c, kn, nk, t_needed, t_edge, mode, level, open_coil, exit_row, counts):
     """:meth:`ExtendedStepper._extend`: knots until the last reaches ``t_needed`` or a guard
     is crossed. Returns (knots, count, exit code, -1 none, -2 too many steps); an exit's
@@ -130,7 +118,7 @@ def _extend(c, kn, nk, t_needed, t_edge, mode, level, open_coil, exit_row, count
 @jitable
 def _state_at(kn, nk, t_s, size):
     """:meth:`ExtendedStepper.state_at` on knots that reach ``t_s``."""
-    k = _knot_before(kn, 0, nk, t_s) - 1
+    k = knot_after(kn, 0, nk, t_s) - 1
     if k < 0:
         k = 0
     if k + 1 >= nk:
@@ -145,7 +133,7 @@ def _track_until(rs, kn, tracked, nk, t_s, c):
     """:meth:`ExtendedStepper._track_until`: peaks over the knots passed; the new mark."""
     if rs[cr.R_OPEN] == 0.0:
         return nk
-    end = _knot_before(kn, tracked, nk, t_s)
+    end = knot_after(kn, tracked, nk, t_s)
     if end > tracked:
         n = ek._size(c)
         peak = _coil_current(c, kn[tracked, 2], kn[tracked, 2 + n])

@@ -32,16 +32,23 @@ EXIT_LEN = 6
 
 
 @jitable
-def knot_index(kn, nk, tau):
-    """:func:`~injector_sim.model.solver.trajectory.knot_index` on the first ``nk`` rows."""
-    lo, hi = 0, nk
+def knot_after(kn, lo, nk, t):
+    """``bisect.bisect_right`` of ``t`` in the knot times ``kn[lo:nk, 0]`` (the search of
+    every segment's knots, paper or integrated)."""
+    hi = nk
     while lo < hi:
         mid = (lo + hi) // 2
-        if tau < kn[mid, 0]:
+        if t < kn[mid, 0]:
             hi = mid
         else:
             lo = mid + 1
-    k = lo - 1
+    return lo
+
+
+@jitable
+def knot_index(kn, nk, tau):
+    """:func:`~injector_sim.model.solver.trajectory.knot_index` on the first ``nk`` rows."""
+    k = knot_after(kn, 0, nk, tau) - 1
     return k if k > 0 else 0
 
 
