@@ -161,6 +161,18 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
             'worst_within_need': max((abs(r['error']) for r in within), default=0.0)}
 
 
+def round_trip(base: InjectorParams, name: str, out: Path, sheet: bool = True,
+               mass_widths_ms: Sequence[float] = FLOW_SHEET_MASS_WIDTHS_MS,
+               added: Sequence[str] = ()) -> tuple[InjectorParams, JointOutcome]:
+    """The :data:`ROUND_TRIPS` truth ``name`` on ``base``: its capture (with ``added``) written
+    under ``out`` and fitted, with its flow sheet when ``sheet``; (truth, outcome)."""
+    seed = sorted(ROUND_TRIPS).index(name) + 1
+    truth = base.replace(**ROUND_TRIPS[name])
+    path = capture(truth, out / f'{name}.csv', seed, added)
+    datasheet = flow_sheet(truth, seed, mass_widths_ms, added) if sheet else None
+    return truth, identify_joint(base, traces=[path], datasheet=datasheet)
+
+
 def run_study(base: InjectorParams, out: Path, label: str = '', print_rows: bool = True,
               mass_widths_ms: Sequence[float] = FLOW_SHEET_MASS_WIDTHS_MS,
               added: Sequence[str] = ()) -> dict[str, list[dict[str, Any]]]:
@@ -169,17 +181,13 @@ def run_study(base: InjectorParams, out: Path, label: str = '', print_rows: bool
     rows per '<truth>, <data>' (printed as they come)."""
     out.mkdir(parents=True, exist_ok=True)
     results = {}
-    for seed, (name, changes) in enumerate(sorted(ROUND_TRIPS.items()), start=1):
-        truth = base.replace(**changes)
-        path = capture(truth, out / f'{name}.csv', seed, added)
-        cases = [('trace + flow sheet', flow_sheet(truth, seed, mass_widths_ms, added))]
-        if not added:
-            cases.append(('trace alone', None))
+    for name in sorted(ROUND_TRIPS):
+        cases = [('trace + flow sheet', True)] + ([] if added else [('trace alone', False)])
         for data, sheet in cases:
             print(f'{label}{name}, {data}: fitting and predicting ...', file=sys.stderr,
                   flush=True)
             started = time.perf_counter()
-            outcome = identify_joint(base, traces=[path], datasheet=sheet)
+            truth, outcome = round_trip(base, name, out, sheet, mass_widths_ms, added)
             rows = judge(outcome, truth)
             seconds = time.perf_counter() - started
             summary = summarise(rows)

@@ -7,13 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from injector_sim.analysis.joint_fit import identify_joint
 from injector_sim.analysis.joint_study import (
     MEASURED,
     ROUND_TRIPS,
     SECOND_PRESSURE,
     capture,
-    flow_sheet,
 )
 from injector_sim.analysis.trace_csv import read_trace_csv
 from injector_sim.analysis.trace_fit import EDGE_BOUND_SAMPLES, TraceProblem
@@ -36,17 +34,11 @@ def test_shifted_edges_move_the_segments_within_their_bound(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_joint_map_finds_the_pulse_starts_the_voltage_misses(tmp_path):
+def test_the_joint_map_finds_the_pulse_starts_the_voltage_misses(second_pressure_round_trip):
     """The study's capture at 2 and 3 bar: its drive switches 0.74 and 0.82 of a sample into
     its intervals, so the starts are found 1.2 and 1.6 us early; fitted, each within 0.5 us of
-    the truth. About 30 s."""
-    name = 'coil_seat_spring_mass_moved'
-    truth = SHIPPED.replace(**ROUND_TRIPS[name])
-    seed = sorted(ROUND_TRIPS).index(name) + 1
-    added = ('second-pressure',)
-    path = capture(truth, tmp_path / 'trace.csv', seed, added)
-    outcome = identify_joint(SHIPPED, traces=[path],
-                             datasheet=flow_sheet(truth, seed, added=added))
+    the truth."""
+    _, outcome = second_pressure_round_trip
     (trace,) = outcome.problem.parts[:1]
     assert isinstance(trace, TraceProblem)
     for pulse, detected, fitted in zip((MEASURED, SECOND_PRESSURE), trace.detected,

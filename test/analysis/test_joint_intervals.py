@@ -7,8 +7,8 @@ from __future__ import annotations
 import pytest
 
 from injector_sim.analysis.identify import free_parameters
-from injector_sim.analysis.joint_fit import SENSITIVITY_STEP, identify_joint, relative_step_z
-from injector_sim.analysis.joint_study import ROUND_TRIPS, capture, flow_sheet, judge, summarise
+from injector_sim.analysis.joint_fit import SENSITIVITY_STEP, relative_step_z
+from injector_sim.analysis.joint_study import judge, summarise
 from injector_sim.model.params import InjectorParams
 
 SHIPPED = InjectorParams()
@@ -25,17 +25,11 @@ def test_a_signed_parameter_is_stepped_by_its_share_of_its_own_value():
 
 
 @pytest.mark.slow
-def test_a_capture_at_two_rail_pressures_holds_its_intervals(tmp_path):
+def test_a_capture_at_two_rail_pressures_holds_its_intervals(second_pressure_round_trip):
     """The paper preset's first round trip with a second pulse at 3 bar: the fit's 4 %-of-value
     steps of the Eq. 9 coefficients made the full close's interval miss the truth at all four
-    unseen conditions (12 of 16 held); about 30 s."""
-    name = 'coil_seat_spring_mass_moved'
-    truth = SHIPPED.replace(**ROUND_TRIPS[name])
-    seed = sorted(ROUND_TRIPS).index(name) + 1
-    added = ('second-pressure',)
-    path = capture(truth, tmp_path / 'trace.csv', seed, added)
-    outcome = identify_joint(SHIPPED, traces=[path],
-                             datasheet=flow_sheet(truth, seed, added=added))
+    unseen conditions (12 of 16 held)."""
+    truth, outcome = second_pressure_round_trip
     rows = judge(outcome, truth)
     summary = summarise(rows)
     assert summary['judged'] == 16
