@@ -265,6 +265,23 @@ def requires_numba() -> None:
 
 
 @pytest.fixture
+def fresh_process_json() -> Callable[..., dict]:
+    """``run(script, *args, timeout_s=600) -> dict``: ``script`` in a fresh interpreter (the
+    repository first on its path, run from the repository root), which must exit 0 (its stderr
+    shown if not); the JSON of the last line it prints. For what only a new process can tell:
+    what it imported, which kernels it loaded."""
+
+    def run(script: str, *args: str, timeout_s: float = 600.0) -> dict:
+        env = {**os.environ, 'PYTHONPATH': str(REPO_ROOT)}
+        proc = subprocess.run([sys.executable, '-c', script, *args], cwd=REPO_ROOT, env=env,
+                              capture_output=True, text=True, timeout=timeout_s, check=False)
+        assert proc.returncode == 0, proc.stderr
+        return json.loads(proc.stdout.strip().splitlines()[-1])
+
+    return run
+
+
+@pytest.fixture
 def compiled_and_python(requires_numba) -> Callable[..., tuple[dict, dict]]:
     """``run(script, timeout_s=600) -> (compiled, python)``: the JSON ``script`` prints, run in
     a process with the kernels compiled and in one with ``INJECTOR_SIM_JIT=0``. The script

@@ -5,11 +5,6 @@ test run imported counts."""
 
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
-
 NOT_FOR_SERVING = (
     'injector_sim.analysis', 'injector_sim.verbs', 'injector_sim.storage.bag',
     'injector_sim.model.automaton.compiled_automaton',
@@ -24,12 +19,8 @@ compiled automaton) and the libraries only those use."""
 LOADED = 'import json, sys; import injector_sim.ros.node; print(json.dumps(sorted(sys.modules)))'
 
 
-def test_node_module_imports_nothing_it_does_not_serve_with(repo_root):
-    env = {**os.environ, 'PYTHONPATH': str(repo_root)}
-    proc = subprocess.run([sys.executable, '-c', LOADED], cwd=repo_root, env=env,
-                          capture_output=True, text=True, timeout=300, check=False)
-    assert proc.returncode == 0, proc.stderr
-    loaded = json.loads(proc.stdout.strip().splitlines()[-1])
+def test_node_module_imports_nothing_it_does_not_serve_with(fresh_process_json):
+    loaded = fresh_process_json(LOADED, timeout_s=300)
     assert 'injector_sim.model.automaton.stepper' in loaded  # the test sees the real import
     unwanted = sorted(name for name in loaded
                       if any(name == p or name.startswith(p + '.') for p in NOT_FOR_SERVING))

@@ -7,11 +7,6 @@ the node queues them for publishing)."""
 
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
-
 import pytest
 
 from injector_sim.warm_up import preset_names
@@ -82,13 +77,8 @@ print(json.dumps(out))
 
 @pytest.mark.parametrize('preset', list(preset_names()))
 def test_the_node_serves_before_its_kernels_load_and_the_same_samples_after(
-        preset, requires_numba, repo_root):
-    env = {**os.environ, 'PYTHONPATH': str(repo_root)}
-    proc = subprocess.run([sys.executable, '-c', SCRIPT, str(preset_names()[preset])],
-                          cwd=repo_root, env=env, capture_output=True, text=True,
-                          timeout=600, check=False)
-    assert proc.returncode == 0, proc.stderr
-    out = json.loads(proc.stdout.strip().splitlines()[-1])
+        preset, requires_numba, fresh_process_json):
+    out = fresh_process_json(SCRIPT, str(preset_names()[preset]))
     assert out['served_before_load']
     assert out['loaded_before_load'] == []
     assert out['load_finished'] and out['reported']

@@ -8,11 +8,6 @@ process per preset: numba's loaded kernels are per process."""
 
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
-
 import pytest
 
 from injector_sim.warm_up import preset_names
@@ -55,25 +50,16 @@ print(json.dumps(out))
 """
 
 
-def _run(repo_root, params_path, mode: str) -> dict:
-    env = {**os.environ, 'PYTHONPATH': str(repo_root)}
-    proc = subprocess.run([sys.executable, '-c', SCRIPT, str(params_path), mode],
-                          cwd=repo_root, env=env, capture_output=True, text=True,
-                          timeout=600, check=False)
-    assert proc.returncode == 0, proc.stderr
-    return json.loads(proc.stdout.strip().splitlines()[-1])
-
-
 @pytest.mark.parametrize('preset', list(preset_names()))
 def test_kernels_load_after_construction_and_before_the_first_pulse(preset, requires_numba,
-                                                                     repo_root):
-    preloaded = _run(repo_root, preset_names()[preset], 'preload')
+                                                                     fresh_process_json):
+    preloaded = fresh_process_json(SCRIPT, str(preset_names()[preset]), 'preload')
     if preset == 'paper':
         assert preloaded['at_construction'] == []
     assert preloaded['after_load'], 'load_kernels loaded no kernel'
     assert preloaded['after_pulse'] == preloaded['after_load']
     assert preloaded['report']
-    lazy = _run(repo_root, preset_names()[preset], 'lazy')
+    lazy = fresh_process_json(SCRIPT, str(preset_names()[preset]), 'lazy')
     assert lazy['after_pulse'], 'the served pulse ran no kernel'
     assert lazy['report'] == preloaded['report']
 
@@ -124,17 +110,12 @@ print(json.dumps(result))
 
 @pytest.mark.parametrize('preset', list(preset_names()))
 def test_a_python_first_server_serves_the_compiled_samples_before_any_kernel_loads(
-        preset, requires_numba, repo_root):
+        preset, requires_numba, fresh_process_json):
     """The node's start: a server built ``python_first`` serves at rest with no compiled kernel
     loaded in the process, and the extended preset pulses and a supply change too; switched to
     the compiled kernels mid-pulse, and compiled from the start, the samples and reports are the
     same, bit for bit."""
-    env = {**os.environ, 'PYTHONPATH': str(repo_root)}
-    proc = subprocess.run([sys.executable, '-c', PYTHON_FIRST, str(preset_names()[preset])],
-                          cwd=repo_root, env=env, capture_output=True, text=True,
-                          timeout=600, check=False)
-    assert proc.returncode == 0, proc.stderr
-    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    out = fresh_process_json(PYTHON_FIRST, str(preset_names()[preset]))
     assert out['loaded_at_rest'] == []
     if out['python_only_compiled'] is not None:  # the compiled automaton
         assert out['python_only_compiled'] is False
